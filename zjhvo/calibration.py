@@ -1,0 +1,350 @@
+"""Camera calibration as read-only values named by frames.
+
+Convention
+----------
+- Camera frames are optical (OpenCV): x right, y down, z forward.
+- ``T_ego_cam`` ``(4, 4)`` maps camera coordinates into ego coordinates (REP-103: x forward,
+  y left, z up).
+- ``K`` ``(3, 3)`` uses the pixel-centre convention of OpenCV: pixel (0, 0) is centred at (0, 0).
+  Resizing by ``s`` maps ``c -> (c + 0.5) s - 0.5`` and ``f -> f s``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from .errors import CalibrationError
+from .geometry import is_rotation, make_T, rotmat_to_quat
+from .schema import SCHEMA_VERSION, check_version
+
+DEFAULT_CAMERAS: tuple[str, ...] = ("cam_front_left", "cam_front_right", "cam_left", "cam_right")
+
+
+def _frozen_array(a: Any, shape: tuple[int, ...], what: str, where: str) -> np.ndarray:
+    try:
+        arr = np.array(a, dtype=np.float64)
+    except (TypeError, ValueError) as err:
+        raise CalibrationError(f"{what} is not numeric: {a!r}", where=where) from err
+    if arr.size == math.prod(shape) and arr.shape != shape:
+        arr = arr.reshape(shape)
+    if arr.shape != shape:
+        raise CalibrationError(f"{what} has shape {arr.shape}, expected {shape}", where=where)
+    if not np.all(np.isfinite(arr)):
+        raise CalibrationError(f"{what} has NaN or infinite entries", where=where)
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class CameraCalibration:
+    """One camera: image size, intrinsics ``K`` (3, 3), distortion ``D``, extrinsics ``T_ego_cam``."""
+
+    name: str
+    width: int
+    height: int
+    K: np.ndarray
+    D: np.ndarray
+    distortion_model: str
+    T_ego_cam: np.ndarray
+
+    def __post_init__(self) -> None:
+        where = f"camera {self.name}"
+        object.__setattr__(self, "K", _frozen_array(self.K, (3, 3), "K", where))
+        d = np.array(self.D, dtype=np.float64).reshape(-1)
+        if not np.all(np.isfinite(d)):
+            raise CalibrationError("D has NaN or infinite entries", where=where)
+        d.setflags(write=False)
+        object.__setattr__(self, "D", d)
+        object.__setattr__(self, "T_ego_cam", _frozen_array(self.T_ego_cam, (4, 4), "T_ego_cam", where))
+        if int(self.width) <= 0 or int(self.height) <= 0:
+            raise CalibrationError(f"image size {self.width}x{self.height} is not positive", where=where)
+        object.__setattr__(self, "width", int(self.width))
+        object.__setattr__(self, "height", int(self.height))
+        fx, fy, cx, cy = self.K[0, 0], self.K[1, 1], self.K[0, 2], self.K[1, 2]
+        if fx <= 0 or fy <= 0:
+            raise CalibrationError(f"focal lengths must be positive, got fx={fx}, fy={fy}", where=where)
+        if not (0 <= cx < self.width and 0 <= cy < self.height):
+            raise CalibrationError(
+                f"principal point ({cx}, {cy}) lies outside the {self.width}x{self.height} image",
+                where=where,
+            )
+        if not np.allclose(self.K[2], [0, 0, 1]) or self.K[1, 0] != 0:
+            raise CalibrationError(f"K's last row must be [0, 0, 1], got {self.K[2].tolist()}", where=where)
+        if not is_rotation(self.T_ego_cam[:3, :3], tol=1e-6):
+            raise CalibrationError("T_ego_cam's rotation is not orthonormal with det +1", where=where)
+        if not np.allclose(self.T_ego_cam[3], [0, 0, 0, 1]):
+            raise CalibrationError("T_ego_cam's last row must be [0, 0, 0, 1]", where=where)
+
+    # ------------------------------------------------------------------ conversions
+    _KEYS = ("width", "height", "K", "D", "distortion_model", "T_ego_cam")
+
+    def to_dict(self) -> dict[str, Any]:
+        q = rotmat_to_quat(self.T_ego_cam[:3, :3])
+        return {
+            "width": self.width,
+            "height": self.height,
+            "K": self.K.tolist(),
+            "D": self.D.tolist(),
+            "distortion_model": self.distortion_model,
+            "T_ego_cam": self.T_ego_cam.tolist(),
+            "T_ego_cam_xyz_qxyzw": [*self.T_ego_cam[:3, 3].tolist(), *q.tolist()],
+        }
+
+    @classmethod
+    def from_dict(cls, name: str, d: Mapping[str, Any]) -> CameraCalibration:
+        allowed = set(cls._KEYS) | {"T_ego_cam_xyz_qxyzw"}
+        unknown = set(d) - allowed
+        if unknown:
+            raise CalibrationError(f"unknown keys {sorted(unknown)}", where=f"camera {name}")
+        missing = [k for k in cls._KEYS if k not in d]
+        if missing:
+            raise CalibrationError(f"missing keys {missing}", where=f"camera {name}")
+        return cls(name, d["width"], d["height"], d["K"], d["D"], str(d["distortion_model"]), d["T_ego_cam"])
+
+    # ------------------------------------------------------------------ image geometry
+    def resized(self, width: int, height: int) -> CameraCalibration:
+        """The calibration of this camera's image resized to ``width x height``."""
+        sx, sy = width / self.width, height / self.height
+        k = self.K.copy()
+        k[0, 0] *= sx
+        k[0, 1] *= sx
+        k[1, 1] *= sy
+        k[0, 2] = (k[0, 2] + 0.5) * sx - 0.5
+        k[1, 2] = (k[1, 2] + 0.5) * sy - 0.5
+        return CameraCalibration(self.name, width, height, k, self.D, self.distortion_model, self.T_ego_cam)
+
+    def cropped(self, x0: int, y0: int, width: int, height: int) -> CameraCalibration:
+        """The calibration of the crop ``[y0:y0+height, x0:x0+width]`` of this camera's image."""
+        k = self.K.copy()
+        k[0, 2] -= x0
+        k[1, 2] -= y0
+        return CameraCalibration(self.name, width, height, k, self.D, self.distortion_model, self.T_ego_cam)
+
+    def allclose(self, other: CameraCalibration, atol: float = 1e-9) -> bool:
+        return (
+            self.name == other.name
+            and (self.width, self.height) == (other.width, other.height)
+            and np.allclose(self.K, other.K, atol=atol, rtol=0)
+            and self.D.shape == other.D.shape
+            and np.allclose(self.D, other.D, atol=atol, rtol=0)
+            and np.allclose(self.T_ego_cam, other.T_ego_cam, atol=atol, rtol=0)
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class RigCalibration:
+    """All cameras of a rig, in profile order."""
+
+    cameras: tuple[CameraCalibration, ...]
+    source: str = ""
+    warnings: tuple[str, ...] = field(default=())
+
+    def __post_init__(self) -> None:
+        names = [c.name for c in self.cameras]
+        if len(set(names)) != len(names):
+            raise CalibrationError(f"camera names repeat: {names}")
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(c.name for c in self.cameras)
+
+    def __getitem__(self, name: str) -> CameraCalibration:
+        for c in self.cameras:
+            if c.name == name:
+                return c
+        raise CalibrationError(f"no camera {name!r}; cameras are {list(self.names)}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "schema_version": SCHEMA_VERSION,
+            "source": self.source,
+            "cameras": {c.name: c.to_dict() for c in self.cameras},
+        }
+
+    def save(self, path: str | Path) -> None:
+        Path(path).write_text(yaml.safe_dump(self.to_dict(), sort_keys=False, width=120))
+
+    @classmethod
+    def load(cls, path: str | Path) -> RigCalibration:
+        """Read a calibration.yaml written by zjhvo (strict; see ``read_release_calibration``)."""
+        path = Path(path)
+        try:
+            doc = yaml.safe_load(path.read_text())
+        except (OSError, yaml.YAMLError) as err:
+            raise CalibrationError(f"cannot read calibration: {err}", path=path) from err
+        if not isinstance(doc, dict) or "cameras" not in doc:
+            raise CalibrationError("not a zjhvo calibration (no 'cameras' mapping)", path=path)
+        check_version(doc.get("schema_version"), path)
+        unknown = set(doc) - {"schema_version", "source", "cameras"}
+        if unknown:
+            raise CalibrationError(f"unknown top-level keys {sorted(unknown)}", path=path)
+        try:
+            cams = tuple(CameraCalibration.from_dict(n, d) for n, d in doc["cameras"].items())
+        except CalibrationError as err:
+            raise CalibrationError(err.problem, path=path, where=err.where) from err
+        return cls(cams, source=str(doc.get("source", "")))
+
+    def allclose(self, other: RigCalibration, atol: float = 1e-9) -> bool:
+        return self.names == other.names and all(
+            a.allclose(b, atol) for a, b in zip(self.cameras, other.cameras, strict=True)
+        )
+
+
+# ---------------------------------------------------------------------------------------------
+# Tolerant reader for the published release's calibration.yaml (key names are not published).
+
+_K_KEYS = ("K", "k", "camera_matrix", "intrinsics", "intrinsic", "intrinsic_matrix", "cam_matrix")
+_D_KEYS = ("D", "d", "dist_coeffs", "distortion_coefficients", "distortion", "dist", "distortion_coeffs")
+_MODEL_KEYS = ("distortion_model", "model", "camera_model")
+_T_KEYS = ("T_ego_cam", "T_base_cam", "T_baselink_cam", "T_base_link_cam", "extrinsic", "extrinsics",
+           "T_cam_to_ego", "T_cam2ego", "T_cam_to_base", "transform", "T")
+_Q_KEYS = ("quaternion", "rotation", "q", "orientation", "rotation_quaternion")
+_TR_KEYS = ("translation", "t", "position", "xyz")
+_SIZE_KEYS = ("image_size", "resolution", "size")
+
+
+def _first(d: Mapping[str, Any], keys: Iterable[str]) -> tuple[str | None, Any]:
+    for k in keys:
+        if k in d:
+            return k, d[k]
+    return None, None
+
+
+def _matrix(v: Any) -> Any:
+    """Accept nested lists, flat lists and OpenCV ``{rows, cols, data}`` mappings."""
+    if isinstance(v, Mapping) and "data" in v:
+        rows, cols = int(v.get("rows", 0)), int(v.get("cols", 0))
+        data = np.asarray(v["data"], dtype=np.float64)
+        return data.reshape(rows, cols) if rows and cols else data
+    return v
+
+
+def _intrinsics(v: Any, where: str) -> np.ndarray:
+    v = _matrix(v)
+    if isinstance(v, Mapping):
+        try:
+            return np.array(
+                [[v["fx"], v.get("skew", 0.0), v["cx"]], [0, v["fy"], v["cy"]], [0, 0, 1]], float
+            )
+        except KeyError as err:
+            raise CalibrationError(f"intrinsics mapping lacks {err}", where=where) from None
+    arr = np.asarray(v, dtype=np.float64).reshape(-1)
+    if arr.size == 4:  # fx fy cx cy
+        return np.array([[arr[0], 0, arr[2]], [0, arr[1], arr[3]], [0, 0, 1]])
+    return arr.reshape(3, 3)
+
+
+def _quaternion(v: Any, where: str) -> tuple[np.ndarray, bool]:
+    """Quaternion as xyzw; returns (q, ambiguous_order)."""
+    if isinstance(v, Mapping):
+        try:
+            return np.array([v["x"], v["y"], v["z"], v["w"]], float), False
+        except KeyError as err:
+            raise CalibrationError(f"quaternion mapping lacks {err}", where=where) from None
+    arr = np.asarray(v, dtype=np.float64).reshape(-1)
+    if arr.size != 4:
+        raise CalibrationError(f"quaternion has {arr.size} values, expected 4", where=where)
+    return arr, True
+
+
+def read_release_calibration(
+    path: str | Path, cameras: Iterable[str] = DEFAULT_CAMERAS, default_size: tuple[int, int] = (1152, 720)
+) -> RigCalibration:
+    """Read a release-style calibration.yaml tolerantly.
+
+    Accepts cameras at the top level or under ``cameras:``; ``K`` as 3x3, flat 9, ``fx fy cx cy``
+    or an OpenCV ``{rows, cols, data}`` mapping; extrinsics as a 4x4 (``T_ego_cam`` and common
+    aliases) and/or a quaternion + translation. Missing optional keys become warnings on the
+    returned calibration (``.warnings``) naming the key; missing essentials raise
+    ``CalibrationError`` naming the file and camera.
+    """
+    path = Path(path)
+    try:
+        doc = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as err:
+        raise CalibrationError(f"cannot read calibration: {err}", path=path) from err
+    if not isinstance(doc, Mapping):
+        raise CalibrationError("calibration is not a YAML mapping", path=path)
+    if doc.get("schema_version") is not None and "cameras" in doc and "source" in doc:
+        return RigCalibration.load(path)
+    root = doc.get("cameras", doc)
+    warnings: list[str] = []
+    size_key, size = _first(doc, _SIZE_KEYS)
+    cams = []
+    for name in cameras:
+        where = f"camera {name}"
+        c = root.get(name)
+        if c is None:
+            raise CalibrationError(f"no entry for camera {name!r} (found {sorted(root)})", path=path)
+        kk, kv = _first(c, _K_KEYS)
+        if kk is None:
+            raise CalibrationError(f"no intrinsics (looked for {list(_K_KEYS)})", path=path, where=where)
+        try:
+            k = _intrinsics(kv, where)
+        except ValueError as err:
+            raise CalibrationError(f"intrinsics {kk!r} malformed: {err}", path=path, where=where) from err
+        dk, dv = _first(c, _D_KEYS)
+        if dk is None:
+            warnings.append(f"{name}: no distortion key (looked for {list(_D_KEYS)}); assuming zero")
+            dv = [0.0] * 5
+        dv = _matrix(dv)
+        mk, model = _first(c, _MODEL_KEYS)
+        if mk is None:
+            model = "plumb_bob"
+            warnings.append(f"{name}: no distortion model key; assuming 'plumb_bob'")
+        csk, csize = _first(c, _SIZE_KEYS)
+        w = c.get("width", c.get("image_width"))
+        h = c.get("height", c.get("image_height"))
+        if w is None or h is None:
+            s = csize if csk is not None else size
+            if s is not None:
+                w, h = (s["width"], s["height"]) if isinstance(s, Mapping) else (s[0], s[1])
+            else:
+                w, h = default_size
+                warnings.append(f"{name}: no image size key; assuming {w}x{h}")
+        tk, tv = _first(c, _T_KEYS)
+        qk, qv = _first(c, _Q_KEYS)
+        trk, trv = _first(c, _TR_KEYS)
+        t_mat = None
+        if tk is not None:
+            try:
+                t_mat = np.asarray(_matrix(tv), dtype=np.float64).reshape(4, 4)
+            except ValueError as err:
+                raise CalibrationError(f"extrinsics {tk!r} is not 4x4", path=path, where=where) from err
+        if qk is not None and trk is not None:
+            q, ambiguous = _quaternion(qv, where)
+            xyz = np.asarray(_matrix(trv), dtype=np.float64).reshape(3)
+            t_q = make_T(xyz, q)
+            if t_mat is not None:
+                if not np.allclose(t_q, t_mat, atol=1e-6):
+                    alt = make_T(xyz, np.roll(q, -1)) if ambiguous else None  # wxyz -> xyzw
+                    if alt is not None and np.allclose(alt, t_mat, atol=1e-6):
+                        warnings.append(f"{name}: quaternion {qk!r} is in w,x,y,z order")
+                    else:
+                        raise CalibrationError(
+                            f"quaternion {qk!r} + {trk!r} disagree with 4x4 {tk!r}", path=path, where=where
+                        )
+            else:
+                if ambiguous:
+                    warnings.append(f"{name}: quaternion {qk!r} read as x,y,z,w (ROS order)")
+                t_mat = t_q
+        elif t_mat is not None:
+            warnings.append(f"{name}: no quaternion/translation keys; using the 4x4 {tk!r} alone")
+        if t_mat is None:
+            raise CalibrationError(
+                f"no extrinsics (looked for a 4x4 in {list(_T_KEYS)} or quaternion+translation)",
+                path=path,
+                where=where,
+            )
+        try:
+            cams.append(CameraCalibration(name, int(w), int(h), k, dv, str(model), t_mat))
+        except CalibrationError as err:
+            raise CalibrationError(err.problem, path=path, where=where) from err
+    return RigCalibration(tuple(cams), source=str(path), warnings=tuple(warnings))

@@ -1,0 +1,1 @@
+"""Turning recordings into the schema-1 layout: synchronise, check, interpolate, write."""

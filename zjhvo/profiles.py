@@ -1,0 +1,189 @@
+"""Converter profiles: which topic (or folder) is which camera, where poses and calibration come
+from, and how frames are synchronised. Profiles are YAML files in ``converters/``."""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from .errors import ProfileError
+from .resources import data_dir
+
+LOCALISATION_TYPES = ("auto", "PoseStamped", "PoseWithCovarianceStamped", "Odometry", "tf")
+
+
+def _take(d: Mapping[str, Any], allowed: set[str], where: str, path: str | None) -> dict[str, Any]:
+    if not isinstance(d, Mapping):
+        raise ProfileError(f"{where} must be a mapping, got {type(d).__name__}", path=path)
+    unknown = set(d) - allowed
+    if unknown:
+        raise ProfileError(f"unknown keys {sorted(unknown)} in {where}", path=path,
+                           hint=f"allowed: {sorted(allowed)}")
+    return dict(d)
+
+
+@dataclass(frozen=True, slots=True)
+class CameraSource:
+    name: str
+    image_topic: str | None = None
+    info_topic: str | None = None
+    image_dir: str | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class LocalisationSource:
+    topic: str | None = "/localization"
+    type: str = "auto"
+    tf_parent: str = "map"
+    tf_child: str = "base_link"
+    stamp: str = "header"
+    file: str | None = None
+    max_gap_s: float = 0.5
+
+    def __post_init__(self) -> None:
+        if self.type not in LOCALISATION_TYPES:
+            raise ProfileError(f"localisation type {self.type!r} is not one of {LOCALISATION_TYPES}")
+        if self.stamp not in ("header", "log"):
+            raise ProfileError(f"localisation stamp must be 'header' or 'log', got {self.stamp!r}")
+        if not self.max_gap_s > 0:
+            raise ProfileError(f"max_gap_s must be positive, got {self.max_gap_s}")
+
+
+@dataclass(frozen=True, slots=True)
+class CalibrationSource:
+    source: str = "camera_info"
+    tf_static_topic: str = "/tf_static"
+    ego_frame: str = "base_link"
+    file: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.source not in ("camera_info", "file"):
+            raise ProfileError(f"calibration source must be camera_info or file, got {self.source!r}")
+
+
+@dataclass(frozen=True, slots=True)
+class SyncOptions:
+    stamp: str = "header"
+    tolerance_ms: float = 10.0
+    reorder_window_s: float = 2.0
+
+    def __post_init__(self) -> None:
+        if self.stamp not in ("header", "log"):
+            raise ProfileError(f"sync stamp must be 'header' or 'log', got {self.stamp!r}")
+        if not self.tolerance_ms >= 0 or not self.reorder_window_s > 0:
+            raise ProfileError("sync tolerance_ms must be >= 0 and reorder_window_s > 0")
+
+    @property
+    def tolerance_ns(self) -> int:
+        return round(self.tolerance_ms * 1e6)
+
+    @property
+    def reorder_window_ns(self) -> int:
+        return round(self.reorder_window_s * 1e9)
+
+
+@dataclass(frozen=True, slots=True)
+class Profile:
+    """A converter profile (see ``converters/*.yaml``)."""
+
+    name: str
+    kind: str  # "bag" or "release"
+    cameras: tuple[CameraSource, ...]
+    localisation: LocalisationSource = field(default_factory=LocalisationSource)
+    calibration: CalibrationSource = field(default_factory=CalibrationSource)
+    sync: SyncOptions = field(default_factory=SyncOptions)
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("bag", "release"):
+            raise ProfileError(f"profile kind must be 'bag' or 'release', got {self.kind!r}")
+        if not self.cameras:
+            raise ProfileError(f"profile {self.name!r} names no cameras")
+
+    @property
+    def camera_names(self) -> tuple[str, ...]:
+        return tuple(c.name for c in self.cameras)
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any], path: str | None = None) -> Profile:
+        d = _take(d, {"name", "kind", "cameras", "localisation", "calibration", "sync"}, "profile", path)
+        try:
+            cams = tuple(
+                CameraSource(name=n, **_take(c, {"image_topic", "info_topic", "image_dir"}, f"camera {n}", path))
+                for n, c in (d.get("cameras") or {}).items()
+            )
+            loc = LocalisationSource(**_take(d.get("localisation", {}), set(LocalisationSource.__slots__), "localisation", path))
+            cal = CalibrationSource(**_take(d.get("calibration", {}), set(CalibrationSource.__slots__), "calibration", path))
+            syn = SyncOptions(**_take(d.get("sync", {}), set(SyncOptions.__slots__), "sync", path))
+            return cls(str(d.get("name", "custom")), str(d.get("kind", "bag")), cams, loc, cal, syn)
+        except ProfileError as err:
+            raise ProfileError(err.problem, path=path, hint=err.hint) from err
+        except TypeError as err:
+            raise ProfileError(f"malformed profile: {err}", path=path) from err
+
+    def to_dict(self) -> dict[str, Any]:
+        def strip(obj: Any) -> dict[str, Any]:
+            return {k: getattr(obj, k) for k in obj.__slots__ if getattr(obj, k) is not None}
+
+        return {
+            "name": self.name,
+            "kind": self.kind,
+            "cameras": {c.name: {k: v for k, v in strip(c).items() if k != "name"} for c in self.cameras},
+            "localisation": strip(self.localisation),
+            "calibration": strip(self.calibration),
+            "sync": strip(self.sync),
+        }
+
+    def with_overrides(self, overrides: Mapping[str, str]) -> Profile:
+        """Apply command-line overrides like ``{"cam_left.image_topic": "/x", "localisation.topic": "/y"}``."""
+        prof = self
+        for key, value in overrides.items():
+            section, _, attr = key.partition(".")
+            if not attr:
+                raise ProfileError(f"override {key!r} must look like SECTION.KEY=VALUE")
+            if section in self.camera_names:
+                cams = tuple(
+                    replace(c, **{attr: value}) if c.name == section else c for c in prof.cameras
+                )
+                if attr not in CameraSource.__slots__:
+                    raise ProfileError(f"cameras have no key {attr!r}")
+                prof = replace(prof, cameras=cams)
+            elif section in ("localisation", "calibration", "sync"):
+                sub = getattr(prof, section)
+                if attr not in sub.__slots__:
+                    raise ProfileError(f"{section} has no key {attr!r}", hint=f"keys: {list(sub.__slots__)}")
+                cur = getattr(sub, attr)
+                val: Any = value
+                if isinstance(cur, float):
+                    val = float(value)
+                prof = replace(prof, **{section: replace(sub, **{attr: val})})
+            else:
+                raise ProfileError(f"override {key!r}: unknown section {section!r}",
+                                   hint=f"use a camera name {list(self.camera_names)} or localisation/calibration/sync")
+        return prof
+
+
+def available_profiles() -> list[str]:
+    return sorted(p.stem for p in data_dir("converters").glob("*.yaml"))
+
+
+def load_profile(name_or_path: str | Path) -> Profile:
+    """A shipped profile by name (``zjhvo-robot``) or a YAML file by path."""
+    p = Path(name_or_path)
+    if not p.is_file():
+        if not re.fullmatch(r"[A-Za-z0-9_.-]+", str(name_or_path)):
+            raise ProfileError(f"no profile file {str(name_or_path)!r}")
+        p = data_dir("converters") / f"{name_or_path}.yaml"
+        if not p.is_file():
+            raise ProfileError(
+                f"unknown profile {str(name_or_path)!r}", hint=f"shipped profiles: {available_profiles()}, or give a YAML path"
+            )
+    try:
+        doc = yaml.safe_load(p.read_text())
+    except yaml.YAMLError as err:
+        raise ProfileError(f"invalid YAML: {err}", path=p) from err
+    return Profile.from_dict(doc or {}, path=str(p))

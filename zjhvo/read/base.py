@@ -1,0 +1,45 @@
+"""The interface every recording reader implements."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+
+@dataclass(frozen=True, slots=True)
+class RawMessage:
+    """One serialised message as stored: ``encoding`` is ``"ros1"`` or ``"cdr"``."""
+
+    topic: str
+    msgtype: str  # normalised "pkg/msg/Name"
+    log_ns: int
+    data: bytes | memoryview
+    encoding: str
+
+
+class RecordingReader(Protocol):
+    path: Path
+    kind: str
+
+    def topics(self) -> dict[str, str] | None:
+        """Topic -> message type, when known before reading (``None`` for unindexed files)."""
+
+    def messages(self, topics: set[str]) -> Iterator[RawMessage]:
+        """Stream the messages of ``topics`` in storage order (roughly log time); bounded memory."""
+
+    def source_files(self) -> list[Path]:
+        """The files this recording consists of (for size and sha256)."""
+
+    @property
+    def recovery(self) -> dict[str, Any] | None:
+        """After ``messages`` is exhausted: what was lost in a damaged file, else ``None``."""
+
+
+def normalise_msgtype(name: str) -> str:
+    """``sensor_msgs/CompressedImage`` -> ``sensor_msgs/msg/CompressedImage``."""
+    parts = name.split("/")
+    if len(parts) == 2:
+        return f"{parts[0]}/msg/{parts[1]}"
+    return name

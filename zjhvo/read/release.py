@@ -1,0 +1,144 @@
+"""The published release tree: ``ZJH-VO/Floor_XX/traj_N/<cam>/<sec>.<usec>.jpg``, ``tum_gt.txt``
+(or ``poses.txt``) per trajectory and ``calibration.yaml`` at the root."""
+
+from __future__ import annotations
+
+import hashlib
+import heapq
+import re
+from collections import Counter
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..errors import SourceError
+
+POSE_FILES = ("tum_gt.txt", "poses.txt")
+_STAMP_RE = re.compile(r"^(\d+)(?:\.(\d{1,9}))?$")
+
+
+def parse_stamp_ns(text: str) -> int:
+    """Decimal seconds (``1700000000.123456``) -> integer ns, exactly (no float rounding)."""
+    m = _STAMP_RE.match(text)
+    if m:
+        sec, frac = m.group(1), (m.group(2) or "")
+        return int(sec) * 1_000_000_000 + int(frac.ljust(9, "0"))
+    return round(float(text) * 1e9)  # exponent notation: best effort
+
+
+def is_release_trajectory(path: Path, cameras: tuple[str, ...]) -> bool:
+    return path.is_dir() and any((path / f).is_file() for f in POSE_FILES) and any((path / c).is_dir() for c in cameras)
+
+
+def find_release_trajectories(root: Path, cameras: tuple[str, ...]) -> list[Path]:
+    """Every trajectory folder under ``root`` (or ``root`` itself), sorted."""
+    if is_release_trajectory(root, cameras):
+        return [root]
+    found = []
+    for pose_file in POSE_FILES:
+        for p in root.rglob(pose_file):
+            if is_release_trajectory(p.parent, cameras) and p.parent not in found:
+                found.append(p.parent)
+    return sorted(found)
+
+
+def find_calibration(traj: Path, stop: Path) -> Path | None:
+    """``calibration.yaml`` in the trajectory folder or the nearest parent up to ``stop``."""
+    cur = traj
+    while True:
+        cand = cur / "calibration.yaml"
+        if cand.is_file():
+            return cand
+        if cur == stop or cur.parent == cur:
+            return None
+        cur = cur.parent
+
+
+@dataclass
+class TumPoses:
+    t_ns: list[int] = field(default_factory=list)
+    rows: list[tuple[float, ...]] = field(default_factory=list)
+    malformed: int = 0
+
+
+def read_tum(path: Path) -> TumPoses:
+    out = TumPoses()
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as err:
+        raise SourceError(f"cannot read pose file: {err}", path=path) from err
+    for line in text.splitlines():
+        s = line.strip()
+        if not s or s.startswith("#"):
+            continue
+        parts = s.replace(",", " ").split()
+        if len(parts) != 8:
+            out.malformed += 1
+            continue
+        try:
+            t = parse_stamp_ns(parts[0])
+            vals = tuple(float(v) for v in parts[1:])
+        except ValueError:
+            out.malformed += 1
+            continue
+        out.t_ns.append(t)
+        out.rows.append(vals)
+    return out
+
+
+@dataclass
+class ReleaseImage:
+    cam: str
+    stamp_ns: int
+    path: Path
+
+
+class ReleaseTrajectory:
+    """One trajectory folder of the release, read as a stamp-ordered stream of camera images."""
+
+    def __init__(self, path: Path, cameras: tuple[str, ...], image_dirs: dict[str, str]) -> None:
+        self.path = path
+        self.cameras = cameras
+        self.image_dirs = image_dirs
+        self.bad_names: Counter[str] = Counter()
+        self._lists: dict[str, list[ReleaseImage]] = {}
+        for cam in cameras:
+            d = path / image_dirs.get(cam, cam)
+            if not d.is_dir():
+                raise SourceError(f"camera folder {d.name!r} is missing", path=path,
+                                  hint=f"a release trajectory needs folders {list(cameras)}")
+            items = []
+            for p in d.iterdir():
+                if p.suffix.lower() not in (".jpg", ".jpeg"):
+                    continue
+                m = _STAMP_RE.match(p.stem)
+                if not m:
+                    self.bad_names[cam] += 1
+                    continue
+                items.append(ReleaseImage(cam, parse_stamp_ns(p.stem), p))
+            items.sort(key=lambda r: r.stamp_ns)
+            if not items:
+                raise SourceError(f"camera folder {d.name!r} holds no <sec>.<usec>.jpg images", path=d)
+            self._lists[cam] = items
+        pf = next((path / f for f in POSE_FILES if (path / f).is_file()), None)
+        if pf is None:
+            raise SourceError("no tum_gt.txt or poses.txt", path=path)
+        self.pose_file = pf
+        self.file_digests: dict[str, str] = {}
+
+    @property
+    def n_images(self) -> int:
+        return sum(len(v) for v in self._lists.values())
+
+    def files(self) -> list[Path]:
+        return [r.path for v in self._lists.values() for r in v] + [self.pose_file]
+
+    def images(self) -> Iterator[tuple[ReleaseImage, bytes]]:
+        """All images of all cameras in stamp order, with their bytes (hashed on the way)."""
+        for rec in heapq.merge(*self._lists.values(), key=lambda r: r.stamp_ns):
+            try:
+                data = rec.path.read_bytes()
+            except OSError as err:
+                raise SourceError(f"cannot read image: {err}", path=rec.path) from err
+            self.file_digests[str(rec.path.relative_to(self.path))] = hashlib.sha256(data).hexdigest()
+            yield rec, data

@@ -1,0 +1,457 @@
+"""Write synthetic recordings with the real writers of rosbags and mcap, plus a release tree.
+
+``synthesize`` returns the ground truth of what it wrote (frame stamps, true poses, the exact
+JPEG bytes) so tests can compare a conversion against it, and can inject the faults users meet in
+practice (``Faults``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import yaml
+
+from ..calibration import RigCalibration
+from ..errors import OutputError
+from ..geometry import rotmat_to_quat
+from .rig import GroundTexture, Trajectory, default_rig_calibration, ground_mask, make_trajectory, render_view
+
+FORMATS = ("ros1", "ros2-db3", "ros2-mcap", "mcap-ros2", "mcap-ros1")
+
+IMAGE_T = "sensor_msgs/msg/CompressedImage"
+INFO_T = "sensor_msgs/msg/CameraInfo"
+TF_T = "tf2_msgs/msg/TFMessage"
+LOC_TYPES = {
+    "PoseStamped": "geometry_msgs/msg/PoseStamped",
+    "PoseWithCovarianceStamped": "geometry_msgs/msg/PoseWithCovarianceStamped",
+    "Odometry": "nav_msgs/msg/Odometry",
+    "tf": TF_T,
+}
+
+
+@dataclass(frozen=True, slots=True)
+class RigOptions:
+    """Size and rates of a synthetic recording."""
+
+    duration_s: float = 20.0
+    width: int = 384
+    height: int = 240
+    camera_hz: float = 15.0
+    loc_hz: float = 20.0
+    jpeg_quality: int = 90
+    seed: int = 0
+    camera_skew_ns: int = 200_000  # hardware sync jitter between the four cameras
+    radius_m: float = 12.0
+    compression: str = "none"  # ros1: none|bz2|lz4; ros2: none|file|message; mcap: zstd|lz4|none
+    mcap_index: bool = True
+    keep_images: bool = True
+
+
+@dataclass(frozen=True, slots=True)
+class Faults:
+    """Damage to inject. Frame indices refer to the camera frame grid (0..)."""
+
+    corrupt_jpeg: tuple[int, ...] = ()       # frames whose cam_left JPEG is cut in half
+    duplicate_frames: tuple[int, ...] = ()    # frames whose cam_front_left message is written twice
+    missing_camera: str | None = None        # a camera whose topic is never written
+    no_localisation: bool = False
+    loc_gap_s: tuple[float, float] | None = None  # (start offset s, length s) without localisation
+    loc_shuffle: int = 0                      # adjacent localisation messages swapped (header stamps out of order)
+    nan_pose: tuple[int, ...] = ()            # localisation sample indices with a NaN x
+    zero_quat: tuple[int, ...] = ()           # localisation sample indices with q = 0
+    loc_type: str = "PoseStamped"             # PoseStamped | PoseWithCovarianceStamped | Odometry | tf
+    loc_msgtype_override: str | None = None   # write this (unsupported) type on the localisation topic
+    drop_frames: tuple[int, ...] = ()         # frames whose cam_right message is missing (incomplete)
+
+
+@dataclass
+class SyntheticTruth:
+    """What was written: the frames a correct converter must keep, with their true poses."""
+
+    path: Path
+    fmt: str
+    calibration: RigCalibration
+    trajectory: Trajectory
+    frame_t_ns: np.ndarray  # (N,) reference camera stamps of the frames a converter must keep
+    T_map_ego: np.ndarray  # (N, 4, 4) true poses at those stamps
+    jpegs: dict[str, list[bytes]] = field(default_factory=dict)  # per camera, per kept frame
+    jpeg_sha256: dict[str, list[str]] = field(default_factory=dict)
+    n_camera_frames: int = 0
+    loc_t_ns: np.ndarray | None = None
+    expected_drops: dict[str, int] = field(default_factory=dict)
+    bytes_written: int = 0
+
+
+def _stores() -> tuple[Any, Any]:
+    from ..read.decode import typestore
+
+    return typestore("ros1"), typestore("cdr")
+
+
+class _MsgFactory:
+    """Builds rosbags message objects for one ROS version."""
+
+    def __init__(self, ts: Any, ros1: bool) -> None:
+        self.ts, self.ros1 = ts, ros1
+        T = ts.types
+        self.Time, self.Header = T["builtin_interfaces/msg/Time"], T["std_msgs/msg/Header"]
+
+    def header(self, t_ns: int, frame_id: str) -> Any:
+        stamp = self.Time(sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000)
+        if self.ros1:
+            return self.Header(seq=0, stamp=stamp, frame_id=frame_id)
+        return self.Header(stamp=stamp, frame_id=frame_id)
+
+    def image(self, t_ns: int, frame_id: str, data: bytes) -> Any:
+        return self.ts.types[IMAGE_T](header=self.header(t_ns, frame_id), format="jpeg",
+                                      data=np.frombuffer(data, dtype=np.uint8))
+
+    def camera_info(self, t_ns: int, frame_id: str, cam: Any) -> Any:
+        T = self.ts.types
+        roi = T["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)
+        p = np.zeros((3, 4))
+        p[:, :3] = cam.K
+        kw = dict(header=self.header(t_ns, frame_id), height=cam.height, width=cam.width,
+                  distortion_model=cam.distortion_model, binning_x=0, binning_y=0, roi=roi)
+        arrs = {"D": np.array(cam.D, float), "K": cam.K.reshape(-1).copy(), "R": np.eye(3).reshape(-1), "P": p.reshape(-1)}
+        kw.update({(k if self.ros1 else k.lower()): v for k, v in arrs.items()})
+        return T[INFO_T](**kw)
+
+    def transform(self, t_ns: int, parent: str, child: str, T44: np.ndarray) -> Any:
+        T = self.ts.types
+        q = rotmat_to_quat(T44[:3, :3])
+        tr = T["geometry_msgs/msg/Transform"](
+            translation=T["geometry_msgs/msg/Vector3"](x=T44[0, 3], y=T44[1, 3], z=T44[2, 3]),
+            rotation=T["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3]),
+        )
+        return T["geometry_msgs/msg/TransformStamped"](header=self.header(t_ns, parent), child_frame_id=child, transform=tr)
+
+    def tf(self, transforms: list[Any]) -> Any:
+        return self.ts.types[TF_T](transforms=transforms)
+
+    def pose(self, kind: str, t_ns: int, xyz: np.ndarray, q: np.ndarray) -> Any:
+        T = self.ts.types
+        pose = T["geometry_msgs/msg/Pose"](
+            position=T["geometry_msgs/msg/Point"](x=xyz[0], y=xyz[1], z=xyz[2]),
+            orientation=T["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3]),
+        )
+        hdr = self.header(t_ns, "map")
+        if kind == "PoseStamped":
+            return T["geometry_msgs/msg/PoseStamped"](header=hdr, pose=pose)
+        cov = T["geometry_msgs/msg/PoseWithCovariance"](pose=pose, covariance=np.zeros(36))
+        if kind == "PoseWithCovarianceStamped":
+            return T["geometry_msgs/msg/PoseWithCovarianceStamped"](header=hdr, pose=cov)
+        tw = T["geometry_msgs/msg/Twist"](linear=T["geometry_msgs/msg/Vector3"](x=0, y=0, z=0),
+                                           angular=T["geometry_msgs/msg/Vector3"](x=0, y=0, z=0))
+        twc = T["geometry_msgs/msg/TwistWithCovariance"](twist=tw, covariance=np.zeros(36))
+        return T["nav_msgs/msg/Odometry"](header=hdr, child_frame_id="base_link", pose=cov, twist=twc)
+
+    def string(self, text: str) -> Any:
+        return self.ts.types["std_msgs/msg/String"](data=text)
+
+
+def _events(opts: RigOptions, faults: Faults, rig: RigCalibration, traj: Trajectory,
+            tex: GroundTexture, truth: SyntheticTruth) -> list[tuple[int, str, str, Any]]:
+    """Build the (log_ns, topic, kind, payload) list of everything to write, in log order.
+
+    Images are rendered lazily at write time (payload is a callable), so memory stays small.
+    """
+    rng = np.random.default_rng(opts.seed + 7)
+    period = round(1e9 / opts.camera_hz)
+    n = int(opts.duration_s * opts.camera_hz)
+    t0 = traj.t0_ns
+    cams = rig.names
+    masks = {c.name: ground_mask(c) for c in rig.cameras}
+    cam_t = t0 + np.arange(n, dtype=np.int64) * period + 1_000_000  # start 1 ms after the path
+    ev: list[tuple[int, str, str, Any]] = []
+    T_true = traj.T_map_ego(cam_t)
+    kept = []
+    for k in range(n):
+        skip_frame = False
+        for ci, cam in enumerate(rig.cameras):
+            name = cam.name
+            if faults.missing_camera == name:
+                skip_frame = True
+                continue
+            if name == "cam_right" and k in faults.drop_frames:
+                skip_frame = True
+                continue
+            stamp = int(cam_t[k]) + (0 if ci == 0 else int(rng.integers(-opts.camera_skew_ns, opts.camera_skew_ns + 1)))
+            log = stamp + 20_000_000 + int(rng.integers(0, 15_000_000))
+            corrupt = name == "cam_left" and k in faults.corrupt_jpeg
+            if corrupt:
+                skip_frame = True
+            ev.append((log, f"/{name}/image_raw/compressed", "image", (k, ci, stamp, corrupt, T_true[k])))
+            if name == "cam_front_left" and k in faults.duplicate_frames:
+                ev.append((log + 1000, f"/{name}/image_raw/compressed", "image", (k, ci, stamp, False, T_true[k])))
+            if k % max(1, round(opts.camera_hz)) == 0:
+                ev.append((log, f"/{name}/camera_info", "info", (stamp, ci)))
+        if not skip_frame:
+            kept.append(k)
+    # tf_static once, at the start
+    ev.append((t0, "/tf_static", "tf_static", None))
+    # localisation
+    lp = round(1e9 / opts.loc_hz)
+    m = int(opts.duration_s * opts.loc_hz) + 1
+    loc_t = t0 + np.arange(m, dtype=np.int64) * lp
+    keep = np.ones(m, bool)
+    if faults.loc_gap_s is not None:
+        a, b = faults.loc_gap_s
+        rel = (loc_t - t0) / 1e9
+        keep &= ~((rel >= a) & (rel < a + b))
+    loc_idx = np.nonzero(keep)[0]
+    if not faults.no_localisation:
+        x, y, yaw = traj.planar_at(loc_t)
+        order = list(loc_idx)
+        stamps = [int(loc_t[i]) for i in order]
+        logs = [s + 30_000_000 for s in stamps]
+        for s in range(faults.loc_shuffle):  # swap header stamps' write order of adjacent samples
+            p = 5 + 7 * s
+            if p + 1 < len(order):
+                order[p], order[p + 1] = order[p + 1], order[p]
+        for w, i in enumerate(order):
+            xyz = np.array([x[i], y[i], 0.0])
+            q = np.array([0.0, 0.0, np.sin(yaw[i] / 2), np.cos(yaw[i] / 2)])
+            if i in faults.nan_pose:
+                xyz[0] = np.nan
+            if i in faults.zero_quat:
+                q = np.zeros(4)
+            ev.append((logs[w], "/tf" if faults.loc_type == "tf" else "/localization", "loc",
+                       (int(loc_t[i]), xyz, q)))
+        truth.loc_t_ns = loc_t[loc_idx]
+    ev.sort(key=lambda e: e[0])
+    truth.frame_t_ns = cam_t[kept]
+    truth.T_map_ego = T_true[kept]
+    truth.n_camera_frames = n
+    truth._kept = set(kept)  # type: ignore[attr-defined]
+    truth._masks = masks  # type: ignore[attr-defined]
+    return ev
+
+
+def _encode(tex: GroundTexture, cam: Any, T: np.ndarray, mask: np.ndarray, quality: int) -> bytes:
+    img = render_view(tex, cam, T, mask)
+    ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, quality])
+    if not ok:
+        raise RuntimeError("cv2.imencode failed")
+    return buf.tobytes()
+
+
+def synthesize(path: str | Path, fmt: str, options: RigOptions | None = None,
+               faults: Faults | None = None, rig: RigCalibration | None = None) -> SyntheticTruth:
+    """Write a synthetic recording at ``path`` in ``fmt`` (one of ``FORMATS``) and return its truth.
+
+    ``ros1`` writes a ``.bag``; ``ros2-db3`` and ``ros2-mcap`` write ROS2 bag folders (rosbags);
+    ``mcap-ros2`` and ``mcap-ros1`` write single ``.mcap`` files with the ``mcap`` writer.
+    """
+    opts = options or RigOptions()
+    faults = faults or Faults()
+    if fmt not in FORMATS:
+        raise ValueError(f"fmt must be one of {FORMATS}, got {fmt!r}")
+    path = Path(path)
+    if path.exists():
+        raise OutputError("exists already; choose a new path", path=path)
+    rig = rig or default_rig_calibration(opts.width, opts.height)
+    traj = make_trajectory(opts.duration_s + 1.0, seed=opts.seed, radius_m=opts.radius_m)
+    tex = GroundTexture(half_extent_m=opts.radius_m + 15.0, res_m=0.02, seed=opts.seed)
+    truth = SyntheticTruth(path, fmt, rig, traj, np.zeros(0, np.int64), np.zeros((0, 4, 4)))
+    truth.jpegs = {c: [] for c in rig.names}
+    truth.jpeg_sha256 = {c: [] for c in rig.names}
+    events = _events(opts, faults, rig, traj, tex, truth)
+    ros1 = fmt in ("ros1", "mcap-ros1")
+    ts1, ts2 = _stores()
+    fac = _MsgFactory(ts1 if ros1 else ts2, ros1)
+    ts = fac.ts
+    loc_type = LOC_TYPES[faults.loc_type]
+    loc_topic = "/tf" if faults.loc_type == "tf" else "/localization"
+    topics: dict[str, str] = {"/tf_static": TF_T}
+    for cam in rig.names:
+        if cam != faults.missing_camera:
+            topics[f"/{cam}/image_raw/compressed"] = IMAGE_T
+            topics[f"/{cam}/camera_info"] = INFO_T
+    if not faults.no_localisation:
+        topics[loc_topic] = faults.loc_msgtype_override or loc_type
+
+    def serialize(obj: Any, msgtype: str) -> bytes:
+        return bytes(ts.serialize_ros1(obj, msgtype) if ros1 else ts.serialize_cdr(obj, msgtype))
+
+    kept = truth._kept  # type: ignore[attr-defined]
+    masks = truth._masks  # type: ignore[attr-defined]
+    written_first: set[tuple[int, int]] = set()
+
+    def payload(topic: str, kind: str, p: Any) -> bytes:
+        if kind == "image":
+            k, ci, stamp, corrupt, T = p
+            cam = rig.cameras[ci]
+            data = _encode(tex, cam, T, masks[cam.name], opts.jpeg_quality)
+            if corrupt:
+                data = data[: len(data) // 2]
+            elif k in kept and (k, ci) not in written_first:
+                written_first.add((k, ci))
+                truth.jpeg_sha256[cam.name].append(hashlib.sha256(data).hexdigest())
+                if opts.keep_images:
+                    truth.jpegs[cam.name].append(data)
+            truth.bytes_written += len(data)
+            return serialize(fac.image(stamp, f"{cam.name}_optical_frame", data), IMAGE_T)
+        if kind == "info":
+            stamp, ci = p
+            cam = rig.cameras[ci]
+            return serialize(fac.camera_info(stamp, f"{cam.name}_optical_frame", cam), INFO_T)
+        if kind == "tf_static":
+            trs = [fac.transform(traj.t0_ns, "base_link", f"{c.name}_optical_frame", c.T_ego_cam) for c in rig.cameras]
+            return serialize(fac.tf(trs), TF_T)
+        stamp, xyz, q = p
+        if faults.loc_msgtype_override:
+            return serialize(fac.string("not a pose"), faults.loc_msgtype_override)
+        if faults.loc_type == "tf":
+            tr = fac.transform(stamp, "map", "base_link", np.eye(4))
+            tv, rv = tr.transform.translation, tr.transform.rotation
+            tv.x, tv.y, tv.z = (float(v) for v in xyz)
+            rv.x, rv.y, rv.z, rv.w = (float(v) for v in q)  # written as given, zero or not
+            return serialize(fac.tf([tr]), TF_T)
+        return serialize(fac.pose(faults.loc_type, stamp, xyz, q), loc_type)
+
+    writer = _WRITERS[fmt]
+    writer(path, opts, topics, events, payload, ts)
+    return truth
+
+
+def _write_ros1(path: Path, opts: RigOptions, topics: dict[str, str], events: list, payload: Callable, ts: Any) -> None:
+    from rosbags.rosbag1 import Writer
+
+    w = Writer(path)
+    if opts.compression in ("bz2", "lz4"):
+        w.set_compression(Writer.CompressionFormat[opts.compression.upper()])
+    with w:
+        conns = {t: w.add_connection(t, mt, typestore=ts) for t, mt in topics.items()}
+        for log, topic, kind, p in events:
+            if topic in conns:
+                w.write(conns[topic], log, payload(topic, kind, p))
+
+
+def _write_ros2(path: Path, opts: RigOptions, topics: dict[str, str], events: list, payload: Callable,
+                ts: Any, storage: str) -> None:
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
+
+    w = Writer(path, version=9, storage_plugin=StoragePlugin[storage])
+    if opts.compression in ("file", "message"):
+        w.set_compression(CompressionMode[opts.compression.upper()], CompressionFormat.ZSTD)
+    with w:
+        conns = {t: w.add_connection(t, mt, typestore=ts) for t, mt in topics.items()}
+        for log, topic, kind, p in events:
+            if topic in conns:
+                w.write(conns[topic], log, payload(topic, kind, p))
+
+
+def _write_mcap(path: Path, opts: RigOptions, topics: dict[str, str], events: list, payload: Callable,
+                ts: Any, ros1: bool) -> None:
+    from mcap.writer import CompressionType, IndexType, Writer
+
+    comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
+    with path.open("wb") as f:
+        w = Writer(f, chunk_size=1 << 20, compression=comp.get(opts.compression, CompressionType.ZSTD),
+                   index_types=IndexType.ALL if opts.mcap_index else IndexType.NONE,
+                   use_summary_offsets=opts.mcap_index, use_statistics=opts.mcap_index)
+        w.start(profile="ros1" if ros1 else "ros2", library="zjhvo-synth")
+        chans = {}
+        for t, mt in topics.items():
+            if ros1:
+                text, _ = ts.generate_msgdef(mt)
+                name = mt.replace("/msg/", "/")
+                sid = w.register_schema(name=name, encoding="ros1msg", data=text.encode())
+                chans[t] = w.register_channel(topic=t, message_encoding="ros1", schema_id=sid)
+            else:
+                text, _ = ts.generate_msgdef(mt, ros_version=2)
+                sid = w.register_schema(name=mt, encoding="ros2msg", data=text.encode())
+                chans[t] = w.register_channel(topic=t, message_encoding="cdr", schema_id=sid)
+        for seq, (log, topic, kind, p) in enumerate(events):
+            if topic in chans:
+                w.add_message(chans[topic], log_time=log, data=payload(topic, kind, p), publish_time=log, sequence=seq)
+        w.finish()
+
+
+_WRITERS: dict[str, Callable] = {
+    "ros1": _write_ros1,
+    "ros2-db3": lambda *a: _write_ros2(*a, storage="SQLITE3"),
+    "ros2-mcap": lambda *a: _write_ros2(*a, storage="MCAP"),
+    "mcap-ros2": lambda *a: _write_mcap(*a, ros1=False),
+    "mcap-ros1": lambda *a: _write_mcap(*a, ros1=True),
+}
+
+
+def synthesize_release(root: str | Path, trajectories: dict[str, RigOptions] | None = None,
+                       faults: Faults | None = None) -> dict[str, SyntheticTruth]:
+    """Write a release-style tree ``root/Floor_XX/traj_N/<cam>/<sec>.<usec>.jpg`` + ``tum_gt.txt``
+    and ``root/calibration.yaml``; returns the truth per sequence name ``Floor_XX_traj_N``.
+
+    Camera stamps are whole microseconds (the file names carry microseconds).
+    """
+    root = Path(root)
+    faults = faults or Faults()
+    trajectories = trajectories or {"Floor_00/traj_1": RigOptions(duration_s=8.0)}
+    root.mkdir(parents=True, exist_ok=True)
+    out: dict[str, SyntheticTruth] = {}
+    rig = None
+    for rel, opts in trajectories.items():
+        rig = rig or default_rig_calibration(opts.width, opts.height)
+        tdir = root / rel
+        traj = make_trajectory(opts.duration_s + 1.0, seed=opts.seed, radius_m=opts.radius_m)
+        tex = GroundTexture(half_extent_m=opts.radius_m + 15.0, res_m=0.02, seed=opts.seed)
+        period = round(1e9 / opts.camera_hz)
+        n = int(opts.duration_s * opts.camera_hz)
+        cam_t = traj.t0_ns + np.arange(n, dtype=np.int64) * period + 1_000_000
+        cam_t = (cam_t // 1000) * 1000
+        T = traj.T_map_ego(cam_t)
+        truth = SyntheticTruth(tdir, "release", rig, traj, cam_t, T)
+        truth.jpegs = {c: [] for c in rig.names}
+        truth.jpeg_sha256 = {c: [] for c in rig.names}
+        keep = np.ones(n, bool)
+        for cam in rig.cameras:
+            (tdir / cam.name).mkdir(parents=True, exist_ok=True)
+            mask = ground_mask(cam)
+            for k in range(n):
+                data = _encode(tex, cam, T[k], mask, opts.jpeg_quality)
+                if cam.name == "cam_left" and k in faults.corrupt_jpeg:
+                    data = data[: len(data) // 2]
+                    keep[k] = False
+                sec, usec = divmod(int(cam_t[k]) // 1000, 1_000_000)
+                (tdir / cam.name / f"{sec}.{usec:06d}.jpg").write_bytes(data)
+                truth.bytes_written += len(data)
+                truth.jpeg_sha256[cam.name].append(hashlib.sha256(data).hexdigest())
+                if opts.keep_images:
+                    truth.jpegs[cam.name].append(data)
+        for cam in rig.names:
+            truth.jpegs[cam] = [b for b, k in zip(truth.jpegs[cam], keep, strict=False) if k] if opts.keep_images else []
+            truth.jpeg_sha256[cam] = [h for h, k in zip(truth.jpeg_sha256[cam], keep, strict=True) if k]
+        truth.frame_t_ns, truth.T_map_ego = cam_t[keep], T[keep]
+        lp = round(1e9 / opts.loc_hz)
+        loc_t = traj.t0_ns + np.arange(int(opts.duration_s * opts.loc_hz) + 1, dtype=np.int64) * lp
+        x, y, yaw = traj.planar_at(loc_t)
+        lines = ["# timestamp x y z qx qy qz qw"]
+        for t, xi, yi, th in zip(loc_t, x, y, yaw, strict=True):
+            sec, nsec = divmod(int(t), 1_000_000_000)
+            lines.append(f"{sec}.{nsec:09d} {xi:.9f} {yi:.9f} 0.0 0.0 0.0 {np.sin(th / 2):.12f} {np.cos(th / 2):.12f}")
+        (tdir / "tum_gt.txt").write_text("\n".join(lines) + "\n")
+        truth.loc_t_ns = loc_t
+        truth.n_camera_frames = n
+        out[rel.replace("/", "_")] = truth
+    assert rig is not None
+    cal: dict[str, Any] = {"image_size": [rig.cameras[0].width, rig.cameras[0].height]}
+    for c in rig.cameras:
+        q = rotmat_to_quat(c.T_ego_cam[:3, :3])
+        cal[c.name] = {
+            "camera_matrix": {"rows": 3, "cols": 3, "data": c.K.reshape(-1).tolist()},
+            "distortion_coefficients": c.D.tolist(),
+            "distortion_model": c.distortion_model,
+            "T_base_cam": c.T_ego_cam.tolist(),
+            "rotation": {"x": float(q[0]), "y": float(q[1]), "z": float(q[2]), "w": float(q[3])},
+            "translation": c.T_ego_cam[:3, 3].tolist(),
+        }
+    (root / "calibration.yaml").write_text(yaml.safe_dump(cal, sort_keys=False))
+    return out
