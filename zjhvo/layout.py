@@ -55,6 +55,8 @@ def atomic_write_text(path: Path, text: str) -> None:
 
 def check_writable_root(root: Path) -> None:
     """Create ``root`` if needed; raise ``OutputError`` if it cannot hold a dataset."""
+    if root.exists() and not root.is_dir():
+        raise OutputError("output path exists and is not a folder", path=root, hint="choose a folder (-o DIR)")
     try:
         root.mkdir(parents=True, exist_ok=True)
     except OSError as err:

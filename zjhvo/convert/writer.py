@@ -74,7 +74,11 @@ class ImageStore:
             arr = np.empty(len(self._buf), dtype=object)
             for i, (j, _) in enumerate(self._buf):
                 arr[i] = np.frombuffer(j[c], dtype=np.uint8)
-            ds[a:b] = arr
+            if len({x.size for x in arr}) > 1:
+                ds[a:b] = arr
+            else:  # h5py would read equal-length rows as one 2-D array: write them one by one
+                for i, x in enumerate(arr):
+                    ds[a + i] = x
             ts[a:b] = np.array([s[c] for _, s in self._buf], dtype=np.int64)
         self.n = b
         self._buf.clear()

@@ -109,12 +109,28 @@ class McapFileReader:
                     break
                 if length > _MAX_RECORD or pos + 9 + length > size:
                     start_ns = end_ns = None
-                    if op == OP_CHUNK:
-                        part = f.read(16)
-                        if len(part) == 16:
+                    salvaged = 0
+                    if op == OP_CHUNK and length <= _MAX_RECORD:
+                        part = f.read(length)
+                        if len(part) >= 16:
                             start_ns = int.from_bytes(part[:8], "little")
-                            end_ns = int.from_bytes(part[8:], "little")
+                            end_ns = int.from_bytes(part[8:16], "little")
+                        for r in _salvage_chunk(part):
+                            salvaged += 1
+                            if isinstance(r, Schema):
+                                schemas[r.id] = r
+                            elif isinstance(r, Channel):
+                                channels[r.id] = r
+                            elif isinstance(r, Message):
+                                first_log = r.log_time if first_log is None else first_log
+                                last_log = r.log_time if last_log is None else max(last_log, r.log_time)
+                                out = emit(r)
+                                if out is not None:
+                                    yield out
+                        if salvaged and last_log is not None:
+                            start_ns = max(start_ns or 0, last_log)
                     lost = {
+                        "salvaged_records_from_cut_chunk": salvaged,
                         "at_byte": pos,
                         "bytes_lost": size - pos,
                         "start_ns": start_ns if start_ns is not None else last_log,
@@ -163,3 +179,52 @@ class McapFileReader:
 
     def close(self) -> None:
         pass
+
+
+def _salvage_chunk(part: bytes) -> list[Any]:
+    """Complete records from the readable prefix of a chunk cut off by the end of the file.
+
+    Uncompressed chunks are parsed as they are; zstd and lz4 chunks are stream-decompressed as
+    far as the bytes go. Returns schemas, channels and messages (others dropped)."""
+    try:
+        rd = ReadDataStream(io.BytesIO(part))
+        rd.read8(), rd.read8(), rd.read8(), rd.read4()
+        compression = rd.read_prefixed_string()
+        rd.read8()  # declared length of the records (cut)
+        data = part[rd.count:]
+    except Exception:
+        return []
+    try:
+        if compression == "":
+            raw = data
+        elif compression == "zstd":
+            import zstandard
+
+            raw = zstandard.ZstdDecompressor().decompressobj().decompress(data)
+        elif compression == "lz4":
+            import lz4.frame
+
+            raw = lz4.frame.LZ4FrameDecompressor().decompress(data)
+        else:
+            return []
+    except Exception:
+        return []
+    out: list[Any] = []
+    i = 0
+    while i + 9 <= len(raw):
+        op = raw[i]
+        n = int.from_bytes(raw[i + 1:i + 9], "little")
+        if i + 9 + n > len(raw):
+            break
+        body = raw[i + 9:i + 9 + n]
+        try:
+            if op == OP_SCHEMA:
+                out.append(Schema.read(ReadDataStream(io.BytesIO(body))))
+            elif op == OP_CHANNEL:
+                out.append(Channel.read(ReadDataStream(io.BytesIO(body))))
+            elif op == OP_MESSAGE:
+                out.append(Message.read(ReadDataStream(io.BytesIO(body)), n))
+        except Exception:
+            break
+        i += 9 + n
+    return out

@@ -98,12 +98,12 @@ def make_trajectory(duration_s: float, seed: int = 0, t0_ns: int = 1_700_000_000
     ts, xs, ys, ths, vs, ws = [], [], [], [], [], []
     t, x, y, th = 0.0, 0.0, 0.0, 0.0
     while t < duration_s:
-        kind = rng.choice(["straight", "arc", "turn", "stop"], p=[0.45, 0.25, 0.18, 0.12])
+        kind = rng.choice(["straight", "arc", "turn", "stop"], p=[0.45, 0.27, 0.18, 0.10])
         dist = np.hypot(x, y)
         if kind == "straight":
-            v, w, d = rng.uniform(0.25, 0.55), 0.0, rng.uniform(2.0, 6.0)
+            v, w, d = rng.uniform(0.3, 0.55), 0.0, rng.uniform(4.0, 12.0)
         elif kind == "arc":
-            v, w, d = rng.uniform(0.2, 0.45), np.radians(rng.uniform(8, 25)) * rng.choice([-1, 1]), rng.uniform(2, 5)
+            v, w, d = rng.uniform(0.2, 0.45), np.radians(rng.uniform(8, 25)) * rng.choice([-1, 1]), rng.uniform(3, 8)
         elif kind == "turn":
             v, w, d = 0.0, np.radians(rng.uniform(15, 40)) * rng.choice([-1, 1]), rng.uniform(1.0, 3.0)
         else:

@@ -1,0 +1,40 @@
+"""Factory fixtures: synthetic recordings written by the real rosbags / mcap writers."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from zjhvo.synth import Faults, RigOptions, synthesize, synthesize_release
+
+SUFFIX = {"ros1": ".bag", "mcap-ros2": ".mcap", "mcap-ros1": ".mcap", "ros2-db3": "", "ros2-mcap": ""}
+SMALL = {"duration_s": 4.0, "width": 192, "height": 120}
+
+
+def recording_path(base: Path, fmt: str, stem: str = "rec") -> Path:
+    return base / f"{stem}_{fmt.replace('-', '_')}{SUFFIX[fmt]}"
+
+
+@pytest.fixture
+def make_recording(tmp_path: Path):
+    """``make_recording(fmt, faults=None, stem="rec", **rig_options) -> SyntheticTruth``."""
+
+    def make(fmt: str = "mcap-ros2", faults: Faults | None = None, stem: str = "rec", **kw):
+        opts = RigOptions(**{**SMALL, **kw})
+        return synthesize(recording_path(tmp_path, fmt, stem), fmt, opts, faults)
+
+    return make
+
+
+@pytest.fixture
+def make_release(tmp_path: Path):
+    def make(trajectories: dict[str, dict] | None = None, faults: Faults | None = None, root: str = "ZJH-VO"):
+        trajs = {k: RigOptions(**{**SMALL, **v}) for k, v in (trajectories or {"Floor_00/traj_1": {}}).items()}
+        return synthesize_release(tmp_path / root, trajs, faults)
+
+    return make
+
+
+def seq_name(truth_path: Path) -> str:
+    return truth_path.stem if truth_path.suffix else truth_path.name

@@ -1,0 +1,142 @@
+"""The ``zjhvo`` command line: thin wrappers that parse arguments and call library functions."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import click
+
+from ._version import __version__
+from .errors import ZjhvoError
+
+
+def _fail(err: ZjhvoError) -> None:
+    click.secho(f"error: {err}", fg="red", err=True)
+    sys.exit(2)
+
+
+class _Group(click.Group):
+    def invoke(self, ctx: click.Context) -> Any:
+        try:
+            return super().invoke(ctx)
+        except ZjhvoError as err:
+            _fail(err)
+
+
+@click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="zjhvo")
+def main() -> None:
+    """zjhvo: the ZJH-VO dataset toolkit (convert, pairs, BEV flow, datasets, evaluation)."""
+
+
+@main.command()
+@click.argument("sources", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.option("-o", "--output", "root", required=True, type=click.Path(path_type=Path), help="Dataset root to write.")
+@click.option("--profile", default=None, help="Profile name (zjhvo-robot, zjhvo-release) or YAML path. Default: by source.")
+@click.option("--calibration", type=click.Path(path_type=Path), default=None, help="Calibration YAML to use instead of the recording's.")
+@click.option("--topic", "topics", multiple=True, metavar="KEY=VALUE",
+              help="Profile override, e.g. cam_left.image_topic=/left/compressed or localisation.topic=/pose.")
+@click.option("--jobs", "-j", default=1, show_default=True, help="Recordings converted in parallel processes.")
+@click.option("--overwrite", is_flag=True, help="Replace sequences that exist already.")
+@click.option("--no-progress", is_flag=True, help="No progress bars.")
+def convert(sources: tuple[Path, ...], root: Path, profile: str | None, calibration: Path | None,
+            topics: tuple[str, ...], jobs: int, overwrite: bool, no_progress: bool) -> None:
+    """Convert recordings (.bag, .db3, .mcap, ROS2 bag folders) or release folders into ROOT."""
+    from .convert.convert import ConvertOptions
+    from .convert.convert import convert as run
+    from .info import format_table
+
+    overrides = []
+    for t in topics:
+        k, sep, v = t.partition("=")
+        if not sep:
+            raise click.BadParameter(f"{t!r} must look like KEY=VALUE", param_hint="--topic")
+        overrides.append((k.strip(), v.strip()))
+    opt = ConvertOptions(profile, str(calibration) if calibration else None, tuple(overrides), overwrite, jobs,
+                         not no_progress)
+    results = run(sources, root, opt)
+    rows = []
+    for r in results:
+        rows.append({"sequence": r.name, "status": r.status, "frames": r.frames, "with pose": r.frames_with_pose,
+                     "dropped": ", ".join(f"{k}={v}" for k, v in r.dropped.items()) or "-",
+                     "span s": f"{r.duration_s:.1f}", "path m": f"{r.path_length_m:.1f}",
+                     "time s": f"{r.seconds:.1f}"})
+    click.echo(format_table(rows, list(rows[0]) if rows else ["sequence"]))
+    failed = [r for r in results if r.status == "failed"]
+    for r in results:
+        for w in r.warnings:
+            click.secho(f"warning: {r.name}: {w}", fg="yellow", err=True)
+    for r in failed:
+        click.secho(f"error: {r.error}", fg="red", err=True)
+    if failed:
+        sys.exit(1)
+
+
+@main.command()
+@click.argument("root", type=click.Path(path_type=Path))
+@click.option("--json", "as_json", is_flag=True, help="Print JSON instead of a table.")
+def info(root: Path, as_json: bool) -> None:
+    """Show the sequences of a converted ROOT."""
+    from .info import format_table
+    from .info import info as run
+
+    res = run(root)
+    if as_json:
+        click.echo(json.dumps(res, indent=2))
+        return
+    click.echo(f"{res['root']}  (schema {res['schema_version']}, written by {res['writer']})")
+    cols = ["name", "source_kind", "frames", "frames_with_pose", "dropped_frames", "duration_s", "path_length_m",
+            "size_mb", "pairs", "warnings"]
+    click.echo(format_table(res["sequences"], cols))
+    tot = res["sequences"]
+    click.echo(f"{len(tot)} sequences, {sum(s['frames'] for s in tot)} frames, "
+               f"{sum(s['path_length_m'] for s in tot):.1f} m")
+
+
+@main.command()
+@click.argument("root", type=click.Path(path_type=Path))
+@click.option("--decode", is_flag=True, help="Also decode every JPEG (all cores).")
+@click.option("--jobs", "-j", default=None, type=int, help="Processes for --decode (default: all cores).")
+def validate(root: Path, decode: bool, jobs: int | None) -> None:
+    """Check schema, checksums, stamps and calibration of ROOT; exit 1 on any finding."""
+    from .validate import validate as run
+
+    findings = run(root, decode=decode, jobs=jobs)
+    for f in findings:
+        click.secho(f"FAIL {f}", fg="red")
+    if findings:
+        click.echo(f"{len(findings)} findings")
+        sys.exit(1)
+    click.secho("ok: no findings", fg="green")
+
+
+@main.command("export-tum")
+@click.argument("root", type=click.Path(path_type=Path))
+@click.argument("sequence")
+@click.option("-o", "--output", type=click.Path(path_type=Path), default=None, help="File to write (default: stdout).")
+def export_tum(root: Path, sequence: str, output: Path | None) -> None:
+    """Write a sequence's frame poses as a TUM file (timestamp x y z qx qy qz qw)."""
+    from .export import export_tum as run
+
+    text = run(root, sequence, output)
+    if output is None:
+        click.echo(text, nl=False)
+
+
+@main.command()
+@click.argument("directory", required=False, type=click.Path(path_type=Path), default=Path("zjhvo-demo"))
+@click.option("--seconds", default=30.0, show_default=True, help="Length of the synthetic recording.")
+@click.option("--format", "fmt", default="mcap-ros2", show_default=True,
+              type=click.Choice(["ros1", "ros2-db3", "ros2-mcap", "mcap-ros2", "mcap-ros1"]))
+def demo(directory: Path, seconds: float, fmt: str) -> None:
+    """Synthesise a small recording and run the whole chain on it, ending with a picture."""
+    from .demo import run_demo
+
+    run_demo(directory, seconds=seconds, fmt=fmt, echo=click.echo)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

@@ -1,0 +1,157 @@
+"""Reading a converted root: ``Dataset(root)`` -> sequences -> frames, poses, calibration, images.
+
+Nothing is loaded until asked for; ``images.h5`` is opened lazily and reopened in a forked child
+(each DataLoader worker gets its own handle, never one shared across a fork).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+import cv2
+import h5py
+import numpy as np
+import pyarrow.parquet as pq
+
+from . import layout
+from .calibration import RigCalibration
+from .errors import LayoutError
+from .geometry import make_T
+from .schema import check_version
+
+
+class Sequence:
+    """One converted sequence (read-only)."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.dir = Path(path)
+        meta_path = self.dir / layout.SEQUENCE_JSON
+        if not meta_path.is_file():
+            raise LayoutError("not a complete sequence (no sequence.json)", path=self.dir,
+                              hint="re-run zjhvo convert for its source")
+        try:
+            self.meta: dict[str, Any] = json.loads(meta_path.read_text())
+        except json.JSONDecodeError as err:
+            raise LayoutError(f"sequence.json is not valid JSON: {err}", path=meta_path) from err
+        check_version(self.meta.get("schema_version"), meta_path)
+        self.name: str = self.meta.get("name", self.dir.name)
+        self._h5: h5py.File | None = None
+        self._h5_pid: int | None = None
+
+    def __repr__(self) -> str:
+        return f"Sequence({self.name!r}, frames={len(self)})"
+
+    def __len__(self) -> int:
+        return int(self.meta["counts"]["frames"])
+
+    @property
+    def cameras(self) -> tuple[str, ...]:
+        return tuple(self.meta["cameras"])
+
+    @cached_property
+    def calibration(self) -> RigCalibration:
+        return RigCalibration.load(self.dir / layout.CALIBRATION)
+
+    @cached_property
+    def frames(self) -> dict[str, np.ndarray]:
+        """Columns of ``frames.parquet`` as numpy arrays."""
+        return _read_columns(self.dir / layout.FRAMES)
+
+    @cached_property
+    def poses(self) -> dict[str, np.ndarray]:
+        return _read_columns(self.dir / layout.POSES)
+
+    @cached_property
+    def T_map_ego(self) -> np.ndarray:
+        """``(N, 4, 4)`` frame poses; NaN rows where ``has_pose`` is false."""
+        f = self.frames
+        xyz = np.stack([f["x"], f["y"], f["z"]], 1)
+        q = np.stack([f["qx"], f["qy"], f["qz"], f["qw"]], 1)
+        out = np.full((len(xyz), 4, 4), np.nan)
+        ok = f["has_pose"]
+        out[ok] = make_T(xyz[ok], q[ok])
+        return out
+
+    @property
+    def t_ns(self) -> np.ndarray:
+        return self.frames["t_ns"]
+
+    @property
+    def has_pose(self) -> np.ndarray:
+        return self.frames["has_pose"]
+
+    def _images(self) -> h5py.File:
+        pid = os.getpid()
+        if self._h5 is None or self._h5_pid != pid:
+            try:
+                self._h5 = h5py.File(self.dir / layout.IMAGES, "r")
+            except OSError as err:
+                raise LayoutError(f"cannot open images.h5: {err}", path=self.dir / layout.IMAGES) from err
+            self._h5_pid = pid
+        return self._h5
+
+    def jpeg(self, cam: str, frame: int) -> bytes:
+        """The original JPEG bytes of camera ``cam`` at frame ``frame``."""
+        if cam not in self.cameras:
+            raise LayoutError(f"no camera {cam!r}; cameras are {list(self.cameras)}", path=self.dir)
+        return self._images()[cam]["jpeg"][int(frame)].tobytes()
+
+    def image(self, cam: str, frame: int) -> np.ndarray:
+        """Decoded ``(H, W, 3)`` uint8 RGB image."""
+        buf = np.frombuffer(self.jpeg(cam, frame), np.uint8)
+        img = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+        if img is None:
+            raise LayoutError(f"JPEG of {cam} frame {frame} does not decode", path=self.dir / layout.IMAGES)
+        return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+
+    def close(self) -> None:
+        if self._h5 is not None and self._h5_pid == os.getpid():
+            self._h5.close()
+        self._h5 = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        d = self.__dict__.copy()
+        d["_h5"] = None
+        d["_h5_pid"] = None
+        return d
+
+
+class Dataset:
+    """A converted root. ``Dataset(root)["Floor_00_traj_1"]`` is a ``Sequence``."""
+
+    def __init__(self, root: str | Path) -> None:
+        self.root = Path(root).expanduser()
+        self.manifest = layout.read_manifest(self.root)
+        self.names: list[str] = list(self.manifest["sequences"])
+        self._seqs: dict[str, Sequence] = {}
+
+    def __repr__(self) -> str:
+        return f"Dataset({str(self.root)!r}, sequences={self.names})"
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    def __iter__(self):
+        return (self[n] for n in self.names)
+
+    def __contains__(self, name: object) -> bool:
+        return name in self.names
+
+    def __getitem__(self, name: str) -> Sequence:
+        if name not in self.names:
+            raise LayoutError(f"no sequence {name!r}; sequences are {self.names}", path=self.root)
+        if name not in self._seqs:
+            self._seqs[name] = Sequence(self.root / name)
+        return self._seqs[name]
+
+
+def _read_columns(path: Path) -> dict[str, np.ndarray]:
+    try:
+        t = pq.read_table(path)
+    except (OSError, Exception) as err:
+        raise LayoutError(f"cannot read table: {err}", path=path) from err
+    return {n: t.column(n).to_numpy(zero_copy_only=False) for n in t.column_names}

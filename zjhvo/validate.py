@@ -1,0 +1,176 @@
+"""``zjhvo validate``: prove a converted root is intact, and list every finding."""
+
+from __future__ import annotations
+
+import json
+import os
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import h5py
+import numpy as np
+import pyarrow.parquet as pq
+import yaml
+
+from . import layout
+from .calibration import RigCalibration
+from .errors import ZjhvoError
+from .schema import check_document, check_table
+
+
+@dataclass(frozen=True, slots=True)
+class Finding:
+    sequence: str
+    file: str
+    problem: str
+
+    def __str__(self) -> str:
+        where = "/".join(x for x in (self.sequence, self.file) if x)
+        return f"{where}: {self.problem}"
+
+
+def validate(root: str | Path, decode: bool = False, jobs: int | None = None,
+             sequences: list[str] | None = None) -> list[Finding]:
+    """All findings for ``root`` (empty when intact). ``decode`` fully decodes every JPEG."""
+    root = Path(root)
+    out: list[Finding] = []
+    try:
+        manifest = layout.read_manifest(root)
+    except ZjhvoError as err:
+        return [Finding("", layout.MANIFEST, str(err))]
+    listed = list(manifest["sequences"])
+    on_disk = [p.name for p in layout.sequence_dirs(root)]
+    for name in listed:
+        if name not in on_disk:
+            out.append(Finding(name, "", "listed in zjhvo.json but missing (or without sequence.json)"))
+    for name in on_disk:
+        if name not in listed:
+            out.append(Finding(name, "", "on disk but not listed in zjhvo.json"))
+    for p in root.iterdir():
+        if p.name.startswith(layout.TMP_PREFIX):
+            out.append(Finding(p.name, "", "unfinished conversion draft (a crashed or running convert)"))
+    names = [n for n in listed if n in on_disk and (sequences is None or n in sequences)]
+    for name in names:
+        out += validate_sequence(root / name, decode=decode, jobs=jobs)
+    return out
+
+
+def validate_sequence(seq: Path, decode: bool = False, jobs: int | None = None) -> list[Finding]:
+    name = seq.name
+    f: list[Finding] = []
+
+    def add(file: str, problem: str) -> None:
+        f.append(Finding(name, file, problem))
+
+    # checksums first: a damaged file explains everything after it
+    try:
+        sums = layout.read_checksums(seq)
+        for fname, digest in sums.items():
+            p = seq / fname
+            if not p.is_file():
+                add(fname, "listed in checksums.sha256 but missing")
+            elif layout.sha256_file(p) != digest:
+                add(fname, "sha256 does not match checksums.sha256 (file changed or damaged)")
+        for p in seq.iterdir():
+            if p.is_file() and p.name not in sums and p.name != layout.CHECKSUMS and not p.name.startswith("."):
+                add(p.name, "not covered by checksums.sha256")
+    except ZjhvoError as err:
+        add(layout.CHECKSUMS, str(err))
+    try:
+        meta = json.loads((seq / layout.SEQUENCE_JSON).read_text())
+        for problem in check_document("sequence", meta):
+            add(layout.SEQUENCE_JSON, problem)
+        if meta.get("schema_version") != 1:
+            add(layout.SEQUENCE_JSON, f"schema_version {meta.get('schema_version')} is not 1")
+        cams = list(meta.get("cameras", []))
+    except (OSError, json.JSONDecodeError) as err:
+        add(layout.SEQUENCE_JSON, f"unreadable: {err}")
+        return f
+    rig = None
+    try:
+        rig = RigCalibration.load(seq / layout.CALIBRATION)
+        if list(rig.names) != cams:
+            add(layout.CALIBRATION, f"cameras {list(rig.names)} differ from sequence.json {cams}")
+    except (ZjhvoError, yaml.YAMLError) as err:
+        add(layout.CALIBRATION, str(err))
+    n = None
+    try:
+        t = pq.read_table(seq / layout.FRAMES)
+        for problem in check_table("frames", t.schema):
+            add(layout.FRAMES, problem)
+        n = t.num_rows
+        fr = {c: t.column(c).to_numpy(zero_copy_only=False) for c in t.column_names}
+        if not np.array_equal(fr["frame"], np.arange(n)):
+            add(layout.FRAMES, "column 'frame' is not 0..N-1")
+        if n > 1 and not np.all(np.diff(fr["t_ns"]) > 0):
+            add(layout.FRAMES, "t_ns is not strictly increasing")
+        hp = fr["has_pose"].astype(bool)
+        q = np.stack([fr[k] for k in ("qx", "qy", "qz", "qw")], 1)[hp]
+        xyz = np.stack([fr[k] for k in ("x", "y", "z")], 1)[hp]
+        if not np.all(np.isfinite(q)) or not np.all(np.isfinite(xyz)):
+            add(layout.FRAMES, "rows with has_pose hold NaN")
+        elif q.size and np.max(np.abs(np.linalg.norm(q, axis=1) - 1)) > 1e-6:
+            add(layout.FRAMES, "rows with has_pose hold non-unit quaternions")
+        if meta.get("counts", {}).get("frames") != n:
+            add(layout.FRAMES, f"{n} rows but sequence.json counts {meta.get('counts', {}).get('frames')} frames")
+    except Exception as err:
+        add(layout.FRAMES, f"unreadable: {err}")
+    try:
+        t = pq.read_table(seq / layout.POSES)
+        for problem in check_table("poses", t.schema):
+            add(layout.POSES, problem)
+        pt = t.column("t_ns").to_numpy()
+        if pt.size > 1 and not np.all(np.diff(pt) > 0):
+            add(layout.POSES, "t_ns is not strictly increasing")
+    except Exception as err:
+        add(layout.POSES, f"unreadable: {err}")
+    try:
+        with h5py.File(seq / layout.IMAGES, "r") as h:
+            for c in cams:
+                if c not in h or "jpeg" not in h[c] or "t_ns" not in h[c]:
+                    add(layout.IMAGES, f"camera {c}: missing /{c}/jpeg or /{c}/t_ns")
+                    continue
+                if n is not None and (h[c]["jpeg"].shape[0] != n or h[c]["t_ns"].shape[0] != n):
+                    add(layout.IMAGES, f"camera {c}: {h[c]['jpeg'].shape[0]} images for {n} frames")
+                ct = h[c]["t_ns"][:]
+                if ct.size > 1 and not np.all(np.diff(ct) > 0):
+                    add(layout.IMAGES, f"camera {c}: t_ns is not strictly increasing")
+    except OSError as err:
+        add(layout.IMAGES, f"unreadable: {err}")
+    if (seq / layout.PAIRS).is_file():
+        try:
+            for problem in check_table("pairs", pq.read_schema(seq / layout.PAIRS)):
+                add(layout.PAIRS, problem)
+        except Exception as err:
+            add(layout.PAIRS, f"unreadable: {err}")
+    if decode and rig is not None and n:
+        f += _decode_all(seq, rig, n, jobs)
+    return f
+
+
+def _decode_range(args: tuple[str, str, int, int, int, int]) -> list[tuple[str, int, str]]:
+    path, cam, a, b, w, h = args
+    bad = []
+    with h5py.File(path, "r") as f:
+        ds = f[cam]["jpeg"]
+        for k in range(a, b):
+            img = cv2.imdecode(ds[k], cv2.IMREAD_UNCHANGED)
+            if img is None:
+                bad.append((cam, k, "does not decode"))
+            elif img.shape[1] != w or img.shape[0] != h:
+                bad.append((cam, k, f"decodes to {img.shape[1]}x{img.shape[0]}, calibration says {w}x{h}"))
+    return bad
+
+
+def _decode_all(seq: Path, rig: RigCalibration, n: int, jobs: int | None) -> list[Finding]:
+    jobs = jobs or os.cpu_count() or 1
+    step = max(1, min(256, n // jobs + 1))
+    tasks = [(str(seq / layout.IMAGES), c.name, a, min(n, a + step), c.width, c.height)
+             for c in rig.cameras for a in range(0, n, step)]
+    out = []
+    with ProcessPoolExecutor(max_workers=jobs) as ex:
+        for bad in ex.map(_decode_range, tasks):
+            out += [Finding(seq.name, layout.IMAGES, f"camera {c} frame {k}: {why}") for c, k, why in bad]
+    return out
