@@ -113,6 +113,32 @@ def validate(root: Path, decode: bool, jobs: int | None) -> None:
     click.secho("ok: no findings", fg="green")
 
 
+@main.command("build-pairs")
+@click.argument("root", type=click.Path(path_type=Path))
+@click.argument("sequences", nargs=-1)
+@click.option("--stride", default=8, show_default=True, help="Use frames with frame % stride == 0.")
+@click.option("--window-s", default=60.0, show_default=True, help="Largest |t_j - t_i| (inclusive).")
+@click.option("--max-dist-m", default=4.0, show_default=True, help="Largest ||p_i - p_j|| (inclusive).")
+@click.option("--high-deg", nargs=2, type=float, default=(15.0, 45.0), show_default=True,
+              help="|yaw| range of high-rotation pairs; above it pairs are dropped.")
+@click.option("--overwrite", is_flag=True, help="Rebuild pairs built with other parameters or stale frames.")
+@click.option("--no-plots", is_flag=True, help="Skip pairs_stats.png.")
+def build_pairs_cmd(root: Path, sequences: tuple[str, ...], stride: int, window_s: float, max_dist_m: float,
+                    high_deg: tuple[float, float], overwrite: bool, no_plots: bool) -> None:
+    """Build pairs.parquet (high/standard-rotation partners) for the sequences of ROOT."""
+    from .info import format_table
+    from .pairs.build import PairOptions, build_pairs
+
+    opt = PairOptions(stride, window_s, max_dist_m, tuple(high_deg))
+    res = build_pairs(root, list(sequences) or None, opt, overwrite=overwrite, plots=not no_plots)
+    rows = [{"sequence": r.sequence, "status": r.status, "selected": r.selected, "anchors": r.anchors,
+             "high pairs": r.pairs_high, "standard pairs": r.pairs_standard,
+             "anchors w/o high": r.anchors_without_high, "time s": f"{r.seconds:.2f}"} for r in res]
+    click.echo(format_table(rows, list(rows[0])))
+    click.echo(f"total: {sum(r.anchors for r in res)} anchors, {sum(r.pairs_high for r in res)} high, "
+               f"{sum(r.pairs_standard for r in res)} standard pairs")
+
+
 @main.command("export-tum")
 @click.argument("root", type=click.Path(path_type=Path))
 @click.argument("sequence")

@@ -1,0 +1,75 @@
+"""``PairIndex``: a sequence's pairs in CSR form, so the partners of a frame are found in O(1)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+
+from .. import layout
+from ..dataset import Sequence
+from ..errors import PairsError
+from .build import frames_digest, read_pairs_meta
+
+KINDS = ("standard", "high")
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class PairIndex:
+    """Partners per anchor frame and kind.
+
+    ``offsets[kind]`` ``(N + 1,)``: the partners of frame ``f`` of that kind are
+    ``j[kind][offsets[kind][f]:offsets[kind][f + 1]]``, with ``pose3[kind]`` ``(P, 3)`` beside them.
+    """
+
+    sequence: str
+    n_frames: int
+    offsets: dict[str, np.ndarray]
+    j: dict[str, np.ndarray]
+    pose3: dict[str, np.ndarray]
+    params: dict
+
+    @classmethod
+    def from_columns(cls, sequence: str, n_frames: int, i: np.ndarray, j: np.ndarray, kind: np.ndarray,
+                     pose3: np.ndarray, params: dict | None = None) -> PairIndex:
+        offsets, js, ps = {}, {}, {}
+        for k in KINDS:
+            sel = kind == k
+            ik, jk = i[sel], j[sel]
+            order = np.lexsort((jk, ik))
+            ik, jk = ik[order], jk[order]
+            offsets[k] = np.concatenate([[0], np.cumsum(np.bincount(ik, minlength=n_frames))]).astype(np.int64)
+            js[k] = jk.astype(np.int32)
+            ps[k] = pose3[sel][order]
+        return cls(sequence, n_frames, offsets, js, ps, params or {})
+
+    def partners(self, frame: int, kind: str) -> np.ndarray:
+        o = self.offsets[kind]
+        return self.j[kind][o[frame]:o[frame + 1]]
+
+    def counts(self, kind: str) -> np.ndarray:
+        """``(N,)`` number of partners of each frame."""
+        return np.diff(self.offsets[kind])
+
+    def anchors(self) -> np.ndarray:
+        """Frames with at least one partner of either kind (the ones training uses)."""
+        return np.nonzero((self.counts("high") + self.counts("standard")) > 0)[0].astype(np.int32)
+
+
+def load_pair_index(seq: Sequence, check_stale: bool = True) -> PairIndex:
+    """Load ``pairs.parquet`` of ``seq``; refuse one built from other frames than today's."""
+    path: Path = seq.dir / layout.PAIRS
+    if not path.is_file():
+        raise PairsError("no pairs.parquet", path=seq.dir, hint=f"build it: zjhvo build-pairs {seq.dir.parent}")
+    meta = read_pairs_meta(path)
+    if check_stale and meta.get("frames_digest") != frames_digest(seq.frames):
+        raise PairsError("pairs.parquet is stale: the frames changed since it was built", path=path,
+                         hint="rebuild: zjhvo build-pairs --overwrite")
+    t = pq.read_table(path, columns=["i", "j", "tx", "ty", "dyaw", "kind"])
+    i = t.column("i").to_numpy()
+    j = t.column("j").to_numpy()
+    kind = np.asarray(t.column("kind").to_numpy(zero_copy_only=False)).astype(str)
+    pose3 = np.stack([t.column(c).to_numpy() for c in ("tx", "ty", "dyaw")], 1)
+    return PairIndex.from_columns(seq.name, len(seq), i, j, kind, pose3, meta.get("params"))

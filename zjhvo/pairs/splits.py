@@ -1,0 +1,39 @@
+"""Train/test splits by sequence, from a small YAML file (``splits/paper.yaml`` by default)."""
+
+from __future__ import annotations
+
+import fnmatch
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from ..errors import ProfileError
+
+SPLITS_DIR = Path(__file__).resolve().parent / "splits"
+
+
+def load_split(name_or_path: str | Path = "paper") -> dict[str, Any]:
+    """A split document: ``{"name", "train": [...], "test": [...], ...}``."""
+    p = Path(name_or_path)
+    if not p.is_file():
+        p = SPLITS_DIR / f"{name_or_path}.yaml"
+    if not p.is_file():
+        raise ProfileError(f"no split {str(name_or_path)!r}",
+                           hint=f"shipped: {sorted(x.stem for x in SPLITS_DIR.glob('*.yaml'))}, or give a YAML path")
+    doc = yaml.safe_load(p.read_text()) or {}
+    if not isinstance(doc, dict) or not any(k in doc for k in ("train", "test", "val")):
+        raise ProfileError("a split file needs 'train' and/or 'test' lists", path=p)
+    unknown = set(doc) - {"name", "assumption", "train", "val", "test", "notes"}
+    if unknown:
+        raise ProfileError(f"unknown keys {sorted(unknown)}", path=p)
+    doc["_path"] = str(p)
+    return doc
+
+
+def split_sequences(split: dict[str, Any], available: list[str], which: str) -> list[str]:
+    """The available sequence names in part ``which`` of ``split`` (patterns allowed)."""
+    if which not in split:
+        raise ProfileError(f"split {split.get('name')!r} has no part {which!r}", path=split.get("_path"))
+    pats = [str(x) for x in split[which] or []]
+    return [n for n in available if any(fnmatch.fnmatchcase(n, p) for p in pats)]
