@@ -77,13 +77,35 @@ def frames_digest(frames: dict[str, np.ndarray]) -> str:
 
 
 def compute_pairs(frame: np.ndarray, t_ns: np.ndarray, xyz: np.ndarray, q_xyzw: np.ndarray, has_pose: np.ndarray,
-                  options: PairOptions = PairOptions(), chunk_candidates: int = 2_000_000) -> dict[str, np.ndarray]:
+                  options: PairOptions = PairOptions(), chunk_candidates: int = 1_000_000) -> dict[str, np.ndarray]:
     """All pairs of a sequence as columns ``i j dt_s dist_m yaw_deg tx ty dyaw kind`` sorted by (i, j).
 
     Args:
         frame: ``(N,)`` frame numbers; t_ns: ``(N,)`` int64 sorted stamps; xyz: ``(N, 3)``;
         q_xyzw: ``(N, 4)``; has_pose: ``(N,)`` bool.
+
+    ``kind`` is an object array of ``"high"`` / ``"standard"``; ``_selected`` holds the number of
+    selected frames. For bounded memory at any size use ``iter_pair_chunks``.
     """
+    parts = list(iter_pair_chunks(frame, t_ns, xyz, q_xyzw, has_pose, options, chunk_candidates))
+    names = ("i", "j", "dt_s", "dist_m", "yaw_deg", "tx", "ty", "dyaw", "high")
+    cols = {k: np.concatenate([c[k] for c in parts]) if parts else np.zeros(0) for k in names}
+    cols["i"] = cols["i"].astype(np.int32)
+    cols["j"] = cols["j"].astype(np.int32)
+    high = cols.pop("high").astype(bool)
+    cols["kind"] = _KIND_NAMES[high.astype(np.intp)]  # object array of two shared strings
+    cols["_selected"] = np.array([_count_selected(frame, has_pose, options)])  # type: ignore[assignment]
+    return cols
+
+
+def _count_selected(frame: np.ndarray, has_pose: np.ndarray, options: PairOptions) -> int:
+    return int(((np.asarray(frame) % options.stride == 0) & np.asarray(has_pose, bool)).sum())
+
+
+def iter_pair_chunks(frame: np.ndarray, t_ns: np.ndarray, xyz: np.ndarray, q_xyzw: np.ndarray, has_pose: np.ndarray,
+                     options: PairOptions = PairOptions(), chunk_candidates: int = 1_000_000):
+    """Yield the pairs in (i, j) order as column dicts (with a bool ``high`` column), one chunk of
+    anchors at a time; memory is O(chunk_candidates)."""
     frame = np.asarray(frame)
     t_ns = np.asarray(t_ns, dtype=np.int64)
     sel = np.nonzero((frame % options.stride == 0) & np.asarray(has_pose, bool))[0]
@@ -92,76 +114,102 @@ def compute_pairs(frame: np.ndarray, t_ns: np.ndarray, xyz: np.ndarray, q_xyzw: 
         sel = sel[order]
     fid = frame[sel].astype(np.int32)
     t = t_ns[sel]
-    p = np.asarray(xyz, np.float64)[sel]
+    p = np.ascontiguousarray(np.asarray(xyz, np.float64)[sel])
     R = quat_to_rotmat(np.asarray(q_xyzw, np.float64)[sel])
+    c0 = np.ascontiguousarray(R[:, :, 0])  # first column of each R (M, 3)
+    c1 = np.ascontiguousarray(R[:, :, 1])
     w_ns = round(options.window_s * 1e9)
     lo = np.searchsorted(t, t - w_ns, side="left")
     hi = np.searchsorted(t, t + w_ns, side="right")
     counts = hi - lo
-    out: dict[str, list[np.ndarray]] = {k: [] for k in ("i", "j", "dt_s", "dist_m", "yaw_deg", "tx", "ty", "dyaw", "high")}
     lo_deg, hi_deg = options.high_deg
-    max_d = options.max_dist_m
+    max_d2 = options.max_dist_m**2
     m = sel.size
-    a = 0
     csum = np.concatenate([[0], np.cumsum(counts)])
+    a = 0
     while a < m:
-        # largest b with candidates(a..b) <= budget (at least one anchor)
+        # the largest b with candidates(a..b) <= budget (at least one anchor)
         b = int(np.searchsorted(csum, csum[a] + chunk_candidates, side="right")) - 1
         b = min(max(b, a + 1), m)
         cnt = counts[a:b]
-        tot = int(cnt.sum())
         ii = np.repeat(np.arange(a, b), cnt)
-        starts = np.repeat(csum[a:b] - csum[a], cnt)
-        jj = lo[ii] + (np.arange(tot) - starts)
-        keep = jj != ii
-        ii, jj = ii[keep], jj[keep]
+        jj = np.arange(ii.size) + np.repeat(lo[a:b] - (csum[a:b] - csum[a]), cnt)
         d = p[ii] - p[jj]
-        dist = np.sqrt(np.einsum("ij,ij->i", d, d))
-        keep = dist <= max_d
-        ii, jj, dist = ii[keep], jj[keep], dist[keep]
-        Rj = R[jj]
-        # R_rel = R_j^T R_i ; t_rel = R_j^T (p_i - p_j)
-        r10 = np.einsum("nk,nk->n", Rj[:, :, 1], R[ii][:, :, 0])
-        r00 = np.einsum("nk,nk->n", Rj[:, :, 0], R[ii][:, :, 0])
-        dyaw = np.arctan2(r10, r00)
+        d2 = np.einsum("ij,ij->i", d, d)
+        keep = np.nonzero((d2 <= max_d2) & (jj != ii))[0]
+        ii, jj, d = ii[keep], jj[keep], d[keep]
+        dist = np.sqrt(d2[keep])
+        # R_rel = R_j^T R_i: [1,0] = c1_j . c0_i, [0,0] = c0_j . c0_i; t_rel = R_j^T (p_i - p_j)
+        c0i, c0j, c1j = c0[ii], c0[jj], c1[jj]
+        dyaw = np.arctan2(np.einsum("ij,ij->i", c1j, c0i), np.einsum("ij,ij->i", c0j, c0i))
         yaw_deg = np.abs(np.degrees(dyaw))
-        keep = yaw_deg <= hi_deg
-        ii, jj, dist, dyaw, yaw_deg, Rj = ii[keep], jj[keep], dist[keep], dyaw[keep], yaw_deg[keep], Rj[keep]
-        dp = p[ii] - p[jj]
-        tx = np.einsum("nk,nk->n", Rj[:, :, 0], dp)
-        ty = np.einsum("nk,nk->n", Rj[:, :, 1], dp)
-        out["i"].append(fid[ii])
-        out["j"].append(fid[jj])
-        out["dt_s"].append((t[jj] - t[ii]).astype(np.float64) / 1e9)
-        out["dist_m"].append(dist)
-        out["yaw_deg"].append(yaw_deg)
-        out["tx"].append(tx)
-        out["ty"].append(ty)
-        out["dyaw"].append(dyaw)
-        out["high"].append(yaw_deg >= lo_deg)
+        keep = np.nonzero(yaw_deg <= hi_deg)[0]
+        ii, jj, d, dist, dyaw, yaw_deg = ii[keep], jj[keep], d[keep], dist[keep], dyaw[keep], yaw_deg[keep]
+        yield {
+            "i": fid[ii], "j": fid[jj], "dt_s": (t[jj] - t[ii]).astype(np.float64) / 1e9, "dist_m": dist,
+            "yaw_deg": yaw_deg, "tx": np.einsum("ij,ij->i", c0j[keep], d), "ty": np.einsum("ij,ij->i", c1j[keep], d),
+            "dyaw": dyaw, "high": yaw_deg >= lo_deg,
+        }
         a = b
-    cols = {k: (np.concatenate(v) if v else np.zeros(0)) for k, v in out.items()}
-    cols["i"] = cols["i"].astype(np.int32)
-    cols["j"] = cols["j"].astype(np.int32)
-    high = cols.pop("high").astype(bool)
-    cols["kind"] = np.where(high, "high", "standard")
-    cols["_selected"] = np.array([m])  # type: ignore[assignment]
-    return cols
 
 
-def _write_pairs(path: Path, cols: dict[str, np.ndarray], meta: dict[str, Any]) -> None:
-    kind = pa.DictionaryArray.from_arrays(pa.array(np.where(cols["kind"] == "high", 1, 0).astype(np.int8)),
-                                          pa.array(["standard", "high"])).cast(pa.string())
-    arrays = [pa.array(cols[c]) for c in ("i", "j", "dt_s", "dist_m", "yaw_deg", "tx", "ty", "dyaw")] + [kind]
-    names = ["i", "j", "dt_s", "dist_m", "yaw_deg", "tx", "ty", "dyaw", "kind"]
-    table = pa.Table.from_arrays(arrays, names=names).replace_schema_metadata({META_KEY: json.dumps(meta).encode()})
+_KIND_NAMES = np.array(["standard", "high"], dtype=object)
+
+
+_PAIR_SCHEMA = pa.schema([("i", pa.int32()), ("j", pa.int32()), ("dt_s", pa.float64()), ("dist_m", pa.float64()),
+                          ("yaw_deg", pa.float64()), ("tx", pa.float64()), ("ty", pa.float64()),
+                          ("dyaw", pa.float64()), ("kind", pa.string())])
+
+
+class _PairStats:
+    """Counts and histograms accumulated chunk by chunk (for the summary and pairs_stats.png)."""
+
+    def __init__(self, n_frames: int) -> None:
+        self.n_high = np.zeros(n_frames, np.int64)
+        self.n_std = np.zeros(n_frames, np.int64)
+        self.yaw_edges = np.linspace(0, 45, 61)
+        self.dist_edges = np.linspace(0, 4, 41)
+        self.hist = {k: [np.zeros(60, np.int64), np.zeros(40, np.int64)] for k in ("standard", "high")}
+
+    def add(self, c: dict[str, np.ndarray]) -> None:
+        h = c["high"]
+        self.n_high += np.bincount(c["i"][h], minlength=self.n_high.size)
+        self.n_std += np.bincount(c["i"][~h], minlength=self.n_std.size)
+        for k, sel in (("high", h), ("standard", ~h)):
+            self.hist[k][0] += np.histogram(c["yaw_deg"][sel], self.yaw_edges)[0]
+            self.hist[k][1] += np.histogram(np.minimum(c["dist_m"][sel], 4.0), self.dist_edges)[0]
+
+
+def _write_pairs_streaming(path: Path, chunks, meta_of, n_frames: int) -> _PairStats:
+    """Write chunks as row groups to a temporary file, then rename; ``meta_of(stats)`` gives the
+    metadata once every chunk is counted (parquet footers are written last, so that works)."""
+    stats = _PairStats(n_frames)
     tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}")
-    pq.write_table(table, tmp, compression="zstd")
-    os.replace(tmp, path)
+    kinds = pa.array(["standard", "high"])
+    try:
+        writer = None
+        for c in chunks:
+            stats.add(c)
+            kind = pa.DictionaryArray.from_arrays(pa.array(c["high"].astype(np.int8)), kinds).cast(pa.string())
+            arrays = [pa.array(c[n].astype(np.int32) if n in ("i", "j") else c[n]) for n in _PAIR_SCHEMA.names[:-1]]
+            batch = pa.Table.from_arrays([*arrays, kind], schema=_PAIR_SCHEMA)
+            if writer is None:
+                writer = pq.ParquetWriter(tmp, _PAIR_SCHEMA, compression="zstd")
+            writer.write_table(batch)
+        if writer is None:
+            writer = pq.ParquetWriter(tmp, _PAIR_SCHEMA, compression="zstd")
+            writer.write_table(_PAIR_SCHEMA.empty_table())
+        writer.add_key_value_metadata({META_KEY.decode(): json.dumps(meta_of(stats))})
+        writer.close()
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return stats
 
 
 def read_pairs_meta(path: Path) -> dict[str, Any]:
-    md = pq.read_schema(path).metadata or {}
+    md = pq.read_metadata(path).metadata or {}
     if META_KEY not in md:
         raise PairsError("pairs.parquet has no zjhvo metadata", path=path, hint="rebuild: zjhvo build-pairs --overwrite")
     return json.loads(md[META_KEY])
@@ -185,23 +233,24 @@ def build_sequence_pairs(seq: Sequence, options: PairOptions, overwrite: bool = 
             why = ("it was built with other parameters " + json.dumps(meta.get("params"))) if not same_params \
                 else "the frames changed since it was built (stale)"
             raise PairsError(f"pairs.parquet exists and {why}", path=path, hint="pass --overwrite to rebuild it")
-    cols = compute_pairs(fr["frame"], fr["t_ns"], np.stack([fr["x"], fr["y"], fr["z"]], 1),
-                         np.stack([fr["qx"], fr["qy"], fr["qz"], fr["qw"]], 1), fr["has_pose"], options)
-    selected = int(cols.pop("_selected")[0])
-    high = cols["kind"] == "high"
-    anchors = np.unique(cols["i"])
-    with_high = np.unique(cols["i"][high])
-    summ = PairSummary(seq.name, "built", selected=selected, anchors=int(anchors.size),
-                       pairs_standard=int((~high).sum()), pairs_high=int(high.sum()),
-                       anchors_without_high=int(anchors.size - with_high.size))
-    meta = {"schema_version": SCHEMA_VERSION, "writer": layout.writer_id(), "params": options.to_dict(),
-            "frames_digest": digest, "n_frames": len(fr["frame"]),
-            "summary": {k: v for k, v in asdict(summ).items() if k not in ("sequence", "status", "seconds")}}
-    _write_pairs(path, cols, meta)
+    chunks = iter_pair_chunks(fr["frame"], fr["t_ns"], np.stack([fr["x"], fr["y"], fr["z"]], 1),
+                              np.stack([fr["qx"], fr["qy"], fr["qz"], fr["qw"]], 1), fr["has_pose"], options)
+    summ = PairSummary(seq.name, "built", selected=_count_selected(fr["frame"], fr["has_pose"], options))
+
+    def meta_of(st: _PairStats) -> dict[str, Any]:
+        any_p = (st.n_high + st.n_std) > 0
+        summ.anchors = int(any_p.sum())
+        summ.pairs_high, summ.pairs_standard = int(st.n_high.sum()), int(st.n_std.sum())
+        summ.anchors_without_high = int((any_p & (st.n_high == 0)).sum())
+        return {"schema_version": SCHEMA_VERSION, "writer": layout.writer_id(), "params": options.to_dict(),
+                "frames_digest": digest, "n_frames": len(fr["frame"]),
+                "summary": {k: v for k, v in asdict(summ).items() if k not in ("sequence", "status", "seconds")}}
+
+    stats = _write_pairs_streaming(path, chunks, meta_of, len(fr["frame"]))
     if plots:
         from .stats_plot import plot_pair_stats
 
-        plot_pair_stats(seq, cols, seq.dir / "pairs_stats.png", options.stride)
+        plot_pair_stats(seq, stats, seq.dir / "pairs_stats.png", options.stride)
     layout.write_checksums(seq.dir)
     summ.seconds = time.perf_counter() - t0
     return summ
