@@ -139,6 +139,31 @@ def build_pairs_cmd(root: Path, sequences: tuple[str, ...], stride: int, window_
                f"{sum(r.pairs_standard for r in res)} standard pairs")
 
 
+@main.command("render-flow")
+@click.argument("root", type=click.Path(path_type=Path))
+@click.argument("sequences", nargs=-1)
+@click.option("-o", "--output", type=click.Path(path_type=Path), default=Path("flow.h5"), show_default=True)
+@click.option("--pairs", "n_pairs", default="all", show_default=True, help="How many pairs (random, seeded), or 'all'.")
+@click.option("--region", default="full", show_default=True, help="Named BEV region: full, front, rear.")
+@click.option("--size", default=128, show_default=True, help="Grid cells per side.")
+@click.option("--resolution-m", default=0.8, show_default=True, help="Metres per cell.")
+@click.option("--camera", default=None, help="Also mask cells not seen by this camera in both frames.")
+@click.option("--png", default=0, show_default=True, help="Write this many preview PNGs next to the output.")
+@click.option("--seed", default=0, show_default=True)
+def render_flow_cmd(root: Path, sequences: tuple[str, ...], output: Path, n_pairs: str, region: str, size: int,
+                    resolution_m: float, camera: str | None, png: int, seed: int) -> None:
+    """Export BEV flow ground truth (and masks) of pairs to HDF5, with PNG previews."""
+    from .flow.export import FlowExportOptions, render_flow
+    from .flow.grid import BevGrid
+
+    n = None if n_pairs == "all" else int(n_pairs)
+    opt = FlowExportOptions(BevGrid(size, resolution_m), region, n, camera, seed)
+    res = render_flow(root, output, opt, list(sequences) or None, png=png)
+    click.echo(f"wrote {res['pairs']} pairs to {res['output']}")
+    for p in res["previews"]:
+        click.echo(f"preview: {p}")
+
+
 @main.command("export-tum")
 @click.argument("root", type=click.Path(path_type=Path))
 @click.argument("sequence")

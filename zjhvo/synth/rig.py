@@ -143,9 +143,10 @@ class GroundTexture:
         img = (img - img.min()) / (img.max() - img.min())
         tex = (img * 235 + 10).astype(np.uint8)
         # painted lines every 2.5 m, like a garage floor
-        step = round(2.5 / res_m)
-        tex[:, ::step] = (240, 240, 240)
-        tex[::step, :] = (200, 220, 40)
+        step, width = round(2.5 / res_m), max(1, round(0.08 / res_m))
+        for k in range(width):
+            tex[:, k::step] = (240, 240, 240)
+            tex[k::step, :] = (200, 220, 40)
         self.image = tex
         self.res_m = res_m
         self.half = half_extent_m

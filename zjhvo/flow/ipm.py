@@ -1,0 +1,121 @@
+"""Inverse perspective mapping: camera images warped onto the BEV ground grid (kornia), and the
+photometric check that proves a flow convention against the images.
+
+Convention: the homography ``H_img_bev`` maps region cell coordinates ``(u - u0, v - v0, 1)`` to
+image pixels (OpenCV pixel centres), through the ground point ``p(u, v)`` of DESIGN's formula.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from ..calibration import CameraCalibration
+from ..geometry import se3_inverse
+from .grid import BevGrid, Region
+from .render import camera_footprint, flow_mask, flow_torch, ground_points
+
+
+def bev_homography(cam: CameraCalibration, grid: BevGrid, region: str | Region = "full") -> np.ndarray:
+    """``H_img_bev`` (3, 3): region cell (u - u0, v - v0) -> pixel of ``cam`` (ground plane z = 0)."""
+    reg = grid.region(region)
+    r = grid.resolution_m
+    # cell (a, b) of the region = grid cell (u0 + a, v0 + b) -> ego (x, y, 1)
+    A = np.array([[0.0, -r, (grid.o_y - reg.v0) * r],
+                  [r, 0.0, (reg.u0 - grid.o_x) * r],
+                  [0.0, 0.0, 1.0]])
+    T_cam_ego = se3_inverse(cam.T_ego_cam)
+    M = np.column_stack([T_cam_ego[:3, 0], T_cam_ego[:3, 1], T_cam_ego[:3, 3]])
+    return cam.K @ M @ A
+
+
+def warp_to_bev(images: torch.Tensor, H_img_bev: torch.Tensor | np.ndarray, grid: BevGrid,
+                region: str | Region = "full", supersample: int = 1) -> torch.Tensor:
+    """Images ``(B, C, H, W)`` float -> BEV ``(B, C, h, w)`` by ``kornia.geometry.warp_perspective``.
+
+    ``supersample > 1`` warps onto an ``s`` times finer grid and averages ``s x s`` blocks, which
+    removes the aliasing of thin ground markings when cells are coarser than image pixels.
+    """
+    from kornia.geometry.transform import warp_perspective
+
+    reg = grid.region(region)
+    Hm = torch.as_tensor(H_img_bev, dtype=torch.float64, device=images.device)
+    if Hm.ndim == 2:
+        Hm = Hm.expand(images.shape[0], 3, 3)
+    s = int(supersample)
+    if s > 1:
+        # fine cell (a', b') covers coarse cell ((a' - (s-1)/2) / s, ...) : compose with that map
+        S = torch.tensor([[1 / s, 0, -(s - 1) / (2 * s)], [0, 1 / s, -(s - 1) / (2 * s)], [0, 0, 1]],
+                         dtype=torch.float64, device=images.device)
+        Hm = Hm @ S
+    M = torch.linalg.inv(Hm).to(images.dtype)  # kornia wants src (image) -> dst (BEV)
+    out = warp_perspective(images, M, (reg.height * s, reg.width * s), mode="bilinear", padding_mode="zeros",
+                           align_corners=True)
+    return F.avg_pool2d(out, s) if s > 1 else out
+
+
+def sample_at_flow(bev_j: torch.Tensor, flow: torch.Tensor) -> torch.Tensor:
+    """``bev_j`` ``(B, C, h, w)`` sampled bilinearly at ``(u + flow_u, v + flow_v)`` -> ``(B, C, h, w)``."""
+    b, _, h, w = bev_j.shape
+    vv, uu = torch.meshgrid(torch.arange(h, device=flow.device, dtype=flow.dtype),
+                            torch.arange(w, device=flow.device, dtype=flow.dtype), indexing="ij")
+    tu = uu + flow[:, 0]
+    tv = vv + flow[:, 1]
+    g = torch.stack([2 * tu / (w - 1) - 1, 2 * tv / (h - 1) - 1], dim=-1)
+    return F.grid_sample(bev_j, g.to(bev_j.dtype), mode="bilinear", padding_mode="zeros", align_corners=True)
+
+
+@dataclass(frozen=True, slots=True)
+class PhotometricCheck:
+    """Mean absolute BEV photometric error (0-255 scale) under each flow convention."""
+
+    true: float
+    zero: float
+    inverted: float
+    swapped: float
+    cells: int
+
+    def ratios(self) -> dict[str, float]:
+        return {k: getattr(self, k) / max(self.true, 1e-9) for k in ("zero", "inverted", "swapped")}
+
+
+def photometric_check(img_i: np.ndarray, img_j: np.ndarray, T_rel: np.ndarray, cam: CameraCalibration,
+                      grid: BevGrid, region: str | Region = "full", supersample: int = 4
+                      ) -> tuple[PhotometricCheck, dict[str, torch.Tensor]]:
+    """Warp both images to BEV, then compare BEV_i with BEV_j sampled at each convention's flow.
+
+    ``img_*``: ``(H, W, 3)`` uint8. Returns the errors and the tensors used (for previews).
+    Each convention is scored on the cells seen by ``cam`` whose target, under that convention,
+    is inside the region and seen by ``cam`` too.
+    """
+    ims = torch.stack([torch.as_tensor(img_i), torch.as_tensor(img_j)]).permute(0, 3, 1, 2).float()
+    bev = warp_to_bev(ims, bev_homography(cam, grid, region), grid, region, supersample)
+    bev_i, bev_j = bev[:1], bev[1:]
+    foot = camera_footprint(ground_points(grid, region), cam)
+    # cells whose whole supersampled footprint is seen (avoid half-black border cells)
+    foot = foot & (F.avg_pool2d(bev.amax(1, keepdim=True).gt(0).float(), 3, 1, 1)[0, 0] > 0.999) \
+        & (F.avg_pool2d(bev[1:].amax(1, keepdim=True).gt(0).float(), 3, 1, 1)[0, 0] > 0.999)
+    foot_f = foot.to(torch.float32)[None, None]
+    T = torch.as_tensor(T_rel, dtype=torch.float64)[None]
+    flows = {
+        "true": flow_torch(T, grid, region),
+        "zero": torch.zeros(1, 2, *foot.shape),
+        "inverted": flow_torch(torch.linalg.inv(T), grid, region),
+    }
+    flows["swapped"] = flows["true"][:, [1, 0]]
+    errs: dict[str, float] = {}
+    cells = 0
+    out: dict[str, torch.Tensor] = {"bev_i": bev_i[0], "bev_j": bev_j[0], "footprint": foot}
+    for name, fl in flows.items():
+        seen_j = sample_at_flow(foot_f, fl)[0, 0] > 0.999
+        valid = flow_mask(fl, grid, region)[0] & foot & seen_j
+        warped = sample_at_flow(bev_j, fl)[0]
+        diff = (warped - bev_i[0]).abs().mean(0)
+        errs[name] = float(diff[valid].mean()) if valid.any() else float("nan")
+        if name == "true":
+            cells = int(valid.sum())
+            out.update({"flow": fl[0], "valid": valid, "warped": warped, "diff": diff * valid})
+    return PhotometricCheck(errs["true"], errs["zero"], errs["inverted"], errs["swapped"], cells), out

@@ -1,0 +1,136 @@
+"""The dense BEV flow of a relative pose, in closed form, for numpy and torch.
+
+Convention (DESIGN "BEV flow ground truth")
+-------------------------------------------
+For the cell (u, v): ``p = [(o_y - v) r, (u - o_x) r, 0, 1]`` (ego i), ``p' = T_rel @ p`` (ego j),
+``u' = o_x + p'_y / r``, ``v' = o_y - p'_x / r``; ``flow[0] = u' - u``, ``flow[1] = v' - v``.
+``T_rel = inv(T_map_ego[j]) @ T_map_ego[i]`` maps ego i into ego j. Arrays are ``(2, H, W)``
+per pair and ``(B, 2, H, W)`` per batch, float32 by default. Because ``p`` lies on the ground,
+the flow is an affine function of (u, v), so it is computed with broadcasting, no loops.
+
+Validity: a cell is valid when its target ``(u', v')`` lies inside the region's cells,
+``-0.5 <= u' - u0 < w - 0.5`` and likewise for ``v'`` (a target that falls in some cell), and,
+when a camera is given, when the ground point is seen by that camera in both frames.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from ..calibration import CameraCalibration
+from ..errors import ShapeError
+from .grid import BevGrid, Region
+
+
+def affine_coefficients(T: np.ndarray | torch.Tensor, grid: BevGrid):
+    """Per pair ``C`` ``(B, 2, 3)`` with ``flow_u = C[0] . (1, u, v)`` and ``flow_v = C[1] . (1, u, v)``.
+
+    From DESIGN's formula with ``p`` on the ground: ``flow_u = o_x + R10 (o_y - v) + R11 (u - o_x)
+    + t_y / r - u`` and ``flow_v = o_y - R00 (o_y - v) - R01 (u - o_x) - t_x / r - v``.
+    """
+    r, ox, oy = grid.resolution_m, grid.o_x, grid.o_y
+    R00, R01, R10, R11 = T[..., 0, 0], T[..., 0, 1], T[..., 1, 0], T[..., 1, 1]
+    tx, ty = T[..., 0, 3], T[..., 1, 3]
+    cu = (ox + R10 * oy - R11 * ox + ty / r, R11 - 1, -R10)
+    cv = (oy - R00 * oy + R01 * ox - tx / r, -R01, R00 - 1)
+    if isinstance(T, torch.Tensor):
+        return torch.stack([torch.stack(cu, -1), torch.stack(cv, -1)], -2)
+    return np.stack([np.stack(cu, -1), np.stack(cv, -1)], -2)
+
+
+def flow_numpy(T_rel: np.ndarray, grid: BevGrid, region: str | Region = "full", dtype=np.float32) -> np.ndarray:
+    """Flow ``(2, h, w)`` (or ``(B, 2, h, w)`` for ``T_rel`` ``(B, 4, 4)``) of the region's cells."""
+    T = np.asarray(T_rel, dtype=np.float64)
+    if T.shape[-2:] != (4, 4) or T.ndim not in (2, 3):
+        raise ShapeError(f"T_rel has shape {T.shape}, expected (4, 4) or (B, 4, 4)")
+    reg = grid.region(region)
+    single = T.ndim == 2
+    C = affine_coefficients(T[None] if single else T, grid)  # (B, 2, 3)
+    v, u = np.meshgrid(np.arange(reg.v0, reg.v0 + reg.height, dtype=np.float64),
+                       np.arange(reg.u0, reg.u0 + reg.width, dtype=np.float64), indexing="ij")
+    basis = np.stack([np.ones_like(u), u, v]).reshape(3, -1)
+    out = (C @ basis).reshape(-1, 2, reg.height, reg.width).astype(dtype)
+    return out[0] if single else out
+
+
+def _basis(reg: Region, device: torch.device, dtype: torch.dtype) -> torch.Tensor:
+    v = torch.arange(reg.v0, reg.v0 + reg.height, device=device, dtype=dtype).view(-1, 1).expand(reg.height, reg.width)
+    u = torch.arange(reg.u0, reg.u0 + reg.width, device=device, dtype=dtype).view(1, -1).expand(reg.height, reg.width)
+    return torch.stack([torch.ones_like(u), u, v]).reshape(3, -1)
+
+
+def flow_torch(T_rel: torch.Tensor, grid: BevGrid, region: str | Region = "full",
+               dtype: torch.dtype | None = None) -> torch.Tensor:
+    """Flow ``(B, 2, h, w)`` for ``T_rel`` ``(B, 4, 4)`` on ``T_rel``'s device.
+
+    The per-pair affine coefficients are formed in float64 (float32 on devices without it) and
+    the dense field is one batched matmul in the output dtype (default: ``T_rel``'s floating
+    dtype; float32 for integer input). float32 results agree with float64 to ~1e-5 px.
+    """
+    if T_rel.ndim != 3 or T_rel.shape[-2:] != (4, 4):
+        raise ShapeError(f"T_rel has shape {tuple(T_rel.shape)}, expected (B, 4, 4)")
+    out_dtype = dtype or (T_rel.dtype if T_rel.is_floating_point() else torch.float32)
+    work = torch.float64 if T_rel.device.type != "mps" else torch.float32
+    reg = grid.region(region)
+    C = affine_coefficients(T_rel.to(work), grid).to(out_dtype)  # (B, 2, 3)
+    flow = torch.matmul(C, _basis(reg, T_rel.device, out_dtype))  # (B, 2, h*w)
+    return flow.view(-1, 2, reg.height, reg.width)
+
+
+def flow_mask(flow: torch.Tensor | np.ndarray, grid: BevGrid, region: str | Region = "full"):
+    """Valid ``(…, h, w)`` bool: the target of each cell lies inside the region's cells."""
+    reg = grid.region(region)
+    h, w = flow.shape[-2:]
+    if (h, w) != (reg.height, reg.width):
+        raise ShapeError(f"flow is {h}x{w} but region {reg.name} is {reg.height}x{reg.width}")
+    if isinstance(flow, torch.Tensor):
+        uu = torch.arange(w, device=flow.device, dtype=flow.dtype).view(1, w)
+        vv = torch.arange(h, device=flow.device, dtype=flow.dtype).view(h, 1)
+    else:
+        uu = np.arange(w, dtype=flow.dtype).reshape(1, w)
+        vv = np.arange(h, dtype=flow.dtype).reshape(h, 1)
+    tu = flow[..., 0, :, :] + uu
+    tv = flow[..., 1, :, :] + vv
+    return (tu >= -0.5) & (tu < w - 0.5) & (tv >= -0.5) & (tv < h - 0.5)
+
+
+def ground_points(grid: BevGrid, region: str | Region = "full", device=None, dtype=torch.float64) -> torch.Tensor:
+    """Ego coordinates ``(h, w, 4)`` of the region's cells on the ground (z = 0, homogeneous)."""
+    reg = grid.region(region)
+    v = torch.arange(reg.v0, reg.v0 + reg.height, device=device, dtype=dtype).view(-1, 1).expand(reg.height, reg.width)
+    u = torch.arange(reg.u0, reg.u0 + reg.width, device=device, dtype=dtype).view(1, -1).expand(reg.height, reg.width)
+    x = (grid.o_y - v) * grid.resolution_m
+    y = (u - grid.o_x) * grid.resolution_m
+    return torch.stack([x, y, torch.zeros_like(x), torch.ones_like(x)], dim=-1)
+
+
+def camera_footprint(points_ego: torch.Tensor, cam: CameraCalibration, T_ego_cam: torch.Tensor | None = None,
+                     K: torch.Tensor | None = None) -> torch.Tensor:
+    """Bool ``(…)``: ego points ``(…, 4)`` in front of ``cam`` and inside its image."""
+    dev, dt = points_ego.device, points_ego.dtype
+    T = torch.tensor(np.array(cam.T_ego_cam), device=dev, dtype=dt) if T_ego_cam is None else T_ego_cam.to(dev, dt)
+    Kt = torch.tensor(np.array(cam.K), device=dev, dtype=dt) if K is None else K.to(dev, dt)
+    T_cam_ego = torch.linalg.inv(T)
+    pc = points_ego @ T_cam_ego.T
+    z = pc[..., 2]
+    pix = pc[..., :3] @ Kt.T
+    zs = torch.where(z > 1e-6, z, torch.ones_like(z))
+    uu, vv = pix[..., 0] / zs, pix[..., 1] / zs
+    return (z > 1e-6) & (uu >= -0.5) & (uu < cam.width - 0.5) & (vv >= -0.5) & (vv < cam.height - 0.5)
+
+
+def flow_and_mask(T_rel: torch.Tensor, grid: BevGrid, region: str | Region = "full",
+                  camera: CameraCalibration | None = None, dtype: torch.dtype | None = None
+                  ) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(flow (B, 2, h, w), valid (B, h, w))``; with ``camera``, valid also needs the ground point
+    seen by that camera in frame i and its image ``T_rel @ p`` seen in frame j."""
+    flow = flow_torch(T_rel, grid, region, dtype)
+    valid = flow_mask(flow, grid, region)
+    if camera is not None:
+        p = ground_points(grid, region, device=T_rel.device, dtype=torch.float64)
+        in_i = camera_footprint(p, camera)
+        pj = torch.einsum("bij,hwj->bhwi", T_rel.to(torch.float64), p)
+        in_j = camera_footprint(pj, camera)
+        valid = valid & in_i.unsqueeze(0) & in_j
+    return flow, valid
