@@ -1,0 +1,43 @@
+"""zjhvo: the ZJH-VO dataset toolkit.
+
+``from zjhvo import Dataset, PairDataset, FrameDataset`` and the functions behind each command:
+``convert``, ``build_pairs``, ``render_flow``, ``validate``, ``info``, ``export_tum``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from ._version import __version__
+from .dataset import Dataset, Sequence
+from .errors import ZjhvoError
+
+_LAZY = {
+    "PairDataset": ("zjhvo.datasets", "PairDataset"),
+    "FrameDataset": ("zjhvo.datasets", "FrameDataset"),
+    "collate": ("zjhvo.datasets", "collate"),
+    "convert": ("zjhvo.convert.convert", "convert"),
+    "ConvertOptions": ("zjhvo.convert.convert", "ConvertOptions"),
+    "build_pairs": ("zjhvo.pairs.build", "build_pairs"),
+    "PairOptions": ("zjhvo.pairs.build", "PairOptions"),
+    "PairIndex": ("zjhvo.pairs.index", "PairIndex"),
+    "PairSampler": ("zjhvo.pairs.sampler", "PairSampler"),
+    "BevGrid": ("zjhvo.flow.grid", "BevGrid"),
+    "render_flow": ("zjhvo.flow.export", "render_flow"),
+    "validate": ("zjhvo.validate", "validate"),
+    "info": ("zjhvo.info", "info"),
+    "export_tum": ("zjhvo.export", "export_tum"),
+}
+
+
+def __getattr__(name: str) -> Any:
+    """Heavy parts (torch, kornia) load on first use, so the CLI starts fast."""
+    if name in _LAZY:
+        import importlib
+
+        mod, attr = _LAZY[name]
+        return getattr(importlib.import_module(mod), attr)
+    raise AttributeError(f"module 'zjhvo' has no attribute {name!r}")
+
+
+__all__ = ["Dataset", "Sequence", "ZjhvoError", "__version__", *_LAZY]

@@ -41,6 +41,7 @@ class Sequence:
         self.name: str = self.meta.get("name", self.dir.name)
         self._h5: h5py.File | None = None
         self._h5_pid: int | None = None
+        self._jpeg_ds: dict[str, h5py.Dataset] = {}
 
     def __repr__(self) -> str:
         return f"Sequence({self.name!r}, frames={len(self)})"
@@ -88,21 +89,30 @@ class Sequence:
         pid = os.getpid()
         if self._h5 is None or self._h5_pid != pid:
             try:
-                self._h5 = h5py.File(self.dir / layout.IMAGES, "r")
+                self._h5 = h5py.File(self.dir / layout.IMAGES, "r", rdcc_nbytes=16 << 20)
             except OSError as err:
                 raise LayoutError(f"cannot open images.h5: {err}", path=self.dir / layout.IMAGES) from err
             self._h5_pid = pid
+            self._jpeg_ds = {}
         return self._h5
+
+    def jpeg_array(self, cam: str, frame: int) -> np.ndarray:
+        """The original JPEG bytes of ``cam`` at ``frame`` as a uint8 array (no extra copy)."""
+        f = self._images()
+        ds = self._jpeg_ds.get(cam)
+        if ds is None:
+            if cam not in self.cameras:
+                raise LayoutError(f"no camera {cam!r}; cameras are {list(self.cameras)}", path=self.dir)
+            ds = self._jpeg_ds[cam] = f[cam]["jpeg"]
+        return ds[int(frame)]
 
     def jpeg(self, cam: str, frame: int) -> bytes:
         """The original JPEG bytes of camera ``cam`` at frame ``frame``."""
-        if cam not in self.cameras:
-            raise LayoutError(f"no camera {cam!r}; cameras are {list(self.cameras)}", path=self.dir)
-        return self._images()[cam]["jpeg"][int(frame)].tobytes()
+        return self.jpeg_array(cam, frame).tobytes()
 
     def image(self, cam: str, frame: int) -> np.ndarray:
         """Decoded ``(H, W, 3)`` uint8 RGB image."""
-        buf = np.frombuffer(self.jpeg(cam, frame), np.uint8)
+        buf = self.jpeg_array(cam, frame)
         img = cv2.imdecode(buf, cv2.IMREAD_COLOR)
         if img is None:
             raise LayoutError(f"JPEG of {cam} frame {frame} does not decode", path=self.dir / layout.IMAGES)
@@ -117,6 +127,7 @@ class Sequence:
         d = self.__dict__.copy()
         d["_h5"] = None
         d["_h5_pid"] = None
+        d["_jpeg_ds"] = {}
         return d
 
 

@@ -80,7 +80,7 @@ def _later_steps(root: Path, echo: Callable[[str], Any]) -> dict[str, Any]:
     import torch
 
     ds = PairDataset(root, split=None, cameras=("cam_front_left",), size=(180, 288),
-                     grid=BevGrid(size=64, resolution_m=0.1), region="front", seed=0)
+                     grid=BevGrid(size=64, resolution_m=0.1), region="front", flow_camera="cam_front_left", seed=0)
     loader = torch.utils.data.DataLoader(ds, batch_size=4, shuffle=False, collate_fn=collate, num_workers=0)
     batch = next(iter(loader))
     for k, v in batch.items():

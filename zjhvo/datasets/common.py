@@ -1,0 +1,85 @@
+"""What the frame and pair datasets share: sequence selection, camera geometry after resize."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..calibration import CameraCalibration
+from ..dataset import Dataset, Sequence
+from ..errors import LayoutError
+from ..pairs.splits import load_split, split_sequences
+from .decode import decode_chw_into, decode_resized
+
+
+def set_opencv_threads(n: int | None) -> None:
+    """Size OpenCV's pool in this process (call before DataLoader workers fork; see PairDataset)."""
+    if n is not None:
+        from torch.utils.data import get_worker_info
+
+        if get_worker_info() is None:  # never inside a forked worker: that can deadlock
+            import cv2
+
+            cv2.setNumThreads(int(n))
+
+
+def select_sequences(ds: Dataset, split: str | None, split_file: str | Path | None,
+                     sequences: list[str] | tuple[str, ...] | None) -> list[str]:
+    if sequences:
+        for n in sequences:
+            ds[n]
+        return list(sequences)
+    if split is None:
+        return list(ds.names)
+    names = split_sequences(load_split(split_file or "paper"), ds.names, split)
+    if not names:
+        raise LayoutError(f"no sequence of {ds.root} is in split {split!r}", path=split_file or "split 'paper'",
+                          hint=f"sequences here: {ds.names}; pass split=None, sequences=[...] or your own split file")
+    return names
+
+
+class CameraSet:
+    """The chosen cameras of one sequence, resized (and optionally cropped) to the output size."""
+
+    def __init__(self, seq: Sequence, cameras: tuple[str, ...] | None, size: tuple[int, int] | None,
+                 crop: tuple[int, int, int, int] | None = None) -> None:
+        rig = seq.calibration
+        self.names = tuple(cameras) if cameras else rig.names
+        self.src = [rig[c] for c in self.names]
+        self.size = size
+        self.crop = crop
+        out: list[CameraCalibration] = []
+        for c in self.src:
+            cc = c.resized(size[1], size[0]) if size else c
+            if crop:
+                top, left, h, w = crop
+                cc = cc.cropped(left, top, w, h)
+            out.append(cc)
+        self.out = out
+        self.K = torch.tensor(np.stack([c.K for c in out]), dtype=torch.float32)
+        self.T_ego_cam = torch.tensor(np.stack([c.T_ego_cam for c in out]), dtype=torch.float32)
+
+    @property
+    def out_hw(self) -> tuple[int, int]:
+        return (self.out[0].height, self.out[0].width)
+
+    def images(self, seq: Sequence, frame: int, out: np.ndarray | None = None) -> np.ndarray:
+        """``(N_cam, 3, H, W)`` uint8 (written into ``out`` when given)."""
+        if out is None:
+            out = np.empty((len(self.src), 3, *self.out_hw), np.uint8)
+        for k, c in enumerate(self.src):
+            jpg = seq.jpeg_array(c.name, frame)
+            if self.crop:
+                top, left, h, w = self.crop
+                im = decode_resized(jpg, (c.width, c.height), self.size)[top:top + h, left:left + w]
+                np.copyto(out[k], im.transpose(2, 0, 1))
+            else:
+                decode_chw_into(out[k], jpg, (c.width, c.height), self.size)
+        return out
+
+
+def to_image_tensor(a: np.ndarray, dtype: str) -> torch.Tensor:
+    t = torch.from_numpy(a)
+    return t if dtype == "uint8" else t.float().div_(255.0)

@@ -1,0 +1,209 @@
+"""``PairDataset``: one item per anchor frame, its partner drawn 70/30 from the high/standard
+rotation lists, with images, relative pose, BEV flow and its mask, and the camera geometry.
+
+Reproducibility: the partner of ``(seed, epoch, anchor)`` is a pure function (see
+``zjhvo.pairs.sampler``), HDF5 files are opened lazily in each worker, and no global random state
+is used, so items are the same with 0, 2 or 4 workers and across ranks. Pass ``(index, epoch)``
+keys (``PairSampler`` does) or call ``set_epoch`` before each epoch's iterator is created.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset as TorchDataset
+
+from ..dataset import Dataset
+from ..errors import PairsError
+from ..flow.grid import BevGrid, Region
+from ..flow.render import affine_coefficients, ground_points
+from ..geometry import pose3_of, relative_pose, se3_inverse
+from ..pairs.index import load_pair_index
+from ..pairs.sampler import draw_partners, stable_key, uniform
+from .common import CameraSet, select_sequences, set_opencv_threads, to_image_tensor
+
+
+class PairDataset(TorchDataset):
+    """Training pairs. Items:
+
+    ``images`` ``(2, N_cam, 3, H, W)`` (frame i then j; uint8, or float in [0, 1]),
+    ``T_rel`` ``(4, 4)`` (ego i -> ego j), ``pose3`` ``(3,)`` = (tx, ty, yaw),
+    ``flow`` ``(2, h, w)`` and ``flow_valid`` ``(h, w)`` on ``grid`` cropped to ``region``,
+    ``K`` ``(N_cam, 3, 3)`` and ``T_ego_cam`` ``(N_cam, 4, 4)`` after the resize,
+    ``kind`` ("high"/"standard"), and the ids ``sequence``, ``i``, ``j``.
+
+    ``reverse_prob``: probability of presenting the pair reversed (j, i) — a geometric
+    augmentation applied consistently to images, ``T_rel``, ``pose3`` and the flow.
+
+    ``opencv_threads``: OpenCV's thread pool size, set in *this* process before any DataLoader
+    forks (default 1: the workers are the parallelism, and a larger pool per worker oversubscribes
+    the cores). Setting it inside forked workers instead can deadlock. ``None`` leaves it alone.
+    """
+
+    def __init__(self, root: str | Path, split: str | None = "train", split_file: str | Path | None = None,
+                 sequences: list[str] | None = None, cameras: tuple[str, ...] = ("cam_front_left",),
+                 size: tuple[int, int] | None = (224, 384), stride: int = 8, p_high: float = 0.7,
+                 grid: BevGrid = BevGrid(), region: str | Region = "front", flow_camera: str | None = None,
+                 seed: int = 0, image_dtype: str = "uint8", reverse_prob: float = 0.0,
+                 opencv_threads: int | None = 1) -> None:
+        if image_dtype not in ("uint8", "float32"):
+            raise ValueError("image_dtype must be 'uint8' or 'float32'")
+        set_opencv_threads(opencv_threads)
+        self.ds = Dataset(root)
+        self.names = select_sequences(self.ds, split, split_file, sequences)
+        self.grid, self.region = grid, grid.region(region)
+        self.p_high, self.seed, self.epoch = float(p_high), int(seed), 0
+        self.image_dtype, self.reverse_prob = image_dtype, float(reverse_prob)
+        self.flow_camera = flow_camera
+        self.cams = {n: CameraSet(self.ds[n], cameras, size) for n in self.names}
+        self.index = {}
+        anchors, keys, n_high, n_std = [], [], [], []
+        for k, n in enumerate(self.names):
+            idx = load_pair_index(self.ds[n])
+            if idx.params.get("stride") != stride:
+                raise PairsError(f"pairs of {n} were built with stride {idx.params.get('stride')}, not {stride}",
+                                 path=self.ds[n].dir, hint=f"zjhvo build-pairs --stride {stride} --overwrite, or pass stride=")
+            self.index[n] = idx
+            a = idx.anchors()
+            anchors.append(np.stack([np.full(a.size, k), a], 1))
+            keys.append(stable_key(n, a))
+            n_high.append(idx.counts("high")[a])
+            n_std.append(idx.counts("standard")[a])
+        self.anchors = np.concatenate(anchors) if anchors else np.zeros((0, 2), np.int64)
+        self.keys = np.concatenate(keys) if keys else np.zeros(0, np.uint64)
+        self.n_high = np.concatenate(n_high) if n_high else np.zeros(0, np.int64)
+        self.n_std = np.concatenate(n_std) if n_std else np.zeros(0, np.int64)
+
+    def __len__(self) -> int:
+        return len(self.anchors)
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = int(epoch)
+
+    def _draws(self, epoch: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The whole epoch's draw, vectorised once and cached (it is a pure function of the epoch)."""
+        cache = self.__dict__.setdefault("_draw_cache", {})
+        if epoch not in cache:
+            use_high, pick = draw_partners(self.n_high, self.n_std, self.keys, self.seed, epoch, self.p_high)
+            rev = uniform(self.seed, epoch, self.keys, 2) < self.reverse_prob if self.reverse_prob > 0 \
+                else np.zeros(len(self.keys), bool)
+            if len(cache) >= 2:
+                cache.pop(next(iter(cache)))
+            cache[epoch] = (use_high, pick, rev)
+        return cache[epoch]
+
+    def partner(self, index: int, epoch: int | None = None) -> tuple[str, int, int, str]:
+        """``(sequence, i, j, kind)`` for anchor ``index`` at ``epoch`` (a pure function)."""
+        e = self.epoch if epoch is None else epoch
+        k, i = (int(x) for x in self.anchors[index])
+        use_high, pick, _ = self._draws(e)
+        kind = "high" if use_high[index] else "standard"
+        name = self.names[k]
+        j = int(self.index[name].partners(i, kind)[int(pick[index])])
+        return name, i, j, kind
+
+    def __getitem__(self, key: int | tuple[int, int]) -> dict[str, Any]:
+        index, epoch = (key if isinstance(key, tuple) else (key, None))
+        name, i, j, kind = self.partner(int(index), epoch)
+        e = self.epoch if epoch is None else epoch
+        reverse = bool(self._draws(e)[2][index])
+        if reverse:
+            i, j = j, i
+        seq = self.ds[name]
+        cams = self.cams[name]
+        T_rel = relative_pose(seq.T_map_ego[i], seq.T_map_ego[j])
+        flow, valid = self._flow(name, T_rel)
+        ims = np.empty((2, len(cams.src), 3, *cams.out_hw), np.uint8)
+        cams.images(seq, i, ims[0])
+        cams.images(seq, j, ims[1])
+        return {
+            "images": to_image_tensor(ims, self.image_dtype),
+            "T_rel": torch.tensor(T_rel, dtype=torch.float32),
+            "pose3": torch.tensor(pose3_of(T_rel), dtype=torch.float32),
+            "flow": torch.from_numpy(flow),
+            "flow_valid": torch.from_numpy(valid),
+            "K": cams.K,
+            "T_ego_cam": cams.T_ego_cam,
+            "kind": kind,
+            "reversed": bool(reverse),
+            "sequence": name,
+            "i": i,
+            "j": j,
+        }
+
+
+    def _flow(self, name: str, T_rel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Flow ``(2, h, w)`` float32 and mask ``(h, w)`` of one pair, in numpy (cheaper than torch
+        for a single pair); equal to ``flow_and_mask`` (tested)."""
+        fp = self.__dict__.setdefault("_flow_prep", {})
+        if name not in fp:
+            reg = self.region
+            v, u = np.meshgrid(np.arange(reg.v0, reg.v0 + reg.height, dtype=np.float64),
+                               np.arange(reg.u0, reg.u0 + reg.width, dtype=np.float64), indexing="ij")
+            basis = np.stack([np.ones_like(u), u, v]).reshape(3, -1)
+            foot = None
+            if self.flow_camera:
+                cam = self.ds[name].calibration[self.flow_camera]
+                pts = ground_points(self.grid, reg).numpy().reshape(-1, 4)
+                foot = (_footprint_np(pts, cam), pts, cam)
+            fp[name] = (basis, foot)
+        basis, foot = fp[name]
+        reg = self.region
+        C = affine_coefficients(T_rel[None], self.grid)[0]
+        f = C @ basis  # (2, h*w), float64
+        lu = np.arange(reg.width, dtype=np.float64)
+        tu = f[0].reshape(reg.height, reg.width) + lu
+        tv = f[1].reshape(reg.height, reg.width) + np.arange(reg.height, dtype=np.float64)[:, None]
+        valid = (tu >= -0.5) & (tu < reg.width - 0.5) & (tv >= -0.5) & (tv < reg.height - 0.5)
+        if foot is not None:
+            in_i, pts, cam = foot
+            in_j = _footprint_np(pts @ T_rel.T, cam)
+            valid &= (in_i & in_j).reshape(reg.height, reg.width)
+        return f.reshape(2, reg.height, reg.width).astype(np.float32), valid
+
+
+def _footprint_np(pts: np.ndarray, cam) -> np.ndarray:
+    """``camera_footprint`` in numpy for ``(P, 4)`` ego points."""
+    pc = pts @ se3_inverse(cam.T_ego_cam).T
+    z = pc[:, 2]
+    pix = pc[:, :3] @ cam.K.T
+    zs = np.where(z > 1e-6, z, 1.0)
+    uu, vv = pix[:, 0] / zs, pix[:, 1] / zs
+    return (z > 1e-6) & (uu >= -0.5) & (uu < cam.width - 0.5) & (vv >= -0.5) & (vv < cam.height - 0.5)
+
+
+def _stack(vals: list[torch.Tensor]) -> torch.Tensor:
+    """``torch.stack``; inside a DataLoader worker straight into shared memory (saves a copy)."""
+    from torch.utils.data import get_worker_info
+
+    if get_worker_info() is not None:
+        numel = sum(v.numel() for v in vals)
+        storage = vals[0]._typed_storage()._new_shared(numel, device=vals[0].device)
+        out = vals[0].new(storage).resize_(len(vals), *vals[0].shape)
+        return torch.stack(vals, out=out)
+    return torch.stack(vals)
+
+
+def collate(items: list[dict[str, Any]]) -> dict[str, Any]:
+    """Stack tensors along a new batch axis; numbers become tensors; strings stay lists."""
+    out: dict[str, Any] = {}
+    for k in items[0]:
+        vals = [it[k] for it in items]
+        if isinstance(vals[0], torch.Tensor):
+            out[k] = _stack(vals)
+        elif isinstance(vals[0], (bool, np.bool_)):
+            out[k] = torch.tensor(vals, dtype=torch.bool)
+        elif isinstance(vals[0], (int, np.integer)):
+            out[k] = torch.tensor(vals, dtype=torch.int64)
+        elif isinstance(vals[0], float):
+            out[k] = torch.tensor(vals)
+        else:
+            out[k] = vals
+    return out
+
+
+def inverse_pose(T: np.ndarray) -> np.ndarray:  # re-export for users composing their own pairs
+    return se3_inverse(T)
