@@ -164,6 +164,46 @@ def render_flow_cmd(root: Path, sequences: tuple[str, ...], output: Path, n_pair
         click.echo(f"preview: {p}")
 
 
+@main.command("eval")
+@click.argument("specs", nargs=-1, required=True)
+@click.option("--root", type=click.Path(path_type=Path), default=None,
+              help="Converted root: a GT given as a sequence name is read from it.")
+@click.option("-o", "--output", type=click.Path(path_type=Path), default=None, help="JSON report to write.")
+@click.option("--plots", type=click.Path(path_type=Path), default=None, help="Folder for PNG plots.")
+@click.option("--preset", type=click.Choice(["kitti", "short"]), default="kitti", show_default=True,
+              help="Segment lengths: kitti 100..800 m, short 10..80 m (indoor).")
+@click.option("--scale-first-m", type=float, default=None, help="Monocular: scale the prediction on the first N m of GT.")
+@click.option("--max-dt-ms", type=float, default=10.0, show_default=True, help="Stamp association tolerance.")
+@click.option("--align", "align_", type=click.Choice(["se3", "sim3", "se2", "none"]), default="se3", show_default=True,
+              help="Alignment used for the plots.")
+def eval_cmd(specs: tuple[str, ...], root: Path | None, output: Path | None, plots: Path | None, preset: str,
+             scale_first_m: float | None, max_dt_ms: float, align_: str) -> None:
+    """Evaluate predictions: GT PRED [GT PRED ...] (TUM, KITTI, relative 3-DoF, or a sequence name)."""
+    from .evaluation.run import EvalOptions, evaluate, markdown_table
+
+    if len(specs) % 2:
+        raise click.BadParameter("give GT PRED pairs (an even number of arguments)")
+    pairs, names = [], []
+    for g, p in zip(specs[::2], specs[1::2], strict=True):
+        if root is not None and not Path(g).exists():
+            names.append(g)
+            g = f"{root}::{g}"
+        else:
+            names.append(Path(p).stem)
+        pairs.append((g, p))
+    opt = EvalOptions(preset=preset, scale_first_m=scale_first_m, max_dt_ms=max_dt_ms, align=align_)
+    rep = evaluate(pairs, opt, names=names, output=output, plots=plots)
+    click.echo(markdown_table(rep))
+    for n, m in rep["sequences"].items():
+        if m["lengths_skipped_m"]:
+            click.echo(f"note: {n}: segment lengths {m['lengths_skipped_m']} m exceed the trajectory "
+                       f"({m['path_length_m']:.0f} m) and were skipped; --preset short suits indoor runs")
+    if output:
+        click.echo(f"report: {output}")
+    for p in rep.get("plots", []):
+        click.echo(f"plot: {p}")
+
+
 @main.command("export-tum")
 @click.argument("root", type=click.Path(path_type=Path))
 @click.argument("sequence")

@@ -39,7 +39,7 @@ def run_demo(directory: str | Path = "zjhvo-demo", seconds: float = 30.0, fmt: s
         elif p.exists():
             p.unlink()
     echo(f"[1/6] synthesising a {seconds:.0f} s four-camera recording ({fmt}, {width}x{height}) -> {rec}")
-    truth = synthesize(rec, fmt, RigOptions(duration_s=seconds, width=width, height=height, keep_images=False))
+    truth = synthesize(rec, fmt, RigOptions(duration_s=seconds, width=width, height=height, keep_images=False, seed=1))
     echo(f"[2/6] converting -> {root}")
     res = convert([rec], root, ConvertOptions(progress=False))
     if res[0].status != "converted":

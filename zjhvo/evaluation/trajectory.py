@@ -1,0 +1,205 @@
+"""Trajectories (stamped SE(3) poses), their files, association by stamp, and alignment.
+
+Formats read by ``read_trajectory``:
+- TUM: ``timestamp x y z qx qy qz qw`` (seconds, any precision; read exactly to ns).
+- KITTI: 12 numbers per line (3x4 row-major ``T_world_cam``), no stamps: frames are numbered;
+  give ``times`` (one stamp per line, KITTI ``times.txt``) to attach stamps.
+- Relative 3-DoF: ``t_i t_j tx ty yaw`` per line (what a BEV odometry network predicts; header
+  ``# zjhvo-relative``): ``T_rel`` maps ego i into ego j (DESIGN), so the trajectory is chained as
+  ``T_j = T_i @ inv(T_rel)`` from the first stamp (identity, or a given start pose).
+- ``ROOT::SEQUENCE``: the frame poses of a converted sequence.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import SourceError, ZjhvoError
+from ..geometry import make_T, planar_T, rotmat_to_quat, se3_inverse
+from ..read.release import parse_stamp_ns
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Trajectory:
+    """``t_ns`` ``(N,)`` int64 and ``T_world_body`` ``(N, 4, 4)``."""
+
+    t_ns: np.ndarray
+    T: np.ndarray
+    name: str = ""
+
+    def __len__(self) -> int:
+        return len(self.t_ns)
+
+    @property
+    def positions(self) -> np.ndarray:
+        return self.T[:, :3, 3]
+
+    def path_lengths(self) -> np.ndarray:
+        """Cumulative path length ``(N,)`` in metres."""
+        d = np.linalg.norm(np.diff(self.positions, axis=0), axis=1)
+        return np.concatenate([[0.0], np.cumsum(d)])
+
+    def subset(self, idx: np.ndarray) -> Trajectory:
+        return Trajectory(self.t_ns[idx], self.T[idx], self.name)
+
+    def transformed(self, S: np.ndarray, scale: float = 1.0) -> Trajectory:
+        """``S @ T`` with positions scaled by ``scale`` first (a new trajectory)."""
+        T = self.T.copy()
+        T[:, :3, 3] *= scale
+        return Trajectory(self.t_ns, S @ T, self.name)
+
+    def write_tum(self, path: str | Path) -> None:
+        q = rotmat_to_quat(self.T[:, :3, :3])
+        with open(path, "w") as f:
+            f.write("# timestamp x y z qx qy qz qw\n")
+            for t, p, qq in zip(self.t_ns, self.positions, q, strict=True):
+                sec, ns = divmod(int(t), 1_000_000_000)
+                f.write(f"{sec}.{ns:09d} " + " ".join(f"{v:.9f}" for v in (*p, *qq)) + "\n")
+
+
+def _rows(path: Path) -> list[list[str]]:
+    try:
+        text = path.read_text()
+    except OSError as err:
+        raise SourceError(f"cannot read trajectory: {err.strerror}", path=path) from err
+    return [ln.replace(",", " ").split() for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
+
+
+def read_trajectory(spec: str | Path, times: str | Path | None = None, start: np.ndarray | None = None) -> Trajectory:
+    """Read a TUM, KITTI or relative file, or ``ROOT::SEQUENCE`` (format told by the columns)."""
+    s = str(spec)
+    if "::" in s:
+        from ..dataset import Dataset
+
+        root, name = s.split("::", 1)
+        seq = Dataset(root)[name]
+        ok = seq.has_pose
+        return Trajectory(np.asarray(seq.t_ns)[ok], seq.T_map_ego[ok], name)
+    path = Path(s)
+    rows = _rows(path)
+    if not rows:
+        raise SourceError("trajectory file holds no poses", path=path)
+    n = {len(r) for r in rows}
+    if n != {len(rows[0])}:
+        raise SourceError(f"lines have different numbers of columns {sorted(n)}", path=path)
+    cols = len(rows[0])
+    try:
+        if cols == 8:
+            t = np.array([parse_stamp_ns(r[0]) for r in rows], dtype=np.int64)
+            v = np.array([[float(x) for x in r[1:]] for r in rows])
+            q = v[:, 3:]
+            if np.any(np.abs(np.linalg.norm(q, axis=1) - 1) > 1e-3):
+                raise SourceError("quaternions are not unit length", path=path, hint="is this a TUM file (x y z qx qy qz qw)?")
+            return _sorted(Trajectory(t, make_T(v[:, :3], q), path.stem), path)
+        if cols == 12:
+            m = np.array([[float(x) for x in r] for r in rows]).reshape(-1, 3, 4)
+            T = np.tile(np.eye(4), (len(m), 1, 1))
+            T[:, :3, :] = m
+            if times is not None:
+                t = np.array([parse_stamp_ns(r[0]) for r in _rows(Path(times))], dtype=np.int64)
+                if len(t) != len(T):
+                    raise SourceError(f"{len(t)} stamps for {len(T)} poses", path=times)
+            else:
+                t = np.arange(len(T), dtype=np.int64)  # frame numbers
+            return _sorted(Trajectory(t, T, path.stem), path)
+        if cols == 5:
+            ti = np.array([parse_stamp_ns(r[0]) for r in rows], dtype=np.int64)
+            tj = np.array([parse_stamp_ns(r[1]) for r in rows], dtype=np.int64)
+            v = np.array([[float(x) for x in r[2:]] for r in rows])
+            return chain_relative(ti, tj, v, start, path.stem, path)
+    except ValueError as err:
+        raise SourceError(f"not numeric: {err}", path=path) from err
+    raise SourceError(f"{cols} columns: not TUM (8), KITTI (12) or relative 3-DoF (5)", path=path)
+
+
+def _sorted(tr: Trajectory, path: Path) -> Trajectory:
+    if len(tr) > 1 and np.any(np.diff(tr.t_ns) <= 0):
+        order = np.argsort(tr.t_ns, kind="stable")
+        tr = tr.subset(order)
+        if np.any(np.diff(tr.t_ns) == 0):
+            raise SourceError("repeated timestamps", path=path)
+    return tr
+
+
+def chain_relative(ti: np.ndarray, tj: np.ndarray, pose3: np.ndarray, start: np.ndarray | None = None,
+                   name: str = "", path: Path | None = None) -> Trajectory:
+    """Absolute poses from consecutive relative motions (``t_j`` of row k is ``t_i`` of row k+1)."""
+    if len(ti) > 1 and not np.array_equal(ti[1:], tj[:-1]):
+        raise SourceError("relative motions are not consecutive (t_j of a row must be t_i of the next)", path=path,
+                          hint="write one row per consecutive frame pair (FrameDataset mode='consecutive')")
+    T_rel = planar_T(pose3[:, 0], pose3[:, 1], pose3[:, 2])
+    step = se3_inverse(T_rel)  # T_j = T_i @ inv(T_rel)
+    T = np.empty((len(ti) + 1, 4, 4))
+    T[0] = np.eye(4) if start is None else start
+    for k in range(len(ti)):
+        T[k + 1] = T[k] @ step[k]
+    return Trajectory(np.concatenate([ti[:1], tj]), T, name)
+
+
+def associate(ref: Trajectory, est: Trajectory, max_dt_ns: int = 10_000_000, min_matches: int = 10,
+              min_share: float = 0.5) -> tuple[Trajectory, Trajectory]:
+    """Match each estimated pose to the reference pose nearest in time (within ``max_dt_ns``).
+
+    Raises ``ZjhvoError`` when fewer than ``min_matches`` or ``min_share`` of the estimates match.
+    """
+    if len(ref) == 0 or len(est) == 0:
+        raise ZjhvoError("a trajectory is empty")
+    k = np.clip(np.searchsorted(ref.t_ns, est.t_ns), 1, len(ref) - 1) if len(ref) > 1 else np.zeros(len(est), int)
+    if len(ref) > 1:
+        left = k - 1
+        k = np.where(np.abs(ref.t_ns[left] - est.t_ns) <= np.abs(ref.t_ns[k] - est.t_ns), left, k)
+    dt = np.abs(ref.t_ns[k] - est.t_ns)
+    ok = dt <= max_dt_ns
+    _, first = np.unique(k[ok], return_index=True)  # one estimate per reference pose
+    idx = np.nonzero(ok)[0][first]
+    n = idx.size
+    if n < min_matches or n < min_share * len(est):
+        raise ZjhvoError(
+            f"only {n} of {len(est)} estimated poses match a reference pose within {max_dt_ns / 1e6:g} ms",
+            hint="check that both use the same clock and unit (TUM stamps are seconds), or raise --max-dt-ms",
+        )
+    return ref.subset(k[idx]), est.subset(idx)
+
+
+def umeyama(src: np.ndarray, dst: np.ndarray, with_scale: bool, planar: bool = False) -> tuple[np.ndarray, float]:
+    """``(S (4, 4), s)`` minimising ``||dst - (s R src + t)||``; ``planar``: rotation about z only."""
+    if planar:
+        src2, dst2 = src[:, :2], dst[:, :2]
+        R2, t2, s = _umeyama(src2, dst2, with_scale)
+        S = np.eye(4)
+        S[:2, :2] = R2
+        S[:2, 3] = t2
+        S[2, 3] = float(np.mean(dst[:, 2] - s * src[:, 2]))
+        return S, s
+    R, t, s = _umeyama(src, dst, with_scale)
+    S = np.eye(4)
+    S[:3, :3] = R
+    S[:3, 3] = t
+    return S, s
+
+
+def _umeyama(x: np.ndarray, y: np.ndarray, with_scale: bool) -> tuple[np.ndarray, np.ndarray, float]:
+    mx, my = x.mean(0), y.mean(0)
+    xc, yc = x - mx, y - my
+    cov = yc.T @ xc / len(x)
+    U, D, Vt = np.linalg.svd(cov)
+    S = np.eye(x.shape[1])
+    if np.linalg.det(U) * np.linalg.det(Vt) < 0:
+        S[-1, -1] = -1
+    R = U @ S @ Vt
+    s = float(np.trace(np.diag(D) @ S) / (xc**2).sum(1).mean()) if with_scale else 1.0
+    t = my - s * R @ mx
+    return R, t, s
+
+
+def align(ref: Trajectory, est: Trajectory, method: str = "se3") -> tuple[Trajectory, np.ndarray, float]:
+    """Align associated ``est`` to ``ref``: ``se3``, ``sim3``, ``se2`` (planar) or ``none``."""
+    if method == "none":
+        return est, np.eye(4), 1.0
+    if method not in ("se3", "sim3", "se2"):
+        raise ZjhvoError(f"unknown alignment {method!r}", hint="use se3, sim3, se2 or none")
+    S, s = umeyama(est.positions, ref.positions, with_scale=method == "sim3", planar=method == "se2")
+    return est.transformed(S, s), S, s
