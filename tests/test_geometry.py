@@ -30,7 +30,9 @@ def test_quaternion_roundtrip(v):
     q = np.array(v) / np.linalg.norm(v)
     r = quat_to_rotmat(q)
     np.testing.assert_allclose(quat_to_rotmat(rotmat_to_quat(r)), r, atol=1e-12)
-    assert abs(yaw_from_quat(q) - np.arctan2(r[1, 0], r[0, 0])) < 1e-9 or abs(abs(yaw_from_quat(q) - np.arctan2(r[1, 0], r[0, 0])) - 2 * np.pi) < 1e-9
+    if np.hypot(r[1, 0], r[0, 0]) > 1e-6:  # yaw is defined (not looking straight up or down)
+        d = yaw_from_quat(q) - np.arctan2(r[1, 0], r[0, 0])
+        assert abs(np.angle(np.exp(1j * d))) < 1e-9
 
 
 def test_relative_pose_convention():
