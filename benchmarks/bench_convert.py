@@ -108,8 +108,8 @@ def main() -> None:
               flush=True)
         print(f"[{label}] ratio ours/bare = {r['ratio']:.2f}x (goal <= 3x); throughput {r['x_realtime']:.1f}x real time; "
               f"{r['gb'] / ours_s * 1000:.0f} MB/s", flush=True)
-    s, l = rows["small"], rows["large"]
-    print(f"peak RSS {s['ours_rss_mib']:.0f} MiB at {s['gb']:.2f} GB vs {l['ours_rss_mib']:.0f} MiB at {l['gb']:.2f} GB "
+    s, lg = rows["small"], rows["large"]
+    print(f"peak RSS {s['ours_rss_mib']:.0f} MiB at {s['gb']:.2f} GB vs {lg['ours_rss_mib']:.0f} MiB at {lg['gb']:.2f} GB "
           f"(goal < 1024 MiB, independent of size)")
     (wd / "result.json").write_text(json.dumps(rows, indent=2))
     if not a.keep:

@@ -207,3 +207,19 @@ def test_output_not_writable(tmp_path, make_recording, monkeypatch):
     finally:
         os.chmod(ro, stat.S_IRWXU)
     assert list(ro.iterdir()) == []
+
+
+def test_corrupt_chunk_in_the_middle_of_an_mcap_is_skipped_and_counted(tmp_path, make_recording):
+    from test_convert import assert_matches_truth
+
+    truth = make_recording("mcap-ros2", duration_s=6.0, compression="zstd")
+    data = bytearray(truth.path.read_bytes())
+    k = len(data) // 2
+    data[k:k + 64] = bytes(64)  # zero a stretch inside a chunk: its CRC or decompression fails
+    truth.path.write_bytes(bytes(data))
+    res = convert([truth.path], tmp_path / "out", OPT)
+    assert res[0].status == "converted", res[0].error
+    m = meta(tmp_path / "out", truth)
+    assert m["recovery"]["corrupt_records"] and m["recovery"]["truncated"] is None
+    assert 0 < res[0].frames < len(truth.frame_t_ns)
+    assert_matches_truth(tmp_path / "out", seq_name(truth.path), truth, subset=True)

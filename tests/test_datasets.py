@@ -14,7 +14,7 @@ from zjhvo.datasets import PhotometricAugment, collate, decode_resized, reduced_
 from zjhvo.errors import LayoutError, PairsError
 from zjhvo.flow import BevGrid, flow_numpy
 from zjhvo.geometry import make_T, se3_inverse
-from zjhvo.pairs import PairSampler, PairOptions, build_pairs
+from zjhvo.pairs import PairSampler, build_pairs
 
 
 @pytest.fixture(scope="module")
@@ -167,7 +167,7 @@ def test_photometric_augment_keeps_geometry(root):
     aug = PhotometricAugment(p=1.0)
     out = aug(b["images"])
     assert out.shape == b["images"].shape and out.dtype == torch.float32
-    assert 0 <= float(out.min()) and float(out.max()) <= 1
+    assert float(out.min()) >= 0 and float(out.max()) <= 1
     assert not torch.allclose(out, b["images"].float() / 255)
 
 

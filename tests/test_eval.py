@@ -10,7 +10,14 @@ from click.testing import CliRunner
 
 from zjhvo.cli import main
 from zjhvo.errors import ZjhvoError
-from zjhvo.evaluation import Trajectory, align, associate, evaluate, kitti_segment_errors, rpe_by_distance
+from zjhvo.evaluation import (
+    Trajectory,
+    align,
+    associate,
+    evaluate,
+    kitti_segment_errors,
+    rpe_by_distance,
+)
 from zjhvo.evaluation.metrics import rotation_angle
 from zjhvo.evaluation.trajectory import chain_relative, read_trajectory
 from zjhvo.evaluation.writer import RelativePredictionWriter

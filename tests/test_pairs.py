@@ -125,8 +125,9 @@ def test_build_pairs_is_idempotent_and_guards_parameters(root):
     from zjhvo.validate import validate
 
     assert validate(root) == []
-    from zjhvo.schema import check_table
     import pyarrow.parquet as pq
+
+    from zjhvo.schema import check_table
 
     assert check_table("pairs", pq.read_schema(seq.dir / "pairs.parquet")) == []
 
@@ -195,3 +196,16 @@ def test_default_split_is_the_papers_and_says_its_assumption():
     assert split_sequences(sp, names, "test") == ["Floor_00_traj_3", "Floor_01_traj_3", "Floor_04_traj_3", "Floor_09_traj_3"]
     with pytest.raises(ProfileError, match="no split"):
         load_split("nope")
+
+
+def test_indices_filter_by_kind_and_sequence(root):
+    from zjhvo.pairs import load_pair_indices
+
+    build_pairs(root, progress=False, plots=False)
+    name = Dataset(root).names[0]
+    both = load_pair_indices(root, sequences=[name])[name]
+    high = load_pair_indices(root, kind="high")[name]
+    assert high.counts("standard").sum() == 0
+    assert np.array_equal(high.counts("high"), both.counts("high"))
+    with pytest.raises(PairsError, match="kind must be"):
+        load_pair_indices(root, kind="huge")

@@ -46,7 +46,7 @@ class PairDataset(TorchDataset):
     def __init__(self, root: str | Path, split: str | None = "train", split_file: str | Path | None = None,
                  sequences: list[str] | None = None, cameras: tuple[str, ...] = ("cam_front_left",),
                  size: tuple[int, int] | None = (224, 384), stride: int = 8, p_high: float = 0.7,
-                 grid: BevGrid = BevGrid(), region: str | Region = "front", flow_camera: str | None = None,
+                 grid: BevGrid | None = None, region: str | Region = "front", flow_camera: str | None = None,
                  seed: int = 0, image_dtype: str = "uint8", reverse_prob: float = 0.0,
                  opencv_threads: int | None = 1) -> None:
         if image_dtype not in ("uint8", "float32"):
@@ -54,6 +54,7 @@ class PairDataset(TorchDataset):
         set_opencv_threads(opencv_threads)
         self.ds = Dataset(root)
         self.names = select_sequences(self.ds, split, split_file, sequences)
+        grid = grid or BevGrid()
         self.grid, self.region = grid, grid.region(region)
         self.p_high, self.seed, self.epoch = float(p_high), int(seed), 0
         self.image_dtype, self.reverse_prob = image_dtype, float(reverse_prob)

@@ -61,9 +61,9 @@ def kitti_segment_errors(ref: Trajectory, est: Trajectory, lengths_m: tuple[floa
     dist = ref.path_lengths()
     total = dist[-1] if dist.size else 0.0
     t_err, r_err, seg, starts, used = [], [], [], [], []
-    skipped = [L for L in lengths_m if L >= total]
+    skipped = [L for L in lengths_m if total <= L]
     for L in lengths_m:
-        if L >= total:
+        if total <= L:
             continue
         a = np.arange(0, len(ref), step)
         b = np.searchsorted(dist, dist[a] + L, side="right")  # first index with dist > dist[a] + L

@@ -73,3 +73,27 @@ def load_pair_index(seq: Sequence, check_stale: bool = True) -> PairIndex:
     kind = np.asarray(t.column("kind").to_numpy(zero_copy_only=False)).astype(str)
     pose3 = np.stack([t.column(c).to_numpy() for c in ("tx", "ty", "dyaw")], 1)
     return PairIndex.from_columns(seq.name, len(seq), i, j, kind, pose3, meta.get("params"))
+
+
+def load_pair_indices(root, split: str | None = None, split_file=None, sequences: list[str] | None = None,
+                      kind: str | None = None) -> dict[str, PairIndex]:
+    """The pair indices of several sequences of ``root``, chosen by name or by split part
+    (``"train"``/``"test"``); ``kind`` keeps only ``"high"`` or ``"standard"`` partners."""
+    from ..dataset import Dataset
+    from .splits import load_split, split_sequences
+
+    ds = Dataset(root)
+    names = sequences or (split_sequences(load_split(split_file or "paper"), ds.names, split) if split else ds.names)
+    out = {}
+    for n in names:
+        idx = load_pair_index(ds[n])
+        if kind is not None:
+            if kind not in KINDS:
+                raise PairsError(f"kind must be one of {KINDS}, got {kind!r}")
+            empty = np.zeros(idx.n_frames + 1, np.int64)
+            idx = PairIndex(idx.sequence, idx.n_frames,
+                            {k: (idx.offsets[k] if k == kind else empty) for k in KINDS},
+                            {k: (idx.j[k] if k == kind else np.zeros(0, np.int32)) for k in KINDS},
+                            {k: (idx.pose3[k] if k == kind else np.zeros((0, 3))) for k in KINDS}, idx.params)
+        out[n] = idx
+    return out

@@ -60,125 +60,113 @@ class McapFileReader:
         return self._recovery
 
     def messages(self, topics: set[str]) -> Iterator[RawMessage]:
-        schemas: dict[int, Schema] = {}
-        channels: dict[int, Channel] = {}
+        walk = _Walk(topics)
         size = self.path.stat().st_size
-        last_log = None
-        first_log = None
         clean = False
         lost: dict[str, Any] | None = None
-        bad_chunks: list[dict[str, Any]] = []
-
-        def emit(rec: Message) -> RawMessage | None:
-            ch = channels.get(rec.channel_id)
-            if ch is None or ch.topic not in topics:
-                return None
-            sch = schemas.get(ch.schema_id)
-            enc = "ros1" if ch.message_encoding == "ros1" else "cdr"
-            return RawMessage(ch.topic, normalise_msgtype(sch.name) if sch else "", int(rec.log_time), rec.data, enc)
-
-        def handle(op: int, body: bytes) -> Iterator[RawMessage]:
-            if op == OP_SCHEMA:
-                s = Schema.read(ReadDataStream(io.BytesIO(body)))
-                schemas[s.id] = s
-            elif op == OP_CHANNEL:
-                c = Channel.read(ReadDataStream(io.BytesIO(body)))
-                channels[c.id] = c
-            elif op == OP_MESSAGE:
-                m = Message.read(ReadDataStream(io.BytesIO(body)), len(body))
-                out = emit(m)
-                if out is not None:
-                    yield out
-
+        bad: list[dict[str, Any]] = []
         with self.path.open("rb") as f:
             f.seek(8)
             while True:
                 pos = f.tell()
                 head = f.read(9)
                 if len(head) < 9:
-                    lost = {"at_byte": pos, "bytes_lost": size - pos, "start_ns": last_log, "end_ns": None}
+                    lost = {"at_byte": pos, "bytes_lost": size - pos, "start_ns": walk.last_log, "end_ns": None}
                     break
                 op = head[0]
                 length = int.from_bytes(head[1:], "little")
-                if op == OP_FOOTER:
-                    clean = True
-                    break
-                if op == OP_DATA_END:
-                    # The summary follows; we have everything we need from the data section.
+                if op in (OP_FOOTER, OP_DATA_END):  # the summary follows: the data section is complete
                     clean = True
                     break
                 if length > _MAX_RECORD or pos + 9 + length > size:
-                    start_ns = end_ns = None
-                    salvaged = 0
-                    if op == OP_CHUNK and length <= _MAX_RECORD:
-                        part = f.read(length)
-                        if len(part) >= 16:
-                            start_ns = int.from_bytes(part[:8], "little")
-                            end_ns = int.from_bytes(part[8:16], "little")
-                        for r in _salvage_chunk(part):
-                            salvaged += 1
-                            if isinstance(r, Schema):
-                                schemas[r.id] = r
-                            elif isinstance(r, Channel):
-                                channels[r.id] = r
-                            elif isinstance(r, Message):
-                                first_log = r.log_time if first_log is None else first_log
-                                last_log = r.log_time if last_log is None else max(last_log, r.log_time)
-                                out = emit(r)
-                                if out is not None:
-                                    yield out
-                        if salvaged and last_log is not None:
-                            start_ns = max(start_ns or 0, last_log)
-                    lost = {
-                        "salvaged_records_from_cut_chunk": salvaged,
-                        "at_byte": pos,
-                        "bytes_lost": size - pos,
-                        "start_ns": start_ns if start_ns is not None else last_log,
-                        "end_ns": end_ns,
-                    }
+                    lost = yield from self._cut_record(f, op, length, pos, size, walk)
                     break
                 body = f.read(length)
-                if op == OP_CHUNK:
-                    try:
+                try:
+                    if op == OP_CHUNK:
                         chunk = Chunk.read(ReadDataStream(io.BytesIO(body)))
                         records = breakup_chunk(chunk, validate_crc=True)
-                    except Exception as err:  # corrupt or undecodable chunk: skip it, count it
-                        bad_chunks.append({"at_byte": pos, "error": f"{type(err).__name__}: {err}"})
-                        continue
-                    for r in records:
-                        if isinstance(r, Schema):
-                            schemas[r.id] = r
-                        elif isinstance(r, Channel):
-                            channels[r.id] = r
-                        elif isinstance(r, Message):
-                            first_log = r.log_time if first_log is None else first_log
-                            last_log = r.log_time if last_log is None else max(last_log, r.log_time)
-                            out = emit(r)
-                            if out is not None:
-                                yield out
-                    del records, chunk
-                else:
-                    if op == OP_MESSAGE and len(body) >= 22:
-                        t = int.from_bytes(body[6:14], "little")
-                        first_log = t if first_log is None else first_log
-                        last_log = t if last_log is None else max(last_log, t)
-                    try:
-                        yield from handle(op, body)
-                    except Exception as err:
-                        bad_chunks.append({"at_byte": pos, "error": f"{type(err).__name__}: {err}"})
-        if not clean or bad_chunks:
+                    else:
+                        records = _parse_record(op, body)
+                except Exception as err:  # a corrupt or undecodable record: skip it, count it
+                    bad.append({"at_byte": pos, "error": f"{type(err).__name__}: {err}"})
+                    continue
+                yield from walk.consume(records)
+        if not clean or bad:
             self._recovery = {
                 "complete": False,
                 "file_size": size,
                 "truncated": lost,
-                "corrupt_records": bad_chunks,
-                "recovered_log_range_ns": [first_log, last_log],
+                "corrupt_records": bad,
+                "recovered_log_range_ns": [walk.first_log, walk.last_log],
             }
         else:
             self._recovery = None
 
+    @staticmethod
+    def _cut_record(f: Any, op: int, length: int, pos: int, size: int, walk: _Walk):
+        """The record that runs past the end of the file: salvage what a cut chunk still holds
+        and describe the loss (the cut chunk's own time range when its header survived)."""
+        start_ns = end_ns = None
+        salvaged = 0
+        if op == OP_CHUNK and length <= _MAX_RECORD:
+            part = f.read(length)
+            if len(part) >= 16:
+                start_ns = int.from_bytes(part[:8], "little")
+                end_ns = int.from_bytes(part[8:16], "little")
+            records = _salvage_chunk(part)
+            salvaged = len(records)
+            yield from walk.consume(records)
+            if salvaged and walk.last_log is not None:
+                start_ns = max(start_ns or 0, walk.last_log)
+        return {
+            "salvaged_records_from_cut_chunk": salvaged,
+            "at_byte": pos,
+            "bytes_lost": size - pos,
+            "start_ns": start_ns if start_ns is not None else walk.last_log,
+            "end_ns": end_ns,
+        }
+
     def close(self) -> None:
         pass
+
+
+class _Walk:
+    """Schemas and channels seen so far, the log-time range, and the filter to wanted topics."""
+
+    def __init__(self, topics: set[str]) -> None:
+        self.topics = topics
+        self.schemas: dict[int, Schema] = {}
+        self.channels: dict[int, Channel] = {}
+        self.first_log: int | None = None
+        self.last_log: int | None = None
+
+    def consume(self, records: list[Any]) -> Iterator[RawMessage]:
+        for r in records:
+            if isinstance(r, Schema):
+                self.schemas[r.id] = r
+            elif isinstance(r, Channel):
+                self.channels[r.id] = r
+            elif isinstance(r, Message):
+                t = int(r.log_time)
+                self.first_log = t if self.first_log is None else self.first_log
+                self.last_log = t if self.last_log is None else max(self.last_log, t)
+                ch = self.channels.get(r.channel_id)
+                if ch is None or ch.topic not in self.topics:
+                    continue
+                sch = self.schemas.get(ch.schema_id)
+                enc = "ros1" if ch.message_encoding == "ros1" else "cdr"
+                yield RawMessage(ch.topic, normalise_msgtype(sch.name) if sch else "", t, r.data, enc)
+
+
+def _parse_record(op: int, body: bytes) -> list[Any]:
+    if op == OP_SCHEMA:
+        return [Schema.read(ReadDataStream(io.BytesIO(body)))]
+    if op == OP_CHANNEL:
+        return [Channel.read(ReadDataStream(io.BytesIO(body)))]
+    if op == OP_MESSAGE:
+        return [Message.read(ReadDataStream(io.BytesIO(body)), len(body))]
+    return []
 
 
 def _salvage_chunk(part: bytes) -> list[Any]:
@@ -216,14 +204,8 @@ def _salvage_chunk(part: bytes) -> list[Any]:
         n = int.from_bytes(raw[i + 1:i + 9], "little")
         if i + 9 + n > len(raw):
             break
-        body = raw[i + 9:i + 9 + n]
         try:
-            if op == OP_SCHEMA:
-                out.append(Schema.read(ReadDataStream(io.BytesIO(body))))
-            elif op == OP_CHANNEL:
-                out.append(Channel.read(ReadDataStream(io.BytesIO(body))))
-            elif op == OP_MESSAGE:
-                out.append(Message.read(ReadDataStream(io.BytesIO(body)), n))
+            out += _parse_record(op, raw[i + 9:i + 9 + n])
         except Exception:
             break
         i += 9 + n

@@ -1,7 +1,7 @@
 """A synthetic four-camera rig: planar robot path, textured ground plane, real bag writers."""
 
-from .rig import GroundTexture, Trajectory, default_rig_calibration, make_trajectory, render_view
 from .record import FORMATS, Faults, RigOptions, SyntheticTruth, synthesize, synthesize_release
+from .rig import GroundTexture, Trajectory, default_rig_calibration, make_trajectory, render_view
 
 __all__ = [
     "FORMATS",

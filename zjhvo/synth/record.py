@@ -20,7 +20,14 @@ import yaml
 from ..calibration import RigCalibration
 from ..errors import OutputError
 from ..geometry import rotmat_to_quat
-from .rig import GroundTexture, Trajectory, default_rig_calibration, ground_mask, make_trajectory, render_view
+from .rig import (
+    GroundTexture,
+    Trajectory,
+    default_rig_calibration,
+    ground_mask,
+    make_trajectory,
+    render_view,
+)
 
 FORMATS = ("ros1", "ros2-db3", "ros2-mcap", "mcap-ros2", "mcap-ros1")
 
@@ -166,7 +173,6 @@ def _events(opts: RigOptions, faults: Faults, rig: RigCalibration, traj: Traject
     period = round(1e9 / opts.camera_hz)
     n = int(opts.duration_s * opts.camera_hz)
     t0 = traj.t0_ns
-    cams = rig.names
     masks = {c.name: ground_mask(c) for c in rig.cameras}
     cam_t = t0 + np.arange(n, dtype=np.int64) * period + 1_000_000  # start 1 ms after the path
     ev: list[tuple[int, str, str, Any]] = []
