@@ -66,6 +66,25 @@ class ReferenceLoader(Dataset):
                 "worker_hwm_mib": vmhwm_mib()}
 
 
+class DecodeOnly(Dataset):
+    """The same two decodes per sample from bytes in memory, through the same DataLoader: the
+    ceiling the DataLoader machinery itself leaves (worker IPC, collate, shared memory)."""
+
+    def __init__(self, blobs: list[bytes], n: int) -> None:
+        self.blobs, self.n = blobs, n
+
+    def __len__(self) -> int:
+        return self.n
+
+    def __getitem__(self, i: int):
+        from zjhvo.datasets.decode import decode_chw_into
+
+        out = np.empty((2, 1, 3, *SIZE), np.uint8)
+        decode_chw_into(out[0, 0], self.blobs[i % len(self.blobs)], (1152, 720), SIZE)
+        decode_chw_into(out[1, 0], self.blobs[(i + 7) % len(self.blobs)], (1152, 720), SIZE)
+        return {"images": torch.from_numpy(out), "worker_hwm_mib": vmhwm_mib()}
+
+
 def _decode_worker(blobs: list[bytes], n: int, q) -> None:
     t = time.perf_counter()
     for k in range(n):
@@ -144,10 +163,13 @@ def main() -> None:
     limit = decode_limit(blobs, 2 * n) / 2  # two decodes per sample
     ours, ours_hwm = run_loader(ds, a.batches, collate_with_mem)
     theirs, ref_hwm = run_loader(ref, a.batches, None)
+    ceiling, _ = run_loader(DecodeOnly(blobs, len(ds)), a.batches, collate_with_mem)
     print(f"data: {len(seq)} frames at 1152x720, {len(ds)} anchors; target {SIZE[0]}x{SIZE[1]}, batch 16, 2 workers")
     print(f"decode limit (2 processes, same decode path): {limit:.0f} samples/s")
     print(f"PairDataset loader:  {ours:.0f} samples/s = {ours / limit:.2f} of the decode limit (goal >= 0.8); "
           f"peak RSS per worker {ours_hwm:.0f} MiB")
+    print(f"decode-only dataset through the same DataLoader: {ceiling:.0f} samples/s = {ceiling / limit:.2f} of the "
+          f"decode limit (the DataLoader's own ceiling); PairDataset reaches {ours / ceiling:.2f} of it")
     print(f"reference loader:    {theirs:.0f} samples/s; peak RSS per worker {ref_hwm:.0f} MiB")
     print(f"PairDataset / reference: {ours / theirs:.1f}x (goal >= 3x)")
 

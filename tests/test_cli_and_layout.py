@@ -217,3 +217,21 @@ def test_jpeg_check():
     assert "end-of-image" in jpeg_size(b[:-10])
     assert "start-of-image" in jpeg_size(b"\x00" + b)
     assert jpeg_size(b + b"\x00\x00") == (20, 12)
+
+
+def test_opencv_filestorage_and_inverse_extrinsics(tmp_path):
+    from zjhvo.geometry import se3_inverse
+
+    rig = default_rig_calibration(192, 120)
+    lines = ["%YAML:1.0", "---"]
+    for c in rig.cameras:
+        Tinv = se3_inverse(c.T_ego_cam)
+        lines += [f"{c.name}:", "  image_width: 192", "  image_height: 120",
+                  "  camera_matrix: !!opencv-matrix", "    rows: 3", "    cols: 3", "    dt: d",
+                  f"    data: {c.K.reshape(-1).tolist()}", "  distortion_coefficients: [0, 0, 0, 0, 0]",
+                  "  distortion_model: plumb_bob", f"  T_cam_base: {Tinv.tolist()}"]
+    p = tmp_path / "calibration.yaml"
+    p.write_text("\n".join(lines) + "\n")
+    got = read_release_calibration(p)
+    assert got.allclose(rig, atol=1e-9)
+    assert any("inverted to T_ego_cam" in w for w in got.warnings)

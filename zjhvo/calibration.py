@@ -205,6 +205,7 @@ _D_KEYS = ("D", "d", "dist_coeffs", "distortion_coefficients", "distortion", "di
 _MODEL_KEYS = ("distortion_model", "model", "camera_model")
 _T_KEYS = ("T_ego_cam", "T_base_cam", "T_baselink_cam", "T_base_link_cam", "extrinsic", "extrinsics",
            "T_cam_to_ego", "T_cam2ego", "T_cam_to_base", "transform", "T")
+_T_INV_KEYS = ("T_cam_ego", "T_cam_base", "T_cam_base_link", "T_cam_imu", "T_cam_body")  # ego -> camera: inverted
 _Q_KEYS = ("quaternion", "rotation", "q", "orientation", "rotation_quaternion")
 _TR_KEYS = ("translation", "t", "position", "xyz")
 _SIZE_KEYS = ("image_size", "resolution", "size")
@@ -267,8 +268,12 @@ def read_release_calibration(
     """
     path = Path(path)
     try:
-        doc = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as err:
+        text = path.read_text()
+        if text.lstrip().startswith("%YAML:1.0"):  # OpenCV FileStorage: drop the directive and tags
+            text = text.split("\n", 1)[1] if "\n" in text else ""
+            text = text.replace("!!opencv-matrix", "")
+        doc = yaml.safe_load(text)
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as err:
         raise CalibrationError(f"cannot read calibration: {err}", path=path) from err
     if not isinstance(doc, Mapping):
         raise CalibrationError("calibration is not a YAML mapping", path=path)
@@ -310,6 +315,10 @@ def read_release_calibration(
                 w, h = default_size
                 warnings.append(f"{name}: no image size key; assuming {w}x{h}")
         tk, tv = _first(c, _T_KEYS)
+        inverted = False
+        if tk is None:
+            tk, tv = _first(c, _T_INV_KEYS)
+            inverted = tk is not None
         qk, qv = _first(c, _Q_KEYS)
         trk, trv = _first(c, _TR_KEYS)
         t_mat = None
@@ -318,6 +327,11 @@ def read_release_calibration(
                 t_mat = np.asarray(_matrix(tv), dtype=np.float64).reshape(4, 4)
             except ValueError as err:
                 raise CalibrationError(f"extrinsics {tk!r} is not 4x4", path=path, where=where) from err
+            if inverted:
+                from .geometry import se3_inverse
+
+                t_mat = se3_inverse(t_mat)
+                warnings.append(f"{name}: {tk!r} read as ego-to-camera and inverted to T_ego_cam")
         if qk is not None and trk is not None:
             q, ambiguous = _quaternion(qv, where)
             xyz = np.asarray(_matrix(trv), dtype=np.float64).reshape(3)
