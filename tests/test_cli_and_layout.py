@@ -99,7 +99,7 @@ def test_newer_schema_is_refused_older_names_migration(converted):
         Dataset(root)
     m["schema_version"] = 0
     (root / "zjhvo.json").write_text(json.dumps(m))
-    with pytest.raises(SchemaVersionError, match="zjhvo migrate"):
+    with pytest.raises(SchemaVersionError, match="no migration from version 0 exists; re-convert"):
         Dataset(root)
 
 

@@ -4,8 +4,9 @@ Version history (also in ``schema/versions.json``):
 
 - 1 (2026-12): initial layout.
 
-A reader refuses a dataset whose major version is newer than ``SCHEMA_VERSION``; an older one is
-pointed at ``zjhvo migrate`` (there is no older version yet, so that never happens today).
+A reader refuses a dataset whose major version is newer than ``SCHEMA_VERSION``. For an older one
+it names the migration when ``MIGRATIONS`` has one (``zjhvo migrate ROOT``), and otherwise says to
+re-convert. Version 1 is the first, so ``MIGRATIONS`` is empty today.
 """
 
 from __future__ import annotations
@@ -19,6 +20,9 @@ from .errors import LayoutError, SchemaVersionError
 from .resources import data_dir
 
 SCHEMA_VERSION = 1
+
+#: from-version -> (description, function(root)) bringing a root to from-version + 1
+MIGRATIONS: dict[int, tuple[str, object]] = {}
 
 _ARROW_TYPES = {
     "int32": "int32",
@@ -57,11 +61,11 @@ def check_version(found: Any, path: str | Path) -> None:
             hint="upgrade zjhvo (pip install -U zjhvo) to read this dataset",
         )
     if found < SCHEMA_VERSION:
-        raise SchemaVersionError(
-            f"written with old schema version {found}",
-            path=path,
-            hint=f"run `zjhvo migrate {Path(path).parent}` to bring it to version {SCHEMA_VERSION}",
-        )
+        if all(v in MIGRATIONS for v in range(found, SCHEMA_VERSION)):
+            hint = f"run `zjhvo migrate {Path(path).parent}` to bring it to version {SCHEMA_VERSION}"
+        else:
+            hint = f"no migration from version {found} exists; re-convert the source with this zjhvo"
+        raise SchemaVersionError(f"written with old schema version {found}", path=path, hint=hint)
 
 
 def table_columns(name: str) -> list[dict[str, Any]]:
