@@ -129,7 +129,10 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=40.0)
     ap.add_argument("--batches", type=int, default=30)
     ap.add_argument("--workdir", default="/tmp/zjhvo-bench-loader")
+    ap.add_argument("--sharing", default="file_descriptor", choices=["file_descriptor", "file_system"],
+                    help="torch.multiprocessing sharing strategy for the DataLoader batches")
     a = ap.parse_args()
+    torch.multiprocessing.set_sharing_strategy(a.sharing)
     wd = Path(a.workdir)
     root = wd / "data"
     if not (root / "zjhvo.json").exists():
@@ -164,7 +167,8 @@ def main() -> None:
     ours, ours_hwm = run_loader(ds, a.batches, collate_with_mem)
     theirs, ref_hwm = run_loader(ref, a.batches, None)
     ceiling, _ = run_loader(DecodeOnly(blobs, len(ds)), a.batches, collate_with_mem)
-    print(f"data: {len(seq)} frames at 1152x720, {len(ds)} anchors; target {SIZE[0]}x{SIZE[1]}, batch 16, 2 workers")
+    print(f"data: {len(seq)} frames at 1152x720, {len(ds)} anchors; target {SIZE[0]}x{SIZE[1]}, batch 16, 2 workers, "
+          f"sharing strategy {a.sharing}")
     print(f"decode limit (2 processes, same decode path): {limit:.0f} samples/s")
     print(f"PairDataset loader:  {ours:.0f} samples/s = {ours / limit:.2f} of the decode limit (goal >= 0.8); "
           f"peak RSS per worker {ours_hwm:.0f} MiB")

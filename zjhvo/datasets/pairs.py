@@ -106,35 +106,57 @@ class PairDataset(TorchDataset):
         j = int(self.index[name].partners(i, kind)[int(pick[index])])
         return name, i, j, kind
 
-    def __getitem__(self, key: int | tuple[int, int]) -> dict[str, Any]:
+    def _resolve(self, key: int | tuple[int, int]) -> tuple[str, int, int, str, bool]:
         index, epoch = (key if isinstance(key, tuple) else (key, None))
-        name, i, j, kind = self.partner(int(index), epoch)
+        index = int(index)
         e = self.epoch if epoch is None else epoch
+        name, i, j, kind = self.partner(index, e)
         reverse = bool(self._draws(e)[2][index])
-        if reverse:
-            i, j = j, i
-        seq = self.ds[name]
-        cams = self.cams[name]
-        T_rel = relative_pose(seq.T_map_ego[i], seq.T_map_ego[j])
-        flow, valid = self._flow(name, T_rel)
-        ims = np.empty((2, len(cams.src), 3, *cams.out_hw), np.uint8)
-        cams.images(seq, i, ims[0])
-        cams.images(seq, j, ims[1])
-        return {
-            "images": to_image_tensor(ims, self.image_dtype),
-            "T_rel": torch.tensor(T_rel, dtype=torch.float32),
-            "pose3": torch.tensor(pose3_of(T_rel), dtype=torch.float32),
-            "flow": torch.from_numpy(flow),
-            "flow_valid": torch.from_numpy(valid),
-            "K": cams.K,
-            "T_ego_cam": cams.T_ego_cam,
-            "kind": kind,
-            "reversed": bool(reverse),
-            "sequence": name,
-            "i": i,
-            "j": j,
-        }
+        return (name, j, i, kind, True) if reverse else (name, i, j, kind, False)
 
+    def __getitem__(self, key: int | tuple[int, int]) -> dict[str, Any]:
+        return self.__getitems__([key])[0]
+
+    def __getitems__(self, keys: list) -> CollatedBatch:
+        """A whole batch at once (the DataLoader calls this with each batch's keys): images are
+        decoded straight into one (shared-memory, in a worker) tensor, so no per-item tensors are
+        made and ``collate`` has nothing left to copy. Returns a list of per-item views that also
+        carries the stacked batch."""
+        picks = [self._resolve(k) for k in keys]
+        b = len(picks)
+        cams0 = self.cams[picks[0][0]]
+        shape = (b, 2, len(cams0.src), 3, *cams0.out_hw)
+        if any(self.cams[p[0]].out_hw != cams0.out_hw or len(self.cams[p[0]].src) != len(cams0.src) for p in picks):
+            raise PairsError("sequences in one batch give images of different sizes; pass size=(H, W)")
+        images = _new_tensor(shape, torch.uint8)
+        ims = images.numpy()
+        T_rel = np.empty((b, 4, 4))
+        reg = self.region
+        flow = _new_tensor((b, 2, reg.height, reg.width), torch.float32)
+        valid = _new_tensor((b, reg.height, reg.width), torch.bool)
+        fl, va = flow.numpy(), valid.numpy()
+        for k, (name, i, j, _, _) in enumerate(picks):
+            seq = self.ds[name]
+            cams = self.cams[name]
+            T_rel[k] = relative_pose(seq.T_map_ego[i], seq.T_map_ego[j])
+            fl[k], va[k] = self._flow(name, T_rel[k])
+            cams.images(seq, i, ims[k, 0])
+            cams.images(seq, j, ims[k, 1])
+        batch = {
+            "images": images if self.image_dtype == "uint8" else images.float().div_(255.0),
+            "T_rel": torch.from_numpy(T_rel.astype(np.float32)),
+            "pose3": torch.from_numpy(pose3_of(T_rel).astype(np.float32)),
+            "flow": flow,
+            "flow_valid": valid,
+            "K": torch.stack([self.cams[p[0]].K for p in picks]),
+            "T_ego_cam": torch.stack([self.cams[p[0]].T_ego_cam for p in picks]),
+            "kind": [p[3] for p in picks],
+            "reversed": torch.tensor([p[4] for p in picks], dtype=torch.bool),
+            "sequence": [p[0] for p in picks],
+            "i": torch.tensor([p[1] for p in picks], dtype=torch.int64),
+            "j": torch.tensor([p[2] for p in picks], dtype=torch.int64),
+        }
+        return CollatedBatch(batch)
 
     def _flow(self, name: str, T_rel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Flow ``(2, h, w)`` float32 and mask ``(h, w)`` of one pair, in numpy (cheaper than torch
@@ -176,6 +198,38 @@ def _footprint_np(pts: np.ndarray, cam) -> np.ndarray:
     return (z > 1e-6) & (uu >= -0.5) & (uu < cam.width - 0.5) & (vv >= -0.5) & (vv < cam.height - 0.5)
 
 
+class CollatedBatch(list):
+    """A batch made by ``PairDataset.__getitems__``: a list of per-item dicts (views into the
+    stacked tensors, for any collate function) that also carries the stacked ``batch``, which
+    ``collate`` returns as it is."""
+
+    def __init__(self, batch: dict[str, Any]) -> None:
+        n = len(batch["i"])
+        super().__init__(_item_view(batch, k) for k in range(n))
+        self.batch = batch
+
+
+def _item_view(batch: dict[str, Any], k: int) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, v in batch.items():
+        if isinstance(v, torch.Tensor):
+            out[key] = v[k].item() if v.ndim == 1 and key in ("reversed", "i", "j") else v[k]
+        else:
+            out[key] = v[k]
+    return out
+
+
+def _new_tensor(shape: tuple[int, ...], dtype: torch.dtype) -> torch.Tensor:
+    """An empty tensor, in shared memory when inside a DataLoader worker (so sending it costs no copy)."""
+    from torch.utils.data import get_worker_info
+
+    if get_worker_info() is not None:
+        n = int(np.prod(shape))
+        storage = torch.empty(0, dtype=dtype)._typed_storage()._new_shared(n)
+        return torch.empty(0, dtype=dtype).new(storage).view(shape)
+    return torch.empty(shape, dtype=dtype)
+
+
 def _stack(vals: list[torch.Tensor]) -> torch.Tensor:
     """``torch.stack``; inside a DataLoader worker straight into shared memory (saves a copy)."""
     from torch.utils.data import get_worker_info
@@ -189,7 +243,10 @@ def _stack(vals: list[torch.Tensor]) -> torch.Tensor:
 
 
 def collate(items: list[dict[str, Any]]) -> dict[str, Any]:
-    """Stack tensors along a new batch axis; numbers become tensors; strings stay lists."""
+    """Stack tensors along a new batch axis; numbers become tensors; strings stay lists.
+    A ``CollatedBatch`` (from ``PairDataset.__getitems__``) is returned as it is."""
+    if isinstance(items, CollatedBatch):
+        return items.batch
     out: dict[str, Any] = {}
     for k in items[0]:
         vals = [it[k] for it in items]
