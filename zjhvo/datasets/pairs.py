@@ -23,7 +23,7 @@ from ..flow.render import affine_coefficients, ground_points
 from ..geometry import pose3_of, relative_pose, se3_inverse
 from ..pairs.index import load_pair_index
 from ..pairs.sampler import draw_partners, stable_key, uniform
-from .common import CameraSet, select_sequences, set_opencv_threads, to_image_tensor
+from .common import CameraSet, select_sequences, set_opencv_threads
 
 
 class PairDataset(TorchDataset):
