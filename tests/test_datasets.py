@@ -182,3 +182,21 @@ def test_item_flow_equals_the_batched_renderer(root):
                              Dataset(root)[it["sequence"]].calibration["cam_front_left"])
         np.testing.assert_allclose(it["flow"].numpy(), f[0].numpy(), atol=1e-4)
         assert torch.equal(it["flow_valid"], v[0])
+
+
+@pytest.mark.parametrize("image_dtype", ["uint8", "float32"])
+def test_batched_fetch_equals_collated_items(root, image_dtype):
+    ds = make(root, image_dtype=image_dtype, flow_camera="cam_left", reverse_prob=0.5)
+    keys = [(k, 3) for k in (0, 5, 9, 2)]
+    a = collate([ds[k] for k in keys])
+    b = collate(ds.__getitems__(keys))
+    assert a.keys() == b.keys()
+    for k in a:
+        if isinstance(a[k], torch.Tensor):
+            assert a[k].dtype == b[k].dtype and torch.equal(a[k], b[k]), k
+        else:
+            assert a[k] == b[k], k
+    from torch.utils.data import default_collate
+
+    c = default_collate(list(ds.__getitems__(keys)))  # any collate function still works
+    assert torch.equal(c["images"], b["images"]) and c["sequence"] == b["sequence"]
