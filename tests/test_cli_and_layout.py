@@ -235,3 +235,17 @@ def test_opencv_filestorage_and_inverse_extrinsics(tmp_path):
     got = read_release_calibration(p)
     assert got.allclose(rig, atol=1e-9)
     assert any("inverted to T_ego_cam" in w for w in got.warnings)
+
+
+def test_rounded_rotations_and_other_camera_spellings_are_accepted(tmp_path):
+    def mutate(doc, rig):
+        for c in rig.cameras:
+            e = doc.pop(c.name)
+            e["T_ego_cam"] = np.round(np.array(e["T_ego_cam"]), 6).tolist()
+            doc[c.name.replace("cam_", "")] = e
+
+    p, rig = _release_yaml(tmp_path, mutate)
+    got = read_release_calibration(p)
+    assert any("orthonormal only to" in w for w in got.warnings)
+    assert any("read from entry 'front_left'" in w for w in got.warnings)
+    assert np.allclose(got["cam_front_left"].T_ego_cam, np.round(rig["cam_front_left"].T_ego_cam, 6), atol=1e-12)

@@ -209,3 +209,13 @@ def test_indices_filter_by_kind_and_sequence(root):
     assert np.array_equal(high.counts("high"), both.counts("high"))
     with pytest.raises(PairsError, match="kind must be"):
         load_pair_indices(root, kind="huge")
+
+
+def test_exact_15_and_45_degree_turns_count_as_inside():
+    yaw = np.radians([0.0, 15.0, 45.0, 60.0])
+    q = np.column_stack([np.zeros(4), np.zeros(4), np.sin(yaw / 2), np.cos(yaw / 2)])
+    t = np.arange(4, dtype=np.int64) * 1_000_000_000
+    got = compute_pairs(np.arange(4), t, np.zeros((4, 3)), q, np.ones(4, bool), PairOptions(stride=1))
+    kinds = {(int(i), int(j)): k for i, j, k in zip(got["i"], got["j"], got["kind"], strict=True)}
+    assert kinds[(0, 1)] == "high" and kinds[(0, 2)] == "high" and kinds[(2, 3)] == "high"  # 15, 45, 15 deg
+    assert (0, 3) not in kinds and kinds[(1, 3)] == "high"

@@ -12,6 +12,7 @@ Convention
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,6 +24,10 @@ import yaml
 from .errors import CalibrationError
 from .geometry import is_rotation, make_T, rotmat_to_quat
 from .schema import SCHEMA_VERSION, check_version
+
+#: Rotations printed with a few decimals are orthonormal only to ~1e-6: accept them as given (so
+#: values stay equal to the file's) up to this tolerance; readers warn above 1e-9.
+ROTATION_TOL = 1e-4
 
 DEFAULT_CAMERAS: tuple[str, ...] = ("cam_front_left", "cam_front_right", "cam_left", "cam_right")
 
@@ -77,8 +82,9 @@ class CameraCalibration:
             )
         if not np.allclose(self.K[2], [0, 0, 1]) or self.K[1, 0] != 0:
             raise CalibrationError(f"K's last row must be [0, 0, 1], got {self.K[2].tolist()}", where=where)
-        if not is_rotation(self.T_ego_cam[:3, :3], tol=1e-6):
-            raise CalibrationError("T_ego_cam's rotation is not orthonormal with det +1", where=where)
+        if not is_rotation(self.T_ego_cam[:3, :3], tol=ROTATION_TOL):
+            raise CalibrationError(f"T_ego_cam's rotation is not orthonormal with det +1 (to {ROTATION_TOL:g})",
+                                   where=where)
         if not np.allclose(self.T_ego_cam[3], [0, 0, 0, 1]):
             raise CalibrationError("T_ego_cam's last row must be [0, 0, 0, 1]", where=where)
 
@@ -255,6 +261,16 @@ def _quaternion(v: Any, where: str) -> tuple[np.ndarray, bool]:
     return arr, True
 
 
+def _alias(name: str, entries: Mapping[str, Any]) -> str | None:
+    """An entry naming the same camera in another spelling (``front_left`` for ``cam_front_left``)."""
+    def norm(x: str) -> str:
+        x = re.sub(r"[^a-z0-9]", "", str(x).lower())
+        return re.sub(r"^(camera|cam)", "", x)
+
+    hits = [k for k in entries if isinstance(entries[k], Mapping) and norm(k) == norm(name)]
+    return hits[0] if len(hits) == 1 else None
+
+
 def read_release_calibration(
     path: str | Path, cameras: Iterable[str] = DEFAULT_CAMERAS, default_size: tuple[int, int] = (1152, 720)
 ) -> RigCalibration:
@@ -287,7 +303,12 @@ def read_release_calibration(
         where = f"camera {name}"
         c = root.get(name)
         if c is None:
-            raise CalibrationError(f"no entry for camera {name!r} (found {sorted(root)})", path=path)
+            alias = _alias(name, root)
+            if alias is None:
+                raise CalibrationError(f"no entry for camera {name!r} (found {sorted(root)})", path=path,
+                                       hint="rename the entry or the profile's camera")
+            warnings.append(f"{name}: read from entry {alias!r}")
+            c = root[alias]
         kk, kv = _first(c, _K_KEYS)
         if kk is None:
             raise CalibrationError(f"no intrinsics (looked for {list(_K_KEYS)})", path=path, where=where)
@@ -357,6 +378,10 @@ def read_release_calibration(
                 path=path,
                 where=where,
             )
+        r = np.asarray(t_mat)[:3, :3]
+        ortho = float(np.abs(r @ r.T - np.eye(3)).max())
+        if ortho > 1e-9:
+            warnings.append(f"{name}: extrinsic rotation is orthonormal only to {ortho:.1e}; used as given")
         try:
             cams.append(CameraCalibration(name, int(w), int(h), k, dv, str(model), t_mat))
         except CalibrationError as err:

@@ -5,6 +5,10 @@ i, every other selected j with ``|t_j - t_i| <= window`` and ``||p_i - p_j|| <= 
 ``T_rel = inv(T_j) @ T_i``; ``yaw_deg = |atan2(R_rel[1,0], R_rel[0,0])|`` in degrees:
 ``high`` if ``lo <= yaw_deg <= hi``, ``standard`` if ``yaw_deg < lo``, dropped above ``hi``.
 
+Bounds are inclusive and honoured under floating-point noise: a distance or angle within
+``BOUND_TOL`` (1e-9 m / 1e-9 deg) above a bound counts as on it, so a pair built to turn exactly
+15 degrees is ``high`` even when its computed angle is 14.999999999999998.
+
 The computation is vectorised and chunked: anchors are processed in groups whose candidate
 count (frames inside the time window) stays under ``chunk_candidates``, so memory is
 O(chunk + output), never O(N^2).
@@ -32,6 +36,7 @@ from ..geometry import quat_to_rotmat
 from ..schema import SCHEMA_VERSION
 
 META_KEY = b"zjhvo"
+BOUND_TOL = 1e-9
 
 
 @dataclass(frozen=True, slots=True)
@@ -123,7 +128,7 @@ def iter_pair_chunks(frame: np.ndarray, t_ns: np.ndarray, xyz: np.ndarray, q_xyz
     hi = np.searchsorted(t, t + w_ns, side="right")
     counts = hi - lo
     lo_deg, hi_deg = options.high_deg
-    max_d2 = options.max_dist_m**2
+    max_d = options.max_dist_m + BOUND_TOL
     m = sel.size
     csum = np.concatenate([[0], np.cumsum(counts)])
     a = 0
@@ -136,19 +141,19 @@ def iter_pair_chunks(frame: np.ndarray, t_ns: np.ndarray, xyz: np.ndarray, q_xyz
         jj = np.arange(ii.size) + np.repeat(lo[a:b] - (csum[a:b] - csum[a]), cnt)
         d = p[ii] - p[jj]
         d2 = np.einsum("ij,ij->i", d, d)
-        keep = np.nonzero((d2 <= max_d2) & (jj != ii))[0]
-        ii, jj, d = ii[keep], jj[keep], d[keep]
-        dist = np.sqrt(d2[keep])
+        dist = np.sqrt(d2)
+        keep = np.nonzero((dist <= max_d) & (jj != ii))[0]
+        ii, jj, d, dist = ii[keep], jj[keep], d[keep], dist[keep]
         # R_rel = R_j^T R_i: [1,0] = c1_j . c0_i, [0,0] = c0_j . c0_i; t_rel = R_j^T (p_i - p_j)
         c0i, c0j, c1j = c0[ii], c0[jj], c1[jj]
         dyaw = np.arctan2(np.einsum("ij,ij->i", c1j, c0i), np.einsum("ij,ij->i", c0j, c0i))
         yaw_deg = np.abs(np.degrees(dyaw))
-        keep = np.nonzero(yaw_deg <= hi_deg)[0]
+        keep = np.nonzero(yaw_deg <= hi_deg + BOUND_TOL)[0]
         ii, jj, d, dist, dyaw, yaw_deg = ii[keep], jj[keep], d[keep], dist[keep], dyaw[keep], yaw_deg[keep]
         yield {
             "i": fid[ii], "j": fid[jj], "dt_s": (t[jj] - t[ii]).astype(np.float64) / 1e9, "dist_m": dist,
             "yaw_deg": yaw_deg, "tx": np.einsum("ij,ij->i", c0j[keep], d), "ty": np.einsum("ij,ij->i", c1j[keep], d),
-            "dyaw": dyaw, "high": yaw_deg >= lo_deg,
+            "dyaw": dyaw, "high": yaw_deg >= lo_deg - BOUND_TOL,
         }
         a = b
 
