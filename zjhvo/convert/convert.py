@@ -264,7 +264,8 @@ def _calibration_from_messages(profile: Profile, infos: dict[str, dict[str, Any]
         if info is None:
             raise CalibrationError(f"no CameraInfo message for camera {cs.name}", path=src,
                                    where=f"topic {cs.info_topic}",
-                                   hint="record the camera_info topics or pass --calibration FILE")
+                                   hint=f"override the topic (--topic {cs.name}.info_topic=/your/camera_info) "
+                                   "or pass --calibration FILE")
         frame = info["frame_id"].lstrip("/") or image_frames.get(cs.name, "")
         T = _tf_chain(edges, profile.calibration.ego_frame, frame)
         if T is None:
