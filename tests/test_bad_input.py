@@ -223,3 +223,23 @@ def test_corrupt_chunk_in_the_middle_of_an_mcap_is_skipped_and_counted(tmp_path,
     assert m["recovery"]["corrupt_records"] and m["recovery"]["truncated"] is None
     assert 0 < res[0].frames < len(truth.frame_t_ns)
     assert_matches_truth(tmp_path / "out", seq_name(truth.path), truth, subset=True)
+
+
+@pytest.mark.parametrize(("fault", "words"), [
+    (Faults(no_camera_info=True), ("no CameraInfo message for camera cam_front_left", "/cam_front_left/camera_info",
+                                   "--calibration")),
+    (Faults(no_tf_static=True), ("no static transform from 'base_link'", "cam_front_left_optical_frame")),
+])
+def test_missing_calibration_sources(root_with_good, make_recording, fault, words):
+    truth = make_recording("ros1", fault, duration_s=1.0)
+    failed(convert([truth.path], root_with_good, OPT), *words)
+
+
+def test_missing_camera_info_is_fine_with_a_calibration_file(tmp_path, make_recording):
+    from zjhvo.synth import default_rig_calibration
+
+    truth = make_recording("ros1", Faults(no_camera_info=True, no_tf_static=True), duration_s=1.0)
+    cal = tmp_path / "cal.yaml"
+    default_rig_calibration(192, 120).save(cal)
+    res = convert([truth.path], tmp_path / "out", ConvertOptions(progress=False, calibration=str(cal)))
+    assert res[0].status == "converted", res[0].error

@@ -75,6 +75,8 @@ class Faults:
     loc_type: str = "PoseStamped"             # PoseStamped | PoseWithCovarianceStamped | Odometry | tf
     loc_msgtype_override: str | None = None   # write this (unsupported) type on the localisation topic
     drop_frames: tuple[int, ...] = ()         # frames whose cam_right message is missing (incomplete)
+    no_camera_info: bool = False              # no CameraInfo topics at all
+    no_tf_static: bool = False                # no /tf_static
 
 
 @dataclass
@@ -275,11 +277,12 @@ def synthesize(path: str | Path, fmt: str, options: RigOptions | None = None,
     ts = fac.ts
     loc_type = LOC_TYPES[faults.loc_type]
     loc_topic = "/tf" if faults.loc_type == "tf" else "/localization"
-    topics: dict[str, str] = {"/tf_static": TF_T}
+    topics: dict[str, str] = {} if faults.no_tf_static else {"/tf_static": TF_T}
     for cam in rig.names:
         if cam != faults.missing_camera:
             topics[f"/{cam}/image_raw/compressed"] = IMAGE_T
-            topics[f"/{cam}/camera_info"] = INFO_T
+            if not faults.no_camera_info:
+                topics[f"/{cam}/camera_info"] = INFO_T
     if not faults.no_localisation:
         topics[loc_topic] = faults.loc_msgtype_override or loc_type
 
