@@ -76,7 +76,7 @@ def test_compressed_recordings(tmp_path, make_recording, fmt, compression):
     assert_matches_truth(tmp_path / "out", seq_name(truth.path), truth)
 
 
-@pytest.mark.parametrize("loc_type", ["PoseWithCovarianceStamped", "Odometry", "tf"])
+@pytest.mark.parametrize("loc_type", ["PoseWithCovarianceStamped", "Odometry", "tf", "tf_odom"])
 def test_localisation_message_types(tmp_path, make_recording, loc_type):
     from zjhvo.synth import Faults
 
@@ -85,7 +85,9 @@ def test_localisation_message_types(tmp_path, make_recording, loc_type):
     assert res[0].status == "converted", res[0].error
     assert_matches_truth(tmp_path / "out", seq_name(truth.path), truth)
     meta = json.loads((tmp_path / "out" / seq_name(truth.path) / "sequence.json").read_text())
-    assert meta["topics"]["localisation"]["type"] == loc_type
+    assert meta["topics"]["localisation"]["type"] == loc_type.split("_")[0]
+    if loc_type == "tf_odom":
+        assert any("map -> odom -> base_link" in w for w in meta["warnings"])
 
 
 def test_release_tree_finds_every_trajectory(tmp_path, make_release):

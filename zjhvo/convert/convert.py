@@ -42,7 +42,7 @@ from ..read.decode import (
 from ..read.jpeg import jpeg_size
 from ..read.release import ReleaseTrajectory, find_calibration, find_release_trajectories, read_tum
 from ..schema import SCHEMA_VERSION
-from .poses import PoseStream, frame_poses
+from .poses import PoseStream, TfChain, frame_poses
 from .sync import CameraMsg, Frame, FrameSynchronizer
 from .writer import ImageStore, SequenceDraft, write_table
 
@@ -449,6 +449,7 @@ def _convert_bag(job: Job, profile: Profile, opt: ConvertOptions, draft: Sequenc
     store = ImageStore(draft.dir / layout.IMAGES, profile.camera_names)
     sink = _FrameSink(profile, store, expected)
     poses = PoseStream(source=loc_topic)
+    tf_chain = TfChain(loc.tf_parent, loc.tf_child, "/tf")
     infos: dict[str, dict[str, Any]] = {}
     image_frames: dict[str, str] = {}
     edges: dict[tuple[str, str], np.ndarray] = {}
@@ -491,8 +492,7 @@ def _convert_bag(job: Job, profile: Profile, opt: ConvertOptions, draft: Sequenc
                     if m.msgtype != TF_TYPE:
                         require_type(m.topic, m.msgtype, {TF_TYPE}, "localisation (tf)")
                     for parent, child, stamp, xyz, q in decode_tf(m.data, m.encoding, m.topic):
-                        if parent == loc.tf_parent and child == loc.tf_child:
-                            poses.add(m.log_ns if loc.stamp == "log" else stamp, xyz, q)
+                        tf_chain.add(parent, child, m.log_ns if loc.stamp == "log" else stamp, xyz, q)
                 else:
                     require_type(m.topic, m.msgtype, POSE_TYPES, "localisation")
                     s = decode_pose(m.data, m.msgtype, m.encoding, m.topic)
@@ -506,6 +506,14 @@ def _convert_bag(job: Job, profile: Profile, opt: ConvertOptions, draft: Sequenc
         if t not in seen_types:
             raise TopicError(f"camera {cam}: no messages on the image topic", path=src, where=f"topic {t}",
                              hint=f"override it: --topic {cam}.image_topic=/your/topic")
+    if loc_kind == "tf":
+        poses, chain = tf_chain.resolve(loc.max_gap_s)
+        if chain:
+            warnings.append(f"localisation composed from tf chain {chain}")
+        elif not tf_chain.edges.get((loc.tf_parent, loc.tf_child)):
+            raise TopicError(f"no transform {loc.tf_parent} -> {loc.tf_child} (directly or through one frame) in tf; "
+                             f"edges seen: {sorted(tf_chain.edges)}", path=src, where=f"topic {loc_topic}",
+                             hint="set --topic localisation.tf_parent=... --topic localisation.tf_child=...")
     if len(poses) == 0 and not poses.rejected:
         raise TopicError("no localisation messages", path=src, where=f"topic {loc_topic}",
                          hint="override it: --topic localisation.topic=/your/topic (or .type=tf)")

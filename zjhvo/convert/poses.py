@@ -77,3 +77,46 @@ def frame_poses(t_src_ns: np.ndarray, xyz: np.ndarray, q: np.ndarray, frame_t_ns
         "qx": pq[:, 0], "qy": pq[:, 1], "qz": pq[:, 2], "qw": pq[:, 3],
         "yaw": yaw, "has_pose": has,
     }
+
+
+class TfChain:
+    """Localisation from ``/tf``: the direct ``parent -> child`` transform, or, when the stream has
+    none, the two-hop chain through one intermediate frame (``map -> odom -> base_link``). The
+    chain is sampled at the stamps of the faster edge; the slower one is interpolated there (linear
+    + SLERP, same gap limit) and the two are composed."""
+
+    def __init__(self, parent: str, child: str, source: str) -> None:
+        self.parent, self.child, self.source = parent, child, source
+        self.edges: dict[tuple[str, str], PoseStream] = {}
+
+    def add(self, parent: str, child: str, t_ns: int, xyz: tuple, q_xyzw: tuple) -> None:
+        self.edges.setdefault((parent, child), PoseStream(self.source)).add(t_ns, xyz, q_xyzw)
+
+    def resolve(self, max_gap_s: float) -> tuple[PoseStream, str | None]:
+        """The stream of ``T_parent_child`` and, for a chain, its description."""
+        direct = self.edges.get((self.parent, self.child))
+        if direct is not None:
+            return direct, None
+        for (a, mid), first in self.edges.items():
+            second = self.edges.get((mid, self.child))
+            if a != self.parent or second is None:
+                continue
+            t1, x1, q1 = first.finish()
+            t2, x2, q2 = second.finish()
+            fast_is_second = len(t2) >= len(t1)
+            (tf, xf, qf), (ts, xs, qs) = ((t2, x2, q2), (t1, x1, q1)) if fast_is_second else ((t1, x1, q1), (t2, x2, q2))
+            pxyz, pq, has = interpolate_poses(ts, xs, qs, tf, round(max_gap_s * 1e9))
+            from ..geometry import make_T, rotmat_to_quat
+
+            Tf, Ts = make_T(xf[has], qf[has]), make_T(pxyz[has], pq[has])
+            T = Ts @ Tf if fast_is_second else Tf @ Ts  # parent->mid @ mid->child
+            out = PoseStream(self.source)
+            out.rejected = first.rejected + second.rejected
+            dropped = int((~has).sum())
+            if dropped:
+                out.rejected["chain_unmatched"] += dropped
+            q = rotmat_to_quat(T[:, :3, :3])
+            for t, p, qq in zip(tf[has], T[:, :3, 3], q, strict=True):
+                out.add(int(t), tuple(p), tuple(qq))
+            return out, f"{self.parent} -> {mid} -> {self.child}"
+        return PoseStream(self.source), None

@@ -39,7 +39,9 @@ LOC_TYPES = {
     "PoseWithCovarianceStamped": "geometry_msgs/msg/PoseWithCovarianceStamped",
     "Odometry": "nav_msgs/msg/Odometry",
     "tf": TF_T,
+    "tf_odom": TF_T,  # map -> odom (constant, 2 Hz) and odom -> base_link (every sample)
 }
+T_MAP_ODOM = np.array([[np.cos(0.3), -np.sin(0.3), 0, 1.0], [np.sin(0.3), np.cos(0.3), 0, -2.0], [0, 0, 1, 0], [0, 0, 0, 1]])
 
 
 @dataclass(frozen=True, slots=True)
@@ -72,7 +74,7 @@ class Faults:
     loc_shuffle: int = 0                      # adjacent localisation messages swapped (header stamps out of order)
     nan_pose: tuple[int, ...] = ()            # localisation sample indices with a NaN x
     zero_quat: tuple[int, ...] = ()           # localisation sample indices with q = 0
-    loc_type: str = "PoseStamped"             # PoseStamped | PoseWithCovarianceStamped | Odometry | tf
+    loc_type: str = "PoseStamped"             # PoseStamped | PoseWithCovarianceStamped | Odometry | tf | tf_odom
     loc_msgtype_override: str | None = None   # write this (unsupported) type on the localisation topic
     drop_frames: tuple[int, ...] = ()         # frames whose cam_right message is missing (incomplete)
     no_camera_info: bool = False              # no CameraInfo topics at all
@@ -230,7 +232,7 @@ def _events(opts: RigOptions, faults: Faults, rig: RigCalibration, traj: Traject
                 xyz[0] = np.nan
             if i in faults.zero_quat:
                 q = np.zeros(4)
-            ev.append((logs[w], "/tf" if faults.loc_type == "tf" else "/localization", "loc",
+            ev.append((logs[w], "/tf" if faults.loc_type.startswith("tf") else "/localization", "loc",
                        (int(loc_t[i]), xyz, q)))
         truth.loc_t_ns = loc_t[loc_idx]
     ev.sort(key=lambda e: e[0])
@@ -276,7 +278,7 @@ def synthesize(path: str | Path, fmt: str, options: RigOptions | None = None,
     fac = _MsgFactory(ts1 if ros1 else ts2, ros1)
     ts = fac.ts
     loc_type = LOC_TYPES[faults.loc_type]
-    loc_topic = "/tf" if faults.loc_type == "tf" else "/localization"
+    loc_topic = "/tf" if faults.loc_type.startswith("tf") else "/localization"
     topics: dict[str, str] = {} if faults.no_tf_static else {"/tf_static": TF_T}
     for cam in rig.names:
         if cam != faults.missing_camera:
@@ -317,6 +319,14 @@ def synthesize(path: str | Path, fmt: str, options: RigOptions | None = None,
         stamp, xyz, q = p
         if faults.loc_msgtype_override:
             return serialize(fac.string("not a pose"), faults.loc_msgtype_override)
+        if faults.loc_type == "tf_odom":
+            from ..geometry import make_T, se3_inverse
+
+            T_ob = se3_inverse(T_MAP_ODOM) @ make_T(xyz, q)
+            trs = [fac.transform(stamp, "odom", "base_link", T_ob)]
+            if (stamp // 50_000_000) % 10 == 0:
+                trs.append(fac.transform(stamp, "map", "odom", T_MAP_ODOM))
+            return serialize(fac.tf(trs), TF_T)
         if faults.loc_type == "tf":
             tr = fac.transform(stamp, "map", "base_link", np.eye(4))
             tv, rv = tr.transform.translation, tr.transform.rotation
