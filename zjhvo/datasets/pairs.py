@@ -156,7 +156,7 @@ class PairDataset(TorchDataset):
             "i": torch.tensor([p[1] for p in picks], dtype=torch.int64),
             "j": torch.tensor([p[2] for p in picks], dtype=torch.int64),
         }
-        return CollatedBatch(batch)
+        return CollatedBatch(Batch(batch))
 
     def _flow(self, name: str, T_rel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Flow ``(2, h, w)`` float32 and mask ``(h, w)`` of one pair, in numpy (cheaper than torch
@@ -196,6 +196,36 @@ def _footprint_np(pts: np.ndarray, cam) -> np.ndarray:
     zs = np.where(z > 1e-6, z, 1.0)
     uu, vv = pix[:, 0] / zs, pix[:, 1] / zs
     return (z > 1e-6) & (uu >= -0.5) & (uu < cam.width - 0.5) & (vv >= -0.5) & (vv < cam.height - 0.5)
+
+
+_SMALL_BYTES = 1 << 16
+
+
+def _unpack_batch(items: list[tuple[str, Any, bool]]) -> Batch:
+    out = Batch()
+    for k, v, packed in items:
+        if packed:
+            raw, dtype, shape = v
+            out[k] = torch.from_numpy(np.frombuffer(raw, dtype=dtype).reshape(shape).copy())
+        else:
+            out[k] = v
+    return out
+
+
+class Batch(dict):
+    """A batch (a plain ``dict`` for users). When it crosses from a DataLoader worker to the main
+    process, its small tensors travel pickled by value instead of as shared-memory file
+    descriptors: each of those costs a socket round trip, which dominated small-tensor transfer."""
+
+    def __reduce__(self):
+        items = []
+        for k, v in self.items():
+            if isinstance(v, torch.Tensor) and v.numel() * v.element_size() <= _SMALL_BYTES and v.device.type == "cpu":
+                a = v.numpy()
+                items.append((k, (a.tobytes(), a.dtype.str, a.shape), True))
+            else:
+                items.append((k, v, False))
+        return _unpack_batch, (items,)
 
 
 class CollatedBatch(list):
@@ -247,7 +277,7 @@ def collate(items: list[dict[str, Any]]) -> dict[str, Any]:
     A ``CollatedBatch`` (from ``PairDataset.__getitems__``) is returned as it is."""
     if isinstance(items, CollatedBatch):
         return items.batch
-    out: dict[str, Any] = {}
+    out: dict[str, Any] = Batch()
     for k in items[0]:
         vals = [it[k] for it in items]
         if isinstance(vals[0], torch.Tensor):
