@@ -200,3 +200,28 @@ def test_batched_fetch_equals_collated_items(root, image_dtype):
 
     c = default_collate(list(ds.__getitems__(keys)))  # any collate function still works
     assert torch.equal(c["images"], b["images"]) and c["sequence"] == b["sequence"]
+
+
+def test_fast_jpeg_reads_equal_h5py_and_fall_back(root, tmp_path):
+    import h5py
+
+    from zjhvo.dataset import _vlen_offsets
+
+    seq = Dataset(root)["s0"]
+    with h5py.File(seq.dir / "images.h5", "r") as h:
+        for cam in seq.cameras:
+            for k in range(len(seq)):
+                assert seq.jpeg_array(cam, k).tobytes() == h[cam]["jpeg"][k].tobytes()
+    assert all(v is not None for v in seq._fast.values())
+    # a file we did not write the way we do (compressed vlen): the fast path declines
+    p = tmp_path / "other.h5"
+    with h5py.File(p, "w") as h:
+        d = h.create_dataset("x", (3,), dtype=h5py.vlen_dtype(np.uint8), chunks=(2,), compression="gzip")
+        for k in range(3):
+            d[k] = np.arange(10 + k, dtype=np.uint8)
+    import os
+
+    fd = os.open(p, os.O_RDONLY)
+    with h5py.File(p, "r") as h:
+        assert _vlen_offsets(h["x"], fd) is None
+    os.close(fd)

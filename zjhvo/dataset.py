@@ -42,6 +42,9 @@ class Sequence:
         self._h5: h5py.File | None = None
         self._h5_pid: int | None = None
         self._jpeg_ds: dict[str, h5py.Dataset] = {}
+        self._fast: dict[str, tuple[np.ndarray, np.ndarray] | None] = {}
+        self._raw_fd: int | None = None
+        self._raw_pid: int | None = None
 
     def __repr__(self) -> str:
         return f"Sequence({self.name!r}, frames={len(self)})"
@@ -94,17 +97,36 @@ class Sequence:
                 raise LayoutError(f"cannot open images.h5: {err}", path=self.dir / layout.IMAGES) from err
             self._h5_pid = pid
             self._jpeg_ds = {}
+            self._fast = {}
         return self._h5
 
     def jpeg_array(self, cam: str, frame: int) -> np.ndarray:
-        """The original JPEG bytes of ``cam`` at ``frame`` as a uint8 array (no extra copy)."""
+        """The original JPEG bytes of ``cam`` at ``frame`` as a uint8 array (no extra copy).
+
+        Reads by file offset when the offsets of the stored bytes could be resolved and verified
+        (see ``_vlen_offsets``), which skips h5py's per-element vlen machinery; else through h5py.
+        """
         f = self._images()
         ds = self._jpeg_ds.get(cam)
         if ds is None:
             if cam not in self.cameras:
                 raise LayoutError(f"no camera {cam!r}; cameras are {list(self.cameras)}", path=self.dir)
             ds = self._jpeg_ds[cam] = f[cam]["jpeg"]
-        return ds[int(frame)]
+            self._fast[cam] = _vlen_offsets(ds, self._fd())
+        fast = self._fast.get(cam)
+        k = int(frame)
+        if fast is not None and 0 <= k < len(fast[0]):
+            off, n = int(fast[0][k]), int(fast[1][k])
+            raw = os.pread(self._fd(), n, off)
+            if len(raw) == n and raw[:2] == b"\xff\xd8":
+                return np.frombuffer(raw, np.uint8)
+        return ds[k]
+
+    def _fd(self) -> int:
+        if self._raw_fd is None or self._raw_pid != os.getpid():
+            self._raw_fd = os.open(self.dir / layout.IMAGES, os.O_RDONLY)
+            self._raw_pid = os.getpid()
+        return self._raw_fd
 
     def jpeg(self, cam: str, frame: int) -> bytes:
         """The original JPEG bytes of camera ``cam`` at frame ``frame``."""
@@ -128,6 +150,9 @@ class Sequence:
         d["_h5"] = None
         d["_h5_pid"] = None
         d["_jpeg_ds"] = {}
+        d["_fast"] = {}
+        d["_raw_fd"] = None
+        d["_raw_pid"] = None
         return d
 
 
@@ -158,6 +183,58 @@ class Dataset:
         if name not in self._seqs:
             self._seqs[name] = Sequence(self.root / name)
         return self._seqs[name]
+
+
+def _vlen_offsets(ds: h5py.Dataset, fd: int) -> tuple[np.ndarray, np.ndarray] | None:
+    """File offsets and sizes of every element of a 1-D, unfiltered, chunked vlen-uint8 dataset.
+
+    HDF5 stores each element as (length u32, global-heap collection address u64, object index
+    u32) in the chunk; the bytes live in the collection, after its 16-byte header and the
+    object's 16-byte header. Resolved once per process, then checked against h5py on three
+    elements; any doubt returns ``None`` and reads go through h5py.
+    """
+    try:
+        n = ds.shape[0]
+        if n == 0 or ds.compression or ds.chunks is None or len(ds.shape) != 1:
+            return None
+        offs = np.zeros(n, np.int64)
+        sizes = np.zeros(n, np.int64)
+        per = ds.chunks[0]
+        for c in range(ds.id.get_num_chunks()):
+            info = ds.id.get_chunk_info(c)
+            if info.filter_mask != 0:
+                return None
+            raw = os.pread(fd, info.size, info.byte_offset)
+            start = info.chunk_offset[0]
+            m = min(per, n - start)
+            if len(raw) < 16 * m:
+                return None
+            recs = np.frombuffer(raw[: 16 * m], dtype=[("len", "<u4"), ("addr", "<u8"), ("idx", "<u4")])
+            for k, (length, addr, idx) in enumerate(recs):
+                head = os.pread(fd, 16, int(addr))
+                if head[:4] != b"GCOL":
+                    return None
+                pos, end = int(addr) + 16, int(addr) + int.from_bytes(head[8:16], "little")
+                while pos < end:
+                    oh = os.pread(fd, 16, pos)
+                    oi = int.from_bytes(oh[0:2], "little")
+                    osz = int.from_bytes(oh[8:16], "little")
+                    if oi == idx:
+                        break
+                    if oi == 0:  # free space: not found
+                        return None
+                    pos += 16 + ((osz + 7) // 8) * 8
+                else:
+                    return None
+                if osz != length:
+                    return None
+                offs[start + k], sizes[start + k] = pos + 16, osz
+        for k in {0, n // 2, n - 1}:  # verify against h5py
+            if os.pread(fd, int(sizes[k]), int(offs[k])) != ds[k].tobytes():
+                return None
+        return offs, sizes
+    except Exception:  # any surprise in the file: use h5py
+        return None
 
 
 def _read_columns(path: Path) -> dict[str, np.ndarray]:
