@@ -346,6 +346,11 @@ def _write_ros1(path: Path, opts: RigOptions, topics: dict[str, str], events: li
     w = Writer(path)
     if opts.compression in ("bz2", "lz4"):
         w.set_compression(Writer.CompressionFormat[opts.compression.upper()])
+    _write_rosbags(w, topics, events, payload, ts)
+
+
+def _write_rosbags(w: Any, topics: dict[str, str], events: list, payload: Callable, ts: Any) -> None:
+    """Open a rosbags writer, add the connections and write every event in log order."""
     with w:
         conns = {t: w.add_connection(t, mt, typestore=ts) for t, mt in topics.items()}
         for log, topic, kind, p in events:
@@ -361,11 +366,7 @@ def _write_ros2(path: Path, opts: RigOptions, topics: dict[str, str], events: li
     w = Writer(path, version=9, storage_plugin=StoragePlugin[storage])
     if opts.compression in ("file", "message"):
         w.set_compression(CompressionMode[opts.compression.upper()], CompressionFormat.ZSTD)
-    with w:
-        conns = {t: w.add_connection(t, mt, typestore=ts) for t, mt in topics.items()}
-        for log, topic, kind, p in events:
-            if topic in conns:
-                w.write(conns[topic], log, payload(topic, kind, p))
+    _write_rosbags(w, topics, events, payload, ts)
 
 
 def _write_mcap(path: Path, opts: RigOptions, topics: dict[str, str], events: list, payload: Callable,
