@@ -243,3 +243,8 @@ def test_missing_camera_info_is_fine_with_a_calibration_file(tmp_path, make_reco
     default_rig_calibration(192, 120).save(cal)
     res = convert([truth.path], tmp_path / "out", ConvertOptions(progress=False, calibration=str(cal)))
     assert res[0].status == "converted", res[0].error
+
+
+def test_tf_localisation_with_every_sample_rejected_says_so(root_with_good, make_recording):
+    truth = make_recording("ros1", Faults(loc_type="tf", zero_quat=tuple(range(200))), duration_s=2.0)
+    failed(convert([truth.path], root_with_good, OPT), "no valid localisation sample", "zero_quaternion")

@@ -197,3 +197,14 @@ def test_layout_sequence_dirs_ignore_drafts(tmp_path, make_recording):
     assert [p.name for p in layout.sequence_dirs(root)] == [seq_name(truth.path)]
     with pytest.raises(ZjhvoError, match="not empty"):
         layout.check_writable_root(tmp_path)
+
+
+def test_release_rerun_is_skipped_by_digest(tmp_path, make_release):
+    import os
+
+    make_release({"Floor_00/traj_1": {"duration_s": 0.5}})
+    src = tmp_path / "ZJH-VO"
+    assert convert([src], tmp_path / "out", OPT)[0].status == "converted"
+    for f in (src / "Floor_00" / "traj_1").rglob("*"):
+        os.utime(f, ns=(1, 1))  # every mtime changes, no content does: the sha256 digest decides
+    assert convert([src], tmp_path / "out", OPT)[0].status == "skipped"

@@ -39,12 +39,7 @@ class Sequence:
             raise LayoutError(f"sequence.json is not valid JSON: {err}", path=meta_path) from err
         check_version(self.meta.get("schema_version"), meta_path)
         self.name: str = self.meta.get("name", self.dir.name)
-        self._h5: h5py.File | None = None
-        self._h5_pid: int | None = None
-        self._jpeg_ds: dict[str, h5py.Dataset] = {}
-        self._fast: dict[str, tuple[np.ndarray, np.ndarray] | None] = {}
-        self._raw_fd: int | None = None
-        self._raw_pid: int | None = None
+        self._forget_handles()
 
     def __repr__(self) -> str:
         return f"Sequence({self.name!r}, frames={len(self)})"
@@ -88,16 +83,25 @@ class Sequence:
     def has_pose(self) -> np.ndarray:
         return self.frames["has_pose"]
 
+    def _forget_handles(self) -> None:
+        """Drop (without closing) every per-process handle: a forked child opens its own."""
+        self._h5: h5py.File | None = None
+        self._fd: int | None = None
+        self._pid: int | None = None
+        self._jpeg_ds: dict[str, h5py.Dataset] = {}
+        self._fast: dict[str, tuple[np.ndarray, np.ndarray] | None] = {}
+
     def _images(self) -> h5py.File:
-        pid = os.getpid()
-        if self._h5 is None or self._h5_pid != pid:
+        """This process's ``images.h5`` (h5py handle and raw fd, opened together on first use)."""
+        if self._h5 is None or self._pid != os.getpid():
+            self._forget_handles()
+            path = self.dir / layout.IMAGES
             try:
-                self._h5 = h5py.File(self.dir / layout.IMAGES, "r", rdcc_nbytes=16 << 20)
+                self._h5 = h5py.File(path, "r", rdcc_nbytes=16 << 20)
+                self._fd = os.open(path, os.O_RDONLY)
             except OSError as err:
-                raise LayoutError(f"cannot open images.h5: {err}", path=self.dir / layout.IMAGES) from err
-            self._h5_pid = pid
-            self._jpeg_ds = {}
-            self._fast = {}
+                raise LayoutError(f"cannot open images.h5: {err}", path=path) from err
+            self._pid = os.getpid()
         return self._h5
 
     def jpeg_array(self, cam: str, frame: int) -> np.ndarray:
@@ -112,21 +116,15 @@ class Sequence:
             if cam not in self.cameras:
                 raise LayoutError(f"no camera {cam!r}; cameras are {list(self.cameras)}", path=self.dir)
             ds = self._jpeg_ds[cam] = f[cam]["jpeg"]
-            self._fast[cam] = _vlen_offsets(ds, self._fd())
+            self._fast[cam] = _vlen_offsets(ds, self._fd)
         fast = self._fast.get(cam)
         k = int(frame)
         if fast is not None and 0 <= k < len(fast[0]):
             off, n = int(fast[0][k]), int(fast[1][k])
-            raw = os.pread(self._fd(), n, off)
+            raw = os.pread(self._fd, n, off)
             if len(raw) == n and raw[:2] == b"\xff\xd8":
                 return np.frombuffer(raw, np.uint8)
         return ds[k]
-
-    def _fd(self) -> int:
-        if self._raw_fd is None or self._raw_pid != os.getpid():
-            self._raw_fd = os.open(self.dir / layout.IMAGES, os.O_RDONLY)
-            self._raw_pid = os.getpid()
-        return self._raw_fd
 
     def jpeg(self, cam: str, frame: int) -> bytes:
         """The original JPEG bytes of camera ``cam`` at frame ``frame``."""
@@ -141,18 +139,15 @@ class Sequence:
         return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
 
     def close(self) -> None:
-        if self._h5 is not None and self._h5_pid == os.getpid():
+        if self._h5 is not None and self._pid == os.getpid():
             self._h5.close()
-        self._h5 = None
+            if self._fd is not None:
+                os.close(self._fd)
+        self._forget_handles()
 
     def __getstate__(self) -> dict[str, Any]:
         d = self.__dict__.copy()
-        d["_h5"] = None
-        d["_h5_pid"] = None
-        d["_jpeg_ds"] = {}
-        d["_fast"] = {}
-        d["_raw_fd"] = None
-        d["_raw_pid"] = None
+        d.update(_h5=None, _fd=None, _pid=None, _jpeg_ds={}, _fast={})
         return d
 
 

@@ -160,9 +160,12 @@ def _sha256_files(files: list[Path], base: Path) -> str:
     plain file sha256 for a single file)."""
     if len(files) == 1 and files[0] == base:
         return layout.sha256_file(files[0])
-    rel = sorted((str(f.relative_to(base)), f) for f in files)
-    lines = [f"{layout.sha256_file(f)}  {r}" for r, f in rel]
-    return hashlib.sha256("\n".join(lines).encode()).hexdigest()
+    return _tree_digest({str(f.relative_to(base)): layout.sha256_file(f) for f in files})
+
+
+def _tree_digest(digests: dict[str, str]) -> str:
+    """sha256 of the ``<sha256>  <relpath>`` lines, sorted by path."""
+    return hashlib.sha256("\n".join(f"{d}  {r}" for r, d in sorted(digests.items())).encode()).hexdigest()
 
 
 class _Hasher(threading.Thread):
@@ -318,7 +321,7 @@ def convert_job(job: Job, root: str | Path, opt: ConvertOptions) -> SequenceSumm
         if job.kind == "bag":
             doc = _convert_bag(job, profile, opt, draft)
         else:
-            doc = _convert_release(job, profile, opt, draft)
+            doc = _convert_release(job, profile, opt, draft, files)
         if hasher:
             hasher.join()
             if hasher.error:
@@ -510,7 +513,7 @@ def _convert_bag(job: Job, profile: Profile, opt: ConvertOptions, draft: Sequenc
         poses, chain = tf_chain.resolve(loc.max_gap_s)
         if chain:
             warnings.append(f"localisation composed from tf chain {chain}")
-        elif not tf_chain.edges.get((loc.tf_parent, loc.tf_child)):
+        elif (loc.tf_parent, loc.tf_child) not in tf_chain.edges:
             raise TopicError(f"no transform {loc.tf_parent} -> {loc.tf_child} (directly or through one frame) in tf; "
                              f"edges seen: {sorted(tf_chain.edges)}", path=src, where=f"topic {loc_topic}",
                              hint="set --topic localisation.tf_parent=... --topic localisation.tf_child=...")
@@ -536,7 +539,8 @@ def _convert_bag(job: Job, profile: Profile, opt: ConvertOptions, draft: Sequenc
     return _finish(doc, draft, sink, poses, rig, profile, src, dict(counts), warnings)
 
 
-def _convert_release(job: Job, profile: Profile, opt: ConvertOptions, draft: SequenceDraft) -> dict[str, Any]:
+def _convert_release(job: Job, profile: Profile, opt: ConvertOptions, draft: SequenceDraft,
+                     files: list[Path]) -> dict[str, Any]:
     src = Path(job.path)
     cams = profile.camera_names
     traj = ReleaseTrajectory(src, cams, {c.name: c.image_dir or c.name for c in profile.cameras})
@@ -562,13 +566,13 @@ def _convert_release(job: Job, profile: Profile, opt: ConvertOptions, draft: Seq
     if traj.bad_names:
         warnings.append(f"images with names that are not <sec>.<usec>.jpg skipped: {dict(traj.bad_names)}")
     doc = _base_doc(job, profile, "release")
-    # digest: every file of the trajectory, images hashed while read
+    # the same digest as _sha256_files over every file of the trajectory; images were hashed while read
     digests = dict(traj.file_digests)
-    for f in sorted(x for x in src.rglob("*") if x.is_file()):
+    for f in files:
         rel = str(f.relative_to(src))
         if rel not in digests:
             digests[rel] = layout.sha256_file(f)
-    doc["source"]["sha256"] = hashlib.sha256("\n".join(f"{d}  {r}" for r, d in sorted(digests.items())).encode()).hexdigest()
+    doc["source"]["sha256"] = _tree_digest(digests)
     doc["source"]["calibration_file"] = str(Path(calib).resolve())
     doc["topics"] = {"cameras": {c.name: c.image_dir or c.name for c in profile.cameras},
                      "localisation": {"file": traj.pose_file.name, "type": "tum"}}

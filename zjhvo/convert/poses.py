@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..geometry import interpolate_poses, yaw_from_quat
+from ..geometry import interpolate_poses, make_T, rotmat_to_quat, yaw_from_quat
 
 
 @dataclass
@@ -106,8 +106,6 @@ class TfChain:
             fast_is_second = len(t2) >= len(t1)
             (tf, xf, qf), (ts, xs, qs) = ((t2, x2, q2), (t1, x1, q1)) if fast_is_second else ((t1, x1, q1), (t2, x2, q2))
             pxyz, pq, has = interpolate_poses(ts, xs, qs, tf, round(max_gap_s * 1e9))
-            from ..geometry import make_T, rotmat_to_quat
-
             Tf, Ts = make_T(xf[has], qf[has]), make_T(pxyz[has], pq[has])
             T = Ts @ Tf if fast_is_second else Tf @ Ts  # parent->mid @ mid->child
             out = PoseStream(self.source)

@@ -41,8 +41,9 @@ class FrameDataset(TorchDataset):
         rows = []
         for k, n in enumerate(self.names):
             seq = self.ds[n]
-            f = np.arange(start, len(seq), self.stride if mode == "frames" else 1)
-            if mode == "consecutive":
+            if mode == "frames":
+                f = np.arange(start, len(seq), self.stride)
+            else:
                 f = np.arange(start, len(seq) - self.stride, self.stride)
                 if require_pose:
                     f = f[seq.has_pose[f] & seq.has_pose[f + self.stride]]
@@ -69,9 +70,3 @@ class FrameDataset(TorchDataset):
                    T_rel=torch.tensor(T_rel, dtype=torch.float32), pose3=torch.tensor(pose3_of(T_rel), dtype=torch.float32),
                    t_ns=torch.tensor([seq.t_ns[f], seq.t_ns[j]]), i=f, j=j)
         return out
-
-
-def frame_collate(items: list[dict[str, Any]]) -> dict[str, Any]:
-    from .pairs import collate
-
-    return collate(items)

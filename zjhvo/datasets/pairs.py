@@ -19,8 +19,8 @@ from torch.utils.data import Dataset as TorchDataset
 from ..dataset import Dataset
 from ..errors import PairsError
 from ..flow.grid import BevGrid, Region
-from ..flow.render import affine_coefficients, ground_points
-from ..geometry import pose3_of, relative_pose, se3_inverse
+from ..flow.render import camera_footprint_np, flow_mask, flow_numpy, ground_points
+from ..geometry import pose3_of, relative_pose
 from ..pairs.index import load_pair_index
 from ..pairs.sampler import draw_partners, stable_key, uniform
 from .common import CameraSet, select_sequences, set_opencv_threads
@@ -161,41 +161,17 @@ class PairDataset(TorchDataset):
     def _flow(self, name: str, T_rel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Flow ``(2, h, w)`` float32 and mask ``(h, w)`` of one pair, in numpy (cheaper than torch
         for a single pair); equal to ``flow_and_mask`` (tested)."""
-        fp = self.__dict__.setdefault("_flow_prep", {})
-        if name not in fp:
-            reg = self.region
-            v, u = np.meshgrid(np.arange(reg.v0, reg.v0 + reg.height, dtype=np.float64),
-                               np.arange(reg.u0, reg.u0 + reg.width, dtype=np.float64), indexing="ij")
-            basis = np.stack([np.ones_like(u), u, v]).reshape(3, -1)
-            foot = None
-            if self.flow_camera:
+        flow = flow_numpy(T_rel, self.grid, self.region, dtype=np.float64)
+        valid = flow_mask(flow, self.grid, self.region)
+        if self.flow_camera:
+            fp = self.__dict__.setdefault("_footprint", {})
+            if name not in fp:  # ground points and what the camera sees of them in frame i
                 cam = self.ds[name].calibration[self.flow_camera]
-                pts = ground_points(self.grid, reg).numpy().reshape(-1, 4)
-                foot = (_footprint_np(pts, cam), pts, cam)
-            fp[name] = (basis, foot)
-        basis, foot = fp[name]
-        reg = self.region
-        C = affine_coefficients(T_rel[None], self.grid)[0]
-        f = C @ basis  # (2, h*w), float64
-        lu = np.arange(reg.width, dtype=np.float64)
-        tu = f[0].reshape(reg.height, reg.width) + lu
-        tv = f[1].reshape(reg.height, reg.width) + np.arange(reg.height, dtype=np.float64)[:, None]
-        valid = (tu >= -0.5) & (tu < reg.width - 0.5) & (tv >= -0.5) & (tv < reg.height - 0.5)
-        if foot is not None:
-            in_i, pts, cam = foot
-            in_j = _footprint_np(pts @ T_rel.T, cam)
-            valid &= (in_i & in_j).reshape(reg.height, reg.width)
-        return f.reshape(2, reg.height, reg.width).astype(np.float32), valid
-
-
-def _footprint_np(pts: np.ndarray, cam) -> np.ndarray:
-    """``camera_footprint`` in numpy for ``(P, 4)`` ego points."""
-    pc = pts @ se3_inverse(cam.T_ego_cam).T
-    z = pc[:, 2]
-    pix = pc[:, :3] @ cam.K.T
-    zs = np.where(z > 1e-6, z, 1.0)
-    uu, vv = pix[:, 0] / zs, pix[:, 1] / zs
-    return (z > 1e-6) & (uu >= -0.5) & (uu < cam.width - 0.5) & (vv >= -0.5) & (vv < cam.height - 0.5)
+                pts = ground_points(self.grid, self.region).numpy()
+                fp[name] = (pts, camera_footprint_np(pts, cam), cam)
+            pts, in_i, cam = fp[name]
+            valid &= in_i & camera_footprint_np(pts @ T_rel.T, cam)
+        return flow.astype(np.float32), valid
 
 
 _SMALL_BYTES = 1 << 16
@@ -262,14 +238,9 @@ def _new_tensor(shape: tuple[int, ...], dtype: torch.dtype) -> torch.Tensor:
 
 def _stack(vals: list[torch.Tensor]) -> torch.Tensor:
     """``torch.stack``; inside a DataLoader worker straight into shared memory (saves a copy)."""
-    from torch.utils.data import get_worker_info
-
-    if get_worker_info() is not None:
-        numel = sum(v.numel() for v in vals)
-        storage = vals[0]._typed_storage()._new_shared(numel, device=vals[0].device)
-        out = vals[0].new(storage).resize_(len(vals), *vals[0].shape)
-        return torch.stack(vals, out=out)
-    return torch.stack(vals)
+    if vals[0].device.type != "cpu":
+        return torch.stack(vals)
+    return torch.stack(vals, out=_new_tensor((len(vals), *vals[0].shape), vals[0].dtype))
 
 
 def collate(items: list[dict[str, Any]]) -> dict[str, Any]:
@@ -291,7 +262,3 @@ def collate(items: list[dict[str, Any]]) -> dict[str, Any]:
         else:
             out[k] = vals
     return out
-
-
-def inverse_pose(T: np.ndarray) -> np.ndarray:  # re-export for users composing their own pairs
-    return se3_inverse(T)

@@ -15,6 +15,8 @@ when a camera is given, when the ground point is seen by that camera in both fra
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 import torch
 
@@ -47,11 +49,18 @@ def flow_numpy(T_rel: np.ndarray, grid: BevGrid, region: str | Region = "full", 
     reg = grid.region(region)
     single = T.ndim == 2
     C = affine_coefficients(T[None] if single else T, grid)  # (B, 2, 3)
+    out = (C @ _basis_np(reg)).reshape(-1, 2, reg.height, reg.width).astype(dtype)
+    return out[0] if single else out
+
+
+@lru_cache(maxsize=16)
+def _basis_np(reg: Region) -> np.ndarray:
+    """``(3, h*w)`` rows ``1, u, v`` of the region's cells (read-only, cached)."""
     v, u = np.meshgrid(np.arange(reg.v0, reg.v0 + reg.height, dtype=np.float64),
                        np.arange(reg.u0, reg.u0 + reg.width, dtype=np.float64), indexing="ij")
     basis = np.stack([np.ones_like(u), u, v]).reshape(3, -1)
-    out = (C @ basis).reshape(-1, 2, reg.height, reg.width).astype(dtype)
-    return out[0] if single else out
+    basis.setflags(write=False)
+    return basis
 
 
 def _basis(reg: Region, device: torch.device, dtype: torch.dtype) -> torch.Tensor:
@@ -105,19 +114,32 @@ def ground_points(grid: BevGrid, region: str | Region = "full", device=None, dty
     return torch.stack([x, y, torch.zeros_like(x), torch.ones_like(x)], dim=-1)
 
 
+def _seen(pc, K, width: int, height: int):
+    """Bool ``(…)``: camera-frame points ``(…, 4)`` in front of the camera and inside its image
+    (numpy or torch, whichever ``pc`` is)."""
+    xp = torch if isinstance(pc, torch.Tensor) else np
+    z = pc[..., 2]
+    front = z > 1e-6
+    pix = pc[..., :3] @ K.T
+    zs = xp.where(front, z, 1.0)
+    uu, vv = pix[..., 0] / zs, pix[..., 1] / zs
+    return front & (uu >= -0.5) & (uu < width - 0.5) & (vv >= -0.5) & (vv < height - 0.5)
+
+
 def camera_footprint(points_ego: torch.Tensor, cam: CameraCalibration, T_ego_cam: torch.Tensor | None = None,
                      K: torch.Tensor | None = None) -> torch.Tensor:
     """Bool ``(…)``: ego points ``(…, 4)`` in front of ``cam`` and inside its image."""
     dev, dt = points_ego.device, points_ego.dtype
     T = torch.tensor(np.array(cam.T_ego_cam), device=dev, dtype=dt) if T_ego_cam is None else T_ego_cam.to(dev, dt)
     Kt = torch.tensor(np.array(cam.K), device=dev, dtype=dt) if K is None else K.to(dev, dt)
-    T_cam_ego = torch.linalg.inv(T)
-    pc = points_ego @ T_cam_ego.T
-    z = pc[..., 2]
-    pix = pc[..., :3] @ Kt.T
-    zs = torch.where(z > 1e-6, z, torch.ones_like(z))
-    uu, vv = pix[..., 0] / zs, pix[..., 1] / zs
-    return (z > 1e-6) & (uu >= -0.5) & (uu < cam.width - 0.5) & (vv >= -0.5) & (vv < cam.height - 0.5)
+    return _seen(points_ego @ torch.linalg.inv(T).T, Kt, cam.width, cam.height)
+
+
+def camera_footprint_np(points_ego: np.ndarray, cam: CameraCalibration) -> np.ndarray:
+    """``camera_footprint`` in numpy (cheaper for a single pair): bool ``(…)`` for ``(…, 4)``."""
+    from ..geometry import se3_inverse
+
+    return _seen(points_ego @ se3_inverse(cam.T_ego_cam).T, cam.K, cam.width, cam.height)
 
 
 def flow_and_mask(T_rel: torch.Tensor, grid: BevGrid, region: str | Region = "full",
