@@ -45,7 +45,7 @@ print("VmHWM", [l for l in open("/proc/self/status") if l.startswith("VmHWM")][0
 
 OURS = r"""
 import sys
-from zjhvo.convert.convert import convert, ConvertOptions
+from zjhvo.conversion.convert import convert, ConvertOptions
 res = convert([sys.argv[1]], sys.argv[2], ConvertOptions(progress=False))
 assert res[0].status == "converted", res[0].error
 print(res[0].frames)

@@ -136,7 +136,7 @@ def main() -> None:
     wd = Path(a.workdir)
     root = wd / "data"
     if not (root / "zjhvo.json").exists():
-        from zjhvo.convert.convert import ConvertOptions, convert
+        from zjhvo.conversion.convert import ConvertOptions, convert
         from zjhvo.pairs import build_pairs
         from zjhvo.synth import RigOptions, synthesize
 

@@ -12,9 +12,9 @@ import tempfile
 from pathlib import Path
 
 from zjhvo import Dataset
-from zjhvo.convert.convert import ConvertOptions, convert
-from zjhvo.info import format_table, info
-from zjhvo.validate import validate
+from zjhvo.conversion.convert import ConvertOptions, convert
+from zjhvo.overview import format_table, info
+from zjhvo.validation import validate
 
 
 def main() -> None:

@@ -38,3 +38,9 @@ def make_release(tmp_path: Path):
 
 def seq_name(truth_path: Path) -> str:
     return truth_path.stem if truth_path.suffix else truth_path.name
+
+
+@pytest.fixture
+def small_bag(make_recording) -> Path:
+    """A 4 s MCAP (ROS2) recording of the synthetic rig."""
+    return make_recording("mcap-ros2").path

@@ -13,10 +13,10 @@ import pyarrow.parquet as pq
 import pytest
 from conftest import seq_name
 
-from zjhvo.convert.convert import ConvertOptions, convert, plan
+from zjhvo.conversion.convert import ConvertOptions, convert, plan
 from zjhvo.errors import OutputError, SourceError
 from zjhvo.synth import Faults
-from zjhvo.validate import validate
+from zjhvo.validation import validate
 
 OPT = ConvertOptions(progress=False)
 

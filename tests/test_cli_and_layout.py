@@ -12,7 +12,7 @@ from conftest import seq_name
 
 from zjhvo.calibration import CameraCalibration, RigCalibration, read_release_calibration
 from zjhvo.cli import main
-from zjhvo.convert.sync import CameraMsg, FrameSynchronizer
+from zjhvo.conversion.sync import CameraMsg, FrameSynchronizer
 from zjhvo.dataset import Dataset
 from zjhvo.errors import CalibrationError, LayoutError, ProfileError, SchemaVersionError
 from zjhvo.profiles import Profile, load_profile
@@ -65,7 +65,7 @@ def test_validate_decode_finds_bad_jpeg(converted):
     root, name, _ = converted
     with h5py.File(root / name / "images.h5", "a") as h:
         h["cam_left"]["jpeg"][3] = np.frombuffer(b"\xff\xd8garbage\xff\xd9", np.uint8)
-    from zjhvo.validate import validate
+    from zjhvo.validation import validate
 
     found = [str(f) for f in validate(root, decode=True, jobs=1)]
     assert any("images.h5: sha256 does not match" in f for f in found)

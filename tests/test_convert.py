@@ -13,10 +13,10 @@ from conftest import seq_name
 
 from zjhvo import layout
 from zjhvo.calibration import RigCalibration
-from zjhvo.convert.convert import ConvertOptions, convert
+from zjhvo.conversion.convert import ConvertOptions, convert
 from zjhvo.errors import ZjhvoError
 from zjhvo.schema import check_document, check_table
-from zjhvo.validate import validate
+from zjhvo.validation import validate
 
 OPT = ConvertOptions(progress=False)
 
@@ -169,7 +169,7 @@ def test_crash_mid_write_leaves_nothing_that_looks_whole(tmp_path, make_recordin
     bad = make_recording("mcap-ros2", duration_s=2.0, stem="bad")
     root = tmp_path / "out"
     convert([good.path], root, OPT)
-    from zjhvo.convert import writer
+    from zjhvo.conversion import writer
 
     calls = {"n": 0}
     orig = writer.ImageStore.append

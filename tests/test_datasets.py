@@ -9,7 +9,7 @@ import torch
 from torch.utils.data import DataLoader, DistributedSampler
 
 from zjhvo import Dataset, FrameDataset, PairDataset
-from zjhvo.convert.convert import ConvertOptions, convert
+from zjhvo.conversion.convert import ConvertOptions, convert
 from zjhvo.datasets import PhotometricAugment, collate, decode_resized, reduced_factor
 from zjhvo.errors import LayoutError, PairsError
 from zjhvo.flow import BevGrid, flow_numpy

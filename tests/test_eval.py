@@ -131,7 +131,7 @@ def test_relative_predictions_chain_and_rotation_angle():
 
 
 def test_cli_eval_with_sequence_gt_and_relative_predictions(tmp_path, make_recording):
-    from zjhvo.convert.convert import ConvertOptions, convert
+    from zjhvo.conversion.convert import ConvertOptions, convert
     from zjhvo.dataset import Dataset
 
     truth = make_recording("ros1", duration_s=40.0, width=64, height=40)

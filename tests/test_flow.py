@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from zjhvo.convert.convert import ConvertOptions, convert
+from zjhvo.conversion.convert import ConvertOptions, convert
 from zjhvo.dataset import Dataset
 from zjhvo.errors import ProfileError, ShapeError
 from zjhvo.flow import BevGrid, flow_mask, flow_numpy, flow_torch

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from zjhvo.convert.convert import ConvertOptions, convert
+from zjhvo.conversion.convert import ConvertOptions, convert
 from zjhvo.dataset import Dataset
 from zjhvo.errors import PairsError, ProfileError
 from zjhvo.pairs import (
@@ -122,7 +122,7 @@ def test_build_pairs_is_idempotent_and_guards_parameters(root):
     assert build_pairs(root, options=PairOptions(stride=4), overwrite=True, plots=False, progress=False)[0].status == "built"
     seq = next(iter(Dataset(root)))
     assert (seq.dir / "pairs_stats.png").is_file()
-    from zjhvo.validate import validate
+    from zjhvo.validation import validate
 
     assert validate(root) == []
     import pyarrow.parquet as pq

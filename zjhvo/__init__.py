@@ -16,27 +16,34 @@ _LAZY = {
     "PairDataset": ("zjhvo.datasets", "PairDataset"),
     "FrameDataset": ("zjhvo.datasets", "FrameDataset"),
     "collate": ("zjhvo.datasets", "collate"),
-    "convert": ("zjhvo.convert.convert", "convert"),
-    "ConvertOptions": ("zjhvo.convert.convert", "ConvertOptions"),
+    "convert": ("zjhvo.conversion.convert", "convert"),
+    "ConvertOptions": ("zjhvo.conversion.convert", "ConvertOptions"),
     "build_pairs": ("zjhvo.pairs.build", "build_pairs"),
     "PairOptions": ("zjhvo.pairs.build", "PairOptions"),
     "PairIndex": ("zjhvo.pairs.index", "PairIndex"),
     "PairSampler": ("zjhvo.pairs.sampler", "PairSampler"),
     "BevGrid": ("zjhvo.flow.grid", "BevGrid"),
     "render_flow": ("zjhvo.flow.export", "render_flow"),
-    "validate": ("zjhvo.validate", "validate"),
-    "info": ("zjhvo.info", "info"),
+    "validate": ("zjhvo.validation", "validate"),
+    "info": ("zjhvo.overview", "info"),
     "export_tum": ("zjhvo.export", "export_tum"),
 }
 
 
 def __getattr__(name: str) -> Any:
-    """Heavy parts (torch, kornia) load on first use, so the CLI starts fast."""
+    """Heavy parts (torch, kornia) load on first use, so the CLI starts fast.
+
+    No public name is also the name of a submodule (``zjhvo.conversion`` holds ``convert``,
+    ``zjhvo.validation`` holds ``validate``, ``zjhvo.overview`` holds ``info``): importing a
+    submodule binds it on the package, which would otherwise shadow the function.
+    """
     if name in _LAZY:
         import importlib
 
         mod, attr = _LAZY[name]
-        return getattr(importlib.import_module(mod), attr)
+        value = getattr(importlib.import_module(mod), attr)
+        globals()[name] = value  # later look-ups skip __getattr__
+        return value
     raise AttributeError(f"module 'zjhvo' has no attribute {name!r}")
 
 

@@ -45,9 +45,9 @@ def main() -> None:
 def convert(sources: tuple[Path, ...], root: Path, profile: str | None, calibration: Path | None,
             topics: tuple[str, ...], jobs: int, overwrite: bool, no_progress: bool) -> None:
     """Convert recordings (.bag, .db3, .mcap, ROS2 bag folders) or release folders into ROOT."""
-    from .convert.convert import ConvertOptions
-    from .convert.convert import convert as run
-    from .info import format_table
+    from .conversion.convert import ConvertOptions
+    from .conversion.convert import convert as run
+    from .overview import format_table
 
     overrides = []
     for t in topics:
@@ -80,8 +80,8 @@ def convert(sources: tuple[Path, ...], root: Path, profile: str | None, calibrat
 @click.option("--json", "as_json", is_flag=True, help="Print JSON instead of a table.")
 def info(root: Path, as_json: bool) -> None:
     """Show the sequences of a converted ROOT."""
-    from .info import format_table
-    from .info import info as run
+    from .overview import format_table
+    from .overview import info as run
 
     res = run(root)
     if as_json:
@@ -102,7 +102,7 @@ def info(root: Path, as_json: bool) -> None:
 @click.option("--jobs", "-j", default=None, type=int, help="Processes for --decode (default: all cores).")
 def validate(root: Path, decode: bool, jobs: int | None) -> None:
     """Check schema, checksums, stamps and calibration of ROOT; exit 1 on any finding."""
-    from .validate import validate as run
+    from .validation import validate as run
 
     findings = run(root, decode=decode, jobs=jobs)
     for f in findings:
@@ -126,7 +126,7 @@ def validate(root: Path, decode: bool, jobs: int | None) -> None:
 def build_pairs_cmd(root: Path, sequences: tuple[str, ...], stride: int, window_s: float, max_dist_m: float,
                     high_deg: tuple[float, float], overwrite: bool, no_plots: bool) -> None:
     """Build pairs.parquet (high/standard-rotation partners) for the sequences of ROOT."""
-    from .info import format_table
+    from .overview import format_table
     from .pairs.build import PairOptions, build_pairs
 
     opt = PairOptions(stride, window_s, max_dist_m, tuple(high_deg))

@@ -19,10 +19,10 @@ _SUFFIX = {"ros1": ".bag", "mcap-ros2": ".mcap", "mcap-ros1": ".mcap", "ros2-db3
 def run_demo(directory: str | Path = "zjhvo-demo", seconds: float = 30.0, fmt: str = "mcap-ros2",
              echo: Callable[[str], Any] = print, width: int = 576, height: int = 360) -> dict[str, Any]:
     """Run the whole chain on a synthetic recording in ``directory``; returns what it made."""
-    from .convert.convert import ConvertOptions, convert
-    from .info import format_table, info
+    from .conversion.convert import ConvertOptions, convert
+    from .overview import format_table, info
     from .synth import RigOptions, synthesize
-    from .validate import validate
+    from .validation import validate
 
     t0 = time.perf_counter()
     d = Path(directory)
