@@ -65,7 +65,7 @@ def main() -> None:
         run_demo(root.parent, echo=lambda s: None)
     ds = PairDataset(root, split=None, cameras=("cam_front_left",), size=(72, 112), grid=GRID, region="front",
                      flow_camera="cam_front_left", seed=0, reverse_prob=0.5)
-    sampler = PairSampler(len(ds), shuffle=True, seed=0)
+    sampler = PairSampler(ds, shuffle=True, seed=0)  # shares the dataset's epoch
     loader = DataLoader(ds, batch_size=a.batch, sampler=sampler, collate_fn=collate, num_workers=a.workers,
                         persistent_workers=a.workers > 0, drop_last=True)
     model = TinyOdometry()
@@ -73,7 +73,7 @@ def main() -> None:
     step, epoch, t0, first, hist = 0, 0, time.perf_counter(), None, []
     print(f"{len(ds)} anchors, batch {a.batch}, {a.steps} steps")
     while step < a.steps:
-        sampler.set_epoch(epoch)
+        ds.set_epoch(epoch)  # before iter(loader): reaches the persistent workers too
         for b in loader:
             pred = model(b["images"])
             pose_loss = (pred - b["pose3"]).abs().mean()

@@ -225,3 +225,39 @@ def test_fast_jpeg_reads_equal_h5py_and_fall_back(root, tmp_path):
     with h5py.File(p, "r") as h:
         assert _vlen_offsets(h["x"], fd) is None
     os.close(fd)
+
+
+def _epoch_items(ds, epochs, **loader_kw):
+    """``{epoch: sorted (sequence, i, j)}`` with ``set_epoch`` called before each epoch."""
+    sampler = loader_kw.pop("sampler", None)
+    loader = DataLoader(ds, batch_size=4, collate_fn=collate, sampler=sampler, **loader_kw)
+    out = {}
+    for e in epochs:
+        ds.set_epoch(e)
+        out[e] = sorted(_ids(loader))
+    return out
+
+
+@pytest.mark.parametrize("workers,persistent,use_sampler", [(2, True, False), (2, False, False), (2, True, True),
+                                                            (4, True, False)])
+def test_set_epoch_reaches_persistent_workers(root, workers, persistent, use_sampler):
+    epochs = (0, 1, 2, 5)
+    ref = _epoch_items(make(root), epochs, num_workers=0)
+    assert len({tuple(v) for v in ref.values()}) == len(epochs)  # the draw changes with the epoch
+    ds = make(root)
+    kw = dict(num_workers=workers, persistent_workers=persistent)
+    if use_sampler:
+        kw["sampler"] = PairSampler(ds, shuffle=True, seed=9)
+    got = _epoch_items(ds, epochs, **kw)
+    assert got == ref
+
+
+def test_pair_sampler_shares_the_dataset_epoch(root):
+    ds = make(root)
+    s = PairSampler(ds, shuffle=False)
+    s.set_epoch(3)
+    assert ds.epoch == 3 and {e for _, e in s} == {3}
+    ds.set_epoch(4)
+    assert s.epoch == 4
+    with pytest.raises(ValueError, match="epoch"):
+        ds.set_epoch(-1)

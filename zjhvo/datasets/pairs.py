@@ -3,8 +3,10 @@ rotation lists, with images, relative pose, BEV flow and its mask, and the camer
 
 Reproducibility: the partner of ``(seed, epoch, anchor)`` is a pure function (see
 ``zjhvo.pairs.sampler``), HDF5 files are opened lazily in each worker, and no global random state
-is used, so items are the same with 0, 2 or 4 workers and across ranks. Pass ``(index, epoch)``
-keys (``PairSampler`` does) or call ``set_epoch`` before each epoch's iterator is created.
+is used, so items are the same with 0, 2 or 4 workers and across ranks. Call ``set_epoch(e)``
+before each epoch's iterator is created (as with ``DistributedSampler``): the epoch lives in
+shared memory, so persistent workers see it too. ``PairSampler(dataset)`` shares the same epoch
+and yields ``(index, epoch)`` keys.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from ..flow.grid import BevGrid, Region
 from ..flow.render import camera_footprint_np, flow_mask, flow_numpy, ground_points
 from ..geometry import pose3_of, relative_pose
 from ..pairs.index import load_pair_index
-from ..pairs.sampler import draw_partners, stable_key, uniform
+from ..pairs.sampler import SharedEpoch, draw_partners, stable_key, uniform
 from .common import CameraSet, select_sequences, set_opencv_threads
 
 
@@ -56,7 +58,8 @@ class PairDataset(TorchDataset):
         self.names = select_sequences(self.ds, split, split_file, sequences)
         grid = grid or BevGrid()
         self.grid, self.region = grid, grid.region(region)
-        self.p_high, self.seed, self.epoch = float(p_high), int(seed), 0
+        self.p_high, self.seed = float(p_high), int(seed)
+        self.epoch_cell = SharedEpoch()
         self.image_dtype, self.reverse_prob = image_dtype, float(reverse_prob)
         self.flow_camera = flow_camera
         self.cams = {n: CameraSet(self.ds[n], cameras, size) for n in self.names}
@@ -81,8 +84,14 @@ class PairDataset(TorchDataset):
     def __len__(self) -> int:
         return len(self.anchors)
 
+    @property
+    def epoch(self) -> int:
+        """The epoch of items asked for by plain index (shared with workers and ``PairSampler``)."""
+        return self.epoch_cell.value
+
     def set_epoch(self, epoch: int) -> None:
-        self.epoch = int(epoch)
+        """Call before each epoch's ``iter(loader)``; reaches persistent workers."""
+        self.epoch_cell.set(epoch)
 
     def _draws(self, epoch: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The whole epoch's draw, vectorised once and cached (it is a pure function of the epoch)."""

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import hashlib
 from collections.abc import Iterator
+from typing import Any
 
 import numpy as np
 
@@ -54,15 +55,45 @@ def draw_partners(n_high: np.ndarray, n_standard: np.ndarray, key: np.ndarray, s
     return use_high, pick
 
 
+class SharedEpoch:
+    """An epoch number held in shared memory, so that ``set_epoch`` in the main process reaches
+    DataLoader workers that already run (``persistent_workers=True``), forked or spawned.
+
+    The DataLoader hands out a new epoch's indices only when its iterator is created, so setting
+    the epoch before ``iter(loader)`` (the ``DistributedSampler`` convention) is always seen by the
+    workers. Pickled outside a DataLoader (``pickle.dumps``), the value is copied.
+    """
+
+    def __init__(self, epoch: int = 0) -> None:
+        import torch
+
+        self._cell = torch.zeros(1, dtype=torch.int64).share_memory_()
+        self._cell[0] = int(epoch)
+
+    @property
+    def value(self) -> int:
+        return int(self._cell[0])
+
+    def set(self, epoch: int) -> None:
+        if int(epoch) < 0:
+            raise ValueError(f"epoch must be >= 0, got {epoch}")
+        self._cell[0] = int(epoch)
+
+
 class PairSampler:
     """Shards anchor indices across ranks like ``DistributedSampler``; yields ``(index, epoch)``.
 
-    The epoch travels with each index, so items are reproducible even with persistent workers.
-    ``set_epoch`` changes the shuffle and the partner draw.
+    ``data``: the number of anchors, or the ``PairDataset`` itself; given the dataset, the sampler
+    and the dataset share one epoch, so ``set_epoch`` on either changes both the shuffle and the
+    partner draw. The epoch travels with each index, so items are reproducible with any number of
+    (persistent) workers.
     """
 
-    def __init__(self, n: int, shuffle: bool = True, seed: int = 0, num_replicas: int | None = None,
+    def __init__(self, data: int | Any, shuffle: bool = True, seed: int = 0, num_replicas: int | None = None,
                  rank: int | None = None, drop_last: bool = False) -> None:
+        shared = getattr(data, "epoch_cell", None)
+        n = len(data) if shared is not None else int(data)
+        self._epoch = shared if isinstance(shared, SharedEpoch) else SharedEpoch()
         if num_replicas is None or rank is None:
             try:
                 import torch.distributed as dist
@@ -76,22 +107,26 @@ class PairSampler:
             raise ValueError(f"rank {rank} is not in [0, {num_replicas})")
         self.n, self.shuffle, self.seed = n, shuffle, seed
         self.num_replicas, self.rank, self.drop_last = num_replicas, rank, drop_last
-        self.epoch = 0
         if drop_last:
             self.num_samples = n // num_replicas
         else:
             self.num_samples = -(-n // num_replicas)
         self.total = self.num_samples * num_replicas
 
+    @property
+    def epoch(self) -> int:
+        return self._epoch.value
+
     def set_epoch(self, epoch: int) -> None:
-        self.epoch = int(epoch)
+        self._epoch.set(epoch)
 
     def __len__(self) -> int:
         return self.num_samples
 
     def __iter__(self) -> Iterator[tuple[int, int]]:
+        epoch = self.epoch
         if self.shuffle:
-            order = np.random.Generator(np.random.PCG64([self.seed, self.epoch])).permutation(self.n)
+            order = np.random.Generator(np.random.PCG64([self.seed, epoch])).permutation(self.n)
         else:
             order = np.arange(self.n)
         if self.drop_last:
@@ -99,4 +134,4 @@ class PairSampler:
         elif self.total > self.n:
             order = np.concatenate([order, order[: self.total - self.n]])
         for k in order[self.rank:self.total:self.num_replicas]:
-            yield int(k), self.epoch
+            yield int(k), epoch
