@@ -68,7 +68,7 @@ def test_kitti_errors_match_the_devkit_loop():
     gt = gt_traj(900.0)
     est = drifted(gt, scale=1.03, yaw_deg_per_m=0.02, noise=0.002)
     lengths = (100.0, 200.0, 300.0)
-    seg = kitti_segment_errors(gt, est, lengths)
+    seg = kitti_segment_errors(gt, est, lengths, arithmetic="float64")
     rte, rre = kitti_reference(gt, est, lengths)
     assert seg.summary()["rte_pct"] == pytest.approx(rte, rel=1e-9)
     assert seg.summary()["rre_deg_per_100m"] == pytest.approx(rre, rel=1e-9)

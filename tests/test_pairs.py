@@ -121,7 +121,9 @@ def test_build_pairs_is_idempotent_and_guards_parameters(root):
         build_pairs(root, options=PairOptions(stride=4), progress=False)
     assert build_pairs(root, options=PairOptions(stride=4), overwrite=True, plots=False, progress=False)[0].status == "built"
     seq = next(iter(Dataset(root)))
-    assert (seq.dir / "pairs_stats.png").is_file()
+    assert not (seq.dir / "pairs_stats.png").exists()  # it described the stride-8 pairs: gone, not stale
+    assert build_pairs(root, options=PairOptions(stride=4), progress=False)[0].status == "repaired"
+    assert (seq.dir / "pairs_stats.png").is_file()  # asked for again: made, with the pairs it describes
     from zjhvo.validation import validate
 
     assert validate(root) == []

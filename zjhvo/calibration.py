@@ -175,7 +175,9 @@ class RigCalibration:
         }
 
     def save(self, path: str | Path) -> None:
-        Path(path).write_text(yaml.safe_dump(self.to_dict(), sort_keys=False, width=120))
+        from .layout import atomic_write_text
+
+        atomic_write_text(Path(path), yaml.safe_dump(self.to_dict(), sort_keys=False, width=120))
 
     @classmethod
     def load(cls, path: str | Path) -> RigCalibration:

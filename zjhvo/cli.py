@@ -1,9 +1,14 @@
-"""The ``zjhvo`` command line: thin wrappers that parse arguments and call library functions."""
+"""The ``zjhvo`` command line: thin wrappers that parse arguments and call library functions.
+
+Exit codes: 0 done; 1 done, with findings or failed sequences (``validate``, ``convert``);
+2 a usage error or a ``ZjhvoError`` (bad input, printed as ``error: ...``); 3 an internal error
+(a bug: one line asking for a report; ``--debug`` shows the traceback); 130 interrupted.
+"""
 
 from __future__ import annotations
 
 import json
-import sys
+import logging
 from pathlib import Path
 from typing import Any
 
@@ -12,39 +17,162 @@ import click
 from ._version import __version__
 from .errors import ZjhvoError
 
+EXIT_FINDINGS, EXIT_ERROR, EXIT_INTERNAL, EXIT_INTERRUPTED = 1, 2, 3, 130
+REPORT_URL = "the zjhvo issue tracker"
 
-def _fail(err: ZjhvoError) -> None:
-    click.secho(f"error: {err}", fg="red", err=True)
-    sys.exit(2)
+
+class _ClickHandler(logging.Handler):
+    """Library log records to stderr as ``warning: ...`` (through click, so tests capture it)."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            msg = self.format(record)
+        except Exception:  # pragma: no cover - logging must never raise
+            msg = record.getMessage()
+        color = {"WARNING": "yellow", "ERROR": "red", "CRITICAL": "red"}.get(record.levelname)
+        click.secho(f"{record.levelname.lower()}: {msg}", fg=color, err=True)
+
+
+def configure_logging(verbose: int = 0, quiet: bool = False) -> None:
+    """The CLI's logging: warnings by default, ``-v`` info, ``-vv`` debug, ``-q`` errors only."""
+    logger = logging.getLogger("zjhvo")
+    for h in list(logger.handlers):
+        if isinstance(h, _ClickHandler):
+            logger.removeHandler(h)
+    logger.addHandler(_ClickHandler())
+    logger.setLevel(logging.ERROR if quiet else logging.DEBUG if verbose > 1 else
+                    logging.INFO if verbose == 1 else logging.WARNING)
+
+
+def _debug(ctx: click.Context) -> bool:
+    import os
+
+    root = ctx.find_root()
+    return bool(root.params.get("debug")) or os.environ.get("ZJHVO_DEBUG", "") not in ("", "0")
 
 
 class _Group(click.Group):
+    """One handler for every command: see the module text for the exit codes."""
+
     def invoke(self, ctx: click.Context) -> Any:
         try:
             return super().invoke(ctx)
+        except (click.exceptions.ClickException, click.exceptions.Exit, click.exceptions.Abort):
+            raise
         except ZjhvoError as err:
-            _fail(err)
+            if _debug(ctx):
+                raise
+            click.secho(f"error: {err}", fg="red", err=True)
+            ctx.exit(EXIT_ERROR)
+        except KeyboardInterrupt:
+            click.secho("interrupted", fg="red", err=True)
+            ctx.exit(EXIT_INTERRUPTED)
+        except Exception as err:
+            if _debug(ctx):
+                raise
+            click.secho(f"internal error: {type(err).__name__}: {err}. This is a bug in zjhvo {__version__}: "
+                        f"please report it to {REPORT_URL} with the output of the same command run with --debug",
+                        fg="red", err=True)
+            ctx.exit(EXIT_INTERNAL)
 
 
-@click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
+def _progress(ctx: click.Context, flag_off: bool = False) -> bool:
+    return not flag_off and not ctx.find_root().params.get("quiet")
+
+
+def _echo_json(obj: Any) -> None:
+    from .evaluation.run import strict_json
+
+    click.echo(json.dumps(strict_json(obj), indent=2, allow_nan=False))
+
+
+class _PairsCount(click.ParamType):
+    """``all`` or a whole number >= 1."""
+
+    name = "N|all"
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> int | None:
+        if value is None or (isinstance(value, str) and value.strip().lower() == "all"):
+            return None
+        try:
+            n = int(str(value).strip())
+        except ValueError:
+            self.fail(f"{value!r} is not a number of pairs; give a whole number >= 1 or 'all'", param, ctx)
+        if n < 1:
+            self.fail(f"{n} pairs: give a whole number >= 1 or 'all'", param, ctx)
+        return n
+
+
+def _parse_size(text: str) -> int:
+    units = {"": 1, "b": 1, "k": 1e3, "kb": 1e3, "m": 1e6, "mb": 1e6, "g": 1e9, "gb": 1e9, "t": 1e12, "tb": 1e12}
+    s = text.strip().lower()
+    num = s.rstrip("kmgtb")
+    try:
+        return int(float(num) * units[s[len(num):]])
+    except (ValueError, KeyError):
+        raise click.BadParameter(f"{text!r} is not a size like 2GB or 500MB") from None
+
+
+def _fmt_bytes(n: float) -> str:
+    for unit in ("B", "kB", "MB", "GB", "TB"):
+        if n < 1000 or unit == "TB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1000
+    return f"{n:.1f} TB"  # pragma: no cover
+
+
+EPILOG = """\b
+Exit codes: 0 done, 1 findings or failed sequences, 2 bad input or usage, 3 a bug, 130 interrupted.
+Shell completion (bash): eval "$(_ZJHVO_COMPLETE=bash_source zjhvo)"  (zsh: zsh_source, fish: fish_source)
+"""
+
+
+@click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 110},
+             epilog=EPILOG)
 @click.version_option(__version__, prog_name="zjhvo")
-def main() -> None:
-    """zjhvo: the ZJH-VO dataset toolkit (convert, pairs, BEV flow, datasets, evaluation)."""
+@click.option("-v", "--verbose", count=True, help="More messages (-vv: debug).")
+@click.option("-q", "--quiet", is_flag=True, help="Errors only; no progress bars.")
+@click.option("--debug", is_flag=True, help="Show tracebacks instead of one-line errors.")
+def main(verbose: int, quiet: bool, debug: bool) -> None:
+    """zjhvo: the ZJH-VO dataset toolkit (convert, pairs, BEV flow, datasets, evaluation).
+
+    \b
+    A first run:
+      zjhvo demo                                  # the whole chain on a synthetic recording
+      zjhvo convert run1.bag run2.mcap -o data/   # recordings -> a dataset root
+      zjhvo build-pairs data/ && zjhvo validate data/
+    """
+    configure_logging(verbose, quiet)
 
 
 @main.command()
 @click.argument("sources", nargs=-1, required=True, type=click.Path(path_type=Path))
-@click.option("-o", "--output", "root", required=True, type=click.Path(path_type=Path), help="Dataset root to write.")
-@click.option("--profile", default=None, help="Profile name (zjhvo-robot, zjhvo-release) or YAML path. Default: by source.")
-@click.option("--calibration", type=click.Path(path_type=Path), default=None, help="Calibration YAML to use instead of the recording's.")
+@click.option("-o", "--output", "root", required=True, type=click.Path(path_type=Path, file_okay=False),
+              help="Dataset root to write (created if missing).")
+@click.option("--profile", default=None, metavar="NAME|FILE",
+              help="Profile name (zjhvo-robot, zjhvo-release) or YAML path. Default: by source.")
+@click.option("--calibration", type=click.Path(path_type=Path, exists=True, dir_okay=False), default=None,
+              help="Calibration YAML to use instead of the recording's.")
 @click.option("--topic", "topics", multiple=True, metavar="KEY=VALUE",
               help="Profile override, e.g. cam_left.image_topic=/left/compressed or localisation.topic=/pose.")
-@click.option("--jobs", "-j", default=1, show_default=True, help="Recordings converted in parallel processes.")
+@click.option("--jobs", "-j", default=1, show_default=True, type=click.IntRange(min=1),
+              help="Recordings converted in parallel processes.")
 @click.option("--overwrite", is_flag=True, help="Replace sequences that exist already.")
 @click.option("--no-progress", is_flag=True, help="No progress bars.")
-def convert(sources: tuple[Path, ...], root: Path, profile: str | None, calibration: Path | None,
-            topics: tuple[str, ...], jobs: int, overwrite: bool, no_progress: bool) -> None:
-    """Convert recordings (.bag, .db3, .mcap, ROS2 bag folders) or release folders into ROOT."""
+@click.option("--json", "as_json", is_flag=True, help="Print the summaries as JSON.")
+@click.pass_context
+def convert(ctx: click.Context, sources: tuple[Path, ...], root: Path, profile: str | None, calibration: Path | None,
+            topics: tuple[str, ...], jobs: int, overwrite: bool, no_progress: bool, as_json: bool) -> None:
+    """Convert recordings (.bag, .db3, .mcap, ROS2 bag folders) or release folders into ROOT.
+
+    \b
+    Examples:
+      zjhvo convert run1.bag run2.mcap -o data/
+      zjhvo convert ZJH-VO/ -o data/ --jobs 4
+      zjhvo convert lab.bag -o data/ --topic cam_left.image_topic=/left/compressed \\
+                                     --topic localisation.topic=/amcl_pose
+    Re-running skips sequences whose source is unchanged; --overwrite replaces them.
+    """
     from .conversion.convert import ConvertOptions
     from .conversion.convert import convert as run
     from .overview import format_table
@@ -52,40 +180,47 @@ def convert(sources: tuple[Path, ...], root: Path, profile: str | None, calibrat
     overrides = []
     for t in topics:
         k, sep, v = t.partition("=")
-        if not sep:
+        if not sep or not k.strip():
             raise click.BadParameter(f"{t!r} must look like KEY=VALUE", param_hint="--topic")
         overrides.append((k.strip(), v.strip()))
     opt = ConvertOptions(profile, str(calibration) if calibration else None, tuple(overrides), overwrite, jobs,
-                         not no_progress)
+                         _progress(ctx, no_progress or as_json))
     results = run(sources, root, opt)
-    rows = []
-    for r in results:
-        rows.append({"sequence": r.name, "status": r.status, "frames": r.frames, "with pose": r.frames_with_pose,
-                     "dropped": ", ".join(f"{k}={v}" for k, v in r.dropped.items()) or "-",
-                     "span s": f"{r.duration_s:.1f}", "path m": f"{r.path_length_m:.1f}",
-                     "time s": f"{r.seconds:.1f}"})
-    click.echo(format_table(rows, list(rows[0]) if rows else ["sequence"]))
     failed = [r for r in results if r.status == "failed"]
-    for r in results:
-        for w in r.warnings:
-            click.secho(f"warning: {r.name}: {w}", fg="yellow", err=True)
+    if as_json:
+        _echo_json({"root": str(root), "sequences": [r.to_dict() for r in results]})
+    else:
+        rows = [{"sequence": r.name, "status": r.status, "frames": r.frames, "with pose": r.frames_with_pose,
+                 "dropped": ", ".join(f"{k}={v}" for k, v in r.dropped.items()) or "-",
+                 "span s": f"{r.duration_s:.1f}", "path m": f"{r.path_length_m:.1f}", "time s": f"{r.seconds:.1f}"}
+                for r in results]
+        click.echo(format_table(rows, list(rows[0]) if rows else ["sequence"]))
+        for r in results:
+            for w in r.warnings:
+                click.secho(f"warning: {r.name}: {w}", fg="yellow", err=True)
     for r in failed:
         click.secho(f"error: {r.error}", fg="red", err=True)
     if failed:
-        sys.exit(1)
+        ctx.exit(EXIT_FINDINGS)
 
 
 @main.command()
 @click.argument("root", type=click.Path(path_type=Path))
 @click.option("--json", "as_json", is_flag=True, help="Print JSON instead of a table.")
 def info(root: Path, as_json: bool) -> None:
-    """Show the sequences of a converted ROOT."""
+    """Show the sequences of a converted ROOT.
+
+    \b
+    Examples:
+      zjhvo info data/
+      zjhvo info data/ --json | jq '.sequences[].frames'
+    """
     from .overview import format_table
     from .overview import info as run
 
     res = run(root)
     if as_json:
-        click.echo(json.dumps(res, indent=2))
+        _echo_json(res)
         return
     click.echo(f"{res['root']}  (schema {res['schema_version']}, written by {res['writer']})")
     cols = ["name", "source_kind", "frames", "frames_with_pose", "dropped_frames", "duration_s", "path_length_m",
@@ -98,43 +233,78 @@ def info(root: Path, as_json: bool) -> None:
 
 @main.command()
 @click.argument("root", type=click.Path(path_type=Path))
-@click.option("--decode", is_flag=True, help="Also decode every JPEG (all cores).")
-@click.option("--jobs", "-j", default=None, type=int, help="Processes for --decode (default: all cores).")
-def validate(root: Path, decode: bool, jobs: int | None) -> None:
-    """Check schema, checksums, stamps and calibration of ROOT; exit 1 on any finding."""
+@click.option("--decode", is_flag=True, help="Also decode every JPEG (all cores, with a progress bar).")
+@click.option("--jobs", "-j", default=None, type=click.IntRange(min=1), help="Processes for --decode (default: all cores).")
+@click.option("--json", "as_json", is_flag=True, help="Print the findings as JSON.")
+@click.pass_context
+def validate(ctx: click.Context, root: Path, decode: bool, jobs: int | None, as_json: bool) -> None:
+    """Check schema, checksums, stamps and calibration of ROOT; exit 1 on any finding.
+
+    \b
+    Examples:
+      zjhvo validate data/
+      zjhvo validate data/ --decode --jobs 8
+    """
     from .validation import validate as run
 
-    findings = run(root, decode=decode, jobs=jobs)
-    for f in findings:
-        click.secho(f"FAIL {f}", fg="red")
+    findings = run(root, decode=decode, jobs=jobs, progress=_progress(ctx, as_json))
+    if as_json:
+        _echo_json({"root": str(root), "ok": not findings, "findings": [f.to_dict() for f in findings]})
+    else:
+        for f in findings:
+            click.secho(f"FAIL {f}", fg="red")
+        if findings:
+            click.echo(f"{len(findings)} findings")
+        else:
+            click.secho("ok: no findings", fg="green")
     if findings:
-        click.echo(f"{len(findings)} findings")
-        sys.exit(1)
-    click.secho("ok: no findings", fg="green")
+        ctx.exit(EXIT_FINDINGS)
 
 
 @main.command("build-pairs")
 @click.argument("root", type=click.Path(path_type=Path))
 @click.argument("sequences", nargs=-1)
-@click.option("--stride", default=8, show_default=True, help="Use frames with frame % stride == 0.")
-@click.option("--window-s", default=60.0, show_default=True, help="Largest |t_j - t_i| (inclusive).")
-@click.option("--max-dist-m", default=4.0, show_default=True, help="Largest ||p_i - p_j|| (inclusive).")
-@click.option("--high-deg", nargs=2, type=float, default=(15.0, 45.0), show_default=True,
+@click.option("--stride", default=8, show_default=True, type=click.IntRange(min=1),
+              help="Use frames with frame % stride == 0.")
+@click.option("--window-s", default=60.0, show_default=True, type=click.FloatRange(min=0),
+              help="Largest |t_j - t_i| (inclusive).")
+@click.option("--max-dist-m", default=4.0, show_default=True, type=click.FloatRange(min=0),
+              help="Largest ||p_i - p_j|| (inclusive).")
+@click.option("--high-deg", nargs=2, type=click.FloatRange(0, 180), default=(15.0, 45.0), show_default=True,
               help="|yaw| range of high-rotation pairs; above it pairs are dropped.")
 @click.option("--overwrite", is_flag=True, help="Rebuild pairs built with other parameters or stale frames.")
 @click.option("--no-plots", is_flag=True, help="Skip pairs_stats.png.")
-def build_pairs_cmd(root: Path, sequences: tuple[str, ...], stride: int, window_s: float, max_dist_m: float,
-                    high_deg: tuple[float, float], overwrite: bool, no_plots: bool) -> None:
-    """Build pairs.parquet (high/standard-rotation partners) for the sequences of ROOT."""
+@click.option("--json", "as_json", is_flag=True, help="Print the summaries as JSON.")
+@click.pass_context
+def build_pairs_cmd(ctx: click.Context, root: Path, sequences: tuple[str, ...], stride: int, window_s: float,
+                    max_dist_m: float, high_deg: tuple[float, float], overwrite: bool, no_plots: bool,
+                    as_json: bool) -> None:
+    """Build pairs.parquet (high/standard-rotation partners) for the sequences of ROOT.
+
+    \b
+    Examples:
+      zjhvo build-pairs data/                      # the paper's rules: stride 8, 60 s, 4 m, 15-45 deg
+      zjhvo build-pairs data/ Floor_00_traj_1 --stride 1 --overwrite
+    Re-running with the same options repairs what a killed run left unfinished.
+    """
+    from dataclasses import asdict
+
     from .overview import format_table
     from .pairs.build import PairOptions, build_pairs
 
-    opt = PairOptions(stride, window_s, max_dist_m, tuple(high_deg))
-    res = build_pairs(root, list(sequences) or None, opt, overwrite=overwrite, plots=not no_plots)
+    lo, hi = high_deg
+    if lo > hi:
+        raise click.BadParameter(f"the range {lo:g} {hi:g} is reversed; give LOW HIGH", param_hint="--high-deg")
+    opt = PairOptions(stride, window_s, max_dist_m, (lo, hi))
+    res = build_pairs(root, list(sequences) or None, opt, overwrite=overwrite, plots=not no_plots,
+                      progress=_progress(ctx, as_json))
+    if as_json:
+        _echo_json({"root": str(root), "options": opt.to_dict(), "sequences": [asdict(r) for r in res]})
+        return
     rows = [{"sequence": r.sequence, "status": r.status, "selected": r.selected, "anchors": r.anchors,
              "high pairs": r.pairs_high, "standard pairs": r.pairs_standard,
              "anchors w/o high": r.anchors_without_high, "time s": f"{r.seconds:.2f}"} for r in res]
-    click.echo(format_table(rows, list(rows[0])))
+    click.echo(format_table(rows, list(rows[0]) if rows else ["sequence"]))
     click.echo(f"total: {sum(r.anchors for r in res)} anchors, {sum(r.pairs_high for r in res)} high, "
                f"{sum(r.pairs_standard for r in res)} standard pairs")
 
@@ -142,62 +312,136 @@ def build_pairs_cmd(root: Path, sequences: tuple[str, ...], stride: int, window_
 @main.command("render-flow")
 @click.argument("root", type=click.Path(path_type=Path))
 @click.argument("sequences", nargs=-1)
-@click.option("-o", "--output", type=click.Path(path_type=Path), default=Path("flow.h5"), show_default=True)
-@click.option("--pairs", "n_pairs", default="all", show_default=True, help="How many pairs (random, seeded), or 'all'.")
-@click.option("--region", default="full", show_default=True, help="Named BEV region: full, front, rear.")
-@click.option("--size", default=128, show_default=True, help="Grid cells per side.")
-@click.option("--resolution-m", default=0.8, show_default=True, help="Metres per cell.")
+@click.option("-o", "--output", type=click.Path(path_type=Path, dir_okay=False), default=Path("flow.h5"),
+              show_default=True, help="HDF5 file to write (its folder is created).")
+@click.option("--pairs", "n_pairs", default="all", show_default=True, type=_PairsCount(),
+              help="How many pairs (a seeded random choice), or 'all'.")
+@click.option("--region", default="full", show_default=True, type=click.Choice(["full", "front", "rear"]),
+              help="Named BEV region.")
+@click.option("--size", default=128, show_default=True, type=click.IntRange(min=2), help="Grid cells per side.")
+@click.option("--resolution-m", default=0.8, show_default=True, type=click.FloatRange(min=0, min_open=True),
+              help="Metres per cell.")
+@click.option("--convention", default="paper", show_default=True, type=click.Choice(["paper", "top-view"]),
+              help="Grid axes: paper (DESIGN's formula, the ground seen from below) or top-view.")
 @click.option("--camera", default=None, help="Also mask cells not seen by this camera in both frames.")
-@click.option("--png", default=0, show_default=True, help="Write this many preview PNGs next to the output.")
-@click.option("--seed", default=0, show_default=True)
-def render_flow_cmd(root: Path, sequences: tuple[str, ...], output: Path, n_pairs: str, region: str, size: int,
-                    resolution_m: float, camera: str | None, png: int, seed: int) -> None:
-    """Export BEV flow ground truth (and masks) of pairs to HDF5, with PNG previews."""
-    from .flow.export import FlowExportOptions, render_flow
+@click.option("--png", default=0, show_default=True, type=click.IntRange(min=0),
+              help="Write this many preview PNGs (with the photometric PASS/FAIL) next to the output.")
+@click.option("--seed", default=0, show_default=True, type=int)
+@click.option("--yes", "-y", is_flag=True, help="Write even when the output is larger than --max-size.")
+@click.option("--max-size", default="2GB", show_default=True, help="Ask for --yes above this (uncompressed) size.")
+@click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
+@click.pass_context
+def render_flow_cmd(ctx: click.Context, root: Path, sequences: tuple[str, ...], output: Path, n_pairs: int | None,
+                    region: str, size: int, resolution_m: float, convention: str, camera: str | None, png: int,
+                    seed: int, yes: bool, max_size: str, as_json: bool) -> None:
+    """Export BEV flow ground truth (and masks) of pairs to HDF5, with PNG previews.
+
+    \b
+    Examples:
+      zjhvo render-flow data/ --pairs 200 --png 3 -o out/flow.h5
+      zjhvo render-flow data/ --region front --size 64 --resolution-m 0.1 --camera cam_front_left
+    The expected size is printed first; --pairs all on a whole dataset is tens of GB.
+    """
+    from .flow.export import FlowExportOptions, estimate_flow_export, render_flow
     from .flow.grid import BevGrid
 
-    n = None if n_pairs == "all" else int(n_pairs)
-    opt = FlowExportOptions(BevGrid(size, resolution_m), region, n, camera, seed)
-    res = render_flow(root, output, opt, list(sequences) or None, png=png)
-    click.echo(f"wrote {res['pairs']} pairs to {res['output']}")
-    for p in res["previews"]:
-        click.echo(f"preview: {p}")
+    limit = _parse_size(max_size)
+    opt = FlowExportOptions(BevGrid(size, resolution_m, convention=convention), region, n_pairs, camera, seed)
+    est = estimate_flow_export(root, opt, list(sequences) or None)
+    msg = f"{est['pairs']} pairs, {_fmt_bytes(est['bytes'])} of flow and masks before compression -> {output}"
+    if not as_json:
+        click.echo(f"will write {msg}")
+    if est["bytes"] > limit and not yes:
+        raise click.UsageError(f"the output would be {_fmt_bytes(est['bytes'])} (over --max-size {max_size}): "
+                               "pass --yes to write it, or fewer --pairs")
+    res = render_flow(root, output, opt, list(sequences) or None, png=png, progress=_progress(ctx, as_json))
+    if as_json:
+        _echo_json(res)
+        return
+    click.echo(f"wrote {res['pairs']} pairs to {res['output']} ({_fmt_bytes(res['bytes'])})")
+    for c in res["checks"]:
+        click.secho(f"preview: {c['preview']}: {c['verdict']}", fg=None if c["passed"] else "yellow")
 
 
 @main.command("eval")
 @click.argument("specs", nargs=-1, required=True)
-@click.option("--root", type=click.Path(path_type=Path), default=None,
+@click.option("--root", type=click.Path(path_type=Path, file_okay=False), default=None,
               help="Converted root: a GT given as a sequence name is read from it.")
-@click.option("-o", "--output", type=click.Path(path_type=Path), default=None, help="JSON report to write.")
-@click.option("--plots", type=click.Path(path_type=Path), default=None, help="Folder for PNG plots.")
-@click.option("--preset", type=click.Choice(["kitti", "short"]), default="kitti", show_default=True,
-              help="Segment lengths: kitti 100..800 m, short 10..80 m (indoor).")
-@click.option("--scale-first-m", type=float, default=None, help="Monocular: scale the prediction on the first N m of GT.")
-@click.option("--max-dt-ms", type=float, default=10.0, show_default=True, help="Stamp association tolerance.")
+@click.option("-o", "--output", type=click.Path(path_type=Path, dir_okay=False), default=None,
+              help="JSON report to write (its folder is created).")
+@click.option("--plots", type=click.Path(path_type=Path, file_okay=False), default=None, help="Folder for PNG plots.")
+@click.option("--preset", type=click.Choice(["auto", "kitti", "short"]), default="auto", show_default=True,
+              help="Segment lengths: kitti 100..800 m, short 10..80 m (indoor); auto picks by path length.")
+@click.option("--times", "times", multiple=True, type=click.Path(path_type=Path, exists=True, dir_okay=False),
+              help="KITTI times.txt for 12-column (KITTI) files: once for all pairs, or once per pair.")
+@click.option("--rpe-delta", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True,
+              help="RPE step (see --rpe-unit).")
+@click.option("--rpe-unit", type=click.Choice(["m", "frames"]), default="m", show_default=True,
+              help="RPE step in metres of path or in frames (as evo's --delta_unit).")
+@click.option("--frame", type=click.Choice(["auto", "rep103", "camera"]), default="auto", show_default=True,
+              help="Axes of the files (camera: KITTI's y-down ground truth); auto detects.")
+@click.option("--kitti-arithmetic", type=click.Choice(["devkit", "float64"]), default="devkit", show_default=True,
+              help="RTE/RRE with the devkit's float32 steps (as published) or in float64.")
+@click.option("--scale-first-m", type=click.FloatRange(min=0, min_open=True), default=None,
+              help="Monocular: scale the prediction on the first N m of GT.")
+@click.option("--max-dt-ms", type=click.FloatRange(min=0), default=10.0, show_default=True,
+              help="Stamp association tolerance.")
 @click.option("--align", "align_", type=click.Choice(["se3", "sim3", "se2", "none"]), default="se3", show_default=True,
               help="Alignment used for the plots.")
+@click.option("--json", "as_json", is_flag=True, help="Print the whole report as JSON (instead of the table).")
 def eval_cmd(specs: tuple[str, ...], root: Path | None, output: Path | None, plots: Path | None, preset: str,
-             scale_first_m: float | None, max_dt_ms: float, align_: str) -> None:
-    """Evaluate predictions: GT PRED [GT PRED ...] (TUM, KITTI, relative 3-DoF, or a sequence name)."""
-    from .evaluation.run import EvalOptions, evaluate, markdown_table
+             times: tuple[Path, ...], rpe_delta: float, rpe_unit: str, frame: str, kitti_arithmetic: str,
+             scale_first_m: float | None, max_dt_ms: float, align_: str, as_json: bool) -> None:
+    """Evaluate predictions: GT PRED [GT PRED ...] (TUM, KITTI, relative 3-DoF, or a sequence name).
+
+    \b
+    Examples:
+      zjhvo eval gt.tum pred.tum
+      zjhvo eval poses/09.txt res/09.txt poses/10.txt res/10.txt --preset kitti -o report.json
+      zjhvo eval Floor_00_traj_3 pred.txt --root data/ --plots plots/
+      zjhvo eval gt.txt pred.txt --times times.txt --rpe-delta 10 --rpe-unit frames --json
+    The report has each sequence, their mean (the paper's Average) and pooled (the KITTI devkit's).
+    """
+    from .evaluation.run import EvalOptions, evaluate, markdown_table, unique_names
 
     if len(specs) % 2:
-        raise click.BadParameter("give GT PRED pairs (an even number of arguments)")
-    pairs, names = [], []
+        raise click.BadParameter("give GT PRED pairs (an even number of arguments)", param_hint="SPECS")
+    pairs, seq_names = [], []
     for g, p in zip(specs[::2], specs[1::2], strict=True):
         if root is not None and not Path(g).exists():
-            names.append(g)
+            seq_names.append(g)
             g = f"{root}::{g}"
         else:
-            names.append(Path(p).stem)
+            seq_names.append(None)
         pairs.append((g, p))
-    opt = EvalOptions(preset=preset, scale_first_m=scale_first_m, max_dt_ms=max_dt_ms, align=align_)
-    rep = evaluate(pairs, opt, names=names, output=output, plots=plots)
+    names = unique_names([p for _, p in pairs])
+    by_seq = [s if s is not None and seq_names.count(s) == 1 else n for s, n in zip(seq_names, names, strict=True)]
+    if times and len(times) not in (1, len(pairs)):
+        raise click.BadParameter(f"{len(times)} files for {len(pairs)} pairs: give one for all, or one per pair",
+                                 param_hint="--times")
+    opt = EvalOptions(preset=preset, scale_first_m=scale_first_m, max_dt_ms=max_dt_ms, align=align_,
+                      rpe_delta=rpe_delta, rpe_unit=rpe_unit, frame=frame, kitti_arithmetic=kitti_arithmetic)
+    rep = evaluate(pairs, opt, names=by_seq, output=output, plots=plots,
+                   times=[str(t) for t in times] if times else None)
+    if as_json:
+        click.echo(json.dumps(rep, indent=2, allow_nan=False))
+        return
     click.echo(markdown_table(rep))
+    o = rep["options"]
+    if o["preset_used"] != "custom":
+        click.echo(f"note: segment lengths of preset {o['preset_used']} ({o['preset_reason']})")
     for n, m in rep["sequences"].items():
         if m["lengths_skipped_m"]:
+            tip = "; --preset short suits indoor runs" if o["preset_used"] == "kitti" else ""
             click.echo(f"note: {n}: segment lengths {m['lengths_skipped_m']} m exceed the trajectory "
-                       f"({m['path_length_m']:.0f} m) and were skipped; --preset short suits indoor runs")
+                       f"({m['path_length_m']:.0f} m) and were skipped{tip}")
+        if m["frame"] != "rep103":
+            click.echo(f"note: {n}: files in the {m['frame']} frame (y down, z forward): mapped to z-up for "
+                       "SE(2) ATE and the lateral error")
+    for inp in rep["inputs"]:
+        for side in ("gt", "pred"):
+            for w in inp[side]["warnings"]:
+                click.secho(f"warning: {inp[side]['spec']}: {w}", fg="yellow", err=True)
     if output:
         click.echo(f"report: {output}")
     for p in rep.get("plots", []):
@@ -207,9 +451,16 @@ def eval_cmd(specs: tuple[str, ...], root: Path | None, output: Path | None, plo
 @main.command("export-tum")
 @click.argument("root", type=click.Path(path_type=Path))
 @click.argument("sequence")
-@click.option("-o", "--output", type=click.Path(path_type=Path), default=None, help="File to write (default: stdout).")
+@click.option("-o", "--output", type=click.Path(path_type=Path, dir_okay=False), default=None,
+              help="File to write, its folder created (default: stdout).")
 def export_tum(root: Path, sequence: str, output: Path | None) -> None:
-    """Write a sequence's frame poses as a TUM file (timestamp x y z qx qy qz qw)."""
+    """Write a sequence's frame poses as a TUM file (timestamp x y z qx qy qz qw).
+
+    \b
+    Examples:
+      zjhvo export-tum data/ Floor_00_traj_1 -o gt/Floor_00_traj_1.tum
+      zjhvo export-tum data/ my_bag | head
+    """
     from .export import export_tum as run
 
     text = run(root, sequence, output)
@@ -218,12 +469,20 @@ def export_tum(root: Path, sequence: str, output: Path | None) -> None:
 
 
 @main.command()
-@click.argument("directory", required=False, type=click.Path(path_type=Path), default=Path("zjhvo-demo"))
-@click.option("--seconds", default=30.0, show_default=True, help="Length of the synthetic recording.")
+@click.argument("directory", required=False, type=click.Path(path_type=Path, file_okay=False),
+                default=Path("zjhvo-demo"))
+@click.option("--seconds", default=30.0, show_default=True, type=click.FloatRange(5.0, 3600.0),
+              help="Length of the synthetic recording (5 s to 1 h).")
 @click.option("--format", "fmt", default="mcap-ros2", show_default=True,
               type=click.Choice(["ros1", "ros2-db3", "ros2-mcap", "mcap-ros2", "mcap-ros1"]))
 def demo(directory: Path, seconds: float, fmt: str) -> None:
-    """Synthesise a small recording and run the whole chain on it, ending with a picture."""
+    """Synthesise a small recording and run the whole chain on it, ending with a picture.
+
+    \b
+    Examples:
+      zjhvo demo                    # into ./zjhvo-demo, ~30 s on 2 cores
+      zjhvo demo /tmp/d --seconds 10 --format ros1
+    """
     from .demo import run_demo
 
     run_demo(directory, seconds=seconds, fmt=fmt, echo=click.echo)

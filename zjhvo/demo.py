@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from .errors import OutputError
+from .layout import save_figure
 
 _SUFFIX = {"ros1": ".bag", "mcap-ros2": ".mcap", "mcap-ros1": ".mcap", "ros2-db3": "", "ros2-mcap": ""}
 
@@ -136,5 +137,4 @@ def _picture(root: Path, png: Path, extra: dict[str, Any]) -> None:
         ax.set_title("batch: frame i, cam_front_left (resized)", fontsize=9)
         ax.axis("off")
     fig.tight_layout()
-    fig.savefig(png, dpi=90)
-    plt.close(fig)
+    save_figure(fig, png, dpi=90)

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from .dataset import Dataset
+from .layout import atomic_write_text
 
 
 def export_tum(root: str | Path, sequence: str, output: str | Path | None = None) -> str:
@@ -21,5 +22,5 @@ def export_tum(root: str | Path, sequence: str, output: str | Path | None = None
         lines.append(f"{sec}.{ns:09d} {vals}")
     text = "\n".join(lines) + "\n"
     if output is not None:
-        Path(output).write_text(text)
+        atomic_write_text(Path(output), text, mkdir=True)
     return text

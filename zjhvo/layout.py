@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
 import re
+import secrets
 import tempfile
+from collections.abc import Iterator
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
@@ -22,6 +25,7 @@ FRAMES = "frames.parquet"
 POSES = "poses.parquet"
 IMAGES = "images.h5"
 PAIRS = "pairs.parquet"
+PAIRS_STATS = "pairs_stats.png"
 CHECKSUMS = "checksums.sha256"
 TMP_PREFIX = ".tmp-"
 OLD_PREFIX = ".old-"
@@ -39,18 +43,84 @@ def writer_id() -> str:
     return f"zjhvo {__version__}"
 
 
-def atomic_write_text(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` via a temporary file in the same folder and ``os.replace``."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+def _create_exclusive(folder: Path, stem: str) -> tuple[int, Path]:
+    """A new file ``folder/.<stem>.<random>.tmp`` opened for writing: created exclusively, never
+    through a link, with the mode the umask gives (``0o666 & ~umask``, unlike ``mkstemp``'s 0600)."""
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0)
+    for _ in range(100):
+        tmp = folder / f".{stem}.{secrets.token_hex(4)}.tmp"
+        try:
+            return os.open(tmp, flags, 0o666), tmp
+        except FileExistsError:
+            continue
+    raise OutputError("cannot create a temporary file", path=folder)  # pragma: no cover
+
+
+def create_temporary(path: Path) -> tuple[int, Path]:
+    """``(fd, temporary path)`` beside ``path``, opened for writing (see ``_create_exclusive``)."""
     try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
+        return _create_exclusive(path.parent, path.name)
+    except OSError as err:
+        raise OutputError(f"cannot write here: {err.strerror}", path=path,
+                          hint="choose a folder you can write") from err
+
+
+def ensure_parent(path: Path) -> None:
+    """Create the folder that will hold ``path`` (an ``OutputError`` that says why if it cannot)."""
+    parent = Path(path).parent
+    if parent.is_dir():
+        return
+    if parent.exists():
+        raise OutputError("is not a folder", path=parent, hint=f"choose another place for {Path(path).name}")
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise OutputError(f"cannot create the folder: {err.strerror}", path=parent,
+                          hint="choose a place you can write") from err
+
+
+@contextlib.contextmanager
+def atomic_output(path: str | Path, mkdir: bool = False) -> Iterator[Path]:
+    """Yield a temporary path beside ``path`` to write; on success it replaces ``path`` in one
+    step (so readers never see half a file, and a link planted at ``path`` is replaced, never
+    written through). On any error the temporary file is removed and ``path`` is untouched."""
+    path = Path(path)
+    if mkdir:
+        ensure_parent(path)
+    fd, tmp = create_temporary(path)
+    os.close(fd)
+    try:
+        yield tmp
         os.replace(tmp, path)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
+
+
+def atomic_write_bytes(path: str | Path, data: bytes, mkdir: bool = False) -> None:
+    """Write ``data`` to ``path`` atomically (see ``atomic_output``), synced to disk."""
+    with atomic_output(path, mkdir) as tmp:
+        fd = os.open(tmp, os.O_WRONLY | os.O_TRUNC | getattr(os, "O_NOFOLLOW", 0))
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+
+
+def save_figure(fig: Any, path: str | Path, dpi: int = 80) -> None:
+    """Save a matplotlib figure atomically (see ``atomic_output``) and close it."""
+    import matplotlib.pyplot as plt
+
+    try:
+        with atomic_output(path, mkdir=True) as tmp:
+            fig.savefig(tmp, format=Path(path).suffix.lstrip(".") or "png", dpi=dpi)
+    finally:
+        plt.close(fig)
+
+
+def atomic_write_text(path: str | Path, text: str, mkdir: bool = False) -> None:
+    """Write ``text`` (UTF-8) to ``path`` atomically, with the umask's file mode."""
+    atomic_write_bytes(path, text.encode(), mkdir)
 
 
 def check_writable_root(root: Path) -> None:
@@ -126,6 +196,40 @@ def write_checksums(seq_dir: Path) -> None:
         if p.is_file() and p.name != CHECKSUMS and not p.name.startswith("."):
             lines.append(f"{sha256_file(p)}  {p.name}")
     atomic_write_text(seq_dir / CHECKSUMS, "\n".join(lines) + "\n")
+
+
+def update_checksums(seq_dir: Path, names: list[str]) -> None:
+    """Re-hash only ``names`` in ``checksums.sha256`` (the other entries are kept as they are);
+    names whose file is gone are dropped. Without a checksums file, every file is hashed."""
+    try:
+        sums = read_checksums(seq_dir)
+    except LayoutError:
+        write_checksums(seq_dir)
+        return
+    for n in names:
+        p = seq_dir / n
+        if p.is_file():
+            sums[n] = sha256_file(p)
+        else:
+            sums.pop(n, None)
+    atomic_write_text(seq_dir / CHECKSUMS, "".join(f"{d}  {n}\n" for n, d in sorted(sums.items())))
+
+
+def checksums_match(seq_dir: Path, names: list[str]) -> bool:
+    """Whether every one of ``names`` exists and is listed in ``checksums.sha256`` with its digest."""
+    try:
+        sums = read_checksums(seq_dir)
+    except LayoutError:
+        return False
+    return all((seq_dir / n).is_file() and sums.get(n) == sha256_file(seq_dir / n) for n in names)
+
+
+def remove_partial_files(folder: Path, names: list[str]) -> None:
+    """Temporary files of ``atomic_output`` for ``names`` left by a killed run (``.NAME.*.tmp``)."""
+    for n in names:
+        for p in folder.glob(f".{n}.*.tmp"):
+            if p.is_file() and not p.is_symlink():
+                p.unlink(missing_ok=True)
 
 
 def read_checksums(seq_dir: Path) -> dict[str, str]:

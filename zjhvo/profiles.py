@@ -139,32 +139,57 @@ class Profile:
         }
 
     def with_overrides(self, overrides: Mapping[str, str]) -> Profile:
-        """Apply command-line overrides like ``{"cam_left.image_topic": "/x", "localisation.topic": "/y"}``."""
+        """Apply command-line overrides like ``{"cam_left.image_topic": "/x", "localisation.topic": "/y"}``.
+
+        Every key and value is checked before use: an unknown section or key, or a value of the
+        wrong type, is a ``ProfileError`` that names the override and lists what is allowed.
+        """
         prof = self
         for key, value in overrides.items():
             section, _, attr = key.partition(".")
-            if not attr:
-                raise ProfileError(f"override {key!r} must look like SECTION.KEY=VALUE")
-            if section in self.camera_names:
-                cams = tuple(
-                    replace(c, **{attr: value}) if c.name == section else c for c in prof.cameras
-                )
-                if attr not in CameraSource.__slots__:
-                    raise ProfileError(f"cameras have no key {attr!r}")
-                prof = replace(prof, cameras=cams)
-            elif section in ("localisation", "calibration", "sync"):
-                sub = getattr(prof, section)
-                if attr not in sub.__slots__:
-                    raise ProfileError(f"{section} has no key {attr!r}", hint=f"keys: {list(sub.__slots__)}")
-                cur = getattr(sub, attr)
-                val: Any = value
-                if isinstance(cur, float):
-                    val = float(value)
-                prof = replace(prof, **{section: replace(sub, **{attr: val})})
-            else:
-                raise ProfileError(f"override {key!r}: unknown section {section!r}",
-                                   hint=f"use a camera name {list(self.camera_names)} or localisation/calibration/sync")
+            shown = f"--topic {key}={value}"
+            if not attr or not section:
+                raise ProfileError(f"{shown}: an override must look like SECTION.KEY=VALUE",
+                                   hint="e.g. --topic cam_left.image_topic=/left/compressed")
+            try:
+                if section in self.camera_names:
+                    keys = [k for k in CameraSource.__slots__ if k != "name"]
+                    if attr not in keys:
+                        raise ProfileError(f"{shown}: cameras have no key {attr!r}", hint=f"camera keys: {keys}")
+                    cams = tuple(replace(c, **{attr: value or None}) if c.name == section else c for c in prof.cameras)
+                    prof = replace(prof, cameras=cams)
+                elif section in ("localisation", "calibration", "sync"):
+                    sub = getattr(prof, section)
+                    if attr not in sub.__slots__:
+                        raise ProfileError(f"{shown}: {section} has no key {attr!r}",
+                                           hint=f"{section} keys: {list(sub.__slots__)}")
+                    prof = replace(prof, **{section: replace(sub, **{attr: _typed(getattr(sub, attr), value, shown)})})
+                else:
+                    raise ProfileError(f"{shown}: unknown section {section!r}",
+                                       hint=f"use a camera name {list(self.camera_names)} or localisation, "
+                                       "calibration, sync")
+            except ProfileError as err:
+                if err.problem.startswith(shown):
+                    raise
+                raise ProfileError(f"{shown}: {err.problem}", hint=err.hint) from err
         return prof
+
+
+def _typed(current: Any, value: str, shown: str) -> Any:
+    """``value`` as the type of the key's current value (numbers must parse and be finite)."""
+    if isinstance(current, bool):
+        if value.lower() not in ("true", "false", "1", "0", "yes", "no"):
+            raise ProfileError(f"{shown}: expected true or false, got {value!r}")
+        return value.lower() in ("true", "1", "yes")
+    if isinstance(current, (int, float)):
+        try:
+            v = float(value)
+        except ValueError:
+            raise ProfileError(f"{shown}: expected a number, got {value!r}", hint="e.g. 10 or 2.5") from None
+        if v != v or v in (float("inf"), float("-inf")):
+            raise ProfileError(f"{shown}: expected a finite number, got {value!r}")
+        return v if isinstance(current, float) else int(v)
+    return value or None
 
 
 def available_profiles() -> list[str]:

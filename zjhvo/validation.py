@@ -30,10 +30,14 @@ class Finding:
         where = "/".join(x for x in (self.sequence, self.file) if x)
         return f"{where}: {self.problem}"
 
+    def to_dict(self) -> dict[str, str]:
+        return {"sequence": self.sequence, "file": self.file, "problem": self.problem}
+
 
 def validate(root: str | Path, decode: bool = False, jobs: int | None = None,
-             sequences: list[str] | None = None) -> list[Finding]:
-    """All findings for ``root`` (empty when intact). ``decode`` fully decodes every JPEG."""
+             sequences: list[str] | None = None, progress: bool = False) -> list[Finding]:
+    """All findings for ``root`` (empty when intact). ``decode`` fully decodes every JPEG
+    (``progress``: with a progress bar over the images)."""
     root = Path(root)
     out: list[Finding] = []
     try:
@@ -53,11 +57,12 @@ def validate(root: str | Path, decode: bool = False, jobs: int | None = None,
             out.append(Finding(p.name, "", "unfinished conversion draft (a crashed or running convert)"))
     names = [n for n in listed if n in on_disk and (sequences is None or n in sequences)]
     for name in names:
-        out += validate_sequence(root / name, decode=decode, jobs=jobs)
+        out += validate_sequence(root / name, decode=decode, jobs=jobs, progress=progress)
     return out
 
 
-def validate_sequence(seq: Path, decode: bool = False, jobs: int | None = None) -> list[Finding]:
+def validate_sequence(seq: Path, decode: bool = False, jobs: int | None = None,
+                      progress: bool = False) -> list[Finding]:
     name = seq.name
     f: list[Finding] = []
 
@@ -146,7 +151,7 @@ def validate_sequence(seq: Path, decode: bool = False, jobs: int | None = None) 
         except Exception as err:
             add(layout.PAIRS, f"unreadable: {err}")
     if decode and rig is not None and n:
-        f += _decode_all(seq, rig, n, jobs)
+        f += _decode_all(seq, rig, n, jobs, progress)
     return f
 
 
@@ -164,13 +169,17 @@ def _decode_range(args: tuple[str, str, int, int, int, int]) -> list[tuple[str, 
     return bad
 
 
-def _decode_all(seq: Path, rig: RigCalibration, n: int, jobs: int | None) -> list[Finding]:
+def _decode_all(seq: Path, rig: RigCalibration, n: int, jobs: int | None, progress: bool = False) -> list[Finding]:
     jobs = jobs or os.cpu_count() or 1
     step = max(1, min(256, n // jobs + 1))
     tasks = [(str(seq / layout.IMAGES), c.name, a, min(n, a + step), c.width, c.height)
              for c in rig.cameras for a in range(0, n, step)]
     out = []
-    with ProcessPoolExecutor(max_workers=jobs) as ex:
-        for bad in ex.map(_decode_range, tasks):
+    from tqdm import tqdm
+
+    with ProcessPoolExecutor(max_workers=jobs) as ex, \
+            tqdm(total=n * len(rig.cameras), unit="img", desc=f"decode {seq.name}", disable=not progress) as bar:
+        for task, bad in zip(tasks, ex.map(_decode_range, tasks), strict=True):
+            bar.update(task[3] - task[2])
             out += [Finding(seq.name, layout.IMAGES, f"camera {c} frame {k}: {why}") for c, k, why in bad]
     return out

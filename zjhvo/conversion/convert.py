@@ -7,9 +7,12 @@ any work; then converted one by one or in parallel processes (``--jobs``).
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
+import logging
 import multiprocessing as mp
+import os
 import threading
 import time
 from collections import Counter
@@ -45,6 +48,8 @@ from ..schema import SCHEMA_VERSION
 from .poses import PoseStream, TfChain, frame_poses
 from .sync import CameraMsg, Frame, FrameSynchronizer
 from .writer import ImageStore, SequenceDraft, write_table
+
+log = logging.getLogger(__name__)
 
 BAG_SUFFIXES = (".bag", ".db3", ".mcap")
 
@@ -428,18 +433,19 @@ def _convert_bag(job: Job, profile: Profile, opt: ConvertOptions, draft: Sequenc
     warnings: list[str] = []
     if topics is not None:
         avail = sorted(topics)
+        missing = [(t, cam) for t, cam in img_topic.items() if t not in topics]
+        if missing:
+            raise _missing_cameras(missing, src, avail)
         for t, cam in img_topic.items():
-            if t not in topics:
-                raise TopicError(f"camera {cam}: image topic is missing (topics: {avail})", path=src,
-                                 where=f"topic {t}", hint=f"override it: --topic {cam}.image_topic=/your/topic")
-            require_type(t, topics[t], {IMAGE_TYPE}, f"camera {cam} image")
+            require_type(t, topics[t], {IMAGE_TYPE}, f"camera {cam} image", src, f"{cam}.image_topic")
         if loc_kind == "auto" and loc_topic not in topics and "/tf" in topics:
             loc_topic, loc_kind = "/tf", "tf"
         if loc_topic not in topics:
             raise TopicError(f"localisation topic is missing (topics: {avail})", path=src, where=f"topic {loc_topic}",
                              hint="override it: --topic localisation.topic=/your/topic")
         if loc_kind == "auto":
-            require_type(loc_topic, topics[loc_topic], {**POSE_TYPES, TF_TYPE: "tf"}, "localisation")
+            require_type(loc_topic, topics[loc_topic], {**POSE_TYPES, TF_TYPE: "tf"}, "localisation", src,
+                         "localisation.topic")
             loc_kind = "tf" if topics[loc_topic] == TF_TYPE else POSE_TYPES[topics[loc_topic]]
     calib_file = opt.calibration or (profile.calibration.file if profile.calibration.source == "file" else None)
     rig_file = read_release_calibration(calib_file, profile.camera_names) if calib_file else None
@@ -459,7 +465,8 @@ def _convert_bag(job: Job, profile: Profile, opt: ConvertOptions, draft: Sequenc
     seen_types: dict[str, str] = {}
     use_log = profile.sync.stamp == "log"
     counts: Counter[str] = Counter()
-    bar = tqdm(desc=job.name, unit="msg", disable=not opt.progress, leave=False, mininterval=0.5)
+    total = reader.message_count(want) if hasattr(reader, "message_count") else None
+    bar = tqdm(desc=job.name, total=total, unit="msg", disable=not opt.progress, leave=False, mininterval=0.5)
     try:
         for m in reader.messages(want):
             bar.update()
@@ -468,7 +475,7 @@ def _convert_bag(job: Job, profile: Profile, opt: ConvertOptions, draft: Sequenc
             cam = img_topic.get(m.topic)
             if cam is not None:
                 if m.msgtype != IMAGE_TYPE:
-                    require_type(m.topic, m.msgtype, {IMAGE_TYPE}, f"camera {cam} image")
+                    require_type(m.topic, m.msgtype, {IMAGE_TYPE}, f"camera {cam} image", src, f"{cam}.image_topic")
                 img = decode_image(m.data, m.encoding, m.topic)
                 counts["camera_messages"] += 1
                 image_frames.setdefault(cam, img.frame_id.lstrip("/"))
@@ -477,7 +484,7 @@ def _convert_bag(job: Job, profile: Profile, opt: ConvertOptions, draft: Sequenc
             cam = info_topic.get(m.topic)
             if cam is not None and rig_file is None:
                 if cam not in infos:
-                    require_type(m.topic, m.msgtype, {INFO_TYPE}, f"camera {cam} info")
+                    require_type(m.topic, m.msgtype, {INFO_TYPE}, f"camera {cam} info", src, f"{cam}.info_topic")
                     infos[cam] = decode_camera_info(m.data, m.encoding, m.topic)
                     expected.setdefault(cam, (infos[cam]["width"], infos[cam]["height"]))
                 continue
@@ -487,17 +494,18 @@ def _convert_bag(job: Job, profile: Profile, opt: ConvertOptions, draft: Sequenc
                 continue
             if m.topic == loc_topic or (m.topic == "/tf" and loc_kind in ("auto", "tf")):
                 if loc_kind == "auto":
-                    require_type(m.topic, m.msgtype, {**POSE_TYPES, TF_TYPE: "tf"}, "localisation")
+                    require_type(m.topic, m.msgtype, {**POSE_TYPES, TF_TYPE: "tf"}, "localisation", src,
+                                 "localisation.topic")
                     loc_kind = "tf" if m.msgtype == TF_TYPE else POSE_TYPES[m.msgtype]
                     loc_topic = m.topic
                     poses.source = m.topic
                 if loc_kind == "tf":
                     if m.msgtype != TF_TYPE:
-                        require_type(m.topic, m.msgtype, {TF_TYPE}, "localisation (tf)")
+                        require_type(m.topic, m.msgtype, {TF_TYPE}, "localisation (tf)", src, "localisation.topic")
                     for parent, child, stamp, xyz, q in decode_tf(m.data, m.encoding, m.topic):
                         tf_chain.add(parent, child, m.log_ns if loc.stamp == "log" else stamp, xyz, q)
                 else:
-                    require_type(m.topic, m.msgtype, POSE_TYPES, "localisation")
+                    require_type(m.topic, m.msgtype, POSE_TYPES, "localisation", src, "localisation.topic")
                     s = decode_pose(m.data, m.msgtype, m.encoding, m.topic)
                     poses.add(m.log_ns if loc.stamp == "log" else s.stamp_ns, s.xyz, s.q_xyzw)
         sink.finish()
@@ -505,10 +513,9 @@ def _convert_bag(job: Job, profile: Profile, opt: ConvertOptions, draft: Sequenc
         bar.close()
         if hasattr(reader, "close"):
             reader.close()
-    for t, cam in img_topic.items():
-        if t not in seen_types:
-            raise TopicError(f"camera {cam}: no messages on the image topic", path=src, where=f"topic {t}",
-                             hint=f"override it: --topic {cam}.image_topic=/your/topic")
+    missing = [(t, cam) for t, cam in img_topic.items() if t not in seen_types]
+    if missing:
+        raise _missing_cameras(missing, src, sorted(seen_types) if topics is None else sorted(topics))
     if loc_kind == "tf":
         poses, chain = tf_chain.resolve(loc.max_gap_s)
         if chain:
@@ -537,6 +544,14 @@ def _convert_bag(job: Job, profile: Profile, opt: ConvertOptions, draft: Sequenc
     }
     doc["recovery"] = recovery
     return _finish(doc, draft, sink, poses, rig, profile, src, dict(counts), warnings)
+
+
+def _missing_cameras(missing: list[tuple[str, str]], src: Path, topics: list[str]) -> TopicError:
+    """One error for every camera whose image topic the recording lacks."""
+    cams = ", ".join(f"{cam} ({t})" for t, cam in missing)
+    fix = " ".join(f"--topic {cam}.image_topic=/your/topic" for t, cam in missing)
+    return TopicError(f"{len(missing)} camera image topic(s) missing: {cams}; topics here: {topics}", path=src,
+                      where="topics", hint=f"override them: {fix}")
 
 
 def _convert_release(job: Job, profile: Profile, opt: ConvertOptions, draft: SequenceDraft,
@@ -599,11 +614,15 @@ def convert(sources: Iterable[str | Path], root: str | Path, options: ConvertOpt
     opt = options or ConvertOptions()
     root = Path(root).expanduser()
     jobs = plan(list(sources), opt)
+    existed = root.exists()
+    had_manifest = (root / layout.MANIFEST).exists()
     layout.check_writable_root(root)
     if opt.calibration and not Path(opt.calibration).is_file():
         raise CalibrationError("calibration file not found", path=opt.calibration)
     for stale in root.glob(f"{layout.TMP_PREFIX}*"):
         _remove_stale(stale)
+    for old in root.glob(f"{layout.OLD_PREFIX}*"):
+        _restore_or_remove_old(root, old)
     results: list[SequenceSummary] = []
 
     def done(s: SequenceSummary) -> None:
@@ -621,10 +640,38 @@ def convert(sources: Iterable[str | Path], root: str | Path, options: ConvertOpt
             futs = [ex.submit(_run_job, (j, str(root), sub)) for j in jobs]
             for f in tqdm(as_completed(futs), total=len(futs), desc="sequences", disable=not opt.progress):
                 done(f.result())
-    if not (root / layout.MANIFEST).exists():
+    if not had_manifest and not layout.sequence_dirs(root):
+        _remove_new_root(root, existed)  # every source failed: leave nothing behind
+    elif not (root / layout.MANIFEST).exists():
         layout.write_manifest(root, [])
     order = {j.name: k for k, j in enumerate(jobs)}
     return sorted(results, key=lambda s: order.get(s.name, 0))
+
+
+def _remove_new_root(root: Path, existed: bool) -> None:
+    """Undo what a run that published nothing made of a root that was not a dataset before."""
+    (root / layout.MANIFEST).unlink(missing_ok=True)
+    if not existed:
+        with contextlib.suppress(OSError):  # someone else put something there meanwhile: keep it
+            root.rmdir()
+
+
+def _restore_or_remove_old(root: Path, old: Path) -> None:
+    """A run killed while replacing a sequence (``--overwrite``) leaves its previous copy as
+    ``.old-<name>-<id>``: put it back when the sequence is missing, else remove it."""
+    import shutil
+
+    name = old.name[len(layout.OLD_PREFIX):].rsplit("-", 1)[0]
+    final = root / name
+    if old.is_dir() and not old.is_symlink() and not final.exists() and (old / layout.SEQUENCE_JSON).is_file():
+        try:
+            os.rename(old, final)
+            log.warning("%s: restored the copy a killed --overwrite run had moved aside", final)
+            return
+        except OSError:
+            pass
+    if old.is_dir() and not old.is_symlink():
+        shutil.rmtree(old, ignore_errors=True)
 
 
 def _remove_stale(path: Path) -> None:

@@ -33,9 +33,8 @@ def write_table(path: Path, name: str, columns: dict[str, Any], metadata: dict[b
     arrays = [pa.array(np.asarray(columns[f.name]) if f.type != pa.string() else list(columns[f.name]), type=f.type)
               for f in schema]
     table = pa.Table.from_arrays(arrays, schema=schema)
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}")
-    pq.write_table(table, tmp, compression="zstd")
-    os.replace(tmp, path)
+    with layout.atomic_output(path) as tmp:
+        pq.write_table(table, tmp, compression="zstd")
 
 
 class ImageStore:
@@ -101,7 +100,7 @@ class SequenceDraft:
             raise OutputError(f"cannot create a folder: {err.strerror}", path=self.dir) from err
 
     def write_json(self, filename: str, doc: dict[str, Any]) -> None:
-        (self.dir / filename).write_text(json.dumps(doc, indent=2, default=_json_default) + "\n")
+        layout.atomic_write_text(self.dir / filename, json.dumps(doc, indent=2, default=_json_default) + "\n")
 
     def publish(self, overwrite: bool) -> Path:
         """Checksum everything, then swap the draft into place (old copy removed only after)."""

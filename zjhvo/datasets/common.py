@@ -27,6 +27,11 @@ def set_opencv_threads(n: int | None) -> None:
 
 def select_sequences(ds: Dataset, split: str | None, split_file: str | Path | None,
                      sequences: list[str] | tuple[str, ...] | None) -> list[str]:
+    if not ds.names:
+        raise LayoutError("the root holds no sequences", path=ds.root,
+                          hint="convert recordings into it first: zjhvo convert SRC -o ROOT")
+    if isinstance(sequences, str):
+        sequences = [sequences]
     if sequences:
         for n in sequences:
             ds[n]
@@ -40,13 +45,31 @@ def select_sequences(ds: Dataset, split: str | None, split_file: str | Path | No
     return names
 
 
+def camera_names(cameras: str | tuple[str, ...] | list[str] | None) -> tuple[str, ...]:
+    """A camera name or names as a tuple: a string is *one* camera, never its characters."""
+    if cameras is None:
+        return ()
+    if isinstance(cameras, str):
+        return (cameras,)
+    names = tuple(cameras)
+    if not all(isinstance(c, str) for c in names):
+        raise TypeError(f"cameras must be a name or a sequence of names, got {cameras!r}")
+    return names
+
+
 class CameraSet:
     """The chosen cameras of one sequence, resized (and optionally cropped) to the output size."""
 
-    def __init__(self, seq: Sequence, cameras: tuple[str, ...] | None, size: tuple[int, int] | None,
+    def __init__(self, seq: Sequence, cameras: str | tuple[str, ...] | None, size: tuple[int, int] | None,
                  crop: tuple[int, int, int, int] | None = None) -> None:
         rig = seq.calibration
-        self.names = tuple(cameras) if cameras else rig.names
+        self.names = camera_names(cameras) or rig.names
+        unknown = [c for c in self.names if c not in rig.names]
+        if unknown:
+            raise LayoutError(f"no camera {unknown} in this sequence", path=seq.dir,
+                              hint=f"cameras here: {list(rig.names)}")
+        if size is not None and (len(size) != 2 or any(int(x) < 1 for x in size)):
+            raise ValueError(f"size must be (height, width) with both >= 1, got {size!r}")
         self.src = [rig[c] for c in self.names]
         self.size = size
         self.crop = crop

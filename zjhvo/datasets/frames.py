@@ -26,7 +26,7 @@ class FrameDataset(TorchDataset):
     """
 
     def __init__(self, root: str | Path, sequences: list[str] | None = None, split: str | None = None,
-                 split_file: str | Path | None = None, cameras: tuple[str, ...] | None = None,
+                 split_file: str | Path | None = None, cameras: str | tuple[str, ...] | None = None,
                  size: tuple[int, int] | None = None, image_dtype: str = "uint8", mode: str = "frames",
                  stride: int = 1, start: int = 0, require_pose: bool = True, opencv_threads: int | None = 1) -> None:
         if mode not in ("frames", "consecutive"):

@@ -46,13 +46,17 @@ class PairDataset(TorchDataset):
     """
 
     def __init__(self, root: str | Path, split: str | None = "train", split_file: str | Path | None = None,
-                 sequences: list[str] | None = None, cameras: tuple[str, ...] = ("cam_front_left",),
+                 sequences: list[str] | None = None, cameras: str | tuple[str, ...] = ("cam_front_left",),
                  size: tuple[int, int] | None = (224, 384), stride: int = 8, p_high: float = 0.7,
                  grid: BevGrid | None = None, region: str | Region = "front", flow_camera: str | None = None,
                  seed: int = 0, image_dtype: str = "uint8", reverse_prob: float = 0.0,
                  opencv_threads: int | None = 1) -> None:
         if image_dtype not in ("uint8", "float32"):
             raise ValueError("image_dtype must be 'uint8' or 'float32'")
+        if not 0.0 <= p_high <= 1.0 or not 0.0 <= reverse_prob <= 1.0:
+            raise ValueError(f"p_high and reverse_prob must be in [0, 1], got {p_high}, {reverse_prob}")
+        if int(stride) != stride or stride < 1:
+            raise ValueError(f"stride must be a whole number >= 1, got {stride!r}")
         set_opencv_threads(opencv_threads)
         self.ds = Dataset(root)
         self.names = select_sequences(self.ds, split, split_file, sequences)

@@ -1,15 +1,24 @@
 """The odometry metrics, numeric core only (no I/O). Each takes associated trajectories
 (``ref`` and ``est`` with equal length, pose k of one matching pose k of the other).
 
-KITTI protocol (``kitti_segment_errors``), as the published numbers are computed (KITTI devkit
-``evaluate_odometry``): start frames every ``step`` frames; for each segment length L, the end
-frame is the first whose reference path length exceeds the start's by more than L; the error pose
-is ``E = inv(inv(P_a) P_b) @ inv(Q_a) Q_b`` (P estimate, Q reference); the translation error is
-``||E_t|| / L`` and the rotation error ``angle(E_R) / L``. ``rte_pct`` is the mean over all
-segments of the translation error in percent; ``rre_deg_per_100m`` the mean rotation error in
-degrees per 100 m. The ``*_rmse`` variants are the root mean square over the same segments (the
-wording of the BEV-ODOM2 paper's text). Segment lengths longer than the trajectory are skipped
-and reported.
+Two families, each computed the way its reference tool does:
+
+KITTI protocol (``kitti_segment_errors``), as the KITTI odometry devkit's ``evaluate_odometry``
+computes the published numbers, on the matrices *as read* (``Trajectory.T_as_read``): start
+frames every ``step`` frames; for each start, every segment length L in order; the end frame is
+the first whose reference path length exceeds the start's by more than L; the error pose is
+``E = inv(inv(P_a) P_b) @ inv(Q_a) Q_b`` (P estimate, Q reference) with the general 4x4 inverse;
+the translation error is ``||E_t|| / L`` and the rotation error ``acos((tr(E_R) - 1) / 2) / L``.
+With ``arithmetic="devkit"`` (the default) the devkit's single-precision steps are reproduced
+too: path lengths accumulated in float32, errors rounded to float32, means summed in float32 in
+the devkit's order. ``"float64"`` keeps everything in double precision. ``rte_pct`` is the mean
+over the segments of the translation error in percent, ``rre_deg_per_100m`` the mean rotation
+error in degrees per 100 m; the ``*_rmse`` variants the root mean square over the same segments
+(the wording of the BEV-ODOM2 paper's text). Lengths longer than the trajectory are skipped and
+reported.
+
+evo's metrics (``rpe``, ``ate``): on ``Trajectory.T``, whose rotations were projected onto SO(3)
+when read; rotation angles as the norm of the rotation vector (stable for small angles).
 """
 
 from __future__ import annotations
@@ -18,22 +27,33 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..errors import ZjhvoError
 from ..geometry import se3_inverse
 from .trajectory import Trajectory
 
 KITTI_LENGTHS_M = (100.0, 200.0, 300.0, 400.0, 500.0, 600.0, 700.0, 800.0)
 SHORT_LENGTHS_M = (10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 70.0, 80.0)  # indoor preset: KITTI / 10
 DR_CEILINGS_M = (3.66, 1.83, 0.50, 0.25)
+ARITHMETICS = ("devkit", "float64")
 
 
 def rotation_angle(R: np.ndarray) -> np.ndarray:
-    """Angle (rad) of rotations ``(..., 3, 3)``, as the KITTI devkit computes it."""
+    """Angle (rad) of rotations ``(..., 3, 3)`` from the trace (the KITTI devkit's formula)."""
     c = (np.trace(R, axis1=-2, axis2=-1) - 1) / 2
     return np.arccos(np.clip(c, -1.0, 1.0))
 
 
+def so3_angle(R: np.ndarray) -> np.ndarray:
+    """Angle (rad) of rotations ``(..., 3, 3)`` as ``|log(R)|``: ``atan2`` of the skew part and
+    the trace, accurate for small angles (where ``acos`` of the trace loses half the digits)."""
+    v = np.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1)
+    return np.arctan2(0.5 * np.linalg.norm(v, axis=-1), 0.5 * (np.trace(R, axis1=-2, axis2=-1) - 1))
+
+
 @dataclass
 class SegmentErrors:
+    """Per-segment KITTI errors, in the devkit's order (start frame, then length)."""
+
     lengths_m: tuple[float, ...]
     used_lengths_m: list[float]
     skipped_lengths_m: list[float]
@@ -41,48 +61,96 @@ class SegmentErrors:
     r_err: np.ndarray  # per segment, rotation error / length (rad / m)
     seg_len: np.ndarray
     start: np.ndarray
+    arithmetic: str = "devkit"
+
+    @staticmethod
+    def concat(parts: list[SegmentErrors]) -> SegmentErrors:
+        """All segments of several sequences, in order (the devkit's pooled ``total_err``)."""
+        if not parts:
+            return SegmentErrors((), [], [], np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0, int))
+        cat = np.concatenate
+        used = sorted({x for p in parts for x in p.used_lengths_m})
+        skipped = sorted({x for p in parts for x in p.skipped_lengths_m} - set(used))
+        return SegmentErrors(parts[0].lengths_m, used, skipped, cat([p.t_err for p in parts]),
+                             cat([p.r_err for p in parts]), cat([p.seg_len for p in parts]),
+                             cat([p.start for p in parts]), parts[0].arithmetic)
+
+    def _mean(self, x: np.ndarray) -> float:
+        if self.arithmetic == "devkit":  # `float sum += e` in order, then `sum / (float)n`
+            total = np.cumsum(x.astype(np.float32), dtype=np.float32)[-1]
+            return float(np.float32(total) / np.float32(x.size))
+        return float(np.mean(x.astype(np.float64)))
 
     def summary(self) -> dict[str, float]:
         if self.t_err.size == 0:
             nan = float("nan")
             return {"rte_pct": nan, "rre_deg_per_100m": nan, "rte_rmse_pct": nan, "rre_rmse_deg_per_100m": nan,
                     "segments": 0}
+        t64, r64 = self.t_err.astype(np.float64), self.r_err.astype(np.float64)
         return {
-            "rte_pct": float(np.mean(self.t_err) * 100),
-            "rre_deg_per_100m": float(np.degrees(np.mean(self.r_err)) * 100),
-            "rte_rmse_pct": float(np.sqrt(np.mean(self.t_err**2)) * 100),
-            "rre_rmse_deg_per_100m": float(np.degrees(np.sqrt(np.mean(self.r_err**2))) * 100),
+            "rte_pct": self._mean(self.t_err) * 100,
+            "rre_deg_per_100m": float(np.degrees(self._mean(self.r_err))) * 100,
+            "rte_rmse_pct": float(np.sqrt(np.mean(t64**2)) * 100),
+            "rre_rmse_deg_per_100m": float(np.degrees(np.sqrt(np.mean(r64**2))) * 100),
             "segments": int(self.t_err.size),
         }
 
 
+def devkit_path_lengths(T: np.ndarray, arithmetic: str = "devkit") -> np.ndarray:
+    """Cumulative path length ``(N,)`` as the devkit's ``trajectoryDistances``: per step the
+    coordinate differences and their norm in float32, accumulated in float32 (``"float64"``:
+    all in double)."""
+    d = T[1:, :3, 3] - T[:-1, :3, 3]
+    if arithmetic == "float64":
+        return np.concatenate([[0.0], np.cumsum(np.linalg.norm(d, axis=1))])
+    d32 = d.astype(np.float32)
+    step = np.sqrt(d32[:, 0] * d32[:, 0] + d32[:, 1] * d32[:, 1] + d32[:, 2] * d32[:, 2])
+    return np.concatenate([np.zeros(1, np.float32), np.cumsum(step, dtype=np.float32)])
+
+
 def kitti_segment_errors(ref: Trajectory, est: Trajectory, lengths_m: tuple[float, ...] = KITTI_LENGTHS_M,
-                         step: int = 10) -> SegmentErrors:
-    dist = ref.path_lengths()
-    total = dist[-1] if dist.size else 0.0
-    t_err, r_err, seg, starts, used = [], [], [], [], []
-    skipped = [L for L in lengths_m if total <= L]
-    for L in lengths_m:
-        if total <= L:
-            continue
-        a = np.arange(0, len(ref), step)
-        b = np.searchsorted(dist, dist[a] + L, side="right")  # first index with dist > dist[a] + L
-        ok = b < len(ref)
-        a, b = a[ok], b[ok]
-        if a.size == 0:
-            skipped.append(L)
-            continue
-        used.append(L)
-        dq = se3_inverse(ref.T[a]) @ ref.T[b]
-        dp = se3_inverse(est.T[a]) @ est.T[b]
-        E = se3_inverse(dp) @ dq
-        t_err.append(np.linalg.norm(E[:, :3, 3], axis=1) / L)
-        r_err.append(rotation_angle(E[:, :3, :3]) / L)
-        seg.append(np.full(a.size, L))
-        starts.append(a)
-    cat = lambda x: np.concatenate(x) if x else np.zeros(0)  # noqa: E731
-    return SegmentErrors(tuple(lengths_m), used, sorted(set(skipped)), cat(t_err), cat(r_err), cat(seg),
-                         cat(starts).astype(int))
+                         step: int = 10, arithmetic: str = "devkit") -> SegmentErrors:
+    """The KITTI devkit's per-segment errors of ``est`` against ``ref`` (see the module text)."""
+    if arithmetic not in ARITHMETICS:
+        raise ZjhvoError(f"unknown arithmetic {arithmetic!r}", hint=f"use one of {ARITHMETICS}")
+    if step < 1:
+        raise ZjhvoError(f"step must be >= 1, got {step}")
+    Q, P = ref.T_as_read, est.T_as_read
+    n = len(ref)
+    f32 = arithmetic == "devkit"
+    dist = devkit_path_lengths(Q, arithmetic) if n else np.zeros(0)
+    first = np.arange(0, n, step)
+    lens = np.asarray(lengths_m, dtype=np.float32 if f32 else np.float64)
+    # end frame of (start, length): first index with dist > dist[start] + L (float32 sum as the devkit)
+    target = dist[first][:, None] + lens[None, :]
+    last = np.searchsorted(dist, target.ravel(), side="right").reshape(target.shape)
+    ok = last < n
+    a = np.broadcast_to(first[:, None], last.shape)[ok]  # row-major: start frame, then length
+    b = last[ok]
+    L = np.broadcast_to(lens[None, :], last.shape)[ok]
+    used = [float(x) for k, x in enumerate(lengths_m) if ok[:, k].any()]
+    skipped = sorted({float(x) for x in lengths_m} - set(used))
+    if a.size == 0:
+        z = np.zeros(0, np.float32 if f32 else np.float64)
+        return SegmentErrors(tuple(lengths_m), used, skipped, z, z, z, np.zeros(0, int), arithmetic)
+    inv = np.linalg.inv
+    dq = inv(Q[a]) @ Q[b]
+    dp = inv(P[a]) @ P[b]
+    E = inv(dp) @ dq
+    if f32:
+        # float a,b,c = diag(E); float d = 0.5*(a+b+c-1.0); acos(clamp(d)) -- all single precision
+        dg = np.diagonal(E[:, :3, :3], axis1=1, axis2=2).astype(np.float32)
+        tr = (dg[:, 0] + dg[:, 1]) + dg[:, 2]
+        d = (0.5 * (tr.astype(np.float64) - 1.0)).astype(np.float32)
+        r = np.arccos(np.clip(d, np.float32(-1), np.float32(1)))
+        e32 = E[:, :3, 3].astype(np.float32)
+        t = np.sqrt(e32[:, 0] * e32[:, 0] + e32[:, 1] * e32[:, 1] + e32[:, 2] * e32[:, 2])
+        r_err, t_err = (r / L).astype(np.float32), (t / L).astype(np.float32)
+    else:
+        r_err = rotation_angle(E[:, :3, :3]) / L
+        t_err = np.linalg.norm(E[:, :3, 3], axis=1) / L
+    return SegmentErrors(tuple(lengths_m), used, skipped, t_err, r_err, L.astype(np.float64), a.astype(int),
+                         arithmetic)
 
 
 def ate(ref: Trajectory, est_aligned: Trajectory) -> dict[str, float]:
@@ -92,27 +160,46 @@ def ate(ref: Trajectory, est_aligned: Trajectory) -> dict[str, float]:
             "max": float(np.max(e))}
 
 
-def rpe_by_distance(ref: Trajectory, est: Trajectory, delta_m: float, from_reference: bool = True
-                    ) -> dict[str, np.ndarray]:
-    """Relative pose error over consecutive pairs about ``delta_m`` of path apart (evo's rule:
-    walk the path, close a pair when the accumulated distance reaches ``delta_m``).
-    Returns per-pair translation (m) and rotation (deg) errors of ``inv(Q_rel) @ P_rel``."""
-    base = ref if from_reference else est
-    ids = [0]
-    acc = 0.0
-    p = base.positions
-    steps = np.linalg.norm(np.diff(p, axis=0), axis=1)
-    for k, d in enumerate(steps, start=1):
-        acc += float(d)
-        if acc >= delta_m:
-            ids.append(k)
-            acc = 0.0
-    a, b = np.array(ids[:-1], int), np.array(ids[1:], int)
+def rpe_pairs(ref: Trajectory, delta: float, unit: str = "m") -> tuple[np.ndarray, np.ndarray]:
+    """evo's consecutive pairs (``all_pairs=False``, from the reference): ``unit="m"`` walks the
+    path and closes a pair when the accumulated distance reaches ``delta``; ``unit="frames"``
+    takes every ``delta``-th pose."""
+    if unit == "frames":
+        k = int(delta)
+        if k < 1 or k != delta:
+            raise ZjhvoError(f"an RPE delta in frames must be a whole number >= 1, got {delta}")
+        ids = np.arange(0, len(ref), k)
+    elif unit == "m":
+        if not delta > 0:
+            raise ZjhvoError(f"an RPE delta in metres must be > 0, got {delta}")
+        ids_l = [0]
+        acc = 0.0
+        steps = np.linalg.norm(np.diff(ref.positions, axis=0), axis=1)
+        for k, d in enumerate(steps, start=1):
+            acc += float(d)
+            if acc >= delta:
+                ids_l.append(k)
+                acc = 0.0
+        ids = np.array(ids_l, int)
+    else:
+        raise ZjhvoError(f"unknown RPE unit {unit!r}", hint="use m or frames")
+    return ids[:-1], ids[1:]
+
+
+def rpe(ref: Trajectory, est: Trajectory, delta: float = 1.0, unit: str = "m") -> dict[str, np.ndarray]:
+    """Relative pose error as evo's ``RPE`` (``pairs_from_reference``): per pair the
+    translation (m) and rotation (deg) of ``E = inv(Q_rel) @ P_rel``."""
+    a, b = rpe_pairs(ref, delta, unit)
     q_rel = se3_inverse(ref.T[a]) @ ref.T[b]
     p_rel = se3_inverse(est.T[a]) @ est.T[b]
     E = se3_inverse(q_rel) @ p_rel
-    return {"trans_m": np.linalg.norm(E[:, :3, 3], axis=1), "rot_deg": np.degrees(rotation_angle(E[:, :3, :3])),
+    return {"trans_m": np.linalg.norm(E[:, :3, 3], axis=1), "rot_deg": np.degrees(so3_angle(E[:, :3, :3])),
             "i": a, "j": b}
+
+
+def rpe_by_distance(ref: Trajectory, est: Trajectory, delta_m: float) -> dict[str, np.ndarray]:
+    """``rpe`` over ``delta_m`` metres of path."""
+    return rpe(ref, est, delta_m, "m")
 
 
 def scale_first_distance(ref: Trajectory, est: Trajectory, distance_m: float = 10.0) -> float:
@@ -142,6 +229,7 @@ class DeadReckoning:
     median_m: dict[float, float] = field(default_factory=dict)
     availability: dict[float, dict[str, float]] = field(default_factory=dict)
     starts: int = 0
+    lateral_m: dict[float, np.ndarray] = field(default_factory=dict)  # per horizon, per start
 
 
 def dead_reckoning_lateral(ref: Trajectory, est: Trajectory, horizons_s: tuple[float, ...] = (5, 10, 15, 20, 25, 30),
@@ -158,7 +246,8 @@ def dead_reckoning_lateral(ref: Trajectory, est: Trajectory, horizons_s: tuple[f
         cand = np.nonzero(ends < n)[0]
         if cand.size == 0:
             out.median_m[h] = float("nan")
-            out.availability[h] = {str(c): float("nan") for c in ceilings_m}
+            out.availability[h] = {f"{c:g}": float("nan") for c in ceilings_m}
+            out.lateral_m[h] = np.zeros(0)
             continue
         starts = cand[np.linspace(0, cand.size - 1, min(max_starts, cand.size)).astype(int)]
         e = ends[starts]
@@ -170,6 +259,7 @@ def dead_reckoning_lateral(ref: Trajectory, est: Trajectory, horizons_s: tuple[f
         nl = np.linalg.norm(left, axis=1)
         lat = np.where(nl > 1e-9, np.abs(np.einsum("ij,ij->i", d, left) / np.maximum(nl, 1e-12)),
                        np.linalg.norm(d[:, :2], axis=1))
+        out.lateral_m[h] = lat
         out.median_m[h] = float(np.median(lat))
         out.availability[h] = {f"{c:g}": float(np.mean(lat < c)) for c in ceilings_m}
         out.starts = max(out.starts, int(starts.size))

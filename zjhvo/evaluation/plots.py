@@ -13,7 +13,7 @@ def plot_results(results: list, out_dir: Path) -> list[str]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ..layout import sanitise_name
+    from ..layout import sanitise_name, save_figure
 
     out_dir.mkdir(parents=True, exist_ok=True)
     files = []
@@ -41,7 +41,6 @@ def plot_results(results: list, out_dir: Path) -> list[str]:
         ax[1, 1].set_ylabel("median lateral error (m)")
         fig.tight_layout()
         p = out_dir / f"eval_{sanitise_name(r.name or 'seq')}.png"
-        fig.savefig(p, dpi=80)
-        plt.close(fig)
+        save_figure(fig, p, dpi=80)
         files.append(str(p))
     return files

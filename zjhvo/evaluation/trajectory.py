@@ -1,7 +1,8 @@
 """Trajectories (stamped SE(3) poses), their files, association by stamp, and alignment.
 
 Formats read by ``read_trajectory``:
-- TUM: ``timestamp x y z qx qy qz qw`` (seconds, any precision; read exactly to ns).
+- TUM: ``timestamp x y z qx qy qz qw`` (seconds, any precision, read exactly to ns; or integer
+  nanoseconds, told by their 17+ digits).
 - KITTI: 12 numbers per line (3x4 row-major ``T_world_cam``), no stamps: frames are numbered;
   give ``times`` (one stamp per line, KITTI ``times.txt``) to attach stamps.
 - Relative 3-DoF: ``t_i t_j tx ty yaw`` per line (what a BEV odometry network predicts; header
@@ -12,6 +13,8 @@ Formats read by ``read_trajectory``:
 
 from __future__ import annotations
 
+import logging
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -19,16 +22,26 @@ import numpy as np
 
 from ..errors import SourceError, ZjhvoError
 from ..geometry import make_T, planar_T, rotmat_to_quat, se3_inverse
+from ..layout import atomic_write_text
 from ..read.release import parse_stamp_ns
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True, slots=True, eq=False)
 class Trajectory:
-    """``t_ns`` ``(N,)`` int64 and ``T_world_body`` ``(N, 4, 4)``."""
+    """``t_ns`` ``(N,)`` int64 and ``T`` = ``T_world_body`` ``(N, 4, 4)``.
+
+    ``T`` has rotations projected onto SO(3) (evo's metrics assume that); ``T_raw``, when set,
+    keeps the matrices exactly as read (a KITTI file's 7-digit rotations are not orthonormal): the
+    KITTI-protocol metrics use those, as the devkit does. ``warnings`` says what reading changed.
+    """
 
     t_ns: np.ndarray
     T: np.ndarray
     name: str = ""
+    T_raw: np.ndarray | None = None
+    warnings: tuple[str, ...] = ()
 
     def __len__(self) -> int:
         return len(self.t_ns)
@@ -37,41 +50,99 @@ class Trajectory:
     def positions(self) -> np.ndarray:
         return self.T[:, :3, 3]
 
+    @property
+    def T_as_read(self) -> np.ndarray:
+        """The matrices as read (``T`` where nothing was projected)."""
+        return self.T if self.T_raw is None else self.T_raw
+
     def path_lengths(self) -> np.ndarray:
         """Cumulative path length ``(N,)`` in metres."""
         d = np.linalg.norm(np.diff(self.positions, axis=0), axis=1)
         return np.concatenate([[0.0], np.cumsum(d)])
 
     def subset(self, idx: np.ndarray) -> Trajectory:
-        return Trajectory(self.t_ns[idx], self.T[idx], self.name)
+        raw = None if self.T_raw is None else self.T_raw[idx]
+        return Trajectory(self.t_ns[idx], self.T[idx], self.name, raw, self.warnings)
 
     def transformed(self, S: np.ndarray, scale: float = 1.0) -> Trajectory:
         """``S @ T`` with positions scaled by ``scale`` first (a new trajectory)."""
-        T = self.T.copy()
-        T[:, :3, 3] *= scale
-        return Trajectory(self.t_ns, S @ T, self.name)
+
+        def apply(T: np.ndarray) -> np.ndarray:
+            T = T.copy()
+            T[:, :3, 3] *= scale
+            return S @ T
+
+        raw = None if self.T_raw is None else apply(self.T_raw)
+        return Trajectory(self.t_ns, apply(self.T), self.name, raw, self.warnings)
+
+    def with_frames(self, C_world: np.ndarray, C_body: np.ndarray) -> Trajectory:
+        """``C_world @ T @ inv(C_body)``: the same motion in other world and body axes."""
+        Cb_inv = np.linalg.inv(C_body)
+        raw = None if self.T_raw is None else C_world @ self.T_raw @ Cb_inv
+        return Trajectory(self.t_ns, C_world @ self.T @ Cb_inv, self.name, raw, self.warnings)
 
     def write_tum(self, path: str | Path) -> None:
         q = rotmat_to_quat(self.T[:, :3, :3])
-        with open(path, "w") as f:
-            f.write("# timestamp x y z qx qy qz qw\n")
-            for t, p, qq in zip(self.t_ns, self.positions, q, strict=True):
-                sec, ns = divmod(int(t), 1_000_000_000)
-                f.write(f"{sec}.{ns:09d} " + " ".join(f"{v:.9f}" for v in (*p, *qq)) + "\n")
+        lines = ["# timestamp x y z qx qy qz qw\n"]
+        for t, p, qq in zip(self.t_ns, self.positions, q, strict=True):
+            sec, ns = divmod(int(t), 1_000_000_000)
+            lines.append(f"{sec}.{ns:09d} " + " ".join(f"{v:.9f}" for v in (*p, *qq)) + "\n")
+        atomic_write_text(Path(path), "".join(lines))
 
 
-def _rows(path: Path) -> list[list[str]]:
+def project_so3(R: np.ndarray) -> np.ndarray:
+    """The nearest rotations ``(..., 3, 3)`` (Frobenius norm, via SVD) of matrices ``(..., 3, 3)``."""
+    U, _, Vt = np.linalg.svd(R)
+    d = np.sign(np.linalg.det(U @ Vt))
+    U = U.copy()
+    U[..., :, 2] *= d[..., None]
+    return U @ Vt
+
+
+def _rows(path: Path) -> list[tuple[int, list[str]]]:
+    """``(line number, fields)`` of every non-empty, non-comment line."""
     try:
         text = path.read_text()
+    except UnicodeDecodeError as err:
+        raise SourceError("not a text file", path=path, hint="give a TUM, KITTI or relative-3-DoF text file") from err
     except OSError as err:
         raise SourceError(f"cannot read trajectory: {err.strerror}", path=path) from err
-    return [ln.replace(",", " ").split() for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
+    out = []
+    for n, ln in enumerate(text.splitlines(), 1):
+        if ln.strip() and not ln.lstrip().startswith("#"):
+            out.append((n, ln.replace(",", " ").split()))
+    return out
+
+
+_INT_RE = re.compile(r"^\d+$")
+
+
+def parse_stamps(fields: list[str], path: Path) -> tuple[np.ndarray, str]:
+    """Stamps of a trajectory file -> ``(t_ns int64, unit)``. Decimal seconds are read exactly;
+    integers of 17 or more digits are nanoseconds (seconds that large would be past the year 3e9)."""
+    if fields and all(_INT_RE.match(f) for f in fields) and max(len(f.lstrip("0")) for f in fields) >= 17:
+        if max(len(f.lstrip("0")) for f in fields) > 19 or any(int(f) > np.iinfo(np.int64).max for f in fields):
+            raise SourceError("integer stamps too large for nanoseconds", path=path)
+        return np.array([int(f) for f in fields], dtype=np.int64), "ns"
+    try:
+        vals = [parse_stamp_ns(f) for f in fields]
+    except (ValueError, OverflowError) as err:
+        raise SourceError(f"not a timestamp: {err}", path=path, hint="stamps are seconds (1700000000.123) "
+                          "or integer nanoseconds") from err
+    if any(abs(v) > np.iinfo(np.int64).max for v in vals):
+        raise SourceError("timestamps too large", path=path, hint="stamps are seconds or integer nanoseconds")
+    return np.array(vals, dtype=np.int64), "s"
 
 
 def read_trajectory(spec: str | Path, times: str | Path | None = None, start: np.ndarray | None = None) -> Trajectory:
-    """Read a TUM, KITTI or relative file, or ``ROOT::SEQUENCE`` (format told by the columns)."""
+    """Read a TUM, KITTI or relative file, or ``ROOT::SEQUENCE`` (format told by the columns).
+
+    Repeated stamps keep their first pose (as evo does) and are reported in ``warnings`` (and
+    logged) with their line numbers; poses out of time order are sorted. KITTI rotations are
+    projected onto SO(3) for ``T`` and kept as read in ``T_raw``.
+    """
     s = str(spec)
-    if "::" in s:
+    if "::" in s and not Path(s).exists():
         from ..dataset import Dataset
 
         root, name = s.split("::", 1)
@@ -82,46 +153,70 @@ def read_trajectory(spec: str | Path, times: str | Path | None = None, start: np
     rows = _rows(path)
     if not rows:
         raise SourceError("trajectory file holds no poses", path=path)
-    n = {len(r) for r in rows}
-    if n != {len(rows[0])}:
-        raise SourceError(f"lines have different numbers of columns {sorted(n)}", path=path)
-    cols = len(rows[0])
+    n = {len(r) for _, r in rows}
+    if len(n) > 1:
+        lens = [len(r) for _, r in rows]
+        bad = next(ln for ln, r in rows if len(r) != lens[0])
+        raise SourceError(f"lines have different numbers of columns {sorted(n)} (first odd one: line {bad})",
+                          path=path)
+    cols = len(rows[0][1])
+    lines = np.array([ln for ln, _ in rows])
     try:
         if cols == 8:
-            t = np.array([parse_stamp_ns(r[0]) for r in rows], dtype=np.int64)
-            v = np.array([[float(x) for x in r[1:]] for r in rows])
+            t, _ = parse_stamps([r[0] for _, r in rows], path)
+            v = np.array([[float(x) for x in r[1:]] for _, r in rows])
+            if not np.all(np.isfinite(v)):
+                raise SourceError(f"non-finite values on line {lines[~np.isfinite(v).all(1)][0]}", path=path)
             q = v[:, 3:]
-            if np.any(np.abs(np.linalg.norm(q, axis=1) - 1) > 1e-3):
-                raise SourceError("quaternions are not unit length", path=path, hint="is this a TUM file (x y z qx qy qz qw)?")
-            return _sorted(Trajectory(t, make_T(v[:, :3], q), path.stem), path)
+            bad_q = np.abs(np.linalg.norm(q, axis=1) - 1) > 1e-3
+            if np.any(bad_q):
+                raise SourceError(f"quaternions are not unit length (line {lines[bad_q][0]})", path=path,
+                                  hint="is this a TUM file (timestamp x y z qx qy qz qw)?")
+            return _sorted(Trajectory(t, make_T(v[:, :3], q), path.stem), path, lines)
         if cols == 12:
-            m = np.array([[float(x) for x in r] for r in rows]).reshape(-1, 3, 4)
+            m = np.array([[float(x) for x in r] for _, r in rows]).reshape(-1, 3, 4)
+            if not np.all(np.isfinite(m)):
+                raise SourceError("non-finite values", path=path)
             T = np.tile(np.eye(4), (len(m), 1, 1))
             T[:, :3, :] = m
             if times is not None:
-                t = np.array([parse_stamp_ns(r[0]) for r in _rows(Path(times))], dtype=np.int64)
+                trows = _rows(Path(times))
+                t, _ = parse_stamps([r[0] for _, r in trows], Path(times))
                 if len(t) != len(T):
-                    raise SourceError(f"{len(t)} stamps for {len(T)} poses", path=times)
+                    raise SourceError(f"{len(t)} stamps for {len(T)} poses of {path}", path=times,
+                                      hint="give the times.txt of the same sequence")
             else:
                 t = np.arange(len(T), dtype=np.int64)  # frame numbers
-            return _sorted(Trajectory(t, T, path.stem), path)
+            P = T.copy()
+            P[:, :3, :3] = project_so3(T[:, :3, :3])
+            return _sorted(Trajectory(t, P, path.stem, T), path, lines)
         if cols == 5:
-            ti = np.array([parse_stamp_ns(r[0]) for r in rows], dtype=np.int64)
-            tj = np.array([parse_stamp_ns(r[1]) for r in rows], dtype=np.int64)
-            v = np.array([[float(x) for x in r[2:]] for r in rows])
+            ti, _ = parse_stamps([r[0] for _, r in rows], path)
+            tj, _ = parse_stamps([r[1] for _, r in rows], path)
+            v = np.array([[float(x) for x in r[2:]] for _, r in rows])
             return chain_relative(ti, tj, v, start, path.stem, path)
     except ValueError as err:
         raise SourceError(f"not numeric: {err}", path=path) from err
     raise SourceError(f"{cols} columns: not TUM (8), KITTI (12) or relative 3-DoF (5)", path=path)
 
 
-def _sorted(tr: Trajectory, path: Path) -> Trajectory:
+def _sorted(tr: Trajectory, path: Path, lines: np.ndarray) -> Trajectory:
+    """Poses in time order; of repeated stamps the first (in file order) is kept, with a warning."""
+    notes = list(tr.warnings)
     if len(tr) > 1 and np.any(np.diff(tr.t_ns) <= 0):
         order = np.argsort(tr.t_ns, kind="stable")
-        tr = tr.subset(order)
-        if np.any(np.diff(tr.t_ns) == 0):
-            raise SourceError("repeated timestamps", path=path)
-    return tr
+        if np.any(np.diff(tr.t_ns) < 0):
+            notes.append("poses were not in time order: sorted by stamp")
+        ts = tr.t_ns[order]
+        dup = np.concatenate([[False], ts[1:] == ts[:-1]])
+        if dup.any():
+            where = np.sort(lines[order][dup])
+            shown = ", ".join(str(x) for x in where[:20]) + (" ..." if where.size > 20 else "")
+            notes.append(f"{where.size} repeated timestamps (lines {shown}): kept the first pose of each, as evo does")
+        tr = tr.subset(order[~dup])
+    for w in notes[len(tr.warnings):]:
+        log.warning("%s: %s", path, w)
+    return Trajectory(tr.t_ns, tr.T, tr.name, tr.T_raw, tuple(notes))
 
 
 def chain_relative(ti: np.ndarray, tj: np.ndarray, pose3: np.ndarray, start: np.ndarray | None = None,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from types import TracebackType
 
@@ -20,9 +21,12 @@ class RelativePredictionWriter:
     HEADER = "# zjhvo-relative t_i t_j tx ty yaw\n"
 
     def __init__(self, path: str | Path) -> None:
+        from ..layout import create_temporary, ensure_parent
+
         self.path = Path(path)
-        self.tmp = self.path.with_name(f".{self.path.name}.partial")
-        self.f = self.tmp.open("w")
+        ensure_parent(self.path)
+        fd, self.tmp = create_temporary(self.path)  # exclusive, no links, the umask's mode
+        self.f = os.fdopen(fd, "w")
         self.f.write(self.HEADER)
         self.rows = 0
 
@@ -39,7 +43,7 @@ class RelativePredictionWriter:
     def close(self) -> None:
         if not self.f.closed:
             self.f.close()
-            self.tmp.replace(self.path)
+            os.replace(self.tmp, self.path)
 
     def __enter__(self) -> RelativePredictionWriter:
         return self

@@ -3,6 +3,7 @@ plus PNG previews that show the photometric proof."""
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -12,11 +13,15 @@ import torch
 from tqdm import tqdm
 
 from ..dataset import Dataset
-from ..errors import OutputError, ZjhvoError
+from ..errors import LayoutError, OutputError, PairsError, ProfileError, ZjhvoError
+from ..layout import atomic_output, save_figure
 from ..pairs.index import load_pair_index
 from ..schema import SCHEMA_VERSION
 from .grid import BevGrid
+from .ipm import PhotometricCheck
 from .render import flow_and_mask
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True, slots=True)
@@ -27,6 +32,45 @@ class FlowExportOptions:
     camera: str | None = None  # footprint mask camera (None: grid mask only)
     seed: int = 0
     batch: int = 256
+
+    def __post_init__(self) -> None:
+        if self.pairs is not None and (not isinstance(self.pairs, int) or self.pairs < 1):
+            raise ProfileError(f"pairs must be a whole number >= 1 or None (all), got {self.pairs!r}",
+                               hint="e.g. --pairs 100, or --pairs all")
+        if self.batch < 1:
+            raise ProfileError(f"batch must be >= 1, got {self.batch}")
+        self.grid.region(self.region)  # an unknown region is an error now, not after the work
+
+
+def estimate_flow_export(root: str | Path, options: FlowExportOptions, sequences: list[str] | None = None
+                         ) -> dict[str, int]:
+    """``{"pairs": P, "bytes": B}``: how many pairs ``render_flow`` would write and the bytes of
+    their arrays before compression (flow float32 2 x h x w plus the mask, per pair)."""
+    ds = Dataset(root)
+    names = _names(ds, sequences)
+    import pyarrow.parquet as pq
+
+    from ..layout import PAIRS
+
+    total = 0
+    for n in names:
+        path = ds[n].dir / PAIRS
+        if not path.is_file():
+            raise PairsError("no pairs.parquet", path=ds[n].dir, hint="build it first: zjhvo build-pairs ROOT")
+        total += pq.read_metadata(path).num_rows
+    P = total if options.pairs is None else min(options.pairs, total)
+    reg = options.grid.region(options.region)
+    return {"pairs": P, "bytes": P * reg.height * reg.width * (2 * 4 + 1)}
+
+
+def _names(ds: Dataset, sequences: list[str] | None) -> list[str]:
+    names = list(sequences or ds.names)
+    if not names:
+        raise LayoutError("the root holds no sequences", path=ds.root,
+                          hint="convert recordings into it first: zjhvo convert SRC -o ROOT")
+    for n in names:
+        ds[n]  # an unknown name is an error that lists the sequences
+    return names
 
 
 def _chosen_pairs(ds: Dataset, sequences: list[str], n: int | None, seed: int):
@@ -55,55 +99,56 @@ def render_flow(root: str | Path, output: str | Path, options: FlowExportOptions
     from ..geometry import relative_pose
 
     ds = Dataset(root)
-    names = sequences or ds.names
+    names = _names(ds, sequences)
     out = Path(output)
     if out.exists() and out.is_dir():
         raise OutputError("output is a folder; give a file name like flow.h5", path=out)
     seq_names, ii, jj = _chosen_pairs(ds, names, options.pairs, options.seed)
     P = len(seq_names)
     reg = options.grid.region(options.region)
-    tmp = out.with_name(f".{out.name}.partial")
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        with h5py.File(tmp, "w") as h:
-            h.attrs.update({"schema_version": SCHEMA_VERSION, "size": options.grid.size,
-                            "resolution_m": options.grid.resolution_m, "origin": list(options.grid.origin),
-                            "region": reg.name, "region_u0_v0_w_h": [reg.u0, reg.v0, reg.width, reg.height],
-                            "camera_mask": options.camera or ""})
-            fl = h.create_dataset("flow", (P, 2, reg.height, reg.width), np.float32,
-                                  chunks=(1, 2, reg.height, reg.width), compression="gzip", compression_opts=4, shuffle=True)
-            va = h.create_dataset("valid", (P, reg.height, reg.width), bool, chunks=(1, reg.height, reg.width),
-                                  compression="gzip")
-            h.create_dataset("sequence", data=np.array(seq_names, dtype=h5py.string_dtype()))
-            h.create_dataset("i", data=ii)
-            h.create_dataset("j", data=jj)
-            bar = tqdm(total=P, unit="pair", desc="flow", disable=not progress)
-            change = [k for k in range(1, P) if seq_names[k] != seq_names[k - 1]]
-            for s0, s1 in zip([0, *change], [*change, P], strict=True):  # one sequence at a time
-                seq = ds[seq_names[s0]]
-                cam = seq.calibration[options.camera] if options.camera else None
-                for a in range(s0, s1, options.batch):
-                    b = min(s1, a + options.batch)
-                    T = relative_pose(seq.T_map_ego[ii[a:b]], seq.T_map_ego[jj[a:b]])
-                    f, v = flow_and_mask(torch.as_tensor(T), options.grid, reg, cam)
-                    fl[a:b] = f.numpy()
-                    va[a:b] = v.numpy()
-                    bar.update(b - a)
-            bar.close()
-        tmp.replace(out)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    previews = []
+    with atomic_output(out, mkdir=True) as tmp, h5py.File(tmp, "w") as h:
+        h.attrs.update({"schema_version": SCHEMA_VERSION, "size": options.grid.size,
+                        "resolution_m": options.grid.resolution_m, "origin": list(options.grid.origin),
+                        "region": reg.name, "region_u0_v0_w_h": [reg.u0, reg.v0, reg.width, reg.height],
+                        "camera_mask": options.camera or "", "convention": options.grid.convention})
+        fl = h.create_dataset("flow", (P, 2, reg.height, reg.width), np.float32,
+                              chunks=(1, 2, reg.height, reg.width), compression="gzip", compression_opts=4, shuffle=True)
+        va = h.create_dataset("valid", (P, reg.height, reg.width), bool, chunks=(1, reg.height, reg.width),
+                              compression="gzip")
+        h.create_dataset("sequence", data=np.array(seq_names, dtype=h5py.string_dtype()))
+        h.create_dataset("i", data=ii)
+        h.create_dataset("j", data=jj)
+        bar = tqdm(total=P, unit="pair", desc="flow", disable=not progress)
+        change = [k for k in range(1, P) if seq_names[k] != seq_names[k - 1]]
+        for s0, s1 in zip([0, *change], [*change, P], strict=True):  # one sequence at a time
+            seq = ds[seq_names[s0]]
+            cam = seq.calibration[options.camera] if options.camera else None
+            for a in range(s0, s1, options.batch):
+                b = min(s1, a + options.batch)
+                T = relative_pose(seq.T_map_ego[ii[a:b]], seq.T_map_ego[jj[a:b]])
+                f, v = flow_and_mask(torch.as_tensor(T), options.grid, reg, cam)
+                fl[a:b] = f.numpy()
+                va[a:b] = v.numpy()
+                bar.update(b - a)
+        bar.close()
+    previews, checks = [], []
     for k in range(min(png, P)):
-        previews.append(preview_png(ds, seq_names[k], int(ii[k]), int(jj[k]), options,
-                                    out.with_name(f"{out.stem}_preview_{k:03d}.png")))
-    return {"output": str(out), "pairs": P, "previews": [str(p) for p in previews]}
+        p, chk = preview_png(ds, seq_names[k], int(ii[k]), int(jj[k]), options,
+                             out.with_name(f"{out.stem}_preview_{k:03d}.png"))
+        ok, why = chk.verdict()
+        if not ok:
+            log.warning("%s: %s", p.name, why)
+        previews.append(str(p))
+        checks.append({"preview": str(p), "sequence": seq_names[k], "i": int(ii[k]), "j": int(jj[k]),
+                       "passed": ok, "verdict": why, "ratios": chk.ratios(), "cells": chk.cells})
+    return {"output": str(out), "pairs": P, "bytes": out.stat().st_size, "previews": previews, "checks": checks}
 
 
 def preview_png(ds: Dataset, sequence: str, i: int, j: int, options: FlowExportOptions, path: Path,
-                camera: str | None = None) -> Path:
-    """Both camera images, both BEV warps, the flow (colour wheel) and |BEV_i - warp(BEV_j)|."""
+                camera: str | None = None) -> tuple[Path, PhotometricCheck]:
+    """Both camera images, both BEV warps (sky and cells behind the camera masked), the flow
+    (colour wheel with its legend, axes in metres, the ego marker) and |BEV_i - warp(BEV_j)|
+    with the photometric verdict (PASS or FAIL) in the title. Returns the path and the check."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -111,7 +156,7 @@ def preview_png(ds: Dataset, sequence: str, i: int, j: int, options: FlowExportO
 
     from ..geometry import relative_pose
     from .ipm import photometric_check
-    from .viz import flow_to_rgb
+    from .viz import flow_legend, flow_to_rgb
 
     seq = ds[sequence]
     cam = seq.calibration[camera or options.camera or seq.cameras[0]]
@@ -119,24 +164,42 @@ def preview_png(ds: Dataset, sequence: str, i: int, j: int, options: FlowExportO
     if not np.all(np.isfinite(T)):
         raise ZjhvoError(f"frame {i} or {j} has no pose", path=seq.dir)
     chk, t = photometric_check(seq.image(cam.name, i), seq.image(cam.name, j), T, cam, options.grid, options.region)
-    fig, ax = plt.subplots(2, 3, figsize=(13, 8))
+    ok, why = chk.verdict()
+    grid, reg = options.grid, options.grid.region(options.region)
+    r = grid.resolution_m
+    # region cell (a, b) -> metres: forward x = (o_y - v0 - b) r, lateral u axis in metres from the origin
+    ext = [(reg.u0 - 0.5 - grid.o_x) * r, (reg.u0 + reg.width - 0.5 - grid.o_x) * r,
+           (grid.o_y - reg.v0 - reg.height + 0.5) * r, (grid.o_y - reg.v0 + 0.5) * r]
+    side = "left" if grid.convention == "paper" else "right"
+    fig, ax = plt.subplots(2, 3, figsize=(14, 8.5))
     ax[0, 0].imshow(seq.image(cam.name, i))
     ax[0, 0].set_title(f"{cam.name} frame i={i}")
     ax[0, 1].imshow(seq.image(cam.name, j))
     ax[0, 1].set_title(f"frame j={j}")
-    ax[0, 2].imshow(flow_to_rgb(t["flow"].numpy(), t["valid"].numpy()))
-    ax[0, 2].set_title(f"BEV flow (tx={T[0, 3]:.2f} ty={T[1, 3]:.2f} m, yaw={np.degrees(np.arctan2(T[1, 0], T[0, 0])):.1f} deg)")
-    ax[1, 0].imshow(t["bev_i"].permute(1, 2, 0).numpy().astype(np.uint8))
-    ax[1, 0].set_title("BEV of frame i (IPM)")
-    ax[1, 1].imshow(t["bev_j"].permute(1, 2, 0).numpy().astype(np.uint8))
-    ax[1, 1].set_title("BEV of frame j (IPM)")
-    ax[1, 2].imshow(t["diff"].numpy(), cmap="magma", vmin=0, vmax=60)
-    r = chk.ratios()
-    ax[1, 2].set_title(f"|BEV_i - BEV_j(flow)| = {chk.true:.1f}\nzero x{r['zero']:.1f}, inverted x{r['inverted']:.1f}, "
-                       f"swapped x{r['swapped']:.1f}", fontsize=9)
-    for a in ax.ravel():
+    yaw = np.degrees(np.arctan2(T[1, 0], T[0, 0]))
+    bev_panels = [(ax[0, 2], flow_to_rgb(t["flow"].numpy(), t["valid"].numpy()),
+                   f"BEV flow (tx={T[0, 3]:.2f} ty={T[1, 3]:.2f} m, yaw={yaw:.1f} deg)"),
+                  (ax[1, 0], t["bev_i"].permute(1, 2, 0).numpy().astype(np.uint8), "BEV of frame i (IPM)"),
+                  (ax[1, 1], t["bev_j"].permute(1, 2, 0).numpy().astype(np.uint8), "BEV of frame j (IPM)")]
+    for a, img, title in bev_panels:
+        a.imshow(img, extent=ext, origin="upper")
+        a.set_title(title, fontsize=9)
+        a.set_xlabel(f"metres, +u = robot's {side} ({grid.convention} grid)", fontsize=8)
+        a.set_ylabel("metres forward", fontsize=8)
+        a.plot([0], [0], marker="^", color="red", markersize=9, markeredgecolor="white")  # the ego origin
+    ins = ax[0, 2].inset_axes([0.78, 0.78, 0.2, 0.2])
+    ins.imshow(flow_legend(64))
+    ins.set_xticks([])
+    ins.set_yticks([])
+    ins.set_title("+u right, +v down", fontsize=6)
+    ax[1, 2].imshow(t["diff"].numpy(), cmap="magma", vmin=0, vmax=60, extent=ext)
+    rr = chk.ratios()
+    ax[1, 2].set_title(f"{'PASS' if ok else 'FAIL'}  |BEV_i - BEV_j(flow)| = {chk.true:.1f}\n"
+                       f"zero x{rr['zero']:.1f}, inverted x{rr['inverted']:.1f}, swapped x{rr['swapped']:.1f}, "
+                       f"mirrored x{rr['mirrored']:.1f}", fontsize=9, color="green" if ok else "red")
+    for a in (ax[0, 0], ax[0, 1]):
         a.axis("off")
+    fig.suptitle(why, fontsize=10, color="green" if ok else "red")
     fig.tight_layout()
-    fig.savefig(path, dpi=80)
-    plt.close(fig)
-    return path
+    save_figure(fig, path, dpi=80)
+    return path, chk

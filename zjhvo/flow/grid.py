@@ -3,11 +3,17 @@
 Convention
 ----------
 A grid of ``size x size`` cells, ``resolution_m`` metres per cell, origin ``(o_x, o_y)`` in
-cells (default ``(size/2, size/2)``). Cell (column ``u``, row ``v``) is the ground point of ego
-frame i ``p = [(o_y - v) r, (u - o_x) r, 0]`` (DESIGN): moving up the image (smaller ``v``) goes
-forward (+x), moving right (larger ``u``) goes to +y, the robot's left. So the grid, drawn as an
-image, is the ground seen from *below* (mirrored left/right relative to a top view); we keep
-DESIGN's formula exactly and note this in the issue. Cell centres are at integer (u, v).
+cells (default ``(size/2, size/2)``). Cell centres are at integer (u, v). Two axis conventions:
+
+- ``paper`` (the default, DESIGN's formula): cell (column ``u``, row ``v``) is the ground point of
+  ego frame i ``p = [(o_y - v) r, (u - o_x) r, 0]``: up the image (smaller ``v``) is forward
+  (+x), right (larger ``u``) is +y, the robot's *left*, so the grid drawn as an image is the
+  ground seen from *below*.
+- ``top-view``: ``p = [(o_y - v) r, (o_x - u) r, 0]``: right is the robot's right, the ground as
+  seen from above (for models whose BEV features are laid out that way).
+
+``sign`` is +1 for ``paper`` and -1 for ``top-view``: ``p_y = sign (u - o_x) r`` and
+``u' = o_x + sign p'_y / r``.
 """
 
 from __future__ import annotations
@@ -47,6 +53,7 @@ def _rear(size: int) -> Region:
 
 
 REGIONS = {"full": _full, "front": _front, "rear": _rear}
+CONVENTIONS = ("paper", "top-view")
 
 
 @dataclass(frozen=True, slots=True)
@@ -56,10 +63,14 @@ class BevGrid:
     size: int = 128
     resolution_m: float = 0.8
     origin: tuple[float, float] | None = None
+    convention: str = "paper"  # paper | top-view (see the module text)
 
     def __post_init__(self) -> None:
-        if self.size < 2 or not self.resolution_m > 0:
+        if not isinstance(self.size, int) or self.size < 2 or not self.resolution_m > 0 \
+                or self.resolution_m == float("inf"):
             raise ProfileError(f"BEV grid needs size >= 2 and resolution_m > 0, got {self.size}, {self.resolution_m}")
+        if self.convention not in CONVENTIONS:
+            raise ProfileError(f"unknown BEV convention {self.convention!r}", hint=f"use one of {CONVENTIONS}")
         if self.origin is None:
             object.__setattr__(self, "origin", (self.size / 2.0, self.size / 2.0))
         else:
@@ -72,6 +83,11 @@ class BevGrid:
     @property
     def o_y(self) -> float:
         return self.origin[1]  # type: ignore[index]
+
+    @property
+    def sign(self) -> float:
+        """+1 for ``paper``, -1 for ``top-view``: ``p_y = sign (u - o_x) r``."""
+        return 1.0 if self.convention == "paper" else -1.0
 
     @property
     def extent_m(self) -> float:
@@ -89,4 +105,5 @@ class BevGrid:
         return REGIONS[name](self.size)
 
     def to_dict(self) -> dict:
-        return {"size": self.size, "resolution_m": self.resolution_m, "origin": list(self.origin)}  # type: ignore[arg-type]
+        return {"size": self.size, "resolution_m": self.resolution_m, "origin": [self.o_x, self.o_y],
+                "convention": self.convention}

@@ -7,7 +7,7 @@ image pixels (OpenCV pixel centres), through the ground point ``p(u, v)`` of DES
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
@@ -22,10 +22,10 @@ from .render import camera_footprint, flow_mask, flow_torch, ground_points
 def bev_homography(cam: CameraCalibration, grid: BevGrid, region: str | Region = "full") -> np.ndarray:
     """``H_img_bev`` (3, 3): region cell (u - u0, v - v0) -> pixel of ``cam`` (ground plane z = 0)."""
     reg = grid.region(region)
-    r = grid.resolution_m
+    r, s = grid.resolution_m, grid.sign
     # cell (a, b) of the region = grid cell (u0 + a, v0 + b) -> ego (x, y, 1)
     A = np.array([[0.0, -r, (grid.o_y - reg.v0) * r],
-                  [r, 0.0, (reg.u0 - grid.o_x) * r],
+                  [s * r, 0.0, s * (reg.u0 - grid.o_x) * r],
                   [0.0, 0.0, 1.0]])
     T_cam_ego = se3_inverse(cam.T_ego_cam)
     M = np.column_stack([T_cam_ego[:3, 0], T_cam_ego[:3, 1], T_cam_ego[:3, 3]])
@@ -70,16 +70,41 @@ def sample_at_flow(bev_j: torch.Tensor, flow: torch.Tensor) -> torch.Tensor:
 
 @dataclass(frozen=True, slots=True)
 class PhotometricCheck:
-    """Mean absolute BEV photometric error (0-255 scale) under each flow convention."""
+    """Mean absolute BEV photometric error (0-255 scale) under each flow hypothesis: the ground
+    truth, zero flow, the inverse motion, u/v swapped, and the other axis convention (mirrored)."""
 
     true: float
     zero: float
     inverted: float
     swapped: float
     cells: int
+    mirrored: float = float("nan")
+
+    ALTERNATIVES = ("zero", "inverted", "swapped", "mirrored")
+    # the verdict: each of these must be this much worse than the ground truth ("mirrored" equals
+    # the truth for straight motion, so it only informs)
+    JUDGED = ("zero", "inverted", "swapped")
+    PASS_RATIO = 1.2
 
     def ratios(self) -> dict[str, float]:
-        return {k: getattr(self, k) / max(self.true, 1e-9) for k in ("zero", "inverted", "swapped")}
+        return {k: getattr(self, k) / max(self.true, 1e-9) for k in self.ALTERNATIVES}
+
+    def verdict(self) -> tuple[bool, str]:
+        """``(passed, one line)``: PASS when the ground truth explains the images clearly better
+        than every alternative (finite ratios >= ``PASS_RATIO``); else FAIL, saying which wins."""
+        if not self.cells or self.true != self.true:
+            return False, "FAIL: no ground cell is seen in both frames (check the camera, region and grid)"
+        r = {k: v for k, v in self.ratios().items() if v == v and k in self.JUDGED}
+        if not r:
+            return False, "FAIL: no alternative could be scored (too few cells seen in both frames)"
+        worst = min(r, key=lambda k: r[k])
+        if r[worst] >= self.PASS_RATIO:
+            return True, f"PASS: the ground truth explains the images best ({worst} x{r[worst]:.1f} worse)"
+        if worst == "zero":
+            return False, (f"FAIL: zero flow explains the images about as well or better (zero x{r['zero']:.1f}): "
+                           "the motion is small against the cells; use a finer grid (--resolution-m) or a pair "
+                           "further apart")
+        return False, f"FAIL: the {worst} hypothesis fits about as well (x{r[worst]:.1f}): check calibration and poses"
 
 
 def photometric_check(img_i: np.ndarray, img_j: np.ndarray, T_rel: np.ndarray, cam: CameraCalibration,
@@ -106,9 +131,13 @@ def photometric_check(img_i: np.ndarray, img_j: np.ndarray, T_rel: np.ndarray, c
         "inverted": flow_torch(torch.linalg.inv(T), grid, region),
     }
     flows["swapped"] = flows["true"][:, [1, 0]]
+    other = replace(grid, convention="top-view" if grid.convention == "paper" else "paper")
+    flows["mirrored"] = flow_torch(T, other, region)
     errs: dict[str, float] = {}
     cells = 0
-    out: dict[str, torch.Tensor] = {"bev_i": bev_i[0], "bev_j": bev_j[0], "footprint": foot}
+    # the IPM images show ground the camera sees: sky and cells behind it are masked out
+    seen = camera_footprint(ground_points(grid, region), cam).to(bev.dtype)
+    out: dict[str, torch.Tensor] = {"bev_i": bev_i[0] * seen, "bev_j": bev_j[0] * seen, "footprint": foot}
     for name, fl in flows.items():
         seen_j = sample_at_flow(foot_f, fl)[0, 0] > 0.999
         valid = flow_mask(fl, grid, region)[0] & foot & seen_j
@@ -118,4 +147,5 @@ def photometric_check(img_i: np.ndarray, img_j: np.ndarray, T_rel: np.ndarray, c
         if name == "true":
             cells = int(valid.sum())
             out.update({"flow": fl[0], "valid": valid, "warped": warped, "diff": diff * valid})
-    return PhotometricCheck(errs["true"], errs["zero"], errs["inverted"], errs["swapped"], cells), out
+    return PhotometricCheck(errs["true"], errs["zero"], errs["inverted"], errs["swapped"], cells,
+                            errs["mirrored"]), out

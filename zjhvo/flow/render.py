@@ -2,8 +2,9 @@
 
 Convention (DESIGN "BEV flow ground truth")
 -------------------------------------------
-For the cell (u, v): ``p = [(o_y - v) r, (u - o_x) r, 0, 1]`` (ego i), ``p' = T_rel @ p`` (ego j),
-``u' = o_x + p'_y / r``, ``v' = o_y - p'_x / r``; ``flow[0] = u' - u``, ``flow[1] = v' - v``.
+For the cell (u, v): ``p = [(o_y - v) r, s (u - o_x) r, 0, 1]`` (ego i), ``p' = T_rel @ p`` (ego j),
+``u' = o_x + s p'_y / r``, ``v' = o_y - p'_x / r``; ``flow[0] = u' - u``, ``flow[1] = v' - v``;
+``s = grid.sign`` (+1 for the ``paper`` convention, DESIGN's formula; -1 for ``top-view``).
 ``T_rel = inv(T_map_ego[j]) @ T_map_ego[i]`` maps ego i into ego j. Arrays are ``(2, H, W)``
 per pair and ``(B, 2, H, W)`` per batch, float32 by default. Because ``p`` lies on the ground,
 the flow is an affine function of (u, v), so it is computed with broadcasting, no loops.
@@ -28,14 +29,15 @@ from .grid import BevGrid, Region
 def affine_coefficients(T: np.ndarray | torch.Tensor, grid: BevGrid):
     """Per pair ``C`` ``(B, 2, 3)`` with ``flow_u = C[0] . (1, u, v)`` and ``flow_v = C[1] . (1, u, v)``.
 
-    From DESIGN's formula with ``p`` on the ground: ``flow_u = o_x + R10 (o_y - v) + R11 (u - o_x)
-    + t_y / r - u`` and ``flow_v = o_y - R00 (o_y - v) - R01 (u - o_x) - t_x / r - v``.
+    From DESIGN's formula with ``p`` on the ground and ``s = grid.sign``: ``flow_u = o_x
+    + s R10 (o_y - v) + R11 (u - o_x) + s t_y / r - u`` and ``flow_v = o_y - R00 (o_y - v)
+    - s R01 (u - o_x) - t_x / r - v``.
     """
-    r, ox, oy = grid.resolution_m, grid.o_x, grid.o_y
+    r, ox, oy, s = grid.resolution_m, grid.o_x, grid.o_y, grid.sign
     R00, R01, R10, R11 = T[..., 0, 0], T[..., 0, 1], T[..., 1, 0], T[..., 1, 1]
     tx, ty = T[..., 0, 3], T[..., 1, 3]
-    cu = (ox + R10 * oy - R11 * ox + ty / r, R11 - 1, -R10)
-    cv = (oy - R00 * oy + R01 * ox - tx / r, -R01, R00 - 1)
+    cu = (ox + s * R10 * oy - R11 * ox + s * ty / r, R11 - 1, -s * R10)
+    cv = (oy - R00 * oy + s * R01 * ox - tx / r, -s * R01, R00 - 1)
     if isinstance(T, torch.Tensor):
         return torch.stack([torch.stack(cu, -1), torch.stack(cv, -1)], -2)
     return np.stack([np.stack(cu, -1), np.stack(cv, -1)], -2)
@@ -110,7 +112,7 @@ def ground_points(grid: BevGrid, region: str | Region = "full", device=None, dty
     v = torch.arange(reg.v0, reg.v0 + reg.height, device=device, dtype=dtype).view(-1, 1).expand(reg.height, reg.width)
     u = torch.arange(reg.u0, reg.u0 + reg.width, device=device, dtype=dtype).view(1, -1).expand(reg.height, reg.width)
     x = (grid.o_y - v) * grid.resolution_m
-    y = (u - grid.o_x) * grid.resolution_m
+    y = grid.sign * (u - grid.o_x) * grid.resolution_m
     return torch.stack([x, y, torch.zeros_like(x), torch.ones_like(x)], dim=-1)
 
 

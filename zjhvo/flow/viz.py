@@ -39,3 +39,15 @@ def flow_to_rgb(flow: np.ndarray, valid: np.ndarray | None = None, max_mag: floa
     out = (col * 255).astype(np.uint8)
     out[~ok] = 0
     return out
+
+
+def flow_legend(size: int = 64) -> np.ndarray:
+    """``(size, size, 3)`` uint8: the colour wheel itself (a cell's colour for a flow pointing from
+    the centre to it; +u right, +v down), to show beside coded flow."""
+    c = (size - 1) / 2
+    v, u = np.mgrid[0:size, 0:size].astype(float)
+    fu, fv = u - c, v - c
+    inside = np.hypot(fu, fv) <= c
+    img = flow_to_rgb(np.stack([fu, fv]), inside, max_mag=c)
+    img[~inside] = 255
+    return img

@@ -18,8 +18,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
-import uuid
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -31,7 +29,7 @@ from tqdm import tqdm
 
 from .. import layout
 from ..dataset import Dataset, Sequence
-from ..errors import PairsError, ProfileError
+from ..errors import LayoutError, PairsError, ProfileError
 from ..geometry import quat_to_rotmat
 from ..schema import SCHEMA_VERSION
 
@@ -50,7 +48,10 @@ class PairOptions:
 
     def __post_init__(self) -> None:
         lo, hi = self.high_deg
-        if self.stride < 1 or self.window_s < 0 or self.max_dist_m < 0 or not 0 <= lo <= hi <= 180:
+        import math
+
+        finite = all(math.isfinite(x) for x in (self.window_s, self.max_dist_m, lo, hi))
+        if not finite or self.stride < 1 or self.window_s < 0 or self.max_dist_m < 0 or not 0 <= lo <= hi <= 180:
             raise ProfileError(f"invalid pair options {self}", hint="stride >= 1, window/dist >= 0, 0 <= lo <= hi <= 180")
         object.__setattr__(self, "high_deg", (float(lo), float(hi)))
 
@@ -189,9 +190,8 @@ def _write_pairs_streaming(path: Path, chunks, meta_of, n_frames: int) -> _PairS
     """Write chunks as row groups to a temporary file, then rename; ``meta_of(stats)`` gives the
     metadata once every chunk is counted (parquet footers are written last, so that works)."""
     stats = _PairStats(n_frames)
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}")
     kinds = pa.array(["standard", "high"])
-    try:
+    with layout.atomic_output(path) as tmp:
         writer = None
         for c in chunks:
             stats.add(c)
@@ -206,10 +206,6 @@ def _write_pairs_streaming(path: Path, chunks, meta_of, n_frames: int) -> _PairS
             writer.write_table(_PAIR_SCHEMA.empty_table())
         writer.add_key_value_metadata({META_KEY.decode(): json.dumps(meta_of(stats))})
         writer.close()
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
     return stats
 
 
@@ -227,20 +223,30 @@ def build_sequence_pairs(seq: Sequence, options: PairOptions, overwrite: bool = 
     path = seq.dir / layout.PAIRS
     fr = seq.frames
     digest = frames_digest(fr)
+    outputs = [layout.PAIRS, *([layout.PAIRS_STATS] if plots else [])]
+    layout.remove_partial_files(seq.dir, [layout.PAIRS, layout.PAIRS_STATS, layout.CHECKSUMS])
+    status = "built"
     if path.is_file():
-        meta = read_pairs_meta(path)
+        try:
+            meta = read_pairs_meta(path)
+        except (PairsError, OSError, pa.ArrowException):
+            meta = {}  # unreadable (a killed run cannot leave one, but a damaged disk can): rebuild
         same_params = meta.get("params") == options.to_dict()
         same_frames = meta.get("frames_digest") == digest
         if same_params and same_frames and not overwrite:
-            s = meta.get("summary", {})
-            return PairSummary(seq.name, "unchanged", **s)
+            if layout.checksums_match(seq.dir, outputs):
+                s = meta.get("summary", {})
+                return PairSummary(seq.name, "unchanged", **s)
+            overwrite, status = True, "repaired"  # a run killed before its last step: finish it
+        elif not meta:
+            overwrite, status = True, "repaired"
         if not overwrite:
             why = ("it was built with other parameters " + json.dumps(meta.get("params"))) if not same_params \
                 else "the frames changed since it was built (stale)"
             raise PairsError(f"pairs.parquet exists and {why}", path=path, hint="pass --overwrite to rebuild it")
     chunks = iter_pair_chunks(fr["frame"], fr["t_ns"], np.stack([fr["x"], fr["y"], fr["z"]], 1),
                               np.stack([fr["qx"], fr["qy"], fr["qz"], fr["qw"]], 1), fr["has_pose"], options)
-    summ = PairSummary(seq.name, "built", selected=_count_selected(fr["frame"], fr["has_pose"], options))
+    summ = PairSummary(seq.name, status, selected=_count_selected(fr["frame"], fr["has_pose"], options))
 
     def meta_of(st: _PairStats) -> dict[str, Any]:
         any_p = (st.n_high + st.n_std) > 0
@@ -255,8 +261,10 @@ def build_sequence_pairs(seq: Sequence, options: PairOptions, overwrite: bool = 
     if plots:
         from .stats_plot import plot_pair_stats
 
-        plot_pair_stats(seq, stats, seq.dir / "pairs_stats.png", options.stride)
-    layout.write_checksums(seq.dir)
+        plot_pair_stats(seq, stats, seq.dir / layout.PAIRS_STATS, options.stride)
+    else:
+        (seq.dir / layout.PAIRS_STATS).unlink(missing_ok=True)  # it would describe other pairs
+    layout.update_checksums(seq.dir, [layout.PAIRS, layout.PAIRS_STATS])
     summ.seconds = time.perf_counter() - t0
     return summ
 
@@ -266,6 +274,9 @@ def build_pairs(root: str | Path, sequences: list[str] | None = None, options: P
     """Build ``pairs.parquet`` for every (or the named) sequence of ``root``."""
     ds = Dataset(root)
     names = sequences or ds.names
+    if not names:
+        raise LayoutError("the root holds no sequences", path=ds.root,
+                          hint="convert recordings into it first: zjhvo convert SRC -o ROOT")
     for n in names:
         ds[n]  # raises with the list of sequences when unknown
     opt = options or PairOptions()

@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from ..dataset import Sequence
+from ..layout import save_figure
 
 
 def plot_pair_stats(seq: Sequence, stats: Any, out: Path, stride: int = 8) -> None:
@@ -37,5 +38,4 @@ def plot_pair_stats(seq: Sequence, stats: Any, out: Path, stride: int = 8) -> No
     ax[2].set_xlabel("x (m)")
     ax[2].set_ylabel("y (m)")
     fig.tight_layout()
-    fig.savefig(out, dpi=80)
-    plt.close(fig)
+    save_figure(fig, out, dpi=80)

@@ -26,6 +26,9 @@ class RecordingReader(Protocol):
     def topics(self) -> dict[str, str] | None:
         """Topic -> message type, when known before reading (``None`` for unindexed files)."""
 
+    def message_count(self, topics: set[str]) -> int | None:
+        """How many messages ``messages(topics)`` will yield, when the recording says (for progress)."""
+
     def messages(self, topics: set[str]) -> Iterator[RawMessage]:
         """Stream the messages of ``topics`` in storage order (roughly log time); bounded memory."""
 

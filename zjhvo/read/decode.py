@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cache
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -75,13 +76,20 @@ class PoseSample:
     q_xyzw: tuple[float, float, float, float]
 
 
-def require_type(topic: str, msgtype: str, allowed: set[str] | dict[str, str], role: str) -> None:
+def require_type(topic: str, msgtype: str, allowed: set[str] | dict[str, str], role: str,
+                 path: str | Path | None = None, override: str | None = None) -> None:
+    """Raise ``TopicError`` (naming the file, the topic and the override to try) unless ``msgtype``
+    is allowed. ``override``: the profile key that points at this topic, e.g. ``cam_left.image_topic``."""
     if msgtype not in allowed:
+        hint = f"point the profile at the right topic: --topic {override}=/your/topic" if override else \
+            "point the profile at the right topic"
+        if role.startswith("camera") and "image" in role and msgtype == "sensor_msgs/msg/Image":
+            hint += "; raw sensor_msgs/Image is not read yet: record sensor_msgs/CompressedImage (JPEG)"
         raise TopicError(
             f"{role} topic carries {msgtype or 'an unknown type'}, expected one of {sorted(allowed)}",
+            path=path,
             where=f"topic {topic}",
-            hint="point the profile at the right topic (e.g. --topic cam_left.image_topic=/x) "
-            "or convert raw images to sensor_msgs/CompressedImage first",
+            hint=hint,
         )
 
 

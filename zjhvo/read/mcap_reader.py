@@ -38,12 +38,23 @@ class McapFileReader:
         self._recovery: dict[str, Any] | None = None
         self._profile: str | None = None
 
-    def topics(self) -> dict[str, str] | None:
+    def _summary(self) -> Any:
         try:
             with self.path.open("rb") as f:
-                summary = make_reader(f).get_summary()
+                return make_reader(f).get_summary()
         except (McapError, OSError, ValueError, EOFError, Exception):  # damaged tail: no summary
             return None
+
+    def message_count(self, topics: set[str]) -> int | None:
+        """Messages on ``topics`` by the file's statistics record (``None`` without one)."""
+        summary = self._summary()
+        if summary is None or summary.statistics is None or not summary.channels:
+            return None
+        counts = summary.statistics.channel_message_counts
+        return sum(counts.get(cid, 0) for cid, ch in summary.channels.items() if ch.topic in topics)
+
+    def topics(self) -> dict[str, str] | None:
+        summary = self._summary()
         if summary is None or not summary.channels:
             return None
         out = {}

@@ -17,6 +17,27 @@ from ..errors import SourceError
 from .base import RawMessage
 
 
+def _open_hint(message: str, ros1: bool) -> str:
+    """What to do about a bag rosbags refused, told by rosbags' own message."""
+    m = message.lower()
+    if "magic" in m or "seems to be empty" in m:
+        return ("it is not a ROS1 bag (a .bag starts with '#ROSBAG V2.0'): check the file; ROS2 bags are "
+                ".db3 or .mcap files or bag folders")
+    if "serialization format" in m:
+        return ("zjhvo reads CDR-serialised ROS2 bags (and ROS1 bags): re-record with the default "
+                "serialization, or convert the bag with `ros2 bag convert`")
+    if "not supported" in m:
+        return "this bag format is not supported by the installed rosbags: upgrade it (pip install -U rosbags)"
+    if "metadata" in m or "yaml" in m:
+        return "the bag folder's metadata.yaml is damaged: restore it (ros2 bag reindex can rebuild it)"
+    if "missing" in m:
+        return "the bag folder lacks files its metadata.yaml lists: copy the whole folder"
+    if ros1:
+        return ("the bag may be truncated or unindexed: `rosbag reindex` it, or re-copy it; if it was still "
+                "being written, wait until the recorder has closed it")
+    return "the bag may be damaged or still being written: re-copy it, or `ros2 bag reindex` it"
+
+
 class RosbagsReader:
     def __init__(self, path: Path) -> None:
         self.path = Path(path)
@@ -30,17 +51,23 @@ class RosbagsReader:
             self._reader = Reader1(self.path) if self._is1 else Reader2(self.path)
             self._reader.open()
         except (ReaderError1, ReaderError2) as err:
-            hint = (
-                "the bag may be truncated or unindexed: `rosbag reindex` it (ROS1) or re-record; "
-                "if it was still being written, wait until the recorder has closed it"
-            )
-            raise SourceError(f"rosbags cannot open it: {err}", path=self.path, hint=hint) from err
+            raise SourceError(f"rosbags cannot open it: {err}", path=self.path, hint=_open_hint(str(err), self._is1)) from err
+        except UnicodeDecodeError as err:
+            raise SourceError("not a ROS bag (its header is not text a bag starts with)", path=self.path,
+                              hint=_open_hint("File magic is invalid", self._is1)) from err
         except Exception as err:  # sqlite3 / yaml / zstd errors surface here for damaged bags
             raise SourceError(
                 f"cannot open the bag ({type(err).__name__}: {err})",
                 path=self.path,
                 hint="check that the file is a complete ROS bag",
             ) from err
+
+    def message_count(self, topics: set[str]) -> int | None:
+        """Messages on ``topics`` by the bag's index / metadata."""
+        try:
+            return sum(int(c.msgcount) for c in self._reader.connections if c.topic in topics)
+        except (AttributeError, TypeError, ValueError):
+            return None
 
     def topics(self) -> dict[str, str]:
         return {c.topic: c.msgtype for c in self._reader.connections}
