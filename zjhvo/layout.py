@@ -135,8 +135,10 @@ def check_writable_root(root: Path) -> None:
     if not root.is_dir():
         raise OutputError("output path exists and is not a folder", path=root, hint="choose a folder (-o DIR)")
     manifest = root / MANIFEST
-    if not manifest.exists() and any(p for p in root.iterdir() if not p.name.startswith(".")):
-        # a non-empty folder that is not a zjhvo root: refuse rather than mix
+    foreign = [p for p in root.iterdir() if not p.name.startswith(".") and not (p / SEQUENCE_JSON).is_file()]
+    if not manifest.exists() and foreign:
+        # a non-empty folder that is not a zjhvo root (sequences alone are a root whose first
+        # convert was killed before it wrote zjhvo.json): refuse rather than mix
         raise OutputError("output folder is not empty and is not a zjhvo dataset", path=root,
                           hint="give an empty folder or an existing zjhvo root")
     try:

@@ -615,10 +615,11 @@ def convert(sources: Iterable[str | Path], root: str | Path, options: ConvertOpt
     root = Path(root).expanduser()
     jobs = plan(list(sources), opt)
     existed = root.exists()
-    had_manifest = (root / layout.MANIFEST).exists()
+    had_manifest = (root / layout.MANIFEST).exists() or (existed and root.is_dir() and bool(layout.sequence_dirs(root)))
     layout.check_writable_root(root)
     if opt.calibration and not Path(opt.calibration).is_file():
         raise CalibrationError("calibration file not found", path=opt.calibration)
+    layout.remove_partial_files(root, [layout.MANIFEST])
     for stale in root.glob(f"{layout.TMP_PREFIX}*"):
         _remove_stale(stale)
     for old in root.glob(f"{layout.OLD_PREFIX}*"):

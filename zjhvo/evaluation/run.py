@@ -361,8 +361,11 @@ def evaluate(pairs: list[tuple[str | Path, str | Path]] | list[tuple[str, str]],
     if output:
         from ..layout import atomic_write_text, ensure_parent
 
+        from ..layout import remove_partial_files
+
         out = Path(output)
         ensure_parent(out)
+        remove_partial_files(out.parent, [out.name])
         atomic_write_text(out, json.dumps(report, indent=2, allow_nan=False) + "\n")
     return report
 

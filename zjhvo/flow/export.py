@@ -14,7 +14,7 @@ from tqdm import tqdm
 
 from ..dataset import Dataset
 from ..errors import LayoutError, OutputError, PairsError, ProfileError, ZjhvoError
-from ..layout import atomic_output, save_figure
+from ..layout import atomic_output, remove_partial_files, save_figure
 from ..pairs.index import load_pair_index
 from ..schema import SCHEMA_VERSION
 from .grid import BevGrid
@@ -106,6 +106,8 @@ def render_flow(root: str | Path, output: str | Path, options: FlowExportOptions
     seq_names, ii, jj = _chosen_pairs(ds, names, options.pairs, options.seed)
     P = len(seq_names)
     reg = options.grid.region(options.region)
+    if out.parent.is_dir():  # what a killed run of this command left
+        remove_partial_files(out.parent, [out.name, *(f"{out.stem}_preview_{k:03d}.png" for k in range(png))])
     with atomic_output(out, mkdir=True) as tmp, h5py.File(tmp, "w") as h:
         h.attrs.update({"schema_version": SCHEMA_VERSION, "size": options.grid.size,
                         "resolution_m": options.grid.resolution_m, "origin": list(options.grid.origin),
