@@ -21,14 +21,15 @@ DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
 
 
 def transcription(T, grid):
-    """DESIGN's formula, cell by cell."""
+    """DESIGN's formula, cell by cell (``paper``; ``top-view``: p_y = (o_x - u) r, u' = o_x - p'_y / r)."""
     n, r, ox, oy = grid.size, grid.resolution_m, grid.o_x, grid.o_y
+    top = grid.convention == "top-view"
     out = np.zeros((2, n, n))
     for v in range(n):
         for u in range(n):
-            p = np.array([(oy - v) * r, (u - ox) * r, 0.0, 1.0])
+            p = np.array([(oy - v) * r, ((ox - u) if top else (u - ox)) * r, 0.0, 1.0])
             q = T @ p
-            out[0, v, u] = ox + q[1] / r - u
+            out[0, v, u] = (ox - q[1] / r if top else ox + q[1] / r) - u
             out[1, v, u] = oy - q[0] / r - v
     return out
 
@@ -40,10 +41,11 @@ def random_T(rng, planar=False):
     return make_T(rng.normal(0, 2, 3), q / np.linalg.norm(q))
 
 
+@pytest.mark.parametrize("convention", ["paper", "top-view"])
 @pytest.mark.parametrize("planar", [True, False])
-def test_flow_equals_the_formula(planar):
+def test_flow_equals_the_formula(planar, convention):
     rng = np.random.default_rng(1)
-    grid = BevGrid(24, 0.3)
+    grid = BevGrid(24, 0.3, convention=convention)
     for _ in range(5):
         T = random_T(rng, planar)
         ref = transcription(T, grid)
@@ -113,17 +115,18 @@ def converted(tmp_path_factory):
     from zjhvo.synth import RigOptions, synthesize
 
     d = tmp_path_factory.mktemp("flow")
-    synthesize(d / "r.mcap", "mcap-ros2", RigOptions(duration_s=20.0, width=384, height=240, seed=2))
+    synthesize(d / "r.mcap", "mcap-ros2", RigOptions(duration_s=27.0, width=384, height=240, seed=2))  # turns at 20 s
     convert([d / "r.mcap"], d / "out", ConvertOptions(progress=False))
     build_pairs(d / "out", progress=False, plots=False)
     return d / "out"
 
 
-def test_true_flow_explains_the_images(converted):
+@pytest.mark.parametrize("convention", ["paper", "top-view"])
+def test_true_flow_explains_the_images(converted, convention):
     seq = next(iter(Dataset(converted)))
     cam = seq.calibration["cam_front_left"]
-    grid = BevGrid(64, 0.05)
-    moved = 0
+    grid = BevGrid(64, 0.05, convention=convention)
+    moved, turned = 0, []
     for i, j in [(16, 24), (40, 48), (80, 96), (120, 136), (200, 208)]:
         T = relative_pose(seq.T_map_ego[i], seq.T_map_ego[j])
         if np.hypot(T[0, 3], T[1, 3]) < 0.05 and abs(np.arctan2(T[1, 0], T[0, 0])) < np.radians(2):
@@ -133,7 +136,38 @@ def test_true_flow_explains_the_images(converted):
         assert chk.cells > 100
         r = chk.ratios()
         assert r["zero"] > 2.0 and r["inverted"] > 2.0 and r["swapped"] > 1.5, (i, j, chk)
+        assert chk.verdict()[0], chk.verdict()
     assert moved >= 3
+    # while turning, the other convention's flow (a mirror image) must lose against the images
+    for i in range(0, len(seq) - 3, 3):
+        T = relative_pose(seq.T_map_ego[i], seq.T_map_ego[i + 3])
+        if abs(np.degrees(np.arctan2(T[1, 0], T[0, 0]))) < 3 or len(turned) >= 3:
+            continue
+        chk, _ = photometric_check(seq.image(cam.name, i), seq.image(cam.name, i + 3), T, cam, grid, "front")
+        if chk.cells > 100:
+            turned.append(chk.ratios()["mirrored"])
+    assert len(turned) >= 2 and min(turned) > 1.3, turned
+
+
+def test_conventions_are_mirror_images():
+    T = planar_T(0.3, 0.2, 0.1)
+    a = flow_numpy(T, BevGrid(16, 0.1))
+    b = flow_numpy(T, BevGrid(16, 0.1, convention="top-view"))
+    # mirroring the grid's columns maps one convention onto the other (u -> 2 o_x - u)
+    np.testing.assert_allclose(b[0, :, 1:][:, ::-1], -a[0, :, 1:], atol=1e-5)
+    np.testing.assert_allclose(b[1, :, 1:][:, ::-1], a[1, :, 1:], atol=1e-5)
+    with pytest.raises(ProfileError, match="convention"):
+        BevGrid(16, 0.1, convention="sideways")
+
+
+def test_verdict_says_when_zero_flow_wins():
+    from zjhvo.flow.ipm import PhotometricCheck
+
+    ok, why = PhotometricCheck(true=10.0, zero=6.0, inverted=12.0, swapped=11.0, cells=50).verdict()
+    assert not ok and why.startswith("FAIL") and "zero x0.6" in why and "--resolution-m" in why
+    ok, why = PhotometricCheck(true=2.0, zero=9.0, inverted=12.0, swapped=11.0, cells=50).verdict()
+    assert ok and why.startswith("PASS")
+    assert not PhotometricCheck(float("nan"), 1.0, 1.0, 1.0, 0).verdict()[0]
 
 
 def test_render_flow_export(converted, tmp_path):

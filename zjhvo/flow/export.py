@@ -139,7 +139,7 @@ def render_flow(root: str | Path, output: str | Path, options: FlowExportOptions
                              out.with_name(f"{out.stem}_preview_{k:03d}.png"))
         ok, why = chk.verdict()
         if not ok:
-            log.warning("%s: %s", p.name, why)
+            log.info("%s: %s", p.name, why)
         previews.append(str(p))
         checks.append({"preview": str(p), "sequence": seq_names[k], "i": int(ii[k]), "j": int(jj[k]),
                        "passed": ok, "verdict": why, "ratios": chk.ratios(), "cells": chk.cells})
@@ -180,7 +180,8 @@ def preview_png(ds: Dataset, sequence: str, i: int, j: int, options: FlowExportO
     ax[0, 1].set_title(f"frame j={j}")
     yaw = np.degrees(np.arctan2(T[1, 0], T[0, 0]))
     bev_panels = [(ax[0, 2], flow_to_rgb(t["flow"].numpy(), t["valid"].numpy()),
-                   f"BEV flow (tx={T[0, 3]:.2f} ty={T[1, 3]:.2f} m, yaw={yaw:.1f} deg)"),
+                   f"BEV flow (tx={T[0, 3]:.2f} ty={T[1, 3]:.2f} m, yaw={yaw:.1f} deg)\n"
+                   "colour: direction on the wheel (+u right, +v down), black: invalid"),
                   (ax[1, 0], t["bev_i"].permute(1, 2, 0).numpy().astype(np.uint8), "BEV of frame i (IPM)"),
                   (ax[1, 1], t["bev_j"].permute(1, 2, 0).numpy().astype(np.uint8), "BEV of frame j (IPM)")]
     for a, img, title in bev_panels:
@@ -193,7 +194,6 @@ def preview_png(ds: Dataset, sequence: str, i: int, j: int, options: FlowExportO
     ins.imshow(flow_legend(64))
     ins.set_xticks([])
     ins.set_yticks([])
-    ins.set_title("+u right, +v down", fontsize=6)
     ax[1, 2].imshow(t["diff"].numpy(), cmap="magma", vmin=0, vmax=60, extent=ext)
     rr = chk.ratios()
     ax[1, 2].set_title(f"{'PASS' if ok else 'FAIL'}  |BEV_i - BEV_j(flow)| = {chk.true:.1f}\n"
