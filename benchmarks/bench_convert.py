@@ -59,7 +59,9 @@ def run_child(code: str, *args: str) -> tuple[float, float, str]:
     Peak RSS is the child's own VmHWM after exec (rusage would include the parent's pages
     shared before exec)."""
     t = time.perf_counter()
-    p = subprocess.run([sys.executable, "-c", code, *args], stdout=subprocess.PIPE, text=True, check=True)
+    p = subprocess.run(
+        [sys.executable, "-c", code, *args], stdout=subprocess.PIPE, text=True, check=True
+    )
     wall = time.perf_counter() - t
     lines = p.stdout.strip().splitlines()
     hwm = next(int(x.split()[1]) for x in lines if x.startswith("VmHWM"))
@@ -73,8 +75,18 @@ def make(path: Path, gb: float) -> tuple[float, int]:
     # ~0.54 MB per four-camera frame at quality 95; 15 Hz
     seconds = gb * 1e9 / (4 * 135_000) / 15.0
     if not path.exists():
-        synthesize(path, "ros1", RigOptions(duration_s=seconds, width=1152, height=720, jpeg_quality=95,
-                                            keep_images=False, radius_m=20))
+        synthesize(
+            path,
+            "ros1",
+            RigOptions(
+                duration_s=seconds,
+                width=1152,
+                height=720,
+                jpeg_quality=95,
+                keep_images=False,
+                radius_m=20,
+            ),
+        )
     return seconds, path.stat().st_size
 
 
@@ -92,25 +104,47 @@ def main() -> None:
         bag = wd / f"rec_{gb:g}gb.bag"
         t = time.perf_counter()
         seconds, size = make(bag, gb)
-        print(f"[{label}] recording {bag.name}: {size / 1e9:.2f} GB, {seconds:.0f} s of data "
-              f"(made in {time.perf_counter() - t:.0f} s)", flush=True)
+        print(
+            f"[{label}] recording {bag.name}: {size / 1e9:.2f} GB, {seconds:.0f} s of data "
+            f"(made in {time.perf_counter() - t:.0f} s)",
+            flush=True,
+        )
         for d in (wd / "bare.h5", wd / f"out_{label}"):
             shutil.rmtree(d, ignore_errors=True) if d.is_dir() else d.unlink(missing_ok=True)
-        subprocess.run(["cat", str(bag)], stdout=subprocess.DEVNULL, check=True)  # same warm cache for both
+        subprocess.run(
+            ["cat", str(bag)], stdout=subprocess.DEVNULL, check=True
+        )  # same warm cache for both
         bare_s, bare_rss, _ = run_child(BARE, str(bag), str(wd / "bare.h5"))
         ours_s, ours_rss, out = run_child(OURS, str(bag), str(wd / f"out_{label}"))
-        rows[label] = {"gb": size / 1e9, "data_s": seconds, "bare_s": bare_s, "ours_s": ours_s,
-                       "ratio": ours_s / bare_s, "x_realtime": seconds / ours_s, "bare_rss_mib": bare_rss,
-                       "ours_rss_mib": ours_rss, "frames": int(out.strip() or 0)}
+        rows[label] = {
+            "gb": size / 1e9,
+            "data_s": seconds,
+            "bare_s": bare_s,
+            "ours_s": ours_s,
+            "ratio": ours_s / bare_s,
+            "x_realtime": seconds / ours_s,
+            "bare_rss_mib": bare_rss,
+            "ours_rss_mib": ours_rss,
+            "frames": int(out.strip() or 0),
+        }
         r = rows[label]
-        print(f"[{label}] bare rosbags->HDF5: {bare_s:.1f} s, peak RSS {bare_rss:.0f} MiB", flush=True)
-        print(f"[{label}] zjhvo convert:      {ours_s:.1f} s, peak RSS {ours_rss:.0f} MiB, {r['frames']} frames",
-              flush=True)
-        print(f"[{label}] ratio ours/bare = {r['ratio']:.2f}x (goal <= 3x); throughput {r['x_realtime']:.1f}x real time; "
-              f"{r['gb'] / ours_s * 1000:.0f} MB/s", flush=True)
+        print(
+            f"[{label}] bare rosbags->HDF5: {bare_s:.1f} s, peak RSS {bare_rss:.0f} MiB", flush=True
+        )
+        print(
+            f"[{label}] zjhvo convert:      {ours_s:.1f} s, peak RSS {ours_rss:.0f} MiB, {r['frames']} frames",
+            flush=True,
+        )
+        print(
+            f"[{label}] ratio ours/bare = {r['ratio']:.2f}x (goal <= 3x); throughput {r['x_realtime']:.1f}x real time; "
+            f"{r['gb'] / ours_s * 1000:.0f} MB/s",
+            flush=True,
+        )
     s, lg = rows["small"], rows["large"]
-    print(f"peak RSS {s['ours_rss_mib']:.0f} MiB at {s['gb']:.2f} GB vs {lg['ours_rss_mib']:.0f} MiB at {lg['gb']:.2f} GB "
-          f"(goal < 1024 MiB, independent of size)")
+    print(
+        f"peak RSS {s['ours_rss_mib']:.0f} MiB at {s['gb']:.2f} GB vs {lg['ours_rss_mib']:.0f} MiB at {lg['gb']:.2f} GB "
+        f"(goal < 1024 MiB, independent of size)"
+    )
     (wd / "result.json").write_text(json.dumps(rows, indent=2))
     if not a.keep:
         for p in wd.glob("out_*"):

@@ -43,11 +43,15 @@ def main() -> None:
     e.align(r)
     ape = metrics.APE(metrics.PoseRelation.translation_part)
     ape.process_data((r, e))
-    rpe = metrics.RPE(metrics.PoseRelation.translation_part, 10.0, metrics.Unit.meters, pairs_from_reference=True)
+    rpe = metrics.RPE(
+        metrics.PoseRelation.translation_part, 10.0, metrics.Unit.meters, pairs_from_reference=True
+    )
     rpe.process_data((r, e))
     theirs = time.perf_counter() - t0
-    print(f"{a.poses} poses, {res.metrics['path_length_m']:.0f} m: RTE {res.metrics['rte_pct']:.2f} %, "
-          f"ATE SE3 {res.metrics['ate_se3_m']:.2f} m (evo {ape.get_statistic(metrics.StatisticsType.rmse):.2f} m)")
+    print(
+        f"{a.poses} poses, {res.metrics['path_length_m']:.0f} m: RTE {res.metrics['rte_pct']:.2f} %, "
+        f"ATE SE3 {res.metrics['ate_se3_m']:.2f} m (evo {ape.get_statistic(metrics.StatisticsType.rmse):.2f} m)"
+    )
     print(f"zjhvo, all metrics (KITTI 8 lengths, ATE x3, DR x6 horizons, drift): {ours:.2f} s")
     print(f"evo APE + RPE only:                                             {theirs:.2f} s")
     print(f"ratio zjhvo / evo: {ours / theirs:.2f}")

@@ -37,12 +37,17 @@ def main() -> None:
     sync = torch.cuda.synchronize if dev.type == "cuda" else (lambda: None)
     grid = BevGrid(128, 0.8)
     rng = np.random.default_rng(0)
-    T = torch.tensor(planar_T(rng.normal(0, 1, a.batch), rng.normal(0, 1, a.batch), rng.normal(0, 0.3, a.batch)),
-                     dtype=torch.float32, device=dev)
+    T = torch.tensor(
+        planar_T(rng.normal(0, 1, a.batch), rng.normal(0, 1, a.batch), rng.normal(0, 0.3, a.batch)),
+        dtype=torch.float32,
+        device=dev,
+    )
     print(f"device {dev} ({torch.get_num_threads()} CPU threads), grid 128x128, batch {a.batch}")
     r_batch = rate(lambda: flow_torch(T, grid), a.batch, a.seconds, sync)
     r_mask = rate(lambda: flow_mask(flow_torch(T, grid), grid), a.batch, a.seconds, sync)
-    r_loop = rate(lambda: [flow_torch(T[k:k + 1], grid) for k in range(a.batch)], a.batch, a.seconds, sync)
+    r_loop = rate(
+        lambda: [flow_torch(T[k : k + 1], grid) for k in range(a.batch)], a.batch, a.seconds, sync
+    )
     print(f"batched flow:            {r_batch:,.0f} flows/s (goal >= 10,000/s on 2 CPU cores)")
     print(f"batched flow + mask:     {r_mask:,.0f} flows/s")
     print(f"per-pair loop:           {r_loop:,.0f} flows/s")

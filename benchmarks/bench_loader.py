@@ -44,7 +44,9 @@ def collate_with_mem(items):
 class ReferenceLoader(Dataset):
     """What loaders look like today: pandas scan per item, files on disk, full decode, resize."""
 
-    def __init__(self, files: list[str], frame_t: np.ndarray, poses, pairs: list[tuple[int, int]]) -> None:
+    def __init__(
+        self, files: list[str], frame_t: np.ndarray, poses, pairs: list[tuple[int, int]]
+    ) -> None:
         self.files, self.frame_t, self.poses, self.pairs = files, frame_t, poses, pairs
 
     def __len__(self) -> int:
@@ -62,8 +64,11 @@ class ReferenceLoader(Dataset):
             img = cv2.resize(img, (SIZE[1], SIZE[0]), interpolation=cv2.INTER_AREA)
             out.append(cv2.cvtColor(img, cv2.COLOR_BGR2RGB).transpose(2, 0, 1))
         pi, pj = self._pose(self.frame_t[i]), self._pose(self.frame_t[j])
-        return {"images": torch.from_numpy(np.stack(out)), "pose": torch.tensor(np.stack([pi, pj])),
-                "worker_hwm_mib": vmhwm_mib()}
+        return {
+            "images": torch.from_numpy(np.stack(out)),
+            "pose": torch.tensor(np.stack([pi, pj])),
+            "worker_hwm_mib": vmhwm_mib(),
+        }
 
 
 class DecodeOnly(Dataset):
@@ -107,8 +112,18 @@ def decode_limit(blobs: list[bytes], n_decodes: int) -> float:
 
 
 def run_loader(ds, batches: int, collate_fn) -> tuple[float, float]:
-    loader = DataLoader(ds, batch_size=16, shuffle=True, num_workers=2, collate_fn=collate_fn, drop_last=True,
-                        generator=torch.Generator().manual_seed(0), persistent_workers=True, prefetch_factor=4)
+    loader = DataLoader(
+        ds,
+        batch_size=16,
+        shuffle=True,
+        num_workers=2,
+        collate_fn=collate_fn,
+        drop_last=True,
+        generator=torch.Generator().manual_seed(0),
+        persistent_workers=True,
+        prefetch_factor=4,
+    )
+
     def forever():
         while True:
             yield from loader
@@ -129,8 +144,12 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=40.0)
     ap.add_argument("--batches", type=int, default=30)
     ap.add_argument("--workdir", default="/tmp/zjhvo-bench-loader")
-    ap.add_argument("--sharing", default="file_descriptor", choices=["file_descriptor", "file_system"],
-                    help="torch.multiprocessing sharing strategy for the DataLoader batches")
+    ap.add_argument(
+        "--sharing",
+        default="file_descriptor",
+        choices=["file_descriptor", "file_system"],
+        help="torch.multiprocessing sharing strategy for the DataLoader batches",
+    )
     a = ap.parse_args()
     torch.multiprocessing.set_sharing_strategy(a.sharing)
     wd = Path(a.workdir)
@@ -142,8 +161,13 @@ def main() -> None:
 
         shutil.rmtree(wd, ignore_errors=True)
         wd.mkdir(parents=True)
-        synthesize(wd / "rec.mcap", "mcap-ros2", RigOptions(duration_s=a.seconds, width=1152, height=720,
-                                                             jpeg_quality=95, keep_images=False))
+        synthesize(
+            wd / "rec.mcap",
+            "mcap-ros2",
+            RigOptions(
+                duration_s=a.seconds, width=1152, height=720, jpeg_quality=95, keep_images=False
+            ),
+        )
         convert([wd / "rec.mcap"], root, ConvertOptions(progress=False))
         build_pairs(root, progress=False, plots=False)
     seq = ZDataset(root)["rec"]
@@ -167,13 +191,19 @@ def main() -> None:
     ours, ours_hwm = run_loader(ds, a.batches, collate_with_mem)
     theirs, ref_hwm = run_loader(ref, a.batches, None)
     ceiling, _ = run_loader(DecodeOnly(blobs, len(ds)), a.batches, collate_with_mem)
-    print(f"data: {len(seq)} frames at 1152x720, {len(ds)} anchors; target {SIZE[0]}x{SIZE[1]}, batch 16, 2 workers, "
-          f"sharing strategy {a.sharing}")
+    print(
+        f"data: {len(seq)} frames at 1152x720, {len(ds)} anchors; target {SIZE[0]}x{SIZE[1]}, batch 16, 2 workers, "
+        f"sharing strategy {a.sharing}"
+    )
     print(f"decode limit (2 processes, same decode path): {limit:.0f} samples/s")
-    print(f"PairDataset loader:  {ours:.0f} samples/s = {ours / limit:.2f} of the decode limit (goal >= 0.8); "
-          f"peak RSS per worker {ours_hwm:.0f} MiB")
-    print(f"decode-only dataset through the same DataLoader: {ceiling:.0f} samples/s = {ceiling / limit:.2f} of the "
-          f"decode limit (the DataLoader's own ceiling); PairDataset reaches {ours / ceiling:.2f} of it")
+    print(
+        f"PairDataset loader:  {ours:.0f} samples/s = {ours / limit:.2f} of the decode limit (goal >= 0.8); "
+        f"peak RSS per worker {ours_hwm:.0f} MiB"
+    )
+    print(
+        f"decode-only dataset through the same DataLoader: {ceiling:.0f} samples/s = {ceiling / limit:.2f} of the "
+        f"decode limit (the DataLoader's own ceiling); PairDataset reaches {ours / ceiling:.2f} of it"
+    )
     print(f"reference loader:    {theirs:.0f} samples/s; peak RSS per worker {ref_hwm:.0f} MiB")
     print(f"PairDataset / reference: {ours / theirs:.1f}x (goal >= 3x)")
 

@@ -70,20 +70,27 @@ def main() -> None:
     data = trajectory(a.frames, a.hz)
     ours, t_ours, m_ours = measure(compute_pairs, *data, opt)
     ref, t_ref, m_ref = measure(reference_loop, *data, opt)
-    s_ours = set(zip(ours["i"].tolist(), ours["j"].tolist(), (ours["kind"] == "high").tolist(), strict=True))
+    s_ours = set(
+        zip(ours["i"].tolist(), ours["j"].tolist(), (ours["kind"] == "high").tolist(), strict=True)
+    )
     s_ref = set(zip(ref[0].tolist(), ref[1].tolist(), ref[2].tolist(), strict=True))
-    print(f"trajectory: {a.frames} frames at {a.hz:g} Hz, stride {opt.stride}: {len(s_ours)} pairs "
-          f"({int((ours['kind'] == 'high').sum())} high)")
+    print(
+        f"trajectory: {a.frames} frames at {a.hz:g} Hz, stride {opt.stride}: {len(s_ours)} pairs "
+        f"({int((ours['kind'] == 'high').sum())} high)"
+    )
     print(f"identical pair sets (i, j, kind): {s_ours == s_ref}")
     print(f"reference per-frame loop: {t_ref:.2f} s, peak {m_ref:.0f} MiB")
     print(f"zjhvo compute_pairs:      {t_ours:.3f} s, peak {m_ours:.0f} MiB")
     print(f"speed-up: {t_ref / t_ours:.1f}x (goal >= 10x)")
+
     def streamed(*args):
         return sum(c["i"].size for c in iter_pair_chunks(*args))
 
     n1, t1, m1 = measure(streamed, *data, PairOptions(stride=1))
-    print(f"stride 1 (every frame an anchor), streamed as build-pairs writes it: {n1} pairs in {t1:.2f} s, "
-          f"peak {m1:.0f} MiB")
+    print(
+        f"stride 1 (every frame an anchor), streamed as build-pairs writes it: {n1} pairs in {t1:.2f} s, "
+        f"peak {m1:.0f} MiB"
+    )
     # dataset-sized: 12 sequences, 12,666 selected frames (stride 8 of ~101k frames at 15 Hz)
     per = 12_666 * 8 // 12
     t = time.perf_counter()
@@ -91,7 +98,9 @@ def main() -> None:
     for k in range(12):
         r = compute_pairs(*trajectory(per, 15.0, seed=k), opt)
         n_pairs += r["i"].size
-    print(f"dataset-sized (12 x {per} frames at 15 Hz, stride 8): {time.perf_counter() - t:.2f} s, {n_pairs} pairs")
+    print(
+        f"dataset-sized (12 x {per} frames at 15 Hz, stride 8): {time.perf_counter() - t:.2f} s, {n_pairs} pairs"
+    )
 
 
 if __name__ == "__main__":

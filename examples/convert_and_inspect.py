@@ -32,8 +32,15 @@ def main() -> None:
         sources = [str(bag)]
     root = Path(a.output) if a.output else work / "data"
     for r in convert(sources, root, ConvertOptions(progress=False)):
-        print(f"{r.name}: {r.status}, {r.frames} frames, dropped {r.dropped or 'none'} {r.error or ''}")
-    print(format_table(info(root)["sequences"], ["name", "frames", "frames_with_pose", "duration_s", "path_length_m"]))
+        print(
+            f"{r.name}: {r.status}, {r.frames} frames, dropped {r.dropped or 'none'} {r.error or ''}"
+        )
+    print(
+        format_table(
+            info(root)["sequences"],
+            ["name", "frames", "frames_with_pose", "duration_s", "path_length_m"],
+        )
+    )
     findings = validate(root)
     print("validate:", "clean" if not findings else [str(f) for f in findings])
 
@@ -41,11 +48,19 @@ def main() -> None:
     seq = ds[ds.names[0]]
     print(seq, "cameras:", seq.cameras)
     cam = seq.calibration[seq.cameras[0]]
-    print(f"{cam.name}: {cam.width}x{cam.height}, fx={cam.K[0, 0]:.1f}, T_ego_cam translation {cam.T_ego_cam[:3, 3]}")
+    print(
+        f"{cam.name}: {cam.width}x{cam.height}, fx={cam.K[0, 0]:.1f}, T_ego_cam translation {cam.T_ego_cam[:3, 3]}"
+    )
     k = len(seq) // 2
-    print(f"frame {k}: t_ns={seq.t_ns[k]}, has_pose={seq.has_pose[k]}, position {seq.T_map_ego[k][:3, 3].round(3)}")
-    print(f"JPEG of {cam.name} at frame {k}: {len(seq.jpeg(cam.name, k))} bytes, decoded {seq.image(cam.name, k).shape}")
-    print(f"source sha256 {seq.meta['source']['sha256'][:16]}..., counts {seq.meta['counts']['dropped_frames']}")
+    print(
+        f"frame {k}: t_ns={seq.t_ns[k]}, has_pose={seq.has_pose[k]}, position {seq.T_map_ego[k][:3, 3].round(3)}"
+    )
+    print(
+        f"JPEG of {cam.name} at frame {k}: {len(seq.jpeg(cam.name, k))} bytes, decoded {seq.image(cam.name, k).shape}"
+    )
+    print(
+        f"source sha256 {seq.meta['source']['sha256'][:16]}..., counts {seq.meta['counts']['dropped_frames']}"
+    )
 
 
 if __name__ == "__main__":

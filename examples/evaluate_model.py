@@ -30,7 +30,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--root", default="zjhvo-demo/data")
     ap.add_argument("--stride", type=int, default=8)
-    ap.add_argument("--split", default=None, help="evaluate a split's test part (default: every sequence)")
+    ap.add_argument(
+        "--split", default=None, help="evaluate a split's test part (default: every sequence)"
+    )
     ap.add_argument("--out", default="eval_out")
     a = ap.parse_args()
     root = Path(a.root)
@@ -40,17 +42,36 @@ def main() -> None:
         run_demo(root.parent, echo=lambda s: None)
     out = Path(a.out)
     out.mkdir(exist_ok=True)
-    ds = FrameDataset(root, split=a.split, mode="consecutive", stride=a.stride, cameras=("cam_front_left",), size=(90, 144))
+    ds = FrameDataset(
+        root,
+        split=a.split,
+        mode="consecutive",
+        stride=a.stride,
+        cameras=("cam_front_left",),
+        size=(90, 144),
+    )
     pairs = []
     for name in ds.names:
-        sub = FrameDataset(root, sequences=[name], mode="consecutive", stride=a.stride, cameras=("cam_front_left",),
-                           size=(90, 144))
+        sub = FrameDataset(
+            root,
+            sequences=[name],
+            mode="consecutive",
+            stride=a.stride,
+            cameras=("cam_front_left",),
+            size=(90, 144),
+        )
         pred = out / f"{name}_pred.txt"
         with RelativePredictionWriter(pred) as w:
             for batch in DataLoader(sub, batch_size=32, collate_fn=collate, num_workers=2):
                 w.add(batch["t_ns"], constant_velocity_model(batch["t_ns"]))
         pairs.append((f"{root}::{name}", pred))
-    rep = evaluate(pairs, EvalOptions(preset="short"), names=list(ds.names), output=out / "report.json", plots=out)
+    rep = evaluate(
+        pairs,
+        EvalOptions(preset="short"),
+        names=list(ds.names),
+        output=out / "report.json",
+        plots=out,
+    )
     print(markdown_table(rep))
     print(f"report: {out / 'report.json'}; plots: {', '.join(rep['plots'])}")
 

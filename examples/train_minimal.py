@@ -37,10 +37,13 @@ def pose3_to_T(p: torch.Tensor) -> torch.Tensor:
 class TinyOdometry(nn.Module):
     def __init__(self) -> None:
         super().__init__()
+
         def block(i: int, o: int) -> nn.Module:
             return nn.Sequential(nn.Conv2d(i, o, 3, 2, 1), nn.BatchNorm2d(o), nn.ReLU(inplace=True))
 
-        self.net = nn.Sequential(block(6, 16), block(16, 32), block(32, 64), block(64, 64), nn.AdaptiveAvgPool2d(1))
+        self.net = nn.Sequential(
+            block(6, 16), block(16, 32), block(32, 64), block(64, 64), nn.AdaptiveAvgPool2d(1)
+        )
         self.head = nn.Linear(64, 3)
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
@@ -63,11 +66,27 @@ def main() -> None:
 
         print(f"no data at {root}: running the demo first")
         run_demo(root.parent, echo=lambda s: None)
-    ds = PairDataset(root, split=None, cameras=("cam_front_left",), size=(72, 112), grid=GRID, region="front",
-                     flow_camera="cam_front_left", seed=0, reverse_prob=0.5)
+    ds = PairDataset(
+        root,
+        split=None,
+        cameras=("cam_front_left",),
+        size=(72, 112),
+        grid=GRID,
+        region="front",
+        flow_camera="cam_front_left",
+        seed=0,
+        reverse_prob=0.5,
+    )
     sampler = PairSampler(ds, shuffle=True, seed=0)  # shares the dataset's epoch
-    loader = DataLoader(ds, batch_size=a.batch, sampler=sampler, collate_fn=collate, num_workers=a.workers,
-                        persistent_workers=a.workers > 0, drop_last=True)
+    loader = DataLoader(
+        ds,
+        batch_size=a.batch,
+        sampler=sampler,
+        collate_fn=collate,
+        num_workers=a.workers,
+        persistent_workers=a.workers > 0,
+        drop_last=True,
+    )
     model = TinyOdometry()
     opt = torch.optim.AdamW(model.parameters(), lr=3e-3)
     step, epoch, t0, first, hist = 0, 0, time.perf_counter(), None, []
@@ -87,16 +106,21 @@ def main() -> None:
             hist.append(loss.item())
             first = first if first is not None else loss.item()
             if step % 25 == 0:
-                print(f"step {step:4d}  loss {sum(hist[-25:]) / len(hist[-25:]):.4f}  (pose {pose_loss.item():.4f}, "
-                      f"flow {flow_loss.item():.3f} cells)  {time.perf_counter() - t0:.0f} s", flush=True)
+                print(
+                    f"step {step:4d}  loss {sum(hist[-25:]) / len(hist[-25:]):.4f}  (pose {pose_loss.item():.4f}, "
+                    f"flow {flow_loss.item():.3f} cells)  {time.perf_counter() - t0:.0f} s",
+                    flush=True,
+                )
             step += 1
             if step >= a.steps:
                 break
         epoch += 1
     last = sum(hist[-25:]) / len(hist[-25:])
     first_avg = sum(hist[:25]) / len(hist[:25])
-    print(f"mean loss of the first 25 steps {first_avg:.4f} -> last 25 steps {last:.4f} "
-          f"({time.perf_counter() - t0:.0f} s)")
+    print(
+        f"mean loss of the first 25 steps {first_avg:.4f} -> last 25 steps {last:.4f} "
+        f"({time.perf_counter() - t0:.0f} s)"
+    )
 
 
 if __name__ == "__main__":

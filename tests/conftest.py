@@ -8,7 +8,13 @@ import pytest
 
 from zjhvo.synth import Faults, RigOptions, synthesize, synthesize_release
 
-SUFFIX = {"ros1": ".bag", "mcap-ros2": ".mcap", "mcap-ros1": ".mcap", "ros2-db3": "", "ros2-mcap": ""}
+SUFFIX = {
+    "ros1": ".bag",
+    "mcap-ros2": ".mcap",
+    "mcap-ros1": ".mcap",
+    "ros2-db3": "",
+    "ros2-mcap": "",
+}
 SMALL = {"duration_s": 4.0, "width": 192, "height": 120}
 
 
@@ -29,8 +35,15 @@ def make_recording(tmp_path: Path):
 
 @pytest.fixture
 def make_release(tmp_path: Path):
-    def make(trajectories: dict[str, dict] | None = None, faults: Faults | None = None, root: str = "ZJH-VO"):
-        trajs = {k: RigOptions(**{**SMALL, **v}) for k, v in (trajectories or {"Floor_00/traj_1": {}}).items()}
+    def make(
+        trajectories: dict[str, dict] | None = None,
+        faults: Faults | None = None,
+        root: str = "ZJH-VO",
+    ):
+        trajs = {
+            k: RigOptions(**{**SMALL, **v})
+            for k, v in (trajectories or {"Floor_00/traj_1": {}}).items()
+        }
         return synthesize_release(tmp_path / root, trajs, faults)
 
     return make

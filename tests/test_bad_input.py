@@ -93,7 +93,12 @@ def test_corrupt_jpeg_drops_its_frame(tmp_path, make_recording):
 
 def test_no_localisation_topic(root_with_good, make_recording):
     truth = make_recording("ros2-db3", Faults(no_localisation=True))
-    failed(convert([truth.path], root_with_good, OPT), "localisation topic is missing", "/localization", "--topic")
+    failed(
+        convert([truth.path], root_with_good, OPT),
+        "localisation topic is missing",
+        "/localization",
+        "--topic",
+    )
 
 
 def test_localisation_gap_flags_frames(tmp_path, make_recording):
@@ -128,7 +133,10 @@ def test_localisation_out_of_order(tmp_path, make_recording):
     assert_matches_truth(tmp_path / "out", seq_name(truth.path), truth)
 
 
-@pytest.mark.parametrize(("fault", "reason"), [(Faults(nan_pose=(4, 9)), "nan"), (Faults(zero_quat=(6, 7)), "zero_quaternion")])
+@pytest.mark.parametrize(
+    ("fault", "reason"),
+    [(Faults(nan_pose=(4, 9)), "nan"), (Faults(zero_quat=(6, 7)), "zero_quaternion")],
+)
 def test_bad_pose_samples_are_rejected_and_counted(tmp_path, make_recording, fault, reason):
     from test_convert import assert_matches_truth
 
@@ -195,7 +203,9 @@ def test_output_not_writable(tmp_path, make_recording, monkeypatch):
     ro.mkdir()
     os.chmod(ro, stat.S_IRUSR | stat.S_IXUSR)
     try:
-        if os.access(ro, os.W_OK):  # root ignores permission bits: make the write probe fail as it would
+        if os.access(
+            ro, os.W_OK
+        ):  # root ignores permission bits: make the write probe fail as it would
             import tempfile
 
             def denied(*a, **k):
@@ -215,7 +225,7 @@ def test_corrupt_chunk_in_the_middle_of_an_mcap_is_skipped_and_counted(tmp_path,
     truth = make_recording("mcap-ros2", duration_s=6.0, compression="zstd")
     data = bytearray(truth.path.read_bytes())
     k = len(data) // 2
-    data[k:k + 64] = bytes(64)  # zero a stretch inside a chunk: its CRC or decompression fails
+    data[k : k + 64] = bytes(64)  # zero a stretch inside a chunk: its CRC or decompression fails
     truth.path.write_bytes(bytes(data))
     res = convert([truth.path], tmp_path / "out", OPT)
     assert res[0].status == "converted", res[0].error
@@ -225,11 +235,23 @@ def test_corrupt_chunk_in_the_middle_of_an_mcap_is_skipped_and_counted(tmp_path,
     assert_matches_truth(tmp_path / "out", seq_name(truth.path), truth, subset=True)
 
 
-@pytest.mark.parametrize(("fault", "words"), [
-    (Faults(no_camera_info=True), ("no CameraInfo message for camera cam_front_left", "/cam_front_left/camera_info",
-                                   "--calibration")),
-    (Faults(no_tf_static=True), ("no static transform from 'base_link'", "cam_front_left_optical_frame")),
-])
+@pytest.mark.parametrize(
+    ("fault", "words"),
+    [
+        (
+            Faults(no_camera_info=True),
+            (
+                "no CameraInfo message for camera cam_front_left",
+                "/cam_front_left/camera_info",
+                "--calibration",
+            ),
+        ),
+        (
+            Faults(no_tf_static=True),
+            ("no static transform from 'base_link'", "cam_front_left_optical_frame"),
+        ),
+    ],
+)
 def test_missing_calibration_sources(root_with_good, make_recording, fault, words):
     truth = make_recording("ros1", fault, duration_s=1.0)
     failed(convert([truth.path], root_with_good, OPT), *words)
@@ -241,10 +263,18 @@ def test_missing_camera_info_is_fine_with_a_calibration_file(tmp_path, make_reco
     truth = make_recording("ros1", Faults(no_camera_info=True, no_tf_static=True), duration_s=1.0)
     cal = tmp_path / "cal.yaml"
     default_rig_calibration(192, 120).save(cal)
-    res = convert([truth.path], tmp_path / "out", ConvertOptions(progress=False, calibration=str(cal)))
+    res = convert(
+        [truth.path], tmp_path / "out", ConvertOptions(progress=False, calibration=str(cal))
+    )
     assert res[0].status == "converted", res[0].error
 
 
 def test_tf_localisation_with_every_sample_rejected_says_so(root_with_good, make_recording):
-    truth = make_recording("ros1", Faults(loc_type="tf", zero_quat=tuple(range(200))), duration_s=2.0)
-    failed(convert([truth.path], root_with_good, OPT), "no valid localisation sample", "zero_quaternion")
+    truth = make_recording(
+        "ros1", Faults(loc_type="tf", zero_quat=tuple(range(200))), duration_s=2.0
+    )
+    failed(
+        convert([truth.path], root_with_good, OPT),
+        "no valid localisation sample",
+        "zero_quaternion",
+    )

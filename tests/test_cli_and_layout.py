@@ -23,7 +23,9 @@ from zjhvo.synth import default_rig_calibration
 @pytest.fixture
 def converted(tmp_path, make_recording):
     truth = make_recording("ros1", duration_s=2.0)
-    r = CliRunner().invoke(main, ["convert", str(truth.path), "-o", str(tmp_path / "out"), "--no-progress"])
+    r = CliRunner().invoke(
+        main, ["convert", str(truth.path), "-o", str(tmp_path / "out"), "--no-progress"]
+    )
     assert r.exit_code == 0, r.output
     return tmp_path / "out", seq_name(truth.path), truth
 
@@ -79,14 +81,26 @@ def test_cli_errors_name_the_file(tmp_path):
     assert r.exit_code == 1 and "x.bag" in r.output
     r = CliRunner().invoke(main, ["info", str(tmp_path)])
     assert r.exit_code == 2 and "no zjhvo.json" in r.output
-    r = CliRunner().invoke(main, ["convert", str(bad), "-o", str(tmp_path / "o"), "--topic", "nonsense"])
+    r = CliRunner().invoke(
+        main, ["convert", str(bad), "-o", str(tmp_path / "o"), "--topic", "nonsense"]
+    )
     assert r.exit_code != 0 and "KEY=VALUE" in r.output
 
 
 def test_topic_override_from_cli(tmp_path, make_recording):
     truth = make_recording("mcap-ros2", duration_s=1.0)
-    r = CliRunner().invoke(main, ["convert", str(truth.path), "-o", str(tmp_path / "o"), "--no-progress",
-                                  "--topic", "localisation.topic=/nope"])
+    r = CliRunner().invoke(
+        main,
+        [
+            "convert",
+            str(truth.path),
+            "-o",
+            str(tmp_path / "o"),
+            "--no-progress",
+            "--topic",
+            "localisation.topic=/nope",
+        ],
+    )
     assert r.exit_code == 1 and "/nope" in r.output
 
 
@@ -120,8 +134,12 @@ def _release_yaml(tmp_path, mutate):
     rig = default_rig_calibration(192, 120)
     doc = {"image_size": [192, 120]}
     for c in rig.cameras:
-        doc[c.name] = {"K": c.K.reshape(-1).tolist(), "D": [0, 0, 0, 0, 0], "distortion_model": "plumb_bob",
-                       "T_ego_cam": c.T_ego_cam.tolist()}
+        doc[c.name] = {
+            "K": c.K.reshape(-1).tolist(),
+            "D": [0, 0, 0, 0, 0],
+            "distortion_model": "plumb_bob",
+            "T_ego_cam": c.T_ego_cam.tolist(),
+        }
     mutate(doc, rig)
     p = tmp_path / "calibration.yaml"
     p.write_text(yaml.safe_dump(doc))
@@ -137,7 +155,12 @@ def test_release_calibration_is_read_tolerantly(tmp_path):
             doc[c.name]["rotation"] = [float(q[3]), float(q[0]), float(q[1]), float(q[2])]
             doc[c.name]["translation"] = c.T_ego_cam[:3, 3].tolist()
             del doc[c.name]["D"]
-            doc[c.name]["K"] = {"fx": float(c.K[0, 0]), "fy": float(c.K[1, 1]), "cx": float(c.K[0, 2]), "cy": float(c.K[1, 2])}
+            doc[c.name]["K"] = {
+                "fx": float(c.K[0, 0]),
+                "fy": float(c.K[1, 1]),
+                "cx": float(c.K[0, 2]),
+                "cy": float(c.K[1, 2]),
+            }
 
     p, rig = _release_yaml(tmp_path, wxyz)
     got = read_release_calibration(p)
@@ -146,13 +169,22 @@ def test_release_calibration_is_read_tolerantly(tmp_path):
     assert any("no distortion key" in w for w in got.warnings)
 
 
-@pytest.mark.parametrize(("mutate", "match"), [
-    (lambda d, r: d["cam_left"].__setitem__("K", [-500, 0, 95, 0, 500, 60, 0, 0, 1]), "focal lengths must be positive"),
-    (lambda d, r: d["cam_left"].__setitem__("K", [500, 0, 900, 0, 500, 60, 0, 0, 1]), "principal point"),
-    (lambda d, r: d["cam_left"]["T_ego_cam"][0].__setitem__(0, 2.0), "not orthonormal"),
-    (lambda d, r: d.pop("cam_right"), "no entry for camera 'cam_right'"),
-    (lambda d, r: d["cam_left"].pop("T_ego_cam"), "no extrinsics"),
-])
+@pytest.mark.parametrize(
+    ("mutate", "match"),
+    [
+        (
+            lambda d, r: d["cam_left"].__setitem__("K", [-500, 0, 95, 0, 500, 60, 0, 0, 1]),
+            "focal lengths must be positive",
+        ),
+        (
+            lambda d, r: d["cam_left"].__setitem__("K", [500, 0, 900, 0, 500, 60, 0, 0, 1]),
+            "principal point",
+        ),
+        (lambda d, r: d["cam_left"]["T_ego_cam"][0].__setitem__(0, 2.0), "not orthonormal"),
+        (lambda d, r: d.pop("cam_right"), "no entry for camera 'cam_right'"),
+        (lambda d, r: d["cam_left"].pop("T_ego_cam"), "no extrinsics"),
+    ],
+)
 def test_bad_calibration_is_refused(tmp_path, mutate, match):
     p, _ = _release_yaml(tmp_path, mutate)
     with pytest.raises(CalibrationError, match=match) as ei:
@@ -198,13 +230,26 @@ def test_sync_groups_reorders_and_counts():
     cams = ("a", "b")
     s = FrameSynchronizer(cams, tolerance_ns=5, reorder_window_ns=250)
     out = []
-    for m in [_m("a", 0), _m("b", 200), _m("a", 200), _m("b", 2), _m("b", 2), _m("a", 400), _m("b", 401),
-              _m("a", 600, "corrupt_jpeg"), _m("b", 600), _m("a", 800), _m("b", 1)]:
+    for m in [
+        _m("a", 0),
+        _m("b", 200),
+        _m("a", 200),
+        _m("b", 2),
+        _m("b", 2),
+        _m("a", 400),
+        _m("b", 401),
+        _m("a", 600, "corrupt_jpeg"),
+        _m("b", 600),
+        _m("a", 800),
+        _m("b", 1),
+    ]:
         out += list(s.push(m))
     out += list(s.flush())
     assert [f.stamp_ns for f in out] == [0, 200, 400]
     assert out[2].skew_ns == 1
-    assert s.messages["duplicate"] == 1 and s.messages["late"] == 1 and s.messages["out_of_order"] >= 1
+    assert (
+        s.messages["duplicate"] == 1 and s.messages["late"] == 1 and s.messages["out_of_order"] >= 1
+    )
     assert s.dropped == {"corrupt_jpeg": 1, "incomplete": 1}
 
 
@@ -226,10 +271,19 @@ def test_opencv_filestorage_and_inverse_extrinsics(tmp_path):
     lines = ["%YAML:1.0", "---"]
     for c in rig.cameras:
         Tinv = se3_inverse(c.T_ego_cam)
-        lines += [f"{c.name}:", "  image_width: 192", "  image_height: 120",
-                  "  camera_matrix: !!opencv-matrix", "    rows: 3", "    cols: 3", "    dt: d",
-                  f"    data: {c.K.reshape(-1).tolist()}", "  distortion_coefficients: [0, 0, 0, 0, 0]",
-                  "  distortion_model: plumb_bob", f"  T_cam_base: {Tinv.tolist()}"]
+        lines += [
+            f"{c.name}:",
+            "  image_width: 192",
+            "  image_height: 120",
+            "  camera_matrix: !!opencv-matrix",
+            "    rows: 3",
+            "    cols: 3",
+            "    dt: d",
+            f"    data: {c.K.reshape(-1).tolist()}",
+            "  distortion_coefficients: [0, 0, 0, 0, 0]",
+            "  distortion_model: plumb_bob",
+            f"  T_cam_base: {Tinv.tolist()}",
+        ]
     p = tmp_path / "calibration.yaml"
     p.write_text("\n".join(lines) + "\n")
     got = read_release_calibration(p)
@@ -248,4 +302,6 @@ def test_rounded_rotations_and_other_camera_spellings_are_accepted(tmp_path):
     got = read_release_calibration(p)
     assert any("orthonormal only to" in w for w in got.warnings)
     assert any("read from entry 'front_left'" in w for w in got.warnings)
-    assert np.allclose(got["cam_front_left"].T_ego_cam, np.round(rig["cam_front_left"].T_ego_cam, 6), atol=1e-12)
+    assert np.allclose(
+        got["cam_front_left"].T_ego_cam, np.round(rig["cam_front_left"].T_ego_cam, 6), atol=1e-12
+    )

@@ -39,14 +39,23 @@ def root(tmp_path_factory):
     from zjhvo.synth import RigOptions, synthesize
 
     d = tmp_path_factory.mktemp("misuse")
-    synthesize(d / "rec.mcap", "mcap-ros2", RigOptions(duration_s=10.0, width=96, height=60, seed=3))
+    synthesize(
+        d / "rec.mcap", "mcap-ros2", RigOptions(duration_s=10.0, width=96, height=60, seed=3)
+    )
     convert([d / "rec.mcap"], d / "out", ConvertOptions(progress=False))
     build_pairs(d / "out", progress=False, plots=False)
     return d / "out"
 
 
-@pytest.mark.parametrize("value,words", [("0", ("--pairs", ">= 1")), ("-5", ("--pairs", ">= 1")),
-                                         ("ten", ("--pairs", "'ten'", "'all'")), ("1.5", ("--pairs",))])
+@pytest.mark.parametrize(
+    "value,words",
+    [
+        ("0", ("--pairs", ">= 1")),
+        ("-5", ("--pairs", ">= 1")),
+        ("ten", ("--pairs", "'ten'", "'all'")),
+        ("1.5", ("--pairs",)),
+    ],
+)
 def test_render_flow_pairs_must_be_a_count(root, tmp_path, value, words):
     one_line_error(run("render-flow", root, "--pairs", value, "-o", tmp_path / "f.h5"), *words)
     assert not (tmp_path / "f.h5").exists()
@@ -56,11 +65,35 @@ def test_render_flow_says_the_size_and_wants_yes_above_the_limit(root, tmp_path)
     r = run("render-flow", root, "--pairs", "all", "--max-size", "1kB", "-o", tmp_path / "f.h5")
     one_line_error(r, "will write", "--yes")
     assert not (tmp_path / "f.h5").exists()
-    r = run("render-flow", root, "--pairs", "4", "--size", "16", "--png", "1", "--json", "-o", tmp_path / "n" / "f.h5")
+    r = run(
+        "render-flow",
+        root,
+        "--pairs",
+        "4",
+        "--size",
+        "16",
+        "--png",
+        "1",
+        "--json",
+        "-o",
+        tmp_path / "n" / "f.h5",
+    )
     assert r.exit_code == 0, r.output
     res = strict(r.stdout)
     assert res["pairs"] == 4 and res["checks"][0]["verdict"].split(":")[0] in ("PASS", "FAIL")
-    r = run("render-flow", root, "--pairs", "3", "--size", "16", "--max-size", "1kB", "--yes", "-o", tmp_path / "y.h5")
+    r = run(
+        "render-flow",
+        root,
+        "--pairs",
+        "3",
+        "--size",
+        "16",
+        "--max-size",
+        "1kB",
+        "--yes",
+        "-o",
+        tmp_path / "y.h5",
+    )
     assert r.exit_code == 0 and "will write 3 pairs" in r.output
 
 
@@ -70,19 +103,26 @@ def test_outputs_into_missing_folders_are_created(root, tmp_path):
     gt = tmp_path / "a" / "b" / "gt.tum"
     r = run("eval", gt, gt, "-o", tmp_path / "c" / "d" / "rep.json")
     assert r.exit_code == 0, r.output
-    assert strict((tmp_path / "c" / "d" / "rep.json").read_text())["pooled"]["ate_se3_m"] == pytest.approx(0, abs=1e-6)
+    assert strict((tmp_path / "c" / "d" / "rep.json").read_text())["pooled"][
+        "ate_se3_m"
+    ] == pytest.approx(0, abs=1e-6)
     (tmp_path / "file").write_text("x")
-    one_line_error(run("export-tum", root, "rec", "-o", tmp_path / "file" / "gt.tum"), "is not a folder")
+    one_line_error(
+        run("export-tum", root, "rec", "-o", tmp_path / "file" / "gt.tum"), "is not a folder"
+    )
 
 
-@pytest.mark.parametrize("override,words", [
-    ("cam_left.topic=/x", ("cam_left.topic", "no key 'topic'", "image_topic")),
-    ("sync.tolerance_ms=abc", ("sync.tolerance_ms", "expected a number", "'abc'")),
-    ("sync.tolerance_ms=nan", ("finite",)),
-    ("nosuch.key=1", ("unknown section 'nosuch'",)),
-    ("novalue", ("KEY=VALUE",)),
-    ("localisation.type=Weird", ("localisation type",)),
-])
+@pytest.mark.parametrize(
+    "override,words",
+    [
+        ("cam_left.topic=/x", ("cam_left.topic", "no key 'topic'", "image_topic")),
+        ("sync.tolerance_ms=abc", ("sync.tolerance_ms", "expected a number", "'abc'")),
+        ("sync.tolerance_ms=nan", ("finite",)),
+        ("nosuch.key=1", ("unknown section 'nosuch'",)),
+        ("novalue", ("KEY=VALUE",)),
+        ("localisation.type=Weird", ("localisation type",)),
+    ],
+)
 def test_topic_overrides_are_checked_before_any_work(tmp_path, make_recording, override, words):
     truth = make_recording("ros1", duration_s=1.0)
     one_line_error(run("convert", truth.path, "-o", tmp_path / "out", "--topic", override), *words)
@@ -112,7 +152,9 @@ def test_an_empty_root_is_handled_everywhere(tmp_path):
     (tmp_path / "r").mkdir()
     write_manifest(tmp_path / "r", [])
     one_line_error(run("build-pairs", tmp_path / "r"), "holds no sequences", "zjhvo convert")
-    one_line_error(run("render-flow", tmp_path / "r", "-o", tmp_path / "f.h5"), "holds no sequences")
+    one_line_error(
+        run("render-flow", tmp_path / "r", "-o", tmp_path / "f.h5"), "holds no sequences"
+    )
     r = run("info", tmp_path / "r", "--json")
     assert r.exit_code == 0 and strict(r.stdout)["sequences"] == []
     assert run("validate", tmp_path / "r").exit_code == 0
@@ -129,23 +171,47 @@ def test_unsupported_ros2_serialization_gets_its_own_hint(tmp_path, make_recordi
     for t in meta["rosbag2_bagfile_information"]["topics_with_message_count"]:
         t["topic_metadata"]["serialization_format"] = "json"
     meta_path.write_text(yaml.safe_dump(meta))
-    out = one_line_error(run("convert", truth.path, "-o", tmp_path / "out"), truth.path.name, "json", "CDR", code=1)
+    out = one_line_error(
+        run("convert", truth.path, "-o", tmp_path / "out"), truth.path.name, "json", "CDR", code=1
+    )
     assert "reindex" not in out
 
 
 def test_a_topic_of_the_wrong_type_names_the_file_and_the_right_override(tmp_path, make_recording):
     truth = make_recording("ros1", duration_s=1.0)
-    r = run("convert", truth.path, "-o", tmp_path / "out", "--topic", "localisation.topic=/cam_left/image_raw/compressed")
+    r = run(
+        "convert",
+        truth.path,
+        "-o",
+        tmp_path / "out",
+        "--topic",
+        "localisation.topic=/cam_left/image_raw/compressed",
+    )
     out = one_line_error(r, truth.path.name, "localisation", "--topic localisation.topic=", code=1)
     assert "image_topic" not in out
 
 
 def test_every_missing_camera_is_reported(tmp_path, make_recording):
     truth = make_recording("mcap-ros2", duration_s=1.0)
-    r = run("convert", truth.path, "-o", tmp_path / "out", "--topic", "cam_left.image_topic=/nope/left",
-            "--topic", "cam_right.image_topic=/nope/right")
-    one_line_error(r, "2 camera image topic(s) missing", "cam_left (/nope/left)", "cam_right (/nope/right)",
-                   "--topic cam_left.image_topic=", "--topic cam_right.image_topic=", code=1)
+    r = run(
+        "convert",
+        truth.path,
+        "-o",
+        tmp_path / "out",
+        "--topic",
+        "cam_left.image_topic=/nope/left",
+        "--topic",
+        "cam_right.image_topic=/nope/right",
+    )
+    one_line_error(
+        r,
+        "2 camera image topic(s) missing",
+        "cam_left (/nope/left)",
+        "cam_right (/nope/right)",
+        "--topic cam_left.image_topic=",
+        "--topic cam_right.image_topic=",
+        code=1,
+    )
 
 
 def test_a_camera_string_is_one_camera(root):
@@ -168,7 +234,11 @@ def test_internal_errors_are_one_line_and_debug_shows_the_traceback(root, monkey
 
     monkeypatch.setattr(zjhvo.overview, "info", broken)
     r = run("info", root)
-    assert r.exit_code == 3 and "internal error: RuntimeError: boom" in r.output and "--debug" in r.output
+    assert (
+        r.exit_code == 3
+        and "internal error: RuntimeError: boom" in r.output
+        and "--debug" in r.output
+    )
     assert len(r.output.strip().splitlines()) == 1
     r = run("--debug", "info", root)
     assert isinstance(r.exception, RuntimeError)
@@ -185,8 +255,10 @@ def test_quiet_and_verbose_go_through_logging(tmp_path, make_recording):
     one_line_error(q, "nope.tum")
 
 
-@pytest.mark.parametrize("cmd", ["convert", "info", "validate", "build-pairs", "render-flow", "eval", "export-tum",
-                                 "demo"])
+@pytest.mark.parametrize(
+    "cmd",
+    ["convert", "info", "validate", "build-pairs", "render-flow", "eval", "export-tum", "demo"],
+)
 def test_help_has_examples(cmd):
     r = run(cmd, "--help")
     assert r.exit_code == 0 and "Examples:" in r.output and "zjhvo " in r.output
@@ -210,9 +282,21 @@ def test_bad_eval_inputs(tmp_path):
     (tmp_path / "big.txt").write_text("1e400 0 0 0 0 0 0 1\n" * 20)
     one_line_error(run("eval", tmp_path / "big.txt", tmp_path / "big.txt"), "big.txt")
     (tmp_path / "t.tum").write_text("".join(f"{k} 0 0 0 0 0 0 1\n" for k in range(20)))
-    one_line_error(run("eval", tmp_path / "t.tum", tmp_path / "t.tum", "--rpe-unit", "frames", "--rpe-delta", "1.5"),
-                   "whole")
-    one_line_error(run("eval", tmp_path / "t.tum", tmp_path / "t.tum", "--preset", "nope"), "--preset")
+    one_line_error(
+        run(
+            "eval",
+            tmp_path / "t.tum",
+            tmp_path / "t.tum",
+            "--rpe-unit",
+            "frames",
+            "--rpe-delta",
+            "1.5",
+        ),
+        "whole",
+    )
+    one_line_error(
+        run("eval", tmp_path / "t.tum", tmp_path / "t.tum", "--preset", "nope"), "--preset"
+    )
 
 
 def test_convert_twice_and_library_calls_twice(tmp_path, make_recording):

@@ -61,13 +61,23 @@ def test_every_bag_format_converts_exactly(tmp_path, make_recording, fmt):
     assert meta["counts"]["dropped_frames"] == {}
     assert len(meta["source"]["sha256"]) == 64
     for table in ("frames", "poses"):
-        assert check_table(table, pq.read_schema(tmp_path / "out" / name / f"{table}.parquet")) == []
+        assert (
+            check_table(table, pq.read_schema(tmp_path / "out" / name / f"{table}.parquet")) == []
+        )
 
 
 @pytest.mark.parametrize(
     ("fmt", "compression"),
-    [("ros1", "bz2"), ("ros1", "lz4"), ("ros2-db3", "file"), ("ros2-db3", "message"), ("ros2-mcap", "message"),
-     ("mcap-ros2", "lz4"), ("mcap-ros2", "none"), ("mcap-ros1", "zstd")],
+    [
+        ("ros1", "bz2"),
+        ("ros1", "lz4"),
+        ("ros2-db3", "file"),
+        ("ros2-db3", "message"),
+        ("ros2-mcap", "message"),
+        ("mcap-ros2", "lz4"),
+        ("mcap-ros2", "none"),
+        ("mcap-ros1", "zstd"),
+    ],
 )
 def test_compressed_recordings(tmp_path, make_recording, fmt, compression):
     truth = make_recording(fmt, compression=compression, duration_s=2.0)
@@ -91,8 +101,10 @@ def test_localisation_message_types(tmp_path, make_recording, loc_type):
 
 
 def test_release_tree_finds_every_trajectory(tmp_path, make_release):
-    trajs = {f"Floor_{f}/traj_{n}": {"duration_s": 1.0, "seed": k} for k, (f, n) in
-             enumerate((f, n) for f in ("00", "01", "04", "09") for n in (1, 2, 3))}
+    trajs = {
+        f"Floor_{f}/traj_{n}": {"duration_s": 1.0, "seed": k}
+        for k, (f, n) in enumerate((f, n) for f in ("00", "01", "04", "09") for n in (1, 2, 3))
+    }
     truths = make_release(trajs)
     res = convert([tmp_path / "ZJH-VO"], tmp_path / "out", OPT)
     assert sorted(r.name for r in res) == sorted(truths) and len(res) == 12
@@ -140,8 +152,13 @@ def test_same_name_other_source_needs_overwrite(tmp_path, make_recording):
 
 
 def test_parallel_jobs(tmp_path, make_recording):
-    truths = [make_recording(f, duration_s=1.5, stem=f"s{k}") for k, f in enumerate(["ros1", "mcap-ros1", "ros2-db3"])]
-    res = convert([t.path for t in truths], tmp_path / "out", ConvertOptions(progress=False, jobs=2))
+    truths = [
+        make_recording(f, duration_s=1.5, stem=f"s{k}")
+        for k, f in enumerate(["ros1", "mcap-ros1", "ros2-db3"])
+    ]
+    res = convert(
+        [t.path for t in truths], tmp_path / "out", ConvertOptions(progress=False, jobs=2)
+    )
     assert [r.status for r in res] == ["converted"] * 3
     for t in truths:
         assert_matches_truth(tmp_path / "out", seq_name(t.path), t)
@@ -157,8 +174,11 @@ def test_folder_of_bags(tmp_path, make_recording):
 def test_calibration_file_overrides_camera_info(tmp_path, make_recording, make_release):
     truth = make_recording("mcap-ros2", duration_s=1.0)
     make_release({"Floor_00/traj_1": {"duration_s": 0.5}})
-    res = convert([truth.path], tmp_path / "out",
-                  ConvertOptions(progress=False, calibration=str(tmp_path / "ZJH-VO" / "calibration.yaml")))
+    res = convert(
+        [truth.path],
+        tmp_path / "out",
+        ConvertOptions(progress=False, calibration=str(tmp_path / "ZJH-VO" / "calibration.yaml")),
+    )
     assert res[0].status == "converted", res[0].error
     meta = json.loads((tmp_path / "out" / seq_name(truth.path) / "sequence.json").read_text())
     assert meta["topics"]["camera_info"] == {}

@@ -92,14 +92,28 @@ def rig(tmp_path_factory):
     from zjhvo.synth import RigOptions, synthesize
 
     d = tmp_path_factory.mktemp("crash")
-    synthesize(d / "rec.mcap", "mcap-ros2", RigOptions(duration_s=12.0, width=96, height=60, seed=4))
+    synthesize(
+        d / "rec.mcap", "mcap-ros2", RigOptions(duration_s=12.0, width=96, height=60, seed=4)
+    )
     return d
 
 
-def _trials(tmp_path: Path, base: Path, args: list[str], root: str, output: str | None = None) -> list[dict]:
-    spec = {"work": str(tmp_path / "work"), "base": str(base), "args": args, "root": root, "output": output}
-    out = subprocess.run([sys.executable, "-c", TRIALS, json.dumps(spec)], capture_output=True, text=True,
-                         timeout=600)
+def _trials(
+    tmp_path: Path, base: Path, args: list[str], root: str, output: str | None = None
+) -> list[dict]:
+    spec = {
+        "work": str(tmp_path / "work"),
+        "base": str(base),
+        "args": args,
+        "root": root,
+        "output": output,
+    }
+    out = subprocess.run(
+        [sys.executable, "-c", TRIALS, json.dumps(spec)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert out.returncode == 0, out.stderr[-4000:]
     return json.loads(out.stdout.strip().splitlines()[-1])
 
@@ -148,7 +162,17 @@ def test_build_pairs_killed_at_every_step_heals(tmp_path, rig, case):
 def test_render_flow_and_eval_outputs_are_whole_after_a_kill(tmp_path, rig):
     base = _base(tmp_path, rig, with_root=True, pairs=True)
     work = tmp_path / "work"
-    args = ["-q", "render-flow", str(work / "out"), "--pairs", "5", "--size", "16", "-o", str(work / "f" / "flow.h5")]
+    args = [
+        "-q",
+        "render-flow",
+        str(work / "out"),
+        "--pairs",
+        "5",
+        "--size",
+        "16",
+        "-o",
+        str(work / "f" / "flow.h5"),
+    ]
     _check(_trials(tmp_path, base, args, "out", "f/flow.h5"), min_kills=1)
     with h5py.File(work / "f" / "flow.h5") as h:
         assert h["flow"].shape[0] == 5
@@ -164,7 +188,12 @@ def test_files_follow_the_umask(tmp_path, rig):
         from zjhvo.flow.export import FlowExportOptions
         from zjhvo.flow.grid import BevGrid
 
-        render_flow(root, tmp_path / "x" / "flow.h5", FlowExportOptions(BevGrid(16, 0.2), pairs=3), progress=False)
+        render_flow(
+            root,
+            tmp_path / "x" / "flow.h5",
+            FlowExportOptions(BevGrid(16, 0.2), pairs=3),
+            progress=False,
+        )
         export_tum(root, "rec", tmp_path / "x" / "gt.tum")
         files = [p for p in root.rglob("*") if p.is_file()] + list((tmp_path / "x").iterdir())
         assert len(files) > 8
@@ -201,7 +230,15 @@ def test_eval_report_is_whole_after_a_kill(tmp_path, rig):
 
     export_tum(base / "out", "rec", base / "gt.tum")
     work = tmp_path / "work"
-    args = ["-q", "eval", str(work / "gt.tum"), str(work / "gt.tum"), "--preset", "short", "-o",
-            str(work / "r" / "report.json")]
+    args = [
+        "-q",
+        "eval",
+        str(work / "gt.tum"),
+        str(work / "gt.tum"),
+        "--preset",
+        "short",
+        "-o",
+        str(work / "r" / "report.json"),
+    ]
     res = _trials(tmp_path, base, args, "out", "r/report.json")
     _check(res, min_kills=1)

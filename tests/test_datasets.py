@@ -23,7 +23,11 @@ def root(tmp_path_factory):
 
     d = tmp_path_factory.mktemp("ds")
     for k in range(2):
-        synthesize(d / f"s{k}.mcap", "mcap-ros2", RigOptions(duration_s=25.0, width=192, height=120, seed=k))
+        synthesize(
+            d / f"s{k}.mcap",
+            "mcap-ros2",
+            RigOptions(duration_s=25.0, width=192, height=120, seed=k),
+        )
     convert([d / "s0.mcap", d / "s1.mcap"], d / "out", ConvertOptions(progress=False))
     build_pairs(d / "out", progress=False, plots=False)
     return d / "out"
@@ -33,7 +37,9 @@ GRID = BevGrid(32, 0.25)
 
 
 def make(root, **kw):
-    args = dict(split=None, cameras=("cam_front_left", "cam_left"), size=(60, 96), grid=GRID, region="front")
+    args = dict(
+        split=None, cameras=("cam_front_left", "cam_left"), size=(60, 96), grid=GRID, region="front"
+    )
     args.update(kw)
     return PairDataset(root, **args)
 
@@ -46,10 +52,19 @@ def test_items_match_independent_values(root):
         it = ds[idx]
         seq = raw[it["sequence"]]
         f = seq.frames
-        T = [make_T([f["x"][k], f["y"][k], f["z"][k]], [f["qx"][k], f["qy"][k], f["qz"][k], f["qw"][k]]) for k in (it["i"], it["j"])]
+        T = [
+            make_T(
+                [f["x"][k], f["y"][k], f["z"][k]], [f["qx"][k], f["qy"][k], f["qz"][k], f["qw"][k]]
+            )
+            for k in (it["i"], it["j"])
+        ]
         T_rel = np.linalg.inv(T[1]) @ T[0]
         np.testing.assert_allclose(it["T_rel"].numpy(), T_rel, atol=1e-5)
-        np.testing.assert_allclose(it["pose3"].numpy(), [T_rel[0, 3], T_rel[1, 3], np.arctan2(T_rel[1, 0], T_rel[0, 0])], atol=1e-5)
+        np.testing.assert_allclose(
+            it["pose3"].numpy(),
+            [T_rel[0, 3], T_rel[1, 3], np.arctan2(T_rel[1, 0], T_rel[0, 0])],
+            atol=1e-5,
+        )
         np.testing.assert_allclose(it["flow"].numpy(), flow_numpy(T_rel, GRID, "front"), atol=1e-4)
         assert it["images"].shape == (2, 2, 3, 60, 96) and it["images"].dtype == torch.uint8
         assert it["flow_valid"].shape == (16, 16)
@@ -57,7 +72,9 @@ def test_items_match_independent_values(root):
             want = seq.calibration[name].resized(96, 60)
             np.testing.assert_allclose(it["K"][c].numpy(), want.K, atol=1e-4)
             np.testing.assert_allclose(it["T_ego_cam"][c].numpy(), want.T_ego_cam, atol=1e-6)
-        ref = cv2.resize(seq.image("cam_front_left", it["i"]), (96, 60), interpolation=cv2.INTER_AREA)
+        ref = cv2.resize(
+            seq.image("cam_front_left", it["i"]), (96, 60), interpolation=cv2.INTER_AREA
+        )
         assert np.abs(it["images"][0, 0].permute(1, 2, 0).numpy().astype(int) - ref).mean() < 3
         kind = it["kind"]
         assert it["j"] in load_partners(ds, it["sequence"], it["i"], kind)
@@ -68,7 +85,11 @@ def load_partners(ds, name, i, kind):
 
 
 def _ids(loader):
-    return [(s, int(i), int(j)) for b in loader for s, i, j in zip(b["sequence"], b["i"], b["j"], strict=True)]
+    return [
+        (s, int(i), int(j))
+        for b in loader
+        for s, i, j in zip(b["sequence"], b["i"], b["j"], strict=True)
+    ]
 
 
 def test_same_items_with_0_and_2_workers(root):
@@ -79,7 +100,16 @@ def test_same_items_with_0_and_2_workers(root):
     assert a == b and len(a) == len(ds)
     sampler = PairSampler(len(ds), shuffle=True, seed=3)
     sampler.set_epoch(2)
-    c = _ids(DataLoader(ds, batch_size=4, sampler=sampler, collate_fn=collate, num_workers=2, persistent_workers=True))
+    c = _ids(
+        DataLoader(
+            ds,
+            batch_size=4,
+            sampler=sampler,
+            collate_fn=collate,
+            num_workers=2,
+            persistent_workers=True,
+        )
+    )
     d = _ids(DataLoader(ds, batch_size=4, sampler=sampler, collate_fn=collate, num_workers=0))
     assert c == d
 
@@ -115,8 +145,12 @@ def test_reverse_augmentation_is_consistent(root):
     rev = make(root, reverse_prob=1.0)
     a, b = fwd[3], rev[3]
     assert b["reversed"] and (a["i"], a["j"]) == (b["j"], b["i"])
-    np.testing.assert_allclose(b["T_rel"].numpy(), se3_inverse(a["T_rel"].numpy().astype(float)), atol=1e-5)
-    np.testing.assert_allclose(b["flow"].numpy(), flow_numpy(b["T_rel"].numpy().astype(float), GRID, "front"), atol=1e-3)
+    np.testing.assert_allclose(
+        b["T_rel"].numpy(), se3_inverse(a["T_rel"].numpy().astype(float)), atol=1e-5
+    )
+    np.testing.assert_allclose(
+        b["flow"].numpy(), flow_numpy(b["T_rel"].numpy().astype(float), GRID, "front"), atol=1e-3
+    )
     assert torch.equal(a["images"][0], b["images"][1]) and torch.equal(a["K"], b["K"])
 
 
@@ -127,9 +161,15 @@ def test_frame_dataset_modes(root):
     assert it["images"].shape == (1, 3, 60, 96) and it["frame"] == 5 and it["has_pose"]
     cons = FrameDataset(root, sequences=["s1"], mode="consecutive", stride=8, image_dtype="float32")
     it = cons[2]
-    assert it["images"].shape[0] == 2 and it["images"].dtype == torch.float32 and it["j"] - it["i"] == 8
+    assert (
+        it["images"].shape[0] == 2
+        and it["images"].dtype == torch.float32
+        and it["j"] - it["i"] == 8
+    )
     seq = Dataset(root)["s1"]
-    np.testing.assert_allclose(it["T_rel"].numpy(), se3_inverse(seq.T_map_ego[it["j"]]) @ seq.T_map_ego[it["i"]], atol=1e-5)
+    np.testing.assert_allclose(
+        it["T_rel"].numpy(), se3_inverse(seq.T_map_ego[it["j"]]) @ seq.T_map_ego[it["i"]], atol=1e-5
+    )
 
 
 def test_wrong_stride_and_split_are_clear_errors(root):
@@ -139,8 +179,15 @@ def test_wrong_stride_and_split_are_clear_errors(root):
         PairDataset(root, split="train")
 
 
-@pytest.mark.parametrize(("src", "dst", "factor"), [((1152, 720), (360, 576), 2), ((1152, 720), (224, 384), 2),
-                                                    ((1152, 720), (90, 144), 8), ((1151, 720), (360, 575), 1)])
+@pytest.mark.parametrize(
+    ("src", "dst", "factor"),
+    [
+        ((1152, 720), (360, 576), 2),
+        ((1152, 720), (224, 384), 2),
+        ((1152, 720), (90, 144), 8),
+        ((1151, 720), (360, 575), 1),
+    ],
+)
 def test_reduced_decode_keeps_intrinsics_exact(src, dst, factor):
     """A blob at a known sub-pixel spot lands where the resized K says."""
     from zjhvo.calibration import CameraCalibration
@@ -154,9 +201,11 @@ def test_reduced_decode_keeps_intrinsics_exact(src, dst, factor):
     out = decode_resized(jpg.tobytes(), src, dst)[..., 0].astype(float)
     assert out.shape == dst
     out[out < 20] = 0
-    yy, xx = np.mgrid[0:dst[0], 0:dst[1]]
+    yy, xx = np.mgrid[0 : dst[0], 0 : dst[1]]
     got = (np.sum(xx * out) / out.sum(), np.sum(yy * out) / out.sum())
-    cam = CameraCalibration("c", w, h, [[500, 0, cx], [0, 500, cy], [0, 0, 1]], [0] * 5, "plumb_bob", np.eye(4))
+    cam = CameraCalibration(
+        "c", w, h, [[500, 0, cx], [0, 500, cy], [0, 0, 1]], [0] * 5, "plumb_bob", np.eye(4)
+    )
     k = cam.resized(dst[1], dst[0]).K
     assert abs(got[0] - k[0, 2]) < 0.05 and abs(got[1] - k[1, 2]) < 0.05
 
@@ -178,8 +227,14 @@ def test_item_flow_equals_the_batched_renderer(root):
     cam = Dataset(root)["s0"].calibration["cam_front_left"]
     for idx in range(0, len(ds), 9):
         it = ds[idx]
-        f, v = flow_and_mask(it["T_rel"].double()[None], GRID, "front", cam if it["sequence"] == "s0" else
-                             Dataset(root)[it["sequence"]].calibration["cam_front_left"])
+        f, v = flow_and_mask(
+            it["T_rel"].double()[None],
+            GRID,
+            "front",
+            cam
+            if it["sequence"] == "s0"
+            else Dataset(root)[it["sequence"]].calibration["cam_front_left"],
+        )
         np.testing.assert_allclose(it["flow"].numpy(), f[0].numpy(), atol=1e-4)
         assert torch.equal(it["flow_valid"], v[0])
 
@@ -216,7 +271,9 @@ def test_fast_jpeg_reads_equal_h5py_and_fall_back(root, tmp_path):
     # a file we did not write the way we do (compressed vlen): the fast path declines
     p = tmp_path / "other.h5"
     with h5py.File(p, "w") as h:
-        d = h.create_dataset("x", (3,), dtype=h5py.vlen_dtype(np.uint8), chunks=(2,), compression="gzip")
+        d = h.create_dataset(
+            "x", (3,), dtype=h5py.vlen_dtype(np.uint8), chunks=(2,), compression="gzip"
+        )
         for k in range(3):
             d[k] = np.arange(10 + k, dtype=np.uint8)
     import os
@@ -238,8 +295,10 @@ def _epoch_items(ds, epochs, **loader_kw):
     return out
 
 
-@pytest.mark.parametrize("workers,persistent,use_sampler", [(2, True, False), (2, False, False), (2, True, True),
-                                                            (4, True, False)])
+@pytest.mark.parametrize(
+    "workers,persistent,use_sampler",
+    [(2, True, False), (2, False, False), (2, True, True), (4, True, False)],
+)
 def test_set_epoch_reaches_persistent_workers(root, workers, persistent, use_sampler):
     epochs = (0, 1, 2, 5)
     ref = _epoch_items(make(root), epochs, num_workers=0)

@@ -78,7 +78,9 @@ def test_injected_scale_and_yaw_drift_are_recovered():
     gt = gt_traj(1500.0)
     assert gt.path_lengths()[-1] > 400
     t = np.arange(3000, dtype=np.int64) * 100_000_000
-    straight = Trajectory(t, planar_T(0.4 * t / 1e9, 0.0, 0.3))  # on a straight run, scale error = RTE
+    straight = Trajectory(
+        t, planar_T(0.4 * t / 1e9, 0.0, 0.3)
+    )  # on a straight run, scale error = RTE
     s = kitti_segment_errors(straight, drifted(straight, scale=1.05), (100.0, 200.0)).summary()
     assert s["rte_pct"] == pytest.approx(5.0, abs=0.05) and s["rre_deg_per_100m"] < 1e-4
     s = kitti_segment_errors(gt, drifted(gt, yaw_deg_per_m=0.02), (100.0,)).summary()
@@ -106,8 +108,17 @@ def test_ate_and_rpe_agree_with_evo():
         assert ours == pytest.approx(ape.get_statistic(metrics.StatisticsType.rmse), rel=1e-6)
     r = evo_traj.PoseTrajectory3D(poses_se3=list(gt.T), timestamps=gt.t_ns / 1e9)
     e = evo_traj.PoseTrajectory3D(poses_se3=list(est.T), timestamps=est.t_ns / 1e9)
-    for rel, key in ((metrics.PoseRelation.translation_part, "trans_m"), (metrics.PoseRelation.rotation_angle_deg, "rot_deg")):
-        rpe = metrics.RPE(rel, delta=10.0, delta_unit=metrics.Unit.meters, all_pairs=False, pairs_from_reference=True)
+    for rel, key in (
+        (metrics.PoseRelation.translation_part, "trans_m"),
+        (metrics.PoseRelation.rotation_angle_deg, "rot_deg"),
+    ):
+        rpe = metrics.RPE(
+            rel,
+            delta=10.0,
+            delta_unit=metrics.Unit.meters,
+            all_pairs=False,
+            pairs_from_reference=True,
+        )
         rpe.process_data((r, e))
         ours = rpe_by_distance(gt, est, 10.0)[key]
         np.testing.assert_allclose(ours, rpe.error, rtol=1e-6, atol=1e-9)
@@ -144,13 +155,35 @@ def test_cli_eval_with_sequence_gt_and_relative_predictions(tmp_path, make_recor
     p3[:, :2] *= 1.1  # 10 % scale error
     with RelativePredictionWriter(tmp_path / "pred.txt") as w:
         w.add(np.stack([seq.t_ns[k], seq.t_ns[k + 1]], 1), p3)
-    r = CliRunner().invoke(main, ["eval", "rec_ros1", str(tmp_path / "pred.txt"), "--root", str(tmp_path / "out"),
-                                  "--preset", "short", "-o", str(tmp_path / "rep.json"), "--plots", str(tmp_path / "plots")])
+    r = CliRunner().invoke(
+        main,
+        [
+            "eval",
+            "rec_ros1",
+            str(tmp_path / "pred.txt"),
+            "--root",
+            str(tmp_path / "out"),
+            "--preset",
+            "short",
+            "-o",
+            str(tmp_path / "rep.json"),
+            "--plots",
+            str(tmp_path / "plots"),
+        ],
+    )
     assert r.exit_code == 0, r.output
     rep = json.loads((tmp_path / "rep.json").read_text())
     m = rep["sequences"]["rec_ros1"]
-    for key in ("rte_pct", "rre_deg_per_100m", "rte_rmse_pct", "rre_rmse_deg_per_100m", "ate_se3_m", "ate_sim3_m",
-                "dr_lateral_median_m", "dr_availability"):
+    for key in (
+        "rte_pct",
+        "rre_deg_per_100m",
+        "rte_rmse_pct",
+        "rre_rmse_deg_per_100m",
+        "ate_se3_m",
+        "ate_sim3_m",
+        "dr_lateral_median_m",
+        "dr_availability",
+    ):
         assert key in m and key in rep["mean"]
     if m["segments"]:
         assert m["rte_pct"] == pytest.approx(10.0, abs=1.5)

@@ -29,7 +29,9 @@ def _gt(seconds: float, seed: int) -> Trajectory:
     return Trajectory(t, tr.T_map_ego(t), "gt")
 
 
-def _drift(gt: Trajectory, scale: float, yaw_deg_per_m: float, noise: float, seed: int) -> Trajectory:
+def _drift(
+    gt: Trajectory, scale: float, yaw_deg_per_m: float, noise: float, seed: int
+) -> Trajectory:
     rng = np.random.default_rng(seed)
     p3 = pose3_of(se3_inverse(gt.T[:-1]) @ gt.T[1:])
     step = np.hypot(p3[:, 0], p3[:, 1])
@@ -47,7 +49,12 @@ def _kitti_camera(tr: Trajectory) -> np.ndarray:
     rng = np.random.default_rng(5)
     wob = np.tile(np.eye(4), (len(tr), 1, 1))
     a, b = rng.normal(0, 0.01, len(tr)), rng.normal(0, 0.01, len(tr))
-    wob[:, 1, 1], wob[:, 1, 2], wob[:, 2, 1], wob[:, 2, 2] = np.cos(a), -np.sin(a), np.sin(a), np.cos(a)
+    wob[:, 1, 1], wob[:, 1, 2], wob[:, 2, 1], wob[:, 2, 2] = (
+        np.cos(a),
+        -np.sin(a),
+        np.sin(a),
+        np.cos(a),
+    )
     rb = np.tile(np.eye(4), (len(tr), 1, 1))
     rb[:, 0, 0], rb[:, 0, 2], rb[:, 2, 0], rb[:, 2, 2] = np.cos(b), np.sin(b), -np.sin(b), np.cos(b)
     T = C @ tr.T @ wob @ rb @ C.T
@@ -83,7 +90,9 @@ def devkit_transcription(gt: np.ndarray, res: np.ndarray, lengths=LENGTHS, step=
             last = next((i for i in range(first, len(dist)) if dist[i] > F(dist[first] + ln)), -1)
             if last == -1:
                 continue
-            E = np.linalg.inv(np.linalg.inv(res[first]) @ res[last]) @ (np.linalg.inv(gt[first]) @ gt[last])
+            E = np.linalg.inv(np.linalg.inv(res[first]) @ res[last]) @ (
+                np.linalg.inv(gt[first]) @ gt[last]
+            )
             a, b, c = F(E[0, 0]), F(E[1, 1]), F(E[2, 2])
             d = F(0.5 * (float(F(F(a + b) + c)) - 1.0))
             r = np.arccos(max(min(d, F(1)), F(-1)))
@@ -106,7 +115,9 @@ def kitti_files(tmp_path_factory):
     """Three sequences in KITTI's files: ground truth and a drifted estimate, 7 digits each."""
     d = tmp_path_factory.mktemp("kitti")
     out = []
-    for k, (secs, scale, yaw) in enumerate(((700.0, 1.02, 0.01), (450.0, 0.97, -0.02), (300.0, 1.05, 0.03))):
+    for k, (secs, scale, yaw) in enumerate(
+        ((700.0, 1.02, 0.01), (450.0, 0.97, -0.02), (300.0, 1.05, 0.03))
+    ):
         gt = _gt(secs, seed=k)
         est = _drift(gt, scale, yaw, 0.002, seed=10 + k)
         (d / "gt").mkdir(exist_ok=True)
@@ -216,8 +227,9 @@ def test_float_steps_match_compiled_cpp(kitti_files, tmp_path):
         E = np.linalg.inv(np.linalg.inv(P[k]) @ P[j]) @ (np.linalg.inv(Q[k]) @ Q[j])
         lines.append(f"{k} {L:g} " + " ".join(repr(float(v)) for v in E[:3].ravel()))
     (tmp_path / "in.txt").write_text("\n".join(lines) + "\n")
-    out = subprocess.run([str(tmp_path / "k"), str(tmp_path / "in.txt")], capture_output=True, text=True,
-                         check=True).stdout.split("\n")
+    out = subprocess.run(
+        [str(tmp_path / "k"), str(tmp_path / "in.txt")], capture_output=True, text=True, check=True
+    ).stdout.split("\n")
     assert [int(x) for x in out[: len(a)]] == b
     t, r = (float(x) for x in out[len(a)].split())
     s = seg.summary()
@@ -232,15 +244,25 @@ def test_rpe_follows_evo_on_seven_digit_files(kitti_files):
     g, p = kitti_files[2]
     ref, est = read_trajectory(g), read_trajectory(p)
     r_evo, e_evo = evo_io.read_kitti_poses_file(str(g)), evo_io.read_kitti_poses_file(str(p))
-    for rel, key in ((metrics.PoseRelation.translation_part, "trans_m"),
-                     (metrics.PoseRelation.rotation_angle_deg, "rot_deg")):
-        for delta, unit, evo_unit in ((1.0, "m", metrics.Unit.meters), (10, "frames", metrics.Unit.frames)):
-            m = metrics.RPE(rel, delta=delta, delta_unit=evo_unit, all_pairs=False, pairs_from_reference=True)
+    for rel, key in (
+        (metrics.PoseRelation.translation_part, "trans_m"),
+        (metrics.PoseRelation.rotation_angle_deg, "rot_deg"),
+    ):
+        for delta, unit, evo_unit in (
+            (1.0, "m", metrics.Unit.meters),
+            (10, "frames", metrics.Unit.frames),
+        ):
+            m = metrics.RPE(
+                rel, delta=delta, delta_unit=evo_unit, all_pairs=False, pairs_from_reference=True
+            )
             m.process_data((r_evo, e_evo))
             ours = rpe(ref, est, delta, unit)[key]
             assert ours.size == len(m.error)
             rmse = float(np.sqrt(np.mean(ours**2)))
-            assert rmse == pytest.approx(m.get_statistic(metrics.StatisticsType.rmse), rel=1e-4), (key, unit)
+            assert rmse == pytest.approx(m.get_statistic(metrics.StatisticsType.rmse), rel=1e-4), (
+                key,
+                unit,
+            )
 
 
 def test_camera_frame_ground_truth_is_detected_for_se2_and_lateral(kitti_files, tmp_path):
@@ -249,7 +271,9 @@ def test_camera_frame_ground_truth_is_detected_for_se2_and_lateral(kitti_files, 
     m = next(iter(rep["sequences"].values()))
     assert m["frame"] == "camera"
     assert m["ate_se2_m"] == pytest.approx(m["ate_se3_m"], rel=0.25)  # was 2.6x the SE(3) figure
-    wrong = evaluate([(str(g), str(p))], opt=__import__("zjhvo").evaluation.EvalOptions(frame="rep103"))
+    wrong = evaluate(
+        [(str(g), str(p))], opt=__import__("zjhvo").evaluation.EvalOptions(frame="rep103")
+    )
     assert next(iter(wrong["sequences"].values()))["ate_se2_m"] > 1.5 * m["ate_se3_m"]
 
 
@@ -258,7 +282,9 @@ def test_rows_are_unique_and_clashes_are_errors(kitti_files, tmp_path):
     for d in ("a", "b"):
         (tmp_path / d).mkdir()
         shutil.copy(kitti_files[0][1], tmp_path / d / "pred.txt")
-    rep = evaluate([(str(g), str(tmp_path / "a" / "pred.txt")), (str(g), str(tmp_path / "b" / "pred.txt"))])
+    rep = evaluate(
+        [(str(g), str(tmp_path / "a" / "pred.txt")), (str(g), str(tmp_path / "b" / "pred.txt"))]
+    )
     assert sorted(rep["sequences"]) == ["a/pred", "b/pred"] and rep["mean"]["sequences"] == 2
     with pytest.raises(ZjhvoError, match="more than one pair"):
         evaluate([(str(g), str(tmp_path / "a" / "pred.txt"))] * 2, names=["x", "x"])
@@ -276,22 +302,30 @@ def test_report_is_strict_json_with_provenance(kitti_files, tmp_path):
     rep = json.loads(text, parse_constant=lambda c: pytest.fail(f"non-strict constant {c}"))
     m = rep["sequences"]["02"]
     assert m["lengths_skipped_m"] and rep["pooled"]["rte_pct"] is not None
-    assert rep["zjhvo"] and rep["options"]["preset"] == "kitti" and rep["options"]["rpe_delta"] == 1.0
+    assert (
+        rep["zjhvo"] and rep["options"]["preset"] == "kitti" and rep["options"]["rpe_delta"] == 1.0
+    )
     import hashlib
 
     assert rep["inputs"][0]["gt"]["sha256"] == hashlib.sha256(Path(g).read_bytes()).hexdigest()
     assert rep["inputs"][0]["pred"]["sha256"] == hashlib.sha256(Path(p).read_bytes()).hexdigest()
     assert "kitti_protocol" in rep["conventions"]
     js = CliRunner().invoke(main, ["eval", str(g), str(p), "--json"])
-    assert js.exit_code == 0 and json.loads(js.stdout)["sequences"]["02"]["segments"] == m["segments"]
+    assert (
+        js.exit_code == 0 and json.loads(js.stdout)["sequences"]["02"]["segments"] == m["segments"]
+    )
 
 
 def _tum(path: Path, tr: Trajectory, stamps: list[str]) -> None:
     from zjhvo.geometry import rotmat_to_quat
 
     q = rotmat_to_quat(tr.T[:, :3, :3])
-    path.write_text("".join(f"{s} " + " ".join(f"{v:.9f}" for v in (*tr.positions[k], *q[k])) + "\n"
-                            for k, s in enumerate(stamps)))
+    path.write_text(
+        "".join(
+            f"{s} " + " ".join(f"{v:.9f}" for v in (*tr.positions[k], *q[k])) + "\n"
+            for k, s in enumerate(stamps)
+        )
+    )
 
 
 def test_tum_with_repeated_and_integer_nanosecond_stamps(tmp_path, caplog):
@@ -307,7 +341,9 @@ def test_tum_with_repeated_and_integer_nanosecond_stamps(tmp_path, caplog):
     _tum(tmp_path / "ns.txt", gt, [str(int(t)) for t in gt.t_ns])
     ns = read_trajectory(tmp_path / "ns.txt")
     np.testing.assert_array_equal(ns.t_ns, gt.t_ns)
-    r = CliRunner().invoke(main, ["eval", str(tmp_path / "ns.txt"), str(tmp_path / "dup.txt"), "--json"])
+    r = CliRunner().invoke(
+        main, ["eval", str(tmp_path / "ns.txt"), str(tmp_path / "dup.txt"), "--json"]
+    )
     assert r.exit_code == 0, r.output
     assert json.loads(r.stdout)["inputs"][0]["pred"]["warnings"]
 
@@ -317,11 +353,27 @@ def test_kitti_predictions_with_times_in_the_cli(kitti_files, tmp_path):
     n = len(_load_raw(g))
     times = tmp_path / "times.txt"
     times.write_text("".join(f"{k * 0.1:e}\n" for k in range(n)))
-    r = CliRunner().invoke(main, ["eval", str(g), str(p), "--times", str(times), "--json", "--rpe-delta", "5",
-                                  "--rpe-unit", "frames"])
+    r = CliRunner().invoke(
+        main,
+        [
+            "eval",
+            str(g),
+            str(p),
+            "--times",
+            str(times),
+            "--json",
+            "--rpe-delta",
+            "5",
+            "--rpe-unit",
+            "frames",
+        ],
+    )
     assert r.exit_code == 0, r.output
     rep = json.loads(r.stdout)
-    assert rep["sequences"]["02"]["poses_matched"] == n and rep["sequences"]["02"]["rpe_pairs"] == (n - 1) // 5
+    assert (
+        rep["sequences"]["02"]["poses_matched"] == n
+        and rep["sequences"]["02"]["rpe_pairs"] == (n - 1) // 5
+    )
     short = tmp_path / "short.txt"
     short.write_text("0.0\n0.1\n")
     r = CliRunner().invoke(main, ["eval", str(g), str(p), "--times", str(short)])
@@ -336,5 +388,7 @@ def test_auto_preset_and_indoor_hint(tmp_path):
     r = CliRunner().invoke(main, ["eval", str(tmp_path / "gt.txt"), str(tmp_path / "est.txt")])
     assert r.exit_code == 0, r.output
     assert "preset short" in r.output and "--preset short" not in r.output
-    r = CliRunner().invoke(main, ["eval", str(tmp_path / "gt.txt"), str(tmp_path / "est.txt"), "--preset", "kitti"])
+    r = CliRunner().invoke(
+        main, ["eval", str(tmp_path / "gt.txt"), str(tmp_path / "est.txt"), "--preset", "kitti"]
+    )
     assert r.exit_code == 0 and "--preset short" in r.output

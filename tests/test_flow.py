@@ -115,7 +115,9 @@ def converted(tmp_path_factory):
     from zjhvo.synth import RigOptions, synthesize
 
     d = tmp_path_factory.mktemp("flow")
-    synthesize(d / "r.mcap", "mcap-ros2", RigOptions(duration_s=27.0, width=384, height=240, seed=2))  # turns at 20 s
+    synthesize(
+        d / "r.mcap", "mcap-ros2", RigOptions(duration_s=27.0, width=384, height=240, seed=2)
+    )  # turns at 20 s
     convert([d / "r.mcap"], d / "out", ConvertOptions(progress=False))
     build_pairs(d / "out", progress=False, plots=False)
     return d / "out"
@@ -132,7 +134,9 @@ def test_true_flow_explains_the_images(converted, convention):
         if np.hypot(T[0, 3], T[1, 3]) < 0.05 and abs(np.arctan2(T[1, 0], T[0, 0])) < np.radians(2):
             continue  # the robot stood still: every convention agrees
         moved += 1
-        chk, _ = photometric_check(seq.image(cam.name, i), seq.image(cam.name, j), T, cam, grid, "front")
+        chk, _ = photometric_check(
+            seq.image(cam.name, i), seq.image(cam.name, j), T, cam, grid, "front"
+        )
         assert chk.cells > 100
         r = chk.ratios()
         assert r["zero"] > 2.0 and r["inverted"] > 2.0 and r["swapped"] > 1.5, (i, j, chk)
@@ -143,7 +147,9 @@ def test_true_flow_explains_the_images(converted, convention):
         T = relative_pose(seq.T_map_ego[i], seq.T_map_ego[i + 3])
         if abs(np.degrees(np.arctan2(T[1, 0], T[0, 0]))) < 3 or len(turned) >= 3:
             continue
-        chk, _ = photometric_check(seq.image(cam.name, i), seq.image(cam.name, i + 3), T, cam, grid, "front")
+        chk, _ = photometric_check(
+            seq.image(cam.name, i), seq.image(cam.name, i + 3), T, cam, grid, "front"
+        )
         if chk.cells > 100:
             turned.append(chk.ratios()["mirrored"])
     assert len(turned) >= 2 and min(turned) > 1.3, turned
@@ -176,7 +182,11 @@ def test_render_flow_export(converted, tmp_path):
     assert res["pairs"] == 40 and len(res["previews"]) == 1
     seq = next(iter(Dataset(converted)))
     with h5py.File(tmp_path / "flow.h5") as h:
-        assert h.attrs["schema_version"] == 1 and h.attrs["region"] == "front" and h.attrs["size"] == 32
+        assert (
+            h.attrs["schema_version"] == 1
+            and h.attrs["region"] == "front"
+            and h.attrs["size"] == 32
+        )
         assert h["flow"].shape == (40, 2, 16, 16) and h["flow"].dtype == np.float32
         assert h["valid"].shape == (40, 16, 16) and h["valid"].dtype == bool
         for k in (0, 17, 39):

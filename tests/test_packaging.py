@@ -14,8 +14,22 @@ REPO = Path(__file__).resolve().parents[1]
 
 def test_wheel_ships_schema_and_profiles(tmp_path):
     pytest.importorskip("hatchling", reason="hatchling is installed by .ci/run")
-    r = subprocess.run([sys.executable, "-m", "pip", "wheel", str(REPO), "--no-deps", "--no-build-isolation",
-                        "-w", str(tmp_path / "whl"), "-q"], capture_output=True, text=True)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            str(REPO),
+            "--no-deps",
+            "--no-build-isolation",
+            "-w",
+            str(tmp_path / "whl"),
+            "-q",
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 0, r.stderr
     whl = next((tmp_path / "whl").glob("zjhvo-*.whl"))
     site = tmp_path / "site"
@@ -24,10 +38,17 @@ def test_wheel_ships_schema_and_profiles(tmp_path):
         z.extractall(site)
     assert "zjhvo/_data/schema/frames.json" in names
     assert "zjhvo/_data/converters/zjhvo-robot.yaml" in names
-    code = ("import zjhvo.resources as r, zjhvo.profiles as p, zjhvo.schema as s;"
-            "print(r.data_dir('schema'));print(p.load_profile('zjhvo-release').name);print(s.load('frames')['name'])")
-    out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True,
-                         env={"PYTHONPATH": str(site), "PATH": "/usr/bin:/bin"})
+    code = (
+        "import zjhvo.resources as r, zjhvo.profiles as p, zjhvo.schema as s;"
+        "print(r.data_dir('schema'));print(p.load_profile('zjhvo-release').name);print(s.load('frames')['name'])"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        env={"PYTHONPATH": str(site), "PATH": "/usr/bin:/bin"},
+    )
     assert out.returncode == 0, out.stderr
     lines = out.stdout.split()
     assert lines[0].startswith(str(site)) and lines[1:] == ["zjhvo-release", "frames.parquet"]

@@ -78,7 +78,9 @@ def test_pairs_match_the_plain_rules(n, seed, stop_frac, dup, stride, yaw_mode):
         steps = rng.uniform(-1.5, 1.5, n)
     else:
         b = 15.0 if yaw_mode == "near15" else 45.0
-        steps = _near_boundaries(np.where(rng.random(n) < 0.5, b + rng.uniform(-1e-4, 1e-4, n), 0.0))
+        steps = _near_boundaries(
+            np.where(rng.random(n) < 0.5, b + rng.uniform(-1e-4, 1e-4, n), 0.0)
+        )
         steps *= np.where(rng.random(n) < 0.5, 1, -1) * (rng.random(n) < 0.7)
     frame, t, xyz, q = _traj(steps, n, seed, stop_frac, dup)
     has = rng.random(n) > 0.1
@@ -91,7 +93,9 @@ def test_pairs_match_the_plain_rules(n, seed, stop_frac, dup, stride, yaw_mode):
     for k, (i, j) in enumerate(keys):
         kind, tx, ty, yaw = ref[(i, j)]
         assert got["kind"][k] == kind
-        assert got["tx"][k] == pytest.approx(tx, abs=1e-9) and got["ty"][k] == pytest.approx(ty, abs=1e-9)
+        assert got["tx"][k] == pytest.approx(tx, abs=1e-9) and got["ty"][k] == pytest.approx(
+            ty, abs=1e-9
+        )
         assert got["yaw_deg"][k] == pytest.approx(yaw, abs=1e-9)
         assert got["dt_s"][k] == pytest.approx((t[j] - t[i]) / 1e9)
 
@@ -119,11 +123,20 @@ def test_build_pairs_is_idempotent_and_guards_parameters(root):
     assert build_pairs(root, progress=False, plots=False)[0].status == "unchanged"
     with pytest.raises(PairsError, match="other parameters"):
         build_pairs(root, options=PairOptions(stride=4), progress=False)
-    assert build_pairs(root, options=PairOptions(stride=4), overwrite=True, plots=False, progress=False)[0].status == "built"
+    assert (
+        build_pairs(
+            root, options=PairOptions(stride=4), overwrite=True, plots=False, progress=False
+        )[0].status
+        == "built"
+    )
     seq = next(iter(Dataset(root)))
-    assert not (seq.dir / "pairs_stats.png").exists()  # it described the stride-8 pairs: gone, not stale
+    assert not (
+        seq.dir / "pairs_stats.png"
+    ).exists()  # it described the stride-8 pairs: gone, not stale
     assert build_pairs(root, options=PairOptions(stride=4), progress=False)[0].status == "repaired"
-    assert (seq.dir / "pairs_stats.png").is_file()  # asked for again: made, with the pairs it describes
+    assert (
+        seq.dir / "pairs_stats.png"
+    ).is_file()  # asked for again: made, with the pairs it describes
     from zjhvo.validation import validate
 
     assert validate(root) == []
@@ -161,7 +174,9 @@ def test_index_partners_match_table(root):
     t = pq.read_table(seq.dir / "pairs.parquet").to_pydict()
     for f in idx.anchors()[:10]:
         for kind in ("high", "standard"):
-            want = sorted(j for i, j, k in zip(t["i"], t["j"], t["kind"], strict=True) if i == f and k == kind)
+            want = sorted(
+                j for i, j, k in zip(t["i"], t["j"], t["kind"], strict=True) if i == f and k == kind
+            )
             assert idx.partners(int(f), kind).tolist() == want
 
 
@@ -175,8 +190,15 @@ def test_draw_is_70_30_and_pure():
     assert np.array_equal(again[0], use_high) and np.array_equal(again[1], pick)
     other = draw_partners(np.full(n, 4), np.full(n, 9), key, seed=0, epoch=1)
     assert not np.array_equal(other[1], pick)
-    uh, pk = draw_partners(np.array([0, 3, 0]), np.array([2, 0, 0]), stable_key("s", np.arange(3)), 0, 0)
-    assert uh.tolist() == [False, True, False] and pk[2] == -1 and pk[0] in (0, 1) and pk[1] in (0, 1, 2)
+    uh, pk = draw_partners(
+        np.array([0, 3, 0]), np.array([2, 0, 0]), stable_key("s", np.arange(3)), 0, 0
+    )
+    assert (
+        uh.tolist() == [False, True, False]
+        and pk[2] == -1
+        and pk[0] in (0, 1)
+        and pk[1] in (0, 1, 2)
+    )
 
 
 def test_sampler_shards_like_distributed_sampler():
@@ -195,7 +217,12 @@ def test_default_split_is_the_papers_and_says_its_assumption():
     assert len(sp["train"]) == 8 and len(sp["test"]) == 4
     assert "assum" in sp["assumption"]
     names = [f"Floor_{f}_traj_{k}" for f in ("00", "01", "04", "09") for k in (1, 2, 3)]
-    assert split_sequences(sp, names, "test") == ["Floor_00_traj_3", "Floor_01_traj_3", "Floor_04_traj_3", "Floor_09_traj_3"]
+    assert split_sequences(sp, names, "test") == [
+        "Floor_00_traj_3",
+        "Floor_01_traj_3",
+        "Floor_04_traj_3",
+        "Floor_09_traj_3",
+    ]
     with pytest.raises(ProfileError, match="no split"):
         load_split("nope")
 
@@ -217,7 +244,11 @@ def test_exact_15_and_45_degree_turns_count_as_inside():
     yaw = np.radians([0.0, 15.0, 45.0, 60.0])
     q = np.column_stack([np.zeros(4), np.zeros(4), np.sin(yaw / 2), np.cos(yaw / 2)])
     t = np.arange(4, dtype=np.int64) * 1_000_000_000
-    got = compute_pairs(np.arange(4), t, np.zeros((4, 3)), q, np.ones(4, bool), PairOptions(stride=1))
+    got = compute_pairs(
+        np.arange(4), t, np.zeros((4, 3)), q, np.ones(4, bool), PairOptions(stride=1)
+    )
     kinds = {(int(i), int(j)): k for i, j, k in zip(got["i"], got["j"], got["kind"], strict=True)}
-    assert kinds[(0, 1)] == "high" and kinds[(0, 2)] == "high" and kinds[(2, 3)] == "high"  # 15, 45, 15 deg
+    assert (
+        kinds[(0, 1)] == "high" and kinds[(0, 2)] == "high" and kinds[(2, 3)] == "high"
+    )  # 15, 45, 15 deg
     assert (0, 3) not in kinds and kinds[(1, 3)] == "high"

@@ -36,12 +36,24 @@ print("ok")
 """
 
 
-@pytest.mark.parametrize("first", [[], ["zjhvo.conversion.convert", "zjhvo.validation", "zjhvo.overview"],
-                                   ["zjhvo.conversion.sync", "zjhvo.pairs", "zjhvo.flow"]])
-def test_public_functions_survive_repeated_calls_in_any_import_order(first, tmp_path: Path, small_bag: Path):
+@pytest.mark.parametrize(
+    "first",
+    [
+        [],
+        ["zjhvo.conversion.convert", "zjhvo.validation", "zjhvo.overview"],
+        ["zjhvo.conversion.sync", "zjhvo.pairs", "zjhvo.flow"],
+    ],
+)
+def test_public_functions_survive_repeated_calls_in_any_import_order(
+    first, tmp_path: Path, small_bag: Path
+):
     script = textwrap.dedent(SCRIPT.format(first=first))
-    out = subprocess.run([sys.executable, "-c", script, str(tmp_path), str(small_bag)], capture_output=True,
-                         text=True, timeout=300)
+    out = subprocess.run(
+        [sys.executable, "-c", script, str(tmp_path), str(small_bag)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert out.returncode == 0, out.stderr[-3000:]
     assert out.stdout.strip().endswith("ok")
 

@@ -67,24 +67,34 @@ class CameraCalibration:
             raise CalibrationError("D has NaN or infinite entries", where=where)
         d.setflags(write=False)
         object.__setattr__(self, "D", d)
-        object.__setattr__(self, "T_ego_cam", _frozen_array(self.T_ego_cam, (4, 4), "T_ego_cam", where))
+        object.__setattr__(
+            self, "T_ego_cam", _frozen_array(self.T_ego_cam, (4, 4), "T_ego_cam", where)
+        )
         if int(self.width) <= 0 or int(self.height) <= 0:
-            raise CalibrationError(f"image size {self.width}x{self.height} is not positive", where=where)
+            raise CalibrationError(
+                f"image size {self.width}x{self.height} is not positive", where=where
+            )
         object.__setattr__(self, "width", int(self.width))
         object.__setattr__(self, "height", int(self.height))
         fx, fy, cx, cy = self.K[0, 0], self.K[1, 1], self.K[0, 2], self.K[1, 2]
         if fx <= 0 or fy <= 0:
-            raise CalibrationError(f"focal lengths must be positive, got fx={fx}, fy={fy}", where=where)
+            raise CalibrationError(
+                f"focal lengths must be positive, got fx={fx}, fy={fy}", where=where
+            )
         if not (0 <= cx < self.width and 0 <= cy < self.height):
             raise CalibrationError(
                 f"principal point ({cx}, {cy}) lies outside the {self.width}x{self.height} image",
                 where=where,
             )
         if not np.allclose(self.K[2], [0, 0, 1]) or self.K[1, 0] != 0:
-            raise CalibrationError(f"K's last row must be [0, 0, 1], got {self.K[2].tolist()}", where=where)
+            raise CalibrationError(
+                f"K's last row must be [0, 0, 1], got {self.K[2].tolist()}", where=where
+            )
         if not is_rotation(self.T_ego_cam[:3, :3], tol=ROTATION_TOL):
-            raise CalibrationError(f"T_ego_cam's rotation is not orthonormal with det +1 (to {ROTATION_TOL:g})",
-                                   where=where)
+            raise CalibrationError(
+                f"T_ego_cam's rotation is not orthonormal with det +1 (to {ROTATION_TOL:g})",
+                where=where,
+            )
         if not np.allclose(self.T_ego_cam[3], [0, 0, 0, 1]):
             raise CalibrationError("T_ego_cam's last row must be [0, 0, 0, 1]", where=where)
 
@@ -112,7 +122,15 @@ class CameraCalibration:
         missing = [k for k in cls._KEYS if k not in d]
         if missing:
             raise CalibrationError(f"missing keys {missing}", where=f"camera {name}")
-        return cls(name, d["width"], d["height"], d["K"], d["D"], str(d["distortion_model"]), d["T_ego_cam"])
+        return cls(
+            name,
+            d["width"],
+            d["height"],
+            d["K"],
+            d["D"],
+            str(d["distortion_model"]),
+            d["T_ego_cam"],
+        )
 
     # ------------------------------------------------------------------ image geometry
     def resized(self, width: int, height: int) -> CameraCalibration:
@@ -124,14 +142,18 @@ class CameraCalibration:
         k[1, 1] *= sy
         k[0, 2] = (k[0, 2] + 0.5) * sx - 0.5
         k[1, 2] = (k[1, 2] + 0.5) * sy - 0.5
-        return CameraCalibration(self.name, width, height, k, self.D, self.distortion_model, self.T_ego_cam)
+        return CameraCalibration(
+            self.name, width, height, k, self.D, self.distortion_model, self.T_ego_cam
+        )
 
     def cropped(self, x0: int, y0: int, width: int, height: int) -> CameraCalibration:
         """The calibration of the crop ``[y0:y0+height, x0:x0+width]`` of this camera's image."""
         k = self.K.copy()
         k[0, 2] -= x0
         k[1, 2] -= y0
-        return CameraCalibration(self.name, width, height, k, self.D, self.distortion_model, self.T_ego_cam)
+        return CameraCalibration(
+            self.name, width, height, k, self.D, self.distortion_model, self.T_ego_cam
+        )
 
     def allclose(self, other: CameraCalibration, atol: float = 1e-9) -> bool:
         return (
@@ -209,11 +231,36 @@ class RigCalibration:
 # Tolerant reader for the published release's calibration.yaml (key names are not published).
 
 _K_KEYS = ("K", "k", "camera_matrix", "intrinsics", "intrinsic", "intrinsic_matrix", "cam_matrix")
-_D_KEYS = ("D", "d", "dist_coeffs", "distortion_coefficients", "distortion", "dist", "distortion_coeffs")
+_D_KEYS = (
+    "D",
+    "d",
+    "dist_coeffs",
+    "distortion_coefficients",
+    "distortion",
+    "dist",
+    "distortion_coeffs",
+)
 _MODEL_KEYS = ("distortion_model", "model", "camera_model")
-_T_KEYS = ("T_ego_cam", "T_base_cam", "T_baselink_cam", "T_base_link_cam", "extrinsic", "extrinsics",
-           "T_cam_to_ego", "T_cam2ego", "T_cam_to_base", "transform", "T")
-_T_INV_KEYS = ("T_cam_ego", "T_cam_base", "T_cam_base_link", "T_cam_imu", "T_cam_body")  # ego -> camera: inverted
+_T_KEYS = (
+    "T_ego_cam",
+    "T_base_cam",
+    "T_baselink_cam",
+    "T_base_link_cam",
+    "extrinsic",
+    "extrinsics",
+    "T_cam_to_ego",
+    "T_cam2ego",
+    "T_cam_to_base",
+    "transform",
+    "T",
+)
+_T_INV_KEYS = (
+    "T_cam_ego",
+    "T_cam_base",
+    "T_cam_base_link",
+    "T_cam_imu",
+    "T_cam_body",
+)  # ego -> camera: inverted
 _Q_KEYS = ("quaternion", "rotation", "q", "orientation", "rotation_quaternion")
 _TR_KEYS = ("translation", "t", "position", "xyz")
 _SIZE_KEYS = ("image_size", "resolution", "size")
@@ -265,6 +312,7 @@ def _quaternion(v: Any, where: str) -> tuple[np.ndarray, bool]:
 
 def _alias(name: str, entries: Mapping[str, Any]) -> str | None:
     """An entry naming the same camera in another spelling (``front_left`` for ``cam_front_left``)."""
+
     def norm(x: str) -> str:
         x = re.sub(r"[^a-z0-9]", "", str(x).lower())
         return re.sub(r"^(camera|cam)", "", x)
@@ -274,7 +322,9 @@ def _alias(name: str, entries: Mapping[str, Any]) -> str | None:
 
 
 def read_release_calibration(
-    path: str | Path, cameras: Iterable[str] = DEFAULT_CAMERAS, default_size: tuple[int, int] = (1152, 720)
+    path: str | Path,
+    cameras: Iterable[str] = DEFAULT_CAMERAS,
+    default_size: tuple[int, int] = (1152, 720),
 ) -> RigCalibration:
     """Read a release-style calibration.yaml tolerantly.
 
@@ -307,20 +357,29 @@ def read_release_calibration(
         if c is None:
             alias = _alias(name, root)
             if alias is None:
-                raise CalibrationError(f"no entry for camera {name!r} (found {sorted(root)})", path=path,
-                                       hint="rename the entry or the profile's camera")
+                raise CalibrationError(
+                    f"no entry for camera {name!r} (found {sorted(root)})",
+                    path=path,
+                    hint="rename the entry or the profile's camera",
+                )
             warnings.append(f"{name}: read from entry {alias!r}")
             c = root[alias]
         kk, kv = _first(c, _K_KEYS)
         if kk is None:
-            raise CalibrationError(f"no intrinsics (looked for {list(_K_KEYS)})", path=path, where=where)
+            raise CalibrationError(
+                f"no intrinsics (looked for {list(_K_KEYS)})", path=path, where=where
+            )
         try:
             k = _intrinsics(kv, where)
         except ValueError as err:
-            raise CalibrationError(f"intrinsics {kk!r} malformed: {err}", path=path, where=where) from err
+            raise CalibrationError(
+                f"intrinsics {kk!r} malformed: {err}", path=path, where=where
+            ) from err
         dk, dv = _first(c, _D_KEYS)
         if dk is None:
-            warnings.append(f"{name}: no distortion key (looked for {list(_D_KEYS)}); assuming zero")
+            warnings.append(
+                f"{name}: no distortion key (looked for {list(_D_KEYS)}); assuming zero"
+            )
             dv = [0.0] * 5
         dv = _matrix(dv)
         mk, model = _first(c, _MODEL_KEYS)
@@ -349,7 +408,9 @@ def read_release_calibration(
             try:
                 t_mat = np.asarray(_matrix(tv), dtype=np.float64).reshape(4, 4)
             except ValueError as err:
-                raise CalibrationError(f"extrinsics {tk!r} is not 4x4", path=path, where=where) from err
+                raise CalibrationError(
+                    f"extrinsics {tk!r} is not 4x4", path=path, where=where
+                ) from err
             if inverted:
                 from .geometry import se3_inverse
 
@@ -366,7 +427,9 @@ def read_release_calibration(
                         warnings.append(f"{name}: quaternion {qk!r} is in w,x,y,z order")
                     else:
                         raise CalibrationError(
-                            f"quaternion {qk!r} + {trk!r} disagree with 4x4 {tk!r}", path=path, where=where
+                            f"quaternion {qk!r} + {trk!r} disagree with 4x4 {tk!r}",
+                            path=path,
+                            where=where,
                         )
             else:
                 if ambiguous:
@@ -383,7 +446,9 @@ def read_release_calibration(
         r = np.asarray(t_mat)[:3, :3]
         ortho = float(np.abs(r @ r.T - np.eye(3)).max())
         if ortho > 1e-9:
-            warnings.append(f"{name}: extrinsic rotation is orthonormal only to {ortho:.1e}; used as given")
+            warnings.append(
+                f"{name}: extrinsic rotation is orthonormal only to {ortho:.1e}; used as given"
+            )
         try:
             cams.append(CameraCalibration(name, int(w), int(h), k, dv, str(model), t_mat))
         except CalibrationError as err:

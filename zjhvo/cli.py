@@ -40,8 +40,15 @@ def configure_logging(verbose: int = 0, quiet: bool = False) -> None:
         if isinstance(h, _ClickHandler):
             logger.removeHandler(h)
     logger.addHandler(_ClickHandler())
-    logger.setLevel(logging.ERROR if quiet else logging.DEBUG if verbose > 1 else
-                    logging.INFO if verbose == 1 else logging.WARNING)
+    logger.setLevel(
+        logging.ERROR
+        if quiet
+        else logging.DEBUG
+        if verbose > 1
+        else logging.INFO
+        if verbose == 1
+        else logging.WARNING
+    )
 
 
 def _debug(ctx: click.Context) -> bool:
@@ -70,9 +77,12 @@ class _Group(click.Group):
         except Exception as err:
             if _debug(ctx):
                 raise
-            click.secho(f"internal error: {type(err).__name__}: {err}. This is a bug in zjhvo {__version__}: "
-                        f"please report it to {REPORT_URL} with the output of the same command run with --debug",
-                        fg="red", err=True)
+            click.secho(
+                f"internal error: {type(err).__name__}: {err}. This is a bug in zjhvo {__version__}: "
+                f"please report it to {REPORT_URL} with the output of the same command run with --debug",
+                fg="red",
+                err=True,
+            )
             ctx.exit(EXIT_INTERNAL)
 
 
@@ -91,24 +101,39 @@ class _PairsCount(click.ParamType):
 
     name = "N|all"
 
-    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> int | None:
+    def convert(
+        self, value: Any, param: click.Parameter | None, ctx: click.Context | None
+    ) -> int | None:
         if value is None or (isinstance(value, str) and value.strip().lower() == "all"):
             return None
         try:
             n = int(str(value).strip())
         except ValueError:
-            self.fail(f"{value!r} is not a number of pairs; give a whole number >= 1 or 'all'", param, ctx)
+            self.fail(
+                f"{value!r} is not a number of pairs; give a whole number >= 1 or 'all'", param, ctx
+            )
         if n < 1:
             self.fail(f"{n} pairs: give a whole number >= 1 or 'all'", param, ctx)
         return n
 
 
 def _parse_size(text: str) -> int:
-    units = {"": 1, "b": 1, "k": 1e3, "kb": 1e3, "m": 1e6, "mb": 1e6, "g": 1e9, "gb": 1e9, "t": 1e12, "tb": 1e12}
+    units = {
+        "": 1,
+        "b": 1,
+        "k": 1e3,
+        "kb": 1e3,
+        "m": 1e6,
+        "mb": 1e6,
+        "g": 1e9,
+        "gb": 1e9,
+        "t": 1e12,
+        "tb": 1e12,
+    }
     s = text.strip().lower()
     num = s.rstrip("kmgtb")
     try:
-        return int(float(num) * units[s[len(num):]])
+        return int(float(num) * units[s[len(num) :]])
     except (ValueError, KeyError):
         raise click.BadParameter(f"{text!r} is not a size like 2GB or 500MB") from None
 
@@ -127,8 +152,11 @@ Shell completion (bash): eval "$(_ZJHVO_COMPLETE=bash_source zjhvo)"  (zsh: zsh_
 """
 
 
-@click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 110},
-             epilog=EPILOG)
+@click.group(
+    cls=_Group,
+    context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 110},
+    epilog=EPILOG,
+)
 @click.version_option(__version__, prog_name="zjhvo")
 @click.option("-v", "--verbose", count=True, help="More messages (-vv: debug).")
 @click.option("-q", "--quiet", is_flag=True, help="Errors only; no progress bars.")
@@ -147,22 +175,57 @@ def main(verbose: int, quiet: bool, debug: bool) -> None:
 
 @main.command()
 @click.argument("sources", nargs=-1, required=True, type=click.Path(path_type=Path))
-@click.option("-o", "--output", "root", required=True, type=click.Path(path_type=Path, file_okay=False),
-              help="Dataset root to write (created if missing).")
-@click.option("--profile", default=None, metavar="NAME|FILE",
-              help="Profile name (zjhvo-robot, zjhvo-release) or YAML path. Default: by source.")
-@click.option("--calibration", type=click.Path(path_type=Path, exists=True, dir_okay=False), default=None,
-              help="Calibration YAML to use instead of the recording's.")
-@click.option("--topic", "topics", multiple=True, metavar="KEY=VALUE",
-              help="Profile override, e.g. cam_left.image_topic=/left/compressed or localisation.topic=/pose.")
-@click.option("--jobs", "-j", default=1, show_default=True, type=click.IntRange(min=1),
-              help="Recordings converted in parallel processes.")
+@click.option(
+    "-o",
+    "--output",
+    "root",
+    required=True,
+    type=click.Path(path_type=Path, file_okay=False),
+    help="Dataset root to write (created if missing).",
+)
+@click.option(
+    "--profile",
+    default=None,
+    metavar="NAME|FILE",
+    help="Profile name (zjhvo-robot, zjhvo-release) or YAML path. Default: by source.",
+)
+@click.option(
+    "--calibration",
+    type=click.Path(path_type=Path, exists=True, dir_okay=False),
+    default=None,
+    help="Calibration YAML to use instead of the recording's.",
+)
+@click.option(
+    "--topic",
+    "topics",
+    multiple=True,
+    metavar="KEY=VALUE",
+    help="Profile override, e.g. cam_left.image_topic=/left/compressed or localisation.topic=/pose.",
+)
+@click.option(
+    "--jobs",
+    "-j",
+    default=1,
+    show_default=True,
+    type=click.IntRange(min=1),
+    help="Recordings converted in parallel processes.",
+)
 @click.option("--overwrite", is_flag=True, help="Replace sequences that exist already.")
 @click.option("--no-progress", is_flag=True, help="No progress bars.")
 @click.option("--json", "as_json", is_flag=True, help="Print the summaries as JSON.")
 @click.pass_context
-def convert(ctx: click.Context, sources: tuple[Path, ...], root: Path, profile: str | None, calibration: Path | None,
-            topics: tuple[str, ...], jobs: int, overwrite: bool, no_progress: bool, as_json: bool) -> None:
+def convert(
+    ctx: click.Context,
+    sources: tuple[Path, ...],
+    root: Path,
+    profile: str | None,
+    calibration: Path | None,
+    topics: tuple[str, ...],
+    jobs: int,
+    overwrite: bool,
+    no_progress: bool,
+    as_json: bool,
+) -> None:
     """Convert recordings (.bag, .db3, .mcap, ROS2 bag folders) or release folders into ROOT.
 
     \b
@@ -183,17 +246,32 @@ def convert(ctx: click.Context, sources: tuple[Path, ...], root: Path, profile: 
         if not sep or not k.strip():
             raise click.BadParameter(f"{t!r} must look like KEY=VALUE", param_hint="--topic")
         overrides.append((k.strip(), v.strip()))
-    opt = ConvertOptions(profile, str(calibration) if calibration else None, tuple(overrides), overwrite, jobs,
-                         _progress(ctx, no_progress or as_json))
+    opt = ConvertOptions(
+        profile,
+        str(calibration) if calibration else None,
+        tuple(overrides),
+        overwrite,
+        jobs,
+        _progress(ctx, no_progress or as_json),
+    )
     results = run(sources, root, opt)
     failed = [r for r in results if r.status == "failed"]
     if as_json:
         _echo_json({"root": str(root), "sequences": [r.to_dict() for r in results]})
     else:
-        rows = [{"sequence": r.name, "status": r.status, "frames": r.frames, "with pose": r.frames_with_pose,
-                 "dropped": ", ".join(f"{k}={v}" for k, v in r.dropped.items()) or "-",
-                 "span s": f"{r.duration_s:.1f}", "path m": f"{r.path_length_m:.1f}", "time s": f"{r.seconds:.1f}"}
-                for r in results]
+        rows = [
+            {
+                "sequence": r.name,
+                "status": r.status,
+                "frames": r.frames,
+                "with pose": r.frames_with_pose,
+                "dropped": ", ".join(f"{k}={v}" for k, v in r.dropped.items()) or "-",
+                "span s": f"{r.duration_s:.1f}",
+                "path m": f"{r.path_length_m:.1f}",
+                "time s": f"{r.seconds:.1f}",
+            }
+            for r in results
+        ]
         click.echo(format_table(rows, list(rows[0]) if rows else ["sequence"]))
         for r in results:
             for w in r.warnings:
@@ -223,18 +301,38 @@ def info(root: Path, as_json: bool) -> None:
         _echo_json(res)
         return
     click.echo(f"{res['root']}  (schema {res['schema_version']}, written by {res['writer']})")
-    cols = ["name", "source_kind", "frames", "frames_with_pose", "dropped_frames", "duration_s", "path_length_m",
-            "size_mb", "pairs", "warnings"]
+    cols = [
+        "name",
+        "source_kind",
+        "frames",
+        "frames_with_pose",
+        "dropped_frames",
+        "duration_s",
+        "path_length_m",
+        "size_mb",
+        "pairs",
+        "warnings",
+    ]
     click.echo(format_table(res["sequences"], cols))
     tot = res["sequences"]
-    click.echo(f"{len(tot)} sequences, {sum(s['frames'] for s in tot)} frames, "
-               f"{sum(s['path_length_m'] for s in tot):.1f} m")
+    click.echo(
+        f"{len(tot)} sequences, {sum(s['frames'] for s in tot)} frames, "
+        f"{sum(s['path_length_m'] for s in tot):.1f} m"
+    )
 
 
 @main.command()
 @click.argument("root", type=click.Path(path_type=Path))
-@click.option("--decode", is_flag=True, help="Also decode every JPEG (all cores, with a progress bar).")
-@click.option("--jobs", "-j", default=None, type=click.IntRange(min=1), help="Processes for --decode (default: all cores).")
+@click.option(
+    "--decode", is_flag=True, help="Also decode every JPEG (all cores, with a progress bar)."
+)
+@click.option(
+    "--jobs",
+    "-j",
+    default=None,
+    type=click.IntRange(min=1),
+    help="Processes for --decode (default: all cores).",
+)
 @click.option("--json", "as_json", is_flag=True, help="Print the findings as JSON.")
 @click.pass_context
 def validate(ctx: click.Context, root: Path, decode: bool, jobs: int | None, as_json: bool) -> None:
@@ -249,7 +347,9 @@ def validate(ctx: click.Context, root: Path, decode: bool, jobs: int | None, as_
 
     findings = run(root, decode=decode, jobs=jobs, progress=_progress(ctx, as_json))
     if as_json:
-        _echo_json({"root": str(root), "ok": not findings, "findings": [f.to_dict() for f in findings]})
+        _echo_json(
+            {"root": str(root), "ok": not findings, "findings": [f.to_dict() for f in findings]}
+        )
     else:
         for f in findings:
             click.secho(f"FAIL {f}", fg="red")
@@ -264,21 +364,53 @@ def validate(ctx: click.Context, root: Path, decode: bool, jobs: int | None, as_
 @main.command("build-pairs")
 @click.argument("root", type=click.Path(path_type=Path))
 @click.argument("sequences", nargs=-1)
-@click.option("--stride", default=8, show_default=True, type=click.IntRange(min=1),
-              help="Use frames with frame % stride == 0.")
-@click.option("--window-s", default=60.0, show_default=True, type=click.FloatRange(min=0),
-              help="Largest |t_j - t_i| (inclusive).")
-@click.option("--max-dist-m", default=4.0, show_default=True, type=click.FloatRange(min=0),
-              help="Largest ||p_i - p_j|| (inclusive).")
-@click.option("--high-deg", nargs=2, type=click.FloatRange(0, 180), default=(15.0, 45.0), show_default=True,
-              help="|yaw| range of high-rotation pairs; above it pairs are dropped.")
-@click.option("--overwrite", is_flag=True, help="Rebuild pairs built with other parameters or stale frames.")
+@click.option(
+    "--stride",
+    default=8,
+    show_default=True,
+    type=click.IntRange(min=1),
+    help="Use frames with frame % stride == 0.",
+)
+@click.option(
+    "--window-s",
+    default=60.0,
+    show_default=True,
+    type=click.FloatRange(min=0),
+    help="Largest |t_j - t_i| (inclusive).",
+)
+@click.option(
+    "--max-dist-m",
+    default=4.0,
+    show_default=True,
+    type=click.FloatRange(min=0),
+    help="Largest ||p_i - p_j|| (inclusive).",
+)
+@click.option(
+    "--high-deg",
+    nargs=2,
+    type=click.FloatRange(0, 180),
+    default=(15.0, 45.0),
+    show_default=True,
+    help="|yaw| range of high-rotation pairs; above it pairs are dropped.",
+)
+@click.option(
+    "--overwrite", is_flag=True, help="Rebuild pairs built with other parameters or stale frames."
+)
 @click.option("--no-plots", is_flag=True, help="Skip pairs_stats.png.")
 @click.option("--json", "as_json", is_flag=True, help="Print the summaries as JSON.")
 @click.pass_context
-def build_pairs_cmd(ctx: click.Context, root: Path, sequences: tuple[str, ...], stride: int, window_s: float,
-                    max_dist_m: float, high_deg: tuple[float, float], overwrite: bool, no_plots: bool,
-                    as_json: bool) -> None:
+def build_pairs_cmd(
+    ctx: click.Context,
+    root: Path,
+    sequences: tuple[str, ...],
+    stride: int,
+    window_s: float,
+    max_dist_m: float,
+    high_deg: tuple[float, float],
+    overwrite: bool,
+    no_plots: bool,
+    as_json: bool,
+) -> None:
     """Build pairs.parquet (high/standard-rotation partners) for the sequences of ROOT.
 
     \b
@@ -294,46 +426,129 @@ def build_pairs_cmd(ctx: click.Context, root: Path, sequences: tuple[str, ...], 
 
     lo, hi = high_deg
     if lo > hi:
-        raise click.BadParameter(f"the range {lo:g} {hi:g} is reversed; give LOW HIGH", param_hint="--high-deg")
+        raise click.BadParameter(
+            f"the range {lo:g} {hi:g} is reversed; give LOW HIGH", param_hint="--high-deg"
+        )
     opt = PairOptions(stride, window_s, max_dist_m, (lo, hi))
-    res = build_pairs(root, list(sequences) or None, opt, overwrite=overwrite, plots=not no_plots,
-                      progress=_progress(ctx, as_json))
+    res = build_pairs(
+        root,
+        list(sequences) or None,
+        opt,
+        overwrite=overwrite,
+        plots=not no_plots,
+        progress=_progress(ctx, as_json),
+    )
     if as_json:
-        _echo_json({"root": str(root), "options": opt.to_dict(), "sequences": [asdict(r) for r in res]})
+        _echo_json(
+            {"root": str(root), "options": opt.to_dict(), "sequences": [asdict(r) for r in res]}
+        )
         return
-    rows = [{"sequence": r.sequence, "status": r.status, "selected": r.selected, "anchors": r.anchors,
-             "high pairs": r.pairs_high, "standard pairs": r.pairs_standard,
-             "anchors w/o high": r.anchors_without_high, "time s": f"{r.seconds:.2f}"} for r in res]
+    rows = [
+        {
+            "sequence": r.sequence,
+            "status": r.status,
+            "selected": r.selected,
+            "anchors": r.anchors,
+            "high pairs": r.pairs_high,
+            "standard pairs": r.pairs_standard,
+            "anchors w/o high": r.anchors_without_high,
+            "time s": f"{r.seconds:.2f}",
+        }
+        for r in res
+    ]
     click.echo(format_table(rows, list(rows[0]) if rows else ["sequence"]))
-    click.echo(f"total: {sum(r.anchors for r in res)} anchors, {sum(r.pairs_high for r in res)} high, "
-               f"{sum(r.pairs_standard for r in res)} standard pairs")
+    click.echo(
+        f"total: {sum(r.anchors for r in res)} anchors, {sum(r.pairs_high for r in res)} high, "
+        f"{sum(r.pairs_standard for r in res)} standard pairs"
+    )
 
 
 @main.command("render-flow")
 @click.argument("root", type=click.Path(path_type=Path))
 @click.argument("sequences", nargs=-1)
-@click.option("-o", "--output", type=click.Path(path_type=Path, dir_okay=False), default=Path("flow.h5"),
-              show_default=True, help="HDF5 file to write (its folder is created).")
-@click.option("--pairs", "n_pairs", default="all", show_default=True, type=_PairsCount(),
-              help="How many pairs (a seeded random choice), or 'all'.")
-@click.option("--region", default="full", show_default=True, type=click.Choice(["full", "front", "rear"]),
-              help="Named BEV region.")
-@click.option("--size", default=128, show_default=True, type=click.IntRange(min=2), help="Grid cells per side.")
-@click.option("--resolution-m", default=0.8, show_default=True, type=click.FloatRange(min=0, min_open=True),
-              help="Metres per cell.")
-@click.option("--convention", default="paper", show_default=True, type=click.Choice(["paper", "top-view"]),
-              help="Grid axes: paper (DESIGN's formula, the ground seen from below) or top-view.")
-@click.option("--camera", default=None, help="Also mask cells not seen by this camera in both frames.")
-@click.option("--png", default=0, show_default=True, type=click.IntRange(min=0),
-              help="Write this many preview PNGs (with the photometric PASS/FAIL) next to the output.")
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(path_type=Path, dir_okay=False),
+    default=Path("flow.h5"),
+    show_default=True,
+    help="HDF5 file to write (its folder is created).",
+)
+@click.option(
+    "--pairs",
+    "n_pairs",
+    default="all",
+    show_default=True,
+    type=_PairsCount(),
+    help="How many pairs (a seeded random choice), or 'all'.",
+)
+@click.option(
+    "--region",
+    default="full",
+    show_default=True,
+    type=click.Choice(["full", "front", "rear"]),
+    help="Named BEV region.",
+)
+@click.option(
+    "--size",
+    default=128,
+    show_default=True,
+    type=click.IntRange(min=2),
+    help="Grid cells per side.",
+)
+@click.option(
+    "--resolution-m",
+    default=0.8,
+    show_default=True,
+    type=click.FloatRange(min=0, min_open=True),
+    help="Metres per cell.",
+)
+@click.option(
+    "--convention",
+    default="paper",
+    show_default=True,
+    type=click.Choice(["paper", "top-view"]),
+    help="Grid axes: paper (DESIGN's formula, the ground seen from below) or top-view.",
+)
+@click.option(
+    "--camera", default=None, help="Also mask cells not seen by this camera in both frames."
+)
+@click.option(
+    "--png",
+    default=0,
+    show_default=True,
+    type=click.IntRange(min=0),
+    help="Write this many preview PNGs (with the photometric PASS/FAIL) next to the output.",
+)
 @click.option("--seed", default=0, show_default=True, type=int)
-@click.option("--yes", "-y", is_flag=True, help="Write even when the output is larger than --max-size.")
-@click.option("--max-size", default="2GB", show_default=True, help="Ask for --yes above this (uncompressed) size.")
+@click.option(
+    "--yes", "-y", is_flag=True, help="Write even when the output is larger than --max-size."
+)
+@click.option(
+    "--max-size",
+    default="2GB",
+    show_default=True,
+    help="Ask for --yes above this (uncompressed) size.",
+)
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
 @click.pass_context
-def render_flow_cmd(ctx: click.Context, root: Path, sequences: tuple[str, ...], output: Path, n_pairs: int | None,
-                    region: str, size: int, resolution_m: float, convention: str, camera: str | None, png: int,
-                    seed: int, yes: bool, max_size: str, as_json: bool) -> None:
+def render_flow_cmd(
+    ctx: click.Context,
+    root: Path,
+    sequences: tuple[str, ...],
+    output: Path,
+    n_pairs: int | None,
+    region: str,
+    size: int,
+    resolution_m: float,
+    convention: str,
+    camera: str | None,
+    png: int,
+    seed: int,
+    yes: bool,
+    max_size: str,
+    as_json: bool,
+) -> None:
     """Export BEV flow ground truth (and masks) of pairs to HDF5, with PNG previews.
 
     \b
@@ -346,52 +561,134 @@ def render_flow_cmd(ctx: click.Context, root: Path, sequences: tuple[str, ...], 
     from .flow.grid import BevGrid
 
     limit = _parse_size(max_size)
-    opt = FlowExportOptions(BevGrid(size, resolution_m, convention=convention), region, n_pairs, camera, seed)
+    opt = FlowExportOptions(
+        BevGrid(size, resolution_m, convention=convention), region, n_pairs, camera, seed
+    )
     est = estimate_flow_export(root, opt, list(sequences) or None)
     msg = f"{est['pairs']} pairs, {_fmt_bytes(est['bytes'])} of flow and masks before compression -> {output}"
     if not as_json:
         click.echo(f"will write {msg}")
     if est["bytes"] > limit and not yes:
-        raise click.UsageError(f"the output would be {_fmt_bytes(est['bytes'])} (over --max-size {max_size}): "
-                               "pass --yes to write it, or fewer --pairs")
-    res = render_flow(root, output, opt, list(sequences) or None, png=png, progress=_progress(ctx, as_json))
+        raise click.UsageError(
+            f"the output would be {_fmt_bytes(est['bytes'])} (over --max-size {max_size}): "
+            "pass --yes to write it, or fewer --pairs"
+        )
+    res = render_flow(
+        root, output, opt, list(sequences) or None, png=png, progress=_progress(ctx, as_json)
+    )
     if as_json:
         _echo_json(res)
         return
     click.echo(f"wrote {res['pairs']} pairs to {res['output']} ({_fmt_bytes(res['bytes'])})")
     for c in res["checks"]:
-        click.secho(f"preview: {c['preview']}: {c['verdict']}", fg=None if c["passed"] else "yellow")
+        click.secho(
+            f"preview: {c['preview']}: {c['verdict']}", fg=None if c["passed"] else "yellow"
+        )
 
 
 @main.command("eval")
 @click.argument("specs", nargs=-1, required=True)
-@click.option("--root", type=click.Path(path_type=Path, file_okay=False), default=None,
-              help="Converted root: a GT given as a sequence name is read from it.")
-@click.option("-o", "--output", type=click.Path(path_type=Path, dir_okay=False), default=None,
-              help="JSON report to write (its folder is created).")
-@click.option("--plots", type=click.Path(path_type=Path, file_okay=False), default=None, help="Folder for PNG plots.")
-@click.option("--preset", type=click.Choice(["auto", "kitti", "short"]), default="auto", show_default=True,
-              help="Segment lengths: kitti 100..800 m, short 10..80 m (indoor); auto picks by path length.")
-@click.option("--times", "times", multiple=True, type=click.Path(path_type=Path, exists=True, dir_okay=False),
-              help="KITTI times.txt for 12-column (KITTI) files: once for all pairs, or once per pair.")
-@click.option("--rpe-delta", type=click.FloatRange(min=0, min_open=True), default=1.0, show_default=True,
-              help="RPE step (see --rpe-unit).")
-@click.option("--rpe-unit", type=click.Choice(["m", "frames"]), default="m", show_default=True,
-              help="RPE step in metres of path or in frames (as evo's --delta_unit).")
-@click.option("--frame", type=click.Choice(["auto", "rep103", "camera"]), default="auto", show_default=True,
-              help="Axes of the files (camera: KITTI's y-down ground truth); auto detects.")
-@click.option("--kitti-arithmetic", type=click.Choice(["devkit", "float64"]), default="devkit", show_default=True,
-              help="RTE/RRE with the devkit's float32 steps (as published) or in float64.")
-@click.option("--scale-first-m", type=click.FloatRange(min=0, min_open=True), default=None,
-              help="Monocular: scale the prediction on the first N m of GT.")
-@click.option("--max-dt-ms", type=click.FloatRange(min=0), default=10.0, show_default=True,
-              help="Stamp association tolerance.")
-@click.option("--align", "align_", type=click.Choice(["se3", "sim3", "se2", "none"]), default="se3", show_default=True,
-              help="Alignment used for the plots.")
-@click.option("--json", "as_json", is_flag=True, help="Print the whole report as JSON (instead of the table).")
-def eval_cmd(specs: tuple[str, ...], root: Path | None, output: Path | None, plots: Path | None, preset: str,
-             times: tuple[Path, ...], rpe_delta: float, rpe_unit: str, frame: str, kitti_arithmetic: str,
-             scale_first_m: float | None, max_dt_ms: float, align_: str, as_json: bool) -> None:
+@click.option(
+    "--root",
+    type=click.Path(path_type=Path, file_okay=False),
+    default=None,
+    help="Converted root: a GT given as a sequence name is read from it.",
+)
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(path_type=Path, dir_okay=False),
+    default=None,
+    help="JSON report to write (its folder is created).",
+)
+@click.option(
+    "--plots",
+    type=click.Path(path_type=Path, file_okay=False),
+    default=None,
+    help="Folder for PNG plots.",
+)
+@click.option(
+    "--preset",
+    type=click.Choice(["auto", "kitti", "short"]),
+    default="auto",
+    show_default=True,
+    help="Segment lengths: kitti 100..800 m, short 10..80 m (indoor); auto picks by path length.",
+)
+@click.option(
+    "--times",
+    "times",
+    multiple=True,
+    type=click.Path(path_type=Path, exists=True, dir_okay=False),
+    help="KITTI times.txt for 12-column (KITTI) files: once for all pairs, or once per pair.",
+)
+@click.option(
+    "--rpe-delta",
+    type=click.FloatRange(min=0, min_open=True),
+    default=1.0,
+    show_default=True,
+    help="RPE step (see --rpe-unit).",
+)
+@click.option(
+    "--rpe-unit",
+    type=click.Choice(["m", "frames"]),
+    default="m",
+    show_default=True,
+    help="RPE step in metres of path or in frames (as evo's --delta_unit).",
+)
+@click.option(
+    "--frame",
+    type=click.Choice(["auto", "rep103", "camera"]),
+    default="auto",
+    show_default=True,
+    help="Axes of the files (camera: KITTI's y-down ground truth); auto detects.",
+)
+@click.option(
+    "--kitti-arithmetic",
+    type=click.Choice(["devkit", "float64"]),
+    default="devkit",
+    show_default=True,
+    help="RTE/RRE with the devkit's float32 steps (as published) or in float64.",
+)
+@click.option(
+    "--scale-first-m",
+    type=click.FloatRange(min=0, min_open=True),
+    default=None,
+    help="Monocular: scale the prediction on the first N m of GT.",
+)
+@click.option(
+    "--max-dt-ms",
+    type=click.FloatRange(min=0),
+    default=10.0,
+    show_default=True,
+    help="Stamp association tolerance.",
+)
+@click.option(
+    "--align",
+    "align_",
+    type=click.Choice(["se3", "sim3", "se2", "none"]),
+    default="se3",
+    show_default=True,
+    help="Alignment used for the plots.",
+)
+@click.option(
+    "--json", "as_json", is_flag=True, help="Print the whole report as JSON (instead of the table)."
+)
+def eval_cmd(
+    specs: tuple[str, ...],
+    root: Path | None,
+    output: Path | None,
+    plots: Path | None,
+    preset: str,
+    times: tuple[Path, ...],
+    rpe_delta: float,
+    rpe_unit: str,
+    frame: str,
+    kitti_arithmetic: str,
+    scale_first_m: float | None,
+    max_dt_ms: float,
+    align_: str,
+    as_json: bool,
+) -> None:
     """Evaluate predictions: GT PRED [GT PRED ...] (TUM, KITTI, relative 3-DoF, or a sequence name).
 
     \b
@@ -405,7 +702,9 @@ def eval_cmd(specs: tuple[str, ...], root: Path | None, output: Path | None, plo
     from .evaluation.run import EvalOptions, evaluate, markdown_table, unique_names
 
     if len(specs) % 2:
-        raise click.BadParameter("give GT PRED pairs (an even number of arguments)", param_hint="SPECS")
+        raise click.BadParameter(
+            "give GT PRED pairs (an even number of arguments)", param_hint="SPECS"
+        )
     pairs, seq_names = [], []
     for g, p in zip(specs[::2], specs[1::2], strict=True):
         if root is not None and not Path(g).exists():
@@ -415,14 +714,33 @@ def eval_cmd(specs: tuple[str, ...], root: Path | None, output: Path | None, plo
             seq_names.append(None)
         pairs.append((g, p))
     names = unique_names([p for _, p in pairs])
-    by_seq = [s if s is not None and seq_names.count(s) == 1 else n for s, n in zip(seq_names, names, strict=True)]
+    by_seq = [
+        s if s is not None and seq_names.count(s) == 1 else n
+        for s, n in zip(seq_names, names, strict=True)
+    ]
     if times and len(times) not in (1, len(pairs)):
-        raise click.BadParameter(f"{len(times)} files for {len(pairs)} pairs: give one for all, or one per pair",
-                                 param_hint="--times")
-    opt = EvalOptions(preset=preset, scale_first_m=scale_first_m, max_dt_ms=max_dt_ms, align=align_,
-                      rpe_delta=rpe_delta, rpe_unit=rpe_unit, frame=frame, kitti_arithmetic=kitti_arithmetic)
-    rep = evaluate(pairs, opt, names=by_seq, output=output, plots=plots,
-                   times=[str(t) for t in times] if times else None)
+        raise click.BadParameter(
+            f"{len(times)} files for {len(pairs)} pairs: give one for all, or one per pair",
+            param_hint="--times",
+        )
+    opt = EvalOptions(
+        preset=preset,
+        scale_first_m=scale_first_m,
+        max_dt_ms=max_dt_ms,
+        align=align_,
+        rpe_delta=rpe_delta,
+        rpe_unit=rpe_unit,
+        frame=frame,
+        kitti_arithmetic=kitti_arithmetic,
+    )
+    rep = evaluate(
+        pairs,
+        opt,
+        names=by_seq,
+        output=output,
+        plots=plots,
+        times=[str(t) for t in times] if times else None,
+    )
     if as_json:
         click.echo(json.dumps(rep, indent=2, allow_nan=False))
         return
@@ -433,11 +751,15 @@ def eval_cmd(specs: tuple[str, ...], root: Path | None, output: Path | None, plo
     for n, m in rep["sequences"].items():
         if m["lengths_skipped_m"]:
             tip = "; --preset short suits indoor runs" if o["preset_used"] == "kitti" else ""
-            click.echo(f"note: {n}: segment lengths {m['lengths_skipped_m']} m exceed the trajectory "
-                       f"({m['path_length_m']:.0f} m) and were skipped{tip}")
+            click.echo(
+                f"note: {n}: segment lengths {m['lengths_skipped_m']} m exceed the trajectory "
+                f"({m['path_length_m']:.0f} m) and were skipped{tip}"
+            )
         if m["frame"] != "rep103":
-            click.echo(f"note: {n}: files in the {m['frame']} frame (y down, z forward): mapped to z-up for "
-                       "SE(2) ATE and the lateral error")
+            click.echo(
+                f"note: {n}: files in the {m['frame']} frame (y down, z forward): mapped to z-up for "
+                "SE(2) ATE and the lateral error"
+            )
     for inp in rep["inputs"]:
         for side in ("gt", "pred"):
             for w in inp[side]["warnings"]:
@@ -451,8 +773,13 @@ def eval_cmd(specs: tuple[str, ...], root: Path | None, output: Path | None, plo
 @main.command("export-tum")
 @click.argument("root", type=click.Path(path_type=Path))
 @click.argument("sequence")
-@click.option("-o", "--output", type=click.Path(path_type=Path, dir_okay=False), default=None,
-              help="File to write, its folder created (default: stdout).")
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(path_type=Path, dir_okay=False),
+    default=None,
+    help="File to write, its folder created (default: stdout).",
+)
 def export_tum(root: Path, sequence: str, output: Path | None) -> None:
     """Write a sequence's frame poses as a TUM file (timestamp x y z qx qy qz qw).
 
@@ -469,12 +796,26 @@ def export_tum(root: Path, sequence: str, output: Path | None) -> None:
 
 
 @main.command()
-@click.argument("directory", required=False, type=click.Path(path_type=Path, file_okay=False),
-                default=Path("zjhvo-demo"))
-@click.option("--seconds", default=30.0, show_default=True, type=click.FloatRange(5.0, 3600.0),
-              help="Length of the synthetic recording (5 s to 1 h).")
-@click.option("--format", "fmt", default="mcap-ros2", show_default=True,
-              type=click.Choice(["ros1", "ros2-db3", "ros2-mcap", "mcap-ros2", "mcap-ros1"]))
+@click.argument(
+    "directory",
+    required=False,
+    type=click.Path(path_type=Path, file_okay=False),
+    default=Path("zjhvo-demo"),
+)
+@click.option(
+    "--seconds",
+    default=30.0,
+    show_default=True,
+    type=click.FloatRange(5.0, 3600.0),
+    help="Length of the synthetic recording (5 s to 1 h).",
+)
+@click.option(
+    "--format",
+    "fmt",
+    default="mcap-ros2",
+    show_default=True,
+    type=click.Choice(["ros1", "ros2-db3", "ros2-mcap", "mcap-ros2", "mcap-ros1"]),
+)
 def demo(directory: Path, seconds: float, fmt: str) -> None:
     """Synthesise a small recording and run the whole chain on it, ending with a picture.
 

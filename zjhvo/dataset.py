@@ -31,8 +31,11 @@ class Sequence:
         self.dir = Path(path)
         meta_path = self.dir / layout.SEQUENCE_JSON
         if not meta_path.is_file():
-            raise LayoutError("not a complete sequence (no sequence.json)", path=self.dir,
-                              hint="re-run zjhvo convert for its source")
+            raise LayoutError(
+                "not a complete sequence (no sequence.json)",
+                path=self.dir,
+                hint="re-run zjhvo convert for its source",
+            )
         try:
             self.meta: dict[str, Any] = json.loads(meta_path.read_text())
         except json.JSONDecodeError as err:
@@ -114,7 +117,9 @@ class Sequence:
         ds = self._jpeg_ds.get(cam)
         if ds is None:
             if cam not in self.cameras:
-                raise LayoutError(f"no camera {cam!r}; cameras are {list(self.cameras)}", path=self.dir)
+                raise LayoutError(
+                    f"no camera {cam!r}; cameras are {list(self.cameras)}", path=self.dir
+                )
             ds = self._jpeg_ds[cam] = f[cam]["jpeg"]
             self._fast[cam] = _vlen_offsets(ds, self._fd)
         fast = self._fast.get(cam)
@@ -135,7 +140,9 @@ class Sequence:
         buf = self.jpeg_array(cam, frame)
         img = cv2.imdecode(buf, cv2.IMREAD_COLOR)
         if img is None:
-            raise LayoutError(f"JPEG of {cam} frame {frame} does not decode", path=self.dir / layout.IMAGES)
+            raise LayoutError(
+                f"JPEG of {cam} frame {frame} does not decode", path=self.dir / layout.IMAGES
+            )
         return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
 
     def close(self) -> None:
@@ -204,7 +211,9 @@ def _vlen_offsets(ds: h5py.Dataset, fd: int) -> tuple[np.ndarray, np.ndarray] | 
             m = min(per, n - start)
             if len(raw) < 16 * m:
                 return None
-            recs = np.frombuffer(raw[: 16 * m], dtype=[("len", "<u4"), ("addr", "<u8"), ("idx", "<u4")])
+            recs = np.frombuffer(
+                raw[: 16 * m], dtype=[("len", "<u4"), ("addr", "<u8"), ("idx", "<u4")]
+            )
             for k, (length, addr, idx) in enumerate(recs):
                 head = os.pread(fd, 16, int(addr))
                 if head[:4] != b"GCOL":

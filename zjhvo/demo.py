@@ -14,11 +14,23 @@ import numpy as np
 from .errors import OutputError
 from .layout import save_figure
 
-_SUFFIX = {"ros1": ".bag", "mcap-ros2": ".mcap", "mcap-ros1": ".mcap", "ros2-db3": "", "ros2-mcap": ""}
+_SUFFIX = {
+    "ros1": ".bag",
+    "mcap-ros2": ".mcap",
+    "mcap-ros1": ".mcap",
+    "ros2-db3": "",
+    "ros2-mcap": "",
+}
 
 
-def run_demo(directory: str | Path = "zjhvo-demo", seconds: float = 30.0, fmt: str = "mcap-ros2",
-             echo: Callable[[str], Any] = print, width: int = 576, height: int = 360) -> dict[str, Any]:
+def run_demo(
+    directory: str | Path = "zjhvo-demo",
+    seconds: float = 30.0,
+    fmt: str = "mcap-ros2",
+    echo: Callable[[str], Any] = print,
+    width: int = 576,
+    height: int = 360,
+) -> dict[str, Any]:
     """Run the whole chain on a synthetic recording in ``directory``; returns what it made."""
     from .conversion.convert import ConvertOptions, convert
     from .overview import format_table, info
@@ -29,8 +41,11 @@ def run_demo(directory: str | Path = "zjhvo-demo", seconds: float = 30.0, fmt: s
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
     if any(d.iterdir()) and not (d / ".zjhvo-demo").exists():
-        raise OutputError("folder is not empty and was not made by zjhvo demo", path=d,
-                          hint="give a new or empty folder")
+        raise OutputError(
+            "folder is not empty and was not made by zjhvo demo",
+            path=d,
+            hint="give a new or empty folder",
+        )
     (d / ".zjhvo-demo").touch()
     rec = d / f"recording{_SUFFIX[fmt]}"
     root = d / "data"
@@ -39,17 +54,29 @@ def run_demo(directory: str | Path = "zjhvo-demo", seconds: float = 30.0, fmt: s
             shutil.rmtree(p)
         elif p.exists():
             p.unlink()
-    echo(f"[1/6] synthesising a {seconds:.0f} s four-camera recording ({fmt}, {width}x{height}) -> {rec}")
-    truth = synthesize(rec, fmt, RigOptions(duration_s=seconds, width=width, height=height, keep_images=False, seed=1))
+    echo(
+        f"[1/6] synthesising a {seconds:.0f} s four-camera recording ({fmt}, {width}x{height}) -> {rec}"
+    )
+    truth = synthesize(
+        rec,
+        fmt,
+        RigOptions(duration_s=seconds, width=width, height=height, keep_images=False, seed=1),
+    )
     echo(f"[2/6] converting -> {root}")
     res = convert([rec], root, ConvertOptions(progress=False))
     if res[0].status != "converted":
         raise OutputError(f"demo conversion failed: {res[0].error}", path=rec)
     rows = info(root)["sequences"]
-    echo(format_table(rows, ["name", "frames", "frames_with_pose", "duration_s", "path_length_m", "size_mb"]))
+    echo(
+        format_table(
+            rows, ["name", "frames", "frames_with_pose", "duration_s", "path_length_m", "size_mb"]
+        )
+    )
     echo("[3/6] validating")
     findings = validate(root)
-    echo("      ok: no findings" if not findings else "\n".join(f"      FAIL {f}" for f in findings))
+    echo(
+        "      ok: no findings" if not findings else "\n".join(f"      FAIL {f}" for f in findings)
+    )
     out: dict[str, Any] = {"recording": rec, "root": root, "findings": findings, "truth": truth}
     extra = _later_steps(root, echo)
     out.update(extra)
@@ -70,7 +97,9 @@ def _later_steps(root: Path, echo: Callable[[str], Any]) -> dict[str, Any]:
     echo("[4/6] building pairs (stride 8, +-60 s, 4 m, high 15-45 deg)")
     summ = build_pairs(root, options=PairOptions(), progress=False, plots=False)
     for s in summ:
-        echo(f"      {s.sequence}: {s.anchors} anchors, {s.pairs_high} high + {s.pairs_standard} standard pairs")
+        echo(
+            f"      {s.sequence}: {s.anchors} anchors, {s.pairs_high} high + {s.pairs_standard} standard pairs"
+        )
     out["pairs"] = summ
     try:
         from .datasets import PairDataset, collate
@@ -80,9 +109,19 @@ def _later_steps(root: Path, echo: Callable[[str], Any]) -> dict[str, Any]:
     echo("[5/6] one training batch from PairDataset (flow rendered on the fly)")
     import torch
 
-    ds = PairDataset(root, split=None, cameras=("cam_front_left",), size=(180, 288),
-                     grid=BevGrid(size=64, resolution_m=0.1), region="front", flow_camera="cam_front_left", seed=0)
-    loader = torch.utils.data.DataLoader(ds, batch_size=4, shuffle=False, collate_fn=collate, num_workers=0)
+    ds = PairDataset(
+        root,
+        split=None,
+        cameras=("cam_front_left",),
+        size=(180, 288),
+        grid=BevGrid(size=64, resolution_m=0.1),
+        region="front",
+        flow_camera="cam_front_left",
+        seed=0,
+    )
+    loader = torch.utils.data.DataLoader(
+        ds, batch_size=4, shuffle=False, collate_fn=collate, num_workers=0
+    )
     batch = next(iter(loader))
     for k, v in batch.items():
         if hasattr(v, "shape"):
@@ -115,8 +154,15 @@ def _picture(root: Path, png: Path, extra: dict[str, Any]) -> None:
     ax.plot(f["x"], f["y"], "-", lw=1.2, color="tab:blue")
     ax.plot(f["x"][k], f["y"][k], "o", color="tab:red")
     span = max(np.nanmax(f["x"]) - np.nanmin(f["x"]), np.nanmax(f["y"]) - np.nanmin(f["y"]), 1.0)
-    ax.annotate("", xy=(f["x"][k] + 0.08 * span * np.cos(f["yaw"][k]), f["y"][k] + 0.08 * span * np.sin(f["yaw"][k])),
-                xytext=(f["x"][k], f["y"][k]), arrowprops={"arrowstyle": "->", "color": "tab:red", "lw": 2})
+    ax.annotate(
+        "",
+        xy=(
+            f["x"][k] + 0.08 * span * np.cos(f["yaw"][k]),
+            f["y"][k] + 0.08 * span * np.sin(f["yaw"][k]),
+        ),
+        xytext=(f["x"][k], f["y"][k]),
+        arrowprops={"arrowstyle": "->", "color": "tab:red", "lw": 2},
+    )
     ax.set_aspect("equal")
     ax.set_title(f"{seq.name}: path in map ({seq.meta['path_length_m']:.1f} m)", fontsize=9)
     ax.set_xlabel("x (m)")
@@ -128,8 +174,11 @@ def _picture(root: Path, png: Path, extra: dict[str, Any]) -> None:
         fl = batch["flow"][0].numpy()
         ax.imshow(flow_to_rgb(fl, batch["flow_valid"][0].numpy()))
         p3 = batch["pose3"][0].numpy()
-        ax.set_title(f"BEV flow of pair ({int(batch['i'][0])}, {int(batch['j'][0])})\n"
-                     f"tx={p3[0]:.2f} m ty={p3[1]:.2f} m yaw={np.degrees(p3[2]):.1f} deg", fontsize=9)
+        ax.set_title(
+            f"BEV flow of pair ({int(batch['i'][0])}, {int(batch['j'][0])})\n"
+            f"tx={p3[0]:.2f} m ty={p3[1]:.2f} m yaw={np.degrees(p3[2]):.1f} deg",
+            fontsize=9,
+        )
         ax.axis("off")
         ax = fig.add_subplot(2, ncols, 2 * ncols)
         img = batch["images"][0, 0, 0].permute(1, 2, 0).numpy()

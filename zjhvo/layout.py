@@ -46,7 +46,13 @@ def writer_id() -> str:
 def _create_exclusive(folder: Path, stem: str) -> tuple[int, Path]:
     """A new file ``folder/.<stem>.<random>.tmp`` opened for writing: created exclusively, never
     through a link, with the mode the umask gives (``0o666 & ~umask``, unlike ``mkstemp``'s 0600)."""
-    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0)
+    flags = (
+        os.O_WRONLY
+        | os.O_CREAT
+        | os.O_EXCL
+        | getattr(os, "O_NOFOLLOW", 0)
+        | getattr(os, "O_CLOEXEC", 0)
+    )
     for _ in range(100):
         tmp = folder / f".{stem}.{secrets.token_hex(4)}.tmp"
         try:
@@ -61,8 +67,9 @@ def create_temporary(path: Path) -> tuple[int, Path]:
     try:
         return _create_exclusive(path.parent, path.name)
     except OSError as err:
-        raise OutputError(f"cannot write here: {err.strerror}", path=path,
-                          hint="choose a folder you can write") from err
+        raise OutputError(
+            f"cannot write here: {err.strerror}", path=path, hint="choose a folder you can write"
+        ) from err
 
 
 def ensure_parent(path: Path) -> None:
@@ -71,12 +78,17 @@ def ensure_parent(path: Path) -> None:
     if parent.is_dir():
         return
     if parent.exists():
-        raise OutputError("is not a folder", path=parent, hint=f"choose another place for {Path(path).name}")
+        raise OutputError(
+            "is not a folder", path=parent, hint=f"choose another place for {Path(path).name}"
+        )
     try:
         parent.mkdir(parents=True, exist_ok=True)
     except OSError as err:
-        raise OutputError(f"cannot create the folder: {err.strerror}", path=parent,
-                          hint="choose a place you can write") from err
+        raise OutputError(
+            f"cannot create the folder: {err.strerror}",
+            path=parent,
+            hint="choose a place you can write",
+        ) from err
 
 
 @contextlib.contextmanager
@@ -126,35 +138,55 @@ def atomic_write_text(path: str | Path, text: str, mkdir: bool = False) -> None:
 def check_writable_root(root: Path) -> None:
     """Create ``root`` if needed; raise ``OutputError`` if it cannot hold a dataset."""
     if root.exists() and not root.is_dir():
-        raise OutputError("output path exists and is not a folder", path=root, hint="choose a folder (-o DIR)")
+        raise OutputError(
+            "output path exists and is not a folder", path=root, hint="choose a folder (-o DIR)"
+        )
     try:
         root.mkdir(parents=True, exist_ok=True)
     except OSError as err:
-        raise OutputError(f"cannot create the output folder: {err.strerror}", path=root,
-                          hint="choose a folder you can write (-o DIR)") from err
+        raise OutputError(
+            f"cannot create the output folder: {err.strerror}",
+            path=root,
+            hint="choose a folder you can write (-o DIR)",
+        ) from err
     if not root.is_dir():
-        raise OutputError("output path exists and is not a folder", path=root, hint="choose a folder (-o DIR)")
+        raise OutputError(
+            "output path exists and is not a folder", path=root, hint="choose a folder (-o DIR)"
+        )
     manifest = root / MANIFEST
-    foreign = [p for p in root.iterdir() if not p.name.startswith(".") and not (p / SEQUENCE_JSON).is_file()]
+    foreign = [
+        p
+        for p in root.iterdir()
+        if not p.name.startswith(".") and not (p / SEQUENCE_JSON).is_file()
+    ]
     if not manifest.exists() and foreign:
         # a non-empty folder that is not a zjhvo root (sequences alone are a root whose first
         # convert was killed before it wrote zjhvo.json): refuse rather than mix
-        raise OutputError("output folder is not empty and is not a zjhvo dataset", path=root,
-                          hint="give an empty folder or an existing zjhvo root")
+        raise OutputError(
+            "output folder is not empty and is not a zjhvo dataset",
+            path=root,
+            hint="give an empty folder or an existing zjhvo root",
+        )
     try:
         fd, tmp = tempfile.mkstemp(dir=root, prefix=".probe-")
         os.close(fd)
         os.unlink(tmp)
     except OSError as err:
-        raise OutputError(f"output folder is not writable: {err.strerror}", path=root,
-                          hint="fix its permissions or choose another folder (-o DIR)") from err
+        raise OutputError(
+            f"output folder is not writable: {err.strerror}",
+            path=root,
+            hint="fix its permissions or choose another folder (-o DIR)",
+        ) from err
 
 
 def read_manifest(root: Path) -> dict[str, Any]:
     path = root / MANIFEST
     if not path.is_file():
-        raise LayoutError("not a zjhvo dataset (no zjhvo.json)", path=root,
-                          hint="convert recordings into it first: zjhvo convert SRC -o ROOT")
+        raise LayoutError(
+            "not a zjhvo dataset (no zjhvo.json)",
+            path=root,
+            hint="convert recordings into it first: zjhvo convert SRC -o ROOT",
+        )
     try:
         doc = json.loads(path.read_text())
     except json.JSONDecodeError as err:
@@ -181,7 +213,11 @@ def write_manifest(root: Path, sequences: list[str]) -> None:
 
 def sequence_dirs(root: Path) -> list[Path]:
     """Complete sequence folders (those with a sequence.json), sorted by name."""
-    return sorted(p for p in root.iterdir() if p.is_dir() and not p.name.startswith(".") and (p / SEQUENCE_JSON).is_file())
+    return sorted(
+        p
+        for p in root.iterdir()
+        if p.is_dir() and not p.name.startswith(".") and (p / SEQUENCE_JSON).is_file()
+    )
 
 
 def sha256_file(path: Path, bufsize: int = 1 << 22) -> str:

@@ -20,27 +20,35 @@ def info(root: str | Path) -> dict[str, Any]:
     for s in ds:
         m = s.meta
         c = m["counts"]
-        seqs.append({
-            "name": s.name,
-            "source_kind": m["source"].get("kind"),
-            "frames": c["frames"],
-            "frames_with_pose": c["frames_with_pose"],
-            "dropped_frames": sum(c["dropped_frames"].values()),
-            "duration_s": round(m["time_span"]["duration_s"], 2),
-            "path_length_m": round(m["path_length_m"], 2),
-            "cameras": len(m["cameras"]),
-            "size_mb": round(_du(s.dir) / 1e6, 1),
-            "pairs": (s.dir / layout.PAIRS).is_file(),
-            "warnings": len(m.get("warnings", [])),
-        })
-    return {"root": str(ds.root), "schema_version": ds.manifest["schema_version"],
-            "writer": ds.manifest.get("writer"), "sequences": seqs}
+        seqs.append(
+            {
+                "name": s.name,
+                "source_kind": m["source"].get("kind"),
+                "frames": c["frames"],
+                "frames_with_pose": c["frames_with_pose"],
+                "dropped_frames": sum(c["dropped_frames"].values()),
+                "duration_s": round(m["time_span"]["duration_s"], 2),
+                "path_length_m": round(m["path_length_m"], 2),
+                "cameras": len(m["cameras"]),
+                "size_mb": round(_du(s.dir) / 1e6, 1),
+                "pairs": (s.dir / layout.PAIRS).is_file(),
+                "warnings": len(m.get("warnings", [])),
+            }
+        )
+    return {
+        "root": str(ds.root),
+        "schema_version": ds.manifest["schema_version"],
+        "writer": ds.manifest.get("writer"),
+        "sequences": seqs,
+    }
 
 
 def format_table(rows: list[dict[str, Any]], columns: list[str]) -> str:
     """A plain aligned text table (also valid Markdown)."""
     cells = [[str(r.get(c, "")) for c in columns] for r in rows]
-    widths = [max(len(c), *(len(x[i]) for x in cells)) if cells else len(c) for i, c in enumerate(columns)]
+    widths = [
+        max(len(c), *(len(x[i]) for x in cells)) if cells else len(c) for i, c in enumerate(columns)
+    ]
     line = lambda xs: "| " + " | ".join(x.ljust(w) for x, w in zip(xs, widths, strict=True)) + " |"  # noqa: E731
     out = [line(columns), "|" + "|".join("-" * (w + 2) for w in widths) + "|"]
     out += [line(x) for x in cells]

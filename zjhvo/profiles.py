@@ -22,8 +22,11 @@ def _take(d: Mapping[str, Any], allowed: set[str], where: str, path: str | None)
         raise ProfileError(f"{where} must be a mapping, got {type(d).__name__}", path=path)
     unknown = set(d) - allowed
     if unknown:
-        raise ProfileError(f"unknown keys {sorted(unknown)} in {where}", path=path,
-                           hint=f"allowed: {sorted(allowed)}")
+        raise ProfileError(
+            f"unknown keys {sorted(unknown)} in {where}",
+            path=path,
+            hint=f"allowed: {sorted(allowed)}",
+        )
     return dict(d)
 
 
@@ -47,7 +50,9 @@ class LocalisationSource:
 
     def __post_init__(self) -> None:
         if self.type not in LOCALISATION_TYPES:
-            raise ProfileError(f"localisation type {self.type!r} is not one of {LOCALISATION_TYPES}")
+            raise ProfileError(
+                f"localisation type {self.type!r} is not one of {LOCALISATION_TYPES}"
+            )
         if self.stamp not in ("header", "log"):
             raise ProfileError(f"localisation stamp must be 'header' or 'log', got {self.stamp!r}")
         if not self.max_gap_s > 0:
@@ -63,7 +68,9 @@ class CalibrationSource:
 
     def __post_init__(self) -> None:
         if self.source not in ("camera_info", "file"):
-            raise ProfileError(f"calibration source must be camera_info or file, got {self.source!r}")
+            raise ProfileError(
+                f"calibration source must be camera_info or file, got {self.source!r}"
+            )
 
 
 @dataclass(frozen=True, slots=True)
@@ -110,14 +117,30 @@ class Profile:
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any], path: str | None = None) -> Profile:
-        d = _take(d, {"name", "kind", "cameras", "localisation", "calibration", "sync"}, "profile", path)
+        d = _take(
+            d, {"name", "kind", "cameras", "localisation", "calibration", "sync"}, "profile", path
+        )
         try:
             cams = tuple(
-                CameraSource(name=n, **_take(c, {"image_topic", "info_topic", "image_dir"}, f"camera {n}", path))
+                CameraSource(
+                    name=n,
+                    **_take(c, {"image_topic", "info_topic", "image_dir"}, f"camera {n}", path),
+                )
                 for n, c in (d.get("cameras") or {}).items()
             )
-            loc = LocalisationSource(**_take(d.get("localisation", {}), set(LocalisationSource.__slots__), "localisation", path))
-            cal = CalibrationSource(**_take(d.get("calibration", {}), set(CalibrationSource.__slots__), "calibration", path))
+            loc = LocalisationSource(
+                **_take(
+                    d.get("localisation", {}),
+                    set(LocalisationSource.__slots__),
+                    "localisation",
+                    path,
+                )
+            )
+            cal = CalibrationSource(
+                **_take(
+                    d.get("calibration", {}), set(CalibrationSource.__slots__), "calibration", path
+                )
+            )
             syn = SyncOptions(**_take(d.get("sync", {}), set(SyncOptions.__slots__), "sync", path))
             return cls(str(d.get("name", "custom")), str(d.get("kind", "bag")), cams, loc, cal, syn)
         except ProfileError as err:
@@ -132,7 +155,9 @@ class Profile:
         return {
             "name": self.name,
             "kind": self.kind,
-            "cameras": {c.name: {k: v for k, v in strip(c).items() if k != "name"} for c in self.cameras},
+            "cameras": {
+                c.name: {k: v for k, v in strip(c).items() if k != "name"} for c in self.cameras
+            },
             "localisation": strip(self.localisation),
             "calibration": strip(self.calibration),
             "sync": strip(self.sync),
@@ -149,25 +174,43 @@ class Profile:
             section, _, attr = key.partition(".")
             shown = f"--topic {key}={value}"
             if not attr or not section:
-                raise ProfileError(f"{shown}: an override must look like SECTION.KEY=VALUE",
-                                   hint="e.g. --topic cam_left.image_topic=/left/compressed")
+                raise ProfileError(
+                    f"{shown}: an override must look like SECTION.KEY=VALUE",
+                    hint="e.g. --topic cam_left.image_topic=/left/compressed",
+                )
             try:
                 if section in self.camera_names:
                     keys = [k for k in CameraSource.__slots__ if k != "name"]
                     if attr not in keys:
-                        raise ProfileError(f"{shown}: cameras have no key {attr!r}", hint=f"camera keys: {keys}")
-                    cams = tuple(replace(c, **{attr: value or None}) if c.name == section else c for c in prof.cameras)
+                        raise ProfileError(
+                            f"{shown}: cameras have no key {attr!r}", hint=f"camera keys: {keys}"
+                        )
+                    cams = tuple(
+                        replace(c, **{attr: value or None}) if c.name == section else c
+                        for c in prof.cameras
+                    )
                     prof = replace(prof, cameras=cams)
                 elif section in ("localisation", "calibration", "sync"):
                     sub = getattr(prof, section)
                     if attr not in sub.__slots__:
-                        raise ProfileError(f"{shown}: {section} has no key {attr!r}",
-                                           hint=f"{section} keys: {list(sub.__slots__)}")
-                    prof = replace(prof, **{section: replace(sub, **{attr: _typed(getattr(sub, attr), value, shown)})})
+                        raise ProfileError(
+                            f"{shown}: {section} has no key {attr!r}",
+                            hint=f"{section} keys: {list(sub.__slots__)}",
+                        )
+                    prof = replace(
+                        prof,
+                        **{
+                            section: replace(
+                                sub, **{attr: _typed(getattr(sub, attr), value, shown)}
+                            )
+                        },
+                    )
                 else:
-                    raise ProfileError(f"{shown}: unknown section {section!r}",
-                                       hint=f"use a camera name {list(self.camera_names)} or localisation, "
-                                       "calibration, sync")
+                    raise ProfileError(
+                        f"{shown}: unknown section {section!r}",
+                        hint=f"use a camera name {list(self.camera_names)} or localisation, "
+                        "calibration, sync",
+                    )
             except ProfileError as err:
                 if err.problem.startswith(shown):
                     raise
@@ -185,7 +228,9 @@ def _typed(current: Any, value: str, shown: str) -> Any:
         try:
             v = float(value)
         except ValueError:
-            raise ProfileError(f"{shown}: expected a number, got {value!r}", hint="e.g. 10 or 2.5") from None
+            raise ProfileError(
+                f"{shown}: expected a number, got {value!r}", hint="e.g. 10 or 2.5"
+            ) from None
         if v != v or v in (float("inf"), float("-inf")):
             raise ProfileError(f"{shown}: expected a finite number, got {value!r}")
         return v if isinstance(current, float) else int(v)
@@ -205,7 +250,8 @@ def load_profile(name_or_path: str | Path) -> Profile:
         p = data_dir("converters") / f"{name_or_path}.yaml"
         if not p.is_file():
             raise ProfileError(
-                f"unknown profile {str(name_or_path)!r}", hint=f"shipped profiles: {available_profiles()}, or give a YAML path"
+                f"unknown profile {str(name_or_path)!r}",
+                hint=f"shipped profiles: {available_profiles()}, or give a YAML path",
             )
     try:
         doc = yaml.safe_load(p.read_text())

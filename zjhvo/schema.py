@@ -62,9 +62,13 @@ def check_version(found: Any, path: str | Path) -> None:
         )
     if found < SCHEMA_VERSION:
         if all(v in MIGRATIONS for v in range(found, SCHEMA_VERSION)):
-            hint = f"run `zjhvo migrate {Path(path).parent}` to bring it to version {SCHEMA_VERSION}"
+            hint = (
+                f"run `zjhvo migrate {Path(path).parent}` to bring it to version {SCHEMA_VERSION}"
+            )
         else:
-            hint = f"no migration from version {found} exists; re-convert the source with this zjhvo"
+            hint = (
+                f"no migration from version {found} exists; re-convert the source with this zjhvo"
+            )
         raise SchemaVersionError(f"written with old schema version {found}", path=path, hint=hint)
 
 
@@ -112,7 +116,8 @@ def check_document(name: str, doc: Any) -> list[str]:
             continue
         kinds = field["type"] if isinstance(field["type"], list) else [field["type"]]
         ok = any(
-            isinstance(doc[key], _JSON_TYPES[k]) and not (k != "bool" and isinstance(doc[key], bool))
+            isinstance(doc[key], _JSON_TYPES[k])
+            and not (k != "bool" and isinstance(doc[key], bool))
             for k in kinds
         )
         if not ok:

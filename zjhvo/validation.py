@@ -34,8 +34,13 @@ class Finding:
         return {"sequence": self.sequence, "file": self.file, "problem": self.problem}
 
 
-def validate(root: str | Path, decode: bool = False, jobs: int | None = None,
-             sequences: list[str] | None = None, progress: bool = False) -> list[Finding]:
+def validate(
+    root: str | Path,
+    decode: bool = False,
+    jobs: int | None = None,
+    sequences: list[str] | None = None,
+    progress: bool = False,
+) -> list[Finding]:
     """All findings for ``root`` (empty when intact). ``decode`` fully decodes every JPEG
     (``progress``: with a progress bar over the images)."""
     root = Path(root)
@@ -48,21 +53,26 @@ def validate(root: str | Path, decode: bool = False, jobs: int | None = None,
     on_disk = [p.name for p in layout.sequence_dirs(root)]
     for name in listed:
         if name not in on_disk:
-            out.append(Finding(name, "", "listed in zjhvo.json but missing (or without sequence.json)"))
+            out.append(
+                Finding(name, "", "listed in zjhvo.json but missing (or without sequence.json)")
+            )
     for name in on_disk:
         if name not in listed:
             out.append(Finding(name, "", "on disk but not listed in zjhvo.json"))
     for p in root.iterdir():
         if p.name.startswith(layout.TMP_PREFIX):
-            out.append(Finding(p.name, "", "unfinished conversion draft (a crashed or running convert)"))
+            out.append(
+                Finding(p.name, "", "unfinished conversion draft (a crashed or running convert)")
+            )
     names = [n for n in listed if n in on_disk and (sequences is None or n in sequences)]
     for name in names:
         out += validate_sequence(root / name, decode=decode, jobs=jobs, progress=progress)
     return out
 
 
-def validate_sequence(seq: Path, decode: bool = False, jobs: int | None = None,
-                      progress: bool = False) -> list[Finding]:
+def validate_sequence(
+    seq: Path, decode: bool = False, jobs: int | None = None, progress: bool = False
+) -> list[Finding]:
     name = seq.name
     f: list[Finding] = []
 
@@ -79,7 +89,12 @@ def validate_sequence(seq: Path, decode: bool = False, jobs: int | None = None,
             elif layout.sha256_file(p) != digest:
                 add(fname, "sha256 does not match checksums.sha256 (file changed or damaged)")
         for p in seq.iterdir():
-            if p.is_file() and p.name not in sums and p.name != layout.CHECKSUMS and not p.name.startswith("."):
+            if (
+                p.is_file()
+                and p.name not in sums
+                and p.name != layout.CHECKSUMS
+                and not p.name.startswith(".")
+            ):
                 add(p.name, "not covered by checksums.sha256")
     except ZjhvoError as err:
         add(layout.CHECKSUMS, str(err))
@@ -119,7 +134,10 @@ def validate_sequence(seq: Path, decode: bool = False, jobs: int | None = None,
         elif q.size and np.max(np.abs(np.linalg.norm(q, axis=1) - 1)) > 1e-6:
             add(layout.FRAMES, "rows with has_pose hold non-unit quaternions")
         if meta.get("counts", {}).get("frames") != n:
-            add(layout.FRAMES, f"{n} rows but sequence.json counts {meta.get('counts', {}).get('frames')} frames")
+            add(
+                layout.FRAMES,
+                f"{n} rows but sequence.json counts {meta.get('counts', {}).get('frames')} frames",
+            )
     except Exception as err:
         add(layout.FRAMES, f"unreadable: {err}")
     try:
@@ -165,21 +183,35 @@ def _decode_range(args: tuple[str, str, int, int, int, int]) -> list[tuple[str, 
             if img is None:
                 bad.append((cam, k, "does not decode"))
             elif img.shape[1] != w or img.shape[0] != h:
-                bad.append((cam, k, f"decodes to {img.shape[1]}x{img.shape[0]}, calibration says {w}x{h}"))
+                bad.append(
+                    (cam, k, f"decodes to {img.shape[1]}x{img.shape[0]}, calibration says {w}x{h}")
+                )
     return bad
 
 
-def _decode_all(seq: Path, rig: RigCalibration, n: int, jobs: int | None, progress: bool = False) -> list[Finding]:
+def _decode_all(
+    seq: Path, rig: RigCalibration, n: int, jobs: int | None, progress: bool = False
+) -> list[Finding]:
     jobs = jobs or os.cpu_count() or 1
     step = max(1, min(256, n // jobs + 1))
-    tasks = [(str(seq / layout.IMAGES), c.name, a, min(n, a + step), c.width, c.height)
-             for c in rig.cameras for a in range(0, n, step)]
+    tasks = [
+        (str(seq / layout.IMAGES), c.name, a, min(n, a + step), c.width, c.height)
+        for c in rig.cameras
+        for a in range(0, n, step)
+    ]
     out = []
     from tqdm import tqdm
 
-    with ProcessPoolExecutor(max_workers=jobs) as ex, \
-            tqdm(total=n * len(rig.cameras), unit="img", desc=f"decode {seq.name}", disable=not progress) as bar:
+    with (
+        ProcessPoolExecutor(max_workers=jobs) as ex,
+        tqdm(
+            total=n * len(rig.cameras), unit="img", desc=f"decode {seq.name}", disable=not progress
+        ) as bar,
+    ):
         for task, bad in zip(tasks, ex.map(_decode_range, tasks), strict=True):
             bar.update(task[3] - task[2])
-            out += [Finding(seq.name, layout.IMAGES, f"camera {c} frame {k}: {why}") for c, k, why in bad]
+            out += [
+                Finding(seq.name, layout.IMAGES, f"camera {c} frame {k}: {why}")
+                for c, k, why in bad
+            ]
     return out

@@ -120,8 +120,12 @@ def plan(sources: Sequence[str | Path], opt: ConvertOptions) -> list[Job]:
                         name = layout.sanitise_name("_".join(rel.parts) or t.name)
                         jobs.append(Job("release", str(t), name, rel_prof.to_dict(), str(p)))
                     continue
-            bags = sorted(x for x in p.iterdir() if (x.is_file() and x.suffix in BAG_SUFFIXES)
-                          or (x.is_dir() and (x / "metadata.yaml").is_file()))
+            bags = sorted(
+                x
+                for x in p.iterdir()
+                if (x.is_file() and x.suffix in BAG_SUFFIXES)
+                or (x.is_dir() and (x / "metadata.yaml").is_file())
+            )
             if not bags:
                 raise SourceError(
                     "folder holds no recordings and no release trajectories",
@@ -133,21 +137,28 @@ def plan(sources: Sequence[str | Path], opt: ConvertOptions) -> list[Job]:
                 jobs.append(_bag_job(b, opt))
             continue
         if p.is_file() and p.suffix not in BAG_SUFFIXES:
-            raise SourceError(f"unsupported file type {p.suffix!r}", path=p,
-                              hint="give a ROS1 .bag, ROS2 .db3/.mcap, a ROS2 bag folder or a release folder")
+            raise SourceError(
+                f"unsupported file type {p.suffix!r}",
+                path=p,
+                hint="give a ROS1 .bag, ROS2 .db3/.mcap, a ROS2 bag folder or a release folder",
+            )
         jobs.append(_bag_job(p, opt))
     names = Counter(j.name for j in jobs)
     clash = [n for n, c in names.items() if c > 1]
     if clash:
         srcs = [j.path for j in jobs if j.name in clash]
-        raise SourceError(f"several sources map to the same sequence name {clash}: {srcs}",
-                          hint="rename the files or convert them into separate roots")
+        raise SourceError(
+            f"several sources map to the same sequence name {clash}: {srcs}",
+            hint="rename the files or convert them into separate roots",
+        )
     return jobs
 
 
 def _bag_job(p: Path, opt: ConvertOptions) -> Job:
     prof = _resolve_profile(opt, "bag")
-    return Job("bag", str(p), layout.sanitise_name(p.stem if p.is_file() else p.name), prof.to_dict())
+    return Job(
+        "bag", str(p), layout.sanitise_name(p.stem if p.is_file() else p.name), prof.to_dict()
+    )
 
 
 # ----------------------------------------------------------------------------- fingerprints
@@ -155,8 +166,13 @@ def _fingerprint(files: list[Path], base: Path) -> list[dict[str, Any]]:
     out = []
     for f in files:
         st = f.stat()
-        out.append({"path": str(f.relative_to(base)) if f != base else f.name, "size": st.st_size,
-                    "mtime_ns": st.st_mtime_ns})
+        out.append(
+            {
+                "path": str(f.relative_to(base)) if f != base else f.name,
+                "size": st.st_size,
+                "mtime_ns": st.st_mtime_ns,
+            }
+        )
     return out
 
 
@@ -170,7 +186,9 @@ def _sha256_files(files: list[Path], base: Path) -> str:
 
 def _tree_digest(digests: dict[str, str]) -> str:
     """sha256 of the ``<sha256>  <relpath>`` lines, sorted by path."""
-    return hashlib.sha256("\n".join(f"{d}  {r}" for r, d in sorted(digests.items())).encode()).hexdigest()
+    return hashlib.sha256(
+        "\n".join(f"{d}  {r}" for r, d in sorted(digests.items())).encode()
+    ).hexdigest()
 
 
 class _Hasher(threading.Thread):
@@ -189,7 +207,9 @@ class _Hasher(threading.Thread):
             self.error = err
 
 
-def _already_done(root: Path, name: str, files: list[Path], base: Path) -> tuple[bool, dict[str, Any] | None]:
+def _already_done(
+    root: Path, name: str, files: list[Path], base: Path
+) -> tuple[bool, dict[str, Any] | None]:
     """(skip?, previous sequence.json). Same size+mtime of every file, or else same sha256."""
     seq = root / name / layout.SEQUENCE_JSON
     if not seq.is_file():
@@ -208,9 +228,13 @@ def _already_done(root: Path, name: str, files: list[Path], base: Path) -> tuple
 class _FrameSink:
     """Synchronises camera messages, checks each image and appends kept frames to the store."""
 
-    def __init__(self, profile: Profile, store: ImageStore, expected: dict[str, tuple[int, int]]) -> None:
+    def __init__(
+        self, profile: Profile, store: ImageStore, expected: dict[str, tuple[int, int]]
+    ) -> None:
         self.cams = profile.camera_names
-        self.sync = FrameSynchronizer(self.cams, profile.sync.tolerance_ns, profile.sync.reorder_window_ns)
+        self.sync = FrameSynchronizer(
+            self.cams, profile.sync.tolerance_ns, profile.sync.reorder_window_ns
+        )
         self.store = store
         self.expected = expected  # camera -> (w, h) from calibration when known
         self.first_size: dict[str, tuple[int, int]] = {}
@@ -236,7 +260,9 @@ class _FrameSink:
         self.store.close()
 
     def _emit(self, fr: Frame) -> None:
-        self.store.append({c: fr.msgs[c].data for c in self.cams}, {c: fr.msgs[c].stamp_ns for c in self.cams})
+        self.store.append(
+            {c: fr.msgs[c].data for c in self.cams}, {c: fr.msgs[c].stamp_ns for c in self.cams}
+        )
         self.t_ns.append(fr.stamp_ns)
         self.log_ns.append(fr.log_ns)
         self.skew_ns.append(fr.skew_ns)
@@ -247,7 +273,9 @@ class _FrameSink:
 
 
 # ------------------------------------------------------------------------------ calibration
-def _tf_chain(edges: dict[tuple[str, str], np.ndarray], parent: str, child: str) -> np.ndarray | None:
+def _tf_chain(
+    edges: dict[tuple[str, str], np.ndarray], parent: str, child: str
+) -> np.ndarray | None:
     """``T_parent_child`` through the static tf tree (edges parent->child, walked both ways)."""
     adj: dict[str, list[tuple[str, np.ndarray]]] = {}
     for (a, b), T in edges.items():
@@ -264,30 +292,50 @@ def _tf_chain(edges: dict[tuple[str, str], np.ndarray], parent: str, child: str)
     return seen.get(child)
 
 
-def _calibration_from_messages(profile: Profile, infos: dict[str, dict[str, Any]], image_frames: dict[str, str],
-                               edges: dict[tuple[str, str], np.ndarray], src: Path) -> RigCalibration:
+def _calibration_from_messages(
+    profile: Profile,
+    infos: dict[str, dict[str, Any]],
+    image_frames: dict[str, str],
+    edges: dict[tuple[str, str], np.ndarray],
+    src: Path,
+) -> RigCalibration:
     cams = []
     for cs in profile.cameras:
         info = infos.get(cs.name)
         if info is None:
-            raise CalibrationError(f"no CameraInfo message for camera {cs.name}", path=src,
-                                   where=f"topic {cs.info_topic}",
-                                   hint=f"override the topic (--topic {cs.name}.info_topic=/your/camera_info) "
-                                   "or pass --calibration FILE")
+            raise CalibrationError(
+                f"no CameraInfo message for camera {cs.name}",
+                path=src,
+                where=f"topic {cs.info_topic}",
+                hint=f"override the topic (--topic {cs.name}.info_topic=/your/camera_info) "
+                "or pass --calibration FILE",
+            )
         frame = info["frame_id"].lstrip("/") or image_frames.get(cs.name, "")
         T = _tf_chain(edges, profile.calibration.ego_frame, frame)
         if T is None:
             raise CalibrationError(
                 f"no static transform from {profile.calibration.ego_frame!r} to camera frame {frame!r}",
-                path=src, where=f"topic {profile.calibration.tf_static_topic}",
+                path=src,
+                where=f"topic {profile.calibration.tf_static_topic}",
                 hint=f"frames in tf_static: {sorted({f for e in edges for f in e})}; or pass --calibration FILE",
             )
         try:
-            cams.append(CameraCalibration(cs.name, info["width"], info["height"], info["K"], info["D"],
-                                          info["distortion_model"] or "plumb_bob", T))
+            cams.append(
+                CameraCalibration(
+                    cs.name,
+                    info["width"],
+                    info["height"],
+                    info["K"],
+                    info["D"],
+                    info["distortion_model"] or "plumb_bob",
+                    T,
+                )
+            )
         except CalibrationError as err:
             raise CalibrationError(err.problem, path=src, where=f"topic {cs.info_topic}") from err
-    return RigCalibration(tuple(cams), source=f"{src.name}: CameraInfo + {profile.calibration.tf_static_topic}")
+    return RigCalibration(
+        tuple(cams), source=f"{src.name}: CameraInfo + {profile.calibration.tf_static_topic}"
+    )
 
 
 def _check_sizes(rig: RigCalibration, sink: _FrameSink, src: Path) -> None:
@@ -296,7 +344,9 @@ def _check_sizes(rig: RigCalibration, sink: _FrameSink, src: Path) -> None:
         if size != (c.width, c.height):
             raise CalibrationError(
                 f"images of {cam} are {size[0]}x{size[1]} but the calibration says {c.width}x{c.height}",
-                path=src, hint="pass the calibration that belongs to this recording (--calibration FILE)")
+                path=src,
+                hint="pass the calibration that belongs to this recording (--calibration FILE)",
+            )
 
 
 # --------------------------------------------------------------------------------- one job
@@ -312,12 +362,20 @@ def convert_job(job: Job, root: str | Path, opt: ConvertOptions) -> SequenceSumm
     if prev is not None and not opt.overwrite:
         if skip:
             c = prev.get("counts", {})
-            return SequenceSummary(job.name, job.path, "skipped", frames=c.get("frames", 0),
-                                   frames_with_pose=c.get("frames_with_pose", 0),
-                                   duration_s=prev.get("time_span", {}).get("duration_s", 0.0),
-                                   path_length_m=prev.get("path_length_m", 0.0))
-        raise ZjhvoError("a sequence of this name exists, converted from a different source",
-                         path=root / job.name, hint="pass --overwrite to replace it")
+            return SequenceSummary(
+                job.name,
+                job.path,
+                "skipped",
+                frames=c.get("frames", 0),
+                frames_with_pose=c.get("frames_with_pose", 0),
+                duration_s=prev.get("time_span", {}).get("duration_s", 0.0),
+                path_length_m=prev.get("path_length_m", 0.0),
+            )
+        raise ZjhvoError(
+            "a sequence of this name exists, converted from a different source",
+            path=root / job.name,
+            hint="pass --overwrite to replace it",
+        )
     draft = SequenceDraft(root, job.name)
     hasher = _Hasher(files, base) if job.kind == "bag" else None
     try:
@@ -342,10 +400,18 @@ def convert_job(job: Job, root: str | Path, opt: ConvertOptions) -> SequenceSumm
         draft.discard()
         raise
     c = doc["counts"]
-    return SequenceSummary(job.name, job.path, "converted", frames=c["frames"], frames_with_pose=c["frames_with_pose"],
-                           dropped=c["dropped_frames"], duration_s=doc["time_span"]["duration_s"],
-                           path_length_m=doc["path_length_m"], seconds=time.perf_counter() - t_start,
-                           warnings=doc["warnings"])
+    return SequenceSummary(
+        job.name,
+        job.path,
+        "converted",
+        frames=c["frames"],
+        frames_with_pose=c["frames_with_pose"],
+        dropped=c["dropped_frames"],
+        duration_s=doc["time_span"]["duration_s"],
+        path_length_m=doc["path_length_m"],
+        seconds=time.perf_counter() - t_start,
+        warnings=doc["warnings"],
+    )
 
 
 def _source_files(job: Job) -> list[Path]:
@@ -370,58 +436,99 @@ def _base_doc(job: Job, profile: Profile, kind: str) -> dict[str, Any]:
     }
 
 
-def _finish(doc: dict[str, Any], draft: SequenceDraft, sink: _FrameSink, poses: PoseStream, rig: RigCalibration,
-            profile: Profile, src: Path, extra_counts: dict[str, Any], warnings: list[str]) -> dict[str, Any]:
+def _finish(
+    doc: dict[str, Any],
+    draft: SequenceDraft,
+    sink: _FrameSink,
+    poses: PoseStream,
+    rig: RigCalibration,
+    profile: Profile,
+    src: Path,
+    extra_counts: dict[str, Any],
+    warnings: list[str],
+) -> dict[str, Any]:
     if not sink.t_ns:
-        raise SourceError(f"no complete four-camera frame could be formed (dropped: {sink.drop_counts()}, "
-                          f"message events: {dict(sink.sync.messages)})", path=src,
-                          hint="check the camera topics, the sync tolerance (--topic sync.tolerance_ms=...) "
-                          "and the image data")
+        raise SourceError(
+            f"no complete four-camera frame could be formed (dropped: {sink.drop_counts()}, "
+            f"message events: {dict(sink.sync.messages)})",
+            path=src,
+            hint="check the camera topics, the sync tolerance (--topic sync.tolerance_ms=...) "
+            "and the image data",
+        )
     _check_sizes(rig, sink, src)
     t_src, xyz, q = poses.finish()
     if t_src.size == 0:
-        raise SourceError(f"no valid localisation sample (rejected: {dict(poses.rejected)})", path=src,
-                          where=f"localisation {poses.source}")
+        raise SourceError(
+            f"no valid localisation sample (rejected: {dict(poses.rejected)})",
+            path=src,
+            where=f"localisation {poses.source}",
+        )
     t_frames = np.asarray(sink.t_ns, dtype=np.int64)
     cols = frame_poses(t_src, xyz, q, t_frames, profile.localisation.max_gap_s)
     n = t_frames.size
-    frames = {"frame": np.arange(n, dtype=np.int32), "t_ns": t_frames, **cols,
-              "log_t_ns": np.asarray(sink.log_ns, np.int64), "cam_skew_ns": np.asarray(sink.skew_ns, np.int64)}
+    frames = {
+        "frame": np.arange(n, dtype=np.int32),
+        "t_ns": t_frames,
+        **cols,
+        "log_t_ns": np.asarray(sink.log_ns, np.int64),
+        "cam_skew_ns": np.asarray(sink.skew_ns, np.int64),
+    }
     write_table(draft.dir / layout.FRAMES, "frames", frames)
-    write_table(draft.dir / layout.POSES, "poses", {
-        "t_ns": t_src, "x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2],
-        "qx": q[:, 0], "qy": q[:, 1], "qz": q[:, 2], "qw": q[:, 3], "source": [poses.source] * t_src.size})
+    write_table(
+        draft.dir / layout.POSES,
+        "poses",
+        {
+            "t_ns": t_src,
+            "x": xyz[:, 0],
+            "y": xyz[:, 1],
+            "z": xyz[:, 2],
+            "qx": q[:, 0],
+            "qy": q[:, 1],
+            "qz": q[:, 2],
+            "qw": q[:, 3],
+            "source": [poses.source] * t_src.size,
+        },
+    )
     rig.save(draft.dir / layout.CALIBRATION)
     has = cols["has_pose"]
     p = np.stack([cols["x"], cols["y"], cols["z"]], 1)
     both = has[1:] & has[:-1]
     length = float(np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1)[both])) if n > 1 else 0.0
     if (~has).any():
-        warnings.append(f"{int((~has).sum())} of {n} frames have no pose (localisation gap > "
-                        f"{profile.localisation.max_gap_s} s or outside the localisation stream)")
-    doc.update({
-        "counts": {
-            "frames": n,
-            "frames_with_pose": int(has.sum()),
-            "frames_without_pose": int((~has).sum()),
-            "poses": int(t_src.size),
-            "dropped_frames": sink.drop_counts(),
-            "message_events": dict(sorted(sink.sync.messages.items())),
-            "missing_by_camera": dict(sink.sync.missing_by_camera),
-            "poses_rejected": dict(sorted(poses.rejected.items())),
-            "poses_out_of_order": poses.out_of_order,
-            **extra_counts,
-        },
-        "time_span": {"start_ns": int(t_frames[0]), "end_ns": int(t_frames[-1]),
-                      "duration_s": float((t_frames[-1] - t_frames[0]) / 1e9)},
-        "cam_skew_ns": {"max": int(max(sink.skew_ns)), "mean": float(np.mean(sink.skew_ns))},
-        "path_length_m": length,
-        "warnings": warnings + list(rig.warnings),
-    })
+        warnings.append(
+            f"{int((~has).sum())} of {n} frames have no pose (localisation gap > "
+            f"{profile.localisation.max_gap_s} s or outside the localisation stream)"
+        )
+    doc.update(
+        {
+            "counts": {
+                "frames": n,
+                "frames_with_pose": int(has.sum()),
+                "frames_without_pose": int((~has).sum()),
+                "poses": int(t_src.size),
+                "dropped_frames": sink.drop_counts(),
+                "message_events": dict(sorted(sink.sync.messages.items())),
+                "missing_by_camera": dict(sink.sync.missing_by_camera),
+                "poses_rejected": dict(sorted(poses.rejected.items())),
+                "poses_out_of_order": poses.out_of_order,
+                **extra_counts,
+            },
+            "time_span": {
+                "start_ns": int(t_frames[0]),
+                "end_ns": int(t_frames[-1]),
+                "duration_s": float((t_frames[-1] - t_frames[0]) / 1e9),
+            },
+            "cam_skew_ns": {"max": int(max(sink.skew_ns)), "mean": float(np.mean(sink.skew_ns))},
+            "path_length_m": length,
+            "warnings": warnings + list(rig.warnings),
+        }
+    )
     return doc
 
 
-def _convert_bag(job: Job, profile: Profile, opt: ConvertOptions, draft: SequenceDraft) -> dict[str, Any]:
+def _convert_bag(
+    job: Job, profile: Profile, opt: ConvertOptions, draft: SequenceDraft
+) -> dict[str, Any]:
     src = Path(job.path)
     reader = open_recording(src)
     topics = reader.topics()
@@ -437,17 +544,31 @@ def _convert_bag(job: Job, profile: Profile, opt: ConvertOptions, draft: Sequenc
         if missing:
             raise _missing_cameras(missing, src, avail)
         for t, cam in img_topic.items():
-            require_type(t, topics[t], {IMAGE_TYPE}, f"camera {cam} image", src, f"{cam}.image_topic")
+            require_type(
+                t, topics[t], {IMAGE_TYPE}, f"camera {cam} image", src, f"{cam}.image_topic"
+            )
         if loc_kind == "auto" and loc_topic not in topics and "/tf" in topics:
             loc_topic, loc_kind = "/tf", "tf"
         if loc_topic not in topics:
-            raise TopicError(f"localisation topic is missing (topics: {avail})", path=src, where=f"topic {loc_topic}",
-                             hint="override it: --topic localisation.topic=/your/topic")
+            raise TopicError(
+                f"localisation topic is missing (topics: {avail})",
+                path=src,
+                where=f"topic {loc_topic}",
+                hint="override it: --topic localisation.topic=/your/topic",
+            )
         if loc_kind == "auto":
-            require_type(loc_topic, topics[loc_topic], {**POSE_TYPES, TF_TYPE: "tf"}, "localisation", src,
-                         "localisation.topic")
+            require_type(
+                loc_topic,
+                topics[loc_topic],
+                {**POSE_TYPES, TF_TYPE: "tf"},
+                "localisation",
+                src,
+                "localisation.topic",
+            )
             loc_kind = "tf" if topics[loc_topic] == TF_TYPE else POSE_TYPES[topics[loc_topic]]
-    calib_file = opt.calibration or (profile.calibration.file if profile.calibration.source == "file" else None)
+    calib_file = opt.calibration or (
+        profile.calibration.file if profile.calibration.source == "file" else None
+    )
     rig_file = read_release_calibration(calib_file, profile.camera_names) if calib_file else None
     want = set(img_topic) | {loc_topic}
     if loc_kind in ("auto", "tf"):
@@ -466,7 +587,14 @@ def _convert_bag(job: Job, profile: Profile, opt: ConvertOptions, draft: Sequenc
     use_log = profile.sync.stamp == "log"
     counts: Counter[str] = Counter()
     total = reader.message_count(want) if hasattr(reader, "message_count") else None
-    bar = tqdm(desc=job.name, total=total, unit="msg", disable=not opt.progress, leave=False, mininterval=0.5)
+    bar = tqdm(
+        desc=job.name,
+        total=total,
+        unit="msg",
+        disable=not opt.progress,
+        leave=False,
+        mininterval=0.5,
+    )
     try:
         for m in reader.messages(want):
             bar.update()
@@ -475,7 +603,14 @@ def _convert_bag(job: Job, profile: Profile, opt: ConvertOptions, draft: Sequenc
             cam = img_topic.get(m.topic)
             if cam is not None:
                 if m.msgtype != IMAGE_TYPE:
-                    require_type(m.topic, m.msgtype, {IMAGE_TYPE}, f"camera {cam} image", src, f"{cam}.image_topic")
+                    require_type(
+                        m.topic,
+                        m.msgtype,
+                        {IMAGE_TYPE},
+                        f"camera {cam} image",
+                        src,
+                        f"{cam}.image_topic",
+                    )
                 img = decode_image(m.data, m.encoding, m.topic)
                 counts["camera_messages"] += 1
                 image_frames.setdefault(cam, img.frame_id.lstrip("/"))
@@ -484,7 +619,14 @@ def _convert_bag(job: Job, profile: Profile, opt: ConvertOptions, draft: Sequenc
             cam = info_topic.get(m.topic)
             if cam is not None and rig_file is None:
                 if cam not in infos:
-                    require_type(m.topic, m.msgtype, {INFO_TYPE}, f"camera {cam} info", src, f"{cam}.info_topic")
+                    require_type(
+                        m.topic,
+                        m.msgtype,
+                        {INFO_TYPE},
+                        f"camera {cam} info",
+                        src,
+                        f"{cam}.info_topic",
+                    )
                     infos[cam] = decode_camera_info(m.data, m.encoding, m.topic)
                     expected.setdefault(cam, (infos[cam]["width"], infos[cam]["height"]))
                 continue
@@ -494,18 +636,35 @@ def _convert_bag(job: Job, profile: Profile, opt: ConvertOptions, draft: Sequenc
                 continue
             if m.topic == loc_topic or (m.topic == "/tf" and loc_kind in ("auto", "tf")):
                 if loc_kind == "auto":
-                    require_type(m.topic, m.msgtype, {**POSE_TYPES, TF_TYPE: "tf"}, "localisation", src,
-                                 "localisation.topic")
+                    require_type(
+                        m.topic,
+                        m.msgtype,
+                        {**POSE_TYPES, TF_TYPE: "tf"},
+                        "localisation",
+                        src,
+                        "localisation.topic",
+                    )
                     loc_kind = "tf" if m.msgtype == TF_TYPE else POSE_TYPES[m.msgtype]
                     loc_topic = m.topic
                     poses.source = m.topic
                 if loc_kind == "tf":
                     if m.msgtype != TF_TYPE:
-                        require_type(m.topic, m.msgtype, {TF_TYPE}, "localisation (tf)", src, "localisation.topic")
+                        require_type(
+                            m.topic,
+                            m.msgtype,
+                            {TF_TYPE},
+                            "localisation (tf)",
+                            src,
+                            "localisation.topic",
+                        )
                     for parent, child, stamp, xyz, q in decode_tf(m.data, m.encoding, m.topic):
-                        tf_chain.add(parent, child, m.log_ns if loc.stamp == "log" else stamp, xyz, q)
+                        tf_chain.add(
+                            parent, child, m.log_ns if loc.stamp == "log" else stamp, xyz, q
+                        )
                 else:
-                    require_type(m.topic, m.msgtype, POSE_TYPES, "localisation", src, "localisation.topic")
+                    require_type(
+                        m.topic, m.msgtype, POSE_TYPES, "localisation", src, "localisation.topic"
+                    )
                     s = decode_pose(m.data, m.msgtype, m.encoding, m.topic)
                     poses.add(m.log_ns if loc.stamp == "log" else s.stamp_ns, s.xyz, s.q_xyzw)
         sink.finish()
@@ -515,25 +674,41 @@ def _convert_bag(job: Job, profile: Profile, opt: ConvertOptions, draft: Sequenc
             reader.close()
     missing = [(t, cam) for t, cam in img_topic.items() if t not in seen_types]
     if missing:
-        raise _missing_cameras(missing, src, sorted(seen_types) if topics is None else sorted(topics))
+        raise _missing_cameras(
+            missing, src, sorted(seen_types) if topics is None else sorted(topics)
+        )
     if loc_kind == "tf":
         poses, chain = tf_chain.resolve(loc.max_gap_s)
         if chain:
             warnings.append(f"localisation composed from tf chain {chain}")
         elif (loc.tf_parent, loc.tf_child) not in tf_chain.edges:
-            raise TopicError(f"no transform {loc.tf_parent} -> {loc.tf_child} (directly or through one frame) in tf; "
-                             f"edges seen: {sorted(tf_chain.edges)}", path=src, where=f"topic {loc_topic}",
-                             hint="set --topic localisation.tf_parent=... --topic localisation.tf_child=...")
+            raise TopicError(
+                f"no transform {loc.tf_parent} -> {loc.tf_child} (directly or through one frame) in tf; "
+                f"edges seen: {sorted(tf_chain.edges)}",
+                path=src,
+                where=f"topic {loc_topic}",
+                hint="set --topic localisation.tf_parent=... --topic localisation.tf_child=...",
+            )
     if len(poses) == 0 and not poses.rejected:
-        raise TopicError("no localisation messages", path=src, where=f"topic {loc_topic}",
-                         hint="override it: --topic localisation.topic=/your/topic (or .type=tf)")
+        raise TopicError(
+            "no localisation messages",
+            path=src,
+            where=f"topic {loc_topic}",
+            hint="override it: --topic localisation.topic=/your/topic (or .type=tf)",
+        )
     rig = rig_file or _calibration_from_messages(profile, infos, image_frames, edges, src)
     recovery = reader.recovery
     if recovery:
         lost = recovery.get("truncated")
-        warnings.append(f"damaged MCAP: recovered messages up to log time {recovery['recovered_log_range_ns'][1]}; "
-                        + (f"lost {lost['bytes_lost']} bytes from byte {lost['at_byte']}" if lost else "")
-                        + (f"; {len(recovery['corrupt_records'])} corrupt records skipped" if recovery["corrupt_records"] else ""))
+        warnings.append(
+            f"damaged MCAP: recovered messages up to log time {recovery['recovered_log_range_ns'][1]}; "
+            + (f"lost {lost['bytes_lost']} bytes from byte {lost['at_byte']}" if lost else "")
+            + (
+                f"; {len(recovery['corrupt_records'])} corrupt records skipped"
+                if recovery["corrupt_records"]
+                else ""
+            )
+        )
     doc = _base_doc(job, profile, reader.kind)
     doc["topics"] = {
         "cameras": {c.name: c.image_topic for c in profile.cameras},
@@ -550,26 +725,41 @@ def _missing_cameras(missing: list[tuple[str, str]], src: Path, topics: list[str
     """One error for every camera whose image topic the recording lacks."""
     cams = ", ".join(f"{cam} ({t})" for t, cam in missing)
     fix = " ".join(f"--topic {cam}.image_topic=/your/topic" for t, cam in missing)
-    return TopicError(f"{len(missing)} camera image topic(s) missing: {cams}; topics here: {topics}", path=src,
-                      where="topics", hint=f"override them: {fix}")
+    return TopicError(
+        f"{len(missing)} camera image topic(s) missing: {cams}; topics here: {topics}",
+        path=src,
+        where="topics",
+        hint=f"override them: {fix}",
+    )
 
 
-def _convert_release(job: Job, profile: Profile, opt: ConvertOptions, draft: SequenceDraft,
-                     files: list[Path]) -> dict[str, Any]:
+def _convert_release(
+    job: Job, profile: Profile, opt: ConvertOptions, draft: SequenceDraft, files: list[Path]
+) -> dict[str, Any]:
     src = Path(job.path)
     cams = profile.camera_names
     traj = ReleaseTrajectory(src, cams, {c.name: c.image_dir or c.name for c in profile.cameras})
     stop = Path(job.release_root) if job.release_root else src
     calib = opt.calibration or find_calibration(src, stop)
     if calib is None:
-        raise CalibrationError("no calibration.yaml in the trajectory folder or above it", path=src,
-                               hint="pass --calibration FILE")
+        raise CalibrationError(
+            "no calibration.yaml in the trajectory folder or above it",
+            path=src,
+            hint="pass --calibration FILE",
+        )
     rig = read_release_calibration(calib, cams)
     warnings: list[str] = []
     store = ImageStore(draft.dir / layout.IMAGES, cams)
     sink = _FrameSink(profile, store, {c.name: (c.width, c.height) for c in rig.cameras})
-    for rec, data in tqdm(traj.images(), total=traj.n_images, desc=job.name, unit="img", disable=not opt.progress,
-                          leave=False, mininterval=0.5):
+    for rec, data in tqdm(
+        traj.images(),
+        total=traj.n_images,
+        desc=job.name,
+        unit="img",
+        disable=not opt.progress,
+        leave=False,
+        mininterval=0.5,
+    ):
         sink.push(rec.cam, rec.stamp_ns, rec.stamp_ns, data)
     sink.finish()
     tum = read_tum(traj.pose_file)
@@ -579,7 +769,9 @@ def _convert_release(job: Job, profile: Profile, opt: ConvertOptions, draft: Seq
     if tum.malformed:
         warnings.append(f"{tum.malformed} malformed lines in {traj.pose_file.name} skipped")
     if traj.bad_names:
-        warnings.append(f"images with names that are not <sec>.<usec>.jpg skipped: {dict(traj.bad_names)}")
+        warnings.append(
+            f"images with names that are not <sec>.<usec>.jpg skipped: {dict(traj.bad_names)}"
+        )
     doc = _base_doc(job, profile, "release")
     # the same digest as _sha256_files over every file of the trajectory; images were hashed while read
     digests = dict(traj.file_digests)
@@ -589,11 +781,22 @@ def _convert_release(job: Job, profile: Profile, opt: ConvertOptions, draft: Seq
             digests[rel] = layout.sha256_file(f)
     doc["source"]["sha256"] = _tree_digest(digests)
     doc["source"]["calibration_file"] = str(Path(calib).resolve())
-    doc["topics"] = {"cameras": {c.name: c.image_dir or c.name for c in profile.cameras},
-                     "localisation": {"file": traj.pose_file.name, "type": "tum"}}
+    doc["topics"] = {
+        "cameras": {c.name: c.image_dir or c.name for c in profile.cameras},
+        "localisation": {"file": traj.pose_file.name, "type": "tum"},
+    }
     doc["recovery"] = None
-    return _finish(doc, draft, sink, poses, rig, profile, src,
-                   {"camera_messages": traj.n_images, "malformed_pose_lines": tum.malformed}, warnings)
+    return _finish(
+        doc,
+        draft,
+        sink,
+        poses,
+        rig,
+        profile,
+        src,
+        {"camera_messages": traj.n_images, "malformed_pose_lines": tum.malformed},
+        warnings,
+    )
 
 
 # ------------------------------------------------------------------------------ all sources
@@ -605,8 +808,12 @@ def _run_job(args: tuple[Job, str, ConvertOptions]) -> SequenceSummary:
         return SequenceSummary(job.name, job.path, "failed", error=str(err))
 
 
-def convert(sources: Iterable[str | Path], root: str | Path, options: ConvertOptions | None = None,
-            on_done: Callable[[SequenceSummary], None] | None = None) -> list[SequenceSummary]:
+def convert(
+    sources: Iterable[str | Path],
+    root: str | Path,
+    options: ConvertOptions | None = None,
+    on_done: Callable[[SequenceSummary], None] | None = None,
+) -> list[SequenceSummary]:
     """Convert every source into ``root``; returns one summary per sequence (failures included).
 
     The root manifest lists every complete sequence and is rewritten atomically after each one.
@@ -615,7 +822,9 @@ def convert(sources: Iterable[str | Path], root: str | Path, options: ConvertOpt
     root = Path(root).expanduser()
     jobs = plan(list(sources), opt)
     existed = root.exists()
-    had_manifest = (root / layout.MANIFEST).exists() or (existed and root.is_dir() and bool(layout.sequence_dirs(root)))
+    had_manifest = (root / layout.MANIFEST).exists() or (
+        existed and root.is_dir() and bool(layout.sequence_dirs(root))
+    )
     layout.check_writable_root(root)
     if opt.calibration and not Path(opt.calibration).is_file():
         raise CalibrationError("calibration file not found", path=opt.calibration)
@@ -639,7 +848,9 @@ def convert(sources: Iterable[str | Path], root: str | Path, options: ConvertOpt
         sub = ConvertOptions(opt.profile, opt.calibration, opt.overrides, opt.overwrite, 1, False)
         with ProcessPoolExecutor(max_workers=opt.jobs, mp_context=mp.get_context("spawn")) as ex:
             futs = [ex.submit(_run_job, (j, str(root), sub)) for j in jobs]
-            for f in tqdm(as_completed(futs), total=len(futs), desc="sequences", disable=not opt.progress):
+            for f in tqdm(
+                as_completed(futs), total=len(futs), desc="sequences", disable=not opt.progress
+            ):
                 done(f.result())
     if not had_manifest and not layout.sequence_dirs(root):
         _remove_new_root(root, existed)  # every source failed: leave nothing behind
@@ -662,9 +873,14 @@ def _restore_or_remove_old(root: Path, old: Path) -> None:
     ``.old-<name>-<id>``: put it back when the sequence is missing, else remove it."""
     import shutil
 
-    name = old.name[len(layout.OLD_PREFIX):].rsplit("-", 1)[0]
+    name = old.name[len(layout.OLD_PREFIX) :].rsplit("-", 1)[0]
     final = root / name
-    if old.is_dir() and not old.is_symlink() and not final.exists() and (old / layout.SEQUENCE_JSON).is_file():
+    if (
+        old.is_dir()
+        and not old.is_symlink()
+        and not final.exists()
+        and (old / layout.SEQUENCE_JSON).is_file()
+    ):
         try:
             os.rename(old, final)
             log.warning("%s: restored the copy a killed --overwrite run had moved aside", final)
@@ -680,7 +896,7 @@ def _remove_stale(path: Path) -> None:
     import os
     import shutil
 
-    parts = path.name[len(layout.TMP_PREFIX):].rsplit("-", 2)
+    parts = path.name[len(layout.TMP_PREFIX) :].rsplit("-", 2)
     try:
         pid = int(parts[-2])
     except (ValueError, IndexError):

@@ -22,7 +22,9 @@ class PoseStream:
     out_of_order: int = 0
     _last: int = -(2**62)
 
-    def add(self, t_ns: int, xyz: tuple[float, float, float], q_xyzw: tuple[float, float, float, float]) -> None:
+    def add(
+        self, t_ns: int, xyz: tuple[float, float, float], q_xyzw: tuple[float, float, float, float]
+    ) -> None:
         vals = np.array([*xyz, *q_xyzw], dtype=np.float64)
         if not np.all(np.isfinite(vals)):
             self.rejected["nan"] += 1
@@ -67,15 +69,22 @@ class PoseStream:
         return t, xyz, q
 
 
-def frame_poses(t_src_ns: np.ndarray, xyz: np.ndarray, q: np.ndarray, frame_t_ns: np.ndarray,
-                max_gap_s: float) -> dict[str, np.ndarray]:
+def frame_poses(
+    t_src_ns: np.ndarray, xyz: np.ndarray, q: np.ndarray, frame_t_ns: np.ndarray, max_gap_s: float
+) -> dict[str, np.ndarray]:
     """Columns ``x y z qx qy qz qw yaw has_pose`` of the frames table, interpolated in SE(3)."""
     pxyz, pq, has = interpolate_poses(t_src_ns, xyz, q, frame_t_ns, round(max_gap_s * 1e9))
     yaw = np.where(has, yaw_from_quat(np.nan_to_num(pq)), np.nan)
     return {
-        "x": pxyz[:, 0], "y": pxyz[:, 1], "z": pxyz[:, 2],
-        "qx": pq[:, 0], "qy": pq[:, 1], "qz": pq[:, 2], "qw": pq[:, 3],
-        "yaw": yaw, "has_pose": has,
+        "x": pxyz[:, 0],
+        "y": pxyz[:, 1],
+        "z": pxyz[:, 2],
+        "qx": pq[:, 0],
+        "qy": pq[:, 1],
+        "qz": pq[:, 2],
+        "qw": pq[:, 3],
+        "yaw": yaw,
+        "has_pose": has,
     }
 
 
@@ -104,7 +113,9 @@ class TfChain:
             t1, x1, q1 = first.finish()
             t2, x2, q2 = second.finish()
             fast_is_second = len(t2) >= len(t1)
-            (tf, xf, qf), (ts, xs, qs) = ((t2, x2, q2), (t1, x1, q1)) if fast_is_second else ((t1, x1, q1), (t2, x2, q2))
+            (tf, xf, qf), (ts, xs, qs) = (
+                ((t2, x2, q2), (t1, x1, q1)) if fast_is_second else ((t1, x1, q1), (t2, x2, q2))
+            )
             pxyz, pq, has = interpolate_poses(ts, xs, qs, tf, round(max_gap_s * 1e9))
             Tf, Ts = make_T(xf[has], qf[has]), make_T(pxyz[has], pq[has])
             T = Ts @ Tf if fast_is_second else Tf @ Ts  # parent->mid @ mid->child

@@ -18,20 +18,38 @@ from .. import layout
 from ..errors import OutputError
 from ..schema import SCHEMA_VERSION, table_columns
 
-_ARROW = {"int32": pa.int32(), "int64": pa.int64(), "float32": pa.float32(), "float64": pa.float64(),
-          "bool": pa.bool_(), "string": pa.string()}
+_ARROW = {
+    "int32": pa.int32(),
+    "int64": pa.int64(),
+    "float32": pa.float32(),
+    "float64": pa.float64(),
+    "bool": pa.bool_(),
+    "string": pa.string(),
+}
 
 
 def arrow_schema(name: str, metadata: dict[bytes, bytes] | None = None) -> pa.Schema:
     """The pyarrow schema of table ``name`` from ``schema/<name>.json``."""
-    return pa.schema([pa.field(c["name"], _ARROW[c["type"]], nullable=not c.get("required", False))
-                      for c in table_columns(name)], metadata=metadata)
+    return pa.schema(
+        [
+            pa.field(c["name"], _ARROW[c["type"]], nullable=not c.get("required", False))
+            for c in table_columns(name)
+        ],
+        metadata=metadata,
+    )
 
 
-def write_table(path: Path, name: str, columns: dict[str, Any], metadata: dict[bytes, bytes] | None = None) -> None:
+def write_table(
+    path: Path, name: str, columns: dict[str, Any], metadata: dict[bytes, bytes] | None = None
+) -> None:
     schema = arrow_schema(name, metadata)
-    arrays = [pa.array(np.asarray(columns[f.name]) if f.type != pa.string() else list(columns[f.name]), type=f.type)
-              for f in schema]
+    arrays = [
+        pa.array(
+            np.asarray(columns[f.name]) if f.type != pa.string() else list(columns[f.name]),
+            type=f.type,
+        )
+        for f in schema
+    ]
     table = pa.Table.from_arrays(arrays, schema=schema)
     with layout.atomic_output(path) as tmp:
         pq.write_table(table, tmp, compression="zstd")
@@ -49,10 +67,18 @@ class ImageStore:
         self.batch = batch
         self._buf: list[tuple[dict[str, bytes], dict[str, int]]] = []
         vlen = h5py.vlen_dtype(np.uint8)
-        self._jpeg = {c: self.f.create_dataset(f"{c}/jpeg", shape=(0,), maxshape=(None,), dtype=vlen, chunks=(64,))
-                      for c in cameras}
-        self._t = {c: self.f.create_dataset(f"{c}/t_ns", shape=(0,), maxshape=(None,), dtype=np.int64, chunks=(4096,))
-                   for c in cameras}
+        self._jpeg = {
+            c: self.f.create_dataset(
+                f"{c}/jpeg", shape=(0,), maxshape=(None,), dtype=vlen, chunks=(64,)
+            )
+            for c in cameras
+        }
+        self._t = {
+            c: self.f.create_dataset(
+                f"{c}/t_ns", shape=(0,), maxshape=(None,), dtype=np.int64, chunks=(4096,)
+            )
+            for c in cameras
+        }
 
     def append(self, jpegs: dict[str, bytes], stamps: dict[str, int]) -> int:
         """Queue one frame; returns its frame number."""
@@ -100,7 +126,9 @@ class SequenceDraft:
             raise OutputError(f"cannot create a folder: {err.strerror}", path=self.dir) from err
 
     def write_json(self, filename: str, doc: dict[str, Any]) -> None:
-        layout.atomic_write_text(self.dir / filename, json.dumps(doc, indent=2, default=_json_default) + "\n")
+        layout.atomic_write_text(
+            self.dir / filename, json.dumps(doc, indent=2, default=_json_default) + "\n"
+        )
 
     def publish(self, overwrite: bool) -> Path:
         """Checksum everything, then swap the draft into place (old copy removed only after)."""
@@ -109,7 +137,9 @@ class SequenceDraft:
         old = None
         if final.exists():
             if not overwrite:
-                raise OutputError("sequence exists already", path=final, hint="pass --overwrite to replace it")
+                raise OutputError(
+                    "sequence exists already", path=final, hint="pass --overwrite to replace it"
+                )
             old = self.root / f"{layout.OLD_PREFIX}{self.name}-{uuid.uuid4().hex[:6]}"
             os.rename(final, old)
         os.rename(self.dir, final)

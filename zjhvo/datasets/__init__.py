@@ -5,4 +5,11 @@ from .decode import decode_resized, reduced_factor
 from .frames import FrameDataset
 from .pairs import PairDataset, collate
 
-__all__ = ["FrameDataset", "PairDataset", "PhotometricAugment", "collate", "decode_resized", "reduced_factor"]
+__all__ = [
+    "FrameDataset",
+    "PairDataset",
+    "PhotometricAugment",
+    "collate",
+    "decode_resized",
+    "reduced_factor",
+]

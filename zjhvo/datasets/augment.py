@@ -15,8 +15,14 @@ class PhotometricAugment(nn.Module):
     Each image gets its own draw; returns float in [0, 1] on the input's device.
     """
 
-    def __init__(self, brightness: float = 0.2, contrast: float = 0.2, saturation: float = 0.2, hue: float = 0.02,
-                 p: float = 0.8) -> None:
+    def __init__(
+        self,
+        brightness: float = 0.2,
+        contrast: float = 0.2,
+        saturation: float = 0.2,
+        hue: float = 0.02,
+        p: float = 0.8,
+    ) -> None:
         super().__init__()
         from kornia.augmentation import ColorJiggle
 

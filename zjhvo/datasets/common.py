@@ -25,11 +25,18 @@ def set_opencv_threads(n: int | None) -> None:
             cv2.setNumThreads(int(n))
 
 
-def select_sequences(ds: Dataset, split: str | None, split_file: str | Path | None,
-                     sequences: list[str] | tuple[str, ...] | None) -> list[str]:
+def select_sequences(
+    ds: Dataset,
+    split: str | None,
+    split_file: str | Path | None,
+    sequences: list[str] | tuple[str, ...] | None,
+) -> list[str]:
     if not ds.names:
-        raise LayoutError("the root holds no sequences", path=ds.root,
-                          hint="convert recordings into it first: zjhvo convert SRC -o ROOT")
+        raise LayoutError(
+            "the root holds no sequences",
+            path=ds.root,
+            hint="convert recordings into it first: zjhvo convert SRC -o ROOT",
+        )
     if isinstance(sequences, str):
         sequences = [sequences]
     if sequences:
@@ -40,8 +47,11 @@ def select_sequences(ds: Dataset, split: str | None, split_file: str | Path | No
         return list(ds.names)
     names = split_sequences(load_split(split_file or "paper"), ds.names, split)
     if not names:
-        raise LayoutError(f"no sequence of {ds.root} is in split {split!r}", path=split_file or "split 'paper'",
-                          hint=f"sequences here: {ds.names}; pass split=None, sequences=[...] or your own split file")
+        raise LayoutError(
+            f"no sequence of {ds.root} is in split {split!r}",
+            path=split_file or "split 'paper'",
+            hint=f"sequences here: {ds.names}; pass split=None, sequences=[...] or your own split file",
+        )
     return names
 
 
@@ -60,14 +70,22 @@ def camera_names(cameras: str | tuple[str, ...] | list[str] | None) -> tuple[str
 class CameraSet:
     """The chosen cameras of one sequence, resized (and optionally cropped) to the output size."""
 
-    def __init__(self, seq: Sequence, cameras: str | tuple[str, ...] | None, size: tuple[int, int] | None,
-                 crop: tuple[int, int, int, int] | None = None) -> None:
+    def __init__(
+        self,
+        seq: Sequence,
+        cameras: str | tuple[str, ...] | None,
+        size: tuple[int, int] | None,
+        crop: tuple[int, int, int, int] | None = None,
+    ) -> None:
         rig = seq.calibration
         self.names = camera_names(cameras) or rig.names
         unknown = [c for c in self.names if c not in rig.names]
         if unknown:
-            raise LayoutError(f"no camera {unknown} in this sequence", path=seq.dir,
-                              hint=f"cameras here: {list(rig.names)}")
+            raise LayoutError(
+                f"no camera {unknown} in this sequence",
+                path=seq.dir,
+                hint=f"cameras here: {list(rig.names)}",
+            )
         if size is not None and (len(size) != 2 or any(int(x) < 1 for x in size)):
             raise ValueError(f"size must be (height, width) with both >= 1, got {size!r}")
         self.src = [rig[c] for c in self.names]
@@ -96,7 +114,9 @@ class CameraSet:
             jpg = seq.jpeg_array(c.name, frame)
             if self.crop:
                 top, left, h, w = self.crop
-                im = decode_resized(jpg, (c.width, c.height), self.size)[top:top + h, left:left + w]
+                im = decode_resized(jpg, (c.width, c.height), self.size)[
+                    top : top + h, left : left + w
+                ]
                 np.copyto(out[k], im.transpose(2, 0, 1))
             else:
                 decode_chw_into(out[k], jpg, (c.width, c.height), self.size)

@@ -19,7 +19,11 @@ import numpy as np
 
 from ..errors import LayoutError
 
-_REDUCED = {2: cv2.IMREAD_REDUCED_COLOR_2, 4: cv2.IMREAD_REDUCED_COLOR_4, 8: cv2.IMREAD_REDUCED_COLOR_8}
+_REDUCED = {
+    2: cv2.IMREAD_REDUCED_COLOR_2,
+    4: cv2.IMREAD_REDUCED_COLOR_4,
+    8: cv2.IMREAD_REDUCED_COLOR_8,
+}
 
 
 def reduced_factor(src_wh: tuple[int, int], dst_hw: tuple[int, int] | None) -> int:
@@ -34,13 +38,19 @@ def reduced_factor(src_wh: tuple[int, int], dst_hw: tuple[int, int] | None) -> i
     return 1
 
 
-def decode_bgr(jpeg: bytes | np.ndarray, src_wh: tuple[int, int], dst_hw: tuple[int, int] | None) -> np.ndarray:
+def decode_bgr(
+    jpeg: bytes | np.ndarray, src_wh: tuple[int, int], dst_hw: tuple[int, int] | None
+) -> np.ndarray:
     """Decode ``jpeg`` of size ``src_wh`` to BGR ``(H, W, 3)`` uint8 at ``dst_hw`` (None: as is)."""
-    buf = np.frombuffer(jpeg, np.uint8) if isinstance(jpeg, (bytes, bytearray, memoryview)) else jpeg
+    buf = (
+        np.frombuffer(jpeg, np.uint8) if isinstance(jpeg, (bytes, bytearray, memoryview)) else jpeg
+    )
     f = reduced_factor(src_wh, dst_hw)
     img = cv2.imdecode(buf, _REDUCED[f] if f > 1 else cv2.IMREAD_COLOR)
     if img is None:
-        raise LayoutError("a stored JPEG does not decode", hint="run zjhvo validate --decode on the root")
+        raise LayoutError(
+            "a stored JPEG does not decode", hint="run zjhvo validate --decode on the root"
+        )
     if dst_hw is not None and img.shape[:2] != tuple(dst_hw):
         h, w = img.shape[:2]
         integer = h % dst_hw[0] == 0 and w % dst_hw[1] == 0
@@ -50,13 +60,19 @@ def decode_bgr(jpeg: bytes | np.ndarray, src_wh: tuple[int, int], dst_hw: tuple[
     return img
 
 
-def decode_resized(jpeg: bytes | np.ndarray, src_wh: tuple[int, int], dst_hw: tuple[int, int] | None) -> np.ndarray:
+def decode_resized(
+    jpeg: bytes | np.ndarray, src_wh: tuple[int, int], dst_hw: tuple[int, int] | None
+) -> np.ndarray:
     """Decode ``jpeg`` of size ``src_wh`` to RGB ``(H, W, 3)`` uint8 at ``dst_hw`` (None: as is)."""
     return cv2.cvtColor(decode_bgr(jpeg, src_wh, dst_hw), cv2.COLOR_BGR2RGB)
 
 
-def decode_chw_into(out: np.ndarray, jpeg: bytes | np.ndarray, src_wh: tuple[int, int],
-                    dst_hw: tuple[int, int] | None) -> None:
+def decode_chw_into(
+    out: np.ndarray,
+    jpeg: bytes | np.ndarray,
+    src_wh: tuple[int, int],
+    dst_hw: tuple[int, int] | None,
+) -> None:
     """Decode into ``out`` ``(3, H, W)`` uint8 as RGB, in one copy."""
     img = decode_bgr(jpeg, src_wh, dst_hw)
     np.copyto(out, img[:, :, ::-1].transpose(2, 0, 1))

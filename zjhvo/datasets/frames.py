@@ -25,10 +25,21 @@ class FrameDataset(TorchDataset):
     ``t_ns`` ``(2,)``, ``i``, ``j``.
     """
 
-    def __init__(self, root: str | Path, sequences: list[str] | None = None, split: str | None = None,
-                 split_file: str | Path | None = None, cameras: str | tuple[str, ...] | None = None,
-                 size: tuple[int, int] | None = None, image_dtype: str = "uint8", mode: str = "frames",
-                 stride: int = 1, start: int = 0, require_pose: bool = True, opencv_threads: int | None = 1) -> None:
+    def __init__(
+        self,
+        root: str | Path,
+        sequences: list[str] | None = None,
+        split: str | None = None,
+        split_file: str | Path | None = None,
+        cameras: str | tuple[str, ...] | None = None,
+        size: tuple[int, int] | None = None,
+        image_dtype: str = "uint8",
+        mode: str = "frames",
+        stride: int = 1,
+        start: int = 0,
+        require_pose: bool = True,
+        opencv_threads: int | None = 1,
+    ) -> None:
         if mode not in ("frames", "consecutive"):
             raise ValueError(f"mode must be 'frames' or 'consecutive', got {mode!r}")
         if image_dtype not in ("uint8", "float32"):
@@ -60,13 +71,24 @@ class FrameDataset(TorchDataset):
         cams = self.cams[name]
         out: dict[str, Any] = {"K": cams.K, "T_ego_cam": cams.T_ego_cam, "sequence": name}
         if self.mode == "frames":
-            out.update(images=to_image_tensor(cams.images(seq, f), self.image_dtype),
-                       T_map_ego=torch.tensor(seq.T_map_ego[f], dtype=torch.float64),
-                       has_pose=bool(seq.has_pose[f]), t_ns=int(seq.t_ns[f]), frame=f)
+            out.update(
+                images=to_image_tensor(cams.images(seq, f), self.image_dtype),
+                T_map_ego=torch.tensor(seq.T_map_ego[f], dtype=torch.float64),
+                has_pose=bool(seq.has_pose[f]),
+                t_ns=int(seq.t_ns[f]),
+                frame=f,
+            )
             return out
         j = f + self.stride
         T_rel = relative_pose(seq.T_map_ego[f], seq.T_map_ego[j])
-        out.update(images=to_image_tensor(np.stack([cams.images(seq, f), cams.images(seq, j)]), self.image_dtype),
-                   T_rel=torch.tensor(T_rel, dtype=torch.float32), pose3=torch.tensor(pose3_of(T_rel), dtype=torch.float32),
-                   t_ns=torch.tensor([seq.t_ns[f], seq.t_ns[j]]), i=f, j=j)
+        out.update(
+            images=to_image_tensor(
+                np.stack([cams.images(seq, f), cams.images(seq, j)]), self.image_dtype
+            ),
+            T_rel=torch.tensor(T_rel, dtype=torch.float32),
+            pose3=torch.tensor(pose3_of(T_rel), dtype=torch.float32),
+            t_ns=torch.tensor([seq.t_ns[f], seq.t_ns[j]]),
+            i=f,
+            j=j,
+        )
         return out

@@ -45,16 +45,30 @@ class PairDataset(TorchDataset):
     the cores). Setting it inside forked workers instead can deadlock. ``None`` leaves it alone.
     """
 
-    def __init__(self, root: str | Path, split: str | None = "train", split_file: str | Path | None = None,
-                 sequences: list[str] | None = None, cameras: str | tuple[str, ...] = ("cam_front_left",),
-                 size: tuple[int, int] | None = (224, 384), stride: int = 8, p_high: float = 0.7,
-                 grid: BevGrid | None = None, region: str | Region = "front", flow_camera: str | None = None,
-                 seed: int = 0, image_dtype: str = "uint8", reverse_prob: float = 0.0,
-                 opencv_threads: int | None = 1) -> None:
+    def __init__(
+        self,
+        root: str | Path,
+        split: str | None = "train",
+        split_file: str | Path | None = None,
+        sequences: list[str] | None = None,
+        cameras: str | tuple[str, ...] = ("cam_front_left",),
+        size: tuple[int, int] | None = (224, 384),
+        stride: int = 8,
+        p_high: float = 0.7,
+        grid: BevGrid | None = None,
+        region: str | Region = "front",
+        flow_camera: str | None = None,
+        seed: int = 0,
+        image_dtype: str = "uint8",
+        reverse_prob: float = 0.0,
+        opencv_threads: int | None = 1,
+    ) -> None:
         if image_dtype not in ("uint8", "float32"):
             raise ValueError("image_dtype must be 'uint8' or 'float32'")
         if not 0.0 <= p_high <= 1.0 or not 0.0 <= reverse_prob <= 1.0:
-            raise ValueError(f"p_high and reverse_prob must be in [0, 1], got {p_high}, {reverse_prob}")
+            raise ValueError(
+                f"p_high and reverse_prob must be in [0, 1], got {p_high}, {reverse_prob}"
+            )
         if int(stride) != stride or stride < 1:
             raise ValueError(f"stride must be a whole number >= 1, got {stride!r}")
         set_opencv_threads(opencv_threads)
@@ -72,8 +86,11 @@ class PairDataset(TorchDataset):
         for k, n in enumerate(self.names):
             idx = load_pair_index(self.ds[n])
             if idx.params.get("stride") != stride:
-                raise PairsError(f"pairs of {n} were built with stride {idx.params.get('stride')}, not {stride}",
-                                 path=self.ds[n].dir, hint=f"zjhvo build-pairs --stride {stride} --overwrite, or pass stride=")
+                raise PairsError(
+                    f"pairs of {n} were built with stride {idx.params.get('stride')}, not {stride}",
+                    path=self.ds[n].dir,
+                    hint=f"zjhvo build-pairs --stride {stride} --overwrite, or pass stride=",
+                )
             self.index[n] = idx
             a = idx.anchors()
             anchors.append(np.stack([np.full(a.size, k), a], 1))
@@ -101,9 +118,14 @@ class PairDataset(TorchDataset):
         """The whole epoch's draw, vectorised once and cached (it is a pure function of the epoch)."""
         cache = self.__dict__.setdefault("_draw_cache", {})
         if epoch not in cache:
-            use_high, pick = draw_partners(self.n_high, self.n_std, self.keys, self.seed, epoch, self.p_high)
-            rev = uniform(self.seed, epoch, self.keys, 2) < self.reverse_prob if self.reverse_prob > 0 \
+            use_high, pick = draw_partners(
+                self.n_high, self.n_std, self.keys, self.seed, epoch, self.p_high
+            )
+            rev = (
+                uniform(self.seed, epoch, self.keys, 2) < self.reverse_prob
+                if self.reverse_prob > 0
                 else np.zeros(len(self.keys), bool)
+            )
             if len(cache) >= 2:
                 cache.pop(next(iter(cache)))
             cache[epoch] = (use_high, pick, rev)
@@ -120,7 +142,7 @@ class PairDataset(TorchDataset):
         return name, i, j, kind
 
     def _resolve(self, key: int | tuple[int, int]) -> tuple[str, int, int, str, bool]:
-        index, epoch = (key if isinstance(key, tuple) else (key, None))
+        index, epoch = key if isinstance(key, tuple) else (key, None)
         index = int(index)
         e = self.epoch if epoch is None else epoch
         name, i, j, kind = self.partner(index, e)
@@ -139,8 +161,13 @@ class PairDataset(TorchDataset):
         b = len(picks)
         cams0 = self.cams[picks[0][0]]
         shape = (b, 2, len(cams0.src), 3, *cams0.out_hw)
-        if any(self.cams[p[0]].out_hw != cams0.out_hw or len(self.cams[p[0]].src) != len(cams0.src) for p in picks):
-            raise PairsError("sequences in one batch give images of different sizes; pass size=(H, W)")
+        if any(
+            self.cams[p[0]].out_hw != cams0.out_hw or len(self.cams[p[0]].src) != len(cams0.src)
+            for p in picks
+        ):
+            raise PairsError(
+                "sequences in one batch give images of different sizes; pass size=(H, W)"
+            )
         images = _new_tensor(shape, torch.uint8)
         ims = images.numpy()
         T_rel = np.empty((b, 4, 4))
@@ -209,7 +236,11 @@ class Batch(dict):
     def __reduce__(self):
         items = []
         for k, v in self.items():
-            if isinstance(v, torch.Tensor) and v.numel() * v.element_size() <= _SMALL_BYTES and v.device.type == "cpu":
+            if (
+                isinstance(v, torch.Tensor)
+                and v.numel() * v.element_size() <= _SMALL_BYTES
+                and v.device.type == "cpu"
+            ):
                 a = v.numpy()
                 items.append((k, (a.tobytes(), a.dtype.str, a.shape), True))
             else:

@@ -15,7 +15,9 @@ from .trajectory import Trajectory
 FRAMES = ("auto", "rep103", "camera")
 
 # camera axes (x right, y down, z forward) -> REP-103 (x forward, y left, z up)
-C_FLU_CAM = np.array([[0.0, 0.0, 1.0, 0.0], [-1.0, 0.0, 0.0, 0.0], [0.0, -1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
+C_FLU_CAM = np.array(
+    [[0.0, 0.0, 1.0, 0.0], [-1.0, 0.0, 0.0, 0.0], [0.0, -1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]]
+)
 
 
 def detect_frame(tr: Trajectory) -> str:

@@ -46,7 +46,9 @@ def rotation_angle(R: np.ndarray) -> np.ndarray:
 def so3_angle(R: np.ndarray) -> np.ndarray:
     """Angle (rad) of rotations ``(..., 3, 3)`` as ``|log(R)|``: ``atan2`` of the skew part and
     the trace, accurate for small angles (where ``acos`` of the trace loses half the digits)."""
-    v = np.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1)
+    v = np.stack(
+        [R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1
+    )
     return np.arctan2(0.5 * np.linalg.norm(v, axis=-1), 0.5 * (np.trace(R, axis1=-2, axis2=-1) - 1))
 
 
@@ -67,13 +69,22 @@ class SegmentErrors:
     def concat(parts: list[SegmentErrors]) -> SegmentErrors:
         """All segments of several sequences, in order (the devkit's pooled ``total_err``)."""
         if not parts:
-            return SegmentErrors((), [], [], np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0, int))
+            return SegmentErrors(
+                (), [], [], np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0, int)
+            )
         cat = np.concatenate
         used = sorted({x for p in parts for x in p.used_lengths_m})
         skipped = sorted({x for p in parts for x in p.skipped_lengths_m} - set(used))
-        return SegmentErrors(parts[0].lengths_m, used, skipped, cat([p.t_err for p in parts]),
-                             cat([p.r_err for p in parts]), cat([p.seg_len for p in parts]),
-                             cat([p.start for p in parts]), parts[0].arithmetic)
+        return SegmentErrors(
+            parts[0].lengths_m,
+            used,
+            skipped,
+            cat([p.t_err for p in parts]),
+            cat([p.r_err for p in parts]),
+            cat([p.seg_len for p in parts]),
+            cat([p.start for p in parts]),
+            parts[0].arithmetic,
+        )
 
     def _mean(self, x: np.ndarray) -> float:
         if self.arithmetic == "devkit":  # `float sum += e` in order, then `sum / (float)n`
@@ -84,8 +95,13 @@ class SegmentErrors:
     def summary(self) -> dict[str, float]:
         if self.t_err.size == 0:
             nan = float("nan")
-            return {"rte_pct": nan, "rre_deg_per_100m": nan, "rte_rmse_pct": nan, "rre_rmse_deg_per_100m": nan,
-                    "segments": 0}
+            return {
+                "rte_pct": nan,
+                "rre_deg_per_100m": nan,
+                "rte_rmse_pct": nan,
+                "rre_rmse_deg_per_100m": nan,
+                "segments": 0,
+            }
         t64, r64 = self.t_err.astype(np.float64), self.r_err.astype(np.float64)
         return {
             "rte_pct": self._mean(self.t_err) * 100,
@@ -108,8 +124,13 @@ def devkit_path_lengths(T: np.ndarray, arithmetic: str = "devkit") -> np.ndarray
     return np.concatenate([np.zeros(1, np.float32), np.cumsum(step, dtype=np.float32)])
 
 
-def kitti_segment_errors(ref: Trajectory, est: Trajectory, lengths_m: tuple[float, ...] = KITTI_LENGTHS_M,
-                         step: int = 10, arithmetic: str = "devkit") -> SegmentErrors:
+def kitti_segment_errors(
+    ref: Trajectory,
+    est: Trajectory,
+    lengths_m: tuple[float, ...] = KITTI_LENGTHS_M,
+    step: int = 10,
+    arithmetic: str = "devkit",
+) -> SegmentErrors:
     """The KITTI devkit's per-segment errors of ``est`` against ``ref`` (see the module text)."""
     if arithmetic not in ARITHMETICS:
         raise ZjhvoError(f"unknown arithmetic {arithmetic!r}", hint=f"use one of {ARITHMETICS}")
@@ -149,15 +170,27 @@ def kitti_segment_errors(ref: Trajectory, est: Trajectory, lengths_m: tuple[floa
     else:
         r_err = rotation_angle(E[:, :3, :3]) / L
         t_err = np.linalg.norm(E[:, :3, 3], axis=1) / L
-    return SegmentErrors(tuple(lengths_m), used, skipped, t_err, r_err, L.astype(np.float64), a.astype(int),
-                         arithmetic)
+    return SegmentErrors(
+        tuple(lengths_m),
+        used,
+        skipped,
+        t_err,
+        r_err,
+        L.astype(np.float64),
+        a.astype(int),
+        arithmetic,
+    )
 
 
 def ate(ref: Trajectory, est_aligned: Trajectory) -> dict[str, float]:
     """Absolute trajectory error of positions after alignment: RMSE, mean, median, max (m)."""
     e = np.linalg.norm(ref.positions - est_aligned.positions, axis=1)
-    return {"rmse": float(np.sqrt(np.mean(e**2))), "mean": float(np.mean(e)), "median": float(np.median(e)),
-            "max": float(np.max(e))}
+    return {
+        "rmse": float(np.sqrt(np.mean(e**2))),
+        "mean": float(np.mean(e)),
+        "median": float(np.median(e)),
+        "max": float(np.max(e)),
+    }
 
 
 def rpe_pairs(ref: Trajectory, delta: float, unit: str = "m") -> tuple[np.ndarray, np.ndarray]:
@@ -186,15 +219,21 @@ def rpe_pairs(ref: Trajectory, delta: float, unit: str = "m") -> tuple[np.ndarra
     return ids[:-1], ids[1:]
 
 
-def rpe(ref: Trajectory, est: Trajectory, delta: float = 1.0, unit: str = "m") -> dict[str, np.ndarray]:
+def rpe(
+    ref: Trajectory, est: Trajectory, delta: float = 1.0, unit: str = "m"
+) -> dict[str, np.ndarray]:
     """Relative pose error as evo's ``RPE`` (``pairs_from_reference``): per pair the
     translation (m) and rotation (deg) of ``E = inv(Q_rel) @ P_rel``."""
     a, b = rpe_pairs(ref, delta, unit)
     q_rel = se3_inverse(ref.T[a]) @ ref.T[b]
     p_rel = se3_inverse(est.T[a]) @ est.T[b]
     E = se3_inverse(q_rel) @ p_rel
-    return {"trans_m": np.linalg.norm(E[:, :3, 3], axis=1), "rot_deg": np.degrees(so3_angle(E[:, :3, :3])),
-            "i": a, "j": b}
+    return {
+        "trans_m": np.linalg.norm(E[:, :3, 3], axis=1),
+        "rot_deg": np.degrees(so3_angle(E[:, :3, :3])),
+        "i": a,
+        "j": b,
+    }
 
 
 def rpe_by_distance(ref: Trajectory, est: Trajectory, delta_m: float) -> dict[str, np.ndarray]:
@@ -210,7 +249,9 @@ def scale_first_distance(ref: Trajectory, est: Trajectory, distance_m: float = 1
     return float(dr[k] / de[k]) if de[k] > 0 else 1.0
 
 
-def scale_drift(ref: Trajectory, est: Trajectory, window_m: float = 10.0, step: int = 1) -> dict[str, np.ndarray]:
+def scale_drift(
+    ref: Trajectory, est: Trajectory, window_m: float = 10.0, step: int = 1
+) -> dict[str, np.ndarray]:
     """``log2(estimated / true distance)`` over sliding windows of ``window_m`` reference path."""
     dr, de = ref.path_lengths(), est.path_lengths()
     a = np.arange(0, len(ref), step)
@@ -232,8 +273,13 @@ class DeadReckoning:
     lateral_m: dict[float, np.ndarray] = field(default_factory=dict)  # per horizon, per start
 
 
-def dead_reckoning_lateral(ref: Trajectory, est: Trajectory, horizons_s: tuple[float, ...] = (5, 10, 15, 20, 25, 30),
-                           max_starts: int = 500, ceilings_m: tuple[float, ...] = DR_CEILINGS_M) -> DeadReckoning:
+def dead_reckoning_lateral(
+    ref: Trajectory,
+    est: Trajectory,
+    horizons_s: tuple[float, ...] = (5, 10, 15, 20, 25, 30),
+    max_starts: int = 500,
+    ceilings_m: tuple[float, ...] = DR_CEILINGS_M,
+) -> DeadReckoning:
     """From up to ``max_starts`` evenly spread start frames, integrate the estimated relative
     motion for each horizon from the true start pose, and measure the error across the true
     heading at the end (the lateral component). Median and availability (share under each
@@ -257,8 +303,11 @@ def dead_reckoning_lateral(ref: Trajectory, est: Trajectory, horizons_s: tuple[f
         heading = ref.T[e][:, :3, 0]
         left = np.stack([-heading[:, 1], heading[:, 0], np.zeros(len(e))], 1)  # z x heading
         nl = np.linalg.norm(left, axis=1)
-        lat = np.where(nl > 1e-9, np.abs(np.einsum("ij,ij->i", d, left) / np.maximum(nl, 1e-12)),
-                       np.linalg.norm(d[:, :2], axis=1))
+        lat = np.where(
+            nl > 1e-9,
+            np.abs(np.einsum("ij,ij->i", d, left) / np.maximum(nl, 1e-12)),
+            np.linalg.norm(d[:, :2], axis=1),
+        )
         out.lateral_m[h] = lat
         out.median_m[h] = float(np.median(lat))
         out.availability[h] = {f"{c:g}": float(np.mean(lat < c)) for c in ceilings_m}

@@ -20,7 +20,13 @@ def plot_results(results: list, out_dir: Path) -> list[str]:
     for r in results:
         fig, ax = plt.subplots(2, 2, figsize=(12, 9))
         ax[0, 0].plot(*r.ref.positions[:, :2].T, "k-", lw=1.5, label="ground truth")
-        ax[0, 0].plot(*r.est_aligned.positions[:, :2].T, "-", color="tab:red", lw=1, label="estimate (aligned)")
+        ax[0, 0].plot(
+            *r.est_aligned.positions[:, :2].T,
+            "-",
+            color="tab:red",
+            lw=1,
+            label="estimate (aligned)",
+        )
         ax[0, 0].set_aspect("equal")
         ax[0, 0].legend()
         ax[0, 0].set_title(f"{r.name}: trajectories")

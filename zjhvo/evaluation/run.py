@@ -82,10 +82,17 @@ class EvalOptions:
 
         if self.preset not in PRESET_CHOICES:
             bad(f"preset {self.preset!r} is unknown", f"use one of {PRESET_CHOICES}")
-        if self.lengths_m is not None and (not self.lengths_m or any(not (x > 0) for x in self.lengths_m)):
-            bad(f"lengths_m {self.lengths_m} must be positive numbers", "e.g. lengths_m=(10, 20, 40)")
+        if self.lengths_m is not None and (
+            not self.lengths_m or any(not (x > 0) for x in self.lengths_m)
+        ):
+            bad(
+                f"lengths_m {self.lengths_m} must be positive numbers",
+                "e.g. lengths_m=(10, 20, 40)",
+            )
         if self.step < 1:
-            bad(f"step {self.step} must be >= 1", "the devkit uses 10 (one start a second at 10 Hz)")
+            bad(
+                f"step {self.step} must be >= 1", "the devkit uses 10 (one start a second at 10 Hz)"
+            )
         if self.align not in ALIGNS:
             bad(f"align {self.align!r} is unknown", f"use one of {ALIGNS}")
         if self.scale_first_m is not None and not self.scale_first_m > 0:
@@ -94,12 +101,20 @@ class EvalOptions:
             bad(f"max_dt_ms {self.max_dt_ms} must be >= 0", "e.g. 10")
         if self.rpe_unit not in RPE_UNITS:
             bad(f"rpe_unit {self.rpe_unit!r} is unknown", f"use one of {RPE_UNITS}")
-        if not self.rpe_delta > 0 or (self.rpe_unit == "frames" and self.rpe_delta != int(self.rpe_delta)):
-            bad(f"rpe_delta {self.rpe_delta} must be > 0 (whole frames for unit 'frames')", "e.g. 1 (m) or 10 (frames)")
+        if not self.rpe_delta > 0 or (
+            self.rpe_unit == "frames" and self.rpe_delta != int(self.rpe_delta)
+        ):
+            bad(
+                f"rpe_delta {self.rpe_delta} must be > 0 (whole frames for unit 'frames')",
+                "e.g. 1 (m) or 10 (frames)",
+            )
         if self.frame not in FRAMES:
             bad(f"frame {self.frame!r} is unknown", f"use one of {FRAMES}")
         if self.kitti_arithmetic not in ARITHMETICS:
-            bad(f"kitti_arithmetic {self.kitti_arithmetic!r} is unknown", f"use one of {ARITHMETICS}")
+            bad(
+                f"kitti_arithmetic {self.kitti_arithmetic!r} is unknown",
+                f"use one of {ARITHMETICS}",
+            )
         if self.dr_starts < 1 or any(not h > 0 for h in (self.dr_horizon_s, *self.dr_horizons_s)):
             bad("dead-reckoning horizons must be > 0 s and dr_starts >= 1", "e.g. dr_horizon_s=10")
         if not self.drift_window_m > 0:
@@ -117,8 +132,16 @@ class EvalOptions:
         if self.preset != "auto":
             return PRESETS[self.preset], self.preset, "asked for"
         if shortest_path_m > KITTI_LENGTHS_M[0]:
-            return KITTI_LENGTHS_M, "kitti", f"auto: shortest ground truth {shortest_path_m:.0f} m > 100 m"
-        return SHORT_LENGTHS_M, "short", f"auto: shortest ground truth {shortest_path_m:.0f} m <= 100 m (indoor)"
+            return (
+                KITTI_LENGTHS_M,
+                "kitti",
+                f"auto: shortest ground truth {shortest_path_m:.0f} m > 100 m",
+            )
+        return (
+            SHORT_LENGTHS_M,
+            "short",
+            f"auto: shortest ground truth {shortest_path_m:.0f} m <= 100 m (indoor)",
+        )
 
 
 @dataclass
@@ -135,13 +158,25 @@ class PairResult:
 def _stats(e: np.ndarray, prefix: str, unit: str) -> dict[str, float]:
     if e.size == 0:
         nan = float("nan")
-        return {f"{prefix}_rmse_{unit}": nan, f"{prefix}_mean_{unit}": nan, f"{prefix}_median_{unit}": nan}
-    return {f"{prefix}_rmse_{unit}": float(np.sqrt(np.mean(e**2))), f"{prefix}_mean_{unit}": float(np.mean(e)),
-            f"{prefix}_median_{unit}": float(np.median(e))}
+        return {
+            f"{prefix}_rmse_{unit}": nan,
+            f"{prefix}_mean_{unit}": nan,
+            f"{prefix}_median_{unit}": nan,
+        }
+    return {
+        f"{prefix}_rmse_{unit}": float(np.sqrt(np.mean(e**2))),
+        f"{prefix}_mean_{unit}": float(np.mean(e)),
+        f"{prefix}_median_{unit}": float(np.median(e)),
+    }
 
 
-def evaluate_pair(gt: Trajectory, pred: Trajectory, opt: EvalOptions | None = None, name: str = "",
-                  lengths: tuple[float, ...] | None = None) -> PairResult:
+def evaluate_pair(
+    gt: Trajectory,
+    pred: Trajectory,
+    opt: EvalOptions | None = None,
+    name: str = "",
+    lengths: tuple[float, ...] | None = None,
+) -> PairResult:
     """All metrics of one prediction against its ground truth (associated by stamp)."""
     opt = opt or EvalOptions()
     ref, est = associate(gt, pred, round(opt.max_dt_ms * 1e6))
@@ -176,8 +211,10 @@ def evaluate_pair(gt: Trajectory, pred: Trajectory, opt: EvalOptions | None = No
     dr = dead_reckoning_lateral(ref_f, est_f, horizons, opt.dr_starts)
     m["dr_lateral_median_m"] = dr.median_m.get(opt.dr_horizon_s, float("nan"))
     m["dr_availability"] = dr.availability.get(opt.dr_horizon_s, {})
-    m["dr_by_horizon"] = {f"{h:g}": {"median_m": dr.median_m[h], "availability": dr.availability[h]}
-                          for h in dr.horizons_s}
+    m["dr_by_horizon"] = {
+        f"{h:g}": {"median_m": dr.median_m[h], "availability": dr.availability[h]}
+        for h in dr.horizons_s
+    }
     m["dr_starts"] = dr.starts
     drift = scale_drift(ref, est, opt.drift_window_m)
     lr = drift["log2_ratio"]
@@ -191,14 +228,34 @@ def evaluate_pair(gt: Trajectory, pred: Trajectory, opt: EvalOptions | None = No
     if along is None:
         along = np.linalg.norm(ref.positions - est.positions, axis=1)
     curves = {"segments": seg, "drift": drift, "dr": dr, "ate_along": along}
-    raw = {"segments": seg, "ate_se3": e3, "ate_sim3": e7, "ate_se2": e2, "rpe_trans": r["trans_m"],
-           "rpe_rot": r["rot_deg"], "dr": dr.lateral_m, "drift": lr}
+    raw = {
+        "segments": seg,
+        "ate_se3": e3,
+        "ate_sim3": e7,
+        "ate_se2": e2,
+        "rpe_trans": r["trans_m"],
+        "rpe_rot": r["rot_deg"],
+        "dr": dr.lateral_m,
+        "drift": lr,
+    }
     return PairResult(name, m, ref if opt.align != "se2" else ref_f, est, al, curves, raw)
 
 
-_MEAN_KEYS = ("rte_pct", "rre_deg_per_100m", "rte_rmse_pct", "rre_rmse_deg_per_100m", "ate_se3_m", "ate_sim3_m",
-              "ate_se2_m", "rpe_trans_rmse_m", "rpe_rot_rmse_deg", "rpe_trans_mean_m", "rpe_rot_mean_deg",
-              "dr_lateral_median_m", "scale_drift_log2_mean")
+_MEAN_KEYS = (
+    "rte_pct",
+    "rre_deg_per_100m",
+    "rte_rmse_pct",
+    "rre_rmse_deg_per_100m",
+    "ate_se3_m",
+    "ate_sim3_m",
+    "ate_se2_m",
+    "rpe_trans_rmse_m",
+    "rpe_rot_rmse_deg",
+    "rpe_trans_mean_m",
+    "rpe_rot_mean_deg",
+    "dr_lateral_median_m",
+    "scale_drift_log2_mean",
+)
 
 
 def _mean_of(results: list[PairResult]) -> dict[str, Any]:
@@ -228,10 +285,15 @@ def _pooled_of(results: list[PairResult], horizon_s: float) -> dict[str, Any]:
         out[f"{key}_m"] = float(np.sqrt(np.mean(e**2))) if e.size else float("nan")
     out.update(_stats(cat("rpe_trans"), "rpe_trans", "m"))
     out.update(_stats(cat("rpe_rot"), "rpe_rot", "deg"))
-    lat = np.concatenate([r.raw["dr"].get(horizon_s, np.zeros(0)) for r in results]) if results else np.zeros(0)
+    lat = (
+        np.concatenate([r.raw["dr"].get(horizon_s, np.zeros(0)) for r in results])
+        if results
+        else np.zeros(0)
+    )
     out["dr_lateral_median_m"] = float(np.median(lat)) if lat.size else float("nan")
-    out["dr_availability"] = {f"{c:g}": (float(np.mean(lat < c)) if lat.size else float("nan"))
-                              for c in DR_CEILINGS_M}
+    out["dr_availability"] = {
+        f"{c:g}": (float(np.mean(lat < c)) if lat.size else float("nan")) for c in DR_CEILINGS_M
+    }
     d = cat("drift")
     out["scale_drift_log2_mean"] = float(np.mean(d)) if d.size else float("nan")
     out["poses_matched"] = int(sum(r.metrics["poses_matched"] for r in results))
@@ -244,7 +306,9 @@ def unique_names(paths: list[str]) -> list[str]:
     ``a/pred``, ``b/pred``); extensions are dropped where that keeps them distinct."""
     if len(set(paths)) < len(paths):
         dup = sorted({p for p in paths if paths.count(p) > 1})
-        raise ZjhvoError(f"the same prediction is given twice: {dup}", hint="give each prediction once")
+        raise ZjhvoError(
+            f"the same prediction is given twice: {dup}", hint="give each prediction once"
+        )
     parts = [Path(p).parts or (p,) for p in paths]
     deepest = max((len(x) for x in parts), default=1)
     for drop_ext in (True, False):
@@ -305,9 +369,15 @@ def strict_json(obj: Any) -> Any:
     return obj
 
 
-def evaluate(pairs: list[tuple[str | Path, str | Path]] | list[tuple[str, str]], opt: EvalOptions | None = None,
-             names: list[str] | None = None, output: str | Path | None = None, plots: str | Path | None = None,
-             start_from_gt: bool = True, times: list[str | Path | None] | None = None) -> dict[str, Any]:
+def evaluate(
+    pairs: list[tuple[str | Path, str | Path]] | list[tuple[str, str]],
+    opt: EvalOptions | None = None,
+    names: list[str] | None = None,
+    output: str | Path | None = None,
+    plots: str | Path | None = None,
+    start_from_gt: bool = True,
+    times: list[str | Path | None] | None = None,
+) -> dict[str, Any]:
     """Evaluate ``(gt, pred)`` specs; returns the report (see the module text).
 
     ``names``: one unique name per pair (default: the shortest distinct trailing parts of the
@@ -319,15 +389,22 @@ def evaluate(pairs: list[tuple[str | Path, str | Path]] | list[tuple[str, str]],
         raise ZjhvoError("nothing to evaluate", hint="give GT PRED pairs")
     if names is not None:
         if len(names) != len(pairs):
-            raise ZjhvoError(f"{len(names)} names for {len(pairs)} pairs", hint="give one name per pair")
+            raise ZjhvoError(
+                f"{len(names)} names for {len(pairs)} pairs", hint="give one name per pair"
+            )
         dup = sorted({n for n in names if names.count(n) > 1})
         if dup:
-            raise ZjhvoError(f"names {dup} are given to more than one pair: rows would merge",
-                             hint="give every pair its own name")
+            raise ZjhvoError(
+                f"names {dup} are given to more than one pair: rows would merge",
+                hint="give every pair its own name",
+            )
     else:
         names = unique_names([p for _, p in pairs])
     if times is not None and len(times) not in (1, len(pairs)):
-        raise ZjhvoError(f"{len(times)} times files for {len(pairs)} pairs", hint="give one for all, or one per pair")
+        raise ZjhvoError(
+            f"{len(times)} times files for {len(pairs)} pairs",
+            hint="give one for all, or one per pair",
+        )
     loaded = []
     for k, (g, p) in enumerate(pairs):
         tf = None if times is None else times[0 if len(times) == 1 else k]
@@ -341,16 +418,25 @@ def evaluate(pairs: list[tuple[str | Path, str | Path]] | list[tuple[str, str]],
         try:
             results.append(evaluate_pair(gt, pred, opt, name, lengths))
         except ZjhvoError as err:
-            raise type(err)(f"{name}: {err.problem}", path=err.path, where=err.where, hint=err.hint) from err
+            raise type(err)(
+                f"{name}: {err.problem}", path=err.path, where=err.where, hint=err.hint
+            ) from err
     report: dict[str, Any] = {
         "zjhvo": __version__,
         "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "sequences": {r.name: r.metrics for r in results},
         "mean": _mean_of(results),
         "pooled": _pooled_of(results, opt.dr_horizon_s),
-        "options": {**asdict(opt), "preset_used": preset_used, "preset_reason": why, "lengths_m": list(lengths)},
-        "inputs": [{"name": r.name, "gt": _describe_input(g, gt, tf), "pred": _describe_input(p, pr, tf)}
-                   for r, (g, p), (gt, pr, tf) in zip(results, pairs, loaded, strict=True)],
+        "options": {
+            **asdict(opt),
+            "preset_used": preset_used,
+            "preset_reason": why,
+            "lengths_m": list(lengths),
+        },
+        "inputs": [
+            {"name": r.name, "gt": _describe_input(g, gt, tf), "pred": _describe_input(p, pr, tf)}
+            for r, (g, p), (gt, pr, tf) in zip(results, pairs, loaded, strict=True)
+        ],
         "conventions": CONVENTIONS,
     }
     report = strict_json(report)
@@ -359,9 +445,7 @@ def evaluate(pairs: list[tuple[str | Path, str | Path]] | list[tuple[str, str]],
 
         report["plots"] = plot_results(results, Path(plots))
     if output:
-        from ..layout import atomic_write_text, ensure_parent
-
-        from ..layout import remove_partial_files
+        from ..layout import atomic_write_text, ensure_parent, remove_partial_files
 
         out = Path(output)
         ensure_parent(out)
@@ -375,12 +459,24 @@ def _fmt(v: Any) -> str:
 
 
 def markdown_table(report: dict[str, Any]) -> str:
-    cols = [("rte_pct", "RTE %"), ("rre_deg_per_100m", "RRE deg/100m"), ("rte_rmse_pct", "RTE rmse %"),
-            ("rre_rmse_deg_per_100m", "RRE rmse deg/100m"), ("ate_se3_m", "ATE SE3 m"), ("ate_sim3_m", "ATE Sim3 m"),
-            ("rpe_trans_rmse_m", "RPE m"), ("rpe_rot_rmse_deg", "RPE deg"), ("dr_lateral_median_m", "DR lat. med. m")]
+    cols = [
+        ("rte_pct", "RTE %"),
+        ("rre_deg_per_100m", "RRE deg/100m"),
+        ("rte_rmse_pct", "RTE rmse %"),
+        ("rre_rmse_deg_per_100m", "RRE rmse deg/100m"),
+        ("ate_se3_m", "ATE SE3 m"),
+        ("ate_sim3_m", "ATE Sim3 m"),
+        ("rpe_trans_rmse_m", "RPE m"),
+        ("rpe_rot_rmse_deg", "RPE deg"),
+        ("dr_lateral_median_m", "DR lat. med. m"),
+    ]
     head = "| sequence | " + " | ".join(c[1] for c in cols) + " |"
     sep = "|" + "---|" * (len(cols) + 1)
     rows = [head, sep]
-    for name, m in [*report["sequences"].items(), ("**mean**", report["mean"]), ("**pooled**", report["pooled"])]:
+    for name, m in [
+        *report["sequences"].items(),
+        ("**mean**", report["mean"]),
+        ("**pooled**", report["pooled"]),
+    ]:
         rows.append(f"| {name} | " + " | ".join(_fmt(m.get(k)) for k, _ in cols) + " |")
     return "\n".join(rows)

@@ -104,7 +104,9 @@ def _rows(path: Path) -> list[tuple[int, list[str]]]:
     try:
         text = path.read_text()
     except UnicodeDecodeError as err:
-        raise SourceError("not a text file", path=path, hint="give a TUM, KITTI or relative-3-DoF text file") from err
+        raise SourceError(
+            "not a text file", path=path, hint="give a TUM, KITTI or relative-3-DoF text file"
+        ) from err
     except OSError as err:
         raise SourceError(f"cannot read trajectory: {err.strerror}", path=path) from err
     out = []
@@ -120,21 +122,34 @@ _INT_RE = re.compile(r"^\d+$")
 def parse_stamps(fields: list[str], path: Path) -> tuple[np.ndarray, str]:
     """Stamps of a trajectory file -> ``(t_ns int64, unit)``. Decimal seconds are read exactly;
     integers of 17 or more digits are nanoseconds (seconds that large would be past the year 3e9)."""
-    if fields and all(_INT_RE.match(f) for f in fields) and max(len(f.lstrip("0")) for f in fields) >= 17:
-        if max(len(f.lstrip("0")) for f in fields) > 19 or any(int(f) > np.iinfo(np.int64).max for f in fields):
+    if (
+        fields
+        and all(_INT_RE.match(f) for f in fields)
+        and max(len(f.lstrip("0")) for f in fields) >= 17
+    ):
+        if max(len(f.lstrip("0")) for f in fields) > 19 or any(
+            int(f) > np.iinfo(np.int64).max for f in fields
+        ):
             raise SourceError("integer stamps too large for nanoseconds", path=path)
         return np.array([int(f) for f in fields], dtype=np.int64), "ns"
     try:
         vals = [parse_stamp_ns(f) for f in fields]
     except (ValueError, OverflowError) as err:
-        raise SourceError(f"not a timestamp: {err}", path=path, hint="stamps are seconds (1700000000.123) "
-                          "or integer nanoseconds") from err
+        raise SourceError(
+            f"not a timestamp: {err}",
+            path=path,
+            hint="stamps are seconds (1700000000.123) or integer nanoseconds",
+        ) from err
     if any(abs(v) > np.iinfo(np.int64).max for v in vals):
-        raise SourceError("timestamps too large", path=path, hint="stamps are seconds or integer nanoseconds")
+        raise SourceError(
+            "timestamps too large", path=path, hint="stamps are seconds or integer nanoseconds"
+        )
     return np.array(vals, dtype=np.int64), "s"
 
 
-def read_trajectory(spec: str | Path, times: str | Path | None = None, start: np.ndarray | None = None) -> Trajectory:
+def read_trajectory(
+    spec: str | Path, times: str | Path | None = None, start: np.ndarray | None = None
+) -> Trajectory:
     """Read a TUM, KITTI or relative file, or ``ROOT::SEQUENCE`` (format told by the columns).
 
     Repeated stamps keep their first pose (as evo does) and are reported in ``warnings`` (and
@@ -157,8 +172,10 @@ def read_trajectory(spec: str | Path, times: str | Path | None = None, start: np
     if len(n) > 1:
         lens = [len(r) for _, r in rows]
         bad = next(ln for ln, r in rows if len(r) != lens[0])
-        raise SourceError(f"lines have different numbers of columns {sorted(n)} (first odd one: line {bad})",
-                          path=path)
+        raise SourceError(
+            f"lines have different numbers of columns {sorted(n)} (first odd one: line {bad})",
+            path=path,
+        )
     cols = len(rows[0][1])
     lines = np.array([ln for ln, _ in rows])
     try:
@@ -166,12 +183,17 @@ def read_trajectory(spec: str | Path, times: str | Path | None = None, start: np
             t, _ = parse_stamps([r[0] for _, r in rows], path)
             v = np.array([[float(x) for x in r[1:]] for _, r in rows])
             if not np.all(np.isfinite(v)):
-                raise SourceError(f"non-finite values on line {lines[~np.isfinite(v).all(1)][0]}", path=path)
+                raise SourceError(
+                    f"non-finite values on line {lines[~np.isfinite(v).all(1)][0]}", path=path
+                )
             q = v[:, 3:]
             bad_q = np.abs(np.linalg.norm(q, axis=1) - 1) > 1e-3
             if np.any(bad_q):
-                raise SourceError(f"quaternions are not unit length (line {lines[bad_q][0]})", path=path,
-                                  hint="is this a TUM file (timestamp x y z qx qy qz qw)?")
+                raise SourceError(
+                    f"quaternions are not unit length (line {lines[bad_q][0]})",
+                    path=path,
+                    hint="is this a TUM file (timestamp x y z qx qy qz qw)?",
+                )
             return _sorted(Trajectory(t, make_T(v[:, :3], q), path.stem), path, lines)
         if cols == 12:
             m = np.array([[float(x) for x in r] for _, r in rows]).reshape(-1, 3, 4)
@@ -183,8 +205,11 @@ def read_trajectory(spec: str | Path, times: str | Path | None = None, start: np
                 trows = _rows(Path(times))
                 t, _ = parse_stamps([r[0] for _, r in trows], Path(times))
                 if len(t) != len(T):
-                    raise SourceError(f"{len(t)} stamps for {len(T)} poses of {path}", path=times,
-                                      hint="give the times.txt of the same sequence")
+                    raise SourceError(
+                        f"{len(t)} stamps for {len(T)} poses of {path}",
+                        path=times,
+                        hint="give the times.txt of the same sequence",
+                    )
             else:
                 t = np.arange(len(T), dtype=np.int64)  # frame numbers
             P = T.copy()
@@ -212,19 +237,30 @@ def _sorted(tr: Trajectory, path: Path, lines: np.ndarray) -> Trajectory:
         if dup.any():
             where = np.sort(lines[order][dup])
             shown = ", ".join(str(x) for x in where[:20]) + (" ..." if where.size > 20 else "")
-            notes.append(f"{where.size} repeated timestamps (lines {shown}): kept the first pose of each, as evo does")
+            notes.append(
+                f"{where.size} repeated timestamps (lines {shown}): kept the first pose of each, as evo does"
+            )
         tr = tr.subset(order[~dup])
-    for w in notes[len(tr.warnings):]:
+    for w in notes[len(tr.warnings) :]:
         log.warning("%s: %s", path, w)
     return Trajectory(tr.t_ns, tr.T, tr.name, tr.T_raw, tuple(notes))
 
 
-def chain_relative(ti: np.ndarray, tj: np.ndarray, pose3: np.ndarray, start: np.ndarray | None = None,
-                   name: str = "", path: Path | None = None) -> Trajectory:
+def chain_relative(
+    ti: np.ndarray,
+    tj: np.ndarray,
+    pose3: np.ndarray,
+    start: np.ndarray | None = None,
+    name: str = "",
+    path: Path | None = None,
+) -> Trajectory:
     """Absolute poses from consecutive relative motions (``t_j`` of row k is ``t_i`` of row k+1)."""
     if len(ti) > 1 and not np.array_equal(ti[1:], tj[:-1]):
-        raise SourceError("relative motions are not consecutive (t_j of a row must be t_i of the next)", path=path,
-                          hint="write one row per consecutive frame pair (FrameDataset mode='consecutive')")
+        raise SourceError(
+            "relative motions are not consecutive (t_j of a row must be t_i of the next)",
+            path=path,
+            hint="write one row per consecutive frame pair (FrameDataset mode='consecutive')",
+        )
     T_rel = planar_T(pose3[:, 0], pose3[:, 1], pose3[:, 2])
     step = se3_inverse(T_rel)  # T_j = T_i @ inv(T_rel)
     T = np.empty((len(ti) + 1, 4, 4))
@@ -234,15 +270,24 @@ def chain_relative(ti: np.ndarray, tj: np.ndarray, pose3: np.ndarray, start: np.
     return Trajectory(np.concatenate([ti[:1], tj]), T, name)
 
 
-def associate(ref: Trajectory, est: Trajectory, max_dt_ns: int = 10_000_000, min_matches: int = 10,
-              min_share: float = 0.5) -> tuple[Trajectory, Trajectory]:
+def associate(
+    ref: Trajectory,
+    est: Trajectory,
+    max_dt_ns: int = 10_000_000,
+    min_matches: int = 10,
+    min_share: float = 0.5,
+) -> tuple[Trajectory, Trajectory]:
     """Match each estimated pose to the reference pose nearest in time (within ``max_dt_ns``).
 
     Raises ``ZjhvoError`` when fewer than ``min_matches`` or ``min_share`` of the estimates match.
     """
     if len(ref) == 0 or len(est) == 0:
         raise ZjhvoError("a trajectory is empty")
-    k = np.clip(np.searchsorted(ref.t_ns, est.t_ns), 1, len(ref) - 1) if len(ref) > 1 else np.zeros(len(est), int)
+    k = (
+        np.clip(np.searchsorted(ref.t_ns, est.t_ns), 1, len(ref) - 1)
+        if len(ref) > 1
+        else np.zeros(len(est), int)
+    )
     if len(ref) > 1:
         left = k - 1
         k = np.where(np.abs(ref.t_ns[left] - est.t_ns) <= np.abs(ref.t_ns[k] - est.t_ns), left, k)
@@ -259,7 +304,9 @@ def associate(ref: Trajectory, est: Trajectory, max_dt_ns: int = 10_000_000, min
     return ref.subset(k[idx]), est.subset(idx)
 
 
-def umeyama(src: np.ndarray, dst: np.ndarray, with_scale: bool, planar: bool = False) -> tuple[np.ndarray, float]:
+def umeyama(
+    src: np.ndarray, dst: np.ndarray, with_scale: bool, planar: bool = False
+) -> tuple[np.ndarray, float]:
     """``(S (4, 4), s)`` minimising ``||dst - (s R src + t)||``; ``planar``: rotation about z only."""
     if planar:
         src2, dst2 = src[:, :2], dst[:, :2]
@@ -276,7 +323,9 @@ def umeyama(src: np.ndarray, dst: np.ndarray, with_scale: bool, planar: bool = F
     return S, s
 
 
-def _umeyama(x: np.ndarray, y: np.ndarray, with_scale: bool) -> tuple[np.ndarray, np.ndarray, float]:
+def _umeyama(
+    x: np.ndarray, y: np.ndarray, with_scale: bool
+) -> tuple[np.ndarray, np.ndarray, float]:
     mx, my = x.mean(0), y.mean(0)
     xc, yc = x - mx, y - my
     cov = yc.T @ xc / len(x)
@@ -290,11 +339,15 @@ def _umeyama(x: np.ndarray, y: np.ndarray, with_scale: bool) -> tuple[np.ndarray
     return R, t, s
 
 
-def align(ref: Trajectory, est: Trajectory, method: str = "se3") -> tuple[Trajectory, np.ndarray, float]:
+def align(
+    ref: Trajectory, est: Trajectory, method: str = "se3"
+) -> tuple[Trajectory, np.ndarray, float]:
     """Align associated ``est`` to ``ref``: ``se3``, ``sim3``, ``se2`` (planar) or ``none``."""
     if method == "none":
         return est, np.eye(4), 1.0
     if method not in ("se3", "sim3", "se2"):
         raise ZjhvoError(f"unknown alignment {method!r}", hint="use se3, sim3, se2 or none")
-    S, s = umeyama(est.positions, ref.positions, with_scale=method == "sim3", planar=method == "se2")
+    S, s = umeyama(
+        est.positions, ref.positions, with_scale=method == "sim3", planar=method == "se2"
+    )
     return est.transformed(S, s), S, s

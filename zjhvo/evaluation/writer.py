@@ -33,7 +33,9 @@ class RelativePredictionWriter:
     def add(self, t_ns: np.ndarray, pose3: np.ndarray) -> None:
         """``t_ns`` ``(B, 2)`` int stamps of (i, j); ``pose3`` ``(B, 3)`` predicted (tx, ty, yaw)."""
         t = np.asarray(t_ns.cpu() if hasattr(t_ns, "cpu") else t_ns, dtype=np.int64).reshape(-1, 2)
-        p = np.asarray(pose3.detach().cpu() if hasattr(pose3, "detach") else pose3, dtype=np.float64).reshape(-1, 3)
+        p = np.asarray(
+            pose3.detach().cpu() if hasattr(pose3, "detach") else pose3, dtype=np.float64
+        ).reshape(-1, 3)
         for (ti, tj), (x, y, w) in zip(t, p, strict=True):
             si, ni = divmod(int(ti), 1_000_000_000)
             sj, nj = divmod(int(tj), 1_000_000_000)
@@ -48,7 +50,9 @@ class RelativePredictionWriter:
     def __enter__(self) -> RelativePredictionWriter:
         return self
 
-    def __exit__(self, et: type[BaseException] | None, e: BaseException | None, tb: TracebackType | None) -> None:
+    def __exit__(
+        self, et: type[BaseException] | None, e: BaseException | None, tb: TracebackType | None
+    ) -> None:
         if et is None:
             self.close()
         else:

@@ -35,15 +35,18 @@ class FlowExportOptions:
 
     def __post_init__(self) -> None:
         if self.pairs is not None and (not isinstance(self.pairs, int) or self.pairs < 1):
-            raise ProfileError(f"pairs must be a whole number >= 1 or None (all), got {self.pairs!r}",
-                               hint="e.g. --pairs 100, or --pairs all")
+            raise ProfileError(
+                f"pairs must be a whole number >= 1 or None (all), got {self.pairs!r}",
+                hint="e.g. --pairs 100, or --pairs all",
+            )
         if self.batch < 1:
             raise ProfileError(f"batch must be >= 1, got {self.batch}")
         self.grid.region(self.region)  # an unknown region is an error now, not after the work
 
 
-def estimate_flow_export(root: str | Path, options: FlowExportOptions, sequences: list[str] | None = None
-                         ) -> dict[str, int]:
+def estimate_flow_export(
+    root: str | Path, options: FlowExportOptions, sequences: list[str] | None = None
+) -> dict[str, int]:
     """``{"pairs": P, "bytes": B}``: how many pairs ``render_flow`` would write and the bytes of
     their arrays before compression (flow float32 2 x h x w plus the mask, per pair)."""
     ds = Dataset(root)
@@ -56,7 +59,9 @@ def estimate_flow_export(root: str | Path, options: FlowExportOptions, sequences
     for n in names:
         path = ds[n].dir / PAIRS
         if not path.is_file():
-            raise PairsError("no pairs.parquet", path=ds[n].dir, hint="build it first: zjhvo build-pairs ROOT")
+            raise PairsError(
+                "no pairs.parquet", path=ds[n].dir, hint="build it first: zjhvo build-pairs ROOT"
+            )
         total += pq.read_metadata(path).num_rows
     P = total if options.pairs is None else min(options.pairs, total)
     reg = options.grid.region(options.region)
@@ -66,8 +71,11 @@ def estimate_flow_export(root: str | Path, options: FlowExportOptions, sequences
 def _names(ds: Dataset, sequences: list[str] | None) -> list[str]:
     names = list(sequences or ds.names)
     if not names:
-        raise LayoutError("the root holds no sequences", path=ds.root,
-                          hint="convert recordings into it first: zjhvo convert SRC -o ROOT")
+        raise LayoutError(
+            "the root holds no sequences",
+            path=ds.root,
+            hint="convert recordings into it first: zjhvo convert SRC -o ROOT",
+        )
     for n in names:
         ds[n]  # an unknown name is an error that lists the sequences
     return names
@@ -81,11 +89,17 @@ def _chosen_pairs(ds: Dataset, sequences: list[str], n: int | None, seed: int):
             o = idx.offsets[kind]
             i = np.repeat(np.arange(idx.n_frames), np.diff(o))
             rows.append((name, i, idx.j[kind], idx.pose3[kind]))
-    seq = np.concatenate([np.full(r[1].size, k) for k, r in enumerate(rows)]) if rows else np.zeros(0, int)
+    seq = (
+        np.concatenate([np.full(r[1].size, k) for k, r in enumerate(rows)])
+        if rows
+        else np.zeros(0, int)
+    )
     ii = np.concatenate([r[1] for r in rows]) if rows else np.zeros(0, int)
     jj = np.concatenate([r[2] for r in rows]) if rows else np.zeros(0, int)
     names = [r[0] for r in rows]
-    order = np.lexsort((jj, ii, np.array([sequences.index(names[s]) for s in seq]) if seq.size else seq))
+    order = np.lexsort(
+        (jj, ii, np.array([sequences.index(names[s]) for s in seq]) if seq.size else seq)
+    )
     seq, ii, jj = seq[order], ii[order], jj[order]
     if n is not None and n < seq.size:
         pick = np.sort(np.random.default_rng(seed).choice(seq.size, n, replace=False))
@@ -93,8 +107,14 @@ def _chosen_pairs(ds: Dataset, sequences: list[str], n: int | None, seed: int):
     return [names[s] for s in seq], ii.astype(np.int32), jj.astype(np.int32)
 
 
-def render_flow(root: str | Path, output: str | Path, options: FlowExportOptions = FlowExportOptions(),
-                sequences: list[str] | None = None, png: int = 0, progress: bool = True) -> dict:
+def render_flow(
+    root: str | Path,
+    output: str | Path,
+    options: FlowExportOptions = FlowExportOptions(),
+    sequences: list[str] | None = None,
+    png: int = 0,
+    progress: bool = True,
+) -> dict:
     """Write flow for the chosen pairs to ``output`` (HDF5); ``png`` previews next to it."""
     from ..geometry import relative_pose
 
@@ -107,16 +127,38 @@ def render_flow(root: str | Path, output: str | Path, options: FlowExportOptions
     P = len(seq_names)
     reg = options.grid.region(options.region)
     if out.parent.is_dir():  # what a killed run of this command left
-        remove_partial_files(out.parent, [out.name, *(f"{out.stem}_preview_{k:03d}.png" for k in range(png))])
+        remove_partial_files(
+            out.parent, [out.name, *(f"{out.stem}_preview_{k:03d}.png" for k in range(png))]
+        )
     with atomic_output(out, mkdir=True) as tmp, h5py.File(tmp, "w") as h:
-        h.attrs.update({"schema_version": SCHEMA_VERSION, "size": options.grid.size,
-                        "resolution_m": options.grid.resolution_m, "origin": list(options.grid.origin),
-                        "region": reg.name, "region_u0_v0_w_h": [reg.u0, reg.v0, reg.width, reg.height],
-                        "camera_mask": options.camera or "", "convention": options.grid.convention})
-        fl = h.create_dataset("flow", (P, 2, reg.height, reg.width), np.float32,
-                              chunks=(1, 2, reg.height, reg.width), compression="gzip", compression_opts=4, shuffle=True)
-        va = h.create_dataset("valid", (P, reg.height, reg.width), bool, chunks=(1, reg.height, reg.width),
-                              compression="gzip")
+        h.attrs.update(
+            {
+                "schema_version": SCHEMA_VERSION,
+                "size": options.grid.size,
+                "resolution_m": options.grid.resolution_m,
+                "origin": list(options.grid.origin),
+                "region": reg.name,
+                "region_u0_v0_w_h": [reg.u0, reg.v0, reg.width, reg.height],
+                "camera_mask": options.camera or "",
+                "convention": options.grid.convention,
+            }
+        )
+        fl = h.create_dataset(
+            "flow",
+            (P, 2, reg.height, reg.width),
+            np.float32,
+            chunks=(1, 2, reg.height, reg.width),
+            compression="gzip",
+            compression_opts=4,
+            shuffle=True,
+        )
+        va = h.create_dataset(
+            "valid",
+            (P, reg.height, reg.width),
+            bool,
+            chunks=(1, reg.height, reg.width),
+            compression="gzip",
+        )
         h.create_dataset("sequence", data=np.array(seq_names, dtype=h5py.string_dtype()))
         h.create_dataset("i", data=ii)
         h.create_dataset("j", data=jj)
@@ -135,19 +177,48 @@ def render_flow(root: str | Path, output: str | Path, options: FlowExportOptions
         bar.close()
     previews, checks = [], []
     for k in range(min(png, P)):
-        p, chk = preview_png(ds, seq_names[k], int(ii[k]), int(jj[k]), options,
-                             out.with_name(f"{out.stem}_preview_{k:03d}.png"))
+        p, chk = preview_png(
+            ds,
+            seq_names[k],
+            int(ii[k]),
+            int(jj[k]),
+            options,
+            out.with_name(f"{out.stem}_preview_{k:03d}.png"),
+        )
         ok, why = chk.verdict()
         if not ok:
             log.info("%s: %s", p.name, why)
         previews.append(str(p))
-        checks.append({"preview": str(p), "sequence": seq_names[k], "i": int(ii[k]), "j": int(jj[k]),
-                       "passed": ok, "verdict": why, "ratios": chk.ratios(), "cells": chk.cells})
-    return {"output": str(out), "pairs": P, "bytes": out.stat().st_size, "previews": previews, "checks": checks}
+        checks.append(
+            {
+                "preview": str(p),
+                "sequence": seq_names[k],
+                "i": int(ii[k]),
+                "j": int(jj[k]),
+                "passed": ok,
+                "verdict": why,
+                "ratios": chk.ratios(),
+                "cells": chk.cells,
+            }
+        )
+    return {
+        "output": str(out),
+        "pairs": P,
+        "bytes": out.stat().st_size,
+        "previews": previews,
+        "checks": checks,
+    }
 
 
-def preview_png(ds: Dataset, sequence: str, i: int, j: int, options: FlowExportOptions, path: Path,
-                camera: str | None = None) -> tuple[Path, PhotometricCheck]:
+def preview_png(
+    ds: Dataset,
+    sequence: str,
+    i: int,
+    j: int,
+    options: FlowExportOptions,
+    path: Path,
+    camera: str | None = None,
+) -> tuple[Path, PhotometricCheck]:
     """Both camera images, both BEV warps (sky and cells behind the camera masked), the flow
     (colour wheel with its legend, axes in metres, the ego marker) and |BEV_i - warp(BEV_j)|
     with the photometric verdict (PASS or FAIL) in the title. Returns the path and the check."""
@@ -165,13 +236,19 @@ def preview_png(ds: Dataset, sequence: str, i: int, j: int, options: FlowExportO
     T = relative_pose(seq.T_map_ego[i], seq.T_map_ego[j])
     if not np.all(np.isfinite(T)):
         raise ZjhvoError(f"frame {i} or {j} has no pose", path=seq.dir)
-    chk, t = photometric_check(seq.image(cam.name, i), seq.image(cam.name, j), T, cam, options.grid, options.region)
+    chk, t = photometric_check(
+        seq.image(cam.name, i), seq.image(cam.name, j), T, cam, options.grid, options.region
+    )
     ok, why = chk.verdict()
     grid, reg = options.grid, options.grid.region(options.region)
     r = grid.resolution_m
     # region cell (a, b) -> metres: forward x = (o_y - v0 - b) r, lateral u axis in metres from the origin
-    ext = [(reg.u0 - 0.5 - grid.o_x) * r, (reg.u0 + reg.width - 0.5 - grid.o_x) * r,
-           (grid.o_y - reg.v0 - reg.height + 0.5) * r, (grid.o_y - reg.v0 + 0.5) * r]
+    ext = [
+        (reg.u0 - 0.5 - grid.o_x) * r,
+        (reg.u0 + reg.width - 0.5 - grid.o_x) * r,
+        (grid.o_y - reg.v0 - reg.height + 0.5) * r,
+        (grid.o_y - reg.v0 + 0.5) * r,
+    ]
     side = "left" if grid.convention == "paper" else "right"
     fig, ax = plt.subplots(2, 3, figsize=(14, 8.5))
     ax[0, 0].imshow(seq.image(cam.name, i))
@@ -179,26 +256,37 @@ def preview_png(ds: Dataset, sequence: str, i: int, j: int, options: FlowExportO
     ax[0, 1].imshow(seq.image(cam.name, j))
     ax[0, 1].set_title(f"frame j={j}")
     yaw = np.degrees(np.arctan2(T[1, 0], T[0, 0]))
-    bev_panels = [(ax[0, 2], flow_to_rgb(t["flow"].numpy(), t["valid"].numpy()),
-                   f"BEV flow (tx={T[0, 3]:.2f} ty={T[1, 3]:.2f} m, yaw={yaw:.1f} deg)\n"
-                   "colour: direction on the wheel (+u right, +v down), black: invalid"),
-                  (ax[1, 0], t["bev_i"].permute(1, 2, 0).numpy().astype(np.uint8), "BEV of frame i (IPM)"),
-                  (ax[1, 1], t["bev_j"].permute(1, 2, 0).numpy().astype(np.uint8), "BEV of frame j (IPM)")]
+    bev_panels = [
+        (
+            ax[0, 2],
+            flow_to_rgb(t["flow"].numpy(), t["valid"].numpy()),
+            f"BEV flow (tx={T[0, 3]:.2f} ty={T[1, 3]:.2f} m, yaw={yaw:.1f} deg)\n"
+            "colour: direction on the wheel (+u right, +v down), black: invalid",
+        ),
+        (ax[1, 0], t["bev_i"].permute(1, 2, 0).numpy().astype(np.uint8), "BEV of frame i (IPM)"),
+        (ax[1, 1], t["bev_j"].permute(1, 2, 0).numpy().astype(np.uint8), "BEV of frame j (IPM)"),
+    ]
     for a, img, title in bev_panels:
         a.imshow(img, extent=ext, origin="upper")
         a.set_title(title, fontsize=9)
         a.set_xlabel(f"metres, +u = robot's {side} ({grid.convention} grid)", fontsize=8)
         a.set_ylabel("metres forward", fontsize=8)
-        a.plot([0], [0], marker="^", color="red", markersize=9, markeredgecolor="white")  # the ego origin
+        a.plot(
+            [0], [0], marker="^", color="red", markersize=9, markeredgecolor="white"
+        )  # the ego origin
     ins = ax[0, 2].inset_axes([0.78, 0.78, 0.2, 0.2])
     ins.imshow(flow_legend(64))
     ins.set_xticks([])
     ins.set_yticks([])
     ax[1, 2].imshow(t["diff"].numpy(), cmap="magma", vmin=0, vmax=60, extent=ext)
     rr = chk.ratios()
-    ax[1, 2].set_title(f"{'PASS' if ok else 'FAIL'}  |BEV_i - BEV_j(flow)| = {chk.true:.1f}\n"
-                       f"zero x{rr['zero']:.1f}, inverted x{rr['inverted']:.1f}, swapped x{rr['swapped']:.1f}, "
-                       f"mirrored x{rr['mirrored']:.1f}", fontsize=9, color="green" if ok else "red")
+    ax[1, 2].set_title(
+        f"{'PASS' if ok else 'FAIL'}  |BEV_i - BEV_j(flow)| = {chk.true:.1f}\n"
+        f"zero x{rr['zero']:.1f}, inverted x{rr['inverted']:.1f}, swapped x{rr['swapped']:.1f}, "
+        f"mirrored x{rr['mirrored']:.1f}",
+        fontsize=9,
+        color="green" if ok else "red",
+    )
     for a in (ax[0, 0], ax[0, 1]):
         a.axis("off")
     fig.suptitle(why, fontsize=10, color="green" if ok else "red")

@@ -66,11 +66,19 @@ class BevGrid:
     convention: str = "paper"  # paper | top-view (see the module text)
 
     def __post_init__(self) -> None:
-        if not isinstance(self.size, int) or self.size < 2 or not self.resolution_m > 0 \
-                or self.resolution_m == float("inf"):
-            raise ProfileError(f"BEV grid needs size >= 2 and resolution_m > 0, got {self.size}, {self.resolution_m}")
+        if (
+            not isinstance(self.size, int)
+            or self.size < 2
+            or not self.resolution_m > 0
+            or self.resolution_m == float("inf")
+        ):
+            raise ProfileError(
+                f"BEV grid needs size >= 2 and resolution_m > 0, got {self.size}, {self.resolution_m}"
+            )
         if self.convention not in CONVENTIONS:
-            raise ProfileError(f"unknown BEV convention {self.convention!r}", hint=f"use one of {CONVENTIONS}")
+            raise ProfileError(
+                f"unknown BEV convention {self.convention!r}", hint=f"use one of {CONVENTIONS}"
+            )
         if self.origin is None:
             object.__setattr__(self, "origin", (self.size / 2.0, self.size / 2.0))
         else:
@@ -105,5 +113,9 @@ class BevGrid:
         return REGIONS[name](self.size)
 
     def to_dict(self) -> dict:
-        return {"size": self.size, "resolution_m": self.resolution_m, "origin": [self.o_x, self.o_y],
-                "convention": self.convention}
+        return {
+            "size": self.size,
+            "resolution_m": self.resolution_m,
+            "origin": [self.o_x, self.o_y],
+            "convention": self.convention,
+        }

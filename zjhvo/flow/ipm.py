@@ -19,21 +19,32 @@ from .grid import BevGrid, Region
 from .render import camera_footprint, flow_mask, flow_torch, ground_points
 
 
-def bev_homography(cam: CameraCalibration, grid: BevGrid, region: str | Region = "full") -> np.ndarray:
+def bev_homography(
+    cam: CameraCalibration, grid: BevGrid, region: str | Region = "full"
+) -> np.ndarray:
     """``H_img_bev`` (3, 3): region cell (u - u0, v - v0) -> pixel of ``cam`` (ground plane z = 0)."""
     reg = grid.region(region)
     r, s = grid.resolution_m, grid.sign
     # cell (a, b) of the region = grid cell (u0 + a, v0 + b) -> ego (x, y, 1)
-    A = np.array([[0.0, -r, (grid.o_y - reg.v0) * r],
-                  [s * r, 0.0, s * (reg.u0 - grid.o_x) * r],
-                  [0.0, 0.0, 1.0]])
+    A = np.array(
+        [
+            [0.0, -r, (grid.o_y - reg.v0) * r],
+            [s * r, 0.0, s * (reg.u0 - grid.o_x) * r],
+            [0.0, 0.0, 1.0],
+        ]
+    )
     T_cam_ego = se3_inverse(cam.T_ego_cam)
     M = np.column_stack([T_cam_ego[:3, 0], T_cam_ego[:3, 1], T_cam_ego[:3, 3]])
     return cam.K @ M @ A
 
 
-def warp_to_bev(images: torch.Tensor, H_img_bev: torch.Tensor | np.ndarray, grid: BevGrid,
-                region: str | Region = "full", supersample: int = 1) -> torch.Tensor:
+def warp_to_bev(
+    images: torch.Tensor,
+    H_img_bev: torch.Tensor | np.ndarray,
+    grid: BevGrid,
+    region: str | Region = "full",
+    supersample: int = 1,
+) -> torch.Tensor:
     """Images ``(B, C, H, W)`` float -> BEV ``(B, C, h, w)`` by ``kornia.geometry.warp_perspective``.
 
     ``supersample > 1`` warps onto an ``s`` times finer grid and averages ``s x s`` blocks, which
@@ -48,24 +59,38 @@ def warp_to_bev(images: torch.Tensor, H_img_bev: torch.Tensor | np.ndarray, grid
     s = int(supersample)
     if s > 1:
         # fine cell (a', b') covers coarse cell ((a' - (s-1)/2) / s, ...) : compose with that map
-        S = torch.tensor([[1 / s, 0, -(s - 1) / (2 * s)], [0, 1 / s, -(s - 1) / (2 * s)], [0, 0, 1]],
-                         dtype=torch.float64, device=images.device)
+        S = torch.tensor(
+            [[1 / s, 0, -(s - 1) / (2 * s)], [0, 1 / s, -(s - 1) / (2 * s)], [0, 0, 1]],
+            dtype=torch.float64,
+            device=images.device,
+        )
         Hm = Hm @ S
     M = torch.linalg.inv(Hm).to(images.dtype)  # kornia wants src (image) -> dst (BEV)
-    out = warp_perspective(images, M, (reg.height * s, reg.width * s), mode="bilinear", padding_mode="zeros",
-                           align_corners=True)
+    out = warp_perspective(
+        images,
+        M,
+        (reg.height * s, reg.width * s),
+        mode="bilinear",
+        padding_mode="zeros",
+        align_corners=True,
+    )
     return F.avg_pool2d(out, s) if s > 1 else out
 
 
 def sample_at_flow(bev_j: torch.Tensor, flow: torch.Tensor) -> torch.Tensor:
     """``bev_j`` ``(B, C, h, w)`` sampled bilinearly at ``(u + flow_u, v + flow_v)`` -> ``(B, C, h, w)``."""
     b, _, h, w = bev_j.shape
-    vv, uu = torch.meshgrid(torch.arange(h, device=flow.device, dtype=flow.dtype),
-                            torch.arange(w, device=flow.device, dtype=flow.dtype), indexing="ij")
+    vv, uu = torch.meshgrid(
+        torch.arange(h, device=flow.device, dtype=flow.dtype),
+        torch.arange(w, device=flow.device, dtype=flow.dtype),
+        indexing="ij",
+    )
     tu = uu + flow[:, 0]
     tv = vv + flow[:, 1]
     g = torch.stack([2 * tu / (w - 1) - 1, 2 * tv / (h - 1) - 1], dim=-1)
-    return F.grid_sample(bev_j, g.to(bev_j.dtype), mode="bilinear", padding_mode="zeros", align_corners=True)
+    return F.grid_sample(
+        bev_j, g.to(bev_j.dtype), mode="bilinear", padding_mode="zeros", align_corners=True
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -93,23 +118,40 @@ class PhotometricCheck:
         """``(passed, one line)``: PASS when the ground truth explains the images clearly better
         than every alternative (finite ratios >= ``PASS_RATIO``); else FAIL, saying which wins."""
         if not self.cells or self.true != self.true:
-            return False, "FAIL: no ground cell is seen in both frames (check the camera, region and grid)"
+            return (
+                False,
+                "FAIL: no ground cell is seen in both frames (check the camera, region and grid)",
+            )
         r = {k: v for k, v in self.ratios().items() if v == v and k in self.JUDGED}
         if not r:
             return False, "FAIL: no alternative could be scored (too few cells seen in both frames)"
         worst = min(r, key=lambda k: r[k])
         if r[worst] >= self.PASS_RATIO:
-            return True, f"PASS: the ground truth explains the images best ({worst} x{r[worst]:.1f} worse)"
+            return (
+                True,
+                f"PASS: the ground truth explains the images best ({worst} x{r[worst]:.1f} worse)",
+            )
         if worst == "zero":
-            return False, (f"FAIL: zero flow explains the images about as well or better (zero x{r['zero']:.1f}): "
-                           "the motion is small against the cells; use a finer grid (--resolution-m) or a pair "
-                           "further apart")
-        return False, f"FAIL: the {worst} hypothesis fits about as well (x{r[worst]:.1f}): check calibration and poses"
+            return False, (
+                f"FAIL: zero flow explains the images about as well or better (zero x{r['zero']:.1f}): "
+                "the motion is small against the cells; use a finer grid (--resolution-m) or a pair "
+                "further apart"
+            )
+        return (
+            False,
+            f"FAIL: the {worst} hypothesis fits about as well (x{r[worst]:.1f}): check calibration and poses",
+        )
 
 
-def photometric_check(img_i: np.ndarray, img_j: np.ndarray, T_rel: np.ndarray, cam: CameraCalibration,
-                      grid: BevGrid, region: str | Region = "full", supersample: int = 4
-                      ) -> tuple[PhotometricCheck, dict[str, torch.Tensor]]:
+def photometric_check(
+    img_i: np.ndarray,
+    img_j: np.ndarray,
+    T_rel: np.ndarray,
+    cam: CameraCalibration,
+    grid: BevGrid,
+    region: str | Region = "full",
+    supersample: int = 4,
+) -> tuple[PhotometricCheck, dict[str, torch.Tensor]]:
     """Warp both images to BEV, then compare BEV_i with BEV_j sampled at each convention's flow.
 
     ``img_*``: ``(H, W, 3)`` uint8. Returns the errors and the tensors used (for previews).
@@ -121,8 +163,11 @@ def photometric_check(img_i: np.ndarray, img_j: np.ndarray, T_rel: np.ndarray, c
     bev_i, bev_j = bev[:1], bev[1:]
     foot = camera_footprint(ground_points(grid, region), cam)
     # cells whose whole supersampled footprint is seen (avoid half-black border cells)
-    foot = foot & (F.avg_pool2d(bev.amax(1, keepdim=True).gt(0).float(), 3, 1, 1)[0, 0] > 0.999) \
+    foot = (
+        foot
+        & (F.avg_pool2d(bev.amax(1, keepdim=True).gt(0).float(), 3, 1, 1)[0, 0] > 0.999)
         & (F.avg_pool2d(bev[1:].amax(1, keepdim=True).gt(0).float(), 3, 1, 1)[0, 0] > 0.999)
+    )
     foot_f = foot.to(torch.float32)[None, None]
     T = torch.as_tensor(T_rel, dtype=torch.float64)[None]
     flows = {
@@ -137,7 +182,11 @@ def photometric_check(img_i: np.ndarray, img_j: np.ndarray, T_rel: np.ndarray, c
     cells = 0
     # the IPM images show ground the camera sees: sky and cells behind it are masked out
     seen = camera_footprint(ground_points(grid, region), cam).to(bev.dtype)
-    out: dict[str, torch.Tensor] = {"bev_i": bev_i[0] * seen, "bev_j": bev_j[0] * seen, "footprint": foot}
+    out: dict[str, torch.Tensor] = {
+        "bev_i": bev_i[0] * seen,
+        "bev_j": bev_j[0] * seen,
+        "footprint": foot,
+    }
     for name, fl in flows.items():
         seen_j = sample_at_flow(foot_f, fl)[0, 0] > 0.999
         valid = flow_mask(fl, grid, region)[0] & foot & seen_j
@@ -147,5 +196,6 @@ def photometric_check(img_i: np.ndarray, img_j: np.ndarray, T_rel: np.ndarray, c
         if name == "true":
             cells = int(valid.sum())
             out.update({"flow": fl[0], "valid": valid, "warped": warped, "diff": diff * valid})
-    return PhotometricCheck(errs["true"], errs["zero"], errs["inverted"], errs["swapped"], cells,
-                            errs["mirrored"]), out
+    return PhotometricCheck(
+        errs["true"], errs["zero"], errs["inverted"], errs["swapped"], cells, errs["mirrored"]
+    ), out

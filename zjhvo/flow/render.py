@@ -43,7 +43,9 @@ def affine_coefficients(T: np.ndarray | torch.Tensor, grid: BevGrid):
     return np.stack([np.stack(cu, -1), np.stack(cv, -1)], -2)
 
 
-def flow_numpy(T_rel: np.ndarray, grid: BevGrid, region: str | Region = "full", dtype=np.float32) -> np.ndarray:
+def flow_numpy(
+    T_rel: np.ndarray, grid: BevGrid, region: str | Region = "full", dtype=np.float32
+) -> np.ndarray:
     """Flow ``(2, h, w)`` (or ``(B, 2, h, w)`` for ``T_rel`` ``(B, 4, 4)``) of the region's cells."""
     T = np.asarray(T_rel, dtype=np.float64)
     if T.shape[-2:] != (4, 4) or T.ndim not in (2, 3):
@@ -58,21 +60,36 @@ def flow_numpy(T_rel: np.ndarray, grid: BevGrid, region: str | Region = "full", 
 @lru_cache(maxsize=16)
 def _basis_np(reg: Region) -> np.ndarray:
     """``(3, h*w)`` rows ``1, u, v`` of the region's cells (read-only, cached)."""
-    v, u = np.meshgrid(np.arange(reg.v0, reg.v0 + reg.height, dtype=np.float64),
-                       np.arange(reg.u0, reg.u0 + reg.width, dtype=np.float64), indexing="ij")
+    v, u = np.meshgrid(
+        np.arange(reg.v0, reg.v0 + reg.height, dtype=np.float64),
+        np.arange(reg.u0, reg.u0 + reg.width, dtype=np.float64),
+        indexing="ij",
+    )
     basis = np.stack([np.ones_like(u), u, v]).reshape(3, -1)
     basis.setflags(write=False)
     return basis
 
 
 def _basis(reg: Region, device: torch.device, dtype: torch.dtype) -> torch.Tensor:
-    v = torch.arange(reg.v0, reg.v0 + reg.height, device=device, dtype=dtype).view(-1, 1).expand(reg.height, reg.width)
-    u = torch.arange(reg.u0, reg.u0 + reg.width, device=device, dtype=dtype).view(1, -1).expand(reg.height, reg.width)
+    v = (
+        torch.arange(reg.v0, reg.v0 + reg.height, device=device, dtype=dtype)
+        .view(-1, 1)
+        .expand(reg.height, reg.width)
+    )
+    u = (
+        torch.arange(reg.u0, reg.u0 + reg.width, device=device, dtype=dtype)
+        .view(1, -1)
+        .expand(reg.height, reg.width)
+    )
     return torch.stack([torch.ones_like(u), u, v]).reshape(3, -1)
 
 
-def flow_torch(T_rel: torch.Tensor, grid: BevGrid, region: str | Region = "full",
-               dtype: torch.dtype | None = None) -> torch.Tensor:
+def flow_torch(
+    T_rel: torch.Tensor,
+    grid: BevGrid,
+    region: str | Region = "full",
+    dtype: torch.dtype | None = None,
+) -> torch.Tensor:
     """Flow ``(B, 2, h, w)`` for ``T_rel`` ``(B, 4, 4)`` on ``T_rel``'s device.
 
     The per-pair affine coefficients are formed in float64 (float32 on devices without it) and
@@ -106,11 +123,21 @@ def flow_mask(flow: torch.Tensor | np.ndarray, grid: BevGrid, region: str | Regi
     return (tu >= -0.5) & (tu < w - 0.5) & (tv >= -0.5) & (tv < h - 0.5)
 
 
-def ground_points(grid: BevGrid, region: str | Region = "full", device=None, dtype=torch.float64) -> torch.Tensor:
+def ground_points(
+    grid: BevGrid, region: str | Region = "full", device=None, dtype=torch.float64
+) -> torch.Tensor:
     """Ego coordinates ``(h, w, 4)`` of the region's cells on the ground (z = 0, homogeneous)."""
     reg = grid.region(region)
-    v = torch.arange(reg.v0, reg.v0 + reg.height, device=device, dtype=dtype).view(-1, 1).expand(reg.height, reg.width)
-    u = torch.arange(reg.u0, reg.u0 + reg.width, device=device, dtype=dtype).view(1, -1).expand(reg.height, reg.width)
+    v = (
+        torch.arange(reg.v0, reg.v0 + reg.height, device=device, dtype=dtype)
+        .view(-1, 1)
+        .expand(reg.height, reg.width)
+    )
+    u = (
+        torch.arange(reg.u0, reg.u0 + reg.width, device=device, dtype=dtype)
+        .view(1, -1)
+        .expand(reg.height, reg.width)
+    )
     x = (grid.o_y - v) * grid.resolution_m
     y = grid.sign * (u - grid.o_x) * grid.resolution_m
     return torch.stack([x, y, torch.zeros_like(x), torch.ones_like(x)], dim=-1)
@@ -128,11 +155,19 @@ def _seen(pc, K, width: int, height: int):
     return front & (uu >= -0.5) & (uu < width - 0.5) & (vv >= -0.5) & (vv < height - 0.5)
 
 
-def camera_footprint(points_ego: torch.Tensor, cam: CameraCalibration, T_ego_cam: torch.Tensor | None = None,
-                     K: torch.Tensor | None = None) -> torch.Tensor:
+def camera_footprint(
+    points_ego: torch.Tensor,
+    cam: CameraCalibration,
+    T_ego_cam: torch.Tensor | None = None,
+    K: torch.Tensor | None = None,
+) -> torch.Tensor:
     """Bool ``(…)``: ego points ``(…, 4)`` in front of ``cam`` and inside its image."""
     dev, dt = points_ego.device, points_ego.dtype
-    T = torch.tensor(np.array(cam.T_ego_cam), device=dev, dtype=dt) if T_ego_cam is None else T_ego_cam.to(dev, dt)
+    T = (
+        torch.tensor(np.array(cam.T_ego_cam), device=dev, dtype=dt)
+        if T_ego_cam is None
+        else T_ego_cam.to(dev, dt)
+    )
     Kt = torch.tensor(np.array(cam.K), device=dev, dtype=dt) if K is None else K.to(dev, dt)
     return _seen(points_ego @ torch.linalg.inv(T).T, Kt, cam.width, cam.height)
 
@@ -144,9 +179,13 @@ def camera_footprint_np(points_ego: np.ndarray, cam: CameraCalibration) -> np.nd
     return _seen(points_ego @ se3_inverse(cam.T_ego_cam).T, cam.K, cam.width, cam.height)
 
 
-def flow_and_mask(T_rel: torch.Tensor, grid: BevGrid, region: str | Region = "full",
-                  camera: CameraCalibration | None = None, dtype: torch.dtype | None = None
-                  ) -> tuple[torch.Tensor, torch.Tensor]:
+def flow_and_mask(
+    T_rel: torch.Tensor,
+    grid: BevGrid,
+    region: str | Region = "full",
+    camera: CameraCalibration | None = None,
+    dtype: torch.dtype | None = None,
+) -> tuple[torch.Tensor, torch.Tensor]:
     """``(flow (B, 2, h, w), valid (B, h, w))``; with ``camera``, valid also needs the ground point
     seen by that camera in frame i and its image ``T_rel @ p`` seen in frame j."""
     flow = flow_torch(T_rel, grid, region, dtype)

@@ -20,7 +20,9 @@ def _wheel() -> np.ndarray:
 _WHEEL = _wheel()
 
 
-def flow_to_rgb(flow: np.ndarray, valid: np.ndarray | None = None, max_mag: float | None = None) -> np.ndarray:
+def flow_to_rgb(
+    flow: np.ndarray, valid: np.ndarray | None = None, max_mag: float | None = None
+) -> np.ndarray:
     """``(2, h, w)`` flow -> ``(h, w, 3)`` uint8 colour-wheel image (hue = direction, saturation =
     magnitude relative to ``max_mag``, default the largest valid magnitude); invalid cells black."""
     fu, fv = np.asarray(flow[0], float), np.asarray(flow[1], float)

@@ -51,8 +51,17 @@ class PairOptions:
         import math
 
         finite = all(math.isfinite(x) for x in (self.window_s, self.max_dist_m, lo, hi))
-        if not finite or self.stride < 1 or self.window_s < 0 or self.max_dist_m < 0 or not 0 <= lo <= hi <= 180:
-            raise ProfileError(f"invalid pair options {self}", hint="stride >= 1, window/dist >= 0, 0 <= lo <= hi <= 180")
+        if (
+            not finite
+            or self.stride < 1
+            or self.window_s < 0
+            or self.max_dist_m < 0
+            or not 0 <= lo <= hi <= 180
+        ):
+            raise ProfileError(
+                f"invalid pair options {self}",
+                hint="stride >= 1, window/dist >= 0, 0 <= lo <= hi <= 180",
+            )
         object.__setattr__(self, "high_deg", (float(lo), float(hi)))
 
     def to_dict(self) -> dict[str, Any]:
@@ -82,8 +91,15 @@ def frames_digest(frames: dict[str, np.ndarray]) -> str:
     return h.hexdigest()
 
 
-def compute_pairs(frame: np.ndarray, t_ns: np.ndarray, xyz: np.ndarray, q_xyzw: np.ndarray, has_pose: np.ndarray,
-                  options: PairOptions = PairOptions(), chunk_candidates: int = 1_000_000) -> dict[str, np.ndarray]:
+def compute_pairs(
+    frame: np.ndarray,
+    t_ns: np.ndarray,
+    xyz: np.ndarray,
+    q_xyzw: np.ndarray,
+    has_pose: np.ndarray,
+    options: PairOptions = PairOptions(),
+    chunk_candidates: int = 1_000_000,
+) -> dict[str, np.ndarray]:
     """All pairs of a sequence as columns ``i j dt_s dist_m yaw_deg tx ty dyaw kind`` sorted by (i, j).
 
     Args:
@@ -108,8 +124,15 @@ def _count_selected(frame: np.ndarray, has_pose: np.ndarray, options: PairOption
     return int(((np.asarray(frame) % options.stride == 0) & np.asarray(has_pose, bool)).sum())
 
 
-def iter_pair_chunks(frame: np.ndarray, t_ns: np.ndarray, xyz: np.ndarray, q_xyzw: np.ndarray, has_pose: np.ndarray,
-                     options: PairOptions = PairOptions(), chunk_candidates: int = 1_000_000):
+def iter_pair_chunks(
+    frame: np.ndarray,
+    t_ns: np.ndarray,
+    xyz: np.ndarray,
+    q_xyzw: np.ndarray,
+    has_pose: np.ndarray,
+    options: PairOptions = PairOptions(),
+    chunk_candidates: int = 1_000_000,
+):
     """Yield the pairs in (i, j) order as column dicts (with a bool ``high`` column), one chunk of
     anchors at a time; memory is O(chunk_candidates)."""
     frame = np.asarray(frame)
@@ -150,11 +173,24 @@ def iter_pair_chunks(frame: np.ndarray, t_ns: np.ndarray, xyz: np.ndarray, q_xyz
         dyaw = np.arctan2(np.einsum("ij,ij->i", c1j, c0i), np.einsum("ij,ij->i", c0j, c0i))
         yaw_deg = np.abs(np.degrees(dyaw))
         keep = np.nonzero(yaw_deg <= hi_deg + BOUND_TOL)[0]
-        ii, jj, d, dist, dyaw, yaw_deg = ii[keep], jj[keep], d[keep], dist[keep], dyaw[keep], yaw_deg[keep]
+        ii, jj, d, dist, dyaw, yaw_deg = (
+            ii[keep],
+            jj[keep],
+            d[keep],
+            dist[keep],
+            dyaw[keep],
+            yaw_deg[keep],
+        )
         yield {
-            "i": fid[ii], "j": fid[jj], "dt_s": (t[jj] - t[ii]).astype(np.float64) / 1e9, "dist_m": dist,
-            "yaw_deg": yaw_deg, "tx": np.einsum("ij,ij->i", c0j[keep], d), "ty": np.einsum("ij,ij->i", c1j[keep], d),
-            "dyaw": dyaw, "high": yaw_deg >= lo_deg - BOUND_TOL,
+            "i": fid[ii],
+            "j": fid[jj],
+            "dt_s": (t[jj] - t[ii]).astype(np.float64) / 1e9,
+            "dist_m": dist,
+            "yaw_deg": yaw_deg,
+            "tx": np.einsum("ij,ij->i", c0j[keep], d),
+            "ty": np.einsum("ij,ij->i", c1j[keep], d),
+            "dyaw": dyaw,
+            "high": yaw_deg >= lo_deg - BOUND_TOL,
         }
         a = b
 
@@ -162,9 +198,19 @@ def iter_pair_chunks(frame: np.ndarray, t_ns: np.ndarray, xyz: np.ndarray, q_xyz
 _KIND_NAMES = np.array(["standard", "high"], dtype=object)
 
 
-_PAIR_SCHEMA = pa.schema([("i", pa.int32()), ("j", pa.int32()), ("dt_s", pa.float64()), ("dist_m", pa.float64()),
-                          ("yaw_deg", pa.float64()), ("tx", pa.float64()), ("ty", pa.float64()),
-                          ("dyaw", pa.float64()), ("kind", pa.string())])
+_PAIR_SCHEMA = pa.schema(
+    [
+        ("i", pa.int32()),
+        ("j", pa.int32()),
+        ("dt_s", pa.float64()),
+        ("dist_m", pa.float64()),
+        ("yaw_deg", pa.float64()),
+        ("tx", pa.float64()),
+        ("ty", pa.float64()),
+        ("dyaw", pa.float64()),
+        ("kind", pa.string()),
+    ]
+)
 
 
 class _PairStats:
@@ -175,7 +221,9 @@ class _PairStats:
         self.n_std = np.zeros(n_frames, np.int64)
         self.yaw_edges = np.linspace(0, 45, 61)
         self.dist_edges = np.linspace(0, 4, 41)
-        self.hist = {k: [np.zeros(60, np.int64), np.zeros(40, np.int64)] for k in ("standard", "high")}
+        self.hist = {
+            k: [np.zeros(60, np.int64), np.zeros(40, np.int64)] for k in ("standard", "high")
+        }
 
     def add(self, c: dict[str, np.ndarray]) -> None:
         h = c["high"]
@@ -195,8 +243,13 @@ def _write_pairs_streaming(path: Path, chunks, meta_of, n_frames: int) -> _PairS
         writer = None
         for c in chunks:
             stats.add(c)
-            kind = pa.DictionaryArray.from_arrays(pa.array(c["high"].astype(np.int8)), kinds).cast(pa.string())
-            arrays = [pa.array(c[n].astype(np.int32) if n in ("i", "j") else c[n]) for n in _PAIR_SCHEMA.names[:-1]]
+            kind = pa.DictionaryArray.from_arrays(pa.array(c["high"].astype(np.int8)), kinds).cast(
+                pa.string()
+            )
+            arrays = [
+                pa.array(c[n].astype(np.int32) if n in ("i", "j") else c[n])
+                for n in _PAIR_SCHEMA.names[:-1]
+            ]
             batch = pa.Table.from_arrays([*arrays, kind], schema=_PAIR_SCHEMA)
             if writer is None:
                 writer = pq.ParquetWriter(tmp, _PAIR_SCHEMA, compression="zstd")
@@ -212,11 +265,17 @@ def _write_pairs_streaming(path: Path, chunks, meta_of, n_frames: int) -> _PairS
 def read_pairs_meta(path: Path) -> dict[str, Any]:
     md = pq.read_metadata(path).metadata or {}
     if META_KEY not in md:
-        raise PairsError("pairs.parquet has no zjhvo metadata", path=path, hint="rebuild: zjhvo build-pairs --overwrite")
+        raise PairsError(
+            "pairs.parquet has no zjhvo metadata",
+            path=path,
+            hint="rebuild: zjhvo build-pairs --overwrite",
+        )
     return json.loads(md[META_KEY])
 
 
-def build_sequence_pairs(seq: Sequence, options: PairOptions, overwrite: bool = False, plots: bool = True) -> PairSummary:
+def build_sequence_pairs(
+    seq: Sequence, options: PairOptions, overwrite: bool = False, plots: bool = True
+) -> PairSummary:
     import time
 
     t0 = time.perf_counter()
@@ -241,21 +300,41 @@ def build_sequence_pairs(seq: Sequence, options: PairOptions, overwrite: bool = 
         elif not meta:
             overwrite, status = True, "repaired"
         if not overwrite:
-            why = ("it was built with other parameters " + json.dumps(meta.get("params"))) if not same_params \
+            why = (
+                ("it was built with other parameters " + json.dumps(meta.get("params")))
+                if not same_params
                 else "the frames changed since it was built (stale)"
-            raise PairsError(f"pairs.parquet exists and {why}", path=path, hint="pass --overwrite to rebuild it")
-    chunks = iter_pair_chunks(fr["frame"], fr["t_ns"], np.stack([fr["x"], fr["y"], fr["z"]], 1),
-                              np.stack([fr["qx"], fr["qy"], fr["qz"], fr["qw"]], 1), fr["has_pose"], options)
-    summ = PairSummary(seq.name, status, selected=_count_selected(fr["frame"], fr["has_pose"], options))
+            )
+            raise PairsError(
+                f"pairs.parquet exists and {why}", path=path, hint="pass --overwrite to rebuild it"
+            )
+    chunks = iter_pair_chunks(
+        fr["frame"],
+        fr["t_ns"],
+        np.stack([fr["x"], fr["y"], fr["z"]], 1),
+        np.stack([fr["qx"], fr["qy"], fr["qz"], fr["qw"]], 1),
+        fr["has_pose"],
+        options,
+    )
+    summ = PairSummary(
+        seq.name, status, selected=_count_selected(fr["frame"], fr["has_pose"], options)
+    )
 
     def meta_of(st: _PairStats) -> dict[str, Any]:
         any_p = (st.n_high + st.n_std) > 0
         summ.anchors = int(any_p.sum())
         summ.pairs_high, summ.pairs_standard = int(st.n_high.sum()), int(st.n_std.sum())
         summ.anchors_without_high = int((any_p & (st.n_high == 0)).sum())
-        return {"schema_version": SCHEMA_VERSION, "writer": layout.writer_id(), "params": options.to_dict(),
-                "frames_digest": digest, "n_frames": len(fr["frame"]),
-                "summary": {k: v for k, v in asdict(summ).items() if k not in ("sequence", "status", "seconds")}}
+        return {
+            "schema_version": SCHEMA_VERSION,
+            "writer": layout.writer_id(),
+            "params": options.to_dict(),
+            "frames_digest": digest,
+            "n_frames": len(fr["frame"]),
+            "summary": {
+                k: v for k, v in asdict(summ).items() if k not in ("sequence", "status", "seconds")
+            },
+        }
 
     stats = _write_pairs_streaming(path, chunks, meta_of, len(fr["frame"]))
     if plots:
@@ -269,16 +348,27 @@ def build_sequence_pairs(seq: Sequence, options: PairOptions, overwrite: bool = 
     return summ
 
 
-def build_pairs(root: str | Path, sequences: list[str] | None = None, options: PairOptions | None = None,
-                overwrite: bool = False, progress: bool = True, plots: bool = True) -> list[PairSummary]:
+def build_pairs(
+    root: str | Path,
+    sequences: list[str] | None = None,
+    options: PairOptions | None = None,
+    overwrite: bool = False,
+    progress: bool = True,
+    plots: bool = True,
+) -> list[PairSummary]:
     """Build ``pairs.parquet`` for every (or the named) sequence of ``root``."""
     ds = Dataset(root)
     names = sequences or ds.names
     if not names:
-        raise LayoutError("the root holds no sequences", path=ds.root,
-                          hint="convert recordings into it first: zjhvo convert SRC -o ROOT")
+        raise LayoutError(
+            "the root holds no sequences",
+            path=ds.root,
+            hint="convert recordings into it first: zjhvo convert SRC -o ROOT",
+        )
     for n in names:
         ds[n]  # raises with the list of sequences when unknown
     opt = options or PairOptions()
-    return [build_sequence_pairs(ds[n], opt, overwrite, plots)
-            for n in tqdm(names, desc="pairs", unit="seq", disable=not progress or len(names) < 2)]
+    return [
+        build_sequence_pairs(ds[n], opt, overwrite, plots)
+        for n in tqdm(names, desc="pairs", unit="seq", disable=not progress or len(names) < 2)
+    ]

@@ -32,22 +32,32 @@ class PairIndex:
     params: dict
 
     @classmethod
-    def from_columns(cls, sequence: str, n_frames: int, i: np.ndarray, j: np.ndarray, kind: np.ndarray,
-                     pose3: np.ndarray, params: dict | None = None) -> PairIndex:
+    def from_columns(
+        cls,
+        sequence: str,
+        n_frames: int,
+        i: np.ndarray,
+        j: np.ndarray,
+        kind: np.ndarray,
+        pose3: np.ndarray,
+        params: dict | None = None,
+    ) -> PairIndex:
         offsets, js, ps = {}, {}, {}
         for k in KINDS:
             sel = kind == k
             ik, jk = i[sel], j[sel]
             order = np.lexsort((jk, ik))
             ik, jk = ik[order], jk[order]
-            offsets[k] = np.concatenate([[0], np.cumsum(np.bincount(ik, minlength=n_frames))]).astype(np.int64)
+            offsets[k] = np.concatenate(
+                [[0], np.cumsum(np.bincount(ik, minlength=n_frames))]
+            ).astype(np.int64)
             js[k] = jk.astype(np.int32)
             ps[k] = pose3[sel][order]
         return cls(sequence, n_frames, offsets, js, ps, params or {})
 
     def partners(self, frame: int, kind: str) -> np.ndarray:
         o = self.offsets[kind]
-        return self.j[kind][o[frame]:o[frame + 1]]
+        return self.j[kind][o[frame] : o[frame + 1]]
 
     def counts(self, kind: str) -> np.ndarray:
         """``(N,)`` number of partners of each frame."""
@@ -62,11 +72,16 @@ def load_pair_index(seq: Sequence, check_stale: bool = True) -> PairIndex:
     """Load ``pairs.parquet`` of ``seq``; refuse one built from other frames than today's."""
     path: Path = seq.dir / layout.PAIRS
     if not path.is_file():
-        raise PairsError("no pairs.parquet", path=seq.dir, hint=f"build it: zjhvo build-pairs {seq.dir.parent}")
+        raise PairsError(
+            "no pairs.parquet", path=seq.dir, hint=f"build it: zjhvo build-pairs {seq.dir.parent}"
+        )
     meta = read_pairs_meta(path)
     if check_stale and meta.get("frames_digest") != frames_digest(seq.frames):
-        raise PairsError("pairs.parquet is stale: the frames changed since it was built", path=path,
-                         hint="rebuild: zjhvo build-pairs --overwrite")
+        raise PairsError(
+            "pairs.parquet is stale: the frames changed since it was built",
+            path=path,
+            hint="rebuild: zjhvo build-pairs --overwrite",
+        )
     t = pq.read_table(path, columns=["i", "j", "tx", "ty", "dyaw", "kind"])
     i = t.column("i").to_numpy()
     j = t.column("j").to_numpy()
@@ -75,15 +90,22 @@ def load_pair_index(seq: Sequence, check_stale: bool = True) -> PairIndex:
     return PairIndex.from_columns(seq.name, len(seq), i, j, kind, pose3, meta.get("params"))
 
 
-def load_pair_indices(root, split: str | None = None, split_file=None, sequences: list[str] | None = None,
-                      kind: str | None = None) -> dict[str, PairIndex]:
+def load_pair_indices(
+    root,
+    split: str | None = None,
+    split_file=None,
+    sequences: list[str] | None = None,
+    kind: str | None = None,
+) -> dict[str, PairIndex]:
     """The pair indices of several sequences of ``root``, chosen by name or by split part
     (``"train"``/``"test"``); ``kind`` keeps only ``"high"`` or ``"standard"`` partners."""
     from ..dataset import Dataset
     from .splits import load_split, split_sequences
 
     ds = Dataset(root)
-    names = sequences or (split_sequences(load_split(split_file or "paper"), ds.names, split) if split else ds.names)
+    names = sequences or (
+        split_sequences(load_split(split_file or "paper"), ds.names, split) if split else ds.names
+    )
     out = {}
     for n in names:
         idx = load_pair_index(ds[n])
@@ -91,9 +113,13 @@ def load_pair_indices(root, split: str | None = None, split_file=None, sequences
             if kind not in KINDS:
                 raise PairsError(f"kind must be one of {KINDS}, got {kind!r}")
             empty = np.zeros(idx.n_frames + 1, np.int64)
-            idx = PairIndex(idx.sequence, idx.n_frames,
-                            {k: (idx.offsets[k] if k == kind else empty) for k in KINDS},
-                            {k: (idx.j[k] if k == kind else np.zeros(0, np.int32)) for k in KINDS},
-                            {k: (idx.pose3[k] if k == kind else np.zeros((0, 3))) for k in KINDS}, idx.params)
+            idx = PairIndex(
+                idx.sequence,
+                idx.n_frames,
+                {k: (idx.offsets[k] if k == kind else empty) for k in KINDS},
+                {k: (idx.j[k] if k == kind else np.zeros(0, np.int32)) for k in KINDS},
+                {k: (idx.pose3[k] if k == kind else np.zeros((0, 3))) for k in KINDS},
+                idx.params,
+            )
         out[n] = idx
     return out

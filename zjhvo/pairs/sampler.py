@@ -25,7 +25,9 @@ def _splitmix64(x: np.ndarray) -> np.ndarray:
 
 def stable_key(sequence: str, frame: np.ndarray | int) -> np.ndarray:
     """A 64-bit key of (sequence name, frame) that does not depend on which sequences are loaded."""
-    h = np.uint64(int.from_bytes(hashlib.blake2b(sequence.encode(), digest_size=8).digest(), "little"))
+    h = np.uint64(
+        int.from_bytes(hashlib.blake2b(sequence.encode(), digest_size=8).digest(), "little")
+    )
     with np.errstate(over="ignore"):
         return _splitmix64(h ^ np.asarray(frame, dtype=np.uint64))
 
@@ -33,13 +35,22 @@ def stable_key(sequence: str, frame: np.ndarray | int) -> np.ndarray:
 def uniform(seed: int, epoch: int, key: np.ndarray, stream: int) -> np.ndarray:
     """Uniform [0, 1) numbers, one per key, for the given seed, epoch and stream."""
     with np.errstate(over="ignore"):
-        s = _splitmix64(np.uint64(seed & 0xFFFFFFFFFFFFFFFF) ^ _splitmix64(np.uint64(epoch) * np.uint64(2654435761) + np.uint64(stream)))
+        s = _splitmix64(
+            np.uint64(seed & 0xFFFFFFFFFFFFFFFF)
+            ^ _splitmix64(np.uint64(epoch) * np.uint64(2654435761) + np.uint64(stream))
+        )
         z = _splitmix64(np.asarray(key, dtype=np.uint64) ^ s)
     return (z >> np.uint64(11)).astype(np.float64) / float(1 << 53)
 
 
-def draw_partners(n_high: np.ndarray, n_standard: np.ndarray, key: np.ndarray, seed: int, epoch: int,
-                  p_high: float = 0.7) -> tuple[np.ndarray, np.ndarray]:
+def draw_partners(
+    n_high: np.ndarray,
+    n_standard: np.ndarray,
+    key: np.ndarray,
+    seed: int,
+    epoch: int,
+    p_high: float = 0.7,
+) -> tuple[np.ndarray, np.ndarray]:
     """For anchors with ``n_high`` / ``n_standard`` partners: ``(use_high (A,) bool, pick (A,) int)``.
 
     With probability ``p_high`` from the high list, else from the standard list; when one list is
@@ -89,8 +100,15 @@ class PairSampler:
     (persistent) workers.
     """
 
-    def __init__(self, data: int | Any, shuffle: bool = True, seed: int = 0, num_replicas: int | None = None,
-                 rank: int | None = None, drop_last: bool = False) -> None:
+    def __init__(
+        self,
+        data: int | Any,
+        shuffle: bool = True,
+        seed: int = 0,
+        num_replicas: int | None = None,
+        rank: int | None = None,
+        drop_last: bool = False,
+    ) -> None:
         shared = getattr(data, "epoch_cell", None)
         n = len(data) if shared is not None else int(data)
         self._epoch = shared if isinstance(shared, SharedEpoch) else SharedEpoch()
@@ -101,7 +119,11 @@ class PairSampler:
                 ready = dist.is_available() and dist.is_initialized()
             except ImportError:  # pragma: no cover
                 ready = False
-            num_replicas = num_replicas if num_replicas is not None else (dist.get_world_size() if ready else 1)
+            num_replicas = (
+                num_replicas
+                if num_replicas is not None
+                else (dist.get_world_size() if ready else 1)
+            )
             rank = rank if rank is not None else (dist.get_rank() if ready else 0)
         if not 0 <= rank < num_replicas:
             raise ValueError(f"rank {rank} is not in [0, {num_replicas})")
@@ -133,5 +155,5 @@ class PairSampler:
             order = order[: self.total]
         elif self.total > self.n:
             order = np.concatenate([order, order[: self.total - self.n]])
-        for k in order[self.rank:self.total:self.num_replicas]:
+        for k in order[self.rank : self.total : self.num_replicas]:
             yield int(k), epoch

@@ -19,8 +19,10 @@ def load_split(name_or_path: str | Path = "paper") -> dict[str, Any]:
     if not p.is_file():
         p = SPLITS_DIR / f"{name_or_path}.yaml"
     if not p.is_file():
-        raise ProfileError(f"no split {str(name_or_path)!r}",
-                           hint=f"shipped: {sorted(x.stem for x in SPLITS_DIR.glob('*.yaml'))}, or give a YAML path")
+        raise ProfileError(
+            f"no split {str(name_or_path)!r}",
+            hint=f"shipped: {sorted(x.stem for x in SPLITS_DIR.glob('*.yaml'))}, or give a YAML path",
+        )
     doc = yaml.safe_load(p.read_text()) or {}
     if not isinstance(doc, dict) or not any(k in doc for k in ("train", "test", "val")):
         raise ProfileError("a split file needs 'train' and/or 'test' lists", path=p)
@@ -34,6 +36,8 @@ def load_split(name_or_path: str | Path = "paper") -> dict[str, Any]:
 def split_sequences(split: dict[str, Any], available: list[str], which: str) -> list[str]:
     """The available sequence names in part ``which`` of ``split`` (patterns allowed)."""
     if which not in split:
-        raise ProfileError(f"split {split.get('name')!r} has no part {which!r}", path=split.get("_path"))
+        raise ProfileError(
+            f"split {split.get('name')!r} has no part {which!r}", path=split.get("_path")
+        )
     pats = [str(x) for x in split[which] or []]
     return [n for n in available if any(fnmatch.fnmatchcase(n, p) for p in pats)]

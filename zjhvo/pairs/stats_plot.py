@@ -20,7 +20,9 @@ def plot_pair_stats(seq: Sequence, stats: Any, out: Path, stride: int = 8) -> No
     fig, ax = plt.subplots(1, 3, figsize=(15, 4.2))
     for k, c in (("standard", "tab:blue"), ("high", "tab:orange")):
         yh, dh = stats.hist[k]
-        ax[0].stairs(yh, stats.yaw_edges, fill=True, color=c, alpha=0.7, label=f"{k} ({int(yh.sum())})")
+        ax[0].stairs(
+            yh, stats.yaw_edges, fill=True, color=c, alpha=0.7, label=f"{k} ({int(yh.sum())})"
+        )
         ax[1].stairs(dh, stats.dist_edges, fill=True, color=c, alpha=0.7, label=k)
     ax[0].set_xlabel("|yaw| (deg)")
     ax[0].set_ylabel("pairs")

@@ -76,15 +76,26 @@ class PoseSample:
     q_xyzw: tuple[float, float, float, float]
 
 
-def require_type(topic: str, msgtype: str, allowed: set[str] | dict[str, str], role: str,
-                 path: str | Path | None = None, override: str | None = None) -> None:
+def require_type(
+    topic: str,
+    msgtype: str,
+    allowed: set[str] | dict[str, str],
+    role: str,
+    path: str | Path | None = None,
+    override: str | None = None,
+) -> None:
     """Raise ``TopicError`` (naming the file, the topic and the override to try) unless ``msgtype``
     is allowed. ``override``: the profile key that points at this topic, e.g. ``cam_left.image_topic``."""
     if msgtype not in allowed:
-        hint = f"point the profile at the right topic: --topic {override}=/your/topic" if override else \
-            "point the profile at the right topic"
+        hint = (
+            f"point the profile at the right topic: --topic {override}=/your/topic"
+            if override
+            else "point the profile at the right topic"
+        )
         if role.startswith("camera") and "image" in role and msgtype == "sensor_msgs/msg/Image":
-            hint += "; raw sensor_msgs/Image is not read yet: record sensor_msgs/CompressedImage (JPEG)"
+            hint += (
+                "; raw sensor_msgs/Image is not read yet: record sensor_msgs/CompressedImage (JPEG)"
+            )
         raise TopicError(
             f"{role} topic carries {msgtype or 'an unknown type'}, expected one of {sorted(allowed)}",
             path=path,
@@ -112,14 +123,21 @@ def decode_camera_info(data: bytes | memoryview, encoding: str, topic: str) -> d
     }
 
 
-def decode_tf(data: bytes | memoryview, encoding: str, topic: str) -> list[tuple[str, str, int, tuple, tuple]]:
+def decode_tf(
+    data: bytes | memoryview, encoding: str, topic: str
+) -> list[tuple[str, str, int, tuple, tuple]]:
     m = deserialize(data, TF_TYPE, encoding, topic)
     out = []
     for tr in m.transforms:
         t, r = tr.transform.translation, tr.transform.rotation
         out.append(
-            (tr.header.frame_id.lstrip("/"), tr.child_frame_id.lstrip("/"), stamp_ns(tr.header),
-             (t.x, t.y, t.z), (r.x, r.y, r.z, r.w))
+            (
+                tr.header.frame_id.lstrip("/"),
+                tr.child_frame_id.lstrip("/"),
+                stamp_ns(tr.header),
+                (t.x, t.y, t.z),
+                (r.x, r.y, r.z, r.w),
+            )
         )
     return out
 

@@ -23,7 +23,14 @@ from ..errors import SourceError
 from .base import RawMessage, normalise_msgtype
 
 MAGIC = b"\x89MCAP0\r\n"
-OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_DATA_END, OP_FOOTER = 0x03, 0x04, 0x05, 0x06, 0x0F, 0x02
+OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_DATA_END, OP_FOOTER = (
+    0x03,
+    0x04,
+    0x05,
+    0x06,
+    0x0F,
+    0x02,
+)
 _MAX_RECORD = 1 << 32
 
 
@@ -33,8 +40,11 @@ class McapFileReader:
         self.kind = "mcap"
         with self.path.open("rb") as f:
             if f.read(8) != MAGIC:
-                raise SourceError("not an MCAP file (bad magic bytes)", path=self.path,
-                                  hint="check the file; only complete MCAP v0 files start with \\x89MCAP0")
+                raise SourceError(
+                    "not an MCAP file (bad magic bytes)",
+                    path=self.path,
+                    hint="check the file; only complete MCAP v0 files start with \\x89MCAP0",
+                )
         self._recovery: dict[str, Any] | None = None
         self._profile: str | None = None
 
@@ -82,11 +92,19 @@ class McapFileReader:
                 pos = f.tell()
                 head = f.read(9)
                 if len(head) < 9:
-                    lost = {"at_byte": pos, "bytes_lost": size - pos, "start_ns": walk.last_log, "end_ns": None}
+                    lost = {
+                        "at_byte": pos,
+                        "bytes_lost": size - pos,
+                        "start_ns": walk.last_log,
+                        "end_ns": None,
+                    }
                     break
                 op = head[0]
                 length = int.from_bytes(head[1:], "little")
-                if op in (OP_FOOTER, OP_DATA_END):  # the summary follows: the data section is complete
+                if op in (
+                    OP_FOOTER,
+                    OP_DATA_END,
+                ):  # the summary follows: the data section is complete
                     clean = True
                     break
                 if length > _MAX_RECORD or pos + 9 + length > size:
@@ -167,7 +185,9 @@ class _Walk:
                     continue
                 sch = self.schemas.get(ch.schema_id)
                 enc = "ros1" if ch.message_encoding == "ros1" else "cdr"
-                yield RawMessage(ch.topic, normalise_msgtype(sch.name) if sch else "", t, r.data, enc)
+                yield RawMessage(
+                    ch.topic, normalise_msgtype(sch.name) if sch else "", t, r.data, enc
+                )
 
 
 def _parse_record(op: int, body: bytes) -> list[Any]:
@@ -190,7 +210,7 @@ def _salvage_chunk(part: bytes) -> list[Any]:
         rd.read8(), rd.read8(), rd.read8(), rd.read4()
         compression = rd.read_prefixed_string()
         rd.read8()  # declared length of the records (cut)
-        data = part[rd.count:]
+        data = part[rd.count :]
     except Exception:
         return []
     try:
@@ -212,11 +232,11 @@ def _salvage_chunk(part: bytes) -> list[Any]:
     i = 0
     while i + 9 <= len(raw):
         op = raw[i]
-        n = int.from_bytes(raw[i + 1:i + 9], "little")
+        n = int.from_bytes(raw[i + 1 : i + 9], "little")
         if i + 9 + n > len(raw):
             break
         try:
-            out += _parse_record(op, raw[i + 9:i + 9 + n])
+            out += _parse_record(op, raw[i + 9 : i + 9 + n])
         except Exception:
             break
         i += 9 + n

@@ -27,7 +27,11 @@ def parse_stamp_ns(text: str) -> int:
 
 
 def is_release_trajectory(path: Path, cameras: tuple[str, ...]) -> bool:
-    return path.is_dir() and any((path / f).is_file() for f in POSE_FILES) and any((path / c).is_dir() for c in cameras)
+    return (
+        path.is_dir()
+        and any((path / f).is_file() for f in POSE_FILES)
+        and any((path / c).is_dir() for c in cameras)
+    )
 
 
 def find_release_trajectories(root: Path, cameras: tuple[str, ...]) -> list[Path]:
@@ -105,8 +109,11 @@ class ReleaseTrajectory:
         for cam in cameras:
             d = path / image_dirs.get(cam, cam)
             if not d.is_dir():
-                raise SourceError(f"camera folder {d.name!r} is missing", path=path,
-                                  hint=f"a release trajectory needs folders {list(cameras)}")
+                raise SourceError(
+                    f"camera folder {d.name!r} is missing",
+                    path=path,
+                    hint=f"a release trajectory needs folders {list(cameras)}",
+                )
             items = []
             for p in d.iterdir():
                 if p.suffix.lower() not in (".jpg", ".jpeg"):
@@ -118,7 +125,9 @@ class ReleaseTrajectory:
                 items.append(ReleaseImage(cam, parse_stamp_ns(p.stem), p))
             items.sort(key=lambda r: r.stamp_ns)
             if not items:
-                raise SourceError(f"camera folder {d.name!r} holds no <sec>.<usec>.jpg images", path=d)
+                raise SourceError(
+                    f"camera folder {d.name!r} holds no <sec>.<usec>.jpg images", path=d
+                )
             self._lists[cam] = items
         pf = next((path / f for f in POSE_FILES if (path / f).is_file()), None)
         if pf is None:
@@ -140,5 +149,7 @@ class ReleaseTrajectory:
                 data = rec.path.read_bytes()
             except OSError as err:
                 raise SourceError(f"cannot read image: {err}", path=rec.path) from err
-            self.file_digests[str(rec.path.relative_to(self.path))] = hashlib.sha256(data).hexdigest()
+            self.file_digests[str(rec.path.relative_to(self.path))] = hashlib.sha256(
+                data
+            ).hexdigest()
             yield rec, data

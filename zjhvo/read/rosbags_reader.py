@@ -21,11 +21,15 @@ def _open_hint(message: str, ros1: bool) -> str:
     """What to do about a bag rosbags refused, told by rosbags' own message."""
     m = message.lower()
     if "magic" in m or "seems to be empty" in m:
-        return ("it is not a ROS1 bag (a .bag starts with '#ROSBAG V2.0'): check the file; ROS2 bags are "
-                ".db3 or .mcap files or bag folders")
+        return (
+            "it is not a ROS1 bag (a .bag starts with '#ROSBAG V2.0'): check the file; ROS2 bags are "
+            ".db3 or .mcap files or bag folders"
+        )
     if "serialization format" in m:
-        return ("zjhvo reads CDR-serialised ROS2 bags (and ROS1 bags): re-record with the default "
-                "serialization, or convert the bag with `ros2 bag convert`")
+        return (
+            "zjhvo reads CDR-serialised ROS2 bags (and ROS1 bags): re-record with the default "
+            "serialization, or convert the bag with `ros2 bag convert`"
+        )
     if "not supported" in m:
         return "this bag format is not supported by the installed rosbags: upgrade it (pip install -U rosbags)"
     if "metadata" in m or "yaml" in m:
@@ -33,8 +37,10 @@ def _open_hint(message: str, ros1: bool) -> str:
     if "missing" in m:
         return "the bag folder lacks files its metadata.yaml lists: copy the whole folder"
     if ros1:
-        return ("the bag may be truncated or unindexed: `rosbag reindex` it, or re-copy it; if it was still "
-                "being written, wait until the recorder has closed it")
+        return (
+            "the bag may be truncated or unindexed: `rosbag reindex` it, or re-copy it; if it was still "
+            "being written, wait until the recorder has closed it"
+        )
     return "the bag may be damaged or still being written: re-copy it, or `ros2 bag reindex` it"
 
 
@@ -51,10 +57,17 @@ class RosbagsReader:
             self._reader = Reader1(self.path) if self._is1 else Reader2(self.path)
             self._reader.open()
         except (ReaderError1, ReaderError2) as err:
-            raise SourceError(f"rosbags cannot open it: {err}", path=self.path, hint=_open_hint(str(err), self._is1)) from err
+            raise SourceError(
+                f"rosbags cannot open it: {err}",
+                path=self.path,
+                hint=_open_hint(str(err), self._is1),
+            ) from err
         except UnicodeDecodeError as err:
-            raise SourceError("not a ROS bag (its header is not text a bag starts with)", path=self.path,
-                              hint=_open_hint("File magic is invalid", self._is1)) from err
+            raise SourceError(
+                "not a ROS bag (its header is not text a bag starts with)",
+                path=self.path,
+                hint=_open_hint("File magic is invalid", self._is1),
+            ) from err
         except Exception as err:  # sqlite3 / yaml / zstd errors surface here for damaged bags
             raise SourceError(
                 f"cannot open the bag ({type(err).__name__}: {err})",
@@ -81,13 +94,19 @@ class RosbagsReader:
             for conn, log_ns, data in self._reader.messages(connections=conns):
                 yield RawMessage(conn.topic, conn.msgtype, int(log_ns), data, enc)
         except (ReaderError1, ReaderError2) as err:
-            raise SourceError(f"reading messages failed: {err}", path=self.path,
-                              hint="the bag is damaged; re-copy it or reindex it") from err
+            raise SourceError(
+                f"reading messages failed: {err}",
+                path=self.path,
+                hint="the bag is damaged; re-copy it or reindex it",
+            ) from err
         except Exception as err:
             if isinstance(err, SourceError):
                 raise
-            raise SourceError(f"reading messages failed ({type(err).__name__}: {err})", path=self.path,
-                              hint="the bag is damaged; re-copy it") from err
+            raise SourceError(
+                f"reading messages failed ({type(err).__name__}: {err})",
+                path=self.path,
+                hint="the bag is damaged; re-copy it",
+            ) from err
 
     def source_files(self) -> list[Path]:
         if self.path.is_dir():

@@ -41,7 +41,14 @@ LOC_TYPES = {
     "tf": TF_T,
     "tf_odom": TF_T,  # map -> odom (constant, 2 Hz) and odom -> base_link (every sample)
 }
-T_MAP_ODOM = np.array([[np.cos(0.3), -np.sin(0.3), 0, 1.0], [np.sin(0.3), np.cos(0.3), 0, -2.0], [0, 0, 1, 0], [0, 0, 0, 1]])
+T_MAP_ODOM = np.array(
+    [
+        [np.cos(0.3), -np.sin(0.3), 0, 1.0],
+        [np.sin(0.3), np.cos(0.3), 0, -2.0],
+        [0, 0, 1, 0],
+        [0, 0, 0, 1],
+    ]
+)
 
 
 @dataclass(frozen=True, slots=True)
@@ -66,19 +73,23 @@ class RigOptions:
 class Faults:
     """Damage to inject. Frame indices refer to the camera frame grid (0..)."""
 
-    corrupt_jpeg: tuple[int, ...] = ()       # frames whose cam_left JPEG is cut in half
-    duplicate_frames: tuple[int, ...] = ()    # frames whose cam_front_left message is written twice
-    missing_camera: str | None = None        # a camera whose topic is never written
+    corrupt_jpeg: tuple[int, ...] = ()  # frames whose cam_left JPEG is cut in half
+    duplicate_frames: tuple[int, ...] = ()  # frames whose cam_front_left message is written twice
+    missing_camera: str | None = None  # a camera whose topic is never written
     no_localisation: bool = False
     loc_gap_s: tuple[float, float] | None = None  # (start offset s, length s) without localisation
-    loc_shuffle: int = 0                      # adjacent localisation messages swapped (header stamps out of order)
-    nan_pose: tuple[int, ...] = ()            # localisation sample indices with a NaN x
-    zero_quat: tuple[int, ...] = ()           # localisation sample indices with q = 0
-    loc_type: str = "PoseStamped"             # PoseStamped | PoseWithCovarianceStamped | Odometry | tf | tf_odom
-    loc_msgtype_override: str | None = None   # write this (unsupported) type on the localisation topic
-    drop_frames: tuple[int, ...] = ()         # frames whose cam_right message is missing (incomplete)
-    no_camera_info: bool = False              # no CameraInfo topics at all
-    no_tf_static: bool = False                # no /tf_static
+    loc_shuffle: int = 0  # adjacent localisation messages swapped (header stamps out of order)
+    nan_pose: tuple[int, ...] = ()  # localisation sample indices with a NaN x
+    zero_quat: tuple[int, ...] = ()  # localisation sample indices with q = 0
+    loc_type: str = (
+        "PoseStamped"  # PoseStamped | PoseWithCovarianceStamped | Odometry | tf | tf_odom
+    )
+    loc_msgtype_override: str | None = (
+        None  # write this (unsupported) type on the localisation topic
+    )
+    drop_frames: tuple[int, ...] = ()  # frames whose cam_right message is missing (incomplete)
+    no_camera_info: bool = False  # no CameraInfo topics at all
+    no_tf_static: bool = False  # no /tf_static
 
 
 @dataclass
@@ -120,17 +131,34 @@ class _MsgFactory:
         return self.Header(stamp=stamp, frame_id=frame_id)
 
     def image(self, t_ns: int, frame_id: str, data: bytes) -> Any:
-        return self.ts.types[IMAGE_T](header=self.header(t_ns, frame_id), format="jpeg",
-                                      data=np.frombuffer(data, dtype=np.uint8))
+        return self.ts.types[IMAGE_T](
+            header=self.header(t_ns, frame_id),
+            format="jpeg",
+            data=np.frombuffer(data, dtype=np.uint8),
+        )
 
     def camera_info(self, t_ns: int, frame_id: str, cam: Any) -> Any:
         T = self.ts.types
-        roi = T["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)
+        roi = T["sensor_msgs/msg/RegionOfInterest"](
+            x_offset=0, y_offset=0, height=0, width=0, do_rectify=False
+        )
         p = np.zeros((3, 4))
         p[:, :3] = cam.K
-        kw = dict(header=self.header(t_ns, frame_id), height=cam.height, width=cam.width,
-                  distortion_model=cam.distortion_model, binning_x=0, binning_y=0, roi=roi)
-        arrs = {"D": np.array(cam.D, float), "K": cam.K.reshape(-1).copy(), "R": np.eye(3).reshape(-1), "P": p.reshape(-1)}
+        kw = dict(
+            header=self.header(t_ns, frame_id),
+            height=cam.height,
+            width=cam.width,
+            distortion_model=cam.distortion_model,
+            binning_x=0,
+            binning_y=0,
+            roi=roi,
+        )
+        arrs = {
+            "D": np.array(cam.D, float),
+            "K": cam.K.reshape(-1).copy(),
+            "R": np.eye(3).reshape(-1),
+            "P": p.reshape(-1),
+        }
         kw.update({(k if self.ros1 else k.lower()): v for k, v in arrs.items()})
         return T[INFO_T](**kw)
 
@@ -141,7 +169,9 @@ class _MsgFactory:
             translation=T["geometry_msgs/msg/Vector3"](x=T44[0, 3], y=T44[1, 3], z=T44[2, 3]),
             rotation=T["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3]),
         )
-        return T["geometry_msgs/msg/TransformStamped"](header=self.header(t_ns, parent), child_frame_id=child, transform=tr)
+        return T["geometry_msgs/msg/TransformStamped"](
+            header=self.header(t_ns, parent), child_frame_id=child, transform=tr
+        )
 
     def tf(self, transforms: list[Any]) -> Any:
         return self.ts.types[TF_T](transforms=transforms)
@@ -158,17 +188,27 @@ class _MsgFactory:
         cov = T["geometry_msgs/msg/PoseWithCovariance"](pose=pose, covariance=np.zeros(36))
         if kind == "PoseWithCovarianceStamped":
             return T["geometry_msgs/msg/PoseWithCovarianceStamped"](header=hdr, pose=cov)
-        tw = T["geometry_msgs/msg/Twist"](linear=T["geometry_msgs/msg/Vector3"](x=0, y=0, z=0),
-                                           angular=T["geometry_msgs/msg/Vector3"](x=0, y=0, z=0))
+        tw = T["geometry_msgs/msg/Twist"](
+            linear=T["geometry_msgs/msg/Vector3"](x=0, y=0, z=0),
+            angular=T["geometry_msgs/msg/Vector3"](x=0, y=0, z=0),
+        )
         twc = T["geometry_msgs/msg/TwistWithCovariance"](twist=tw, covariance=np.zeros(36))
-        return T["nav_msgs/msg/Odometry"](header=hdr, child_frame_id="base_link", pose=cov, twist=twc)
+        return T["nav_msgs/msg/Odometry"](
+            header=hdr, child_frame_id="base_link", pose=cov, twist=twc
+        )
 
     def string(self, text: str) -> Any:
         return self.ts.types["std_msgs/msg/String"](data=text)
 
 
-def _events(opts: RigOptions, faults: Faults, rig: RigCalibration, traj: Trajectory,
-            tex: GroundTexture, truth: SyntheticTruth) -> list[tuple[int, str, str, Any]]:
+def _events(
+    opts: RigOptions,
+    faults: Faults,
+    rig: RigCalibration,
+    traj: Trajectory,
+    tex: GroundTexture,
+    truth: SyntheticTruth,
+) -> list[tuple[int, str, str, Any]]:
     """Build the (log_ns, topic, kind, payload) list of everything to write, in log order.
 
     Images are rendered lazily at write time (payload is a callable), so memory stays small.
@@ -192,14 +232,25 @@ def _events(opts: RigOptions, faults: Faults, rig: RigCalibration, traj: Traject
             if name == "cam_right" and k in faults.drop_frames:
                 skip_frame = True
                 continue
-            stamp = int(cam_t[k]) + (0 if ci == 0 else int(rng.integers(-opts.camera_skew_ns, opts.camera_skew_ns + 1)))
+            stamp = int(cam_t[k]) + (
+                0 if ci == 0 else int(rng.integers(-opts.camera_skew_ns, opts.camera_skew_ns + 1))
+            )
             log = stamp + 20_000_000 + int(rng.integers(0, 15_000_000))
             corrupt = name == "cam_left" and k in faults.corrupt_jpeg
             if corrupt:
                 skip_frame = True
-            ev.append((log, f"/{name}/image_raw/compressed", "image", (k, ci, stamp, corrupt, T_true[k])))
+            ev.append(
+                (log, f"/{name}/image_raw/compressed", "image", (k, ci, stamp, corrupt, T_true[k]))
+            )
             if name == "cam_front_left" and k in faults.duplicate_frames:
-                ev.append((log + 1000, f"/{name}/image_raw/compressed", "image", (k, ci, stamp, False, T_true[k])))
+                ev.append(
+                    (
+                        log + 1000,
+                        f"/{name}/image_raw/compressed",
+                        "image",
+                        (k, ci, stamp, False, T_true[k]),
+                    )
+                )
             if k % max(1, round(opts.camera_hz)) == 0:
                 ev.append((log, f"/{name}/camera_info", "info", (stamp, ci)))
         if not skip_frame:
@@ -232,8 +283,14 @@ def _events(opts: RigOptions, faults: Faults, rig: RigCalibration, traj: Traject
                 xyz[0] = np.nan
             if i in faults.zero_quat:
                 q = np.zeros(4)
-            ev.append((logs[w], "/tf" if faults.loc_type.startswith("tf") else "/localization", "loc",
-                       (int(loc_t[i]), xyz, q)))
+            ev.append(
+                (
+                    logs[w],
+                    "/tf" if faults.loc_type.startswith("tf") else "/localization",
+                    "loc",
+                    (int(loc_t[i]), xyz, q),
+                )
+            )
         truth.loc_t_ns = loc_t[loc_idx]
     ev.sort(key=lambda e: e[0])
     truth.frame_t_ns = cam_t[kept]
@@ -252,8 +309,13 @@ def _encode(tex: GroundTexture, cam: Any, T: np.ndarray, mask: np.ndarray, quali
     return buf.tobytes()
 
 
-def synthesize(path: str | Path, fmt: str, options: RigOptions | None = None,
-               faults: Faults | None = None, rig: RigCalibration | None = None) -> SyntheticTruth:
+def synthesize(
+    path: str | Path,
+    fmt: str,
+    options: RigOptions | None = None,
+    faults: Faults | None = None,
+    rig: RigCalibration | None = None,
+) -> SyntheticTruth:
     """Write a synthetic recording at ``path`` in ``fmt`` (one of ``FORMATS``) and return its truth.
 
     ``ros1`` writes a ``.bag``; ``ros2-db3`` and ``ros2-mcap`` write ROS2 bag folders (rosbags);
@@ -314,7 +376,10 @@ def synthesize(path: str | Path, fmt: str, options: RigOptions | None = None,
             cam = rig.cameras[ci]
             return serialize(fac.camera_info(stamp, f"{cam.name}_optical_frame", cam), INFO_T)
         if kind == "tf_static":
-            trs = [fac.transform(traj.t0_ns, "base_link", f"{c.name}_optical_frame", c.T_ego_cam) for c in rig.cameras]
+            trs = [
+                fac.transform(traj.t0_ns, "base_link", f"{c.name}_optical_frame", c.T_ego_cam)
+                for c in rig.cameras
+            ]
             return serialize(fac.tf(trs), TF_T)
         stamp, xyz, q = p
         if faults.loc_msgtype_override:
@@ -340,7 +405,9 @@ def synthesize(path: str | Path, fmt: str, options: RigOptions | None = None,
     return truth
 
 
-def _write_ros1(path: Path, opts: RigOptions, topics: dict[str, str], events: list, payload: Callable, ts: Any) -> None:
+def _write_ros1(
+    path: Path, opts: RigOptions, topics: dict[str, str], events: list, payload: Callable, ts: Any
+) -> None:
     from rosbags.rosbag1 import Writer
 
     w = Writer(path)
@@ -349,7 +416,9 @@ def _write_ros1(path: Path, opts: RigOptions, topics: dict[str, str], events: li
     _write_rosbags(w, topics, events, payload, ts)
 
 
-def _write_rosbags(w: Any, topics: dict[str, str], events: list, payload: Callable, ts: Any) -> None:
+def _write_rosbags(
+    w: Any, topics: dict[str, str], events: list, payload: Callable, ts: Any
+) -> None:
     """Open a rosbags writer, add the connections and write every event in log order."""
     with w:
         conns = {t: w.add_connection(t, mt, typestore=ts) for t, mt in topics.items()}
@@ -358,8 +427,15 @@ def _write_rosbags(w: Any, topics: dict[str, str], events: list, payload: Callab
                 w.write(conns[topic], log, payload(topic, kind, p))
 
 
-def _write_ros2(path: Path, opts: RigOptions, topics: dict[str, str], events: list, payload: Callable,
-                ts: Any, storage: str) -> None:
+def _write_ros2(
+    path: Path,
+    opts: RigOptions,
+    topics: dict[str, str],
+    events: list,
+    payload: Callable,
+    ts: Any,
+    storage: str,
+) -> None:
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
 
@@ -369,15 +445,27 @@ def _write_ros2(path: Path, opts: RigOptions, topics: dict[str, str], events: li
     _write_rosbags(w, topics, events, payload, ts)
 
 
-def _write_mcap(path: Path, opts: RigOptions, topics: dict[str, str], events: list, payload: Callable,
-                ts: Any, ros1: bool) -> None:
+def _write_mcap(
+    path: Path,
+    opts: RigOptions,
+    topics: dict[str, str],
+    events: list,
+    payload: Callable,
+    ts: Any,
+    ros1: bool,
+) -> None:
     from mcap.writer import CompressionType, IndexType, Writer
 
     comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
     with path.open("wb") as f:
-        w = Writer(f, chunk_size=1 << 20, compression=comp.get(opts.compression, CompressionType.ZSTD),
-                   index_types=IndexType.ALL if opts.mcap_index else IndexType.NONE,
-                   use_summary_offsets=opts.mcap_index, use_statistics=opts.mcap_index)
+        w = Writer(
+            f,
+            chunk_size=1 << 20,
+            compression=comp.get(opts.compression, CompressionType.ZSTD),
+            index_types=IndexType.ALL if opts.mcap_index else IndexType.NONE,
+            use_summary_offsets=opts.mcap_index,
+            use_statistics=opts.mcap_index,
+        )
         w.start(profile="ros1" if ros1 else "ros2", library="zjhvo-synth")
         chans = {}
         for t, mt in topics.items():
@@ -392,7 +480,13 @@ def _write_mcap(path: Path, opts: RigOptions, topics: dict[str, str], events: li
                 chans[t] = w.register_channel(topic=t, message_encoding="cdr", schema_id=sid)
         for seq, (log, topic, kind, p) in enumerate(events):
             if topic in chans:
-                w.add_message(chans[topic], log_time=log, data=payload(topic, kind, p), publish_time=log, sequence=seq)
+                w.add_message(
+                    chans[topic],
+                    log_time=log,
+                    data=payload(topic, kind, p),
+                    publish_time=log,
+                    sequence=seq,
+                )
         w.finish()
 
 
@@ -405,8 +499,11 @@ _WRITERS: dict[str, Callable] = {
 }
 
 
-def synthesize_release(root: str | Path, trajectories: dict[str, RigOptions] | None = None,
-                       faults: Faults | None = None) -> dict[str, SyntheticTruth]:
+def synthesize_release(
+    root: str | Path,
+    trajectories: dict[str, RigOptions] | None = None,
+    faults: Faults | None = None,
+) -> dict[str, SyntheticTruth]:
     """Write a release-style tree ``root/Floor_XX/traj_N/<cam>/<sec>.<usec>.jpg`` + ``tum_gt.txt``
     and ``root/calibration.yaml``; returns the truth per sequence name ``Floor_XX_traj_N``.
 
@@ -447,8 +544,14 @@ def synthesize_release(root: str | Path, trajectories: dict[str, RigOptions] | N
                 if opts.keep_images:
                     truth.jpegs[cam.name].append(data)
         for cam in rig.names:
-            truth.jpegs[cam] = [b for b, k in zip(truth.jpegs[cam], keep, strict=False) if k] if opts.keep_images else []
-            truth.jpeg_sha256[cam] = [h for h, k in zip(truth.jpeg_sha256[cam], keep, strict=True) if k]
+            truth.jpegs[cam] = (
+                [b for b, k in zip(truth.jpegs[cam], keep, strict=False) if k]
+                if opts.keep_images
+                else []
+            )
+            truth.jpeg_sha256[cam] = [
+                h for h, k in zip(truth.jpeg_sha256[cam], keep, strict=True) if k
+            ]
         truth.frame_t_ns, truth.T_map_ego = cam_t[keep], T[keep]
         lp = round(1e9 / opts.loc_hz)
         loc_t = traj.t0_ns + np.arange(int(opts.duration_s * opts.loc_hz) + 1, dtype=np.int64) * lp
@@ -456,7 +559,9 @@ def synthesize_release(root: str | Path, trajectories: dict[str, RigOptions] | N
         lines = ["# timestamp x y z qx qy qz qw"]
         for t, xi, yi, th in zip(loc_t, x, y, yaw, strict=True):
             sec, nsec = divmod(int(t), 1_000_000_000)
-            lines.append(f"{sec}.{nsec:09d} {xi:.9f} {yi:.9f} 0.0 0.0 0.0 {np.sin(th / 2):.12f} {np.cos(th / 2):.12f}")
+            lines.append(
+                f"{sec}.{nsec:09d} {xi:.9f} {yi:.9f} 0.0 0.0 0.0 {np.sin(th / 2):.12f} {np.cos(th / 2):.12f}"
+            )
         (tdir / "tum_gt.txt").write_text("\n".join(lines) + "\n")
         truth.loc_t_ns = loc_t
         truth.n_camera_frames = n

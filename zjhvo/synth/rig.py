@@ -72,8 +72,12 @@ class Trajectory:
         th = th0 + w * tau
         small = np.abs(w) < 1e-12
         ws = np.where(small, 1.0, w)
-        x = self.seg_x[k] + np.where(small, v * tau * np.cos(th0), v / ws * (np.sin(th) - np.sin(th0)))
-        y = self.seg_y[k] + np.where(small, v * tau * np.sin(th0), -v / ws * (np.cos(th) - np.cos(th0)))
+        x = self.seg_x[k] + np.where(
+            small, v * tau * np.cos(th0), v / ws * (np.sin(th) - np.sin(th0))
+        )
+        y = self.seg_y[k] + np.where(
+            small, v * tau * np.sin(th0), -v / ws * (np.cos(th) - np.cos(th0))
+        )
         return x, y, th
 
     def T_map_ego(self, t_ns: np.ndarray) -> np.ndarray:
@@ -85,8 +89,13 @@ class Trajectory:
         return float(np.sum(np.abs(self.seg_v) * dur))
 
 
-def make_trajectory(duration_s: float, seed: int = 0, t0_ns: int = 1_700_000_000_000_000_000,
-                    radius_m: float = 12.0, quantum_s: float = 0.05) -> Trajectory:
+def make_trajectory(
+    duration_s: float,
+    seed: int = 0,
+    t0_ns: int = 1_700_000_000_000_000_000,
+    radius_m: float = 12.0,
+    quantum_s: float = 0.05,
+) -> Trajectory:
     """A random path of straight runs, arcs, turns in place and stops, kept within ``radius_m``.
 
     Speeds 0-0.55 m/s and yaw rates up to 40 deg/s, like the ZJH-VO robot. Segment lengths are
@@ -103,9 +112,17 @@ def make_trajectory(duration_s: float, seed: int = 0, t0_ns: int = 1_700_000_000
         if kind == "straight":
             v, w, d = rng.uniform(0.3, 0.55), 0.0, rng.uniform(4.0, 12.0)
         elif kind == "arc":
-            v, w, d = rng.uniform(0.2, 0.45), np.radians(rng.uniform(8, 25)) * rng.choice([-1, 1]), rng.uniform(3, 8)
+            v, w, d = (
+                rng.uniform(0.2, 0.45),
+                np.radians(rng.uniform(8, 25)) * rng.choice([-1, 1]),
+                rng.uniform(3, 8),
+            )
         elif kind == "turn":
-            v, w, d = 0.0, np.radians(rng.uniform(15, 40)) * rng.choice([-1, 1]), rng.uniform(1.0, 3.0)
+            v, w, d = (
+                0.0,
+                np.radians(rng.uniform(15, 40)) * rng.choice([-1, 1]),
+                rng.uniform(1.0, 3.0),
+            )
         else:
             v, w, d = 0.0, 0.0, rng.uniform(0.5, 2.0)
         if dist > radius_m * 0.6 and v > 0:
@@ -151,13 +168,18 @@ class GroundTexture:
         self.res_m = res_m
         self.half = half_extent_m
         # texture pixel (col, row) -> map (x, y): x = -half + col*res, y = half - row*res
-        self.A_map_tex = np.array([[res_m, 0, -half_extent_m], [0, -res_m, half_extent_m], [0, 0, 1]])
+        self.A_map_tex = np.array(
+            [[res_m, 0, -half_extent_m], [0, -res_m, half_extent_m], [0, 0, 1]]
+        )
 
 
 def ground_mask(cam: CameraCalibration, max_range_m: float = 40.0) -> np.ndarray:
     """``(H, W)`` bool: pixels whose ray meets the ground within ``max_range_m`` (planar robot)."""
     u, v = np.meshgrid(np.arange(cam.width), np.arange(cam.height))
-    rays = np.stack([u, v, np.ones_like(u)], -1).reshape(-1, 3).astype(np.float64) @ np.linalg.inv(cam.K).T
+    rays = (
+        np.stack([u, v, np.ones_like(u)], -1).reshape(-1, 3).astype(np.float64)
+        @ np.linalg.inv(cam.K).T
+    )
     d = rays @ cam.T_ego_cam[:3, :3].T
     h = cam.T_ego_cam[2, 3]
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -167,14 +189,24 @@ def ground_mask(cam: CameraCalibration, max_range_m: float = 40.0) -> np.ndarray
     return ok.reshape(cam.height, cam.width)
 
 
-def render_view(tex: GroundTexture, cam: CameraCalibration, T_map_ego: np.ndarray,
-                mask: np.ndarray | None = None) -> np.ndarray:
+def render_view(
+    tex: GroundTexture,
+    cam: CameraCalibration,
+    T_map_ego: np.ndarray,
+    mask: np.ndarray | None = None,
+) -> np.ndarray:
     """The ``(H, W, 3)`` uint8 BGR image camera ``cam`` sees of the ground at pose ``T_map_ego``."""
     T_cam_map = se3_inverse(T_map_ego @ cam.T_ego_cam)
     H_img_map = cam.K @ np.column_stack([T_cam_map[:3, 0], T_cam_map[:3, 1], T_cam_map[:3, 3]])
     H = H_img_map @ tex.A_map_tex
-    img = cv2.warpPerspective(tex.image, H, (cam.width, cam.height), flags=cv2.INTER_LINEAR,
-                              borderMode=cv2.BORDER_CONSTANT, borderValue=(90, 60, 40))
+    img = cv2.warpPerspective(
+        tex.image,
+        H,
+        (cam.width, cam.height),
+        flags=cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_CONSTANT,
+        borderValue=(90, 60, 40),
+    )
     if mask is None:
         mask = ground_mask(cam)
     img[~mask] = (235, 206, 135)
