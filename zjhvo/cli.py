@@ -705,7 +705,8 @@ def eval_cmd(
         raise click.BadParameter(
             "give GT PRED pairs (an even number of arguments)", param_hint="SPECS"
         )
-    pairs, seq_names = [], []
+    pairs: list[tuple[str, str]] = []
+    seq_names: list[str | None] = []
     for g, p in zip(specs[::2], specs[1::2], strict=True):
         if root is not None and not Path(g).exists():
             seq_names.append(g)

@@ -121,10 +121,10 @@ class Sequence:
                     f"no camera {cam!r}; cameras are {list(self.cameras)}", path=self.dir
                 )
             ds = self._jpeg_ds[cam] = f[cam]["jpeg"]
-            self._fast[cam] = _vlen_offsets(ds, self._fd)
+            self._fast[cam] = _vlen_offsets(ds, self._fd) if self._fd is not None else None
         fast = self._fast.get(cam)
         k = int(frame)
-        if fast is not None and 0 <= k < len(fast[0]):
+        if fast is not None and self._fd is not None and 0 <= k < len(fast[0]):
             off, n = int(fast[0][k]), int(fast[1][k])
             raw = os.pread(self._fd, n, off)
             if len(raw) == n and raw[:2] == b"\xff\xd8":

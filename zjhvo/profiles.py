@@ -185,9 +185,9 @@ class Profile:
                         raise ProfileError(
                             f"{shown}: cameras have no key {attr!r}", hint=f"camera keys: {keys}"
                         )
+                    new: dict[str, Any] = {attr: value or None}
                     cams = tuple(
-                        replace(c, **{attr: value or None}) if c.name == section else c
-                        for c in prof.cameras
+                        replace(c, **new) if c.name == section else c for c in prof.cameras
                     )
                     prof = replace(prof, cameras=cams)
                 elif section in ("localisation", "calibration", "sync"):

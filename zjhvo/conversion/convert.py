@@ -27,7 +27,7 @@ from tqdm import tqdm
 
 from .. import layout
 from ..calibration import CameraCalibration, RigCalibration, read_release_calibration
-from ..errors import CalibrationError, SourceError, TopicError, ZjhvoError
+from ..errors import CalibrationError, ProfileError, SourceError, TopicError, ZjhvoError
 from ..geometry import make_T, se3_inverse
 from ..profiles import Profile, load_profile
 from ..read import open_recording
@@ -532,8 +532,15 @@ def _convert_bag(
     src = Path(job.path)
     reader = open_recording(src)
     topics = reader.topics()
-    img_topic = {c.image_topic: c.name for c in profile.cameras}
-    info_topic = {c.info_topic: c.name for c in profile.cameras if c.info_topic}
+    no_topic = [c.name for c in profile.cameras if not c.image_topic]
+    if no_topic:
+        raise ProfileError(
+            f"cameras {no_topic} have no image_topic in profile {profile.name!r}",
+            path=src,
+            hint=" ".join(f"--topic {c}.image_topic=/your/topic" for c in no_topic),
+        )
+    img_topic: dict[str, str] = {str(c.image_topic): c.name for c in profile.cameras}
+    info_topic: dict[str, str] = {c.info_topic: c.name for c in profile.cameras if c.info_topic}
     loc = profile.localisation
     loc_topic = loc.topic or ""
     loc_kind = loc.type
@@ -543,9 +550,9 @@ def _convert_bag(
         missing = [(t, cam) for t, cam in img_topic.items() if t not in topics]
         if missing:
             raise _missing_cameras(missing, src, avail)
-        for t, cam in img_topic.items():
+        for t, cname in img_topic.items():
             require_type(
-                t, topics[t], {IMAGE_TYPE}, f"camera {cam} image", src, f"{cam}.image_topic"
+                t, topics[t], {IMAGE_TYPE}, f"camera {cname} image", src, f"{cname}.image_topic"
             )
         if loc_kind == "auto" and loc_topic not in topics and "/tf" in topics:
             loc_topic, loc_kind = "/tf", "tf"
@@ -765,7 +772,7 @@ def _convert_release(
     tum = read_tum(traj.pose_file)
     poses = PoseStream(source=traj.pose_file.name)
     for t, row in zip(tum.t_ns, tum.rows, strict=True):
-        poses.add(t, row[0:3], row[3:7])
+        poses.add(t, (row[0], row[1], row[2]), (row[3], row[4], row[5], row[6]))
     if tum.malformed:
         warnings.append(f"{tum.malformed} malformed lines in {traj.pose_file.name} skipped")
     if traj.bad_names:

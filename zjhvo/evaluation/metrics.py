@@ -168,8 +168,8 @@ def kitti_segment_errors(
         t = np.sqrt(e32[:, 0] * e32[:, 0] + e32[:, 1] * e32[:, 1] + e32[:, 2] * e32[:, 2])
         r_err, t_err = (r / L).astype(np.float32), (t / L).astype(np.float32)
     else:
-        r_err = rotation_angle(E[:, :3, :3]) / L
-        t_err = np.linalg.norm(E[:, :3, 3], axis=1) / L
+        r_err = np.asarray(rotation_angle(E[:, :3, :3]) / L)
+        t_err = np.asarray(np.linalg.norm(E[:, :3, 3], axis=1) / L)
     return SegmentErrors(
         tuple(lengths_m),
         used,

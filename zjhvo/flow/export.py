@@ -136,7 +136,7 @@ def render_flow(
                 "schema_version": SCHEMA_VERSION,
                 "size": options.grid.size,
                 "resolution_m": options.grid.resolution_m,
-                "origin": list(options.grid.origin),
+                "origin": [options.grid.o_x, options.grid.o_y],
                 "region": reg.name,
                 "region_u0_v0_w_h": [reg.u0, reg.v0, reg.width, reg.height],
                 "camera_mask": options.camera or "",

@@ -39,7 +39,7 @@ def affine_coefficients(T: np.ndarray | torch.Tensor, grid: BevGrid):
     cu = (ox + s * R10 * oy - R11 * ox + s * ty / r, R11 - 1, -s * R10)
     cv = (oy - R00 * oy + s * R01 * ox - tx / r, -s * R01, R00 - 1)
     if isinstance(T, torch.Tensor):
-        return torch.stack([torch.stack(cu, -1), torch.stack(cv, -1)], -2)
+        return torch.stack([torch.stack(cu, -1), torch.stack(cv, -1)], -2)  # type: ignore[arg-type]
     return np.stack([np.stack(cu, -1), np.stack(cv, -1)], -2)
 
 
@@ -112,6 +112,8 @@ def flow_mask(flow: torch.Tensor | np.ndarray, grid: BevGrid, region: str | Regi
     h, w = flow.shape[-2:]
     if (h, w) != (reg.height, reg.width):
         raise ShapeError(f"flow is {h}x{w} but region {reg.name} is {reg.height}x{reg.width}")
+    uu: torch.Tensor | np.ndarray
+    vv: torch.Tensor | np.ndarray
     if isinstance(flow, torch.Tensor):
         uu = torch.arange(w, device=flow.device, dtype=flow.dtype).view(1, w)
         vv = torch.arange(h, device=flow.device, dtype=flow.dtype).view(h, 1)

@@ -7,7 +7,7 @@ import numpy as np
 
 def _wheel() -> np.ndarray:
     ry, yg, gc, cb, bm, mr = 15, 6, 4, 11, 13, 6
-    cols = []
+    cols: list[tuple[float, float, float]] = []
     cols += [(255, 255 * i / ry, 0) for i in range(ry)]
     cols += [(255 - 255 * i / yg, 255, 0) for i in range(yg)]
     cols += [(0, 255, 255 * i / gc) for i in range(gc)]

@@ -116,7 +116,7 @@ def compute_pairs(
     cols["j"] = cols["j"].astype(np.int32)
     high = cols.pop("high").astype(bool)
     cols["kind"] = _KIND_NAMES[high.astype(np.intp)]  # object array of two shared strings
-    cols["_selected"] = np.array([_count_selected(frame, has_pose, options)])  # type: ignore[assignment]
+    cols["_selected"] = np.array([_count_selected(frame, has_pose, options)])
     return cols
 
 

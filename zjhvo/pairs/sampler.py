@@ -110,7 +110,7 @@ class PairSampler:
         drop_last: bool = False,
     ) -> None:
         shared = getattr(data, "epoch_cell", None)
-        n = len(data) if shared is not None else int(data)
+        n = len(data) if shared is not None else int(data)  # type: ignore[arg-type]
         self._epoch = shared if isinstance(shared, SharedEpoch) else SharedEpoch()
         if num_replicas is None or rank is None:
             try:

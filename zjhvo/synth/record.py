@@ -7,6 +7,7 @@ practice (``Faults``).
 
 from __future__ import annotations
 
+import functools
 import hashlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -492,10 +493,10 @@ def _write_mcap(
 
 _WRITERS: dict[str, Callable] = {
     "ros1": _write_ros1,
-    "ros2-db3": lambda *a: _write_ros2(*a, storage="SQLITE3"),
-    "ros2-mcap": lambda *a: _write_ros2(*a, storage="MCAP"),
-    "mcap-ros2": lambda *a: _write_mcap(*a, ros1=False),
-    "mcap-ros1": lambda *a: _write_mcap(*a, ros1=True),
+    "ros2-db3": functools.partial(_write_ros2, storage="SQLITE3"),
+    "ros2-mcap": functools.partial(_write_ros2, storage="MCAP"),
+    "mcap-ros2": functools.partial(_write_mcap, ros1=False),
+    "mcap-ros1": functools.partial(_write_mcap, ros1=True),
 }
 
 
@@ -543,14 +544,14 @@ def synthesize_release(
                 truth.jpeg_sha256[cam.name].append(hashlib.sha256(data).hexdigest())
                 if opts.keep_images:
                     truth.jpegs[cam.name].append(data)
-        for cam in rig.names:
-            truth.jpegs[cam] = (
-                [b for b, k in zip(truth.jpegs[cam], keep, strict=False) if k]
+        for name in rig.names:
+            truth.jpegs[name] = (
+                [b for b, k in zip(truth.jpegs[name], keep, strict=False) if k]
                 if opts.keep_images
                 else []
             )
-            truth.jpeg_sha256[cam] = [
-                h for h, k in zip(truth.jpeg_sha256[cam], keep, strict=True) if k
+            truth.jpeg_sha256[name] = [
+                h for h, k in zip(truth.jpeg_sha256[name], keep, strict=True) if k
             ]
         truth.frame_t_ns, truth.T_map_ego = cam_t[keep], T[keep]
         lp = round(1e9 / opts.loc_hz)

@@ -104,7 +104,12 @@ def make_trajectory(
     arc's sagitta (< 0.1 mm) in position, which makes the truth of a test unambiguous.
     """
     rng = np.random.default_rng(seed)
-    ts, xs, ys, ths, vs, ws = [], [], [], [], [], []
+    ts: list[float] = []
+    xs: list[float] = []
+    ys: list[float] = []
+    ths: list[float] = []
+    vs: list[float] = []
+    ws: list[float] = []
     t, x, y, th = 0.0, 0.0, 0.0, 0.0
     while t < duration_s:
         kind = rng.choice(["straight", "arc", "turn", "stop"], p=[0.45, 0.27, 0.18, 0.10])
@@ -135,7 +140,8 @@ def make_trajectory(
             else:
                 w = 0.0
         d = max(quantum_s, round(d / quantum_s) * quantum_s) if quantum_s > 0 else d
-        ts.append(t), xs.append(x), ys.append(y), ths.append(th), vs.append(v), ws.append(w)
+        for lst, val in ((ts, t), (xs, x), (ys, y), (ths, th), (vs, v), (ws, w)):
+            lst.append(val)
         if abs(w) < 1e-12:
             x, y = x + v * d * np.cos(th), y + v * d * np.sin(th)
         else:
