@@ -45,6 +45,8 @@ def validate(
     (``progress``: with a progress bar over the images)."""
     root = Path(root)
     out: list[Finding] = []
+    if not (root / layout.MANIFEST).is_file():
+        layout.read_manifest(root)  # not a dataset at all: the LayoutError that says so
     try:
         manifest = layout.read_manifest(root)
     except ZjhvoError as err:

@@ -51,6 +51,7 @@ def estimate_flow_export(
     their arrays before compression (flow float32 2 x h x w plus the mask, per pair)."""
     ds = Dataset(root)
     names = _names(ds, sequences)
+    _check_camera(ds, names, options.camera)
     import pyarrow.parquet as pq
 
     from ..layout import PAIRS
@@ -79,6 +80,17 @@ def _names(ds: Dataset, sequences: list[str] | None) -> list[str]:
     for n in names:
         ds[n]  # an unknown name is an error that lists the sequences
     return names
+
+
+def _check_camera(ds: Dataset, names: list[str], camera: str | None) -> None:
+    for n in names if camera else []:
+        rig = ds[n].calibration
+        if camera not in rig.names:
+            raise LayoutError(
+                f"no camera {camera!r} in sequence {n}",
+                path=ds[n].dir,
+                hint=f"cameras: {list(rig.names)} (--camera)",
+            )
 
 
 def _chosen_pairs(ds: Dataset, sequences: list[str], n: int | None, seed: int):
@@ -120,6 +132,7 @@ def render_flow(
 
     ds = Dataset(root)
     names = _names(ds, sequences)
+    _check_camera(ds, names, options.camera)
     out = Path(output)
     if out.exists() and out.is_dir():
         raise OutputError("output is a folder; give a file name like flow.h5", path=out)
