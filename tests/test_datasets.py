@@ -320,3 +320,12 @@ def test_pair_sampler_shares_the_dataset_epoch(root):
     assert s.epoch == 4
     with pytest.raises(ValueError, match="epoch"):
         ds.set_epoch(-1)
+
+
+def test_a_sampler_with_its_own_epoch_is_reported(root, caplog):
+    ds = make(root)
+    s = PairSampler(len(ds), shuffle=False)  # not given the dataset: its own epoch
+    ds.set_epoch(3)
+    with caplog.at_level("WARNING"):
+        ds.__getitems__([next(iter(s))])
+    assert "PairSampler(dataset)" in caplog.text

@@ -11,6 +11,7 @@ and yields ``(index, epoch)`` keys.
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +27,8 @@ from ..geometry import pose3_of, relative_pose
 from ..pairs.index import load_pair_index
 from ..pairs.sampler import SharedEpoch, draw_partners, stable_key, uniform
 from .common import CameraSet, select_sequences, set_opencv_threads
+
+log = logging.getLogger(__name__)
 
 
 class PairDataset(TorchDataset):
@@ -144,10 +147,24 @@ class PairDataset(TorchDataset):
     def _resolve(self, key: int | tuple[int, int]) -> tuple[str, int, int, str, bool]:
         index, epoch = key if isinstance(key, tuple) else (key, None)
         index = int(index)
+        if epoch is not None and self.epoch_cell.was_set and epoch != self.epoch:
+            self._warn_epoch_mismatch(int(epoch))
         e = self.epoch if epoch is None else epoch
         name, i, j, kind = self.partner(index, e)
         reverse = bool(self._draws(e)[2][index])
         return (name, j, i, kind, True) if reverse else (name, i, j, kind, False)
+
+    def _warn_epoch_mismatch(self, key_epoch: int) -> None:
+        seen = self.__dict__.setdefault("_epoch_warned", set())
+        if (key_epoch, self.epoch) not in seen:
+            seen.add((key_epoch, self.epoch))
+            log.warning(
+                "the sampler asks for epoch %d but set_epoch(%d) was called on the dataset: the "
+                "sampler's epoch is used. Build the sampler as PairSampler(dataset) to share one "
+                "epoch, or call set_epoch on the sampler too",
+                key_epoch,
+                self.epoch,
+            )
 
     def __getitem__(self, key: int | tuple[int, int]) -> dict[str, Any]:
         return self.__getitems__([key])[0]

@@ -78,17 +78,23 @@ class SharedEpoch:
     def __init__(self, epoch: int = 0) -> None:
         import torch
 
-        self._cell = torch.zeros(1, dtype=torch.int64).share_memory_()
+        self._cell = torch.zeros(2, dtype=torch.int64).share_memory_()  # (epoch, was it set)
         self._cell[0] = int(epoch)
 
     @property
     def value(self) -> int:
         return int(self._cell[0])
 
+    @property
+    def was_set(self) -> bool:
+        """Whether ``set`` was ever called (on this object or a copy sharing its memory)."""
+        return bool(self._cell[1])
+
     def set(self, epoch: int) -> None:
-        if int(epoch) < 0:
-            raise ValueError(f"epoch must be >= 0, got {epoch}")
+        if int(epoch) != epoch or int(epoch) < 0:
+            raise ValueError(f"epoch must be a whole number >= 0, got {epoch}")
         self._cell[0] = int(epoch)
+        self._cell[1] = 1
 
 
 class PairSampler:
