@@ -392,3 +392,16 @@ def test_auto_preset_and_indoor_hint(tmp_path):
         main, ["eval", str(tmp_path / "gt.txt"), str(tmp_path / "est.txt"), "--preset", "kitti"]
     )
     assert r.exit_code == 0 and "--preset short" in r.output
+    out = tmp_path / "nan.json"
+    r = CliRunner().invoke(
+        main, ["eval", str(tmp_path / "gt.txt"), str(tmp_path / "est.txt"), "--preset", "kitti", "-o", str(out)]
+    )
+    rep = json.loads(out.read_text(), parse_constant=lambda c: pytest.fail(f"non-strict constant {c}"))
+    assert rep["sequences"]["est"]["rte_pct"] is None and rep["pooled"]["rte_pct"] is None
+
+
+def test_kitti_without_times_says_the_horizons_need_them(kitti_files):
+    g, p = kitti_files[2]
+    rep = evaluate([(str(g), str(p))])
+    assert any("times" in w for w in rep["inputs"][0]["gt"]["warnings"])
+    assert rep["sequences"]["02"]["dr_lateral_median_m"] is None  # not a silent number

@@ -210,11 +210,14 @@ def read_trajectory(
                         path=times,
                         hint="give the times.txt of the same sequence",
                     )
+                notes: tuple[str, ...] = ()
             else:
                 t = np.arange(len(T), dtype=np.int64)  # frame numbers
+                notes = ("KITTI poses without --times: numbered, not stamped; the dead-reckoning "
+                         "horizons (seconds) need the sequence's times.txt",)
             P = T.copy()
             P[:, :3, :3] = project_so3(T[:, :3, :3])
-            return _sorted(Trajectory(t, P, path.stem, T), path, lines)
+            return _sorted(Trajectory(t, P, path.stem, T, notes), path, lines)
         if cols == 5:
             ti, _ = parse_stamps([r[0] for _, r in rows], path)
             tj, _ = parse_stamps([r[1] for _, r in rows], path)
