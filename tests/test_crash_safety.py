@@ -242,3 +242,17 @@ def test_eval_report_is_whole_after_a_kill(tmp_path, rig):
     ]
     res = _trials(tmp_path, base, args, "out", "r/report.json")
     _check(res, min_kills=1)
+
+
+def test_a_link_at_the_temporary_name_itself_is_refused(tmp_path, monkeypatch):
+    """Even when someone guesses the random temporary name, the file is created exclusively."""
+    import zjhvo.layout as layout
+
+    tokens = iter(["dead", "beef"])
+    monkeypatch.setattr(layout.secrets, "token_hex", lambda n: next(tokens))
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious\n")
+    (tmp_path / ".out.json.dead.tmp").symlink_to(victim)
+    layout.atomic_write_text(tmp_path / "out.json", "{}\n")
+    assert victim.read_text() == "precious\n" and (tmp_path / "out.json").read_text() == "{}\n"
+    assert (tmp_path / ".out.json.dead.tmp").is_symlink()  # the stranger's link is left alone

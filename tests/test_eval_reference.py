@@ -394,9 +394,20 @@ def test_auto_preset_and_indoor_hint(tmp_path):
     assert r.exit_code == 0 and "--preset short" in r.output
     out = tmp_path / "nan.json"
     r = CliRunner().invoke(
-        main, ["eval", str(tmp_path / "gt.txt"), str(tmp_path / "est.txt"), "--preset", "kitti", "-o", str(out)]
+        main,
+        [
+            "eval",
+            str(tmp_path / "gt.txt"),
+            str(tmp_path / "est.txt"),
+            "--preset",
+            "kitti",
+            "-o",
+            str(out),
+        ],
     )
-    rep = json.loads(out.read_text(), parse_constant=lambda c: pytest.fail(f"non-strict constant {c}"))
+    rep = json.loads(
+        out.read_text(), parse_constant=lambda c: pytest.fail(f"non-strict constant {c}")
+    )
     assert rep["sequences"]["est"]["rte_pct"] is None and rep["pooled"]["rte_pct"] is None
 
 

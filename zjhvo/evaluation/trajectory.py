@@ -213,8 +213,10 @@ def read_trajectory(
                 notes: tuple[str, ...] = ()
             else:
                 t = np.arange(len(T), dtype=np.int64)  # frame numbers
-                notes = ("KITTI poses without --times: numbered, not stamped; the dead-reckoning "
-                         "horizons (seconds) need the sequence's times.txt",)
+                notes = (
+                    "KITTI poses without --times: numbered, not stamped; the dead-reckoning "
+                    "horizons (seconds) need the sequence's times.txt",
+                )
             P = T.copy()
             P[:, :3, :3] = project_so3(T[:, :3, :3])
             return _sorted(Trajectory(t, P, path.stem, T, notes), path, lines)
