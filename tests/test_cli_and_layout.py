@@ -66,7 +66,7 @@ def test_validate_decode_finds_bad_jpeg(converted):
 
     root, name, _ = converted
     with h5py.File(root / name / "images.h5", "a") as h:
-        h["cam_left"]["jpeg"][3] = np.frombuffer(b"\xff\xd8garbage\xff\xd9", np.uint8)
+        h["cam_left"]["jpeg"][3] = np.frombuffer(b"\xff\xd8\xffgarbage\xff\xd9", np.uint8)
     from zjhvo.validation import validate
 
     found = [str(f) for f in validate(root, decode=True, jobs=1)]

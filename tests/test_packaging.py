@@ -52,3 +52,21 @@ def test_wheel_ships_schema_and_profiles(tmp_path):
     assert out.returncode == 0, out.stderr
     lines = out.stdout.split()
     assert lines[0].startswith(str(site)) and lines[1:] == ["zjhvo-release", "frames.parquet"]
+
+
+def test_floors_are_past_known_vulnerable_parsers():
+    import re
+    from pathlib import Path
+
+    tomllib = pytest.importorskip("tomllib")
+
+    deps = tomllib.loads((Path(__file__).parents[1] / "pyproject.toml").read_text())["project"][
+        "dependencies"
+    ]
+
+    def floor(name: str) -> tuple[int, ...]:
+        spec = next(d for d in deps if d.startswith(name + ">="))
+        return tuple(int(x) for x in re.findall(r"\d+", spec.split(">=")[1]))
+
+    assert floor("pyarrow") >= (14, 0, 1)  # CVE-2023-47248
+    assert floor("opencv-python-headless") >= (4, 8, 1, 78)  # libwebp CVE-2023-4863

@@ -348,12 +348,23 @@ def read_release_calibration(
     if doc.get("schema_version") is not None and "cameras" in doc and "source" in doc:
         return RigCalibration.load(path)
     root = doc.get("cameras", doc)
+    if not isinstance(root, Mapping):
+        raise CalibrationError(
+            f"'cameras' must be a mapping of camera name -> entry, got {type(root).__name__}",
+            path=path,
+        )
     warnings: list[str] = []
     size_key, size = _first(doc, _SIZE_KEYS)
     cams = []
     for name in cameras:
         where = f"camera {name}"
         c = root.get(name)
+        if c is not None and not isinstance(c, Mapping):
+            raise CalibrationError(
+                f"entry {name!r} must be a mapping of keys (K, D, T_ego_cam, ...), "
+                f"got {type(c).__name__}",
+                path=path,
+            )
         if c is None:
             alias = _alias(name, root)
             if alias is None:
@@ -364,93 +375,122 @@ def read_release_calibration(
                 )
             warnings.append(f"{name}: read from entry {alias!r}")
             c = root[alias]
-        kk, kv = _first(c, _K_KEYS)
-        if kk is None:
-            raise CalibrationError(
-                f"no intrinsics (looked for {list(_K_KEYS)})", path=path, where=where
-            )
+        step = {"key": "?"}
         try:
-            k = _intrinsics(kv, where)
-        except ValueError as err:
+            cams.append(_camera(name, c, where, path, size, default_size, warnings, step))
+        except CalibrationError:
+            raise
+        except (ValueError, TypeError, AttributeError, KeyError, IndexError) as err:
             raise CalibrationError(
-                f"intrinsics {kk!r} malformed: {err}", path=path, where=where
-            ) from err
-        dk, dv = _first(c, _D_KEYS)
-        if dk is None:
-            warnings.append(
-                f"{name}: no distortion key (looked for {list(_D_KEYS)}); assuming zero"
-            )
-            dv = [0.0] * 5
-        dv = _matrix(dv)
-        mk, model = _first(c, _MODEL_KEYS)
-        if mk is None:
-            model = "plumb_bob"
-            warnings.append(f"{name}: no distortion model key; assuming 'plumb_bob'")
-        csk, csize = _first(c, _SIZE_KEYS)
-        w = c.get("width", c.get("image_width"))
-        h = c.get("height", c.get("image_height"))
-        if w is None or h is None:
-            s = csize if csk is not None else size
-            if s is not None:
-                w, h = (s["width"], s["height"]) if isinstance(s, Mapping) else (s[0], s[1])
-            else:
-                w, h = default_size
-                warnings.append(f"{name}: no image size key; assuming {w}x{h}")
-        tk, tv = _first(c, _T_KEYS)
-        inverted = False
-        if tk is None:
-            tk, tv = _first(c, _T_INV_KEYS)
-            inverted = tk is not None
-        qk, qv = _first(c, _Q_KEYS)
-        trk, trv = _first(c, _TR_KEYS)
-        t_mat = None
-        if tk is not None:
-            try:
-                t_mat = np.asarray(_matrix(tv), dtype=np.float64).reshape(4, 4)
-            except ValueError as err:
-                raise CalibrationError(
-                    f"extrinsics {tk!r} is not 4x4", path=path, where=where
-                ) from err
-            if inverted:
-                from .geometry import se3_inverse
-
-                t_mat = se3_inverse(t_mat)
-                warnings.append(f"{name}: {tk!r} read as ego-to-camera and inverted to T_ego_cam")
-        if qk is not None and trk is not None:
-            q, ambiguous = _quaternion(qv, where)
-            xyz = np.asarray(_matrix(trv), dtype=np.float64).reshape(3)
-            t_q = make_T(xyz, q)
-            if t_mat is not None:
-                if not np.allclose(t_q, t_mat, atol=1e-6):
-                    alt = make_T(xyz, np.roll(q, -1)) if ambiguous else None  # wxyz -> xyzw
-                    if alt is not None and np.allclose(alt, t_mat, atol=1e-6):
-                        warnings.append(f"{name}: quaternion {qk!r} is in w,x,y,z order")
-                    else:
-                        raise CalibrationError(
-                            f"quaternion {qk!r} + {trk!r} disagree with 4x4 {tk!r}",
-                            path=path,
-                            where=where,
-                        )
-            else:
-                if ambiguous:
-                    warnings.append(f"{name}: quaternion {qk!r} read as x,y,z,w (ROS order)")
-                t_mat = t_q
-        elif t_mat is not None:
-            warnings.append(f"{name}: no quaternion/translation keys; using the 4x4 {tk!r} alone")
-        if t_mat is None:
-            raise CalibrationError(
-                f"no extrinsics (looked for a 4x4 in {list(_T_KEYS)} or quaternion+translation)",
+                f"key {step['key']!r} is malformed ({type(err).__name__}: {err})",
                 path=path,
                 where=where,
-            )
-        r = np.asarray(t_mat)[:3, :3]
-        ortho = float(np.abs(r @ r.T - np.eye(3)).max())
-        if ortho > 1e-9:
-            warnings.append(
-                f"{name}: extrinsic rotation is orthonormal only to {ortho:.1e}; used as given"
-            )
-        try:
-            cams.append(CameraCalibration(name, int(w), int(h), k, dv, str(model), t_mat))
-        except CalibrationError as err:
-            raise CalibrationError(err.problem, path=path, where=where) from err
+                hint="see the README's calibration section for the accepted forms",
+            ) from err
     return RigCalibration(tuple(cams), source=str(path), warnings=tuple(warnings))
+
+
+def _camera(
+    name: str,
+    c: Mapping[str, Any],
+    where: str,
+    path: Path,
+    size: Any,
+    default_size: tuple[int, int],
+    warnings: list[str],
+    step: dict[str, str],
+) -> CameraCalibration:
+    """One camera entry of a release calibration (``step["key"]``: the key being read)."""
+    kk, kv = _first(c, _K_KEYS)
+    step["key"] = kk or "K"
+    if kk is None:
+        raise CalibrationError(
+            f"no intrinsics (looked for {list(_K_KEYS)})", path=path, where=where
+        )
+    try:
+        k = _intrinsics(kv, where)
+    except ValueError as err:
+        raise CalibrationError(
+            f"intrinsics {kk!r} malformed: {err}", path=path, where=where
+        ) from err
+    dk, dv = _first(c, _D_KEYS)
+    step["key"] = dk or "D"
+    if dk is None:
+        warnings.append(f"{name}: no distortion key (looked for {list(_D_KEYS)}); assuming zero")
+        dv = [0.0] * 5
+    dv = _matrix(dv)
+    mk, model = _first(c, _MODEL_KEYS)
+    step["key"] = mk or "distortion_model"
+    if mk is None:
+        model = "plumb_bob"
+        warnings.append(f"{name}: no distortion model key; assuming 'plumb_bob'")
+    csk, csize = _first(c, _SIZE_KEYS)
+    step["key"] = csk or "width/height"
+    w = c.get("width", c.get("image_width"))
+    h = c.get("height", c.get("image_height"))
+    if w is None or h is None:
+        s = csize if csk is not None else size
+        if s is not None:
+            w, h = (s["width"], s["height"]) if isinstance(s, Mapping) else (s[0], s[1])
+        else:
+            w, h = default_size
+            warnings.append(f"{name}: no image size key; assuming {w}x{h}")
+    tk, tv = _first(c, _T_KEYS)
+    step["key"] = tk or "T_ego_cam"
+    inverted = False
+    if tk is None:
+        tk, tv = _first(c, _T_INV_KEYS)
+        inverted = tk is not None
+    qk, qv = _first(c, _Q_KEYS)
+    trk, trv = _first(c, _TR_KEYS)
+    t_mat = None
+    if tk is not None:
+        try:
+            t_mat = np.asarray(_matrix(tv), dtype=np.float64).reshape(4, 4)
+        except ValueError as err:
+            raise CalibrationError(f"extrinsics {tk!r} is not 4x4", path=path, where=where) from err
+        if inverted:
+            from .geometry import se3_inverse
+
+            t_mat = se3_inverse(t_mat)
+            warnings.append(f"{name}: {tk!r} read as ego-to-camera and inverted to T_ego_cam")
+    if qk is not None and trk is not None:
+        step["key"] = f"{qk} + {trk}"
+        q, ambiguous = _quaternion(qv, where)
+        xyz = np.asarray(_matrix(trv), dtype=np.float64).reshape(3)
+        t_q = make_T(xyz, q)
+        if t_mat is not None:
+            if not np.allclose(t_q, t_mat, atol=1e-6):
+                alt = make_T(xyz, np.roll(q, -1)) if ambiguous else None  # wxyz -> xyzw
+                if alt is not None and np.allclose(alt, t_mat, atol=1e-6):
+                    warnings.append(f"{name}: quaternion {qk!r} is in w,x,y,z order")
+                else:
+                    raise CalibrationError(
+                        f"quaternion {qk!r} + {trk!r} disagree with 4x4 {tk!r}",
+                        path=path,
+                        where=where,
+                    )
+        else:
+            if ambiguous:
+                warnings.append(f"{name}: quaternion {qk!r} read as x,y,z,w (ROS order)")
+            t_mat = t_q
+    elif t_mat is not None:
+        warnings.append(f"{name}: no quaternion/translation keys; using the 4x4 {tk!r} alone")
+    if t_mat is None:
+        raise CalibrationError(
+            f"no extrinsics (looked for a 4x4 in {list(_T_KEYS)} or quaternion+translation)",
+            path=path,
+            where=where,
+        )
+    r = np.asarray(t_mat)[:3, :3]
+    ortho = float(np.abs(r @ r.T - np.eye(3)).max())
+    if ortho > 1e-9:
+        warnings.append(
+            f"{name}: extrinsic rotation is orthonormal only to {ortho:.1e}; used as given"
+        )
+    step["key"] = "width/height"
+    w_i, h_i = int(w), int(h)
+    try:
+        return CameraCalibration(name, w_i, h_i, k, dv, str(model), t_mat)
+    except CalibrationError as err:
+        raise CalibrationError(err.problem, path=path, where=where) from err

@@ -211,6 +211,13 @@ def main(verbose: int, quiet: bool, debug: bool) -> None:
     help="Recordings converted in parallel processes.",
 )
 @click.option("--overwrite", is_flag=True, help="Replace sequences that exist already.")
+@click.option(
+    "--max-chunk-mb",
+    default=256,
+    show_default=True,
+    type=click.IntRange(min=1),
+    help="Memory ceiling of one record or decompressed chunk; larger ones count as damage.",
+)
 @click.option("--no-progress", is_flag=True, help="No progress bars.")
 @click.option("--json", "as_json", is_flag=True, help="Print the summaries as JSON.")
 @click.pass_context
@@ -223,6 +230,7 @@ def convert(
     topics: tuple[str, ...],
     jobs: int,
     overwrite: bool,
+    max_chunk_mb: int,
     no_progress: bool,
     as_json: bool,
 ) -> None:
@@ -253,6 +261,7 @@ def convert(
         overwrite,
         jobs,
         _progress(ctx, no_progress or as_json),
+        max_chunk_mb,
     )
     results = run(sources, root, opt)
     failed = [r for r in results if r.status == "failed"]

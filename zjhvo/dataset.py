@@ -21,6 +21,7 @@ from . import layout
 from .calibration import RigCalibration
 from .errors import LayoutError
 from .geometry import make_T
+from .read.jpeg import is_jpeg
 from .schema import check_version
 
 
@@ -120,7 +121,7 @@ class Sequence:
                 raise LayoutError(
                     f"no camera {cam!r}; cameras are {list(self.cameras)}", path=self.dir
                 )
-            ds = self._jpeg_ds[cam] = f[cam]["jpeg"]
+            ds = self._jpeg_ds[cam] = local_dataset(f, f"{cam}/jpeg", self.dir / layout.IMAGES)
             self._fast[cam] = _vlen_offsets(ds, self._fd) if self._fd is not None else None
         fast = self._fast.get(cam)
         k = int(frame)
@@ -138,6 +139,12 @@ class Sequence:
     def image(self, cam: str, frame: int) -> np.ndarray:
         """Decoded ``(H, W, 3)`` uint8 RGB image."""
         buf = self.jpeg_array(cam, frame)
+        if not is_jpeg(buf):
+            raise LayoutError(
+                f"image of {cam} frame {frame} is not a JPEG (the layout stores JPEG only)",
+                path=self.dir / layout.IMAGES,
+                hint="re-convert the sequence; run zjhvo validate --decode",
+            )
         img = cv2.imdecode(buf, cv2.IMREAD_COLOR)
         if img is None:
             raise LayoutError(
@@ -185,6 +192,33 @@ class Dataset:
         if name not in self._seqs:
             self._seqs[name] = Sequence(self.root / name)
         return self._seqs[name]
+
+
+def local_dataset(f: h5py.File, name: str, path: Path) -> h5py.Dataset:
+    """The dataset ``name`` of ``f`` if its data lives inside the file: every link on the way a
+    hard link (no external or soft link), not virtual, no external storage; else ``LayoutError``."""
+    node: h5py.Group | h5py.Dataset = f
+    parts = [p for p in name.split("/") if p]
+    for k, part in enumerate(parts):
+        link = node.get(part, getlink=True)
+        here = "/" + "/".join(parts[: k + 1])
+        if link is None:
+            raise LayoutError(f"no {here} in images.h5", path=path, hint="re-convert the sequence")
+        if not isinstance(link, h5py.HardLink):
+            raise LayoutError(
+                f"{here} is a {type(link).__name__} (a link to data outside the file is refused)",
+                path=path,
+                hint="re-convert the sequence; never link data into a root",
+            )
+        node = node[part]
+    if not isinstance(node, h5py.Dataset):
+        raise LayoutError(f"/{name} is not a dataset", path=path)
+    if node.is_virtual or node.external:
+        raise LayoutError(
+            f"/{name} keeps its data outside the file (virtual or external storage): refused",
+            path=path,
+        )
+    return node
 
 
 def _vlen_offsets(ds: h5py.Dataset, fd: int) -> tuple[np.ndarray, np.ndarray] | None:

@@ -16,7 +16,9 @@ import yaml
 
 from . import layout
 from .calibration import RigCalibration
+from .dataset import local_dataset
 from .errors import ZjhvoError
+from .read.jpeg import is_jpeg
 from .schema import check_document, check_table
 
 
@@ -62,6 +64,12 @@ def validate(
         if name not in listed:
             out.append(Finding(name, "", "on disk but not listed in zjhvo.json"))
     for p in root.iterdir():
+        if p.is_symlink():
+            out.append(
+                Finding(
+                    p.name, "", f"is a symbolic link (to {os.readlink(p)}): roots hold real folders"
+                )
+            )
         if p.name.startswith(layout.TMP_PREFIX):
             out.append(
                 Finding(p.name, "", "unfinished conversion draft (a crashed or running convert)")
@@ -81,6 +89,12 @@ def validate_sequence(
     def add(file: str, problem: str) -> None:
         f.append(Finding(name, file, problem))
 
+    for p in sorted(seq.rglob("*")):  # links inside a root: data from, or writes to, elsewhere
+        if p.is_symlink():
+            add(
+                str(p.relative_to(seq)),
+                f"is a symbolic link (to {os.readlink(p)}): roots hold real files",
+            )
     # checksums first: a damaged file explains everything after it
     try:
         sums = layout.read_checksums(seq)
@@ -154,8 +168,11 @@ def validate_sequence(
     try:
         with h5py.File(seq / layout.IMAGES, "r") as h:
             for c in cams:
-                if c not in h or "jpeg" not in h[c] or "t_ns" not in h[c]:
-                    add(layout.IMAGES, f"camera {c}: missing /{c}/jpeg or /{c}/t_ns")
+                try:
+                    for part in ("jpeg", "t_ns"):
+                        local_dataset(h, f"{c}/{part}", seq / layout.IMAGES)
+                except ZjhvoError as err:
+                    add(layout.IMAGES, f"camera {c}: {err.problem}")
                     continue
                 if n is not None and (h[c]["jpeg"].shape[0] != n or h[c]["t_ns"].shape[0] != n):
                     add(layout.IMAGES, f"camera {c}: {h[c]['jpeg'].shape[0]} images for {n} frames")
@@ -181,7 +198,11 @@ def _decode_range(args: tuple[str, str, int, int, int, int]) -> list[tuple[str, 
     with h5py.File(path, "r") as f:
         ds = f[cam]["jpeg"]
         for k in range(a, b):
-            img = cv2.imdecode(ds[k], cv2.IMREAD_UNCHANGED)
+            buf = ds[k]
+            if not is_jpeg(buf):
+                bad.append((cam, k, "is not a JPEG (the layout stores JPEG only)"))
+                continue
+            img = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
             if img is None:
                 bad.append((cam, k, "does not decode"))
             elif img.shape[1] != w or img.shape[0] != h:

@@ -18,7 +18,7 @@ import time
 from collections import Counter
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -65,6 +65,13 @@ class ConvertOptions:
     overwrite: bool = False
     jobs: int = 1
     progress: bool = True
+    max_chunk_mb: int = 256  # memory ceiling of one record / decompressed chunk (untrusted files)
+
+    def __post_init__(self) -> None:
+        if int(self.jobs) < 1:
+            raise ProfileError(f"jobs must be >= 1, got {self.jobs}")
+        if int(self.max_chunk_mb) < 1:
+            raise ProfileError(f"max_chunk_mb must be >= 1, got {self.max_chunk_mb}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -210,7 +217,7 @@ class _Hasher(threading.Thread):
 def _already_done(
     root: Path, name: str, files: list[Path], base: Path
 ) -> tuple[bool, dict[str, Any] | None]:
-    """(skip?, previous sequence.json). Same size+mtime of every file, or else same sha256."""
+    """(skip?, previous sequence.json): skipped when the source's sha256 is the one recorded."""
     seq = root / name / layout.SEQUENCE_JSON
     if not seq.is_file():
         return False, None
@@ -219,8 +226,10 @@ def _already_done(
     except json.JSONDecodeError:
         return False, None
     src = prev.get("source", {})
-    if src.get("files") == _fingerprint(files, base):
+    same_files = src.get("files") == _fingerprint(files, base)
+    if same_files and not src.get("sha256"):
         return True, prev
+    # size and mtime can be kept by a change (copies with -p, clock skew): the digest decides
     return _sha256_files(files, base) == src.get("sha256"), prev
 
 
@@ -530,7 +539,7 @@ def _convert_bag(
     job: Job, profile: Profile, opt: ConvertOptions, draft: SequenceDraft
 ) -> dict[str, Any]:
     src = Path(job.path)
-    reader = open_recording(src)
+    reader = open_recording(src, opt.max_chunk_mb << 20)
     topics = reader.topics()
     no_topic = [c.name for c in profile.cameras if not c.image_topic]
     if no_topic:
@@ -813,6 +822,15 @@ def _run_job(args: tuple[Job, str, ConvertOptions]) -> SequenceSummary:
         return convert_job(job, root, opt)
     except ZjhvoError as err:
         return SequenceSummary(job.name, job.path, "failed", error=str(err))
+    except Exception as err:  # one bad recording never stops the others
+        log.debug("converting %s failed", job.path, exc_info=True)
+        return SequenceSummary(
+            job.name,
+            job.path,
+            "failed",
+            error=f"{job.path}: unexpected {type(err).__name__}: {err} (a damaged recording, or a "
+            "bug in zjhvo: please report it with the output of zjhvo --debug convert ...)",
+        )
 
 
 def convert(
@@ -852,13 +870,24 @@ def convert(
         for j in jobs:
             done(_run_job((j, str(root), opt)))
     else:
-        sub = ConvertOptions(opt.profile, opt.calibration, opt.overrides, opt.overwrite, 1, False)
+        sub = replace(opt, jobs=1, progress=False)
         with ProcessPoolExecutor(max_workers=opt.jobs, mp_context=mp.get_context("spawn")) as ex:
-            futs = [ex.submit(_run_job, (j, str(root), sub)) for j in jobs]
+            futs = {ex.submit(_run_job, (j, str(root), sub)): j for j in jobs}
             for f in tqdm(
                 as_completed(futs), total=len(futs), desc="sequences", disable=not opt.progress
             ):
-                done(f.result())
+                try:
+                    done(f.result())
+                except Exception as err:  # the worker process itself died (e.g. out of memory)
+                    j = futs[f]
+                    done(
+                        SequenceSummary(
+                            j.name,
+                            j.path,
+                            "failed",
+                            error=f"{j.path}: the converting process died ({err})",
+                        )
+                    )
     if not had_manifest and not layout.sequence_dirs(root):
         _remove_new_root(root, existed)  # every source failed: leave nothing behind
     elif not (root / layout.MANIFEST).exists():
@@ -899,14 +928,17 @@ def _restore_or_remove_old(root: Path, old: Path) -> None:
 
 
 def _remove_stale(path: Path) -> None:
-    """Drafts left by a crashed run (its process is gone) are removed; live ones are left alone."""
-    import os
+    """Drafts left by a crashed run on *this* host (its process is gone) are removed; live ones,
+    and every draft of another host (whose processes this host cannot see), are left alone.
+    Drafts are named ``.tmp-<name>-<host>-<pid>-<id>``."""
     import shutil
 
-    parts = path.name[len(layout.TMP_PREFIX) :].rsplit("-", 2)
+    parts = path.name[len(layout.TMP_PREFIX) :].rsplit("-", 3)
+    if len(parts) != 4 or parts[1] != layout.host_id() or path.is_symlink():
+        return
     try:
-        pid = int(parts[-2])
-    except (ValueError, IndexError):
+        pid = int(parts[2])
+    except ValueError:
         return
     try:
         os.kill(pid, 0)

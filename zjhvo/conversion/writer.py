@@ -119,7 +119,9 @@ class SequenceDraft:
     def __init__(self, root: Path, name: str) -> None:
         self.root = root
         self.name = name
-        self.dir = root / f"{layout.TMP_PREFIX}{name}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
+        self.dir = root / (
+            f"{layout.TMP_PREFIX}{name}-{layout.host_id()}-{os.getpid()}-{uuid.uuid4().hex[:6]}"
+        )
         try:
             self.dir.mkdir()
         except OSError as err:

@@ -18,6 +18,7 @@ import cv2
 import numpy as np
 
 from ..errors import LayoutError
+from ..read.jpeg import is_jpeg
 
 _REDUCED = {
     2: cv2.IMREAD_REDUCED_COLOR_2,
@@ -45,6 +46,11 @@ def decode_bgr(
     buf = (
         np.frombuffer(jpeg, np.uint8) if isinstance(jpeg, (bytes, bytearray, memoryview)) else jpeg
     )
+    if not is_jpeg(buf):
+        raise LayoutError(
+            "a stored image is not a JPEG (the layout stores JPEG only)",
+            hint="run zjhvo validate --decode on the root",
+        )
     f = reduced_factor(src_wh, dst_hw)
     img = cv2.imdecode(buf, _REDUCED[f] if f > 1 else cv2.IMREAD_COLOR)
     if img is None:

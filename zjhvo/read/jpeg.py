@@ -2,8 +2,20 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import numpy as np
+
 _SOF = {0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF}
 _STANDALONE = {0x01, *range(0xD0, 0xD8)}
+
+
+def is_jpeg(data: bytes | memoryview | np.ndarray) -> bool:
+    """Whether ``data`` starts as a JPEG does (SOI then a marker): stored images are decoded only
+    as the codec the layout names, never as whatever format the bytes happen to be."""
+    head = bytes(data[:3])
+    return head == b"\xff\xd8\xff"
 
 
 def jpeg_size(data: bytes | memoryview) -> tuple[int, int] | str:

@@ -17,10 +17,11 @@ from typing import Any
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, Chunk, Message, ReadDataStream, Schema
-from mcap.stream_reader import breakup_chunk
 
 from ..errors import SourceError
+from . import bounded
 from .base import RawMessage, normalise_msgtype
+from .bounded import DEFAULT_MAX_CHUNK_BYTES
 
 MAGIC = b"\x89MCAP0\r\n"
 OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_DATA_END, OP_FOOTER = (
@@ -35,8 +36,12 @@ _MAX_RECORD = 1 << 32
 
 
 class McapFileReader:
-    def __init__(self, path: Path) -> None:
+    """``max_chunk_bytes``: the most memory one record or one decompressed chunk may take; a
+    chunk or record past it is skipped and counted as damage (``recovery.corrupt_records``)."""
+
+    def __init__(self, path: Path, max_chunk_bytes: int = DEFAULT_MAX_CHUNK_BYTES) -> None:
         self.path = Path(path)
+        self.max_chunk_bytes = int(max_chunk_bytes)
         self.kind = "mcap"
         with self.path.open("rb") as f:
             if f.read(8) != MAGIC:
@@ -110,11 +115,20 @@ class McapFileReader:
                 if length > _MAX_RECORD or pos + 9 + length > size:
                     lost = yield from self._cut_record(f, op, length, pos, size, walk)
                     break
+                if length > self.max_chunk_bytes:  # never read a record past the memory limit
+                    bad.append(
+                        {
+                            "at_byte": pos,
+                            "error": f"record of {length} bytes is over the limit "
+                            f"of {self.max_chunk_bytes} bytes (max_chunk_bytes)",
+                        }
+                    )
+                    f.seek(pos + 9 + length)
+                    continue
                 body = f.read(length)
                 try:
                     if op == OP_CHUNK:
-                        chunk = Chunk.read(ReadDataStream(io.BytesIO(body)))
-                        records = breakup_chunk(chunk, validate_crc=True)
+                        records = _chunk_records(body, self.max_chunk_bytes)
                     else:
                         records = _parse_record(op, body)
                 except Exception as err:  # a corrupt or undecodable record: skip it, count it
@@ -132,18 +146,18 @@ class McapFileReader:
         else:
             self._recovery = None
 
-    @staticmethod
-    def _cut_record(f: Any, op: int, length: int, pos: int, size: int, walk: _Walk):
+    def _cut_record(self, f: Any, op: int, length: int, pos: int, size: int, walk: _Walk):
         """The record that runs past the end of the file: salvage what a cut chunk still holds
         and describe the loss (the cut chunk's own time range when its header survived)."""
         start_ns = end_ns = None
         salvaged = 0
-        if op == OP_CHUNK and length <= _MAX_RECORD:
-            part = f.read(length)
+        if op == OP_CHUNK:
+            # what the file still holds, never the declared length (which may be anything)
+            part = f.read(min(length, size - pos - 9, self.max_chunk_bytes))
             if len(part) >= 16:
                 start_ns = int.from_bytes(part[:8], "little")
                 end_ns = int.from_bytes(part[8:16], "little")
-            records = _salvage_chunk(part)
+            records = _salvage_chunk(part, self.max_chunk_bytes)
             salvaged = len(records)
             yield from walk.consume(records)
             if salvaged and walk.last_log is not None:
@@ -200,11 +214,57 @@ def _parse_record(op: int, body: bytes) -> list[Any]:
     return []
 
 
-def _salvage_chunk(part: bytes) -> list[Any]:
+def _chunk_records(body: bytes, limit: int) -> list[Any]:
+    """The records of a complete chunk record, decompressed within ``limit`` bytes (the declared
+    uncompressed size counts against the limit too) and checked against its CRC."""
+    import zlib
+
+    chunk = Chunk.read(ReadDataStream(io.BytesIO(body)))
+    declared = int(chunk.uncompressed_size)
+    if chunk.compression == "":
+        raw = bytes(chunk.data)
+    elif chunk.compression == "zstd":
+        raw = bounded.zstd(chunk.data, limit, declared)
+    elif chunk.compression == "lz4":
+        raw = bounded.lz4(chunk.data, limit, declared)
+    else:
+        raise ValueError(f"unsupported chunk compression {chunk.compression!r}")
+    if len(raw) != declared:
+        raise ValueError(f"chunk holds {len(raw)} bytes, its header says {declared}")
+    if chunk.uncompressed_crc and zlib.crc32(raw) != chunk.uncompressed_crc:
+        raise ValueError("chunk CRC mismatch")
+    return _split_records(raw, strict=True)
+
+
+def _split_records(raw: bytes, strict: bool = False) -> list[Any]:
+    """Schemas, channels and messages of a record stream (``strict``: a malformed stream raises;
+    else the complete records before the damage)."""
+    out: list[Any] = []
+    i = 0
+    while i + 9 <= len(raw):
+        op = raw[i]
+        n = int.from_bytes(raw[i + 1 : i + 9], "little")
+        if i + 9 + n > len(raw):
+            if strict:
+                raise ValueError(f"record at {i} runs past the chunk")
+            break
+        try:
+            out += _parse_record(op, raw[i + 9 : i + 9 + n])
+        except Exception:
+            if strict:
+                raise
+            break
+        i += 9 + n
+    if strict and i != len(raw):
+        raise ValueError("trailing bytes in chunk")
+    return out
+
+
+def _salvage_chunk(part: bytes, limit: int = DEFAULT_MAX_CHUNK_BYTES) -> list[Any]:
     """Complete records from the readable prefix of a chunk cut off by the end of the file.
 
     Uncompressed chunks are parsed as they are; zstd and lz4 chunks are stream-decompressed as
-    far as the bytes go. Returns schemas, channels and messages (others dropped)."""
+    far as the bytes go, never past ``limit`` bytes. Returns schemas, channels and messages."""
     try:
         rd = ReadDataStream(io.BytesIO(part))
         rd.read8(), rd.read8(), rd.read8(), rd.read4()
@@ -217,27 +277,11 @@ def _salvage_chunk(part: bytes) -> list[Any]:
         if compression == "":
             raw = data
         elif compression == "zstd":
-            import zstandard
-
-            raw = zstandard.ZstdDecompressor().decompressobj().decompress(data)
+            raw = bounded.zstd(data, limit)
         elif compression == "lz4":
-            import lz4.frame
-
-            raw = lz4.frame.LZ4FrameDecompressor().decompress(data)
+            raw = bounded.lz4(data, limit)
         else:
             return []
-    except Exception:
+    except Exception:  # over the limit or undecodable: nothing to salvage
         return []
-    out: list[Any] = []
-    i = 0
-    while i + 9 <= len(raw):
-        op = raw[i]
-        n = int.from_bytes(raw[i + 1 : i + 9], "little")
-        if i + 9 + n > len(raw):
-            break
-        try:
-            out += _parse_record(op, raw[i + 9 : i + 9 + n])
-        except Exception:
-            break
-        i += 9 + n
-    return out
+    return _split_records(raw)

@@ -97,6 +97,15 @@ class ReleaseImage:
     path: Path
 
 
+def _inside(p: Path, tree: Path) -> bool:
+    """Whether ``p``, links resolved, lies inside ``tree``."""
+    try:
+        p.resolve(strict=True).relative_to(tree.resolve())
+        return True
+    except (OSError, ValueError):
+        return False
+
+
 class ReleaseTrajectory:
     """One trajectory folder of the release, read as a stamp-ordered stream of camera images."""
 
@@ -118,6 +127,12 @@ class ReleaseTrajectory:
             for p in d.iterdir():
                 if p.suffix.lower() not in (".jpg", ".jpeg"):
                     continue
+                if p.is_symlink() and not _inside(p, path):
+                    raise SourceError(
+                        f"image is a link to {p.resolve()}, outside the trajectory folder",
+                        path=p,
+                        hint="copy the image into the tree instead of linking it",
+                    )
                 m = _STAMP_RE.match(p.stem)
                 if not m:
                     self.bad_names[cam] += 1
@@ -145,6 +160,8 @@ class ReleaseTrajectory:
     def images(self) -> Iterator[tuple[ReleaseImage, bytes]]:
         """All images of all cameras in stamp order, with their bytes (hashed on the way)."""
         for rec in heapq.merge(*self._lists.values(), key=lambda r: r.stamp_ns):
+            if rec.path.is_symlink() and not _inside(rec.path, self.path):  # changed meanwhile
+                raise SourceError("image is a link outside the trajectory folder", path=rec.path)
             try:
                 data = rec.path.read_bytes()
             except OSError as err:

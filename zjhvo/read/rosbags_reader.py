@@ -15,6 +15,12 @@ from rosbags.rosbag2 import ReaderError as ReaderError2
 
 from ..errors import SourceError
 from .base import RawMessage
+from .bounded import DEFAULT_MAX_CHUNK_BYTES, DecompressionLimitError, rosbags_limits
+
+_LIMIT_HINT = (
+    "a compressed chunk or message expands past the memory limit: the file is damaged or crafted; "
+    "if it is genuine, raise the limit (--max-chunk-mb)"
+)
 
 
 def _open_hint(message: str, ros1: bool) -> str:
@@ -45,8 +51,12 @@ def _open_hint(message: str, ros1: bool) -> str:
 
 
 class RosbagsReader:
-    def __init__(self, path: Path) -> None:
+    """``max_chunk_bytes``: no chunk or message is decompressed past this many bytes (see
+    ``bounded.rosbags_limits``); a bag that needs more is refused as damaged, never a MemoryError."""
+
+    def __init__(self, path: Path, max_chunk_bytes: int = DEFAULT_MAX_CHUNK_BYTES) -> None:
         self.path = Path(path)
+        self.max_chunk_bytes = int(max_chunk_bytes)
         self.kind = "ros1-bag" if self.path.suffix == ".bag" else "ros2-bag"
         self._is1 = self.path.suffix == ".bag"
         self._reader: Any = None
@@ -54,8 +64,13 @@ class RosbagsReader:
 
     def _open(self) -> None:
         try:
-            self._reader = Reader1(self.path) if self._is1 else Reader2(self.path)
-            self._reader.open()
+            with rosbags_limits(self.max_chunk_bytes):
+                self._reader = Reader1(self.path) if self._is1 else Reader2(self.path)
+                self._reader.open()
+        except DecompressionLimitError as err:
+            raise SourceError(
+                f"damaged or hostile bag: {err}", path=self.path, hint=_LIMIT_HINT
+            ) from err
         except (ReaderError1, ReaderError2) as err:
             raise SourceError(
                 f"rosbags cannot open it: {err}",
@@ -91,8 +106,13 @@ class RosbagsReader:
             return
         enc = "ros1" if self._is1 else "cdr"
         try:
-            for conn, log_ns, data in self._reader.messages(connections=conns):
-                yield RawMessage(conn.topic, conn.msgtype, int(log_ns), data, enc)
+            with rosbags_limits(self.max_chunk_bytes):
+                for conn, log_ns, data in self._reader.messages(connections=conns):
+                    yield RawMessage(conn.topic, conn.msgtype, int(log_ns), data, enc)
+        except DecompressionLimitError as err:
+            raise SourceError(
+                f"damaged or hostile bag: {err}", path=self.path, hint=_LIMIT_HINT
+            ) from err
         except (ReaderError1, ReaderError2) as err:
             raise SourceError(
                 f"reading messages failed: {err}",

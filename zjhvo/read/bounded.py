@@ -1,0 +1,189 @@
+"""Decompression with a ceiling: no size taken from a file decides how much memory is allocated.
+
+A chunk of a recording declares its uncompressed size, and a compressed stream can expand by a
+factor of thousands; both come from the file, so neither may size an allocation. Every
+decompressor here produces at most ``limit`` bytes (streaming, with ``max_length`` or a bounded
+reader) and raises ``DecompressionLimitError`` past it. ``rosbags_limits`` puts the same ceiling
+on the decompressors that ``rosbags`` uses for ROS1 chunks (bz2, lz4), ROS2 MCAP-storage chunks
+(lz4, zstd) and ROS2 per-message zstd, for as long as zjhvo reads a bag.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import threading
+from collections.abc import Callable, Iterator
+from typing import Any
+
+DEFAULT_MAX_CHUNK_BYTES = 256 << 20  # 256 MiB: far above real chunks (a few MiB), far below RAM
+
+
+class DecompressionLimitError(ValueError):
+    """A compressed block would expand past the limit (damaged or hostile input)."""
+
+    def __init__(
+        self, limit: int, declared: int | None = None, past_declared: bool = False
+    ) -> None:
+        self.limit = limit
+        self.declared = declared
+        if past_declared:
+            msg = f"a compressed block expands past the {declared} bytes it declares"
+        else:
+            what = f"declares {declared} bytes" if declared is not None else "expands"
+            msg = f"a compressed block {what}, over the limit of {limit} bytes"
+        super().__init__(msg)
+
+
+_PIECE = 1 << 20  # output is produced 1 MiB at a time, so nothing is allocated ahead of need
+
+
+def zstd(data: bytes | memoryview, limit: int, declared: int | None = None) -> bytes:
+    """At most ``limit`` bytes of a zstd stream; a truncated stream yields what it holds."""
+    import zstandard
+
+    bound = _bound(limit, declared)
+    out = bytearray()
+    with zstandard.ZstdDecompressor().stream_reader(
+        io.BytesIO(bytes(data)), read_across_frames=True
+    ) as r:
+        while piece := r.read(_PIECE):
+            out += piece
+            _over(out, bound, limit, declared)
+    return bytes(out)
+
+
+def lz4(data: bytes | memoryview, limit: int, declared: int | None = None) -> bytes:
+    """At most ``limit`` bytes of an lz4 frame; a truncated frame yields what it holds."""
+    import lz4.frame
+
+    bound = _bound(limit, declared)
+    d = lz4.frame.LZ4FrameDecompressor()
+    out = bytearray(d.decompress(bytes(data), max_length=_PIECE))
+    while not d.eof and not d.needs_input:
+        _over(out, bound, limit, declared)
+        out += d.decompress(b"", max_length=_PIECE)
+    _over(out, bound, limit, declared)
+    return bytes(out)
+
+
+def bz2(data: bytes | memoryview, limit: int, declared: int | None = None) -> bytes:
+    """At most ``limit`` bytes of a bz2 stream."""
+    import bz2 as _bz2
+
+    bound = _bound(limit, declared)
+    d = _bz2.BZ2Decompressor()
+    out = bytearray(d.decompress(bytes(data), max_length=_PIECE))
+    while not d.eof and not d.needs_input:
+        _over(out, bound, limit, declared)
+        out += d.decompress(b"", max_length=_PIECE)
+    _over(out, bound, limit, declared)
+    return bytes(out)
+
+
+def _bound(limit: int, declared: int | None) -> int:
+    """The most output allowed: the limit, and no more than a declared size."""
+    if declared is not None and declared > limit:
+        raise DecompressionLimitError(limit, declared)
+    return limit if declared is None else declared
+
+
+def _over(out: bytearray, bound: int, limit: int, declared: int | None) -> None:
+    if len(out) > bound:
+        raise DecompressionLimitError(
+            limit, declared, past_declared=declared is not None and bound == declared
+        )
+
+
+_lock = threading.Lock()
+
+
+class _Active:
+    depth = 0
+    undo: list[Callable[[], None]] = []  # noqa: RUF012 - one shared set of patches
+
+
+_active = _Active()  # nested or concurrent users share one set of patches
+
+
+@contextlib.contextmanager
+def rosbags_limits(limit: int = DEFAULT_MAX_CHUNK_BYTES) -> Iterator[None]:
+    """While active, rosbags' chunk and message decompressors stop at ``limit`` bytes.
+
+    rosbags looks its decompressors up in module-level tables; they are swapped for bounded ones
+    on the first entry and restored when the last user leaves (the first user's limit applies
+    while several overlap). Parts that a rosbags release lays out differently are left alone.
+    """
+    with _lock:
+        if _active.depth == 0:
+            undo: list[Callable[[], None]] = []
+            _patch_ros1(limit, undo)
+            _patch_ros2_mcap(limit, undo)
+            _patch_ros2_messages(limit, undo)
+            _active.undo = undo
+        _active.depth += 1
+    try:
+        yield
+    finally:
+        with _lock:
+            _active.depth -= 1
+            if _active.depth == 0:
+                for u in reversed(_active.undo):
+                    u()
+                _active.undo = []
+
+
+def _swap(table: dict[str, Any], key: str, fn: Any, undo: list[Callable[[], None]]) -> None:
+    old = table[key]
+    table[key] = fn
+    undo.append(lambda: table.__setitem__(key, old))
+
+
+def _patch_ros1(limit: int, undo: list[Callable[[], None]]) -> None:
+    try:
+        from rosbags.rosbag1 import reader as r1
+    except ImportError:  # pragma: no cover
+        return
+    table = getattr(r1, "decompressors", None)
+    if isinstance(table, dict):
+        for key, fn in (("bz2", bz2), ("lz4", lz4)):
+            if key in table:
+                _swap(table, key, lambda x, _fn=fn: _fn(x, limit), undo)
+
+
+def _patch_ros2_mcap(limit: int, undo: list[Callable[[], None]]) -> None:
+    try:
+        from rosbags.rosbag2 import storage_mcap as sm
+    except ImportError:  # pragma: no cover
+        return
+    table = getattr(sm, "DECOMPRESSORS", None)
+    if isinstance(table, dict):
+        for key, fn in (("lz4", lz4), ("zstd", zstd)):
+            if key in table:
+                _swap(table, key, lambda x, size, _fn=fn: _fn(x, limit, size), undo)
+
+
+class _BoundedZstdModule:
+    """Stands in for the ``zstd`` module rosbags' ROS2 reader uses: ``decompress`` is bounded,
+    everything else (``open`` for whole-file compression, which streams to disk) passes through."""
+
+    def __init__(self, real: Any, limit: int) -> None:
+        self._real, self._limit = real, limit
+
+    def decompress(self, data: bytes, *args: Any, **kwargs: Any) -> bytes:
+        return zstd(data, self._limit)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._real, name)
+
+
+def _patch_ros2_messages(limit: int, undo: list[Callable[[], None]]) -> None:
+    try:
+        from rosbags.rosbag2 import reader as r2
+    except ImportError:  # pragma: no cover
+        return
+    real = getattr(r2, "zstd", None)
+    if real is None or isinstance(real, _BoundedZstdModule):
+        return
+    setattr(r2, "zstd", _BoundedZstdModule(real, limit))  # noqa: B010 - a module attribute
+    undo.append(lambda: setattr(r2, "zstd", real))
