@@ -65,7 +65,14 @@ def test_truncated_mcap_recovers_what_is_readable(root_with_good, make_recording
     assert res[0].status == "converted", res[0].error
     m = meta(root_with_good, truth)
     rec = m["recovery"]
-    assert rec["complete"] is False and rec["truncated"]["bytes_lost"] > 0
+    cut = truth.path.read_bytes()
+    pos = 8  # walk the record headers to the first record that runs past the end
+    while pos + 9 <= len(cut) and pos + 9 + int.from_bytes(cut[pos + 1 : pos + 9], "little") <= len(
+        cut
+    ):
+        pos += 9 + int.from_bytes(cut[pos + 1 : pos + 9], "little")
+    assert rec["complete"] is False and rec["truncated"]["bytes_lost"] == len(cut) - pos
+    assert rec["truncated"]["at_byte"] == pos
     assert rec["truncated"]["start_ns"] is not None
     assert any("damaged MCAP" in w for w in m["warnings"])
     fr = pq.read_table(root_with_good / seq_name(truth.path) / "frames.parquet").to_pydict()
@@ -191,7 +198,7 @@ def test_path_that_is_not_a_recording(tmp_path, root_with_good):
         convert([empty], root_with_good, OPT)
 
 
-def test_output_not_writable(tmp_path, make_recording, monkeypatch):
+def test_output_not_writable(tmp_path, make_recording):
     truth = make_recording("mcap-ros2", duration_s=1.0)
     blocker = tmp_path / "file"
     blocker.write_text("x")
@@ -199,19 +206,14 @@ def test_output_not_writable(tmp_path, make_recording, monkeypatch):
         convert([truth.path], blocker / "sub", OPT)
     with pytest.raises(OutputError, match="not a folder"):
         convert([truth.path], blocker, OPT)
+    if os.geteuid() == 0:
+        pytest.skip(
+            "root ignores permission bits: a read-only folder cannot be shown to refuse root"
+        )
     ro = tmp_path / "ro"
     ro.mkdir()
     os.chmod(ro, stat.S_IRUSR | stat.S_IXUSR)
     try:
-        if os.access(
-            ro, os.W_OK
-        ):  # root ignores permission bits: make the write probe fail as it would
-            import tempfile
-
-            def denied(*a, **k):
-                raise PermissionError(13, "Permission denied")
-
-            monkeypatch.setattr(tempfile, "mkstemp", denied)
         with pytest.raises(OutputError, match="not writable"):
             convert([truth.path], ro, OPT)
     finally:

@@ -248,7 +248,7 @@ def test_sync_groups_reorders_and_counts():
     assert [f.stamp_ns for f in out] == [0, 200, 400]
     assert out[2].skew_ns == 1
     assert (
-        s.messages["duplicate"] == 1 and s.messages["late"] == 1 and s.messages["out_of_order"] >= 1
+        s.messages["duplicate"] == 1 and s.messages["late"] == 1 and s.messages["out_of_order"] == 2
     )
     assert s.dropped == {"corrupt_jpeg": 1, "incomplete": 1}
 

@@ -191,8 +191,15 @@ def test_a_topic_of_the_wrong_type_names_the_file_and_the_right_override(tmp_pat
     assert "image_topic" not in out
 
 
-def test_every_missing_camera_is_reported(tmp_path, make_recording):
-    truth = make_recording("mcap-ros2", duration_s=1.0)
+@pytest.mark.parametrize("kind", ["indexed", "cut"])
+def test_every_missing_camera_is_reported(tmp_path, make_recording, kind):
+    truth = make_recording("mcap-ros2", duration_s=2.0)
+    if kind == "cut":  # no summary: the topics are known only after reading
+        data = truth.path.read_bytes()
+        truth.path.write_bytes(data[: int(len(data) * 0.8)])
+        from zjhvo.read import open_recording
+
+        assert open_recording(truth.path).topics() is None
     r = run(
         "convert",
         truth.path,

@@ -44,6 +44,19 @@ def make(root, **kw):
     return PairDataset(root, **args)
 
 
+def design_flow(T, grid, region):
+    """DESIGN's flow formula, cell by cell over the region (independent of zjhvo.flow)."""
+    reg = grid.region(region)
+    r, ox, oy = grid.resolution_m, grid.o_x, grid.o_y
+    out = np.zeros((2, reg.height, reg.width))
+    for b in range(reg.height):
+        for a in range(reg.width):
+            u, v = reg.u0 + a, reg.v0 + b
+            q = T @ np.array([(oy - v) * r, (u - ox) * r, 0.0, 1.0])
+            out[:, b, a] = (ox + q[1] / r - u, oy - q[0] / r - v)
+    return out
+
+
 def test_items_match_independent_values(root):
     ds = make(root)
     assert len(ds) > 20
@@ -65,13 +78,20 @@ def test_items_match_independent_values(root):
             [T_rel[0, 3], T_rel[1, 3], np.arctan2(T_rel[1, 0], T_rel[0, 0])],
             atol=1e-5,
         )
-        np.testing.assert_allclose(it["flow"].numpy(), flow_numpy(T_rel, GRID, "front"), atol=1e-4)
+        np.testing.assert_allclose(it["flow"].numpy(), design_flow(T_rel, GRID, "front"), atol=1e-4)
         assert it["images"].shape == (2, 2, 3, 60, 96) and it["images"].dtype == torch.uint8
         assert it["flow_valid"].shape == (16, 16)
         for c, name in enumerate(("cam_front_left", "cam_left")):
-            want = seq.calibration[name].resized(96, 60)
-            np.testing.assert_allclose(it["K"][c].numpy(), want.K, atol=1e-4)
-            np.testing.assert_allclose(it["T_ego_cam"][c].numpy(), want.T_ego_cam, atol=1e-6)
+            src = seq.calibration[name]
+            sx, sy = 96 / src.width, 60 / src.height  # pixel centres: c' = (c + 0.5) s - 0.5
+            fx, fy, cx, cy = src.K[0, 0], src.K[1, 1], src.K[0, 2], src.K[1, 2]
+            K = [
+                [fx * sx, 0, (cx + 0.5) * sx - 0.5],
+                [0, fy * sy, (cy + 0.5) * sy - 0.5],
+                [0, 0, 1],
+            ]
+            np.testing.assert_allclose(it["K"][c].numpy(), K, atol=1e-4)
+            np.testing.assert_allclose(it["T_ego_cam"][c].numpy(), src.T_ego_cam, atol=1e-6)
         ref = cv2.resize(
             seq.image("cam_front_left", it["i"]), (96, 60), interpolation=cv2.INTER_AREA
         )
@@ -255,6 +275,18 @@ def test_batched_fetch_equals_collated_items(root, image_dtype):
 
     c = default_collate(list(ds.__getitems__(keys)))  # any collate function still works
     assert torch.equal(c["images"], b["images"]) and c["sequence"] == b["sequence"]
+    raw = Dataset(root)  # and the batch against the tables and the stored JPEGs themselves
+    for n, (s, i, j) in enumerate(
+        zip(b["sequence"], b["i"].tolist(), b["j"].tolist(), strict=True)
+    ):
+        seq = raw[s]
+        T_rel = np.linalg.inv(seq.T_map_ego[j]) @ seq.T_map_ego[i]
+        np.testing.assert_allclose(b["T_rel"][n].numpy(), T_rel, atol=1e-5)
+        for f, frame in enumerate((i, j)):
+            ref = cv2.resize(seq.image("cam_left", frame), (96, 60), interpolation=cv2.INTER_AREA)
+            got = b["images"][n, f, 1].permute(1, 2, 0).numpy()
+            got = got if got.dtype == np.uint8 else np.round(got * 255).astype(np.uint8)
+            assert np.abs(got.astype(int) - ref).mean() < 3
 
 
 def test_fast_jpeg_reads_equal_h5py_and_fall_back(root, tmp_path):

@@ -145,7 +145,7 @@ def test_cli_eval_with_sequence_gt_and_relative_predictions(tmp_path, make_recor
     from zjhvo.conversion.convert import ConvertOptions, convert
     from zjhvo.dataset import Dataset
 
-    truth = make_recording("ros1", duration_s=40.0, width=64, height=40)
+    truth = make_recording("ros1", duration_s=90.0, width=32, height=20)
     convert([truth.path], tmp_path / "out", ConvertOptions(progress=False))
     seq = Dataset(tmp_path / "out")["rec_ros1"]
     T = seq.T_map_ego
@@ -185,8 +185,19 @@ def test_cli_eval_with_sequence_gt_and_relative_predictions(tmp_path, make_recor
         "dr_availability",
     ):
         assert key in m and key in rep["mean"]
-    if m["segments"]:
-        assert m["rte_pct"] == pytest.approx(10.0, abs=1.5)
+    assert m["path_length_m"] > 20 and m["segments"] > 10  # the check below always runs
+    # translations scaled by 1.1 with the true rotations: each segment's error is 0.1 x its chord,
+    # so RTE = 10 % x mean(chord / L) over the devkit's segments (a plain loop here)
+    P = T[:, :3, 3]
+    dist = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(P, axis=0), axis=1))])
+    ratios = []
+    for first in range(0, len(P), 10):
+        for L in (10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 70.0, 80.0):
+            last = next((i for i in range(first, len(P)) if dist[i] > dist[first] + L), None)
+            if last is not None:
+                ratios.append(np.linalg.norm(P[last] - P[first]) / L)
+    assert m["segments"] == len(ratios)
+    assert m["rte_pct"] == pytest.approx(10.0 * np.mean(ratios), rel=1e-4)
     assert m["sim3_scale"] == pytest.approx(1 / 1.1, rel=0.02)
     assert set(m["dr_availability"]) == {"3.66", "1.83", "0.5", "0.25"}
     assert list((tmp_path / "plots").glob("*.png"))

@@ -256,9 +256,9 @@ def test_drafts_of_another_host_are_left_alone(root):
     from zjhvo.conversion.convert import _remove_stale
     from zjhvo.layout import host_id
 
-    other = root / f".tmp-seq-{'otherhost'}-{1}-abcdef"
+    other = root / ".tmp-seq-otherhost-999999-abcdef"  # no such pid here: it runs elsewhere
     other.mkdir()
-    _remove_stale(other)  # pid 1 is alive here, but the host decides first
+    _remove_stale(other)  # the host decides first: another host's processes are not visible
     assert other.exists()
     mine = root / f".tmp-seq-{host_id()}-999999-abcdef"
     mine.mkdir()

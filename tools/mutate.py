@@ -1,0 +1,333 @@
+"""A small mutation run: plant one plausible bug at a time, run the tests that should notice,
+and report the mutants that survive. Every mutant must be killed (fail at least one test).
+
+    python tools/mutate.py            # all mutants
+    python tools/mutate.py -k dyaw    # those whose name contains "dyaw"
+
+Mutants are exact text replacements in the package, restored after each run (also on Ctrl-C).
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@dataclass(frozen=True)
+class Mutant:
+    name: str
+    file: str
+    old: str
+    new: str
+    tests: str  # pytest arguments
+
+
+E = "tests/test_exact.py tests/test_eval.py tests/test_eval_reference.py"
+CONV = "tests/test_exact.py tests/test_convert.py tests/test_bad_input.py"
+MUTANTS = [
+    # the list of issue 10
+    Mutant(
+        "dyaw sign",
+        "zjhvo/pairs/build.py",
+        '"dyaw": dyaw,',
+        '"dyaw": -dyaw,',
+        "tests/test_exact.py tests/test_pairs.py tests/test_datasets.py",
+    ),
+    Mutant(
+        "pose gap doubled",
+        "zjhvo/conversion/poses.py",
+        "frame_t_ns, round(max_gap_s * 1e9))",
+        "frame_t_ns, round(2 * max_gap_s * 1e9))",
+        CONV,
+    ),
+    Mutant(
+        "epoch ignored in keys",
+        "zjhvo/datasets/pairs.py",
+        "            self._warn_epoch_mismatch(int(epoch))\n        e = self.epoch if epoch is None else epoch\n",
+        "            self._warn_epoch_mismatch(int(epoch))\n        e = self.epoch\n",
+        "tests/test_exact.py tests/test_datasets.py",
+    ),
+    Mutant(
+        "sync takes the first group",
+        "zjhvo/conversion/sync.py",
+        "if best is None or abs(a - s) < abs(best - s):",
+        "if best is None:",
+        f"tests/test_cli_and_layout.py {CONV}",
+    ),
+    Mutant(
+        "mcap stops at first corrupt chunk",
+        "zjhvo/read/mcap_reader.py",
+        '"error": f"{type(err).__name__}: {err}"})\n                    continue',
+        '"error": f"{type(err).__name__}: {err}"})\n                    break',
+        f"{CONV} tests/test_untrusted_input.py",
+    ),
+    Mutant(
+        "bytes_lost off by a header",
+        "zjhvo/read/mcap_reader.py",
+        '            "bytes_lost": size - pos,\n            "start_ns": start_ns',
+        '            "bytes_lost": size - pos - 9,\n            "start_ns": start_ns',
+        f"{CONV} tests/test_untrusted_input.py",
+    ),
+    Mutant(
+        "footprint 40 px wide",
+        "zjhvo/flow/render.py",
+        "(uu < width - 0.5)",
+        "(uu < width + 40 - 0.5)",
+        "tests/test_exact.py tests/test_flow.py tests/test_datasets.py",
+    ),
+    Mutant(
+        "build-pairs CLI swaps window and distance",
+        "zjhvo/cli.py",
+        "PairOptions(stride, window_s, max_dist_m, (lo, hi))",
+        "PairOptions(stride, max_dist_m, window_s, (lo, hi))",
+        "tests/test_exact.py tests/test_cli_misuse.py tests/test_pairs.py tests/test_cli_and_layout.py",
+    ),
+    Mutant(
+        "lateral error not re-anchored",
+        "zjhvo/evaluation/metrics.py",
+        "T_end = ref.T[starts] @ se3_inverse(est.T[starts]) @ est.T[e]",
+        "T_end = est.T[e]",
+        E,
+    ),
+    Mutant(
+        "scale-first inverted",
+        "zjhvo/evaluation/metrics.py",
+        "return float(dr[k] / de[k]) if de[k] > 0 else 1.0",
+        "return float(de[k] / dr[k]) if dr[k] > 0 else 1.0",
+        E,
+    ),
+    Mutant(
+        "association not de-duplicated",
+        "zjhvo/evaluation/trajectory.py",
+        "idx = np.nonzero(ok)[0][first]",
+        "idx = np.nonzero(ok)[0]",
+        E,
+    ),
+    Mutant(
+        "live drafts treated as stale",
+        "zjhvo/conversion/convert.py",
+        "        alive = pid != os.getpid()\n",
+        "        alive = False\n",
+        f"{CONV} tests/test_untrusted_input.py",
+    ),
+    Mutant(
+        "reversal flips images",
+        "zjhvo/datasets/pairs.py",
+        "            cams.images(seq, j, ims[k, 1])\n",
+        "            cams.images(seq, j, ims[k, 1])\n            if picks[k][4]:\n"
+        "                ims[k] = ims[k][..., ::-1].copy()\n",
+        "tests/test_datasets.py",
+    ),
+    # the code of issues 9 and 10
+    Mutant(
+        "epoch not in shared memory",
+        "zjhvo/pairs/sampler.py",
+        "torch.zeros(2, dtype=torch.int64).share_memory_()",
+        "torch.zeros(2, dtype=torch.int64)",
+        "tests/test_datasets.py",
+    ),
+    Mutant(
+        "transpose instead of the devkit's inverse",
+        "zjhvo/evaluation/metrics.py",
+        "    inv = np.linalg.inv\n",
+        "    inv = se3_inverse\n",
+        E,
+    ),
+    Mutant(
+        "no SO(3) projection when read",
+        "zjhvo/evaluation/trajectory.py",
+        "P[:, :3, :3] = project_so3(T[:, :3, :3])",
+        "pass",
+        E,
+    ),
+    Mutant(
+        "float64 mean for the devkit",
+        "zjhvo/evaluation/metrics.py",
+        "total = np.cumsum(x.astype(np.float32), dtype=np.float32)[-1]",
+        "total = np.float32(np.sum(x.astype(np.float64)))",
+        E,
+    ),
+    Mutant(
+        "rows merge by stem",
+        "zjhvo/evaluation/run.py",
+        "            if len(set(names)) == len(names):\n                return names",
+        "            return names",
+        E,
+    ),
+    Mutant("NaN in JSON", "zjhvo/evaluation/run.py", "    report = strict_json(report)\n", "", E),
+    Mutant(
+        "camera frame never detected",
+        "zjhvo/evaluation/frames.py",
+        'return "camera" if s[2] > s[0] and s[2] > s[1] else "rep103"',
+        'return "rep103"',
+        E,
+    ),
+    Mutant(
+        "repeated stamps keep the last",
+        "zjhvo/evaluation/trajectory.py",
+        "dup = np.concatenate([[False], ts[1:] == ts[:-1]])",
+        "dup = np.concatenate([ts[1:] == ts[:-1], [False]])",
+        E,
+    ),
+    Mutant(
+        "checksums trusted after a kill",
+        "zjhvo/layout.py",
+        "    return all((seq_dir / n).is_file() and sums.get(n) == sha256_file(seq_dir / n) for n in names)",
+        "    return True",
+        "tests/test_crash_safety.py tests/test_pairs.py",
+    ),
+    Mutant(
+        "temporary files 0600",
+        "zjhvo/layout.py",
+        "return os.open(tmp, flags, 0o666), tmp",
+        "return os.open(tmp, flags, 0o600), tmp",
+        "tests/test_crash_safety.py",
+    ),
+    Mutant(
+        "temporary files through links",
+        "zjhvo/layout.py",
+        '        | os.O_EXCL\n        | getattr(os, "O_NOFOLLOW", 0)\n',
+        "",
+        "tests/test_crash_safety.py",
+    ),
+    Mutant(
+        "top-view IPM unmirrored",
+        "zjhvo/flow/ipm.py",
+        "[s * r, 0.0, s * (reg.u0 - grid.o_x) * r],",
+        "[r, 0.0, (reg.u0 - grid.o_x) * r],",
+        "tests/test_flow.py",
+    ),
+    Mutant(
+        "top-view flow unmirrored",
+        "zjhvo/flow/render.py",
+        "cu = (ox + s * R10 * oy - R11 * ox + s * ty / r, R11 - 1, -s * R10)",
+        "cu = (ox + R10 * oy - R11 * ox + ty / r, R11 - 1, -R10)",
+        "tests/test_flow.py",
+    ),
+    Mutant(
+        "declared chunk size trusted",
+        "zjhvo/read/bounded.py",
+        "    if declared is not None and declared > limit:\n        raise DecompressionLimitError(limit, declared)\n",
+        "",
+        "tests/test_untrusted_input.py",
+    ),
+    Mutant(
+        "manifest names unchecked",
+        "zjhvo/layout.py",
+        '    for name in doc["sequences"]:\n        check_sequence_name(root, name, path)\n',
+        "",
+        "tests/test_untrusted_input.py",
+    ),
+    Mutant(
+        "external links followed",
+        "zjhvo/dataset.py",
+        "        if not isinstance(link, h5py.HardLink):",
+        "        if False:",
+        "tests/test_untrusted_input.py",
+    ),
+    Mutant(
+        "reserved names allowed",
+        "zjhvo/layout.py",
+        '        s = f"{s}_seq"\n',
+        "        pass\n",
+        "tests/test_untrusted_input.py",
+    ),
+    Mutant(
+        "other hosts' drafts removed",
+        "zjhvo/conversion/convert.py",
+        "if len(parts) != 4 or parts[1] != layout.host_id() or path.is_symlink():",
+        "if len(parts) != 4 or path.is_symlink():",
+        "tests/test_untrusted_input.py",
+    ),
+    Mutant(
+        "skip by size and mtime only",
+        "zjhvo/conversion/convert.py",
+        '    if same_files and not src.get("sha256"):',
+        "    if same_files:",
+        "tests/test_untrusted_input.py tests/test_convert.py",
+    ),
+    Mutant(
+        "any codec decoded",
+        "zjhvo/dataset.py",
+        "        if not is_jpeg(buf):",
+        "        if False:",
+        "tests/test_untrusted_input.py",
+    ),
+    Mutant(
+        "override values unchecked",
+        "zjhvo/profiles.py",
+        '            raise ProfileError(f"{shown}: expected a finite number, got {value!r}")',
+        "            pass",
+        "tests/test_cli_misuse.py",
+    ),
+    Mutant(
+        "first missing camera only",
+        "zjhvo/conversion/convert.py",
+        "    missing = [(t, cam) for t, cam in img_topic.items() if t not in seen_types]",
+        "    missing = [(t, cam) for t, cam in img_topic.items() if t not in seen_types][:1]",
+        "tests/test_cli_misuse.py tests/test_bad_input.py",
+    ),
+]
+
+
+def run(m: Mutant, timeout: int) -> tuple[str, float, str]:
+    path = ROOT / m.file
+    text = path.read_text()
+    if text.count(m.old) != 1:
+        return "NOT FOUND", 0.0, f"{m.old[:60]!r} occurs {text.count(m.old)} times in {m.file}"
+    t0 = time.perf_counter()
+    try:
+        path.write_text(text.replace(m.old, m.new))
+        r = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "pytest",
+                "-x",
+                "-q",
+                "-p",
+                "no:cacheprovider",
+                *m.tests.split(),
+            ],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+        )
+        status = "killed" if r.returncode != 0 else "SURVIVED"
+        last = (r.stdout.strip().splitlines() or [""])[-1]
+    except subprocess.TimeoutExpired:
+        status, last = "killed", "(timeout)"
+    finally:
+        path.write_text(text)
+    return status, time.perf_counter() - t0, last
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("-k", default="", help="only mutants whose name contains this")
+    ap.add_argument("--timeout", type=int, default=600)
+    a = ap.parse_args()
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # restore the file when killed, too
+    chosen = [m for m in MUTANTS if a.k.lower() in m.name.lower()]
+    survivors = []
+    for m in chosen:
+        status, secs, last = run(m, a.timeout)
+        print(f"{status:9s} {secs:6.1f} s  {m.name}  [{last}]", flush=True)
+        if status != "killed":
+            survivors.append(m.name)
+    print(
+        f"{len(chosen) - len(survivors)} of {len(chosen)} mutants killed; survivors: {survivors or 'none'}"
+    )
+    return 1 if survivors else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
