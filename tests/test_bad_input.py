@@ -52,7 +52,11 @@ def test_truncated_bag_is_a_clear_error(root_with_good, make_recording, fmt):
     data = f.read_bytes()
     f.write_bytes(data[: len(data) // 2])
     err = failed(convert([truth.path], root_with_good, OPT))
-    assert str(truth.path.name) in err
+    assert err.startswith(f"{truth.path}: rosbags cannot open it: ")
+    if fmt == "ros1":
+        assert "index looks damaged" in err and "`rosbag reindex` it" in err
+    else:
+        assert "database disk image is malformed" in err and "`ros2 bag reindex` it" in err
     assert not (root_with_good / seq_name(truth.path)).exists()
 
 
