@@ -186,6 +186,20 @@ class Dataset:
     def __contains__(self, name: object) -> bool:
         return name in self.names
 
+    def select(self, names: list[str] | tuple[str, ...] | str | None = None) -> list[str]:
+        """``names`` (or every sequence) after checking that each exists; a root without
+        sequences is a ``LayoutError`` that says to convert first."""
+        if not self.names:
+            raise LayoutError(
+                "the root holds no sequences",
+                path=self.root,
+                hint="convert recordings into it first: zjhvo convert SRC -o ROOT",
+            )
+        chosen = [names] if isinstance(names, str) else list(names or self.names)
+        for n in chosen:
+            self[n]  # an unknown name is an error that lists the sequences
+        return chosen
+
     def __getitem__(self, name: str) -> Sequence:
         if name not in self.names:
             raise LayoutError(f"no sequence {name!r}; sequences are {self.names}", path=self.root)

@@ -31,18 +31,8 @@ def select_sequences(
     split_file: str | Path | None,
     sequences: list[str] | tuple[str, ...] | None,
 ) -> list[str]:
-    if not ds.names:
-        raise LayoutError(
-            "the root holds no sequences",
-            path=ds.root,
-            hint="convert recordings into it first: zjhvo convert SRC -o ROOT",
-        )
-    if isinstance(sequences, str):
-        sequences = [sequences]
-    if sequences:
-        for n in sequences:
-            ds[n]
-        return list(sequences)
+    if sequences or not ds.names:
+        return ds.select(sequences)
     if split is None:
         return list(ds.names)
     names = split_sequences(load_split(split_file or "paper"), ds.names, split)

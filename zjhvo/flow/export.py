@@ -70,16 +70,7 @@ def estimate_flow_export(
 
 
 def _names(ds: Dataset, sequences: list[str] | None) -> list[str]:
-    names = list(sequences or ds.names)
-    if not names:
-        raise LayoutError(
-            "the root holds no sequences",
-            path=ds.root,
-            hint="convert recordings into it first: zjhvo convert SRC -o ROOT",
-        )
-    for n in names:
-        ds[n]  # an unknown name is an error that lists the sequences
-    return names
+    return ds.select(sequences)
 
 
 def _check_camera(ds: Dataset, names: list[str], camera: str | None) -> None:

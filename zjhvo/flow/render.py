@@ -17,6 +17,7 @@ when a camera is given, when the ground point is seen by that camera in both fra
 from __future__ import annotations
 
 from functools import lru_cache
+from typing import Any
 
 import numpy as np
 import torch
@@ -70,7 +71,8 @@ def _basis_np(reg: Region) -> np.ndarray:
     return basis
 
 
-def _basis(reg: Region, device: torch.device, dtype: torch.dtype) -> torch.Tensor:
+def _cells(reg: Region, device: Any, dtype: torch.dtype) -> tuple[torch.Tensor, torch.Tensor]:
+    """Column ``u`` and row ``v`` grid coordinates ``(h, w)`` of the region's cells."""
     v = (
         torch.arange(reg.v0, reg.v0 + reg.height, device=device, dtype=dtype)
         .view(-1, 1)
@@ -81,6 +83,11 @@ def _basis(reg: Region, device: torch.device, dtype: torch.dtype) -> torch.Tenso
         .view(1, -1)
         .expand(reg.height, reg.width)
     )
+    return u, v
+
+
+def _basis(reg: Region, device: torch.device, dtype: torch.dtype) -> torch.Tensor:
+    u, v = _cells(reg, device, dtype)
     return torch.stack([torch.ones_like(u), u, v]).reshape(3, -1)
 
 
@@ -130,16 +137,7 @@ def ground_points(
 ) -> torch.Tensor:
     """Ego coordinates ``(h, w, 4)`` of the region's cells on the ground (z = 0, homogeneous)."""
     reg = grid.region(region)
-    v = (
-        torch.arange(reg.v0, reg.v0 + reg.height, device=device, dtype=dtype)
-        .view(-1, 1)
-        .expand(reg.height, reg.width)
-    )
-    u = (
-        torch.arange(reg.u0, reg.u0 + reg.width, device=device, dtype=dtype)
-        .view(1, -1)
-        .expand(reg.height, reg.width)
-    )
+    u, v = _cells(reg, device, dtype)
     x = (grid.o_y - v) * grid.resolution_m
     y = grid.sign * (u - grid.o_x) * grid.resolution_m
     return torch.stack([x, y, torch.zeros_like(x), torch.ones_like(x)], dim=-1)

@@ -29,7 +29,7 @@ from tqdm import tqdm
 
 from .. import layout
 from ..dataset import Dataset, Sequence
-from ..errors import LayoutError, PairsError, ProfileError
+from ..errors import PairsError, ProfileError
 from ..geometry import quat_to_rotmat
 from ..schema import SCHEMA_VERSION
 
@@ -358,15 +358,7 @@ def build_pairs(
 ) -> list[PairSummary]:
     """Build ``pairs.parquet`` for every (or the named) sequence of ``root``."""
     ds = Dataset(root)
-    names = sequences or ds.names
-    if not names:
-        raise LayoutError(
-            "the root holds no sequences",
-            path=ds.root,
-            hint="convert recordings into it first: zjhvo convert SRC -o ROOT",
-        )
-    for n in names:
-        ds[n]  # raises with the list of sequences when unknown
+    names = ds.select(sequences)
     opt = options or PairOptions()
     return [
         build_sequence_pairs(ds[n], opt, overwrite, plots)
