@@ -37,10 +37,9 @@ RESERVED = frozenset({MANIFEST.lower()})  # names of the root itself, never a se
 def sanitise_name(name: str) -> str:
     """A safe folder name: letters, digits, ``_ . -``; no leading dot; never empty; never one of
     the root's own names (``zjhvo.json`` becomes ``zjhvo.json_seq``)."""
-    s = re.sub(r"[^A-Za-z0-9_.-]+", "_", name).strip("._-")
+    s = _safe(name)
     if not s:
         raise LayoutError(f"cannot derive a sequence name from {name!r}")
-    s = s[:120]
     if s.lower() in RESERVED:
         s = f"{s}_seq"
     return s

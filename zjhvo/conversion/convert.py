@@ -367,8 +367,8 @@ def convert_job(job: Job, root: str | Path, opt: ConvertOptions) -> SequenceSumm
     profile = Profile.from_dict(job.profile)
     files = _source_files(job)
     base = src if src.is_dir() else src
-    skip, prev = _already_done(root, job.name, files, base)
-    if prev is not None and not opt.overwrite:
+    skip, prev = (False, None) if opt.overwrite else _already_done(root, job.name, files, base)
+    if prev is not None:
         if skip:
             c = prev.get("counts", {})
             return SequenceSummary(

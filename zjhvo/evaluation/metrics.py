@@ -119,9 +119,15 @@ def devkit_path_lengths(T: np.ndarray, arithmetic: str = "devkit") -> np.ndarray
     d = T[1:, :3, 3] - T[:-1, :3, 3]
     if arithmetic == "float64":
         return np.concatenate([[0.0], np.cumsum(np.linalg.norm(d, axis=1))])
-    d32 = d.astype(np.float32)
-    step = np.sqrt(d32[:, 0] * d32[:, 0] + d32[:, 1] * d32[:, 1] + d32[:, 2] * d32[:, 2])
+    step = _norm32(d)
     return np.concatenate([np.zeros(1, np.float32), np.cumsum(step, dtype=np.float32)])
+
+
+def _norm32(v: np.ndarray) -> np.ndarray:
+    """``sqrt(x*x + y*y + z*z)`` of ``(N, 3)`` rounded to float32 first, in float32 and in the
+    devkit's order of operations."""
+    v32 = v.astype(np.float32)
+    return np.sqrt(v32[:, 0] * v32[:, 0] + v32[:, 1] * v32[:, 1] + v32[:, 2] * v32[:, 2])
 
 
 def kitti_segment_errors(
@@ -164,8 +170,7 @@ def kitti_segment_errors(
         tr = (dg[:, 0] + dg[:, 1]) + dg[:, 2]
         d = (0.5 * (tr.astype(np.float64) - 1.0)).astype(np.float32)
         r = np.arccos(np.clip(d, np.float32(-1), np.float32(1)))
-        e32 = E[:, :3, 3].astype(np.float32)
-        t = np.sqrt(e32[:, 0] * e32[:, 0] + e32[:, 1] * e32[:, 1] + e32[:, 2] * e32[:, 2])
+        t = _norm32(E[:, :3, 3])
         r_err, t_err = (r / L).astype(np.float32), (t / L).astype(np.float32)
     else:
         r_err = np.asarray(rotation_angle(E[:, :3, :3]) / L)

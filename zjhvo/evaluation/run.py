@@ -155,6 +155,11 @@ class PairResult:
     raw: dict[str, Any] = field(default_factory=dict)  # per-segment / per-pose errors, for pooling
 
 
+def _rms(e: np.ndarray) -> float:
+    """Root mean square (NaN for no values)."""
+    return float(np.sqrt(np.mean(e**2))) if e.size else float("nan")
+
+
 def _stats(e: np.ndarray, prefix: str, unit: str) -> dict[str, float]:
     if e.size == 0:
         nan = float("nan")
@@ -164,7 +169,7 @@ def _stats(e: np.ndarray, prefix: str, unit: str) -> dict[str, float]:
             f"{prefix}_median_{unit}": nan,
         }
     return {
-        f"{prefix}_rmse_{unit}": float(np.sqrt(np.mean(e**2))),
+        f"{prefix}_rmse_{unit}": _rms(e),
         f"{prefix}_mean_{unit}": float(np.mean(e)),
         f"{prefix}_median_{unit}": float(np.median(e)),
     }
@@ -198,9 +203,7 @@ def evaluate_pair(
     e3 = np.linalg.norm(ref.positions - al3.positions, axis=1)
     e7 = np.linalg.norm(ref.positions - al7.positions, axis=1)
     e2 = np.linalg.norm(ref_f.positions - al2.positions, axis=1)
-    m["ate_se3_m"] = float(np.sqrt(np.mean(e3**2)))
-    m["ate_sim3_m"] = float(np.sqrt(np.mean(e7**2)))
-    m["ate_se2_m"] = float(np.sqrt(np.mean(e2**2)))
+    m["ate_se3_m"], m["ate_sim3_m"], m["ate_se2_m"] = _rms(e3), _rms(e7), _rms(e2)
     m["sim3_scale"] = s7
     m["scale_first_applied"] = scale
     r = rpe(ref, est, opt.rpe_delta, opt.rpe_unit)
@@ -282,7 +285,7 @@ def _pooled_of(results: list[PairResult], horizon_s: float) -> dict[str, Any]:
 
     for key in ("ate_se3", "ate_sim3", "ate_se2"):
         e = cat(key)
-        out[f"{key}_m"] = float(np.sqrt(np.mean(e**2))) if e.size else float("nan")
+        out[f"{key}_m"] = _rms(e)
     out.update(_stats(cat("rpe_trans"), "rpe_trans", "m"))
     out.update(_stats(cat("rpe_rot"), "rpe_rot", "deg"))
     lat = (

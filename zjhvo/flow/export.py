@@ -50,7 +50,7 @@ def estimate_flow_export(
     """``{"pairs": P, "bytes": B}``: how many pairs ``render_flow`` would write and the bytes of
     their arrays before compression (flow float32 2 x h x w plus the mask, per pair)."""
     ds = Dataset(root)
-    names = _names(ds, sequences)
+    names = ds.select(sequences)
     _check_camera(ds, names, options.camera)
     import pyarrow.parquet as pq
 
@@ -67,10 +67,6 @@ def estimate_flow_export(
     P = total if options.pairs is None else min(options.pairs, total)
     reg = options.grid.region(options.region)
     return {"pairs": P, "bytes": P * reg.height * reg.width * (2 * 4 + 1)}
-
-
-def _names(ds: Dataset, sequences: list[str] | None) -> list[str]:
-    return ds.select(sequences)
 
 
 def _check_camera(ds: Dataset, names: list[str], camera: str | None) -> None:
@@ -122,7 +118,7 @@ def render_flow(
     from ..geometry import relative_pose
 
     ds = Dataset(root)
-    names = _names(ds, sequences)
+    names = ds.select(sequences)
     _check_camera(ds, names, options.camera)
     out = Path(output)
     if out.exists() and out.is_dir():

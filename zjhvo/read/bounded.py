@@ -11,6 +11,7 @@ on the decompressors that ``rosbags`` uses for ROS1 chunks (bz2, lz4), ROS2 MCAP
 from __future__ import annotations
 
 import contextlib
+import functools
 import io
 import threading
 from collections.abc import Callable, Iterator
@@ -57,22 +58,20 @@ def lz4(data: bytes | memoryview, limit: int, declared: int | None = None) -> by
     """At most ``limit`` bytes of an lz4 frame; a truncated frame yields what it holds."""
     import lz4.frame
 
-    bound = _bound(limit, declared)
-    d = lz4.frame.LZ4FrameDecompressor()
-    out = bytearray(d.decompress(bytes(data), max_length=_PIECE))
-    while not d.eof and not d.needs_input:
-        _over(out, bound, limit, declared)
-        out += d.decompress(b"", max_length=_PIECE)
-    _over(out, bound, limit, declared)
-    return bytes(out)
+    return _drain(lz4.frame.LZ4FrameDecompressor(), data, limit, declared)
 
 
 def bz2(data: bytes | memoryview, limit: int, declared: int | None = None) -> bytes:
     """At most ``limit`` bytes of a bz2 stream."""
     import bz2 as _bz2
 
+    return _drain(_bz2.BZ2Decompressor(), data, limit, declared)
+
+
+def _drain(d: Any, data: bytes | memoryview, limit: int, declared: int | None) -> bytes:
+    """The output of a decompressor object with ``decompress(data, max_length)``, ``eof`` and
+    ``needs_input`` (lz4.frame, bz2), taken ``_PIECE`` bytes at a time up to the bound."""
     bound = _bound(limit, declared)
-    d = _bz2.BZ2Decompressor()
     out = bytearray(d.decompress(bytes(data), max_length=_PIECE))
     while not d.eof and not d.needs_input:
         _over(out, bound, limit, declared)
@@ -117,8 +116,7 @@ def rosbags_limits(limit: int = DEFAULT_MAX_CHUNK_BYTES) -> Iterator[None]:
     with _lock:
         if _active.depth == 0:
             undo: list[Callable[[], None]] = []
-            _patch_ros1(limit, undo)
-            _patch_ros2_mcap(limit, undo)
+            _patch_tables(limit, undo)
             _patch_ros2_messages(limit, undo)
             _active.undo = undo
         _active.depth += 1
@@ -139,28 +137,33 @@ def _swap(table: dict[str, Any], key: str, fn: Any, undo: list[Callable[[], None
     undo.append(lambda: table.__setitem__(key, old))
 
 
-def _patch_ros1(limit: int, undo: list[Callable[[], None]]) -> None:
-    try:
-        from rosbags.rosbag1 import reader as r1
-    except ImportError:  # pragma: no cover
-        return
-    table = getattr(r1, "decompressors", None)
-    if isinstance(table, dict):
-        for key, fn in (("bz2", bz2), ("lz4", lz4)):
-            if key in table:
-                _swap(table, key, lambda x, _fn=fn: _fn(x, limit), undo)
+# rosbags' decompressor tables: ROS1 chunk decompressors take (data); ROS2 MCAP-storage ones
+# take (data, declared uncompressed size)
+_TABLES = (
+    ("rosbags.rosbag1.reader", "decompressors", (("bz2", bz2), ("lz4", lz4))),
+    ("rosbags.rosbag2.storage_mcap", "DECOMPRESSORS", (("lz4", lz4), ("zstd", zstd))),
+)
 
 
-def _patch_ros2_mcap(limit: int, undo: list[Callable[[], None]]) -> None:
-    try:
-        from rosbags.rosbag2 import storage_mcap as sm
-    except ImportError:  # pragma: no cover
-        return
-    table = getattr(sm, "DECOMPRESSORS", None)
-    if isinstance(table, dict):
-        for key, fn in (("lz4", lz4), ("zstd", zstd)):
-            if key in table:
-                _swap(table, key, lambda x, size, _fn=fn: _fn(x, limit, size), undo)
+def _patch_tables(limit: int, undo: list[Callable[[], None]]) -> None:
+    import importlib
+
+    for module, attr, entries in _TABLES:
+        try:
+            table = getattr(importlib.import_module(module), attr, None)
+        except ImportError:  # pragma: no cover
+            continue
+        if isinstance(table, dict):
+            for key, fn in entries:
+                if key in table:
+                    bounded = functools.partial(_call_bounded, fn, limit)
+                    _swap(table, key, bounded, undo)
+
+
+def _call_bounded(
+    fn: Callable[..., bytes], limit: int, data: bytes, declared: int | None = None
+) -> bytes:
+    return fn(data, limit, declared)
 
 
 class _BoundedZstdModule:

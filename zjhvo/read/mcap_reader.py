@@ -54,11 +54,14 @@ class McapFileReader:
         self._profile: str | None = None
 
     def _summary(self) -> Any:
-        try:
-            with self.path.open("rb") as f:
-                return make_reader(f).get_summary()
-        except (McapError, OSError, ValueError, EOFError, Exception):  # damaged tail: no summary
-            return None
+        """The file's summary section, read once (``None`` for unindexed or cut files)."""
+        if not hasattr(self, "_summary_read"):
+            try:
+                with self.path.open("rb") as f:
+                    self._summary_read = make_reader(f).get_summary()
+            except (McapError, OSError, ValueError, EOFError, Exception):  # damaged tail
+                self._summary_read = None
+        return self._summary_read
 
     def message_count(self, topics: set[str]) -> int | None:
         """Messages on ``topics`` by the file's statistics record (``None`` without one)."""
@@ -221,19 +224,23 @@ def _chunk_records(body: bytes, limit: int) -> list[Any]:
 
     chunk = Chunk.read(ReadDataStream(io.BytesIO(body)))
     declared = int(chunk.uncompressed_size)
-    if chunk.compression == "":
-        raw = bytes(chunk.data)
-    elif chunk.compression == "zstd":
-        raw = bounded.zstd(chunk.data, limit, declared)
-    elif chunk.compression == "lz4":
-        raw = bounded.lz4(chunk.data, limit, declared)
-    else:
-        raise ValueError(f"unsupported chunk compression {chunk.compression!r}")
+    raw = _decompress(chunk.compression, chunk.data, limit, declared)
     if len(raw) != declared:
         raise ValueError(f"chunk holds {len(raw)} bytes, its header says {declared}")
     if chunk.uncompressed_crc and zlib.crc32(raw) != chunk.uncompressed_crc:
         raise ValueError("chunk CRC mismatch")
     return _split_records(raw, strict=True)
+
+
+def _decompress(compression: str, data: bytes, limit: int, declared: int | None = None) -> bytes:
+    """A chunk's records, decompressed within ``limit`` (and ``declared``) bytes."""
+    if compression == "":
+        return bytes(data)
+    if compression == "zstd":
+        return bounded.zstd(data, limit, declared)
+    if compression == "lz4":
+        return bounded.lz4(data, limit, declared)
+    raise ValueError(f"unsupported chunk compression {compression!r}")
 
 
 def _split_records(raw: bytes, strict: bool = False) -> list[Any]:
@@ -274,14 +281,7 @@ def _salvage_chunk(part: bytes, limit: int = DEFAULT_MAX_CHUNK_BYTES) -> list[An
     except Exception:
         return []
     try:
-        if compression == "":
-            raw = data
-        elif compression == "zstd":
-            raw = bounded.zstd(data, limit)
-        elif compression == "lz4":
-            raw = bounded.lz4(data, limit)
-        else:
-            return []
-    except Exception:  # over the limit or undecodable: nothing to salvage
+        raw = _decompress(compression, data, limit)
+    except Exception:  # over the limit, undecodable or unknown: nothing to salvage
         return []
     return _split_records(raw)
