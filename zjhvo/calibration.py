@@ -324,7 +324,7 @@ def _alias(name: str, entries: Mapping[str, Any]) -> str | None:
 def read_release_calibration(
     path: str | Path,
     cameras: Iterable[str] = DEFAULT_CAMERAS,
-    default_size: tuple[int, int] = (1152, 720),
+    default_size: tuple[int, int] | Mapping[str, tuple[int, int]] = (1152, 720),
 ) -> RigCalibration:
     """Read a release-style calibration.yaml tolerantly.
 
@@ -332,7 +332,9 @@ def read_release_calibration(
     or an OpenCV ``{rows, cols, data}`` mapping; extrinsics as a 4x4 (``T_ego_cam`` and common
     aliases) and/or a quaternion + translation. Missing optional keys become warnings on the
     returned calibration (``.warnings``) naming the key; missing essentials raise
-    ``CalibrationError`` naming the file and camera.
+    ``CalibrationError`` naming the file and camera. ``default_size``: the ``(width, height)`` to
+    assume where the file gives none (a warning says so), for all cameras or per camera (conversion
+    passes the size of the images themselves).
     """
     path = Path(path)
     try:
@@ -396,7 +398,7 @@ def _camera(
     where: str,
     path: Path,
     size: Any,
-    default_size: tuple[int, int],
+    default_size: tuple[int, int] | Mapping[str, tuple[int, int]],
     warnings: list[str],
     step: dict[str, str],
 ) -> CameraCalibration:
@@ -433,7 +435,7 @@ def _camera(
         if s is not None:
             w, h = (s["width"], s["height"]) if isinstance(s, Mapping) else (s[0], s[1])
         else:
-            w, h = default_size
+            w, h = default_size[name] if isinstance(default_size, Mapping) else default_size
             warnings.append(f"{name}: no image size key; assuming {w}x{h}")
     tk, tv = _first(c, _T_KEYS)
     step["key"] = tk or "T_ego_cam"

@@ -21,7 +21,7 @@ from . import layout
 from .calibration import RigCalibration
 from .errors import LayoutError
 from .geometry import make_T
-from .read.jpeg import is_jpeg
+from .read.codecs import has_codec
 from .schema import check_version
 
 
@@ -94,6 +94,7 @@ class Sequence:
         self._pid: int | None = None
         self._jpeg_ds: dict[str, h5py.Dataset] = {}
         self._fast: dict[str, tuple[np.ndarray, np.ndarray] | None] = {}
+        self._codecs: dict[str, str] = {}
 
     def _images(self) -> h5py.File:
         """This process's ``images.h5`` (h5py handle and raw fd, opened together on first use)."""
@@ -128,9 +129,29 @@ class Sequence:
         if fast is not None and self._fd is not None and 0 <= k < len(fast[0]):
             off, n = int(fast[0][k]), int(fast[1][k])
             raw = os.pread(self._fd, n, off)
-            if len(raw) == n and raw[:2] == b"\xff\xd8":
+            if len(raw) == n and has_codec(raw, self.codec(cam)):
                 return np.frombuffer(raw, np.uint8)
         return ds[k]
+
+    def codec(self, cam: str) -> str:
+        """How ``cam``'s images are stored: ``"jpeg"`` or ``"png"`` (the group's ``codec``
+        attribute; ``jpeg`` when absent, as in files written before it existed)."""
+        c = self._codecs.get(cam)
+        if c is None:
+            f = self._images()
+            if cam not in f:
+                raise LayoutError(
+                    f"no camera {cam!r}; cameras are {list(self.cameras)}", path=self.dir
+                )
+            raw = f[cam].attrs.get("codec", "jpeg")
+            c = self._codecs[cam] = raw.decode() if isinstance(raw, bytes) else str(raw)
+            if c not in ("jpeg", "png"):
+                raise LayoutError(
+                    f"camera {cam} stores images as {c!r}; this zjhvo reads jpeg and png",
+                    path=self.dir / layout.IMAGES,
+                    hint="upgrade zjhvo",
+                )
+        return c
 
     def jpeg(self, cam: str, frame: int) -> bytes:
         """The original JPEG bytes of camera ``cam`` at frame ``frame``."""
@@ -139,16 +160,19 @@ class Sequence:
     def image(self, cam: str, frame: int) -> np.ndarray:
         """Decoded ``(H, W, 3)`` uint8 RGB image."""
         buf = self.jpeg_array(cam, frame)
-        if not is_jpeg(buf):
+        codec = self.codec(cam)
+        if not has_codec(buf, codec):
             raise LayoutError(
-                f"image of {cam} frame {frame} is not a JPEG (the layout stores JPEG only)",
+                f"image of {cam} frame {frame} is not a {codec.upper()} (the codec images.h5 "
+                "names for this camera)",
                 path=self.dir / layout.IMAGES,
                 hint="re-convert the sequence; run zjhvo validate --decode",
             )
         img = cv2.imdecode(buf, cv2.IMREAD_COLOR)
         if img is None:
             raise LayoutError(
-                f"JPEG of {cam} frame {frame} does not decode", path=self.dir / layout.IMAGES
+                f"{codec.upper()} of {cam} frame {frame} does not decode",
+                path=self.dir / layout.IMAGES,
             )
         return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
 

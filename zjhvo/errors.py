@@ -10,7 +10,7 @@ message from them, so a user always learns *where* the problem is and *what to t
     ├── LayoutError        a converted dataset that is damaged, incomplete or of another version
     │   └── SchemaVersionError
     ├── OutputError        an output location that cannot be written
-    ├── ProfileError       a converter profile or option that is not valid
+    ├── ProfileError       a converter profile or option that is not valid (also a ValueError)
     ├── PairsError         a pair index that is missing, stale or built with other parameters
     └── ShapeError         an array of the wrong shape (also a ValueError)
 """
@@ -37,6 +37,10 @@ class ZjhvoError(Exception):
         self.hint = hint
         super().__init__(self._message())
 
+    def __reduce__(self) -> tuple:
+        """Pickle with every field (errors cross process boundaries in ``convert --jobs``)."""
+        return (_rebuild, (type(self), self.problem, self.path, self.where, self.hint))
+
     def _message(self) -> str:
         parts = []
         if self.path is not None:
@@ -48,6 +52,12 @@ class ZjhvoError(Exception):
         if self.hint:
             msg += f" -> {self.hint}"
         return msg
+
+
+def _rebuild(
+    cls: type[ZjhvoError], problem: str, path: str | None, where: str | None, hint: str | None
+) -> ZjhvoError:
+    return cls(problem, path=path, where=where, hint=hint)
 
 
 class SourceError(ZjhvoError):
@@ -74,7 +84,7 @@ class OutputError(ZjhvoError):
     """An output location that cannot be written."""
 
 
-class ProfileError(ZjhvoError):
+class ProfileError(ZjhvoError, ValueError):
     """A converter profile, split file or option that is not valid."""
 
 

@@ -238,6 +238,30 @@ def read_manifest(root: Path) -> dict[str, Any]:
     return doc
 
 
+LOCK = ".zjhvo.lock"
+
+
+@contextlib.contextmanager
+def root_lock(root: Path) -> Iterator[None]:
+    """An exclusive lock on the root (``fcntl.flock`` on ``<root>/.zjhvo.lock``): writers of the
+    root manifest hold it, so concurrent converts into one root keep every sequence."""
+    import fcntl
+
+    fd = os.open(root / LOCK, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o666)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
+def refresh_manifest(root: Path) -> None:
+    """Rewrite the manifest from the complete sequences on disk, under the root lock (the listing
+    and the write are one step, so a sequence another process published meanwhile stays)."""
+    with root_lock(root):
+        write_manifest(root, [p.name for p in sequence_dirs(root)])
+
+
 def write_manifest(root: Path, sequences: list[str]) -> None:
     doc = {
         "format": "zjhvo",

@@ -14,7 +14,17 @@ import yaml
 from .errors import ProfileError
 from .resources import data_dir
 
-LOCALISATION_TYPES = ("auto", "PoseStamped", "PoseWithCovarianceStamped", "Odometry", "tf")
+LOCALISATION_TYPES = (
+    "auto",
+    "PoseStamped",
+    "PoseWithCovarianceStamped",
+    "Odometry",
+    "TransformStamped",
+    "tf",
+    "fields",
+)
+POSE_FIELD_KEYS = ("position", "orientation", "x", "y", "z", "yaw", "stamp")
+CODECS = ("jpeg", "png")
 
 
 def _take(d: Mapping[str, Any], allowed: set[str], where: str, path: str | None) -> dict[str, Any]:
@@ -32,26 +42,62 @@ def _take(d: Mapping[str, Any], allowed: set[str], where: str, path: str | None)
 
 @dataclass(frozen=True, slots=True)
 class CameraSource:
+    """One camera. ``image_topic``/``info_topic`` for recordings, ``image_dir`` (the folder name,
+    default the camera's name) for trees. Raw ``sensor_msgs/Image`` pixels are encoded once as
+    ``codec`` (``jpeg`` at ``quality``, or lossless ``png``); compressed images are kept as recorded."""
+
     name: str
     image_topic: str | None = None
     info_topic: str | None = None
     image_dir: str | None = None
+    codec: str = "jpeg"
+    quality: int = 95
+
+    def __post_init__(self) -> None:
+        if self.codec not in CODECS:
+            raise ProfileError(f"camera {self.name}: codec {self.codec!r} is not one of {CODECS}")
+        if not 1 <= int(self.quality) <= 100:
+            raise ProfileError(f"camera {self.name}: quality must be 1..100, got {self.quality}")
 
 
 @dataclass(frozen=True, slots=True)
 class LocalisationSource:
+    """Where poses come from. Recordings: ``topic`` with a pose ``type`` (``auto`` finds it from
+    the message type), ``tf`` between ``tf_parent`` and ``tf_child`` on ``tf_topic`` (a chain of
+    any length), or any message through field paths (``fields``: ``{x: x, y: y, yaw: theta,
+    stamp: header.stamp}`` or ``{position: pose.position, orientation: pose.orientation}``).
+    Trees: the TUM pose ``file`` of each trajectory."""
+
     topic: str | None = "/localization"
     type: str = "auto"
     tf_parent: str = "map"
     tf_child: str = "base_link"
+    tf_topic: str = "/tf"
     stamp: str = "header"
     file: str | None = None
+    fields: dict[str, str] | None = None
     max_gap_s: float = 0.5
 
     def __post_init__(self) -> None:
         if self.type not in LOCALISATION_TYPES:
             raise ProfileError(
                 f"localisation type {self.type!r} is not one of {LOCALISATION_TYPES}"
+            )
+        if self.fields is not None:
+            if not isinstance(self.fields, Mapping) or not all(
+                isinstance(v, str) for v in self.fields.values()
+            ):
+                raise ProfileError("localisation fields must map names to field paths")
+            bad = set(self.fields) - set(POSE_FIELD_KEYS)
+            if bad:
+                raise ProfileError(
+                    f"unknown localisation fields {sorted(bad)}",
+                    hint=f"allowed: {list(POSE_FIELD_KEYS)}",
+                )
+        if self.type == "fields" and not self.fields:
+            raise ProfileError(
+                "localisation type 'fields' needs localisation.fields",
+                hint="e.g. fields: {x: x, y: y, yaw: theta, stamp: header.stamp}",
             )
         if self.stamp not in ("header", "log"):
             raise ProfileError(f"localisation stamp must be 'header' or 'log', got {self.stamp!r}")
@@ -123,8 +169,13 @@ class Profile:
         try:
             cams = tuple(
                 CameraSource(
-                    name=n,
-                    **_take(c, {"image_topic", "info_topic", "image_dir"}, f"camera {n}", path),
+                    name=str(n),
+                    **_take(
+                        c or {},
+                        set(CameraSource.__slots__) - {"name"},
+                        f"camera {n}",
+                        path,
+                    ),
                 )
                 for n, c in (d.get("cameras") or {}).items()
             )

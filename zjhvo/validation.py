@@ -18,7 +18,7 @@ from . import layout
 from .calibration import RigCalibration
 from .dataset import local_dataset
 from .errors import ZjhvoError
-from .read.jpeg import is_jpeg
+from .read.codecs import has_codec
 from .schema import check_document, check_table
 
 
@@ -197,10 +197,12 @@ def _decode_range(args: tuple[str, str, int, int, int, int]) -> list[tuple[str, 
     bad = []
     with h5py.File(path, "r") as f:
         ds = f[cam]["jpeg"]
+        raw = f[cam].attrs.get("codec", "jpeg")
+        codec = raw.decode() if isinstance(raw, bytes) else str(raw)
         for k in range(a, b):
             buf = ds[k]
-            if not is_jpeg(buf):
-                bad.append((cam, k, "is not a JPEG (the layout stores JPEG only)"))
+            if not has_codec(buf, codec):
+                bad.append((cam, k, f"is not a {codec.upper()} (the codec named for {cam})"))
                 continue
             img = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
             if img is None:

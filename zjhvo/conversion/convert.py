@@ -1,8 +1,10 @@
-"""``zjhvo convert``: recordings and release folders -> schema-1 sequences.
+"""``zjhvo convert``: recordings and trajectory trees -> schema-1 sequences, on one road.
 
-Each source becomes one sequence, written under a temporary name and renamed when complete
-(``writer.SequenceDraft``). Sources are planned first (``plan``), so a bad argument fails before
-any work; then converted one by one or in parallel processes (``--jobs``).
+``plan`` asks the source registry (``zjhvo.sources.KINDS``) what each path holds, so a bad
+argument fails before any work. Each planned source is then opened through its kind, its camera
+images are synchronised into frames and stored, and its localisation and calibration are
+written, the same way for every kind. A sequence is written under a temporary name and renamed
+when complete (``writer.SequenceDraft``); sources run one by one or in processes (``--jobs``).
 """
 
 from __future__ import annotations
@@ -25,39 +27,26 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from .. import layout
-from ..calibration import CameraCalibration, RigCalibration, read_release_calibration
-from ..errors import CalibrationError, ProfileError, SourceError, TopicError, ZjhvoError
-from ..geometry import make_T, se3_inverse
+from .. import layout, sources
+from ..calibration import RigCalibration
+from ..errors import CalibrationError, ProfileError, SourceError, ZjhvoError
 from ..profiles import Profile, load_profile
-from ..read import open_recording
-from ..read.decode import (
-    IMAGE_TYPE,
-    INFO_TYPE,
-    POSE_TYPES,
-    TF_TYPE,
-    decode_camera_info,
-    decode_image,
-    decode_pose,
-    decode_tf,
-    require_type,
-)
-from ..read.jpeg import jpeg_size
-from ..read.release import ReleaseTrajectory, find_calibration, find_release_trajectories, read_tum
+from ..read.codecs import image_size
 from ..schema import SCHEMA_VERSION
-from .poses import PoseStream, TfChain, frame_poses
+from ..sources.base import CameraImage, OpenOptions, SourceKind
+from .poses import PoseStream, frame_poses
 from .sync import CameraMsg, Frame, FrameSynchronizer
 from .writer import ImageStore, SequenceDraft, write_table
 
 log = logging.getLogger(__name__)
 
-BAG_SUFFIXES = (".bag", ".db3", ".mcap")
-
 
 @dataclass(frozen=True, slots=True)
 class ConvertOptions:
-    """Options of ``convert``. ``profile=None`` picks ``zjhvo-release`` for release folders and
-    ``zjhvo-robot`` for bags. ``overrides`` are ``("SECTION.KEY", "VALUE")`` profile overrides."""
+    """Options of ``convert``. ``profile=None`` picks each source kind's default profile
+    (``zjhvo-release`` for trees, ``zjhvo-robot`` for recordings). ``overrides`` are
+    ``("SECTION.KEY", "VALUE")`` profile overrides. ``strict``: raise the first failure (its own
+    exception) instead of reporting it in the summary and going on."""
 
     profile: str | None = None
     calibration: str | None = None
@@ -66,6 +55,7 @@ class ConvertOptions:
     jobs: int = 1
     progress: bool = True
     max_chunk_mb: int = 256  # memory ceiling of one record / decompressed chunk (untrusted files)
+    strict: bool = False
 
     def __post_init__(self) -> None:
         if int(self.jobs) < 1:
@@ -76,16 +66,17 @@ class ConvertOptions:
 
 @dataclass(frozen=True, slots=True)
 class Job:
-    kind: str  # "bag" or "release"
+    kind: str  # the name of a registered source kind
     path: str
     name: str
     profile: dict[str, Any]
-    release_root: str | None = None
+    tree_root: str | None = None
 
 
 @dataclass
 class SequenceSummary:
-    """What happened to one source."""
+    """What happened to one source. ``exception``: the error itself when it failed (not part of
+    ``to_dict``)."""
 
     name: str
     source: str
@@ -98,58 +89,83 @@ class SequenceSummary:
     seconds: float = 0.0
     warnings: list[str] = field(default_factory=list)
     error: str | None = None
+    exception: BaseException | None = field(default=None, repr=False, compare=False)
 
     def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        d = asdict(replace(self, exception=None))
+        d.pop("exception")
+        return d
 
 
 # --------------------------------------------------------------------------------------- plan
-def _resolve_profile(opt: ConvertOptions, kind: str) -> Profile:
-    prof = load_profile(opt.profile or ("zjhvo-release" if kind == "release" else "zjhvo-robot"))
+def _resolve_profile(opt: ConvertOptions, kind: SourceKind) -> Profile | None:
+    """The profile a source kind reads with; ``None`` when the user's profile is for another."""
+    if opt.profile is None:
+        prof = load_profile(kind.default_profile)
+    else:
+        prof = load_profile(opt.profile)
+        if prof.kind != kind.profile_kind:
+            return None
     return prof.with_overrides(dict(opt.overrides)) if opt.overrides else prof
 
 
-def plan(sources: Sequence[str | Path], opt: ConvertOptions) -> list[Job]:
-    """Expand sources (files, ROS2 bag folders, release roots, folders of bags) into jobs."""
+def _find(p: Path, opt: ConvertOptions, root: Path) -> list[Job]:
+    """The jobs of the first registered kind that claims ``p``."""
+    for kind in sources.KINDS:
+        prof = _resolve_profile(opt, kind)
+        if prof is None:
+            continue
+        found = kind.find(p, prof)
+        if not found:
+            continue
+        jobs = []
+        for f in found:
+            if kind.profile_kind == "release":  # trees: the path below the given root
+                rel = f.relative_to(root) if f != root else Path(f.name)
+                name = "_".join(rel.parts)
+            else:
+                name = f.stem if f.is_file() else f.name
+            jobs.append(
+                Job(
+                    kind.name,
+                    str(f),
+                    layout.sanitise_name(name or f.name),
+                    prof.to_dict(),
+                    str(root) if kind.profile_kind == "release" else None,
+                )
+            )
+        return jobs
+    return []
+
+
+def plan(paths: Sequence[str | Path], opt: ConvertOptions) -> list[Job]:
+    """Expand paths (recordings, bag folders, trees, folders of recordings) into jobs."""
     jobs: list[Job] = []
-    rel_prof = None
-    for src in sources:
+    for src in paths:
         p = Path(src).expanduser()
         if not p.exists():
             raise SourceError("no such file or folder", path=p)
-        if p.is_dir() and not (p / "metadata.yaml").is_file():
-            rel_prof = rel_prof or _resolve_profile(opt, "release")
-            if opt.profile is None or rel_prof.kind == "release":
-                trajs = find_release_trajectories(p, rel_prof.camera_names)
-                if trajs:
-                    for t in trajs:
-                        rel = t.relative_to(p) if t != p else Path(t.name)
-                        name = layout.sanitise_name("_".join(rel.parts) or t.name)
-                        jobs.append(Job("release", str(t), name, rel_prof.to_dict(), str(p)))
+        found = _find(p, opt, p)
+        if not found and p.is_dir():
+            for child in sorted(p.iterdir()):
+                if child.name.startswith("."):
                     continue
-            bags = sorted(
-                x
-                for x in p.iterdir()
-                if (x.is_file() and x.suffix in BAG_SUFFIXES)
-                or (x.is_dir() and (x / "metadata.yaml").is_file())
-            )
-            if not bags:
+                found += _find(child, opt, child)
+            if not found:
                 raise SourceError(
-                    "folder holds no recordings and no release trajectories",
+                    "folder holds no recordings and no trajectory folders",
                     path=p,
                     hint="give .bag/.db3/.mcap files, ROS2 bag folders, or a release root "
-                    "(Floor_XX/traj_N with tum_gt.txt and camera folders)",
+                    "(Floor_XX/traj_N with tum_gt.txt and camera folders); with renamed folders "
+                    "or files, name them in a profile (`zjhvo inspect` proposes one)",
                 )
-            for b in bags:
-                jobs.append(_bag_job(b, opt))
-            continue
-        if p.is_file() and p.suffix not in BAG_SUFFIXES:
+        if not found:
             raise SourceError(
                 f"unsupported file type {p.suffix!r}",
                 path=p,
                 hint="give a ROS1 .bag, ROS2 .db3/.mcap, a ROS2 bag folder or a release folder",
             )
-        jobs.append(_bag_job(p, opt))
+        jobs += found
     names = Counter(j.name for j in jobs)
     clash = [n for n, c in names.items() if c > 1]
     if clash:
@@ -159,13 +175,6 @@ def plan(sources: Sequence[str | Path], opt: ConvertOptions) -> list[Job]:
             hint="rename the files or convert them into separate roots",
         )
     return jobs
-
-
-def _bag_job(p: Path, opt: ConvertOptions) -> Job:
-    prof = _resolve_profile(opt, "bag")
-    return Job(
-        "bag", str(p), layout.sanitise_name(p.stem if p.is_file() else p.name), prof.to_dict()
-    )
 
 
 # ----------------------------------------------------------------------------- fingerprints
@@ -235,37 +244,46 @@ def _already_done(
 
 # ----------------------------------------------------------------------------------- frames
 class _FrameSink:
-    """Synchronises camera messages, checks each image and appends kept frames to the store."""
+    """Synchronises camera images, checks each one and appends kept frames to the store.
 
-    def __init__(
-        self, profile: Profile, store: ImageStore, expected: dict[str, tuple[int, int]]
-    ) -> None:
+    A camera's codec is that of its first image; an image of another codec, an unknown codec, a
+    structurally broken image or one of another size than the camera's first is kept out of
+    frames (its frame is dropped, counted by reason)."""
+
+    def __init__(self, profile: Profile, store: ImageStore) -> None:
         self.cams = profile.camera_names
         self.sync = FrameSynchronizer(
             self.cams, profile.sync.tolerance_ns, profile.sync.reorder_window_ns
         )
         self.store = store
-        self.expected = expected  # camera -> (w, h) from calibration when known
         self.first_size: dict[str, tuple[int, int]] = {}
-        self.dropped: Counter[str] = Counter()
+        self.codec: dict[str, CameraImage] = {}  # camera -> its first image (codec, encoder)
         self.t_ns: list[int] = []
         self.log_ns: list[int] = []
         self.skew_ns: list[int] = []
-        self.per_cam_t: dict[str, list[int]] = {c: [] for c in self.cams}
 
-    def push(self, cam: str, stamp_ns: int, log_ns: int, data: bytes) -> None:
-        size = jpeg_size(data)
-        bad = "corrupt_jpeg" if isinstance(size, str) else None
-        if not bad:
-            exp = self.expected.get(cam) or self.first_size.setdefault(cam, size)  # type: ignore[arg-type]
-            if size != exp:
+    def push(self, im: CameraImage) -> None:
+        first = self.codec.setdefault(im.cam, im)
+        bad = None
+        if im.codec != first.codec:
+            bad = "codec_mismatch"
+        elif im.codec not in ("jpeg", "png"):
+            bad = "unsupported_codec"
+        else:
+            size = image_size(im.data, im.codec) if im.size is None else im.size
+            if isinstance(size, str):
+                bad = f"corrupt_{im.codec}"
+            elif size != self.first_size.setdefault(im.cam, size):
                 bad = "size_mismatch"
-        for fr in self.sync.push(CameraMsg(cam, stamp_ns, log_ns, data, bad)):
+        for fr in self.sync.push(CameraMsg(im.cam, im.stamp_ns, im.log_ns, im.data, bad)):
             self._emit(fr)
 
     def finish(self) -> None:
         for fr in self.sync.flush():
             self._emit(fr)
+        for cam, im in self.codec.items():
+            if cam in self.store.cameras:
+                self.store.describe(cam, im.codec, im.encoded_by, **dict(im.extra))
         self.store.close()
 
     def _emit(self, fr: Frame) -> None:
@@ -277,74 +295,7 @@ class _FrameSink:
         self.skew_ns.append(fr.skew_ns)
 
     def drop_counts(self) -> dict[str, int]:
-        c = Counter(self.sync.dropped) + self.dropped
-        return dict(sorted(c.items()))
-
-
-# ------------------------------------------------------------------------------ calibration
-def _tf_chain(
-    edges: dict[tuple[str, str], np.ndarray], parent: str, child: str
-) -> np.ndarray | None:
-    """``T_parent_child`` through the static tf tree (edges parent->child, walked both ways)."""
-    adj: dict[str, list[tuple[str, np.ndarray]]] = {}
-    for (a, b), T in edges.items():
-        adj.setdefault(a, []).append((b, T))
-        adj.setdefault(b, []).append((a, se3_inverse(T)))
-    seen = {parent: np.eye(4)}
-    todo = [parent]
-    while todo:
-        cur = todo.pop()
-        for nxt, T in adj.get(cur, []):
-            if nxt not in seen:
-                seen[nxt] = seen[cur] @ T
-                todo.append(nxt)
-    return seen.get(child)
-
-
-def _calibration_from_messages(
-    profile: Profile,
-    infos: dict[str, dict[str, Any]],
-    image_frames: dict[str, str],
-    edges: dict[tuple[str, str], np.ndarray],
-    src: Path,
-) -> RigCalibration:
-    cams = []
-    for cs in profile.cameras:
-        info = infos.get(cs.name)
-        if info is None:
-            raise CalibrationError(
-                f"no CameraInfo message for camera {cs.name}",
-                path=src,
-                where=f"topic {cs.info_topic}",
-                hint=f"override the topic (--topic {cs.name}.info_topic=/your/camera_info) "
-                "or pass --calibration FILE",
-            )
-        frame = info["frame_id"].lstrip("/") or image_frames.get(cs.name, "")
-        T = _tf_chain(edges, profile.calibration.ego_frame, frame)
-        if T is None:
-            raise CalibrationError(
-                f"no static transform from {profile.calibration.ego_frame!r} to camera frame {frame!r}",
-                path=src,
-                where=f"topic {profile.calibration.tf_static_topic}",
-                hint=f"frames in tf_static: {sorted({f for e in edges for f in e})}; or pass --calibration FILE",
-            )
-        try:
-            cams.append(
-                CameraCalibration(
-                    cs.name,
-                    info["width"],
-                    info["height"],
-                    info["K"],
-                    info["D"],
-                    info["distortion_model"] or "plumb_bob",
-                    T,
-                )
-            )
-        except CalibrationError as err:
-            raise CalibrationError(err.problem, path=src, where=f"topic {cs.info_topic}") from err
-    return RigCalibration(
-        tuple(cams), source=f"{src.name}: CameraInfo + {profile.calibration.tf_static_topic}"
-    )
+        return dict(sorted(Counter(self.sync.dropped).items()))
 
 
 def _check_sizes(rig: RigCalibration, sink: _FrameSink, src: Path) -> None:
@@ -359,55 +310,61 @@ def _check_sizes(rig: RigCalibration, sink: _FrameSink, src: Path) -> None:
 
 
 # --------------------------------------------------------------------------------- one job
+def _open_options(job: Job, opt: ConvertOptions) -> OpenOptions:
+    return OpenOptions(
+        calibration=opt.calibration,
+        max_chunk_bytes=opt.max_chunk_mb << 20,
+        tree_root=Path(job.tree_root) if job.tree_root else None,
+    )
+
+
 def convert_job(job: Job, root: str | Path, opt: ConvertOptions) -> SequenceSummary:
     """Convert one planned source into ``root/<job.name>``. Raises ``ZjhvoError`` on failure."""
     t_start = time.perf_counter()
     root = Path(root)
     src = Path(job.path)
     profile = Profile.from_dict(job.profile)
-    files = _source_files(job)
-    base = src if src.is_dir() else src
-    skip, prev = (False, None) if opt.overwrite else _already_done(root, job.name, files, base)
-    if prev is not None:
-        if skip:
-            c = prev.get("counts", {})
-            return SequenceSummary(
-                job.name,
-                job.path,
-                "skipped",
-                frames=c.get("frames", 0),
-                frames_with_pose=c.get("frames_with_pose", 0),
-                duration_s=prev.get("time_span", {}).get("duration_s", 0.0),
-                path_length_m=prev.get("path_length_m", 0.0),
+    kind = sources.kind_named(job.kind)
+    with kind.open(src, profile, _open_options(job, opt)) as source:
+        files = source.files()
+        skip, prev = (False, None) if opt.overwrite else _already_done(root, job.name, files, src)
+        if prev is not None:
+            if skip:
+                c = prev.get("counts", {})
+                return SequenceSummary(
+                    job.name,
+                    job.path,
+                    "skipped",
+                    frames=c.get("frames", 0),
+                    frames_with_pose=c.get("frames_with_pose", 0),
+                    duration_s=prev.get("time_span", {}).get("duration_s", 0.0),
+                    path_length_m=prev.get("path_length_m", 0.0),
+                )
+            raise ZjhvoError(
+                "a sequence of this name exists, converted from a different source",
+                path=root / job.name,
+                hint="pass --overwrite to replace it",
             )
-        raise ZjhvoError(
-            "a sequence of this name exists, converted from a different source",
-            path=root / job.name,
-            hint="pass --overwrite to replace it",
-        )
-    draft = SequenceDraft(root, job.name)
-    hasher = _Hasher(files, base) if job.kind == "bag" else None
-    try:
-        if hasher:
-            hasher.start()
-        if job.kind == "bag":
-            doc = _convert_bag(job, profile, opt, draft)
-        else:
-            doc = _convert_release(job, profile, opt, draft, files)
-        if hasher:
-            hasher.join()
-            if hasher.error:
-                raise SourceError(f"cannot hash the source: {hasher.error}", path=src)
-            doc["source"]["sha256"] = hasher.digest
-        doc["source"]["files"] = _fingerprint(files, base)
-        doc["source"]["size"] = sum(f["size"] for f in doc["source"]["files"])
-        draft.write_json(layout.SEQUENCE_JSON, doc)
-        draft.publish(overwrite=opt.overwrite)
-    except BaseException:
-        if hasher and hasher.is_alive():
-            hasher.join()
-        draft.discard()
-        raise
+        draft = SequenceDraft(root, job.name)
+        hasher = None if kind.profile_kind == "release" else _Hasher(files, src)
+        try:
+            if hasher:
+                hasher.start()
+            doc = _convert_source(source, job, profile, opt, draft, files)
+            if hasher:
+                hasher.join()
+                if hasher.error:
+                    raise SourceError(f"cannot hash the source: {hasher.error}", path=src)
+                doc["source"]["sha256"] = hasher.digest
+            doc["source"]["files"] = _fingerprint(files, src)
+            doc["source"]["size"] = sum(f["size"] for f in doc["source"]["files"])
+            draft.write_json(layout.SEQUENCE_JSON, doc)
+            draft.publish(overwrite=opt.overwrite)
+        except BaseException:
+            if hasher and hasher.is_alive():
+                hasher.join()
+            draft.discard()
+            raise
     c = doc["counts"]
     return SequenceSummary(
         job.name,
@@ -423,14 +380,52 @@ def convert_job(job: Job, root: str | Path, opt: ConvertOptions) -> SequenceSumm
     )
 
 
-def _source_files(job: Job) -> list[Path]:
-    p = Path(job.path)
-    if job.kind == "release":
-        out = sorted(x for x in p.rglob("*") if x.is_file())
-        return out
-    if p.is_dir():
-        return sorted(x for x in p.iterdir() if x.is_file())
-    return [p]
+def _convert_source(
+    source: sources.Source,
+    job: Job,
+    profile: Profile,
+    opt: ConvertOptions,
+    draft: SequenceDraft,
+    files: list[Path],
+) -> dict[str, Any]:
+    """Stream the source's images into frames, then write its poses and calibration."""
+    src = Path(job.path)
+    store = ImageStore(draft.dir / layout.IMAGES, profile.camera_names)
+    sink = _FrameSink(profile, store)
+    bar = tqdm(
+        desc=job.name,
+        total=source.progress_total(),
+        unit="msg",
+        disable=not opt.progress,
+        leave=False,
+        mininterval=0.5,
+    )
+    try:
+        for im in source.images():
+            bar.update()
+            sink.push(im)
+        sink.finish()
+    finally:
+        bar.close()
+        if store.f.id.valid:  # failed mid-stream: the draft is discarded
+            store.f.close()
+    poses = source.localisation()
+    rig = source.calibration(dict(sink.first_size))
+    rep = source.report()
+    doc = _base_doc(job, profile, rep.kind)
+    extra = dict(rep.extra)
+    digests = extra.pop("file_digests", None)
+    if digests is not None:  # a tree hashed its images while reading them: hash the rest
+        digests = dict(digests)
+        for f in files:
+            rel = str(f.relative_to(src))
+            if rel not in digests:
+                digests[rel] = layout.sha256_file(f)
+        doc["source"]["sha256"] = _tree_digest(digests)
+    doc["source"].update(extra)
+    doc["topics"] = rep.topics
+    doc["recovery"] = rep.recovery
+    return _finish(doc, draft, sink, poses, rig, profile, src, rep.counts, rep.warnings)
 
 
 def _base_doc(job: Job, profile: Profile, kind: str) -> dict[str, Any]:
@@ -458,7 +453,8 @@ def _finish(
 ) -> dict[str, Any]:
     if not sink.t_ns:
         raise SourceError(
-            f"no complete four-camera frame could be formed (dropped: {sink.drop_counts()}, "
+            f"no complete {len(sink.cams)}-camera frame could be formed (dropped: "
+            f"{sink.drop_counts()}, "
             f"message events: {dict(sink.sync.messages)})",
             path=src,
             hint="check the camera topics, the sync tolerance (--topic sync.tolerance_ms=...) "
@@ -535,302 +531,23 @@ def _finish(
     return doc
 
 
-def _convert_bag(
-    job: Job, profile: Profile, opt: ConvertOptions, draft: SequenceDraft
-) -> dict[str, Any]:
-    src = Path(job.path)
-    reader = open_recording(src, opt.max_chunk_mb << 20)
-    topics = reader.topics()
-    no_topic = [c.name for c in profile.cameras if not c.image_topic]
-    if no_topic:
-        raise ProfileError(
-            f"cameras {no_topic} have no image_topic in profile {profile.name!r}",
-            path=src,
-            hint=" ".join(f"--topic {c}.image_topic=/your/topic" for c in no_topic),
-        )
-    img_topic: dict[str, str] = {str(c.image_topic): c.name for c in profile.cameras}
-    info_topic: dict[str, str] = {c.info_topic: c.name for c in profile.cameras if c.info_topic}
-    loc = profile.localisation
-    loc_topic = loc.topic or ""
-    loc_kind = loc.type
-    warnings: list[str] = []
-    if topics is not None:
-        avail = sorted(topics)
-        missing = [(t, cam) for t, cam in img_topic.items() if t not in topics]
-        if missing:
-            raise _missing_cameras(missing, src, avail)
-        for t, cname in img_topic.items():
-            require_type(
-                t, topics[t], {IMAGE_TYPE}, f"camera {cname} image", src, f"{cname}.image_topic"
-            )
-        if loc_kind == "auto" and loc_topic not in topics and "/tf" in topics:
-            loc_topic, loc_kind = "/tf", "tf"
-        if loc_topic not in topics:
-            raise TopicError(
-                f"localisation topic is missing (topics: {avail})",
-                path=src,
-                where=f"topic {loc_topic}",
-                hint="override it: --topic localisation.topic=/your/topic",
-            )
-        if loc_kind == "auto":
-            require_type(
-                loc_topic,
-                topics[loc_topic],
-                {**POSE_TYPES, TF_TYPE: "tf"},
-                "localisation",
-                src,
-                "localisation.topic",
-            )
-            loc_kind = "tf" if topics[loc_topic] == TF_TYPE else POSE_TYPES[topics[loc_topic]]
-    calib_file = opt.calibration or (
-        profile.calibration.file if profile.calibration.source == "file" else None
-    )
-    rig_file = read_release_calibration(calib_file, profile.camera_names) if calib_file else None
-    want = set(img_topic) | {loc_topic}
-    if loc_kind in ("auto", "tf"):
-        want.add("/tf")
-    if rig_file is None:
-        want |= set(info_topic) | {profile.calibration.tf_static_topic}
-    expected = {c.name: (c.width, c.height) for c in rig_file.cameras} if rig_file else {}
-    store = ImageStore(draft.dir / layout.IMAGES, profile.camera_names)
-    sink = _FrameSink(profile, store, expected)
-    poses = PoseStream(source=loc_topic)
-    tf_chain = TfChain(loc.tf_parent, loc.tf_child, "/tf")
-    infos: dict[str, dict[str, Any]] = {}
-    image_frames: dict[str, str] = {}
-    edges: dict[tuple[str, str], np.ndarray] = {}
-    seen_types: dict[str, str] = {}
-    use_log = profile.sync.stamp == "log"
-    counts: Counter[str] = Counter()
-    total = reader.message_count(want) if hasattr(reader, "message_count") else None
-    bar = tqdm(
-        desc=job.name,
-        total=total,
-        unit="msg",
-        disable=not opt.progress,
-        leave=False,
-        mininterval=0.5,
-    )
-    try:
-        for m in reader.messages(want):
-            bar.update()
-            if m.topic not in seen_types:
-                seen_types[m.topic] = m.msgtype
-            cam = img_topic.get(m.topic)
-            if cam is not None:
-                if m.msgtype != IMAGE_TYPE:
-                    require_type(
-                        m.topic,
-                        m.msgtype,
-                        {IMAGE_TYPE},
-                        f"camera {cam} image",
-                        src,
-                        f"{cam}.image_topic",
-                    )
-                img = decode_image(m.data, m.encoding, m.topic)
-                counts["camera_messages"] += 1
-                image_frames.setdefault(cam, img.frame_id.lstrip("/"))
-                sink.push(cam, m.log_ns if use_log else img.stamp_ns, m.log_ns, img.data)
-                continue
-            cam = info_topic.get(m.topic)
-            if cam is not None and rig_file is None:
-                if cam not in infos:
-                    require_type(
-                        m.topic,
-                        m.msgtype,
-                        {INFO_TYPE},
-                        f"camera {cam} info",
-                        src,
-                        f"{cam}.info_topic",
-                    )
-                    infos[cam] = decode_camera_info(m.data, m.encoding, m.topic)
-                    expected.setdefault(cam, (infos[cam]["width"], infos[cam]["height"]))
-                continue
-            if m.topic == profile.calibration.tf_static_topic and rig_file is None:
-                for parent, child, _, xyz, q in decode_tf(m.data, m.encoding, m.topic):
-                    edges[(parent, child)] = make_T(np.array(xyz), np.array(q))
-                continue
-            if m.topic == loc_topic or (m.topic == "/tf" and loc_kind in ("auto", "tf")):
-                if loc_kind == "auto":
-                    require_type(
-                        m.topic,
-                        m.msgtype,
-                        {**POSE_TYPES, TF_TYPE: "tf"},
-                        "localisation",
-                        src,
-                        "localisation.topic",
-                    )
-                    loc_kind = "tf" if m.msgtype == TF_TYPE else POSE_TYPES[m.msgtype]
-                    loc_topic = m.topic
-                    poses.source = m.topic
-                if loc_kind == "tf":
-                    if m.msgtype != TF_TYPE:
-                        require_type(
-                            m.topic,
-                            m.msgtype,
-                            {TF_TYPE},
-                            "localisation (tf)",
-                            src,
-                            "localisation.topic",
-                        )
-                    for parent, child, stamp, xyz, q in decode_tf(m.data, m.encoding, m.topic):
-                        tf_chain.add(
-                            parent, child, m.log_ns if loc.stamp == "log" else stamp, xyz, q
-                        )
-                else:
-                    require_type(
-                        m.topic, m.msgtype, POSE_TYPES, "localisation", src, "localisation.topic"
-                    )
-                    s = decode_pose(m.data, m.msgtype, m.encoding, m.topic)
-                    poses.add(m.log_ns if loc.stamp == "log" else s.stamp_ns, s.xyz, s.q_xyzw)
-        sink.finish()
-    finally:
-        bar.close()
-        if hasattr(reader, "close"):
-            reader.close()
-    missing = [(t, cam) for t, cam in img_topic.items() if t not in seen_types]
-    if missing:
-        raise _missing_cameras(
-            missing, src, sorted(seen_types) if topics is None else sorted(topics)
-        )
-    if loc_kind == "tf":
-        poses, chain = tf_chain.resolve(loc.max_gap_s)
-        if chain:
-            warnings.append(f"localisation composed from tf chain {chain}")
-        elif (loc.tf_parent, loc.tf_child) not in tf_chain.edges:
-            raise TopicError(
-                f"no transform {loc.tf_parent} -> {loc.tf_child} (directly or through one frame) in tf; "
-                f"edges seen: {sorted(tf_chain.edges)}",
-                path=src,
-                where=f"topic {loc_topic}",
-                hint="set --topic localisation.tf_parent=... --topic localisation.tf_child=...",
-            )
-    if len(poses) == 0 and not poses.rejected:
-        raise TopicError(
-            "no localisation messages",
-            path=src,
-            where=f"topic {loc_topic}",
-            hint="override it: --topic localisation.topic=/your/topic (or .type=tf)",
-        )
-    rig = rig_file or _calibration_from_messages(profile, infos, image_frames, edges, src)
-    recovery = reader.recovery
-    if recovery:
-        lost = recovery.get("truncated")
-        warnings.append(
-            f"damaged MCAP: recovered messages up to log time {recovery['recovered_log_range_ns'][1]}; "
-            + (f"lost {lost['bytes_lost']} bytes from byte {lost['at_byte']}" if lost else "")
-            + (
-                f"; {len(recovery['corrupt_records'])} corrupt records skipped"
-                if recovery["corrupt_records"]
-                else ""
-            )
-        )
-    doc = _base_doc(job, profile, reader.kind)
-    doc["topics"] = {
-        "cameras": {c.name: c.image_topic for c in profile.cameras},
-        "camera_info": {c.name: c.info_topic for c in profile.cameras} if rig_file is None else {},
-        "tf_static": profile.calibration.tf_static_topic if rig_file is None else None,
-        "localisation": {"topic": loc_topic, "type": loc_kind},
-        "types": seen_types,
-    }
-    doc["recovery"] = recovery
-    return _finish(doc, draft, sink, poses, rig, profile, src, dict(counts), warnings)
-
-
-def _missing_cameras(missing: list[tuple[str, str]], src: Path, topics: list[str]) -> TopicError:
-    """One error for every camera whose image topic the recording lacks."""
-    cams = ", ".join(f"{cam} ({t})" for t, cam in missing)
-    fix = " ".join(f"--topic {cam}.image_topic=/your/topic" for t, cam in missing)
-    return TopicError(
-        f"{len(missing)} camera image topic(s) missing: {cams}; topics here: {topics}",
-        path=src,
-        where="topics",
-        hint=f"override them: {fix}",
-    )
-
-
-def _convert_release(
-    job: Job, profile: Profile, opt: ConvertOptions, draft: SequenceDraft, files: list[Path]
-) -> dict[str, Any]:
-    src = Path(job.path)
-    cams = profile.camera_names
-    traj = ReleaseTrajectory(src, cams, {c.name: c.image_dir or c.name for c in profile.cameras})
-    stop = Path(job.release_root) if job.release_root else src
-    calib = opt.calibration or find_calibration(src, stop)
-    if calib is None:
-        raise CalibrationError(
-            "no calibration.yaml in the trajectory folder or above it",
-            path=src,
-            hint="pass --calibration FILE",
-        )
-    rig = read_release_calibration(calib, cams)
-    warnings: list[str] = []
-    store = ImageStore(draft.dir / layout.IMAGES, cams)
-    sink = _FrameSink(profile, store, {c.name: (c.width, c.height) for c in rig.cameras})
-    for rec, data in tqdm(
-        traj.images(),
-        total=traj.n_images,
-        desc=job.name,
-        unit="img",
-        disable=not opt.progress,
-        leave=False,
-        mininterval=0.5,
-    ):
-        sink.push(rec.cam, rec.stamp_ns, rec.stamp_ns, data)
-    sink.finish()
-    tum = read_tum(traj.pose_file)
-    poses = PoseStream(source=traj.pose_file.name)
-    for t, row in zip(tum.t_ns, tum.rows, strict=True):
-        poses.add(t, (row[0], row[1], row[2]), (row[3], row[4], row[5], row[6]))
-    if tum.malformed:
-        warnings.append(f"{tum.malformed} malformed lines in {traj.pose_file.name} skipped")
-    if traj.bad_names:
-        warnings.append(
-            f"images with names that are not <sec>.<usec>.jpg skipped: {dict(traj.bad_names)}"
-        )
-    doc = _base_doc(job, profile, "release")
-    # the same digest as _sha256_files over every file of the trajectory; images were hashed while read
-    digests = dict(traj.file_digests)
-    for f in files:
-        rel = str(f.relative_to(src))
-        if rel not in digests:
-            digests[rel] = layout.sha256_file(f)
-    doc["source"]["sha256"] = _tree_digest(digests)
-    doc["source"]["calibration_file"] = str(Path(calib).resolve())
-    doc["topics"] = {
-        "cameras": {c.name: c.image_dir or c.name for c in profile.cameras},
-        "localisation": {"file": traj.pose_file.name, "type": "tum"},
-    }
-    doc["recovery"] = None
-    return _finish(
-        doc,
-        draft,
-        sink,
-        poses,
-        rig,
-        profile,
-        src,
-        {"camera_messages": traj.n_images, "malformed_pose_lines": tum.malformed},
-        warnings,
-    )
-
-
 # ------------------------------------------------------------------------------ all sources
 def _run_job(args: tuple[Job, str, ConvertOptions]) -> SequenceSummary:
     job, root, opt = args
     try:
         return convert_job(job, root, opt)
     except ZjhvoError as err:
-        return SequenceSummary(job.name, job.path, "failed", error=str(err))
+        return SequenceSummary(job.name, job.path, "failed", error=str(err), exception=err)
     except Exception as err:  # one bad recording never stops the others
         log.debug("converting %s failed", job.path, exc_info=True)
-        return SequenceSummary(
-            job.name,
-            job.path,
-            "failed",
-            error=f"{job.path}: unexpected {type(err).__name__}: {err} (a damaged recording, or a "
-            "bug in zjhvo: please report it with the output of zjhvo --debug convert ...)",
+        wrapped = SourceError(
+            f"unexpected {type(err).__name__}: {err}",
+            path=job.path,
+            hint="a damaged recording, or a bug in zjhvo: please report it with the output of "
+            "zjhvo --debug convert ...",
         )
+        wrapped.__cause__ = err
+        return SequenceSummary(job.name, job.path, "failed", error=str(wrapped), exception=wrapped)
 
 
 def convert(
@@ -839,9 +556,11 @@ def convert(
     options: ConvertOptions | None = None,
     on_done: Callable[[SequenceSummary], None] | None = None,
 ) -> list[SequenceSummary]:
-    """Convert every source into ``root``; returns one summary per sequence (failures included).
+    """Convert every source into ``root``; returns one summary per sequence (failures included,
+    each with its ``exception``; ``options.strict`` raises the first instead).
 
-    The root manifest lists every complete sequence and is rewritten atomically after each one.
+    The root manifest lists every complete sequence and is rewritten atomically after each one,
+    under a lock on the root, so concurrent converts into one root keep each other's sequences.
     """
     opt = options or ConvertOptions()
     root = Path(root).expanduser()
@@ -862,43 +581,54 @@ def convert(
 
     def done(s: SequenceSummary) -> None:
         results.append(s)
-        layout.write_manifest(root, [p.name for p in layout.sequence_dirs(root)])
+        layout.refresh_manifest(root)
         if on_done:
             on_done(s)
+        if opt.strict and s.exception is not None:
+            raise s.exception
 
-    if opt.jobs <= 1 or len(jobs) <= 1:
-        for j in jobs:
-            done(_run_job((j, str(root), opt)))
-    else:
-        sub = replace(opt, jobs=1, progress=False)
-        with ProcessPoolExecutor(max_workers=opt.jobs, mp_context=mp.get_context("spawn")) as ex:
-            futs = {ex.submit(_run_job, (j, str(root), sub)): j for j in jobs}
+    try:
+        if opt.jobs <= 1 or len(jobs) <= 1:
+            for j in jobs:
+                done(_run_job((j, str(root), opt)))
+        else:
+            _run_parallel(jobs, root, opt, done)
+    finally:
+        if not had_manifest and not layout.sequence_dirs(root):
+            _remove_new_root(root, existed)  # every source failed: leave nothing behind
+        elif not (root / layout.MANIFEST).exists():
+            layout.write_manifest(root, [])
+    order = {j.name: k for k, j in enumerate(jobs)}
+    return sorted(results, key=lambda s: order.get(s.name, 0))
+
+
+def _run_parallel(
+    jobs: list[Job], root: Path, opt: ConvertOptions, done: Callable[[SequenceSummary], None]
+) -> None:
+    """Each job in its own process (spawned); ``done`` is called as each finishes."""
+    sub = replace(opt, jobs=1, progress=False)
+    with ProcessPoolExecutor(max_workers=opt.jobs, mp_context=mp.get_context("spawn")) as ex:
+        futs = {ex.submit(_run_job, (j, str(root), sub)): j for j in jobs}
+        try:
             for f in tqdm(
                 as_completed(futs), total=len(futs), desc="sequences", disable=not opt.progress
             ):
                 try:
-                    done(f.result())
+                    s = f.result()
                 except Exception as err:  # the worker process itself died (e.g. out of memory)
                     j = futs[f]
-                    done(
-                        SequenceSummary(
-                            j.name,
-                            j.path,
-                            "failed",
-                            error=f"{j.path}: the converting process died ({err})",
-                        )
-                    )
-    if not had_manifest and not layout.sequence_dirs(root):
-        _remove_new_root(root, existed)  # every source failed: leave nothing behind
-    elif not (root / layout.MANIFEST).exists():
-        layout.write_manifest(root, [])
-    order = {j.name: k for k, j in enumerate(jobs)}
-    return sorted(results, key=lambda s: order.get(s.name, 0))
+                    died = SourceError(f"the converting process died ({err})", path=j.path)
+                    s = SequenceSummary(j.name, j.path, "failed", error=str(died), exception=died)
+                done(s)
+        except BaseException:
+            ex.shutdown(wait=True, cancel_futures=True)
+            raise
 
 
 def _remove_new_root(root: Path, existed: bool) -> None:
     """Undo what a run that published nothing made of a root that was not a dataset before."""
     (root / layout.MANIFEST).unlink(missing_ok=True)
+    (root / layout.LOCK).unlink(missing_ok=True)
     if not existed:
         with contextlib.suppress(OSError):  # someone else put something there meanwhile: keep it
             root.rmdir()

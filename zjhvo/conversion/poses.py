@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..geometry import interpolate_poses, make_T, rotmat_to_quat, yaw_from_quat
+from ..geometry import interpolate_poses, make_T, rotmat_to_quat, se3_inverse, yaw_from_quat
 
 
 @dataclass
@@ -89,43 +89,89 @@ def frame_poses(
 
 
 class TfChain:
-    """Localisation from ``/tf``: the direct ``parent -> child`` transform, or, when the stream has
-    none, the two-hop chain through one intermediate frame (``map -> odom -> base_link``). The
-    chain is sampled at the stamps of the faster edge; the slower one is interpolated there (linear
-    + SLERP, same gap limit) and the two are composed."""
+    """Localisation from tf: ``T_parent_child`` through the tf tree, a chain of any length.
+
+    Dynamic edges come from the tf topic (``add``), static ones from ``/tf_static`` (``add_static``,
+    the same tree the calibration uses); each hop may be walked against its direction (inverted).
+    The chain is sampled at the stamps of its dynamic edge with the most samples; the other
+    dynamic edges are interpolated there (linear + SLERP, same gap limit; samples they cannot
+    cover are counted as ``chain_unmatched``) and everything is composed."""
 
     def __init__(self, parent: str, child: str, source: str) -> None:
         self.parent, self.child, self.source = parent, child, source
         self.edges: dict[tuple[str, str], PoseStream] = {}
+        self.static: dict[tuple[str, str], np.ndarray] = {}
 
     def add(self, parent: str, child: str, t_ns: int, xyz: tuple, q_xyzw: tuple) -> None:
         self.edges.setdefault((parent, child), PoseStream(self.source)).add(t_ns, xyz, q_xyzw)
 
+    def add_static(self, parent: str, child: str, T: np.ndarray) -> None:
+        self.static[(parent, child)] = T
+
+    def path(self) -> list[tuple[str, str, bool]] | None:
+        """The hops ``(a, b, inverted)`` from parent to child, fewest first (``None``: no path)."""
+        adj: dict[str, list[tuple[str, tuple[str, str], bool]]] = {}
+        for a, b in [*self.edges, *self.static]:
+            adj.setdefault(a, []).append((b, (a, b), False))
+            adj.setdefault(b, []).append((a, (a, b), True))
+        prev: dict[str, tuple[str, tuple[str, str], bool] | None] = {self.parent: None}
+        todo = [self.parent]
+        while todo:
+            nxt = []
+            for cur in todo:
+                for other, edge, inv in adj.get(cur, []):
+                    if other not in prev:
+                        prev[other] = (cur, edge, inv)
+                        nxt.append(other)
+            todo = nxt
+        if self.child not in prev or self.child == self.parent:
+            return None
+        hops = []
+        cur = self.child
+        while prev[cur] is not None:
+            frm, edge, inv = prev[cur]  # type: ignore[misc]
+            hops.append((edge[0], edge[1], inv))
+            cur = frm
+        return hops[::-1]
+
     def resolve(self, max_gap_s: float) -> tuple[PoseStream, str | None]:
-        """The stream of ``T_parent_child`` and, for a chain, its description."""
+        """The stream of ``T_parent_child`` and, for a chain of several hops, its description."""
         direct = self.edges.get((self.parent, self.child))
         if direct is not None:
             return direct, None
-        for (a, mid), first in self.edges.items():
-            second = self.edges.get((mid, self.child))
-            if a != self.parent or second is None:
-                continue
-            t1, x1, q1 = first.finish()
-            t2, x2, q2 = second.finish()
-            fast_is_second = len(t2) >= len(t1)
-            (tf, xf, qf), (ts, xs, qs) = (
-                ((t2, x2, q2), (t1, x1, q1)) if fast_is_second else ((t1, x1, q1), (t2, x2, q2))
-            )
-            pxyz, pq, has = interpolate_poses(ts, xs, qs, tf, round(max_gap_s * 1e9))
-            Tf, Ts = make_T(xf[has], qf[has]), make_T(pxyz[has], pq[has])
-            T = Ts @ Tf if fast_is_second else Tf @ Ts  # parent->mid @ mid->child
-            out = PoseStream(self.source)
-            out.rejected = first.rejected + second.rejected
-            dropped = int((~has).sum())
-            if dropped:
-                out.rejected["chain_unmatched"] += dropped
-            q = rotmat_to_quat(T[:, :3, :3])
-            for t, p, qq in zip(tf[has], T[:, :3, 3], q, strict=True):
-                out.add(int(t), tuple(p), tuple(qq))
-            return out, f"{self.parent} -> {mid} -> {self.child}"
-        return PoseStream(self.source), None
+        hops = self.path()
+        dyn = [h for h in hops or [] if (h[0], h[1]) in self.edges]
+        if not hops or not dyn:
+            return PoseStream(self.source), None
+        ref = max(dyn, key=lambda h: len(self.edges[(h[0], h[1])]))
+        t_ref, _, _ = self.edges[(ref[0], ref[1])].finish()
+        keep = np.ones(t_ref.size, bool)
+        mats = []
+        rejected: Counter[str] = Counter()
+        for a, b, inv in hops:
+            if (a, b) in self.edges:
+                stream = self.edges[(a, b)]
+                rejected += stream.rejected
+                t, x, q = stream.finish()
+                if (a, b) == (ref[0], ref[1]):
+                    T = make_T(x, q)
+                else:
+                    px, pq, has = interpolate_poses(t, x, q, t_ref, round(max_gap_s * 1e9))
+                    keep &= has
+                    T = make_T(np.nan_to_num(px), np.where(has[:, None], pq, [0, 0, 0, 1.0]))
+            else:
+                T = np.broadcast_to(self.static[(a, b)], (t_ref.size, 4, 4))
+            mats.append(se3_inverse(T) if inv else T)
+        total = mats[0]
+        for T in mats[1:]:
+            total = total @ T
+        out = PoseStream(self.source)
+        out.rejected = rejected
+        dropped = int((~keep).sum())
+        if dropped:
+            out.rejected["chain_unmatched"] += dropped
+        q = rotmat_to_quat(total[keep, :3, :3])
+        for t, p, qq in zip(t_ref[keep], total[keep, :3, 3], q, strict=True):
+            out.add(int(t), tuple(p), tuple(qq))
+        frames = [self.parent] + [a if inv else b for a, b, inv in hops]
+        return out, " -> ".join(frames)

@@ -56,7 +56,8 @@ def write_table(
 
 
 class ImageStore:
-    """Appends original JPEG bytes per camera to ``images.h5`` in batches (bounded memory)."""
+    """Appends encoded images per camera to ``images.h5`` in batches (bounded memory); each camera
+    group says how its images are encoded (``describe``)."""
 
     def __init__(self, path: Path, cameras: tuple[str, ...], batch: int = 64) -> None:
         self.f = h5py.File(path, "w")
@@ -79,6 +80,15 @@ class ImageStore:
             )
             for c in cameras
         }
+
+    def describe(self, cam: str, codec: str, encoded_by: str, **extra: Any) -> None:
+        """Record a camera's codec (``jpeg``/``png``), who encoded it (``source``/``zjhvo``) and
+        extras (``quality``, ``raw_encoding``) as attributes of its group."""
+        g = self.f[cam]
+        g.attrs["codec"] = codec
+        g.attrs["encoded_by"] = encoded_by
+        for k, v in extra.items():
+            g.attrs[k] = v
 
     def append(self, jpegs: dict[str, bytes], stamps: dict[str, int]) -> int:
         """Queue one frame; returns its frame number."""

@@ -102,14 +102,15 @@ class CameraSet:
             out = np.empty((len(self.src), 3, *self.out_hw), np.uint8)
         for k, c in enumerate(self.src):
             jpg = seq.jpeg_array(c.name, frame)
+            codec = seq.codec(c.name)
             if self.crop:
                 top, left, h, w = self.crop
-                im = decode_resized(jpg, (c.width, c.height), self.size)[
+                im = decode_resized(jpg, (c.width, c.height), self.size, codec)[
                     top : top + h, left : left + w
                 ]
                 np.copyto(out[k], im.transpose(2, 0, 1))
             else:
-                decode_chw_into(out[k], jpg, (c.width, c.height), self.size)
+                decode_chw_into(out[k], jpg, (c.width, c.height), self.size, codec)
         return out
 
 

@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 
 from ..errors import LayoutError
-from ..read.jpeg import is_jpeg
+from ..read.codecs import has_codec
 
 _REDUCED = {
     2: cv2.IMREAD_REDUCED_COLOR_2,
@@ -40,22 +40,27 @@ def reduced_factor(src_wh: tuple[int, int], dst_hw: tuple[int, int] | None) -> i
 
 
 def decode_bgr(
-    jpeg: bytes | np.ndarray, src_wh: tuple[int, int], dst_hw: tuple[int, int] | None
+    jpeg: bytes | np.ndarray,
+    src_wh: tuple[int, int],
+    dst_hw: tuple[int, int] | None,
+    codec: str = "jpeg",
 ) -> np.ndarray:
-    """Decode ``jpeg`` of size ``src_wh`` to BGR ``(H, W, 3)`` uint8 at ``dst_hw`` (None: as is)."""
+    """Decode ``jpeg`` (an image of ``codec``: ``jpeg`` or ``png``) of size ``src_wh`` to BGR
+    ``(H, W, 3)`` uint8 at ``dst_hw`` (None: as is)."""
     buf = (
         np.frombuffer(jpeg, np.uint8) if isinstance(jpeg, (bytes, bytearray, memoryview)) else jpeg
     )
-    if not is_jpeg(buf):
+    if not has_codec(buf, codec):
         raise LayoutError(
-            "a stored image is not a JPEG (the layout stores JPEG only)",
+            f"a stored image is not a {codec.upper()} (the codec images.h5 names for its camera)",
             hint="run zjhvo validate --decode on the root",
         )
-    f = reduced_factor(src_wh, dst_hw)
+    f = reduced_factor(src_wh, dst_hw) if codec == "jpeg" else 1
     img = cv2.imdecode(buf, _REDUCED[f] if f > 1 else cv2.IMREAD_COLOR)
     if img is None:
         raise LayoutError(
-            "a stored JPEG does not decode", hint="run zjhvo validate --decode on the root"
+            f"a stored {codec.upper()} does not decode",
+            hint="run zjhvo validate --decode on the root",
         )
     if dst_hw is not None and img.shape[:2] != tuple(dst_hw):
         h, w = img.shape[:2]
@@ -67,10 +72,13 @@ def decode_bgr(
 
 
 def decode_resized(
-    jpeg: bytes | np.ndarray, src_wh: tuple[int, int], dst_hw: tuple[int, int] | None
+    jpeg: bytes | np.ndarray,
+    src_wh: tuple[int, int],
+    dst_hw: tuple[int, int] | None,
+    codec: str = "jpeg",
 ) -> np.ndarray:
-    """Decode ``jpeg`` of size ``src_wh`` to RGB ``(H, W, 3)`` uint8 at ``dst_hw`` (None: as is)."""
-    return cv2.cvtColor(decode_bgr(jpeg, src_wh, dst_hw), cv2.COLOR_BGR2RGB)
+    """Decode an image of size ``src_wh`` to RGB ``(H, W, 3)`` uint8 at ``dst_hw`` (None: as is)."""
+    return cv2.cvtColor(decode_bgr(jpeg, src_wh, dst_hw, codec), cv2.COLOR_BGR2RGB)
 
 
 def decode_chw_into(
@@ -78,7 +86,8 @@ def decode_chw_into(
     jpeg: bytes | np.ndarray,
     src_wh: tuple[int, int],
     dst_hw: tuple[int, int] | None,
+    codec: str = "jpeg",
 ) -> None:
     """Decode into ``out`` ``(3, H, W)`` uint8 as RGB, in one copy."""
-    img = decode_bgr(jpeg, src_wh, dst_hw)
+    img = decode_bgr(jpeg, src_wh, dst_hw, codec)
     np.copyto(out, img[:, :, ::-1].transpose(2, 0, 1))

@@ -2,13 +2,35 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 from ..errors import SourceError
 from .base import RawMessage, RecordingReader
 from .bounded import DEFAULT_MAX_CHUNK_BYTES
+from .chain import ChainReader
 from .mcap_reader import McapFileReader
 from .rosbags_reader import RosbagsReader
+
+_SPLIT = re.compile(r"^(?P<base>.+)_(?P<k>\d+)\.(?P<ext>db3|mcap)$")
+
+
+def split_parts(folder: Path) -> list[Path] | None:
+    """The files of a ROS2 bag split into ``<base>_0.db3, <base>_1.db3, ...`` whose folder has no
+    ``metadata.yaml`` (every recording file of the folder in one numbered run), in order; else
+    ``None``."""
+    if (folder / "metadata.yaml").is_file():
+        return None
+    files = [x for x in folder.iterdir() if x.is_file() and x.suffix in (".db3", ".mcap")]
+    ms = [_SPLIT.match(x.name) for x in files]
+    if len(files) < 2 or not all(ms):
+        return None
+    if len({(m["base"], m["ext"]) for m in ms if m}) != 1:
+        return None
+    order = sorted(zip((int(m["k"]) for m in ms if m), files, strict=True))
+    if [k for k, _ in order] != list(range(order[0][0], order[0][0] + len(order))):
+        return None
+    return [f for _, f in order]
 
 
 def open_recording(
@@ -26,6 +48,9 @@ def open_recording(
         return RosbagsReader(path, max_chunk_bytes)
     if path.is_dir() and (path / "metadata.yaml").is_file():
         return RosbagsReader(path, max_chunk_bytes)
+    parts = split_parts(path) if path.is_dir() else None
+    if parts:
+        return ChainReader(path, [open_recording(p, max_chunk_bytes) for p in parts])
     raise SourceError(
         "not a recording this zjhvo can read",
         path=path,
@@ -34,4 +59,12 @@ def open_recording(
     )
 
 
-__all__ = ["RawMessage", "RecordingReader", "open_recording", "McapFileReader", "RosbagsReader"]
+__all__ = [
+    "split_parts",
+    "ChainReader",
+    "RawMessage",
+    "RecordingReader",
+    "open_recording",
+    "McapFileReader",
+    "RosbagsReader",
+]

@@ -7,16 +7,20 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
+from .types import Definition
+
 
 @dataclass(frozen=True, slots=True)
 class RawMessage:
-    """One serialised message as stored: ``encoding`` is ``"ros1"`` or ``"cdr"``."""
+    """One serialised message as stored: ``encoding`` is ``"ros1"`` or ``"cdr"``; ``definition``
+    is the type's definition as the recording stores it (``None`` where it stores none)."""
 
     topic: str
     msgtype: str  # normalised "pkg/msg/Name"
     log_ns: int
     data: bytes | memoryview
     encoding: str
+    definition: Definition | None = None
 
 
 class RecordingReader(Protocol):
@@ -34,6 +38,13 @@ class RecordingReader(Protocol):
 
     def source_files(self) -> list[Path]:
         """The files this recording consists of (for size and sha256)."""
+
+    def definitions(self) -> dict[str, Definition]:
+        """Topic -> the definition the recording stores for its type, where known before
+        reading (the rest arrive on ``RawMessage.definition``)."""
+
+    def time_ranges(self) -> dict[str, tuple[int, int]] | None:
+        """Topic -> (first, last) log time from the index, where the format has one cheaply."""
 
     @property
     def recovery(self) -> dict[str, Any] | None:

@@ -1,79 +1,185 @@
-"""Deserialise the few message types zjhvo uses, from ROS1 or CDR bytes, with rosbags' typestores.
+"""What zjhvo takes from a message, by role: an image, a camera model, transforms, a pose.
 
-Supported: ``sensor_msgs/msg/CompressedImage``, ``sensor_msgs/msg/CameraInfo``,
-``tf2_msgs/msg/TFMessage``, ``geometry_msgs/msg/PoseStamped``,
-``geometry_msgs/msg/PoseWithCovarianceStamped``, ``nav_msgs/msg/Odometry``.
+Messages arrive deserialised (``types.TypeRegistry``) with the field names of their own
+definition, so ROS1 (``K``, ``D``) and ROS2 (``k``, ``d``) spellings are both read. Poses are
+read through field paths (``PoseFields``): the standard types have presets, any other message
+(a 2D-LiDAR localisation's stamped ``x, y, theta``) is read through the paths a profile gives.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
-from functools import cache
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from rosbags.typesys import Stores, get_typestore
 
 from ..errors import SourceError, TopicError
+from .types import ALIASES, TF_TYPE
 
-IMAGE_TYPE = "sensor_msgs/msg/CompressedImage"
+COMPRESSED_TYPE = "sensor_msgs/msg/CompressedImage"
+RAW_TYPE = "sensor_msgs/msg/Image"
+IMAGE_TYPES = {COMPRESSED_TYPE, RAW_TYPE}
 INFO_TYPE = "sensor_msgs/msg/CameraInfo"
-TF_TYPE = "tf2_msgs/msg/TFMessage"
-POSE_TYPES = {
-    "geometry_msgs/msg/PoseStamped": "PoseStamped",
-    "geometry_msgs/msg/PoseWithCovarianceStamped": "PoseWithCovarianceStamped",
-    "nav_msgs/msg/Odometry": "Odometry",
+TF_TYPES = {TF_TYPE, *ALIASES}
+
+
+@dataclass(frozen=True, slots=True)
+class PoseFields:
+    """Where a message keeps its pose. Either ``position``/``orientation`` (paths to an
+    ``x, y, z`` and an ``x, y, z, w`` object) or planar ``x``, ``y`` (+ optional ``z``) and
+    ``yaw`` (radians) scalars; ``stamp`` is a path to a time (``sec``/``nanosec`` object, int ns
+    or float seconds), or ``None`` to use the log time."""
+
+    position: str | None = None
+    orientation: str | None = None
+    x: str | None = None
+    y: str | None = None
+    z: str | None = None
+    yaw: str | None = None
+    stamp: str | None = "header.stamp"
+
+    def __post_init__(self) -> None:
+        full = self.position is not None
+        planar = self.x is not None or self.y is not None or self.yaw is not None
+        if full == planar:
+            raise SourceError(
+                "a pose is read either through position/orientation or through x, y, yaw",
+                hint="e.g. fields: {x: x, y: y, yaw: theta, stamp: header.stamp}",
+            )
+        if planar and (self.x is None or self.y is None or self.yaw is None):
+            raise SourceError("planar pose fields need x, y and yaw", hint="e.g. yaw: theta")
+
+    def paths(self) -> dict[str, str]:
+        return {k: getattr(self, k) for k in self.__slots__ if getattr(self, k) is not None}
+
+
+POSE_PRESETS: dict[str, PoseFields] = {
+    "geometry_msgs/msg/PoseStamped": PoseFields("pose.position", "pose.orientation"),
+    "geometry_msgs/msg/PoseWithCovarianceStamped": PoseFields(
+        "pose.pose.position", "pose.pose.orientation"
+    ),
+    "nav_msgs/msg/Odometry": PoseFields("pose.pose.position", "pose.pose.orientation"),
+    "geometry_msgs/msg/TransformStamped": PoseFields("transform.translation", "transform.rotation"),
 }
-
-
-@cache
-def _store(encoding: str) -> Any:
-    """The typestore for ``encoding``; ROS1 Noetic's store lacks tf2_msgs, so we add it."""
-    ts = get_typestore(Stores.ROS1_NOETIC if encoding == "ros1" else Stores.ROS2_HUMBLE)
-    if TF_TYPE not in ts.types:
-        from rosbags.typesys import get_types_from_msg
-
-        ts.register(get_types_from_msg("geometry_msgs/TransformStamped[] transforms", TF_TYPE))
-    return ts
-
-
-def typestore(encoding: str) -> Any:
-    """Public access to the typestores used for ``"ros1"`` and ``"cdr"`` messages."""
-    return _store(encoding)
-
-
-def deserialize(data: bytes | memoryview, msgtype: str, encoding: str, topic: str = "") -> Any:
-    ts = _store(encoding)
-    try:
-        if encoding == "ros1":
-            return ts.deserialize_ros1(data, msgtype)
-        return ts.deserialize_cdr(data, msgtype)
-    except Exception as err:
-        raise SourceError(
-            f"cannot deserialise a {msgtype} message ({type(err).__name__}: {err})",
-            where=f"topic {topic}",
-            hint="the message bytes are damaged or the type definition differs from the standard one",
-        ) from err
+POSE_TYPES = {t: t.rsplit("/", 1)[1] for t in POSE_PRESETS}
 
 
 def stamp_ns(header: Any) -> int:
-    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
+    return time_ns(header.stamp)
+
+
+def time_ns(t: Any) -> int:
+    """A ROS time (``sec``/``nanosec``), an int (ns) or a float (s) as integer ns."""
+    if hasattr(t, "sec"):
+        return int(t.sec) * 1_000_000_000 + int(getattr(t, "nanosec", getattr(t, "nsec", 0)))
+    if isinstance(t, (int, np.integer)):
+        return int(t)
+    if isinstance(t, (float, np.floating)) and math.isfinite(t):
+        return round(float(t) * 1e9)
+    raise ValueError(f"not a time: {t!r}")
+
+
+def field(msg: Any, path: str) -> Any:
+    """``msg.a.b.c`` for ``path = "a.b.c"``; a missing field names what there is."""
+    cur = msg
+    for part in path.split("."):
+        if not hasattr(cur, part):
+            have = sorted(k for k in getattr(cur, "__dataclass_fields__", {}))
+            raise SourceError(
+                f"message has no field {path!r} (at {part!r}; fields there: {have})",
+                hint="fix the field path in the profile's localisation.fields (zjhvo inspect "
+                "lists the fields)",
+            )
+        cur = getattr(cur, part)
+    return cur
+
+
+def _arr(msg: Any, *names: str) -> np.ndarray:
+    for n in names:
+        if hasattr(msg, n):
+            return np.asarray(getattr(msg, n), dtype=np.float64)
+    raise SourceError(f"CameraInfo has none of the fields {names}")
 
 
 @dataclass(frozen=True, slots=True)
 class ImageMsg:
+    """``data``: the encoded bytes (``codec`` ``"jpeg"``/``"png"``), or ``None`` for raw pixels,
+    which are in ``raw`` (the deserialised ``sensor_msgs/Image``)."""
+
     stamp_ns: int
     frame_id: str
-    format: str
-    data: bytes
+    codec: str
+    data: bytes | None
+    raw: Any = None
+
+
+def compressed_codec(fmt: str) -> str:
+    """The codec a CompressedImage's ``format`` names (``"jpeg"``, ``"bgr8; png compressed"``...)."""
+    f = fmt.lower()
+    if "png" in f:
+        return "png"
+    if "jpeg" in f or "jpg" in f or not f.strip():
+        return "jpeg"
+    return f.strip()
+
+
+def image(msg: Any, msgtype: str) -> ImageMsg:
+    hdr = msg.header
+    if msgtype == RAW_TYPE or hasattr(msg, "encoding") and hasattr(msg, "step"):
+        return ImageMsg(stamp_ns(hdr), hdr.frame_id, "raw", None, msg)
+    return ImageMsg(stamp_ns(hdr), hdr.frame_id, compressed_codec(msg.format), bytes(msg.data))
+
+
+def camera_info(msg: Any) -> dict[str, Any]:
+    return {
+        "frame_id": msg.header.frame_id,
+        "width": int(msg.width),
+        "height": int(msg.height),
+        "K": _arr(msg, "K", "k").reshape(3, 3),
+        "D": _arr(msg, "D", "d"),
+        "distortion_model": msg.distortion_model,
+    }
+
+
+def transforms(msg: Any) -> list[tuple[str, str, int, tuple, tuple]]:
+    """``(parent, child, stamp_ns, xyz, q_xyzw)`` of each transform of a TF message."""
+    out = []
+    for tr in msg.transforms:
+        t, r = tr.transform.translation, tr.transform.rotation
+        out.append(
+            (
+                tr.header.frame_id.lstrip("/"),
+                tr.child_frame_id.lstrip("/"),
+                stamp_ns(tr.header),
+                (t.x, t.y, t.z),
+                (r.x, r.y, r.z, r.w),
+            )
+        )
+    return out
 
 
 @dataclass(frozen=True, slots=True)
 class PoseSample:
-    stamp_ns: int
+    stamp_ns: int | None  # None: the message has no stamp field (use the log time)
     xyz: tuple[float, float, float]
     q_xyzw: tuple[float, float, float, float]
+
+
+def pose(msg: Any, spec: PoseFields) -> PoseSample:
+    """The pose a message holds, read through ``spec`` (a 2D pose gives z = 0, roll = pitch = 0)."""
+    t = None if spec.stamp is None else time_ns(field(msg, spec.stamp))
+    if spec.position is not None:
+        p = field(msg, spec.position)
+        o = field(msg, spec.orientation) if spec.orientation else None
+        q = (o.x, o.y, o.z, o.w) if o is not None else (0.0, 0.0, 0.0, 1.0)
+        return PoseSample(t, (float(p.x), float(p.y), float(p.z)), tuple(map(float, q)))  # type: ignore[arg-type]
+    assert spec.x and spec.y and spec.yaw
+    yaw = float(field(msg, spec.yaw))
+    z = float(field(msg, spec.z)) if spec.z else 0.0
+    xyz = (float(field(msg, spec.x)), float(field(msg, spec.y)), z)
+    return PoseSample(t, xyz, (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)))
 
 
 def require_type(
@@ -92,59 +198,10 @@ def require_type(
             if override
             else "point the profile at the right topic"
         )
-        if role.startswith("camera") and "image" in role and msgtype == "sensor_msgs/msg/Image":
-            hint += (
-                "; raw sensor_msgs/Image is not read yet: record sensor_msgs/CompressedImage (JPEG)"
-            )
+        hint += "; `zjhvo inspect FILE` lists the topics and proposes a profile"
         raise TopicError(
             f"{role} topic carries {msgtype or 'an unknown type'}, expected one of {sorted(allowed)}",
             path=path,
             where=f"topic {topic}",
             hint=hint,
         )
-
-
-def decode_image(data: bytes | memoryview, encoding: str, topic: str) -> ImageMsg:
-    m = deserialize(data, IMAGE_TYPE, encoding, topic)
-    return ImageMsg(stamp_ns(m.header), m.header.frame_id, m.format, m.data.tobytes())
-
-
-def decode_camera_info(data: bytes | memoryview, encoding: str, topic: str) -> dict[str, Any]:
-    m = deserialize(data, INFO_TYPE, encoding, topic)
-    k = m.K if encoding == "ros1" else m.k
-    d = m.D if encoding == "ros1" else m.d
-    return {
-        "frame_id": m.header.frame_id,
-        "width": int(m.width),
-        "height": int(m.height),
-        "K": np.asarray(k, dtype=np.float64).reshape(3, 3),
-        "D": np.asarray(d, dtype=np.float64),
-        "distortion_model": m.distortion_model,
-    }
-
-
-def decode_tf(
-    data: bytes | memoryview, encoding: str, topic: str
-) -> list[tuple[str, str, int, tuple, tuple]]:
-    m = deserialize(data, TF_TYPE, encoding, topic)
-    out = []
-    for tr in m.transforms:
-        t, r = tr.transform.translation, tr.transform.rotation
-        out.append(
-            (
-                tr.header.frame_id.lstrip("/"),
-                tr.child_frame_id.lstrip("/"),
-                stamp_ns(tr.header),
-                (t.x, t.y, t.z),
-                (r.x, r.y, r.z, r.w),
-            )
-        )
-    return out
-
-
-def decode_pose(data: bytes | memoryview, msgtype: str, encoding: str, topic: str) -> PoseSample:
-    m = deserialize(data, msgtype, encoding, topic)
-    kind = POSE_TYPES[msgtype]
-    pose = m.pose if kind == "PoseStamped" else m.pose.pose
-    p, o = pose.position, pose.orientation
-    return PoseSample(stamp_ns(m.header), (p.x, p.y, p.z), (o.x, o.y, o.z, o.w))

@@ -22,6 +22,7 @@ from ..errors import SourceError
 from . import bounded
 from .base import RawMessage, normalise_msgtype
 from .bounded import DEFAULT_MAX_CHUNK_BYTES
+from .types import Definition
 
 MAGIC = b"\x89MCAP0\r\n"
 OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_DATA_END, OP_FOOTER = (
@@ -83,6 +84,20 @@ class McapFileReader:
 
     def source_files(self) -> list[Path]:
         return [self.path]
+
+    def definitions(self) -> dict[str, Definition]:
+        summary = self._summary()
+        if summary is None or not summary.channels:
+            return {}
+        out = {}
+        for ch in summary.channels.values():
+            d = schema_definition(summary.schemas.get(ch.schema_id))
+            if d is not None:
+                out[ch.topic] = d
+        return out
+
+    def time_ranges(self) -> dict[str, tuple[int, int]] | None:
+        return None
 
     @property
     def recovery(self) -> dict[str, Any] | None:
@@ -183,6 +198,7 @@ class _Walk:
     def __init__(self, topics: set[str]) -> None:
         self.topics = topics
         self.schemas: dict[int, Schema] = {}
+        self.defs: dict[int, Definition | None] = {}
         self.channels: dict[int, Channel] = {}
         self.first_log: int | None = None
         self.last_log: int | None = None
@@ -191,6 +207,7 @@ class _Walk:
         for r in records:
             if isinstance(r, Schema):
                 self.schemas[r.id] = r
+                self.defs[r.id] = schema_definition(r)
             elif isinstance(r, Channel):
                 self.channels[r.id] = r
             elif isinstance(r, Message):
@@ -203,7 +220,12 @@ class _Walk:
                 sch = self.schemas.get(ch.schema_id)
                 enc = "ros1" if ch.message_encoding == "ros1" else "cdr"
                 yield RawMessage(
-                    ch.topic, normalise_msgtype(sch.name) if sch else "", t, r.data, enc
+                    ch.topic,
+                    normalise_msgtype(sch.name) if sch else "",
+                    t,
+                    r.data,
+                    enc,
+                    self.defs.get(ch.schema_id),
                 )
 
 
@@ -285,3 +307,18 @@ def _salvage_chunk(part: bytes, limit: int = DEFAULT_MAX_CHUNK_BYTES) -> list[An
     except Exception:  # over the limit, undecodable or unknown: nothing to salvage
         return []
     return _split_records(raw)
+
+
+def schema_definition(schema: Schema | None) -> Definition | None:
+    """The message definition an MCAP schema record holds (``ros1msg``/``ros2msg`` text, or
+    ``ros2idl``); ``None`` for a missing or empty schema."""
+    if schema is None or not schema.data:
+        return None
+    fmt = {"ros1msg": "msg", "ros2msg": "msg", "ros2idl": "idl"}.get(
+        schema.encoding, schema.encoding
+    )
+    try:
+        text = bytes(schema.data).decode()
+    except UnicodeDecodeError:
+        return None
+    return Definition(normalise_msgtype(schema.name), fmt, text)

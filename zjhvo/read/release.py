@@ -1,5 +1,7 @@
-"""The published release tree: ``ZJH-VO/Floor_XX/traj_N/<cam>/<sec>.<usec>.jpg``, ``tum_gt.txt``
-(or ``poses.txt``) per trajectory and ``calibration.yaml`` at the root."""
+"""Trajectory trees: the published release ``ZJH-VO/Floor_XX/traj_N/<cam>/<sec>.<usec>.jpg``, a TUM
+pose file per trajectory (``tum_gt.txt``, ``poses.txt`` or the profile's name) and a calibration
+file (``calibration.yaml``, ``calibration.txt`` or the profile's name) in the trajectory folder or
+above it; any image folder tree of that shape, with the camera folders the profile names."""
 
 from __future__ import annotations
 
@@ -14,6 +16,8 @@ from pathlib import Path
 from ..errors import SourceError
 
 POSE_FILES = ("tum_gt.txt", "poses.txt")
+CALIBRATION_FILES = ("calibration.yaml", "calibration.txt")
+IMAGE_SUFFIXES = {".jpg": "jpeg", ".jpeg": "jpeg", ".png": "png"}
 _STAMP_RE = re.compile(r"^(\d+)(?:\.(\d{1,9}))?$")
 
 
@@ -26,33 +30,41 @@ def parse_stamp_ns(text: str) -> int:
     return round(float(text) * 1e9)  # exponent notation: best effort
 
 
-def is_release_trajectory(path: Path, cameras: tuple[str, ...]) -> bool:
+def is_release_trajectory(
+    path: Path, image_dirs: tuple[str, ...], pose_files: tuple[str, ...] = POSE_FILES
+) -> bool:
+    """A folder with a pose file and at least one of the camera folders."""
     return (
         path.is_dir()
-        and any((path / f).is_file() for f in POSE_FILES)
-        and any((path / c).is_dir() for c in cameras)
+        and any((path / f).is_file() for f in pose_files)
+        and any((path / c).is_dir() for c in image_dirs)
     )
 
 
-def find_release_trajectories(root: Path, cameras: tuple[str, ...]) -> list[Path]:
+def find_release_trajectories(
+    root: Path, image_dirs: tuple[str, ...], pose_files: tuple[str, ...] = POSE_FILES
+) -> list[Path]:
     """Every trajectory folder under ``root`` (or ``root`` itself), sorted."""
-    if is_release_trajectory(root, cameras):
+    if is_release_trajectory(root, image_dirs, pose_files):
         return [root]
     found = []
-    for pose_file in POSE_FILES:
+    for pose_file in pose_files:
         for p in root.rglob(pose_file):
-            if is_release_trajectory(p.parent, cameras) and p.parent not in found:
+            if is_release_trajectory(p.parent, image_dirs, pose_files) and p.parent not in found:
                 found.append(p.parent)
     return sorted(found)
 
 
-def find_calibration(traj: Path, stop: Path) -> Path | None:
-    """``calibration.yaml`` in the trajectory folder or the nearest parent up to ``stop``."""
+def find_calibration(
+    traj: Path, stop: Path, names: tuple[str, ...] = CALIBRATION_FILES
+) -> Path | None:
+    """The first of ``names`` in the trajectory folder or the nearest parent up to ``stop``."""
     cur = traj
     while True:
-        cand = cur / "calibration.yaml"
-        if cand.is_file():
-            return cand
+        for name in names:
+            cand = cur / name
+            if cand.is_file():
+                return cand
         if cur == stop or cur.parent == cur:
             return None
         cur = cur.parent
@@ -95,6 +107,7 @@ class ReleaseImage:
     cam: str
     stamp_ns: int
     path: Path
+    codec: str = "jpeg"
 
 
 def _inside(p: Path, tree: Path) -> bool:
@@ -109,7 +122,13 @@ def _inside(p: Path, tree: Path) -> bool:
 class ReleaseTrajectory:
     """One trajectory folder of the release, read as a stamp-ordered stream of camera images."""
 
-    def __init__(self, path: Path, cameras: tuple[str, ...], image_dirs: dict[str, str]) -> None:
+    def __init__(
+        self,
+        path: Path,
+        cameras: tuple[str, ...],
+        image_dirs: dict[str, str],
+        pose_files: tuple[str, ...] = POSE_FILES,
+    ) -> None:
         self.path = path
         self.cameras = cameras
         self.image_dirs = image_dirs
@@ -119,13 +138,15 @@ class ReleaseTrajectory:
             d = path / image_dirs.get(cam, cam)
             if not d.is_dir():
                 raise SourceError(
-                    f"camera folder {d.name!r} is missing",
+                    f"camera folder {d.name!r} (camera {cam}) is missing",
                     path=path,
-                    hint=f"a release trajectory needs folders {list(cameras)}",
+                    hint=f"a trajectory needs folders {[image_dirs.get(c, c) for c in cameras]}; "
+                    f"name renamed folders in the profile (cameras: {cam}: {{image_dir: ...}})",
                 )
             items = []
             for p in d.iterdir():
-                if p.suffix.lower() not in (".jpg", ".jpeg"):
+                codec = IMAGE_SUFFIXES.get(p.suffix.lower())
+                if codec is None:
                     continue
                 if p.is_symlink() and not _inside(p, path):
                     raise SourceError(
@@ -137,16 +158,20 @@ class ReleaseTrajectory:
                 if not m:
                     self.bad_names[cam] += 1
                     continue
-                items.append(ReleaseImage(cam, parse_stamp_ns(p.stem), p))
+                items.append(ReleaseImage(cam, parse_stamp_ns(p.stem), p, codec))
             items.sort(key=lambda r: r.stamp_ns)
             if not items:
                 raise SourceError(
-                    f"camera folder {d.name!r} holds no <sec>.<usec>.jpg images", path=d
+                    f"camera folder {d.name!r} holds no <sec>.<usec>.jpg (or .png) images", path=d
                 )
             self._lists[cam] = items
-        pf = next((path / f for f in POSE_FILES if (path / f).is_file()), None)
+        pf = next((path / f for f in pose_files if (path / f).is_file()), None)
         if pf is None:
-            raise SourceError("no tum_gt.txt or poses.txt", path=path)
+            raise SourceError(
+                f"no pose file (looked for {list(pose_files)})",
+                path=path,
+                hint="name it in the profile: localisation: {file: NAME}",
+            )
         self.pose_file = pf
         self.file_digests: dict[str, str] = {}
 

@@ -16,6 +16,7 @@ from rosbags.rosbag2 import ReaderError as ReaderError2
 from ..errors import SourceError
 from .base import RawMessage
 from .bounded import DEFAULT_MAX_CHUNK_BYTES, DecompressionLimitError, rosbags_limits
+from .types import Definition
 
 _LIMIT_HINT = (
     "a compressed chunk or message expands past the memory limit: the file is damaged or crafted; "
@@ -100,15 +101,41 @@ class RosbagsReader:
     def topics(self) -> dict[str, str]:
         return {c.topic: c.msgtype for c in self._reader.connections}
 
+    def definitions(self) -> dict[str, Definition]:
+        out = {}
+        for c in self._reader.connections:
+            d = _definition(c)
+            if d is not None:
+                out[c.topic] = d
+        return out
+
+    def time_ranges(self) -> dict[str, tuple[int, int]] | None:
+        """From the ROS1 index (first and last entry per connection); ``None`` for ROS2."""
+        idx = getattr(self._reader, "indexes", None)
+        if not self._is1 or not isinstance(idx, dict):
+            return None
+        out: dict[str, tuple[int, int]] = {}
+        for c in self._reader.connections:
+            entries = idx.get(c.id) or []
+            if entries:
+                a, b = int(entries[0].time), int(entries[-1].time)
+                if c.topic in out:
+                    a, b = min(a, out[c.topic][0]), max(b, out[c.topic][1])
+                out[c.topic] = (a, b)
+        return out
+
     def messages(self, topics: set[str]) -> Iterator[RawMessage]:
         conns = [c for c in self._reader.connections if c.topic in topics]
         if not conns:
             return
         enc = "ros1" if self._is1 else "cdr"
+        defs = {c.id: _definition(c) for c in conns}
         try:
             with rosbags_limits(self.max_chunk_bytes):
                 for conn, log_ns, data in self._reader.messages(connections=conns):
-                    yield RawMessage(conn.topic, conn.msgtype, int(log_ns), data, enc)
+                    yield RawMessage(
+                        conn.topic, conn.msgtype, int(log_ns), data, enc, defs[conn.id]
+                    )
         except DecompressionLimitError as err:
             raise SourceError(
                 f"damaged or hostile bag: {err}", path=self.path, hint=_LIMIT_HINT
@@ -141,3 +168,12 @@ class RosbagsReader:
         if self._reader is not None:
             self._reader.close()
             self._reader = None
+
+
+def _definition(conn: Any) -> Definition | None:
+    """The definition a rosbags connection carries (ROS1 header, rosbag2 message_definitions)."""
+    md = getattr(conn, "msgdef", None)
+    fmt = getattr(getattr(md, "format", None), "name", "NONE")
+    if md is None or fmt == "NONE" or not getattr(md, "data", ""):
+        return None
+    return Definition(conn.msgtype, fmt.lower(), str(md.data))

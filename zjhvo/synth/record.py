@@ -112,9 +112,9 @@ class SyntheticTruth:
 
 
 def _stores() -> tuple[Any, Any]:
-    from ..read.decode import typestore
+    from ..read.types import builtin_store
 
-    return typestore("ros1"), typestore("cdr")
+    return builtin_store("ros1"), builtin_store("cdr")
 
 
 class _MsgFactory:

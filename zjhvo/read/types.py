@@ -1,0 +1,123 @@
+"""Message types of one recording: the definitions it stores first, rosbags' built-in stores after.
+
+A recording says what its messages are: ROS1 bags in their connection headers, MCAP files in
+their schema records, ROS2 bags (rosbag2 >= Iron) in ``message_definitions``. ``TypeRegistry``
+learns those definitions as the reader meets them and decodes each message with the definition
+its own recording gave; a type the recording does not define (older ROS2 bags, MCAP files without
+schemas) is decoded with the built-in Noetic (ROS1) or Humble (CDR) store. ``origin(msgtype)``
+says which, for ``zjhvo inspect``.
+
+``tf/tfMessage`` (ROS1's tf package) has the wire format of ``tf2_msgs/TFMessage`` and is read as
+that when the recording does not define it.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from functools import cache
+from typing import Any
+
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+from ..errors import SourceError
+
+log = logging.getLogger(__name__)
+
+TF_TYPE = "tf2_msgs/msg/TFMessage"
+ALIASES = {"tf/msg/tfMessage": TF_TYPE}  # same wire format, read as the standard type
+
+
+@dataclass(frozen=True, slots=True)
+class Definition:
+    """A message definition as stored: ``format`` is ``"msg"`` (ROS1 / ROS2 ``.msg`` text with
+    its dependencies after ``MSG:`` separators) or ``"idl"``."""
+
+    msgtype: str
+    format: str
+    text: str
+
+
+@cache
+def builtin_store(encoding: str) -> Any:
+    """The built-in typestore for ``"ros1"`` (Noetic) or ``"cdr"`` (Humble) messages; Noetic's lacks
+    ``tf2_msgs``, so it is added."""
+    ts = get_typestore(Stores.ROS1_NOETIC if encoding == "ros1" else Stores.ROS2_HUMBLE)
+    if TF_TYPE not in ts.types:
+        ts.register(get_types_from_msg("geometry_msgs/TransformStamped[] transforms", TF_TYPE))
+    return ts
+
+
+class TypeRegistry:
+    """Decodes the messages of one recording (one encoding: ``"ros1"`` or ``"cdr"``)."""
+
+    def __init__(self, encoding: str) -> None:
+        self.encoding = encoding
+        self._own = get_typestore(Stores.EMPTY)
+        self._origin: dict[str, str] = {}
+        self.problems: dict[str, str] = {}  # msgtype -> why its own definition was not used
+
+    def learn(self, definition: Definition | None) -> None:
+        """Register a definition the recording stores (once per type; a bad one is noted and the
+        built-in store used for that type)."""
+        if definition is None or definition.msgtype in self._origin:
+            return
+        name = definition.msgtype
+        if definition.format != "msg" or not definition.text.strip():
+            self._origin[name] = "built-in"
+            if definition.format not in ("msg", "none", ""):
+                self.problems[name] = f"{definition.format} definitions are not parsed"
+            return
+        try:
+            self._own.register(get_types_from_msg(definition.text, name))
+            self._origin[name] = "recording"
+        except Exception as err:  # a definition rosbags cannot parse or that clashes
+            self._origin[name] = "built-in"
+            self.problems[name] = f"{type(err).__name__}: {err}"
+            log.debug("definition of %s not used: %s", name, err)
+
+    def origin(self, msgtype: str) -> str:
+        """``"recording"``, ``"built-in"`` or ``"unknown"`` (no definition anywhere)."""
+        if self._origin.get(msgtype) == "recording":
+            return "recording"
+        if self._store_for(msgtype) is not None:
+            return "built-in"
+        return "unknown"
+
+    def _store_for(self, msgtype: str) -> tuple[Any, str] | None:
+        if self._origin.get(msgtype) == "recording" and msgtype in self._own.types:
+            return self._own, msgtype
+        ts = builtin_store(self.encoding)
+        name = ALIASES.get(msgtype, msgtype)
+        if name in ts.types:
+            return ts, name
+        return None
+
+    def fields(self, msgtype: str) -> list[tuple[str, Any]] | None:
+        """``[(name, rosbags field type), ...]`` of a type, or ``None`` when unknown."""
+        found = self._store_for(msgtype)
+        if found is None:
+            return None
+        ts, name = found
+        return list(ts.fielddefs[name][1])
+
+    def deserialize(self, data: bytes | memoryview, msgtype: str, topic: str = "") -> Any:
+        found = self._store_for(msgtype)
+        if found is None:
+            raise SourceError(
+                f"no definition of message type {msgtype!r}",
+                where=f"topic {topic}",
+                hint="the recording stores no definition of it and it is not a standard ROS type; "
+                "record with a recorder that stores definitions (rosbag, ros2 bag >= Iron, mcap)",
+            )
+        ts, name = found
+        try:
+            if self.encoding == "ros1":
+                return ts.deserialize_ros1(data, name)
+            return ts.deserialize_cdr(data, name)
+        except Exception as err:
+            raise SourceError(
+                f"cannot deserialise a {msgtype} message ({type(err).__name__}: {err})",
+                where=f"topic {topic}",
+                hint="the message bytes are damaged or do not match the type's definition",
+            ) from err

@@ -1,0 +1,56 @@
+"""Sources: every kind of input ``zjhvo convert`` reads, behind one protocol (``base.Source``).
+
+``KINDS`` is the registry, tried in order for each path given to ``convert``: the first kind
+whose ``find`` returns sources claims the path. A new format is one module with a ``find`` and
+an ``open`` and one ``register`` call (or one line below).
+"""
+
+from __future__ import annotations
+
+from . import recording, tree
+from .base import CameraImage, OpenOptions, Source, SourceKind, SourceReport
+
+KINDS: list[SourceKind] = [
+    SourceKind(
+        "tree",
+        "release",
+        "zjhvo-release",
+        tree.find,
+        tree.open_source,
+        "trajectory folders: camera image folders, a TUM pose file, a calibration file",
+    ),
+    SourceKind(
+        "recording",
+        "bag",
+        "zjhvo-robot",
+        recording.find,
+        recording.open_source,
+        "ROS1 .bag, ROS2 .db3/.mcap and bag folders, single .mcap files",
+    ),
+]
+
+
+def register(kind: SourceKind, first: bool = False) -> None:
+    """Add a kind of source (``first``: before the built-in kinds); a kind of the same name is
+    replaced."""
+    KINDS[:] = [k for k in KINDS if k.name != kind.name]
+    KINDS.insert(0, kind) if first else KINDS.append(kind)
+
+
+def kind_named(name: str) -> SourceKind:
+    for k in KINDS:
+        if k.name == name:
+            return k
+    raise KeyError(name)
+
+
+__all__ = [
+    "KINDS",
+    "CameraImage",
+    "OpenOptions",
+    "Source",
+    "SourceKind",
+    "SourceReport",
+    "kind_named",
+    "register",
+]

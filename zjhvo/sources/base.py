@@ -1,0 +1,115 @@
+"""What a source is: anything that can be probed, listed, streamed and calibrated.
+
+A ``Source`` is one recording or one trajectory tree, opened as a context manager. Conversion
+streams its camera images (``CameraImage``, in roughly stamp order), then asks for what the
+stream carried: the localisation (``PoseStream``), the calibration, the recovery report and a
+description of where everything came from (``describe``, written into ``sequence.json``).
+
+A ``SourceKind`` says how to find sources of one kind under a path and how to open one; the
+registry (``zjhvo.sources.KINDS``) is tried in order. A new format is one module with one
+``SourceKind`` and one line in the registry.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import TracebackType
+from typing import Any, Protocol
+
+from ..calibration import RigCalibration
+from ..conversion.poses import PoseStream
+from ..profiles import Profile
+
+
+@dataclass(frozen=True, slots=True)
+class CameraImage:
+    """One encoded camera image: ``codec`` is ``jpeg`` or ``png``; ``encoded_by`` is ``source``
+    (the recording's own bytes) or ``zjhvo`` (raw pixels encoded on conversion). ``size`` is
+    ``(width, height)`` when the source knows it (raw pixels), else ``None`` (read from the bytes)."""
+
+    cam: str
+    stamp_ns: int
+    log_ns: int
+    data: bytes
+    codec: str = "jpeg"
+    encoded_by: str = "source"
+    size: tuple[int, int] | None = None
+    extra: tuple[tuple[str, Any], ...] = ()  # attributes of the camera's group (quality, ...)
+
+
+@dataclass
+class SourceReport:
+    """What a source tells about itself once streamed."""
+
+    kind: str
+    topics: dict[str, Any] = field(default_factory=dict)  # roles -> topics / files, types
+    counts: dict[str, Any] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+    recovery: dict[str, Any] | None = None
+    extra: dict[str, Any] = field(default_factory=dict)  # more sequence.json "source" entries
+
+
+class Source(Protocol):
+    """One recording or trajectory tree, opened for conversion with a profile."""
+
+    path: Path
+    kind: str
+
+    def files(self) -> list[Path]:
+        """The files it consists of (for size, fingerprint and sha256)."""
+
+    def progress_total(self) -> int | None:
+        """How many messages or files ``images`` will read, when known (for progress bars)."""
+
+    def images(self) -> Iterator[CameraImage]:
+        """Every camera image of the profile's cameras, streamed with bounded memory; poses,
+        camera models and transforms met on the way are kept for the calls below."""
+
+    def localisation(self) -> PoseStream:
+        """After ``images``: the localisation samples (``T_map_ego``)."""
+
+    def calibration(self, sizes: dict[str, tuple[int, int]] | None = None) -> RigCalibration:
+        """After ``images``: the rig calibration (``sizes``: each camera's image size as seen,
+        for calibration files that give none)."""
+
+    def report(self) -> SourceReport:
+        """After ``images``: topics used, counts, warnings, recovery."""
+
+    def __enter__(self) -> Source: ...
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None: ...
+
+
+@dataclass(frozen=True, slots=True)
+class SourceKind:
+    """A kind of source.
+
+    ``find(path)``: the sources of this kind at ``path`` (the path itself, or those inside a folder
+    of this kind), ``[]`` when ``path`` is not of this kind. ``profile_kind``: the kind of profile
+    it reads (``bag`` for message recordings, ``release`` for trees) and ``default_profile`` the
+    profile used when none is given. ``open(path, profile, options)`` opens one source;
+    ``options`` carries ``calibration`` (a file overriding the profile's) and ``max_chunk_bytes``.
+    """
+
+    name: str
+    profile_kind: str
+    default_profile: str
+    find: Callable[[Path, Profile], list[Path]]
+    open: Callable[[Path, Profile, OpenOptions], Source]
+    describe: str = ""
+
+
+@dataclass(frozen=True, slots=True)
+class OpenOptions:
+    """What every source's ``open`` may use besides the profile."""
+
+    calibration: str | None = None  # a calibration file that overrides the profile's
+    max_chunk_bytes: int = 256 << 20
+    tree_root: Path | None = None  # the folder a tree source was found under (for calibration)

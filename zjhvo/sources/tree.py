@@ -1,0 +1,138 @@
+"""Trajectory trees as a Source: the published release and any image-folder tree of its shape.
+
+One trajectory folder holds a folder of ``<sec>.<usec>.jpg`` (or ``.png``) images per camera (the
+profile's ``image_dir``, default the camera's name), a TUM pose file (the profile's
+``localisation.file``, else ``tum_gt.txt`` or ``poses.txt``) and finds its calibration file
+(``--calibration``, the profile's ``calibration.file``, else ``calibration.yaml`` or
+``calibration.txt``) in its folder or the nearest one above it, up to the tree's root.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+from types import TracebackType
+
+from ..calibration import RigCalibration, read_release_calibration
+from ..conversion.poses import PoseStream
+from ..errors import CalibrationError
+from ..profiles import Profile
+from ..read.release import (
+    CALIBRATION_FILES,
+    POSE_FILES,
+    ReleaseTrajectory,
+    find_calibration,
+    find_release_trajectories,
+    read_tum,
+)
+from .base import CameraImage, OpenOptions, SourceReport
+
+
+def image_dirs(profile: Profile) -> dict[str, str]:
+    return {c.name: c.image_dir or c.name for c in profile.cameras}
+
+
+def pose_files(profile: Profile) -> tuple[str, ...]:
+    own = profile.localisation.file
+    return (own, *(f for f in POSE_FILES if f != own)) if own else POSE_FILES
+
+
+def calibration_files(profile: Profile) -> tuple[str, ...]:
+    own = profile.calibration.file
+    return (own, *(f for f in CALIBRATION_FILES if f != own)) if own else CALIBRATION_FILES
+
+
+def find(path: Path, profile: Profile) -> list[Path]:
+    """Every trajectory folder at or under ``path``."""
+    if not path.is_dir() or (path / "metadata.yaml").is_file():
+        return []
+    return find_release_trajectories(path, tuple(image_dirs(profile).values()), pose_files(profile))
+
+
+def open_source(path: Path, profile: Profile, options: OpenOptions) -> TreeSource:
+    return TreeSource(path, profile, options)
+
+
+class TreeSource:
+    """One trajectory folder opened for conversion with ``profile``."""
+
+    kind = "release"
+
+    def __init__(self, path: Path, profile: Profile, options: OpenOptions) -> None:
+        self.path = Path(path)
+        self.profile = profile
+        self.traj = ReleaseTrajectory(
+            self.path, profile.camera_names, image_dirs(profile), pose_files(profile)
+        )
+        stop = options.tree_root or self.path
+        calib = options.calibration or find_calibration(self.path, stop, calibration_files(profile))
+        if calib is None:
+            raise CalibrationError(
+                f"no calibration file ({list(calibration_files(profile))}) in the trajectory "
+                "folder or above it",
+                path=self.path,
+                hint="pass --calibration FILE, or name it in the profile (calibration: {file: NAME})",
+            )
+        self.calib_file = Path(calib)
+        self._malformed = 0
+
+    def __enter__(self) -> TreeSource:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        pass
+
+    def files(self) -> list[Path]:
+        return sorted(x for x in self.path.rglob("*") if x.is_file())
+
+    def progress_total(self) -> int | None:
+        return self.traj.n_images
+
+    def images(self) -> Iterator[CameraImage]:
+        for rec, data in self.traj.images():
+            yield CameraImage(rec.cam, rec.stamp_ns, rec.stamp_ns, data, rec.codec)
+
+    def localisation(self) -> PoseStream:
+        tum = read_tum(self.traj.pose_file)
+        poses = PoseStream(source=self.traj.pose_file.name)
+        for t, row in zip(tum.t_ns, tum.rows, strict=True):
+            poses.add(t, (row[0], row[1], row[2]), (row[3], row[4], row[5], row[6]))
+        self._malformed = tum.malformed
+        return poses
+
+    def calibration(self, sizes: dict[str, tuple[int, int]] | None = None) -> RigCalibration:
+        return read_release_calibration(
+            self.calib_file, self.profile.camera_names, sizes or (1152, 720)
+        )
+
+    def report(self) -> SourceReport:
+        warnings = []
+        if self._malformed:
+            warnings.append(
+                f"{self._malformed} malformed lines in {self.traj.pose_file.name} skipped"
+            )
+        if self.traj.bad_names:
+            warnings.append(
+                f"images with names that are not <sec>.<usec>.jpg skipped: {dict(self.traj.bad_names)}"
+            )
+        return SourceReport(
+            kind="release",
+            topics={
+                "cameras": image_dirs(self.profile),
+                "localisation": {"file": self.traj.pose_file.name, "type": "tum"},
+            },
+            counts={
+                "camera_messages": self.traj.n_images,
+                "malformed_pose_lines": self._malformed,
+            },
+            warnings=warnings,
+            extra={
+                "calibration_file": str(self.calib_file.resolve()),
+                "file_digests": dict(self.traj.file_digests),
+            },
+        )
