@@ -45,19 +45,22 @@ def failed(res, *words):
     return res[0].error
 
 
-@pytest.mark.parametrize("fmt", ["ros1", "ros2-db3"])
-def test_truncated_bag_is_a_clear_error(root_with_good, make_recording, fmt):
-    truth = make_recording(fmt, duration_s=2.0)
-    f = truth.path if truth.path.is_file() else next(truth.path.glob("*.db3"))
+def test_truncated_db3_is_a_clear_error(root_with_good, make_recording):
+    truth = make_recording("ros2-db3", duration_s=2.0)
+    f = next(truth.path.glob("*.db3"))
     data = f.read_bytes()
     f.write_bytes(data[: len(data) // 2])
     err = failed(convert([truth.path], root_with_good, OPT))
     assert err.startswith(f"{truth.path}: rosbags cannot open it: ")
-    if fmt == "ros1":
-        assert "index looks damaged" in err and "`rosbag reindex` it" in err
-    else:
-        assert "database disk image is malformed" in err and "`ros2 bag reindex` it" in err
+    assert "database disk image is malformed" in err and "`ros2 bag reindex` it" in err
     assert not (root_with_good / seq_name(truth.path)).exists()
+
+
+def test_a_ros1_bag_cut_before_its_magic_ends_is_still_refused(root_with_good, tmp_path):
+    p = tmp_path / "stub.bag"
+    p.write_bytes(b"#ROSBAG V2")
+    err = failed(convert([p], root_with_good, OPT))
+    assert "stub.bag" in err and "ROS1 bag" in err
 
 
 @pytest.mark.parametrize("fmt", ["mcap-ros2", "mcap-ros1"])

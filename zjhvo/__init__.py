@@ -1,7 +1,7 @@
 """zjhvo: the ZJH-VO dataset toolkit.
 
 ``from zjhvo import Dataset, PairDataset, FrameDataset`` and the functions behind each command:
-``convert``, ``build_pairs``, ``render_flow``, ``validate``, ``info``, ``export_tum``.
+``convert``, ``inspect``, ``build_pairs``, ``render_flow``, ``validate``, ``info``, ``export_tum``.
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ _LAZY = {
     "render_flow": ("zjhvo.flow.export", "render_flow"),
     "validate": ("zjhvo.validation", "validate"),
     "info": ("zjhvo.overview", "info"),
+    "inspect": ("zjhvo.inspection", "inspect"),
     "export_tum": ("zjhvo.export", "export_tum"),
 }
 

@@ -74,6 +74,13 @@ class _Group(click.Group):
         except KeyboardInterrupt:
             click.secho("interrupted", fg="red", err=True)
             ctx.exit(EXIT_INTERRUPTED)
+        except BrokenPipeError:  # the reader of our output went away (| head): stop quietly
+            import os
+            import sys
+
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+            ctx.exit(0)
         except Exception as err:
             if _debug(ctx):
                 raise
@@ -289,6 +296,59 @@ def convert(
         click.secho(f"error: {r.error}", fg="red", err=True)
     if failed:
         ctx.exit(EXIT_FINDINGS)
+
+
+@main.command("inspect")
+@click.argument("sources", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.option(
+    "--write-profile",
+    type=click.Path(path_type=Path, dir_okay=False),
+    default=None,
+    help="Write the proposed profile (of the first source) as YAML, for convert --profile.",
+)
+@click.option(
+    "--max-chunk-mb",
+    default=256,
+    show_default=True,
+    type=click.IntRange(min=1),
+    help="Memory ceiling of one record or decompressed chunk.",
+)
+@click.option("--json", "as_json", is_flag=True, help="Print the reports as JSON.")
+def inspect_cmd(
+    sources: tuple[Path, ...], write_profile: Path | None, max_chunk_mb: int, as_json: bool
+) -> None:
+    """Show what recordings or trees hold and propose a profile that converts them.
+
+    Topics, types and where their definitions come from, counts, rates, time ranges, image sizes,
+    the tf tree and localisation candidates (like rosbag info / mcap info), then a profile.
+
+    \b
+    Examples:
+      zjhvo inspect lab.bag
+      zjhvo inspect lab.bag --write-profile lab.yaml && zjhvo convert lab.bag -o data/ --profile lab.yaml
+      zjhvo inspect my_tree/ --json
+    """
+    from .inspection import format_text
+    from .inspection import inspect as run
+    from .inspection import write_profile as write
+
+    reports = run(sources, max_chunk_mb)
+    if as_json:
+        _echo_json({"sources": [r.to_dict() for r in reports]})
+    else:
+        click.echo("\n\n".join(format_text(r) for r in reports))
+    if write_profile is not None:
+        write(reports[0], write_profile)
+        kinds = {r.profile.kind for r in reports}
+        if len(reports) > 1:
+            click.secho(
+                f"note: the profile proposed for {reports[0].path} was written; it is used for all "
+                f"{len(reports)} sources only where they share its topics"
+                + ("" if len(kinds) == 1 else " (and kind)"),
+                fg="yellow",
+                err=True,
+            )
+        click.echo(f"profile written to {write_profile}", err=as_json)
 
 
 @main.command()

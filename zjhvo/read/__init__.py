@@ -10,6 +10,7 @@ from .base import RawMessage, RecordingReader
 from .bounded import DEFAULT_MAX_CHUNK_BYTES
 from .chain import ChainReader
 from .mcap_reader import McapFileReader
+from .ros1_scan import Ros1ScanReader
 from .rosbags_reader import RosbagsReader
 
 _SPLIT = re.compile(r"^(?P<base>.+)_(?P<k>\d+)\.(?P<ext>db3|mcap)$")
@@ -33,6 +34,17 @@ def split_parts(folder: Path) -> list[Path] | None:
     return [f for _, f in order]
 
 
+def _index_problem(err: SourceError) -> bool:
+    """Whether rosbags refused a ROS1 bag for its index (cut off or never written)."""
+    from rosbags.rosbag1 import ReaderError
+
+    cause = err.__cause__
+    if not isinstance(cause, ReaderError):
+        return False
+    m = str(cause).lower()
+    return "magic" not in m and "empty" not in m and "version" not in m
+
+
 def open_recording(
     path: str | Path, max_chunk_bytes: int = DEFAULT_MAX_CHUNK_BYTES
 ) -> RecordingReader:
@@ -44,7 +56,17 @@ def open_recording(
         raise SourceError("no such file or folder", path=path)
     if path.is_file() and path.suffix == ".mcap":
         return McapFileReader(path, max_chunk_bytes)
-    if path.is_file() and path.suffix in (".bag", ".db3"):
+    if path.is_file() and path.suffix == ".bag":
+        try:
+            return RosbagsReader(path, max_chunk_bytes)
+        except SourceError as err:
+            if not _index_problem(err):
+                raise
+            try:  # rosbags needs the index: scan the chunks instead, as rosbag reindex does
+                return Ros1ScanReader(path, max_chunk_bytes)
+            except SourceError:
+                raise err from None
+    if path.is_file() and path.suffix == ".db3":
         return RosbagsReader(path, max_chunk_bytes)
     if path.is_dir() and (path / "metadata.yaml").is_file():
         return RosbagsReader(path, max_chunk_bytes)

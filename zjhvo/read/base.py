@@ -46,6 +46,9 @@ class RecordingReader(Protocol):
     def time_ranges(self) -> dict[str, tuple[int, int]] | None:
         """Topic -> (first, last) log time from the index, where the format has one cheaply."""
 
+    def log_span(self) -> tuple[int, int] | None:
+        """(first, last) log time of the whole recording, from its index or summary."""
+
     @property
     def recovery(self) -> dict[str, Any] | None:
         """After ``messages`` is exhausted: what was lost in a damaged file, else ``None``."""

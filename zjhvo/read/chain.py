@@ -53,6 +53,12 @@ class ChainReader:
     def time_ranges(self) -> dict[str, tuple[int, int]] | None:
         return None
 
+    def log_span(self) -> tuple[int, int] | None:
+        spans = [getattr(r, "log_span", lambda: None)() for r in self.parts]
+        if any(s is None for s in spans):
+            return None
+        return min(s[0] for s in spans if s), max(s[1] for s in spans if s)
+
     @property
     def recovery(self) -> dict[str, Any] | None:
         return self._recovery

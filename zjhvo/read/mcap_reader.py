@@ -99,6 +99,14 @@ class McapFileReader:
     def time_ranges(self) -> dict[str, tuple[int, int]] | None:
         return None
 
+    def log_span(self) -> tuple[int, int] | None:
+        """(first, last) log time from the statistics record, when the file has one."""
+        summary = self._summary()
+        st = None if summary is None else summary.statistics
+        if st is None or not st.message_count:
+            return None
+        return int(st.message_start_time), int(st.message_end_time)
+
     @property
     def recovery(self) -> dict[str, Any] | None:
         return self._recovery

@@ -101,6 +101,14 @@ class RosbagsReader:
     def topics(self) -> dict[str, str]:
         return {c.topic: c.msgtype for c in self._reader.connections}
 
+    def log_span(self) -> tuple[int, int] | None:
+        """(first, last) log time of the whole recording, from its index / metadata."""
+        try:
+            a, b = int(self._reader.start_time), int(self._reader.end_time)
+        except Exception:
+            return None
+        return (a, b) if b >= a else None
+
     def definitions(self) -> dict[str, Definition]:
         out = {}
         for c in self._reader.connections:

@@ -407,7 +407,12 @@ class RecordingSource:
     def report(self) -> SourceReport:
         rec = self.reader.recovery
         warnings = list(self.warnings)
-        if rec:
+        if rec and rec.get("complete"):
+            warnings.append(
+                f"{_KIND_NAMES.get(self.kind, self.kind)} without an index: read by scanning "
+                f"its {rec.get('chunks_recovered')} chunks; nothing was lost"
+            )
+        elif rec:
             lost = rec.get("truncated")
             warnings.append(
                 f"damaged {_KIND_NAMES.get(self.kind, self.kind)}: recovered messages up to log time "

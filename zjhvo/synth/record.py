@@ -67,6 +67,7 @@ class RigOptions:
     radius_m: float = 12.0
     compression: str = "none"  # ros1: none|bz2|lz4; ros2: none|file|message; mcap: zstd|lz4|none
     mcap_index: bool = True
+    chunk_kb: int = 1024  # ROS1 chunk size (rosbags' default: 1 MiB)
     keep_images: bool = True
 
 
@@ -412,6 +413,7 @@ def _write_ros1(
     from rosbags.rosbag1 import Writer
 
     w = Writer(path)
+    w.chunk_threshold = opts.chunk_kb << 10
     if opts.compression in ("bz2", "lz4"):
         w.set_compression(Writer.CompressionFormat[opts.compression.upper()])
     _write_rosbags(w, topics, events, payload, ts)

@@ -1,0 +1,328 @@
+"""Recordings of rigs unlike ZJH-VO's, for checking that any rig converts through one road.
+
+``synthesize_other_rig`` writes, with the real rosbags and mcap writers: one to N cameras with
+any names, topics and sizes, compressed (JPEG) or raw (``rgb8``, ``mono8``, ``bgr8``,
+``bayer_rggb8``, ``mono16``) images, ``CameraInfo`` on topics of their own, a static tf tree in
+which every camera hangs off a mount frame (``base_link -> <mount> -> <cam>_optical``), and a
+localisation that is either a custom stamped 2D pose (``x, y, theta``) whose type exists only in
+the recording (``acme_msgs/msg/Pose2DStamped`` by default), ROS1's ``tf/tfMessage`` on ``/tf``
+(``map -> odom -> base_link``), or a standard pose type on any topic.
+The truth returned is the same as ``synthesize``'s: frame stamps, poses, the written images.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from ..calibration import RigCalibration
+from ..errors import OutputError
+from ..geometry import make_T, rotmat_to_quat, se3_inverse
+from .record import T_MAP_ODOM, SyntheticTruth
+from .rig import GroundTexture, default_rig_calibration, ground_mask, make_trajectory, render_view
+
+POSE2D_DEF = "std_msgs/Header header\nfloat64 x\nfloat64 y\nfloat64 theta\n"
+
+
+@dataclass(frozen=True, slots=True)
+class OtherCamera:
+    """One camera: ``encoding`` ``None`` writes CompressedImage JPEG, else raw Image pixels."""
+
+    name: str
+    topic: str
+    info_topic: str
+    encoding: str | None = None
+    width: int = 160
+    height: int = 100
+
+
+@dataclass(frozen=True, slots=True)
+class OtherRig:
+    cameras: tuple[OtherCamera, ...] = (
+        OtherCamera("front", "/sensors/front/img/compressed", "/sensors/front/calib"),
+    )
+    localisation: str = "pose2d"  # pose2d | tfmessage | PoseStamped | Odometry
+    loc_topic: str = "/slam/robot_pose"
+    pose2d_type: str = "acme_msgs/msg/Pose2DStamped"
+    mount_frame: str = "camera_mount"
+    duration_s: float = 3.0
+    camera_hz: float = 10.0
+    loc_hz: float = 20.0
+    seed: int = 3
+    jpeg_quality: int = 92
+    source_rig: tuple[str, ...] = ("cam_front_left", "cam_front_right", "cam_left", "cam_right")
+    extra_topics: dict[str, str] = field(default_factory=dict)  # topic -> std_msgs/String
+
+
+T_BASE_MOUNT = make_T(np.array([0.25, 0.0, 0.35]), np.array([0.0, 0.0, np.sin(0.05), np.cos(0.05)]))
+
+
+def _typestore(ros1: bool, rig: OtherRig) -> Any:
+    """A fresh store with the custom types registered (never the shared built-in ones)."""
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
+    ts.register(get_types_from_msg(POSE2D_DEF, rig.pose2d_type))
+    tf_name = "tf/msg/tfMessage" if ros1 else "tf2_msgs/msg/TFMessage"
+    if tf_name not in ts.types:
+        ts.register(get_types_from_msg("geometry_msgs/TransformStamped[] transforms", tf_name))
+    return ts
+
+
+def synthesize_other_rig(path: str | Path, fmt: str, rig: OtherRig | None = None) -> SyntheticTruth:
+    """Write the recording (``fmt``: ``ros1``, ``ros2-db3``, ``ros2-mcap``, ``mcap-ros2``,
+    ``mcap-ros1``) and return its truth; ``truth.raw`` holds the raw pixels written per camera."""
+    rig = rig or OtherRig()
+    path = Path(path)
+    if path.exists():
+        raise OutputError("exists already; choose a new path", path=path)
+    ros1 = fmt in ("ros1", "mcap-ros1")
+    ts = _typestore(ros1, rig)
+    base = default_rig_calibration(320, 200)
+    cams = []
+    for k, oc in enumerate(rig.cameras):
+        src = base[rig.source_rig[k % len(rig.source_rig)]].resized(oc.width, oc.height)
+        cams.append(replace(src, name=oc.name))
+    calib = RigCalibration(tuple(cams), source="synthetic other rig")
+    traj = make_trajectory(rig.duration_s + 1.0, seed=rig.seed, radius_m=8.0)
+    tex = GroundTexture(half_extent_m=22.0, res_m=0.02, seed=rig.seed)
+    period = round(1e9 / rig.camera_hz)
+    n = int(rig.duration_s * rig.camera_hz)
+    cam_t = traj.t0_ns + np.arange(n, dtype=np.int64) * period + 1_000_000
+    T_true = traj.T_map_ego(cam_t)
+    truth = SyntheticTruth(path, fmt, calib, traj, cam_t, T_true)
+    truth.jpegs = {c.name: [] for c in cams}
+    truth.jpeg_sha256 = {c.name: [] for c in cams}
+    truth.raw = {c.name: [] for c in cams}  # type: ignore[attr-defined]
+    truth.n_camera_frames = n
+    T = ts.types
+    tf_type = (
+        "tf/msg/tfMessage" if ros1 and rig.localisation == "tfmessage" else "tf2_msgs/msg/TFMessage"
+    )
+    if ros1 and "tf2_msgs/msg/TFMessage" not in T:
+        from rosbags.typesys import get_types_from_msg
+
+        ts.register(
+            get_types_from_msg(
+                "geometry_msgs/TransformStamped[] transforms", "tf2_msgs/msg/TFMessage"
+            )
+        )
+        T = ts.types
+
+    def header(t_ns: int, frame: str) -> Any:
+        stamp = T["builtin_interfaces/msg/Time"](sec=t_ns // 10**9, nanosec=t_ns % 10**9)
+        if ros1:
+            return T["std_msgs/msg/Header"](seq=0, stamp=stamp, frame_id=frame)
+        return T["std_msgs/msg/Header"](stamp=stamp, frame_id=frame)
+
+    def transform(t_ns: int, parent: str, child: str, M: np.ndarray) -> Any:
+        q = rotmat_to_quat(M[:3, :3])
+        return T["geometry_msgs/msg/TransformStamped"](
+            header=header(t_ns, parent),
+            child_frame_id=child,
+            transform=T["geometry_msgs/msg/Transform"](
+                translation=T["geometry_msgs/msg/Vector3"](x=M[0, 3], y=M[1, 3], z=M[2, 3]),
+                rotation=T["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3]),
+            ),
+        )
+
+    topics: dict[str, str] = {"/tf_static": "tf2_msgs/msg/TFMessage"}
+    for oc in rig.cameras:
+        topics[oc.topic] = (
+            "sensor_msgs/msg/CompressedImage" if oc.encoding is None else "sensor_msgs/msg/Image"
+        )
+        topics[oc.info_topic] = "sensor_msgs/msg/CameraInfo"
+    loc_types = {
+        "pose2d": rig.pose2d_type,
+        "tfmessage": tf_type,
+        "PoseStamped": "geometry_msgs/msg/PoseStamped",
+        "Odometry": "nav_msgs/msg/Odometry",
+    }
+    loc_topic = "/tf" if rig.localisation == "tfmessage" else rig.loc_topic
+    topics[loc_topic] = loc_types[rig.localisation]
+    for t in rig.extra_topics:
+        topics[t] = "std_msgs/msg/String"
+    events: list[tuple[int, str, Any]] = []
+    statics = [transform(traj.t0_ns, "base_link", rig.mount_frame, T_BASE_MOUNT)]
+    for c in cams:
+        T_mount_cam = se3_inverse(T_BASE_MOUNT) @ c.T_ego_cam
+        statics.append(transform(traj.t0_ns, rig.mount_frame, f"{c.name}_optical", T_mount_cam))
+    events.append((traj.t0_ns, "/tf_static", T["tf2_msgs/msg/TFMessage"](transforms=statics)))
+    masks = {c.name: ground_mask(c) for c in cams}
+    for k in range(n):
+        for oc, c in zip(rig.cameras, cams, strict=True):
+            stamp = int(cam_t[k])
+            log = stamp + 15_000_000
+            bgr = render_view(tex, c, T_true[k], masks[c.name])
+            events.append((log, oc.topic, (k, oc, c, stamp, bgr)))
+            if k % 5 == 0:
+                events.append((log, oc.info_topic, ("info", c, stamp)))
+    lp = round(1e9 / rig.loc_hz)
+    loc_t = traj.t0_ns + np.arange(int(rig.duration_s * rig.loc_hz) + 1, dtype=np.int64) * lp
+    x, y, yaw = traj.planar_at(loc_t)
+    for tl, xi, yi, th in zip(loc_t, x, y, yaw, strict=True):
+        events.append((int(tl) + 5_000_000, loc_topic, ("loc", int(tl), xi, yi, th)))
+    for t in rig.extra_topics:
+        events.append((traj.t0_ns, t, T["std_msgs/msg/String"](data=rig.extra_topics[t])))
+    events.sort(key=lambda e: e[0])
+    truth.loc_t_ns = loc_t
+
+    def build(topic: str, p: Any) -> Any:
+        if not isinstance(p, tuple):
+            return p
+        if p[0] == "info":
+            _, c, stamp = p
+            P = np.zeros((3, 4))
+            P[:, :3] = c.K
+            kw = dict(
+                header=header(stamp, f"{c.name}_optical"),
+                height=c.height,
+                width=c.width,
+                distortion_model=c.distortion_model,
+                binning_x=0,
+                binning_y=0,
+                roi=T["sensor_msgs/msg/RegionOfInterest"](
+                    x_offset=0, y_offset=0, height=0, width=0, do_rectify=False
+                ),
+            )
+            arrs = {
+                "D": np.array(c.D, float),
+                "K": c.K.reshape(-1).copy(),
+                "R": np.eye(3).reshape(-1),
+                "P": P.reshape(-1),
+            }
+            kw.update({(a if ros1 else a.lower()): v for a, v in arrs.items()})
+            return T["sensor_msgs/msg/CameraInfo"](**kw)
+        if p[0] == "loc":
+            _, t, xi, yi, th = p
+            if rig.localisation == "pose2d":
+                return T[rig.pose2d_type](header=header(t, "map"), x=xi, y=yi, theta=th)
+            q = np.array([0.0, 0.0, np.sin(th / 2), np.cos(th / 2)])
+            M = make_T(np.array([xi, yi, 0.0]), q)
+            if rig.localisation == "tfmessage":
+                trs = [transform(t, "odom", "base_link", se3_inverse(T_MAP_ODOM) @ M)]
+                if (t // lp) % 4 == 0:
+                    trs.append(transform(t, "map", "odom", T_MAP_ODOM))
+                return T[tf_type](transforms=trs)
+            pose = T["geometry_msgs/msg/Pose"](
+                position=T["geometry_msgs/msg/Point"](x=xi, y=yi, z=0.0),
+                orientation=T["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3]),
+            )
+            if rig.localisation == "PoseStamped":
+                return T["geometry_msgs/msg/PoseStamped"](header=header(t, "map"), pose=pose)
+            cov = T["geometry_msgs/msg/PoseWithCovariance"](pose=pose, covariance=np.zeros(36))
+            tw = T["geometry_msgs/msg/TwistWithCovariance"](
+                twist=T["geometry_msgs/msg/Twist"](
+                    linear=T["geometry_msgs/msg/Vector3"](x=0, y=0, z=0),
+                    angular=T["geometry_msgs/msg/Vector3"](x=0, y=0, z=0),
+                ),
+                covariance=np.zeros(36),
+            )
+            return T["nav_msgs/msg/Odometry"](
+                header=header(t, "map"), child_frame_id="base_link", pose=cov, twist=tw
+            )
+        k, oc, c, stamp, bgr = p
+        hdr = header(stamp, f"{c.name}_optical")
+        if oc.encoding is None:
+            ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, rig.jpeg_quality])
+            data = buf.tobytes()
+            truth.jpegs[c.name].append(data)
+            truth.jpeg_sha256[c.name].append(hashlib.sha256(data).hexdigest())
+            return T["sensor_msgs/msg/CompressedImage"](
+                header=hdr, format="jpeg", data=np.frombuffer(data, np.uint8)
+            )
+        px, step = _raw_pixels(bgr, oc.encoding)
+        truth.raw[c.name].append(_reference_view(bgr, oc.encoding))  # type: ignore[attr-defined]
+        return T["sensor_msgs/msg/Image"](
+            header=hdr,
+            height=c.height,
+            width=c.width,
+            encoding=oc.encoding,
+            is_bigendian=0,
+            step=step,
+            data=px,
+        )
+
+    def ser(topic: str, obj: Any) -> bytes:
+        mt = topics[topic]
+        return bytes(ts.serialize_ros1(obj, mt) if ros1 else ts.serialize_cdr(obj, mt))
+
+    _write(path, fmt, ts, topics, ((log, t, ser(t, build(t, p))) for log, t, p in events), ros1)
+    return truth
+
+
+def _raw_pixels(bgr: np.ndarray, encoding: str) -> tuple[np.ndarray, int]:
+    """The bytes of an Image message in ``encoding`` (rows padded by 4 bytes, as some drivers do)."""
+    h, w = bgr.shape[:2]
+    if encoding == "rgb8":
+        px = bgr[..., ::-1]
+    elif encoding == "bgr8":
+        px = bgr
+    elif encoding == "mono8":
+        px = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)
+    elif encoding == "mono16":
+        px = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY).astype(np.uint16) * 257
+    elif encoding == "bayer_rggb8":
+        px = np.zeros((h, w), np.uint8)
+        px[0::2, 0::2] = bgr[0::2, 0::2, 2]
+        px[0::2, 1::2] = bgr[0::2, 1::2, 1]
+        px[1::2, 0::2] = bgr[1::2, 0::2, 1]
+        px[1::2, 1::2] = bgr[1::2, 1::2, 0]
+    else:
+        raise ValueError(f"no writer for {encoding}")
+    rows = np.ascontiguousarray(px).view(np.uint8).reshape(h, -1)
+    pad = np.zeros((h, 4), np.uint8)
+    out = np.concatenate([rows, pad], axis=1)
+    return out.reshape(-1), out.shape[1]
+
+
+def _reference_view(bgr: np.ndarray, encoding: str) -> np.ndarray:
+    """What a reader should get back as BGR uint8 (mono as grey in three channels)."""
+    if encoding in ("mono8", "mono16"):
+        g = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)
+        return cv2.cvtColor(g, cv2.COLOR_GRAY2BGR)
+    return bgr.copy()
+
+
+def _write(path: Path, fmt: str, ts: Any, topics: dict[str, str], events: Any, ros1: bool) -> None:
+    if fmt == "ros1":
+        from rosbags.rosbag1 import Writer
+
+        with Writer(path) as w:
+            conns = {t: w.add_connection(t, mt, typestore=ts) for t, mt in topics.items()}
+            for log, t, data in events:
+                w.write(conns[t], log, data)
+        return
+    if fmt in ("ros2-db3", "ros2-mcap"):
+        from rosbags.rosbag2 import StoragePlugin
+        from rosbags.rosbag2 import Writer as Writer2
+
+        storage = StoragePlugin.SQLITE3 if fmt == "ros2-db3" else StoragePlugin.MCAP
+        with Writer2(path, version=9, storage_plugin=storage) as w2:
+            conns = {t: w2.add_connection(t, mt, typestore=ts) for t, mt in topics.items()}
+            for log, t, data in events:
+                w2.write(conns[t], log, data)
+        return
+    from mcap.writer import Writer as McapWriter
+
+    with path.open("wb") as f:
+        w3 = McapWriter(f)
+        w3.start(profile="ros1" if ros1 else "ros2", library="zjhvo-synth-other")
+        chans = {}
+        for t, mt in topics.items():
+            text, _ = ts.generate_msgdef(mt, ros_version=1 if ros1 else 2)
+            name = mt.replace("/msg/", "/") if ros1 else mt
+            sid = w3.register_schema(
+                name=name, encoding="ros1msg" if ros1 else "ros2msg", data=text.encode()
+            )
+            chans[t] = w3.register_channel(
+                topic=t, message_encoding="ros1" if ros1 else "cdr", schema_id=sid
+            )
+        for seq, (log, t, data) in enumerate(events):
+            w3.add_message(chans[t], log_time=log, data=data, publish_time=log, sequence=seq)
+        w3.finish()
