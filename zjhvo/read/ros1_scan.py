@@ -13,7 +13,7 @@ of <u32 length>name=value><u32 data length><data>``; field ``op`` says the recor
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Generator, Iterator
 from pathlib import Path
 from typing import Any, BinaryIO
 
@@ -225,7 +225,7 @@ class Ros1ScanReader:
 
     def _salvage(
         self, f: BinaryIO, pos: int, size: int, topics: set[str], span: list[int | None]
-    ) -> Iterator[RawMessage]:
+    ) -> Generator[RawMessage, None, int]:
         """What a chunk cut by the end of the file still holds; returns how many messages."""
         f.seek(pos)
         part = f.read(min(size - pos, self.max_chunk_bytes))
