@@ -383,6 +383,14 @@ def info(root: Path, as_json: bool) -> None:
         "warnings",
     ]
     click.echo(format_table(res["sequences"], cols))
+    coded = {
+        (s["name"], c, v)
+        for s in res["sequences"]
+        for c, v in s["codecs"].items()
+        if v != "jpeg (source)"
+    }
+    for name, cam, how in sorted(coded):
+        click.echo(f"{name}/{cam}: images stored as {how}")
     tot = res["sequences"]
     click.echo(
         f"{len(tot)} sequences, {sum(s['frames'] for s in tot)} frames, "

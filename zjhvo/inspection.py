@@ -175,11 +175,11 @@ def _inspect_reader(path: Path, reader: Any) -> Inspection:
     seen_types: dict[str, str] = dict(topics or {})
     enc_of: dict[str, str] = {}
     if indexed:
-        for t in topics:
-            counts[t] = reader.message_count({t}) or 0
-        want = {t for t in topics if counts.get(t, 1) != 0}
-    else:
-        want = None
+        known = {t: reader.message_count({t}) for t in topics}
+        indexed = all(c is not None for c in known.values())
+        if indexed:
+            counts = {t: int(c or 0) for t, c in known.items()}
+    want = {t for t in topics if counts.get(t, 1) != 0} if indexed and topics else None
     tf_left = _TF_SAMPLES
     stream = reader.messages(want if want is not None else _AllTopics())
     try:

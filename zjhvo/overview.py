@@ -13,6 +13,25 @@ def _du(path: Path) -> int:
     return sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
 
 
+def codecs(seq: Any) -> dict[str, str]:
+    """How each camera's images are stored: ``jpeg (source)``, ``jpeg (encoded by zjhvo, q95)``,
+    ``png (encoded by zjhvo)``..."""
+    import h5py
+
+    out = {}
+    with h5py.File(seq.dir / layout.IMAGES, "r") as f:
+        for cam in seq.cameras:
+            a = f[cam].attrs if cam in f else {}
+            codec = str(a.get("codec", "jpeg"))
+            by = str(a.get("encoded_by", "source"))
+            if by == "zjhvo":
+                q = f", q{int(a['quality'])}" if codec == "jpeg" and "quality" in a else ""
+                out[cam] = f"{codec} (encoded by zjhvo{q})"
+            else:
+                out[cam] = f"{codec} (source)"
+    return out
+
+
 def info(root: str | Path) -> dict[str, Any]:
     """A summary of every sequence in ``root`` (plain data, for printing or JSON)."""
     ds = Dataset(root)
@@ -30,6 +49,7 @@ def info(root: str | Path) -> dict[str, Any]:
                 "duration_s": round(m["time_span"]["duration_s"], 2),
                 "path_length_m": round(m["path_length_m"], 2),
                 "cameras": len(m["cameras"]),
+                "codecs": codecs(s),
                 "size_mb": round(_du(s.dir) / 1e6, 1),
                 "pairs": (s.dir / layout.PAIRS).is_file(),
                 "warnings": len(m.get("warnings", [])),

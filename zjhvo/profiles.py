@@ -94,6 +94,19 @@ class LocalisationSource:
                     f"unknown localisation fields {sorted(bad)}",
                     hint=f"allowed: {list(POSE_FIELD_KEYS)}",
                 )
+        if self.fields:
+            from .errors import SourceError
+            from .read.decode import PoseFields
+
+            try:
+                PoseFields(**self.fields)
+            except SourceError as err:
+                raise ProfileError(f"localisation.fields: {err.problem}", hint=err.hint) from err
+        if self.fields and self.type not in ("auto", "fields"):
+            raise ProfileError(
+                f"localisation fields are read only with type 'fields', not {self.type!r}",
+                hint="drop localisation.fields, or set localisation.type: fields",
+            )
         if self.type == "fields" and not self.fields:
             raise ProfileError(
                 "localisation type 'fields' needs localisation.fields",
