@@ -1,4 +1,5 @@
-"""Conversion speed and memory: ``zjhvo convert`` vs the bare job on the same recording.
+"""Conversion speed and memory: ``zjhvo convert`` vs the bare job on the same recording; and
+how long ``zjhvo inspect`` takes on it (it should read only the index and a few chunks).
 
 The bare job iterates the same messages with ``rosbags`` and appends their bytes to one HDF5
 file (batched vlen appends, like ours). Both run in their own process, so peak RSS is each one's
@@ -49,6 +50,16 @@ from zjhvo.conversion.convert import convert, ConvertOptions
 res = convert([sys.argv[1]], sys.argv[2], ConvertOptions(progress=False))
 assert res[0].status == "converted", res[0].error
 print(res[0].frames)
+print("VmHWM", [l for l in open("/proc/self/status") if l.startswith("VmHWM")][0].split()[1])
+"""
+
+
+INSPECT = r"""
+import sys, time
+from zjhvo.inspection import inspect
+t = time.perf_counter()
+(r,) = inspect([sys.argv[1]])
+print(f"{time.perf_counter() - t:.4f}", len(r.topics), r.profile.localisation.topic)
 print("VmHWM", [l for l in open("/proc/self/status") if l.startswith("VmHWM")][0].split()[1])
 """
 
@@ -116,6 +127,8 @@ def main() -> None:
         )  # same warm cache for both
         bare_s, bare_rss, _ = run_child(BARE, str(bag), str(wd / "bare.h5"))
         ours_s, ours_rss, out = run_child(OURS, str(bag), str(wd / f"out_{label}"))
+        _, insp_rss, insp = run_child(INSPECT, str(bag))
+        insp_s = float(insp.split()[0])
         rows[label] = {
             "gb": size / 1e9,
             "data_s": seconds,
@@ -126,6 +139,8 @@ def main() -> None:
             "bare_rss_mib": bare_rss,
             "ours_rss_mib": ours_rss,
             "frames": int(out.strip() or 0),
+            "inspect_s": insp_s,
+            "inspect_rss_mib": insp_rss,
         }
         r = rows[label]
         print(
@@ -136,8 +151,13 @@ def main() -> None:
             flush=True,
         )
         print(
-            f"[{label}] ratio ours/bare = {r['ratio']:.2f}x (goal <= 3x); throughput {r['x_realtime']:.1f}x real time; "
+            f"[{label}] ratio ours/bare = {r['ratio']:.2f}x (goal <= 2.5x); throughput {r['x_realtime']:.1f}x real time; "
             f"{r['gb'] / ours_s * 1000:.0f} MB/s",
+            flush=True,
+        )
+        print(
+            f"[{label}] zjhvo inspect:      {insp_s:.3f} s (inside the process, after imports), "
+            f"peak RSS {insp_rss:.0f} MiB (goal well under 1 s)",
             flush=True,
         )
     s, lg = rows["small"], rows["large"]

@@ -21,6 +21,7 @@ import pyarrow.parquet as pq
 import pytest
 import yaml
 from click.testing import CliRunner
+from conftest import SUFFIX
 
 from zjhvo import Dataset, sources
 from zjhvo.calibration import RigCalibration
@@ -34,13 +35,6 @@ from zjhvo.synth.other_rig import OtherCamera, OtherRig, synthesize_other_rig
 from zjhvo.validation import validate
 
 OPT = ConvertOptions(progress=False)
-SUFFIX = {
-    "ros1": ".bag",
-    "mcap-ros2": ".mcap",
-    "mcap-ros1": ".mcap",
-    "ros2-db3": "",
-    "ros2-mcap": "",
-}
 
 FRONT = OtherCamera("front", "/sensors/front/img/compressed", "/sensors/front/calib")
 REAR_RGB = OtherCamera("rear", "/rear_cam/image", "/rear_cam/camera_info", "rgb8", 144, 96)
@@ -486,6 +480,8 @@ def test_truncated_ros1_bag_recovers_every_complete_chunk(tmp_path, compression)
     assert rec["complete"] is False and rec["truncated"]["at_byte"] == complete_end
     assert rec["truncated"]["bytes_lost"] == len(cut) - complete_end
     assert rec["chunks_recovered"] >= 3
+    if compression == "none":  # bz2 and lz4 decode whole blocks only: a cut block holds nothing
+        assert rec["truncated"]["salvaged_records_from_cut_chunk"] > 0
     fr = pq.read_table(tmp_path / "out" / "cut" / "frames.parquet").to_pydict()
     t = np.asarray(fr["t_ns"])
     idx = np.searchsorted(truth.frame_t_ns, t)
@@ -544,16 +540,24 @@ WRITER = textwrap.dedent(
     from pathlib import Path
     from zjhvo import layout
     from zjhvo.conversion.convert import ConvertOptions, convert
-    root, src, hold = Path(sys.argv[1]), sys.argv[2], sys.argv[3]
-    real = layout.sequence_dirs
-    def slow(r):
-        out = real(r)
-        if Path(hold).exists():      # list, then wait while the other writer publishes
-            Path(hold).unlink()
-            Path(hold + ".listed").write_text("")
-            time.sleep(2.0)
-        return out
-    layout.sequence_dirs = slow
+    root, src, role, flags = Path(sys.argv[1]), sys.argv[2], sys.argv[3], Path(sys.argv[4])
+    if role == "A":  # has listed the root for its manifest; writes it only once B is updating
+        real_write = layout.write_manifest
+        def slow_write(r, names):
+            (flags / "a_listed").write_text("")
+            deadline = time.time() + 30
+            while not (flags / "b_refreshing").exists() and time.time() < deadline:
+                time.sleep(0.02)
+            time.sleep(1.0)  # B, unless it waits for the lock, writes its manifest meanwhile
+            layout.write_manifest = real_write
+            real_write(r, names)
+        layout.write_manifest = slow_write
+    else:
+        real_refresh = layout.refresh_manifest
+        def signalled(r):
+            (flags / "b_refreshing").write_text("")
+            real_refresh(r)
+        layout.refresh_manifest = signalled
     convert([src], root, ConvertOptions(progress=False))
     """
 )
@@ -564,25 +568,39 @@ def test_two_converts_into_one_root_keep_every_sequence(tmp_path, make_recording
 
     a = make_recording("mcap-ros2", duration_s=1.0, stem="a")
     b = make_recording("mcap-ros2", duration_s=1.0, stem="b")
-    root = tmp_path / "root"
+    root, flags = tmp_path / "root", tmp_path / "flags"
     root.mkdir()
-    hold = tmp_path / "hold"
+    flags.mkdir()
     script = tmp_path / "writer.py"
     script.write_text(WRITER)
-    # writer A lists the root for its manifest, then stalls; B publishes and updates meanwhile
-    pa = subprocess.Popen([sys.executable, str(script), str(root), str(a.path), str(hold)])
+    # A publishes, lists the root and stalls before writing the manifest; B publishes and
+    # updates the manifest meanwhile: without a lock A's stale listing would drop B's sequence
+    pa = subprocess.Popen([sys.executable, str(script), str(root), str(a.path), "A", str(flags)])
     deadline = time.time() + 60
-    while not (root / a.path.stem).exists() and time.time() < deadline:
-        time.sleep(0.05)
-    hold.write_text("")
-    while not Path(str(hold) + ".listed").exists() and time.time() < deadline:
-        time.sleep(0.05)
-    pb = subprocess.Popen(
-        [sys.executable, str(script), str(root), str(b.path), str(tmp_path / "no")]
-    )
+    while not (flags / "a_listed").exists() and time.time() < deadline:
+        time.sleep(0.02)
+    pb = subprocess.Popen([sys.executable, str(script), str(root), str(b.path), "B", str(flags)])
     assert pb.wait(120) == 0 and pa.wait(120) == 0
     manifest = json.loads((root / "zjhvo.json").read_text())
     assert manifest["sequences"] == sorted([a.path.stem, b.path.stem])
+
+
+def test_tf_chain_walked_against_its_direction(tmp_path):
+    from zjhvo.geometry import se3_inverse
+
+    truth, _ = write_rig(tmp_path, "ros1-tfmessage-3cams")
+    seq, res = convert_with(
+        tmp_path,
+        truth,
+        lambda d: d["localisation"].update(tf_parent="base_link", tf_child="map"),
+    )
+    assert res.status == "converted", res.error
+    fr = pq.read_table(seq / "frames.parquet").to_pydict()
+    want = se3_inverse(truth.T_map_ego)  # T_base_map: both hops inverted
+    has = np.asarray(fr["has_pose"])
+    assert has.sum() >= len(has) - 1
+    assert np.abs(np.asarray(fr["x"])[has] - want[has, 0, 3]).max() < 1e-3
+    assert np.abs(np.asarray(fr["y"])[has] - want[has, 1, 3]).max() < 1e-3
 
 
 # --------------------------------------------------------------------------------- registry

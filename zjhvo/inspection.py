@@ -190,7 +190,9 @@ def _inspect_reader(path: Path, reader: Any) -> Inspection:
                 counts[m.topic] = counts.get(m.topic, 0) + 1
                 first.setdefault(m.topic, m.log_ns)
                 last[m.topic] = m.log_ns
-            reg = regs.setdefault(m.encoding, TypeRegistry(m.encoding))
+            reg = regs.get(m.encoding)
+            if reg is None:
+                reg = regs[m.encoding] = TypeRegistry(m.encoding)
             reg.learn(m.definition or defs.get(m.topic))
             is_tf = m.msgtype in TF_TYPES
             if m.topic in samples and not is_tf:
@@ -259,10 +261,11 @@ class _AllTopics(set):
 
 
 def _done(samples: dict[str, Any], want: set[str] | None, tf_left: int) -> bool:
+    """Every topic sampled, and enough of the dynamic tf stream seen to know its edges."""
     if want is None or any(t not in samples for t in want):
         return False
-    tf_topics = [t for t, s in samples.items() if s.get("kind") == "tf"]
-    return not tf_topics or tf_left <= 0
+    dynamic_tf = [t for t, s in samples.items() if s.get("kind") == "tf" and "static" not in t]
+    return not dynamic_tf or tf_left <= 0
 
 
 def _sample(msg: Any, msgtype: str) -> dict[str, Any]:

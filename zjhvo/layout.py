@@ -247,7 +247,14 @@ def root_lock(root: Path) -> Iterator[None]:
     root manifest hold it, so concurrent converts into one root keep every sequence."""
     import fcntl
 
-    fd = os.open(root / LOCK, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o666)
+    try:
+        fd = os.open(root / LOCK, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o666)
+    except OSError as err:
+        raise OutputError(
+            f"cannot open the root's lock file: {err.strerror}",
+            path=root / LOCK,
+            hint="it must be a plain file the writer can open (not a link); remove it if unsure",
+        ) from err
     try:
         fcntl.flock(fd, fcntl.LOCK_EX)
         yield

@@ -16,11 +16,13 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
-from typing import Any, Protocol
+from typing import Any, Protocol, TypeVar
 
 from ..calibration import RigCalibration
 from ..conversion.poses import PoseStream
 from ..profiles import Profile
+
+_S = TypeVar("_S", bound="ClosingSource")
 
 
 @dataclass(frozen=True, slots=True)
@@ -85,6 +87,25 @@ class Source(Protocol):
         exc: BaseException | None,
         tb: TracebackType | None,
     ) -> None: ...
+
+
+class ClosingSource:
+    """The context-manager half of ``Source``: ``with`` closes it (``close`` does nothing unless
+    a source holds something open)."""
+
+    def __enter__(self: _S) -> _S:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    def close(self) -> None:
+        pass
 
 
 @dataclass(frozen=True, slots=True)

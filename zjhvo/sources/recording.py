@@ -13,7 +13,6 @@ import logging
 from collections import Counter
 from collections.abc import Iterator
 from pathlib import Path
-from types import TracebackType
 from typing import Any
 
 import numpy as np
@@ -34,7 +33,7 @@ from ..read.decode import (
     require_type,
 )
 from ..read.types import TypeRegistry
-from .base import CameraImage, OpenOptions, SourceReport
+from .base import CameraImage, ClosingSource, OpenOptions, SourceReport
 
 SUFFIXES = (".bag", ".db3", ".mcap")
 log = logging.getLogger(__name__)
@@ -104,7 +103,7 @@ class _Localisation:
             )
 
 
-class RecordingSource:
+class RecordingSource(ClosingSource):
     """One recording opened for conversion with ``profile`` (see the module docstring)."""
 
     def __init__(self, path: Path, profile: Profile, options: OpenOptions) -> None:
@@ -146,18 +145,6 @@ class RecordingSource:
             )
             log.warning("%s: %s", self.path, self.warnings[-1])
         self._check_topics(self.reader.topics())
-
-    # ------------------------------------------------------------------ context manager
-    def __enter__(self) -> RecordingSource:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
     def close(self) -> None:
         if hasattr(self.reader, "close"):

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from pathlib import Path
-from types import TracebackType
 
 from ..calibration import RigCalibration, read_release_calibration
 from ..conversion.poses import PoseStream
@@ -25,7 +24,7 @@ from ..read.release import (
     find_release_trajectories,
     read_tum,
 )
-from .base import CameraImage, OpenOptions, SourceReport
+from .base import CameraImage, ClosingSource, OpenOptions, SourceReport
 
 
 def image_dirs(profile: Profile) -> dict[str, str]:
@@ -53,7 +52,7 @@ def open_source(path: Path, profile: Profile, options: OpenOptions) -> TreeSourc
     return TreeSource(path, profile, options)
 
 
-class TreeSource:
+class TreeSource(ClosingSource):
     """One trajectory folder opened for conversion with ``profile``."""
 
     kind = "release"
@@ -75,17 +74,6 @@ class TreeSource:
             )
         self.calib_file = Path(calib)
         self._malformed = 0
-
-    def __enter__(self) -> TreeSource:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        pass
 
     def files(self) -> list[Path]:
         return sorted(x for x in self.path.rglob("*") if x.is_file())

@@ -53,7 +53,7 @@ class OtherRig:
     duration_s: float = 3.0
     camera_hz: float = 10.0
     loc_hz: float = 20.0
-    seed: int = 3
+    seed: int = 7  # turns within the first seconds: yaw and the tf chains are exercised
     jpeg_quality: int = 92
     source_rig: tuple[str, ...] = ("cam_front_left", "cam_front_right", "cam_left", "cam_right")
     extra_topics: dict[str, str] = field(default_factory=dict)  # topic -> std_msgs/String
