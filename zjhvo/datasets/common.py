@@ -9,7 +9,7 @@ import torch
 
 from ..calibration import CameraCalibration
 from ..dataset import Dataset, Sequence
-from ..errors import LayoutError
+from ..errors import LayoutError, ProfileError
 from ..pairs.splits import load_split, split_sequences
 from .decode import decode_chw_into, decode_resized
 
@@ -53,7 +53,7 @@ def camera_names(cameras: str | tuple[str, ...] | list[str] | None) -> tuple[str
         return (cameras,)
     names = tuple(cameras)
     if not all(isinstance(c, str) for c in names):
-        raise TypeError(f"cameras must be a name or a sequence of names, got {cameras!r}")
+        raise ProfileError(f"cameras must be a name or a sequence of names, got {cameras!r}")
     return names
 
 
@@ -77,7 +77,7 @@ class CameraSet:
                 hint=f"cameras here: {list(rig.names)}",
             )
         if size is not None and (len(size) != 2 or any(int(x) < 1 for x in size)):
-            raise ValueError(f"size must be (height, width) with both >= 1, got {size!r}")
+            raise ProfileError(f"size must be (height, width) with both >= 1, got {size!r}")
         self.src = [rig[c] for c in self.names]
         self.size = size
         self.crop = crop

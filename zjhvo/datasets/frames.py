@@ -11,6 +11,7 @@ import torch
 from torch.utils.data import Dataset as TorchDataset
 
 from ..dataset import Dataset
+from ..errors import ProfileError
 from ..geometry import pose3_of, relative_pose
 from .common import CameraSet, select_sequences, set_opencv_threads, to_image_tensor
 
@@ -41,9 +42,9 @@ class FrameDataset(TorchDataset):
         opencv_threads: int | None = 1,
     ) -> None:
         if mode not in ("frames", "consecutive"):
-            raise ValueError(f"mode must be 'frames' or 'consecutive', got {mode!r}")
+            raise ProfileError(f"mode must be 'frames' or 'consecutive', got {mode!r}")
         if image_dtype not in ("uint8", "float32"):
-            raise ValueError("image_dtype must be 'uint8' or 'float32'")
+            raise ProfileError("image_dtype must be 'uint8' or 'float32'")
         set_opencv_threads(opencv_threads)
         self.ds = Dataset(root)
         self.names = select_sequences(self.ds, split, split_file, sequences)

@@ -20,7 +20,7 @@ import torch
 from torch.utils.data import Dataset as TorchDataset
 
 from ..dataset import Dataset
-from ..errors import PairsError
+from ..errors import PairsError, ProfileError
 from ..flow.grid import BevGrid, Region
 from ..flow.render import camera_footprint_np, flow_mask, flow_numpy, ground_points
 from ..geometry import pose3_of, relative_pose
@@ -67,13 +67,13 @@ class PairDataset(TorchDataset):
         opencv_threads: int | None = 1,
     ) -> None:
         if image_dtype not in ("uint8", "float32"):
-            raise ValueError("image_dtype must be 'uint8' or 'float32'")
+            raise ProfileError("image_dtype must be 'uint8' or 'float32'")
         if not 0.0 <= p_high <= 1.0 or not 0.0 <= reverse_prob <= 1.0:
-            raise ValueError(
+            raise ProfileError(
                 f"p_high and reverse_prob must be in [0, 1], got {p_high}, {reverse_prob}"
             )
         if int(stride) != stride or stride < 1:
-            raise ValueError(f"stride must be a whole number >= 1, got {stride!r}")
+            raise ProfileError(f"stride must be a whole number >= 1, got {stride!r}")
         set_opencv_threads(opencv_threads)
         self.ds = Dataset(root)
         self.names = select_sequences(self.ds, split, split_file, sequences)

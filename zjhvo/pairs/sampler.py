@@ -12,6 +12,8 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import ProfileError
+
 _M64 = np.uint64(0xFFFFFFFFFFFFFFFF)
 
 
@@ -92,7 +94,7 @@ class SharedEpoch:
 
     def set(self, epoch: int) -> None:
         if int(epoch) != epoch or int(epoch) < 0:
-            raise ValueError(f"epoch must be a whole number >= 0, got {epoch}")
+            raise ProfileError(f"epoch must be a whole number >= 0, got {epoch}")
         self._cell[0] = int(epoch)
         self._cell[1] = 1
 
@@ -132,7 +134,7 @@ class PairSampler:
             )
             rank = rank if rank is not None else (dist.get_rank() if ready else 0)
         if not 0 <= rank < num_replicas:
-            raise ValueError(f"rank {rank} is not in [0, {num_replicas})")
+            raise ProfileError(f"rank {rank} is not in [0, {num_replicas})")
         self.n, self.shuffle, self.seed = n, shuffle, seed
         self.num_replicas, self.rank, self.drop_last = num_replicas, rank, drop_last
         if drop_last:
