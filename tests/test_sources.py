@@ -120,6 +120,18 @@ def test_other_rigs_convert_unedited_with_the_proposed_profile(tmp_path, key):
         assert doc["topics"]["localisation"]["type"] == "fields"
 
 
+@pytest.mark.parametrize("fmt", ["ros1", "mcap-ros2"])
+def test_a_pose_without_header_is_stamped_by_log_time(tmp_path, fmt):
+    rig = OtherRig(cameras=(FRONT,), pose2d_type="acme_msgs/msg/Pose2D", pose2d_header=False)
+    truth = synthesize_other_rig(tmp_path / f"bare{SUFFIX[fmt]}", fmt, rig)
+    (r,) = inspect([truth.path])
+    assert r.candidates[0]["fields"] == {"x": "x", "y": "y", "yaw": "theta"}
+    prof = write_profile(r, tmp_path / "p.yaml")
+    res = convert([truth.path], tmp_path / "out", ConvertOptions(profile=str(prof), progress=False))
+    assert res[0].status == "converted", res[0].error
+    check_against_truth(tmp_path / "out", truth, rig, min_psnr=38.5)
+
+
 def test_inspect_reports_what_the_recording_holds(tmp_path):
     truth, rig = write_rig(tmp_path, "ros1-tfmessage-3cams")
     (r,) = inspect([truth.path])

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import re
 from collections.abc import Iterable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -250,7 +250,19 @@ def _inspect_reader(path: Path, reader: Any) -> Inspection:
         (),
         Profile("probe", "bag", (_PLACEHOLDER,)),
     )
-    return propose(insp, {k: v for k, v in static.items()})
+    out = propose(insp, dict(static))
+    rec = reader.recovery
+    if rec:
+        lost = rec.get("truncated") or {}
+        what = (
+            f"damaged: {lost.get('bytes_lost')} bytes lost from byte {lost.get('at_byte')}"
+            if not rec.get("complete")
+            else "no index"
+        )
+        out = replace(
+            out, notes=(*out.notes, f"{what}; read by scanning, convert recovers the rest")
+        )
+    return out
 
 
 class _AllTopics(set):
@@ -408,8 +420,6 @@ def _match_info(image_topic: str, infos: list[str]) -> str | None:
 
 def propose(insp: Inspection, static: dict[tuple[str, str], tuple] | None = None) -> Inspection:
     """The inspection with its proposed profile, localisation candidates and notes filled in."""
-    from dataclasses import replace
-
     notes: list[str] = []
     by_type: dict[str, list[TopicInfo]] = {}
     for t in insp.topics:

@@ -168,8 +168,12 @@ class PoseSample:
 
 
 def pose(msg: Any, spec: PoseFields) -> PoseSample:
-    """The pose a message holds, read through ``spec`` (a 2D pose gives z = 0, roll = pitch = 0)."""
-    t = None if spec.stamp is None else time_ns(field(msg, spec.stamp))
+    """The pose a message holds, read through ``spec`` (a 2D pose gives z = 0, roll = pitch = 0).
+    The default stamp ``header.stamp`` of a message without a header is its log time (``None``)."""
+    if spec.stamp is None or (spec.stamp == "header.stamp" and not hasattr(msg, "header")):
+        t = None
+    else:
+        t = time_ns(field(msg, spec.stamp))
     if spec.position is not None:
         p = field(msg, spec.position)
         o = field(msg, spec.orientation) if spec.orientation else None

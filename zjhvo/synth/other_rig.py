@@ -27,6 +27,7 @@ from .record import T_MAP_ODOM, SyntheticTruth
 from .rig import GroundTexture, default_rig_calibration, ground_mask, make_trajectory, render_view
 
 POSE2D_DEF = "std_msgs/Header header\nfloat64 x\nfloat64 y\nfloat64 theta\n"
+POSE2D_BARE_DEF = "float64 x\nfloat64 y\nfloat64 theta\n"  # no header: stamped by log time
 
 
 @dataclass(frozen=True, slots=True)
@@ -49,6 +50,7 @@ class OtherRig:
     localisation: str = "pose2d"  # pose2d | tfmessage | PoseStamped | Odometry
     loc_topic: str = "/slam/robot_pose"
     pose2d_type: str = "acme_msgs/msg/Pose2DStamped"
+    pose2d_header: bool = True  # False: x, y, theta only, logged at the pose's time
     mount_frame: str = "camera_mount"
     duration_s: float = 3.0
     camera_hz: float = 10.0
@@ -67,7 +69,9 @@ def _typestore(ros1: bool, rig: OtherRig) -> Any:
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
     ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
-    ts.register(get_types_from_msg(POSE2D_DEF, rig.pose2d_type))
+    ts.register(
+        get_types_from_msg(POSE2D_DEF if rig.pose2d_header else POSE2D_BARE_DEF, rig.pose2d_type)
+    )
     tf_name = "tf/msg/tfMessage" if ros1 else "tf2_msgs/msg/TFMessage"
     if tf_name not in ts.types:
         ts.register(get_types_from_msg("geometry_msgs/TransformStamped[] transforms", tf_name))
@@ -165,8 +169,9 @@ def synthesize_other_rig(path: str | Path, fmt: str, rig: OtherRig | None = None
     lp = round(1e9 / rig.loc_hz)
     loc_t = traj.t0_ns + np.arange(int(rig.duration_s * rig.loc_hz) + 1, dtype=np.int64) * lp
     x, y, yaw = traj.planar_at(loc_t)
+    delay = 5_000_000 if rig.pose2d_header or rig.localisation != "pose2d" else 0
     for tl, xi, yi, th in zip(loc_t, x, y, yaw, strict=True):
-        events.append((int(tl) + 5_000_000, loc_topic, ("loc", int(tl), xi, yi, th)))
+        events.append((int(tl) + delay, loc_topic, ("loc", int(tl), xi, yi, th)))
     for t in rig.extra_topics:
         events.append((traj.t0_ns, t, T["std_msgs/msg/String"](data=rig.extra_topics[t])))
     events.sort(key=lambda e: e[0])
@@ -200,6 +205,8 @@ def synthesize_other_rig(path: str | Path, fmt: str, rig: OtherRig | None = None
             return T["sensor_msgs/msg/CameraInfo"](**kw)
         if p[0] == "loc":
             _, t, xi, yi, th = p
+            if rig.localisation == "pose2d" and not rig.pose2d_header:
+                return T[rig.pose2d_type](x=xi, y=yi, theta=th)
             if rig.localisation == "pose2d":
                 return T[rig.pose2d_type](header=header(t, "map"), x=xi, y=yi, theta=th)
             q = np.array([0.0, 0.0, np.sin(th / 2), np.cos(th / 2)])
