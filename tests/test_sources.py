@@ -54,6 +54,14 @@ RIGS = {
     ),
     "mcap-pose2d-3cams": ("mcap-ros2", OtherRig(cameras=(FRONT, REAR_RGB, SIDE_MONO))),
     "mcap1-tfmessage-1cam": ("mcap-ros1", OtherRig(cameras=(TOP_BGR,), localisation="tfmessage")),
+    "db3-transformstamped-png": (
+        "ros2-db3",
+        OtherRig(
+            cameras=(OtherCamera("down", "/down/compressed", "/down/info", "png", 112, 72), FRONT),
+            localisation="TransformStamped",
+            loc_topic="/vicon/robot",
+        ),
+    ),
 }
 
 
@@ -95,7 +103,7 @@ def check_against_truth(root: Path, truth, rig: OtherRig, min_psnr: float) -> No
     for oc in rig.cameras:
         cam = next(c for c, t in by_topic.items() if t == oc.topic)
         for k in range(len(seq)):
-            if oc.encoding is None:
+            if oc.encoding in (None, "png"):  # CompressedImage: the recorded bytes
                 assert seq.jpeg(cam, k) == truth.jpegs[oc.name][k], (cam, k)
             else:
                 assert psnr(seq.image(cam, k)[..., ::-1], truth.raw[oc.name][k]) >= min_psnr
@@ -130,6 +138,48 @@ def test_a_pose_without_header_is_stamped_by_log_time(tmp_path, fmt):
     res = convert([truth.path], tmp_path / "out", ConvertOptions(profile=str(prof), progress=False))
     assert res[0].status == "converted", res[0].error
     check_against_truth(tmp_path / "out", truth, rig, min_psnr=38.5)
+
+
+def test_compressed_png_is_stored_as_recorded(tmp_path):
+    truth, _ = write_rig(tmp_path, "db3-transformstamped-png")
+    (r,) = inspect([truth.path])
+    res = convert(
+        [truth.path],
+        tmp_path / "out",
+        ConvertOptions(profile=str(write_profile(r, tmp_path / "p.yaml")), progress=False),
+    )
+    assert res[0].status == "converted", res[0].error
+    seq = tmp_path / "out" / truth.path.name
+    cams = json.loads((seq / "sequence.json").read_text())["topics"]["cameras"]
+    by_topic = {t: c for c, t in cams.items()}
+    with h5py.File(seq / "images.h5") as h:
+        down, front = h[by_topic["/down/compressed"]], h[by_topic[FRONT.topic]]
+        assert down.attrs["codec"] == "png" and down.attrs["encoded_by"] == "source"
+        assert front.attrs["codec"] == "jpeg" and front.attrs["encoded_by"] == "source"
+
+
+def test_idl_definitions_are_read():
+    from rosbags.typesys import Stores, get_types_from_idl, get_typestore
+
+    from zjhvo.read.types import Definition, TypeRegistry
+
+    idl = (
+        "module acme_msgs { module msg { struct Pose2D { double x; double y; double theta; }; }; };"
+    )
+    writer = get_typestore(Stores.EMPTY)
+    writer.register(get_types_from_idl(idl))
+    data = writer.serialize_cdr(
+        writer.types["acme_msgs/msg/Pose2D"](x=1.5, y=-2.0, theta=0.25), "acme_msgs/msg/Pose2D"
+    )
+    reg = TypeRegistry("cdr")
+    assert reg.origin("acme_msgs/msg/Pose2D") == "unknown"
+    with pytest.raises(SourceError, match="no definition"):
+        reg.deserialize(data, "acme_msgs/msg/Pose2D", "/pose")
+    sep = "=" * 80 + "\n"
+    reg.learn(Definition("acme_msgs/msg/Pose2D", "idl", f"{sep}IDL: acme_msgs/msg/Pose2D\n{idl}"))
+    msg = reg.deserialize(data, "acme_msgs/msg/Pose2D", "/pose")
+    assert (msg.x, msg.y, msg.theta) == (1.5, -2.0, 0.25)
+    assert reg.origin("acme_msgs/msg/Pose2D") == "recording"
 
 
 def test_inspect_reports_what_the_recording_holds(tmp_path):
@@ -714,3 +764,60 @@ def test_failures_carry_their_exception_and_strict_raises_it(tmp_path, make_reco
     with pytest.raises(ProfileError) as e:
         ConvertOptions(jobs=0)
     assert isinstance(e.value, ValueError) and isinstance(e.value, ZjhvoError)
+
+
+def test_tf_static_topic_key(tmp_path):
+    truth, _ = write_rig(tmp_path, "ros1-pose2d-2cams")
+    seq, res = convert_with(
+        tmp_path, truth, lambda d: d["calibration"].update(tf_static_topic="/tf_static_other")
+    )
+    assert res.status == "failed" and "/tf_static_other" in res.error
+    assert isinstance(res.exception, ZjhvoError)
+
+
+def test_calibration_source_file_key_on_a_recording(tmp_path):
+    truth, rig = write_rig(tmp_path, "ros1-pose2d-2cams")
+    (r,) = inspect([truth.path])
+    names = {c.image_topic: c.name for c in r.profile.cameras}
+    cams = []
+    for oc in rig.cameras:
+        c = truth.calibration[oc.name]
+        K = c.K.copy()
+        K[0, 0] *= 1.01  # not what CameraInfo says: the file must be the one used
+        cams.append(replace(c, name=names[oc.topic], K=K))
+    RigCalibration(tuple(cams), source="test").save(tmp_path / "rig.yaml")
+
+    def use_file(d):
+        d["calibration"].update(source="file", file=str(tmp_path / "rig.yaml"))
+
+    seq, res = convert_with(tmp_path, truth, use_file)
+    assert res.status == "converted", res.error
+    got = RigCalibration.load(seq / "calibration.yaml")
+    assert got.allclose(RigCalibration(tuple(cams), source="x"), atol=1e-12)
+
+
+def test_localisation_type_key_is_obeyed(tmp_path):
+    truth, rig = write_rig(tmp_path, "ros1-pose2d-2cams")
+    seq, res = convert_with(
+        tmp_path, truth, lambda d: d["localisation"].update(type="Odometry", fields=None)
+    )
+    assert (
+        res.status == "failed" and "pose.pose.position" in res.error and rig.loc_topic in res.error
+    )
+
+
+def test_sync_tolerance_and_reorder_window_keys(tmp_path, make_recording):
+    truth = make_recording("mcap-ros2", duration_s=2.0)  # cameras 0..0.2 ms apart
+    out = {}
+    for label, kv in {
+        "default": (),
+        "tight": (("sync.tolerance_ms", "0.01"),),
+        "no window": (("sync.reorder_window_s", "0.000001"),),
+    }.items():
+        (res,) = convert(
+            [truth.path], tmp_path / label.replace(" ", "_"), replace(OPT, overrides=kv)
+        )
+        out[label] = res
+    assert out["default"].frames == len(truth.frame_t_ns)
+    assert out["tight"].frames == 0 and "incomplete" in out["tight"].error  # no group completes
+    assert out["no window"].frames < out["default"].frames

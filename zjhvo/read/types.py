@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from functools import cache
 from typing import Any
 
-from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
 
 from ..errors import SourceError
 
@@ -63,13 +63,16 @@ class TypeRegistry:
         if definition is None or definition.msgtype in self._origin:
             return
         name = definition.msgtype
-        if definition.format != "msg" or not definition.text.strip():
+        if definition.format not in ("msg", "idl") or not definition.text.strip():
             self._origin[name] = "built-in"
-            if definition.format not in ("msg", "none", ""):
+            if definition.format not in ("none", ""):
                 self.problems[name] = f"{definition.format} definitions are not parsed"
             return
         try:
-            self._own.register(get_types_from_msg(definition.text, name))
+            if definition.format == "msg":
+                self._own.register(get_types_from_msg(definition.text, name))
+            else:
+                self._own.register(_idl_types(definition.text))
             self._origin[name] = "recording"
         except Exception as err:  # a definition rosbags cannot parse or that clashes
             self._origin[name] = "built-in"
@@ -121,3 +124,18 @@ class TypeRegistry:
                 where=f"topic {topic}",
                 hint="the message bytes are damaged or do not match the type's definition",
             ) from err
+
+
+_IDL_SEP = "=" * 80 + "\n"
+
+
+def _idl_types(text: str) -> Any:
+    """The types of an IDL definition, or of several joined by ``====...\nIDL: <name>`` (as
+    rosbag2 stores a type with its dependencies)."""
+    if not text.startswith(f"{_IDL_SEP}IDL: "):
+        return get_types_from_idl(text)
+    out: dict[str, Any] = {}
+    for part in text.split(_IDL_SEP)[1:]:
+        _, idl = part.split("\n", 1)
+        out.update(get_types_from_idl(idl))
+    return out

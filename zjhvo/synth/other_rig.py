@@ -32,7 +32,8 @@ POSE2D_BARE_DEF = "float64 x\nfloat64 y\nfloat64 theta\n"  # no header: stamped 
 
 @dataclass(frozen=True, slots=True)
 class OtherCamera:
-    """One camera: ``encoding`` ``None`` writes CompressedImage JPEG, else raw Image pixels."""
+    """One camera: ``encoding`` ``None`` writes CompressedImage JPEG, ``"png"`` CompressedImage
+    PNG, anything else raw Image pixels in that encoding."""
 
     name: str
     topic: str
@@ -47,7 +48,7 @@ class OtherRig:
     cameras: tuple[OtherCamera, ...] = (
         OtherCamera("front", "/sensors/front/img/compressed", "/sensors/front/calib"),
     )
-    localisation: str = "pose2d"  # pose2d | tfmessage | PoseStamped | Odometry
+    localisation: str = "pose2d"  # pose2d | tfmessage | PoseStamped | Odometry | TransformStamped
     loc_topic: str = "/slam/robot_pose"
     pose2d_type: str = "acme_msgs/msg/Pose2DStamped"
     pose2d_header: bool = True  # False: x, y, theta only, logged at the pose's time
@@ -138,7 +139,9 @@ def synthesize_other_rig(path: str | Path, fmt: str, rig: OtherRig | None = None
     topics: dict[str, str] = {"/tf_static": "tf2_msgs/msg/TFMessage"}
     for oc in rig.cameras:
         topics[oc.topic] = (
-            "sensor_msgs/msg/CompressedImage" if oc.encoding is None else "sensor_msgs/msg/Image"
+            "sensor_msgs/msg/CompressedImage"
+            if oc.encoding in (None, "png")
+            else "sensor_msgs/msg/Image"
         )
         topics[oc.info_topic] = "sensor_msgs/msg/CameraInfo"
     loc_types = {
@@ -146,6 +149,7 @@ def synthesize_other_rig(path: str | Path, fmt: str, rig: OtherRig | None = None
         "tfmessage": tf_type,
         "PoseStamped": "geometry_msgs/msg/PoseStamped",
         "Odometry": "nav_msgs/msg/Odometry",
+        "TransformStamped": "geometry_msgs/msg/TransformStamped",
     }
     loc_topic = "/tf" if rig.localisation == "tfmessage" else rig.loc_topic
     topics[loc_topic] = loc_types[rig.localisation]
@@ -216,6 +220,8 @@ def synthesize_other_rig(path: str | Path, fmt: str, rig: OtherRig | None = None
                 if (t // lp) % 4 == 0:
                     trs.append(transform(t, "map", "odom", T_MAP_ODOM))
                 return T[tf_type](transforms=trs)
+            if rig.localisation == "TransformStamped":
+                return transform(t, "map", "base_link", M)
             pose = T["geometry_msgs/msg/Pose"](
                 position=T["geometry_msgs/msg/Point"](x=xi, y=yi, z=0.0),
                 orientation=T["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3]),
@@ -235,13 +241,18 @@ def synthesize_other_rig(path: str | Path, fmt: str, rig: OtherRig | None = None
             )
         k, oc, c, stamp, bgr = p
         hdr = header(stamp, f"{c.name}_optical")
-        if oc.encoding is None:
-            ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, rig.jpeg_quality])
+        if oc.encoding in (None, "png"):
+            if oc.encoding == "png":
+                ok, buf = cv2.imencode(".png", bgr)
+            else:
+                ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, rig.jpeg_quality])
             data = buf.tobytes()
             truth.jpegs[c.name].append(data)
             truth.jpeg_sha256[c.name].append(hashlib.sha256(data).hexdigest())
             return T["sensor_msgs/msg/CompressedImage"](
-                header=hdr, format="jpeg", data=np.frombuffer(data, np.uint8)
+                header=hdr,
+                format="bgr8; png compressed" if oc.encoding == "png" else "jpeg",
+                data=np.frombuffer(data, np.uint8),
             )
         px, step = _raw_pixels(bgr, oc.encoding)
         truth.raw[c.name].append(_reference_view(bgr, oc.encoding))  # type: ignore[attr-defined]
