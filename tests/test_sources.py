@@ -821,3 +821,18 @@ def test_sync_tolerance_and_reorder_window_keys(tmp_path, make_recording):
     assert out["default"].frames == len(truth.frame_t_ns)
     assert out["tight"].frames == 0 and "incomplete" in out["tight"].error  # no group completes
     assert out["no window"].frames < out["default"].frames
+
+
+def test_a_bag_without_stored_definitions_falls_back_to_the_built_in_types(tmp_path):
+    import sqlite3
+
+    truth = synthesize(tmp_path / "v8", "ros2-db3", RigOptions(duration_s=1.5, width=96, height=64))
+    (db,) = truth.path.glob("*.db3")
+    with sqlite3.connect(db) as c:  # as recorded by rosbag2 before Iron: no definitions stored
+        c.execute("delete from message_definitions")
+    res = convert([truth.path], tmp_path / "out", OPT)
+    assert res[0].status == "converted", res[0].error
+    doc = json.loads((tmp_path / "out" / "v8" / "sequence.json").read_text())
+    assert set(doc["topics"]["definitions"].values()) == {"built-in"}
+    (r,) = inspect([truth.path])
+    assert {t.definition for t in r.topics} == {"built-in"}

@@ -241,7 +241,9 @@ def convert(
     no_progress: bool,
     as_json: bool,
 ) -> None:
-    """Convert recordings (.bag, .db3, .mcap, ROS2 bag folders) or release folders into ROOT.
+    """Convert recordings (.bag, .db3, .mcap, ROS2 bag folders) or trees (the release, image
+    folders with a pose file) into ROOT. For a rig unlike ZJH-VO's, `zjhvo inspect SRC
+    --write-profile P.yaml` proposes the profile to pass as --profile P.yaml.
 
     \b
     Examples:

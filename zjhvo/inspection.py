@@ -425,7 +425,6 @@ def propose(insp: Inspection, static: dict[tuple[str, str], tuple] | None = None
     for t in insp.topics:
         by_type.setdefault(t.sample.get("kind") or _kind_of(t.msgtype), []).append(t)
     images = by_type.get("image", [])
-    names = {camera_name(t.topic) for t in images}
     # a camera recorded both raw and compressed: keep the compressed stream
     keep: dict[str, TopicInfo] = {}
     for t in sorted(images, key=lambda t: (t.msgtype != COMPRESSED_TYPE, t.topic)):
@@ -444,7 +443,6 @@ def propose(insp: Inspection, static: dict[tuple[str, str], tuple] | None = None
     if not cams:
         notes.append("no image topics (sensor_msgs/CompressedImage or Image): nothing to convert")
         cams = [_PLACEHOLDER]
-    del names
     cands = _candidates(insp, static or {})
     if cands:
         loc = LocalisationSource(**cands[0]["profile"])
