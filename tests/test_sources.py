@@ -836,3 +836,30 @@ def test_a_bag_without_stored_definitions_falls_back_to_the_built_in_types(tmp_p
     assert set(doc["topics"]["definitions"].values()) == {"built-in"}
     (r,) = inspect([truth.path])
     assert {t.definition for t in r.topics} == {"built-in"}
+
+
+def test_an_undecodable_message_names_the_file_and_topic(tmp_path):
+    from rosbags.rosbag1 import Writer
+
+    ts = builtin_store("ros1")
+    path = tmp_path / "garbage.bag"
+    with Writer(path) as w:
+        img = w.add_connection(
+            "/cam/image/compressed", "sensor_msgs/msg/CompressedImage", typestore=ts
+        )
+        loc = w.add_connection("/pose", "geometry_msgs/msg/PoseStamped", typestore=ts)
+        w.write(img, 1_000, b"\x01\x02\x03")
+        w.write(loc, 2_000, b"\x00")
+    prof = {
+        "name": "g",
+        "kind": "bag",
+        "cameras": {"cam": {"image_topic": "/cam/image/compressed"}},
+        "localisation": {"topic": "/pose"},
+    }
+    (tmp_path / "p.yaml").write_text(yaml.safe_dump(prof))
+    (res,) = convert(
+        [path], tmp_path / "out", ConvertOptions(profile=str(tmp_path / "p.yaml"), progress=False)
+    )
+    assert res.status == "failed" and isinstance(res.exception, SourceError)
+    assert res.exception.path == str(path) and res.exception.where == "topic /cam/image/compressed"
+    assert "cannot deserialise" in res.error

@@ -132,7 +132,6 @@ class RecordingSource(ClosingSource):
         self.counts: Counter[str] = Counter()
         self.infos: dict[str, dict[str, Any]] = {}
         self.image_frames: dict[str, str] = {}
-        self.first_size: dict[str, tuple[int, int]] = {}
         self.poses = PoseStream(source=self.loc.topic)
         self.tf = TfChain(profile.localisation.tf_parent, profile.localisation.tf_child, "")
         self.warnings: list[str] = []
@@ -209,6 +208,14 @@ class RecordingSource(ClosingSource):
         return self.reader.message_count(self._wanted())
 
     def images(self) -> Iterator[CameraImage]:
+        try:
+            yield from self._stream()
+        except SourceError as err:  # name the recording in errors raised below it
+            if err.path is not None:
+                raise
+            raise type(err)(err.problem, path=self.path, where=err.where, hint=err.hint) from err
+
+    def _stream(self) -> Iterator[CameraImage]:
         tf_topic = self.profile.localisation.tf_topic
         use_log = self.profile.sync.stamp == "log"
         for m in self.reader.messages(self._wanted()):
