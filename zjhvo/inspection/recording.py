@@ -1,0 +1,259 @@
+"""Inspecting a message recording: one walk over its first messages (it stops once every
+topic has been sampled), what each sample shows, and where a message keeps a pose."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from ..errors import SourceError
+from ..profiles import Profile
+from ..read import decode, open_recording
+from ..read.codecs import image_size
+from ..read.decode import COMPRESSED_TYPE, INFO_TYPE, POSE_PRESETS, RAW_TYPE, TF_TYPES
+from ..read.types import TypeRegistry
+from .model import Inspection, TopicInfo
+from .propose import PLACEHOLDER, propose
+
+_TF_SAMPLES = 400
+
+
+def inspect_recording(path: Path, max_chunk_bytes: int) -> Inspection:
+    reader = open_recording(path, max_chunk_bytes)
+    try:
+        return _inspect_reader(path, reader)
+    finally:
+        if hasattr(reader, "close"):
+            reader.close()
+
+
+def _inspect_reader(path: Path, reader: Any) -> Inspection:
+    topics = reader.topics()
+    indexed = topics is not None
+    defs = reader.definitions()
+    regs: dict[str, TypeRegistry] = {}
+    samples: dict[str, dict[str, Any]] = {}
+    counts: dict[str, int] = {}
+    first: dict[str, int] = {}
+    last: dict[str, int] = {}
+    static: dict[tuple[str, str], tuple] = {}
+    dynamic: dict[tuple[str, str], int] = {}
+    seen_types: dict[str, str] = dict(topics or {})
+    enc_of: dict[str, str] = {}
+    if indexed:
+        known = {t: reader.message_count({t}) for t in topics}
+        indexed = all(c is not None for c in known.values())
+        if indexed:
+            counts = {t: int(c or 0) for t, c in known.items()}
+    want = {t for t in topics if counts.get(t, 1) != 0} if indexed and topics else None
+    tf_left = _TF_SAMPLES
+    stream = reader.messages(want if want is not None else _AllTopics())
+    try:
+        for m in stream:
+            seen_types.setdefault(m.topic, m.msgtype)
+            enc_of.setdefault(m.topic, m.encoding)
+            if not indexed:  # unindexed: the walk is the only count there is
+                counts[m.topic] = counts.get(m.topic, 0) + 1
+                first.setdefault(m.topic, m.log_ns)
+                last[m.topic] = m.log_ns
+            reg = regs.get(m.encoding)
+            if reg is None:
+                reg = regs[m.encoding] = TypeRegistry(m.encoding)
+            reg.learn(m.definition or defs.get(m.topic))
+            is_tf = m.msgtype in TF_TYPES
+            if m.topic in samples and not is_tf:
+                if indexed and _done(samples, want, tf_left):
+                    break
+                continue
+            try:
+                msg = reg.deserialize(m.data, m.msgtype, m.topic)
+            except SourceError as err:
+                samples[m.topic] = {"error": err.problem}
+                continue
+            if is_tf:
+                for parent, child, _, xyz, q in decode.transforms(msg):
+                    if "static" in m.topic:
+                        static[(parent, child)] = (xyz, q)
+                    else:
+                        dynamic[(parent, child)] = dynamic.get((parent, child), 0) + 1
+                if "static" not in m.topic:
+                    tf_left -= 1
+                samples.setdefault(m.topic, {"kind": "tf"})
+            else:
+                samples[m.topic] = _sample(msg, m.msgtype)
+            if indexed and _done(samples, want, tf_left):
+                break
+    finally:
+        close = getattr(stream, "close", None)
+        if close:
+            close()
+    ranges = reader.time_ranges() or {}
+    span = getattr(reader, "log_span", lambda: None)()
+    if not indexed and first:
+        span = (min(first.values()), max(last.values()))
+    infos = []
+    for t in sorted(seen_types):
+        mt = seen_types[t]
+        reg = regs.get(enc_of.get(t, "cdr")) or TypeRegistry("cdr")
+        if t in defs:
+            reg.learn(defs[t])
+        a, b = ranges.get(t, (first.get(t), last.get(t)))
+        exact = a is not None
+        if a is None and span:
+            a, b = span
+        infos.append(
+            TopicInfo(t, mt, counts.get(t), reg.origin(mt), a, b, samples.get(t, {}), exact)
+        )
+    size = sum(f.stat().st_size for f in reader.source_files())
+    insp = Inspection(
+        str(path),
+        reader.kind,
+        size,
+        span,
+        tuple(infos),
+        tuple(sorted(static)),
+        tuple(sorted(dynamic)),
+        (),
+        Profile("probe", "bag", (PLACEHOLDER,)),
+    )
+    out = propose(insp, dict(static))
+    rec = reader.recovery
+    if rec:
+        lost = rec.get("truncated") or {}
+        what = (
+            f"damaged: {lost.get('bytes_lost')} bytes lost from byte {lost.get('at_byte')}"
+            if not rec.get("complete")
+            else "no index"
+        )
+        out = replace(
+            out, notes=(*out.notes, f"{what}; read by scanning, convert recovers the rest")
+        )
+    return out
+
+
+class _AllTopics(set):
+    """Every topic (for unindexed files, whose topics are learnt by walking)."""
+
+    def __contains__(self, item: object) -> bool:
+        return True
+
+
+def _done(samples: dict[str, Any], want: set[str] | None, tf_left: int) -> bool:
+    """Every topic sampled, and enough of the dynamic tf stream seen to know its edges."""
+    if want is None or any(t not in samples for t in want):
+        return False
+    dynamic_tf = [t for t, s in samples.items() if s.get("kind") == "tf" and "static" not in t]
+    return not dynamic_tf or tf_left <= 0
+
+
+def _sample(msg: Any, msgtype: str) -> dict[str, Any]:
+    """What one message shows, by role."""
+    if msgtype in (COMPRESSED_TYPE, RAW_TYPE) or hasattr(msg, "format") and hasattr(msg, "data"):
+        img = decode.image(msg, msgtype)
+        out: dict[str, Any] = {"kind": "image", "frame_id": img.frame_id}
+        if img.data is None:
+            out.update(
+                codec="raw",
+                encoding=str(img.raw.encoding),
+                width=int(img.raw.width),
+                height=int(img.raw.height),
+            )
+        else:
+            size = image_size(img.data, img.codec)
+            out["codec"] = img.codec
+            if not isinstance(size, str):
+                out.update(width=size[0], height=size[1])
+        return out
+    if msgtype == INFO_TYPE:
+        info = decode.camera_info(msg)
+        return {
+            "kind": "camera_info",
+            "frame_id": info["frame_id"].lstrip("/"),
+            "width": info["width"],
+            "height": info["height"],
+        }
+    fields = pose_fields_of(msg)
+    out = {"kind": "message", "fields": _leaf_names(msg)}
+    if msgtype in POSE_PRESETS:
+        out.update(kind="pose", pose_fields=POSE_PRESETS[msgtype].paths())
+    elif fields is not None:
+        out.update(kind="pose-like", pose_fields=fields)
+    return out
+
+
+def _children(obj: Any) -> list[tuple[str, Any]]:
+    names = getattr(obj, "__dataclass_fields__", None)
+    if not names:
+        return []
+    return [(n, getattr(obj, n)) for n in names]
+
+
+def _is_time(v: Any) -> bool:
+    return hasattr(v, "sec") and (hasattr(v, "nanosec") or hasattr(v, "nsec"))
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _leaf_names(obj: Any, prefix: str = "", depth: int = 0) -> list[str]:
+    out = []
+    for n, v in _children(obj):
+        path = f"{prefix}{n}"
+        if _is_time(v) or not _children(v) or depth >= 3:
+            out.append(path)
+        else:
+            out += _leaf_names(v, path + ".", depth + 1)
+    return out
+
+
+_YAW_NAMES = ("theta", "yaw", "heading", "th", "psi")
+
+
+def pose_fields_of(msg: Any) -> dict[str, str] | None:
+    """Field paths of a pose in any message: ``position``/``orientation`` objects, or planar
+    ``x``, ``y`` and a yaw-like name (``theta``, ``yaw``, ``heading``) side by side; with the
+    stamp (``header.stamp`` or a time field named stamp/time/t) when there is one."""
+
+    def walk(obj: Any, prefix: str, depth: int) -> dict[str, str] | None:
+        kids = dict(_children(obj))
+        lower = {k.lower(): k for k in kids}
+        pos, ori = kids.get("position"), kids.get("orientation")
+        if (
+            pos is not None
+            and ori is not None
+            and all(hasattr(pos, a) for a in "xyz")
+            and all(hasattr(ori, a) for a in "xyzw")
+        ):
+            return {"position": f"{prefix}position", "orientation": f"{prefix}orientation"}
+        yaw = next((lower[n] for n in _YAW_NAMES if n in lower), None)
+        if "x" in lower and "y" in lower and yaw is not None:
+            x, y = kids[lower["x"]], kids[lower["y"]]
+            if _is_number(x) and _is_number(y) and _is_number(kids[yaw]):
+                out = {"x": f"{prefix}{lower['x']}", "y": f"{prefix}{lower['y']}"}
+                if "z" in lower and _is_number(kids[lower["z"]]):
+                    out["z"] = f"{prefix}{lower['z']}"
+                out["yaw"] = f"{prefix}{yaw}"
+                return out
+        if depth >= 3:
+            return None
+        for n, v in kids.items():
+            if _children(v) and not _is_time(v):
+                got = walk(v, f"{prefix}{n}.", depth + 1)
+                if got:
+                    return got
+        return None
+
+    found = walk(msg, "", 0)
+    if found is None:
+        return None
+    hdr = getattr(msg, "header", None)
+    if hdr is not None and _is_time(getattr(hdr, "stamp", None)):
+        found["stamp"] = "header.stamp"
+    else:
+        for n, v in _children(msg):
+            if n.lower() in ("stamp", "time", "t", "timestamp") and (_is_time(v) or _is_number(v)):
+                found["stamp"] = n
+                break
+    return found

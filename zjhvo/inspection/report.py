@@ -1,0 +1,79 @@
+"""The text report (``rosbag info`` style) and the proposed profile written as YAML."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from .model import Inspection
+
+
+def format_text(insp: Inspection) -> str:
+    """A human-readable report, ``rosbag info`` style, ending with the proposed profile."""
+    import yaml
+
+    lines = [
+        f"path:      {insp.path}",
+        f"kind:      {insp.kind}",
+        f"size:      {_mb(insp.size_bytes)}",
+    ]
+    if insp.span_ns:
+        a, b = insp.span_ns
+        lines.append(f"duration:  {(b - a) / 1e9:.3f} s  ({a} .. {b} ns)")
+    lines.append("topics:")
+    w = max((len(t.topic) for t in insp.topics), default=5)
+    tw = max((len(t.msgtype) for t in insp.topics), default=4)
+    for t in insp.topics:
+        approx = " " if t.range_exact else "~"
+        rate = f"{approx}{t.rate_hz:6.2f} Hz" if t.rate_hz else " " * 10
+        count = "?" if t.count is None else str(t.count)
+        lines.append(
+            f"  {t.topic:<{w}}  {t.msgtype:<{tw}}  {count:>7} msgs  {rate}  def: {t.definition:<9}"
+            f"  {_sample_text(t.sample)}".rstrip()
+        )
+    if insp.tf_static:
+        lines.append("tf_static: " + ", ".join(f"{a} -> {b}" for a, b in insp.tf_static))
+    if insp.tf_dynamic:
+        lines.append("tf:        " + ", ".join(f"{a} -> {b}" for a, b in insp.tf_dynamic))
+    if insp.candidates:
+        lines.append("localisation candidates (best first):")
+        for c in insp.candidates:
+            lines.append(f"  {c['topic']}  {c['type']}  ({c['how']})")
+    for n in insp.notes:
+        lines.append(f"note: {n}")
+    lines.append("proposed profile:")
+    text = yaml.safe_dump(insp.profile.to_dict(), sort_keys=False)
+    lines += ["  " + ln for ln in text.splitlines()]
+    return "\n".join(lines)
+
+
+def _sample_text(s: dict[str, Any]) -> str:
+    if not s:
+        return ""
+    if "error" in s:
+        return f"[undecodable: {s['error']}]"
+    if s.get("kind") == "image":
+        size = f"{s.get('width', '?')}x{s.get('height', '?')}"
+        return f"[image {size} {s.get('encoding', s.get('codec', ''))}]"
+    if s.get("kind") == "camera_info":
+        return f"[camera {s['width']}x{s['height']} frame {s['frame_id']}]"
+    if s.get("kind") in ("pose", "pose-like"):
+        return "[pose: " + ", ".join(f"{k}={v}" for k, v in s["pose_fields"].items()) + "]"
+    return ""
+
+
+def _mb(n: int) -> str:
+    return f"{n / 1e6:.1f} MB"
+
+
+def write_profile(insp: Inspection, path: str | Path) -> Path:
+    """Write the proposed profile as YAML (atomically), with a header saying where it came from."""
+    import yaml
+
+    from ..layout import atomic_write_text
+
+    p = Path(path)
+    head = f"# proposed by zjhvo inspect from {insp.path}\n"
+    head += "".join(f"# note: {n}\n" for n in insp.notes)
+    atomic_write_text(p, head + yaml.safe_dump(insp.profile.to_dict(), sort_keys=False))
+    return p
