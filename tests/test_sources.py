@@ -863,3 +863,39 @@ def test_an_undecodable_message_names_the_file_and_topic(tmp_path):
     assert res.status == "failed" and isinstance(res.exception, SourceError)
     assert res.exception.path == str(path) and res.exception.where == "topic /cam/image/compressed"
     assert "cannot deserialise" in res.error
+
+
+def test_proposed_profiles_convert_readme_named_trees_and_cut_bags(tmp_path, make_release):
+    truths = make_release({"Floor_04/traj_3": {"duration_s": 2.0}})
+    (truth,) = truths.values()
+    rel = tmp_path / "ZJH-VO"
+    (rel / "Floor_04/traj_3/tum_gt.txt").rename(rel / "Floor_04/traj_3/poses.txt")
+    (rel / "calibration.yaml").rename(rel / "calibration.txt")
+    (r,) = inspect([rel])
+    assert r.profile.localisation.file == "poses.txt"
+    assert r.profile.calibration.file == "calibration.txt"
+    prof = write_profile(r, tmp_path / "tree.yaml")
+    (res,) = convert([rel], tmp_path / "out", ConvertOptions(profile=str(prof), progress=False))
+    assert res.status == "converted", res.error
+    seq = Dataset(tmp_path / "out")["Floor_04_traj_3"]
+    assert np.array_equal(seq.t_ns, truth.frame_t_ns)
+    assert np.abs(seq.T_map_ego[:, :3, 3] - truth.T_map_ego[:, :3, 3]).max() < 1e-3
+    assert all(seq.jpeg(c, 3) == truth.jpegs[c][3] for c in truth.calibration.names)
+    assert seq.calibration.allclose(truth.calibration, atol=1e-9)
+
+    cut = synthesize(
+        tmp_path / "cut.bag", "ros1", RigOptions(duration_s=3.0, width=96, height=64, chunk_kb=32)
+    )
+    data = cut.path.read_bytes()
+    cut.path.write_bytes(data[: int(len(data) * 0.7)])
+    (r,) = inspect([cut.path])
+    assert any("damaged" in n for n in r.notes)
+    prof = write_profile(r, tmp_path / "cut.yaml")
+    (res,) = convert(
+        [cut.path], tmp_path / "out2", ConvertOptions(profile=str(prof), progress=False)
+    )
+    assert res.status == "converted", res.error
+    seq = Dataset(tmp_path / "out2")["cut"]
+    idx = np.searchsorted(cut.frame_t_ns, seq.t_ns)
+    assert np.array_equal(cut.frame_t_ns[idx], seq.t_ns) and len(seq) > 0.5 * len(cut.frame_t_ns)
+    assert all(seq.jpeg("cam_left", k) == cut.jpegs["cam_left"][i] for k, i in enumerate(idx))
