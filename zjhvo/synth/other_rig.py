@@ -23,7 +23,7 @@ import numpy as np
 from ..calibration import RigCalibration
 from ..errors import OutputError
 from ..geometry import make_T, rotmat_to_quat, se3_inverse
-from .record import T_MAP_ODOM, SyntheticTruth
+from .record import _WRITERS, T_MAP_ODOM, RigOptions, SyntheticTruth
 from .rig import GroundTexture, default_rig_calibration, ground_mask, make_trajectory, render_view
 
 POSE2D_DEF = "std_msgs/Header header\nfloat64 x\nfloat64 y\nfloat64 theta\n"
@@ -270,7 +270,16 @@ def synthesize_other_rig(path: str | Path, fmt: str, rig: OtherRig | None = None
         mt = topics[topic]
         return bytes(ts.serialize_ros1(obj, mt) if ros1 else ts.serialize_cdr(obj, mt))
 
-    _write(path, fmt, ts, topics, ((log, t, ser(t, build(t, p))) for log, t, p in events), ros1)
+    # the writers of ``record`` (rosbags for bags, mcap for .mcap), one event (log, topic, -, p) each
+    written = RigOptions(compression="zstd" if fmt.startswith("mcap") else "none")
+    _WRITERS[fmt](
+        path,
+        written,
+        topics,
+        [(log, t, None, p) for log, t, p in events],
+        lambda t, _kind, p: ser(t, build(t, p)),
+        ts,
+    )
     return truth
 
 
@@ -305,42 +314,3 @@ def _reference_view(bgr: np.ndarray, encoding: str) -> np.ndarray:
         g = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)
         return cv2.cvtColor(g, cv2.COLOR_GRAY2BGR)
     return bgr.copy()
-
-
-def _write(path: Path, fmt: str, ts: Any, topics: dict[str, str], events: Any, ros1: bool) -> None:
-    if fmt == "ros1":
-        from rosbags.rosbag1 import Writer
-
-        with Writer(path) as w:
-            conns = {t: w.add_connection(t, mt, typestore=ts) for t, mt in topics.items()}
-            for log, t, data in events:
-                w.write(conns[t], log, data)
-        return
-    if fmt in ("ros2-db3", "ros2-mcap"):
-        from rosbags.rosbag2 import StoragePlugin
-        from rosbags.rosbag2 import Writer as Writer2
-
-        storage = StoragePlugin.SQLITE3 if fmt == "ros2-db3" else StoragePlugin.MCAP
-        with Writer2(path, version=9, storage_plugin=storage) as w2:
-            conns = {t: w2.add_connection(t, mt, typestore=ts) for t, mt in topics.items()}
-            for log, t, data in events:
-                w2.write(conns[t], log, data)
-        return
-    from mcap.writer import Writer as McapWriter
-
-    with path.open("wb") as f:
-        w3 = McapWriter(f)
-        w3.start(profile="ros1" if ros1 else "ros2", library="zjhvo-synth-other")
-        chans = {}
-        for t, mt in topics.items():
-            text, _ = ts.generate_msgdef(mt, ros_version=1 if ros1 else 2)
-            name = mt.replace("/msg/", "/") if ros1 else mt
-            sid = w3.register_schema(
-                name=name, encoding="ros1msg" if ros1 else "ros2msg", data=text.encode()
-            )
-            chans[t] = w3.register_channel(
-                topic=t, message_encoding="ros1" if ros1 else "cdr", schema_id=sid
-            )
-        for seq, (log, t, data) in enumerate(events):
-            w3.add_message(chans[t], log_time=log, data=data, publish_time=log, sequence=seq)
-        w3.finish()
