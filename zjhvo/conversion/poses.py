@@ -109,30 +109,23 @@ class TfChain:
         self.static[(parent, child)] = T
 
     def path(self) -> list[tuple[str, str, bool]] | None:
-        """The hops ``(a, b, inverted)`` from parent to child, fewest first (``None``: no path)."""
-        adj: dict[str, list[tuple[str, tuple[str, str], bool]]] = {}
-        for a, b in [*self.edges, *self.static]:
-            adj.setdefault(a, []).append((b, (a, b), False))
-            adj.setdefault(b, []).append((a, (a, b), True))
-        prev: dict[str, tuple[str, tuple[str, str], bool] | None] = {self.parent: None}
-        todo = [self.parent]
-        while todo:
-            nxt = []
-            for cur in todo:
-                for other, edge, inv in adj.get(cur, []):
-                    if other not in prev:
-                        prev[other] = (cur, edge, inv)
-                        nxt.append(other)
-            todo = nxt
-        if self.child not in prev or self.child == self.parent:
+        """The hops ``(a, b, inverted)`` from parent to child over every edge, fewest first
+        (``None``: no path)."""
+        return _hops([*self.edges, *self.static], self.parent, self.child)
+
+    def static_transform(self, parent: str, child: str) -> np.ndarray | None:
+        """``T_parent_child`` through the static edges alone (the calibration's tree), or
+        ``None`` when they do not connect the two frames."""
+        if parent == child:
+            return np.eye(4)
+        hops = _hops(list(self.static), parent, child)
+        if hops is None:
             return None
-        hops = []
-        cur = self.child
-        while prev[cur] is not None:
-            frm, edge, inv = prev[cur]  # type: ignore[misc]
-            hops.append((edge[0], edge[1], inv))
-            cur = frm
-        return hops[::-1]
+        T = np.eye(4)
+        for a, b, inv in hops:
+            E = self.static[(a, b)]
+            T = T @ (se3_inverse(E) if inv else E)
+        return T
 
     def resolve(self, max_gap_s: float) -> tuple[PoseStream, str | None]:
         """The stream of ``T_parent_child`` and, for a chain of several hops, its description."""
@@ -175,3 +168,33 @@ class TfChain:
             out.add(int(t), tuple(p), tuple(qq))
         frames = [self.parent] + [a if inv else b for a, b, inv in hops]
         return out, " -> ".join(frames)
+
+
+def _hops(
+    edges: list[tuple[str, str]], start: str, goal: str
+) -> list[tuple[str, str, bool]] | None:
+    """The fewest ``(a, b, inverted)`` hops from ``start`` to ``goal`` over ``edges`` (each
+    ``a -> b``, walkable both ways), by breadth-first search; ``None`` when there is none."""
+    adj: dict[str, list[tuple[str, tuple[str, str], bool]]] = {}
+    for a, b in edges:
+        adj.setdefault(a, []).append((b, (a, b), False))
+        adj.setdefault(b, []).append((a, (a, b), True))
+    prev: dict[str, tuple[str, tuple[str, str], bool] | None] = {start: None}
+    todo = [start]
+    while todo:
+        nxt = []
+        for cur in todo:
+            for other, edge, inv in adj.get(cur, []):
+                if other not in prev:
+                    prev[other] = (cur, edge, inv)
+                    nxt.append(other)
+        todo = nxt
+    if goal not in prev or goal == start:
+        return None
+    hops = []
+    cur = goal
+    while (step := prev[cur]) is not None:
+        frm, edge, inv = step
+        hops.append((edge[0], edge[1], inv))
+        cur = frm
+    return hops[::-1]

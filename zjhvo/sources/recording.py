@@ -368,7 +368,7 @@ class RecordingSource(ClosingSource):
                     "or pass --calibration FILE",
                 )
             frame = info["frame_id"].lstrip("/") or self.image_frames.get(cs.name, "")
-            T = _static_chain(self.tf, self.profile.calibration.ego_frame, frame)
+            T = self.tf.static_transform(self.profile.calibration.ego_frame, frame)
             if T is None:
                 frames = sorted({f for e in self.tf.static for f in e})
                 raise CalibrationError(
@@ -448,24 +448,6 @@ class RecordingSource(ClosingSource):
             if self.calib_file is not None
             else {},
         )
-
-
-def _static_chain(tree: TfChain, parent: str, child: str) -> np.ndarray | None:
-    """``T_parent_child`` through the static tf tree (edges walked both ways)."""
-    if parent == child:
-        return np.eye(4)
-    sub = TfChain(parent, child, "")
-    sub.static = tree.static
-    hops = sub.path()
-    if hops is None:
-        return None
-    from ..geometry import se3_inverse
-
-    T = np.eye(4)
-    for a, b, inv in hops:
-        E = tree.static[(a, b)]
-        T = T @ (se3_inverse(E) if inv else E)
-    return T
 
 
 def missing_cameras(missing: list[tuple[str, str]], src: Path, topics: list[str]) -> TopicError:
