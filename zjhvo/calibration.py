@@ -310,6 +310,48 @@ def _quaternion(v: Any, where: str) -> tuple[np.ndarray, bool]:
     return arr, True
 
 
+def _release_document(path: Path) -> Mapping[str, Any]:
+    """A release calibration file as a mapping (OpenCV FileStorage's directive and tags dropped)."""
+    try:
+        text = path.read_text()
+        if text.lstrip().startswith("%YAML:1.0"):  # OpenCV FileStorage: drop the directive and tags
+            text = text.split("\n", 1)[1] if "\n" in text else ""
+            text = text.replace("!!opencv-matrix", "")
+        doc = yaml.safe_load(text)
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as err:
+        raise CalibrationError(f"cannot read calibration: {err}", path=path) from err
+    if not isinstance(doc, Mapping):
+        raise CalibrationError("calibration is not a YAML mapping", path=path)
+    return doc
+
+
+def _camera_entries(doc: Mapping[str, Any], path: Path) -> Mapping[str, Any]:
+    """The camera entries of a release calibration: at the top level or under ``cameras:``."""
+    root = doc.get("cameras", doc)
+    if not isinstance(root, Mapping):
+        raise CalibrationError(
+            f"'cameras' must be a mapping of camera name -> entry, got {type(root).__name__}",
+            path=path,
+        )
+    return root
+
+
+def release_camera_entry(path: str | Path, name: str) -> str | None:
+    """The entry of a release calibration file that belongs to camera or folder ``name`` (the
+    same name, or the same in another spelling: ``front_left`` for ``cam_front_left``), if
+    exactly one does; what ``read_release_calibration`` would read for it."""
+    root = _camera_entries(_release_document(Path(path)), Path(path))
+    if isinstance(root.get(name), Mapping):
+        return name
+    return _alias(name, root)
+
+
+def release_camera_names(path: str | Path) -> list[str]:
+    """The names of the camera entries of a release calibration file."""
+    root = _camera_entries(_release_document(Path(path)), Path(path))
+    return [str(k) for k, v in root.items() if isinstance(v, Mapping)]
+
+
 def _alias(name: str, entries: Mapping[str, Any]) -> str | None:
     """An entry naming the same camera in another spelling (``front_left`` for ``cam_front_left``)."""
 
@@ -337,24 +379,10 @@ def read_release_calibration(
     passes the size of the images themselves).
     """
     path = Path(path)
-    try:
-        text = path.read_text()
-        if text.lstrip().startswith("%YAML:1.0"):  # OpenCV FileStorage: drop the directive and tags
-            text = text.split("\n", 1)[1] if "\n" in text else ""
-            text = text.replace("!!opencv-matrix", "")
-        doc = yaml.safe_load(text)
-    except (OSError, UnicodeDecodeError, yaml.YAMLError) as err:
-        raise CalibrationError(f"cannot read calibration: {err}", path=path) from err
-    if not isinstance(doc, Mapping):
-        raise CalibrationError("calibration is not a YAML mapping", path=path)
+    doc = _release_document(path)
     if doc.get("schema_version") is not None and "cameras" in doc and "source" in doc:
         return RigCalibration.load(path)
-    root = doc.get("cameras", doc)
-    if not isinstance(root, Mapping):
-        raise CalibrationError(
-            f"'cameras' must be a mapping of camera name -> entry, got {type(root).__name__}",
-            path=path,
-        )
+    root = _camera_entries(doc, path)
     warnings: list[str] = []
     size_key, size = _first(doc, _SIZE_KEYS)
     cams = []

@@ -8,6 +8,8 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from ..calibration import release_camera_entry, release_camera_names
+from ..errors import CalibrationError
 from ..profiles import CalibrationSource, CameraSource, LocalisationSource, Profile
 from ..read.codecs import image_size
 from ..read.release import IMAGE_SUFFIXES
@@ -85,7 +87,10 @@ def inspect_tree(traj: Path, root: Path) -> Inspection:
     infos = []
     profile_cams = []
     calib = find_calibration(traj, root, CALIBRATION_FILES)
-    entries = _calibration_entries(calib) if calib else []
+    try:
+        entries = release_camera_names(calib) if calib else []
+    except CalibrationError:  # unreadable: the conversion will say why
+        entries = []
     notes = []
     for c in cams:
         files = sorted(f for f in c.iterdir() if _stamped_image(f))
@@ -100,7 +105,8 @@ def inspect_tree(traj: Path, root: Path) -> Inspection:
                 c.name + "/", f"images/{codec}", len(files), "file", stamps[0], stamps[-1], sample
             )
         )
-        name = _entry_for(c.name, entries) or re.sub(r"[^A-Za-z0-9_]", "_", c.name)
+        entry = release_camera_entry(calib, c.name) if calib and entries else None
+        name = entry or re.sub(r"[^A-Za-z0-9_]", "_", c.name)
         profile_cams.append(CameraSource(name, image_dir=c.name))
     unmatched = [c.image_dir for c in profile_cams if entries and c.name not in entries]
     if unmatched:
@@ -135,36 +141,6 @@ def inspect_tree(traj: Path, root: Path) -> Inspection:
         max(i.last_ns for i in infos if i.last_ns),
     )
     return Inspection(str(traj), "tree", nbytes, span, tuple(infos), (), (), (), prof, tuple(notes))
-
-
-def _calibration_entries(path: Path) -> list[str]:
-    """The camera names a release calibration file has entries for."""
-    import yaml
-
-    try:
-        text = path.read_text()
-        if text.lstrip().startswith("%YAML:1.0"):
-            text = text.split("\n", 1)[1].replace("!!opencv-matrix", "")
-        doc = yaml.safe_load(text)
-    except (OSError, UnicodeDecodeError, yaml.YAMLError):
-        return []
-    if not isinstance(doc, dict):
-        return []
-    root = doc.get("cameras", doc)
-    return (
-        [str(k) for k, v in root.items() if isinstance(v, dict)] if isinstance(root, dict) else []
-    )
-
-
-def _entry_for(folder: str, entries: list[str]) -> str | None:
-    """The calibration entry that names the same camera as a folder (``front_left`` for
-    ``cam_front_left``), if exactly one does."""
-
-    def norm(x: str) -> str:
-        return re.sub(r"^(camera|cam)", "", re.sub(r"[^a-z0-9]", "", x.lower()))
-
-    hits = [e for e in entries if norm(e) == norm(folder)]
-    return hits[0] if len(hits) == 1 else None
 
 
 def tree_stamp(f: Path) -> int:
