@@ -109,10 +109,10 @@ def _resolve_profile(opt: ConvertOptions, kind: SourceKind) -> Profile | None:
     return prof.with_overrides(dict(opt.overrides)) if opt.overrides else prof
 
 
-def _find(p: Path, opt: ConvertOptions, root: Path) -> list[Job]:
-    """The jobs of the first registered kind that claims ``p``."""
+def _find(p: Path, profiles: dict[str, Profile | None], root: Path) -> list[Job]:
+    """The jobs of the first registered kind that claims ``p`` (``profiles``: each kind's)."""
     for kind in sources.KINDS:
-        prof = _resolve_profile(opt, kind)
+        prof = profiles[kind.name]
         if prof is None:
             continue
         found = kind.find(p, prof)
@@ -141,16 +141,17 @@ def _find(p: Path, opt: ConvertOptions, root: Path) -> list[Job]:
 def plan(paths: Sequence[str | Path], opt: ConvertOptions) -> list[Job]:
     """Expand paths (recordings, bag folders, trees, folders of recordings) into jobs."""
     jobs: list[Job] = []
+    profiles = {k.name: _resolve_profile(opt, k) for k in sources.KINDS}  # read once, not per path
     for src in paths:
         p = Path(src).expanduser()
         if not p.exists():
             raise SourceError("no such file or folder", path=p)
-        found = _find(p, opt, p)
+        found = _find(p, profiles, p)
         if not found and p.is_dir():
             for child in sorted(p.iterdir()):
                 if child.name.startswith("."):
                     continue
-                found += _find(child, opt, child)
+                found += _find(child, profiles, child)
             if not found:
                 raise SourceError(
                     "folder holds no recordings and no trajectory folders",

@@ -134,12 +134,7 @@ class Ros1ScanReader:
                         break
                     continue
                 hdr, data = rec
-                op = hdr.get("op", b"\x00")[:1]
-                if op == bytes([OP_CONN]):
-                    self._connection(hdr, data)
-                elif op == bytes([OP_MSG]):
-                    yield from self._message(hdr, data, topics, span)
-                elif op == bytes([OP_CHUNK]):
+                if hdr.get("op", b"\x00")[:1] == bytes([OP_CHUNK]):
                     try:
                         raw = self._decompress(hdr, data)
                     except Exception as err:
@@ -147,6 +142,8 @@ class Ros1ScanReader:
                         continue
                     chunks += 1
                     yield from self._records(raw, topics, span, strict_bad=bad, at=pos)
+                else:  # connections and messages may also stand outside chunks
+                    yield from self._record(hdr, data, topics, span)
         # always reported: even a bag whose every chunk survived had lost its index
         self._recovery = {
             "complete": lost is None and not bad,
@@ -168,6 +165,17 @@ class Ros1ScanReader:
         if comp == "lz4":
             return bounded.lz4(data, self.max_chunk_bytes, declared)
         raise ValueError(f"unknown chunk compression {comp!r}")
+
+    def _record(
+        self, hdr: dict[str, bytes], data: bytes, topics: set[str], span: list[int | None]
+    ) -> Iterator[RawMessage]:
+        """A connection record (remembered) or a message record (yielded if wanted); other
+        records (indexes, chunk infos) are skipped."""
+        op = hdr.get("op", b"\x00")[:1]
+        if op == bytes([OP_CONN]):
+            self._connection(hdr, data)
+        elif op == bytes([OP_MSG]):
+            yield from self._message(hdr, data, topics, span)
 
     def _connection(self, hdr: dict[str, bytes], data: bytes) -> None:
         cid = _u32(hdr["conn"])
@@ -215,12 +223,7 @@ class Ros1ScanReader:
             dl = _u32(bytes(mv[j : j + 4]))
             if j + 4 + dl > n:
                 break
-            data = bytes(mv[j + 4 : j + 4 + dl])
-            op = hdr.get("op", b"\x00")[:1]
-            if op == bytes([OP_CONN]):
-                self._connection(hdr, data)
-            elif op == bytes([OP_MSG]):
-                yield from self._message(hdr, data, topics, span)
+            yield from self._record(hdr, bytes(mv[j + 4 : j + 4 + dl]), topics, span)
             i = j + 4 + dl
 
     def _salvage(
