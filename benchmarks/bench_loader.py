@@ -23,8 +23,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset
 
-from zjhvo import Dataset as ZDataset
-from zjhvo import PairDataset, collate
+from zjhvo import PairDataset, Root, collate
 from zjhvo.datasets.decode import decode_resized
 
 SIZE = (224, 384)
@@ -143,7 +142,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seconds", type=float, default=40.0)
     ap.add_argument("--batches", type=int, default=30)
-    ap.add_argument("--workdir", default="/tmp/zjhvo-bench-loader")
+    ap.add_argument("--workdir", default="/tmp/zjhvo-bench-loader-v2")
     ap.add_argument(
         "--sharing",
         default="file_descriptor",
@@ -170,7 +169,7 @@ def main() -> None:
         )
         convert([wd / "rec.mcap"], root, ConvertOptions(progress=False))
         build_pairs(root, progress=False, plots=False)
-    seq = ZDataset(root)["rec"]
+    seq = Root(root)["rec"]
     cam = "cam_front_left"
     # the same JPEGs as files, for the reference loader
     files_dir = wd / "files"
@@ -188,6 +187,19 @@ def main() -> None:
     n = a.batches * 16
     blobs = [seq.jpeg(cam, k) for k in range(0, len(seq), max(1, len(seq) // 64))]
     limit = decode_limit(blobs, 2 * n) / 2  # two decodes per sample
+    for k in range(len(seq)):  # warm: the page cache holds the file
+        seq.encoded(cam, k)
+    t = time.perf_counter()
+    reps = 5
+    for _ in range(reps):
+        for k in range(len(seq)):
+            seq.encoded(cam, k)
+    read_us = (time.perf_counter() - t) / (reps * len(seq)) * 1e6
+    size_kb = np.mean([len(b) for b in blobs]) / 1024
+    print(
+        f"image read (public HDF5 calls + pread, warm cache): {read_us:.1f} us per "
+        f"{size_kb:.0f} KiB image (goal <= 25 us)"
+    )
     ours, ours_hwm = run_loader(ds, a.batches, collate_with_mem)
     theirs, ref_hwm = run_loader(ref, a.batches, None)
     ceiling, _ = run_loader(DecodeOnly(blobs, len(ds)), a.batches, collate_with_mem)

@@ -11,7 +11,7 @@ import argparse
 import tempfile
 from pathlib import Path
 
-from zjhvo import Dataset
+from zjhvo import Root
 from zjhvo.conversion.convert import ConvertOptions, convert
 from zjhvo.overview import format_table, info
 from zjhvo.validation import validate
@@ -44,7 +44,7 @@ def main() -> None:
     findings = validate(root)
     print("validate:", "clean" if not findings else [str(f) for f in findings])
 
-    ds = Dataset(root)
+    ds = Root(root)
     seq = ds[ds.names[0]]
     print(seq, "cameras:", seq.cameras)
     cam = seq.calibration[seq.cameras[0]]
@@ -59,7 +59,7 @@ def main() -> None:
         f"JPEG of {cam.name} at frame {k}: {len(seq.jpeg(cam.name, k))} bytes, decoded {seq.image(cam.name, k).shape}"
     )
     print(
-        f"source sha256 {seq.meta['source']['sha256'][:16]}..., counts {seq.meta['counts']['dropped_frames']}"
+        f"source sha256 {seq.info.source['sha256'][:16]}..., counts {dict(seq.info.counts.dropped_frames)}"
     )
 
 

@@ -57,3 +57,25 @@ def seq_name(truth_path: Path) -> str:
 def small_bag(make_recording) -> Path:
     """A 4 s MCAP (ROS2) recording of the synthetic rig."""
     return make_recording("mcap-ros2").path
+
+
+def stored_images(seq: Path, cam: str) -> list[bytes]:
+    """Every stored image of ``cam`` in ``seq/images.h5``, read with plain h5py from the layout
+    DESIGN.md gives (schema 2: ``bytes`` sliced by ``offsets``), not through zjhvo's reader."""
+    import h5py
+
+    with h5py.File(seq / "images.h5", "r") as h:
+        data, off = h[cam]["bytes"][:], h[cam]["offsets"][:]
+    return [data[off[k] : off[k + 1]].tobytes() for k in range(off.size - 1)]
+
+
+def overwrite_image(seq: Path, cam: str, k: int, data: bytes) -> None:
+    """Replace image ``k`` of ``cam`` in place by ``data`` cut or padded (with zeros) to the
+    image's stored length (the offsets stay as they are)."""
+    import h5py
+    import numpy as np
+
+    with h5py.File(seq / "images.h5", "a") as h:
+        off = h[cam]["offsets"][:]
+        n = int(off[k + 1] - off[k])
+        h[cam]["bytes"][off[k] : off[k + 1]] = np.frombuffer(data[:n].ljust(n, b"\0"), np.uint8)

@@ -13,8 +13,8 @@ from conftest import seq_name
 from zjhvo.calibration import CameraCalibration, RigCalibration, read_release_calibration
 from zjhvo.cli import main
 from zjhvo.conversion.sync import CameraMsg, FrameSynchronizer
-from zjhvo.dataset import Dataset
 from zjhvo.errors import CalibrationError, LayoutError, ProfileError, SchemaVersionError
+from zjhvo.layout.root import Root
 from zjhvo.profiles import Profile, load_profile
 from zjhvo.read.jpeg import jpeg_size
 from zjhvo.synth import default_rig_calibration
@@ -62,11 +62,10 @@ def test_validate_finds_tampering(converted):
 
 
 def test_validate_decode_finds_bad_jpeg(converted):
-    import h5py
+    from conftest import overwrite_image
 
     root, name, _ = converted
-    with h5py.File(root / name / "images.h5", "a") as h:
-        h["cam_left"]["jpeg"][3] = np.frombuffer(b"\xff\xd8\xffgarbage\xff\xd9", np.uint8)
+    overwrite_image(root / name, "cam_left", 3, b"\xff\xd8\xff" + b"garbage" * 1000 + b"\xff\xd9")
     from zjhvo.validation import validate
 
     found = [str(f) for f in validate(root, decode=True, jobs=1)]
@@ -107,19 +106,19 @@ def test_topic_override_from_cli(tmp_path, make_recording):
 def test_newer_schema_is_refused_older_names_migration(converted):
     root, name, _ = converted
     m = json.loads((root / "zjhvo.json").read_text())
-    m["schema_version"] = 2
+    m["schema_version"] = 3
     (root / "zjhvo.json").write_text(json.dumps(m))
     with pytest.raises(SchemaVersionError, match="upgrade zjhvo"):
-        Dataset(root)
+        Root(root)
     m["schema_version"] = 0
     (root / "zjhvo.json").write_text(json.dumps(m))
     with pytest.raises(SchemaVersionError, match="no migration from version 0 exists; re-convert"):
-        Dataset(root)
+        Root(root)
 
 
 def test_dataset_reads_back(converted):
     root, name, truth = converted
-    ds = Dataset(root)
+    ds = Root(root)
     s = ds[name]
     assert len(s) == len(truth.frame_t_ns) and s.cameras == truth.calibration.names
     np.testing.assert_allclose(s.T_map_ego, truth.T_map_ego, atol=1e-3)

@@ -5,17 +5,16 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import h5py
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
-from conftest import seq_name
+from conftest import seq_name, stored_images
 
 from zjhvo import layout
 from zjhvo.calibration import RigCalibration
 from zjhvo.conversion.convert import ConvertOptions, convert
 from zjhvo.errors import ZjhvoError
-from zjhvo.schema import check_document, check_table
+from zjhvo.layout.schema import check_document, check_table
 from zjhvo.validation import validate
 
 OPT = ConvertOptions(progress=False)
@@ -38,11 +37,11 @@ def assert_matches_truth(root: Path, name: str, truth, *, subset: bool = False) 
     assert pos_err.max() < 1e-3  # 1 mm
     dyaw = np.angle(np.exp(1j * (np.asarray(fr["yaw"]) - np.arctan2(T[:, 1, 0], T[:, 0, 0]))))
     assert np.degrees(np.abs(dyaw)).max() < 0.01
-    with h5py.File(seq / "images.h5", "r") as h:
-        for cam in truth.calibration.names:
-            assert h[cam]["jpeg"].shape[0] == len(t)
-            for k, i in enumerate(idx):
-                assert h[cam]["jpeg"][k].tobytes() == truth.jpegs[cam][i], (cam, k)
+    for cam in truth.calibration.names:
+        stored = stored_images(seq, cam)
+        assert len(stored) == len(t)
+        for k, i in enumerate(idx):
+            assert stored[k] == truth.jpegs[cam][i], (cam, k)
     rig = RigCalibration.load(seq / "calibration.yaml")
     assert rig.allclose(truth.calibration, atol=1e-9)
 
@@ -189,10 +188,10 @@ def test_crash_mid_write_leaves_nothing_that_looks_whole(tmp_path, make_recordin
     bad = make_recording("mcap-ros2", duration_s=2.0, stem="bad")
     root = tmp_path / "out"
     convert([good.path], root, OPT)
-    from zjhvo.conversion import writer
+    from zjhvo.layout import images as writer
 
     calls = {"n": 0}
-    orig = writer.ImageStore.append
+    orig = writer.ImageWriter.append
 
     def boom(self, *a, **k):
         calls["n"] += 1
@@ -200,7 +199,7 @@ def test_crash_mid_write_leaves_nothing_that_looks_whole(tmp_path, make_recordin
             raise KeyboardInterrupt("simulated crash")
         return orig(self, *a, **k)
 
-    monkeypatch.setattr(writer.ImageStore, "append", boom)
+    monkeypatch.setattr(writer.ImageWriter, "append", boom)
     with pytest.raises(KeyboardInterrupt):
         convert([bad.path], root, OPT)
     assert not (root / seq_name(bad.path)).exists()

@@ -246,7 +246,7 @@ def test_eval_report_is_whole_after_a_kill(tmp_path, rig):
 
 def test_a_link_at_the_temporary_name_itself_is_refused(tmp_path, monkeypatch):
     """Even when someone guesses the random temporary name, the file is created exclusively."""
-    import zjhvo.layout as layout
+    import zjhvo.layout.files as layout
 
     tokens = iter(["dead", "beef"])
     monkeypatch.setattr(layout.secrets, "token_hex", lambda n: next(tokens))
@@ -256,3 +256,16 @@ def test_a_link_at_the_temporary_name_itself_is_refused(tmp_path, monkeypatch):
     layout.atomic_write_text(tmp_path / "out.json", "{}\n")
     assert victim.read_text() == "precious\n" and (tmp_path / "out.json").read_text() == "{}\n"
     assert (tmp_path / ".out.json.dead.tmp").is_symlink()  # the stranger's link is left alone
+
+
+def test_migrate_killed_at_every_step_heals(tmp_path):
+    """kill -9 before and after each rename of `zjhvo migrate` (the draft's files, the swap of
+    each sequence, the manifest), then `zjhvo migrate` again: a valid version-2 root."""
+    base = tmp_path / "base"
+    shutil.copytree(Path(__file__).parent / "data" / "v1_root", base / "root")
+    work = tmp_path / "work"
+    res = _trials(tmp_path, base, ["-q", "migrate", str(work / "root")], "root")
+    _check(res, min_kills=6)
+    for r in res:  # every re-run ended at version 2
+        assert r["findings"] == []
+    assert json.loads((work / "root" / "zjhvo.json").read_text())["schema_version"] == 2

@@ -8,7 +8,7 @@ import pytest
 import torch
 from torch.utils.data import DataLoader, DistributedSampler
 
-from zjhvo import Dataset, FrameDataset, PairDataset
+from zjhvo import FrameDataset, PairDataset, Root
 from zjhvo.conversion.convert import ConvertOptions, convert
 from zjhvo.datasets import PhotometricAugment, collate, decode_resized, reduced_factor
 from zjhvo.errors import LayoutError, PairsError
@@ -60,7 +60,7 @@ def design_flow(T, grid, region):
 def test_items_match_independent_values(root):
     ds = make(root)
     assert len(ds) > 20
-    raw = Dataset(root)
+    raw = Root(root)
     for idx in (0, 7, len(ds) - 1):
         it = ds[idx]
         seq = raw[it["sequence"]]
@@ -176,7 +176,7 @@ def test_reverse_augmentation_is_consistent(root):
 
 def test_frame_dataset_modes(root):
     fr = FrameDataset(root, sequences=["s1"], cameras=("cam_right",), size=(60, 96))
-    assert len(fr) == len(Dataset(root)["s1"])
+    assert len(fr) == len(Root(root)["s1"])
     it = fr[5]
     assert it["images"].shape == (1, 3, 60, 96) and it["frame"] == 5 and it["has_pose"]
     cons = FrameDataset(root, sequences=["s1"], mode="consecutive", stride=8, image_dtype="float32")
@@ -186,7 +186,7 @@ def test_frame_dataset_modes(root):
         and it["images"].dtype == torch.float32
         and it["j"] - it["i"] == 8
     )
-    seq = Dataset(root)["s1"]
+    seq = Root(root)["s1"]
     np.testing.assert_allclose(
         it["T_rel"].numpy(), se3_inverse(seq.T_map_ego[it["j"]]) @ seq.T_map_ego[it["i"]], atol=1e-5
     )
@@ -244,7 +244,7 @@ def test_item_flow_equals_the_batched_renderer(root):
     from zjhvo.flow.render import flow_and_mask
 
     ds = make(root, flow_camera="cam_front_left")
-    cam = Dataset(root)["s0"].calibration["cam_front_left"]
+    cam = Root(root)["s0"].calibration["cam_front_left"]
     for idx in range(0, len(ds), 9):
         it = ds[idx]
         f, v = flow_and_mask(
@@ -253,7 +253,7 @@ def test_item_flow_equals_the_batched_renderer(root):
             "front",
             cam
             if it["sequence"] == "s0"
-            else Dataset(root)[it["sequence"]].calibration["cam_front_left"],
+            else Root(root)[it["sequence"]].calibration["cam_front_left"],
         )
         np.testing.assert_allclose(it["flow"].numpy(), f[0].numpy(), atol=1e-4)
         assert torch.equal(it["flow_valid"], v[0])
@@ -275,7 +275,7 @@ def test_batched_fetch_equals_collated_items(root, image_dtype):
 
     c = default_collate(list(ds.__getitems__(keys)))  # any collate function still works
     assert torch.equal(c["images"], b["images"]) and c["sequence"] == b["sequence"]
-    raw = Dataset(root)  # and the batch against the tables and the stored JPEGs themselves
+    raw = Root(root)  # and the batch against the tables and the stored JPEGs themselves
     for n, (s, i, j) in enumerate(
         zip(b["sequence"], b["i"].tolist(), b["j"].tolist(), strict=True)
     ):
@@ -287,33 +287,6 @@ def test_batched_fetch_equals_collated_items(root, image_dtype):
             got = b["images"][n, f, 1].permute(1, 2, 0).numpy()
             got = got if got.dtype == np.uint8 else np.round(got * 255).astype(np.uint8)
             assert np.abs(got.astype(int) - ref).mean() < 3
-
-
-def test_fast_jpeg_reads_equal_h5py_and_fall_back(root, tmp_path):
-    import h5py
-
-    from zjhvo.dataset import _vlen_offsets
-
-    seq = Dataset(root)["s0"]
-    with h5py.File(seq.dir / "images.h5", "r") as h:
-        for cam in seq.cameras:
-            for k in range(len(seq)):
-                assert seq.jpeg_array(cam, k).tobytes() == h[cam]["jpeg"][k].tobytes()
-    assert all(v is not None for v in seq._fast.values())
-    # a file we did not write the way we do (compressed vlen): the fast path declines
-    p = tmp_path / "other.h5"
-    with h5py.File(p, "w") as h:
-        d = h.create_dataset(
-            "x", (3,), dtype=h5py.vlen_dtype(np.uint8), chunks=(2,), compression="gzip"
-        )
-        for k in range(3):
-            d[k] = np.arange(10 + k, dtype=np.uint8)
-    import os
-
-    fd = os.open(p, os.O_RDONLY)
-    with h5py.File(p, "r") as h:
-        assert _vlen_offsets(h["x"], fd) is None
-    os.close(fd)
 
 
 def _epoch_items(ds, epochs, **loader_kw):

@@ -143,11 +143,11 @@ def test_relative_predictions_chain_and_rotation_angle():
 
 def test_cli_eval_with_sequence_gt_and_relative_predictions(tmp_path, make_recording):
     from zjhvo.conversion.convert import ConvertOptions, convert
-    from zjhvo.dataset import Dataset
+    from zjhvo.layout.root import Root
 
     truth = make_recording("ros1", duration_s=90.0, width=32, height=20)
     convert([truth.path], tmp_path / "out", ConvertOptions(progress=False))
-    seq = Dataset(tmp_path / "out")["rec_ros1"]
+    seq = Root(tmp_path / "out")["rec_ros1"]
     T = seq.T_map_ego
     k = np.arange(0, len(seq) - 1)
     rel = se3_inverse(T[k + 1]) @ T[k]

@@ -52,7 +52,7 @@ def test_stored_relative_poses_match_the_frames(root):
         assert pairs["dyaw"][k] == pytest.approx(yaw, abs=1e-9)
         assert pairs["tx"][k] == pytest.approx(T_rel[0, 3], abs=1e-9)
         assert pairs["ty"][k] == pytest.approx(T_rel[1, 3], abs=1e-9)
-        assert pairs["yaw_deg"][k] == pytest.approx(abs(np.degrees(yaw)), abs=1e-7)
+        assert pairs["yaw_deg"][k] == pytest.approx(abs(np.degrees(yaw)), rel=2**-23)  # float32
         assert (pairs["kind"][k] == "high") == (abs(np.degrees(yaw)) >= 15 - 1e-9)
 
 
@@ -160,8 +160,8 @@ def test_association_keeps_one_estimate_per_reference_pose():
 
 
 def test_a_live_draft_of_another_process_is_left_alone(tmp_path):
-    from zjhvo.conversion.convert import _remove_stale
     from zjhvo.layout import host_id
+    from zjhvo.layout.draft import remove_stale as _remove_stale
 
     live = tmp_path / f".tmp-seq-{host_id()}-{os.getppid()}-abcdef"  # our parent: alive
     live.mkdir()

@@ -8,13 +8,13 @@ import pytest
 import torch
 
 from zjhvo.conversion.convert import ConvertOptions, convert
-from zjhvo.dataset import Dataset
 from zjhvo.errors import ProfileError, ShapeError
 from zjhvo.flow import BevGrid, flow_mask, flow_numpy, flow_torch
 from zjhvo.flow.export import FlowExportOptions, render_flow
 from zjhvo.flow.ipm import photometric_check
 from zjhvo.flow.render import flow_and_mask
 from zjhvo.geometry import make_T, planar_T, relative_pose
+from zjhvo.layout.root import Root
 from zjhvo.pairs import build_pairs
 
 DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
@@ -125,7 +125,7 @@ def converted(tmp_path_factory):
 
 @pytest.mark.parametrize("convention", ["paper", "top-view"])
 def test_true_flow_explains_the_images(converted, convention):
-    seq = next(iter(Dataset(converted)))
+    seq = next(iter(Root(converted)))
     cam = seq.calibration["cam_front_left"]
     grid = BevGrid(64, 0.05, convention=convention)
     moved, turned = 0, []
@@ -180,10 +180,10 @@ def test_render_flow_export(converted, tmp_path):
     opt = FlowExportOptions(BevGrid(32, 0.2), "front", pairs=40, camera="cam_front_left")
     res = render_flow(converted, tmp_path / "flow.h5", opt, png=1, progress=False)
     assert res["pairs"] == 40 and len(res["previews"]) == 1
-    seq = next(iter(Dataset(converted)))
+    seq = next(iter(Root(converted)))
     with h5py.File(tmp_path / "flow.h5") as h:
         assert (
-            h.attrs["schema_version"] == 1
+            h.attrs["schema_version"] == 2
             and h.attrs["region"] == "front"
             and h.attrs["size"] == 32
         )

@@ -39,7 +39,7 @@ def test_wheel_ships_schema_and_profiles(tmp_path):
     assert "zjhvo/_data/schema/frames.json" in names
     assert "zjhvo/_data/converters/zjhvo-robot.yaml" in names
     code = (
-        "import zjhvo.resources as r, zjhvo.profiles as p, zjhvo.schema as s;"
+        "import zjhvo.resources as r, zjhvo.profiles as p, zjhvo.layout.schema as s;"
         "print(r.data_dir('schema'));print(p.load_profile('zjhvo-release').name);print(s.load('frames')['name'])"
     )
     out = subprocess.run(

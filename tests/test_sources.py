@@ -319,7 +319,7 @@ def test_raw_jpeg_quality_is_the_profiles_and_recorded(tmp_path):
         )
         with h5py.File(out / truth.path.name / "images.h5") as h:
             assert h["cam"].attrs["codec"] == "jpeg" and h["cam"].attrs["quality"] == q
-            sizes[q] = sum(len(x) for x in h["cam"]["jpeg"][:])
+            sizes[q] = h["cam"]["bytes"].shape[0]
     assert sizes[60] < 0.7 * sizes[95]
     r = CliRunner().invoke(main, ["info", str(tmp_path / "out95"), "--json"])
     assert json.loads(r.stdout)["sequences"][0]["codecs"] == {"cam": "jpeg (encoded by zjhvo, q95)"}

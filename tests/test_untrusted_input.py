@@ -189,14 +189,14 @@ def root(tmp_path, make_recording):
 
 
 def test_names_in_the_manifest_cannot_leave_the_root(root, tmp_path):
-    from zjhvo import Dataset, build_pairs
+    from zjhvo import Root, build_pairs
 
     (tmp_path / "sibling").mkdir()
     doc = json.loads((root / "zjhvo.json").read_text())
     doc["sequences"].append("../sibling")
     (root / "zjhvo.json").write_text(json.dumps(doc))
     with pytest.raises(LayoutError, match="not a valid sequence name"):
-        Dataset(root)
+        Root(root)
     with pytest.raises(LayoutError, match="not a valid sequence name"):
         build_pairs(root, progress=False)
     assert list((tmp_path / "sibling").iterdir()) == []
@@ -228,7 +228,7 @@ def test_reserved_names_are_never_sequence_names(tmp_path, make_recording):
 
 
 def test_an_hdf5_external_link_is_refused(root, tmp_path):
-    from zjhvo import Dataset
+    from zjhvo import Root
 
     seq = next(p for p in root.iterdir() if p.is_dir())
     with h5py.File(tmp_path / "outside.h5", "w") as f:
@@ -237,7 +237,7 @@ def test_an_hdf5_external_link_is_refused(root, tmp_path):
         del f["cam_left"]
         f["cam_left"] = h5py.ExternalLink(str(tmp_path / "outside.h5"), "/")
     with pytest.raises(LayoutError, match="link"):
-        Dataset(root)[seq.name].jpeg("cam_left", 0)
+        Root(root)[seq.name].jpeg("cam_left", 0)
     assert any("link" in str(f) for f in validate(root))
 
 
@@ -253,8 +253,8 @@ def test_a_release_image_linking_out_of_the_tree_is_refused(tmp_path, make_relea
 
 
 def test_drafts_of_another_host_are_left_alone(root):
-    from zjhvo.conversion.convert import _remove_stale
     from zjhvo.layout import host_id
+    from zjhvo.layout.draft import remove_stale as _remove_stale
 
     other = root / ".tmp-seq-otherhost-999999-abcdef"  # no such pid here: it runs elsewhere
     other.mkdir()
@@ -284,14 +284,15 @@ def test_stored_images_decode_only_as_jpeg(root):
     import cv2
     import numpy as np
 
-    from zjhvo import Dataset
+    from zjhvo import Root
 
     seq = next(p for p in root.iterdir() if p.is_dir())
     ok, webp = cv2.imencode(".webp", np.zeros((60, 96, 3), np.uint8))
     assert ok
-    with h5py.File(seq / "images.h5", "a") as f:
-        f["cam_left/jpeg"][0] = np.frombuffer(webp.tobytes(), np.uint8)
-    s = Dataset(root)[seq.name]
+    from conftest import overwrite_image
+
+    overwrite_image(seq, "cam_left", 0, webp.tobytes())
+    s = Root(root)[seq.name]
     with pytest.raises(LayoutError, match="not a JPEG"):
         s.image("cam_left", 0)
     assert any("not a JPEG" in str(f) for f in validate(root, decode=True))

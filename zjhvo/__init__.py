@@ -1,6 +1,6 @@
 """zjhvo: the ZJH-VO dataset toolkit.
 
-``from zjhvo import Dataset, PairDataset, FrameDataset`` and the functions behind each command:
+``from zjhvo import Root, PairDataset, FrameDataset`` and the functions behind each command:
 ``convert``, ``inspect``, ``build_pairs``, ``render_flow``, ``validate``, ``info``, ``export_tum``.
 """
 
@@ -9,8 +9,8 @@ from __future__ import annotations
 from typing import Any
 
 from ._version import __version__
-from .dataset import Dataset, Sequence
 from .errors import ZjhvoError
+from .layout.root import Root, Sequence
 
 _LAZY = {
     "PairDataset": ("zjhvo.datasets", "PairDataset"),
@@ -28,6 +28,8 @@ _LAZY = {
     "info": ("zjhvo.overview", "info"),
     "inspect": ("zjhvo.inspection", "inspect"),
     "export_tum": ("zjhvo.export", "export_tum"),
+    "migrate": ("zjhvo.layout.migrate", "migrate"),
+    "SequenceInfo": ("zjhvo.layout.documents", "SequenceInfo"),
 }
 
 
@@ -38,6 +40,16 @@ def __getattr__(name: str) -> Any:
     ``zjhvo.validation`` holds ``validate``, ``zjhvo.overview`` holds ``info``): importing a
     submodule binds it on the package, which would otherwise shadow the function.
     """
+    if name == "Dataset":
+        import warnings
+
+        warnings.warn(
+            "zjhvo.Dataset is now zjhvo.Root (the old name clashed with torch's Dataset); "
+            "the alias goes in the next release",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return Root
     if name in _LAZY:
         import importlib
 
@@ -48,4 +60,4 @@ def __getattr__(name: str) -> Any:
     raise AttributeError(f"module 'zjhvo' has no attribute {name!r}")
 
 
-__all__ = ["Dataset", "Sequence", "ZjhvoError", "__version__", *_LAZY]
+__all__ = ["Root", "Sequence", "ZjhvoError", "__version__", *_LAZY]

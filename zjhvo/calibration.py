@@ -23,7 +23,7 @@ import yaml
 
 from .errors import CalibrationError
 from .geometry import is_rotation, make_T, rotmat_to_quat
-from .schema import SCHEMA_VERSION, check_version
+from .layout.schema import SCHEMA_VERSION, check_version
 
 #: Rotations printed with a few decimals are orthonormal only to ~1e-6: accept them as given (so
 #: values stay equal to the file's) up to this tolerance; readers warn above 1e-9.
@@ -202,8 +202,9 @@ class RigCalibration:
         atomic_write_text(Path(path), yaml.safe_dump(self.to_dict(), sort_keys=False, width=120))
 
     @classmethod
-    def load(cls, path: str | Path) -> RigCalibration:
-        """Read a calibration.yaml written by zjhvo (strict; see ``read_release_calibration``)."""
+    def load(cls, path: str | Path, versions: tuple[int, ...] | None = None) -> RigCalibration:
+        """Read a calibration.yaml written by zjhvo (strict; see ``read_release_calibration``);
+        ``versions``: older schema versions accepted too (the document is the same in 1 and 2)."""
         path = Path(path)
         try:
             doc = yaml.safe_load(path.read_text())
@@ -211,7 +212,8 @@ class RigCalibration:
             raise CalibrationError(f"cannot read calibration: {err}", path=path) from err
         if not isinstance(doc, dict) or "cameras" not in doc:
             raise CalibrationError("not a zjhvo calibration (no 'cameras' mapping)", path=path)
-        check_version(doc.get("schema_version"), path)
+        if versions is None or doc.get("schema_version") not in versions:
+            check_version(doc.get("schema_version"), path)
         unknown = set(doc) - {"schema_version", "source", "cameras"}
         if unknown:
             raise CalibrationError(f"unknown top-level keys {sorted(unknown)}", path=path)

@@ -440,6 +440,44 @@ def validate(ctx: click.Context, root: Path, decode: bool, jobs: int | None, as_
         ctx.exit(EXIT_FINDINGS)
 
 
+@main.command()
+@click.argument("root", type=click.Path(path_type=Path))
+@click.option("--dry-run", is_flag=True, help="Say what would be migrated; write nothing.")
+@click.option("--json", "as_json", is_flag=True, help="Print the results as JSON.")
+@click.pass_context
+def migrate(ctx: click.Context, root: Path, dry_run: bool, as_json: bool) -> None:
+    """Bring ROOT to the current schema version, in place (one sequence at a time, atomically;
+    a run killed midway is finished by running it again).
+
+    \b
+    Examples:
+      zjhvo migrate data/ --dry-run
+      zjhvo migrate data/
+    """
+    from .layout.migrate import migrate as run
+    from .layout.schema import SCHEMA_VERSION
+    from .overview import format_table
+
+    res = run(root, dry_run=dry_run, progress=_progress(ctx, as_json))
+    if as_json:
+        _echo_json({"root": str(root), "dry_run": dry_run, "sequences": [r.to_dict() for r in res]})
+        return
+    if res:
+        rows = [r.to_dict() for r in res]
+        for r in rows:
+            r["image_mb"] = round(r.pop("image_bytes") / 1e6, 1)
+        cols = ["sequence", "status", "from_version", "images", "image_mb", "pairs", "seconds"]
+        click.echo(format_table(rows, cols))
+    todo = sum(r.status == "would-migrate" for r in res)
+    done = sum(r.status == "migrated" for r in res)
+    if dry_run:
+        click.echo(f"{todo} of {len(res)} sequences would be migrated to version {SCHEMA_VERSION}")
+    elif done:
+        click.echo(f"migrated {done} sequences; the root is at schema version {SCHEMA_VERSION}")
+    else:
+        click.echo(f"nothing to do: the root is at schema version {SCHEMA_VERSION}")
+
+
 @main.command("build-pairs")
 @click.argument("root", type=click.Path(path_type=Path))
 @click.argument("sequences", nargs=-1)

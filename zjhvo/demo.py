@@ -136,9 +136,9 @@ def _picture(root: Path, png: Path, extra: dict[str, Any]) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .dataset import Dataset
+    from .layout.root import Root
 
-    seq = next(iter(Dataset(root)))
+    seq = next(iter(Root(root)))
     n = len(seq)
     k = n // 3
     batch = extra.get("batch")
@@ -164,7 +164,7 @@ def _picture(root: Path, png: Path, extra: dict[str, Any]) -> None:
         arrowprops={"arrowstyle": "->", "color": "tab:red", "lw": 2},
     )
     ax.set_aspect("equal")
-    ax.set_title(f"{seq.name}: path in map ({seq.meta['path_length_m']:.1f} m)", fontsize=9)
+    ax.set_title(f"{seq.name}: path in map ({seq.info.path_length_m:.1f} m)", fontsize=9)
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     if batch is not None:

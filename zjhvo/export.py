@@ -4,14 +4,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .dataset import Dataset
 from .layout import atomic_write_text
+from .layout.root import Root
 
 
 def export_tum(root: str | Path, sequence: str, output: str | Path | None = None) -> str:
     """The frame poses of ``sequence`` (frames with a pose only) as TUM text; written to ``output``
     when given. Stamps are seconds with nanosecond digits, so nothing is rounded."""
-    s = Dataset(root)[sequence]
+    s = Root(root)[sequence]
     f = s.frames
     lines = ["# timestamp x y z qx qy qz qw"]
     for k in range(len(f["t_ns"])):

@@ -6,7 +6,7 @@ from pathlib import Path
 from typing import Any
 
 from . import layout
-from .dataset import Dataset
+from .layout.root import Root
 
 
 def _du(path: Path) -> int:
@@ -16,43 +16,38 @@ def _du(path: Path) -> int:
 def codecs(seq: Any) -> dict[str, str]:
     """How each camera's images are stored: ``jpeg (source)``, ``jpeg (encoded by zjhvo, q95)``,
     ``png (encoded by zjhvo)``..."""
-    import h5py
-
     out = {}
-    with h5py.File(seq.dir / layout.IMAGES, "r") as f:
-        for cam in seq.cameras:
-            a = f[cam].attrs if cam in f else {}
-            codec = str(a.get("codec", "jpeg"))
-            by = str(a.get("encoded_by", "source"))
-            if by == "zjhvo":
-                q = f", q{int(a['quality'])}" if codec == "jpeg" and "quality" in a else ""
-                out[cam] = f"{codec} (encoded by zjhvo{q})"
-            else:
-                out[cam] = f"{codec} (source)"
+    for cam in seq.cameras:
+        a = seq.image_attrs(cam)
+        codec = str(a.get("codec", "jpeg"))
+        if str(a.get("encoded_by", "source")) == "zjhvo":
+            q = f", q{int(a['quality'])}" if codec == "jpeg" and "quality" in a else ""
+            out[cam] = f"{codec} (encoded by zjhvo{q})"
+        else:
+            out[cam] = f"{codec} (source)"
     return out
 
 
 def info(root: str | Path) -> dict[str, Any]:
     """A summary of every sequence in ``root`` (plain data, for printing or JSON)."""
-    ds = Dataset(root)
+    ds = Root(root)
     seqs = []
     for s in ds:
-        m = s.meta
-        c = m["counts"]
+        m = s.info
         seqs.append(
             {
                 "name": s.name,
-                "source_kind": m["source"].get("kind"),
-                "frames": c["frames"],
-                "frames_with_pose": c["frames_with_pose"],
-                "dropped_frames": sum(c["dropped_frames"].values()),
-                "duration_s": round(m["time_span"]["duration_s"], 2),
-                "path_length_m": round(m["path_length_m"], 2),
-                "cameras": len(m["cameras"]),
+                "source_kind": m.source.get("kind"),
+                "frames": m.counts.frames,
+                "frames_with_pose": m.counts.frames_with_pose,
+                "dropped_frames": sum(m.counts.dropped_frames.values()),
+                "duration_s": round(m.time_span.duration_s, 2),
+                "path_length_m": round(m.path_length_m, 2),
+                "cameras": len(m.cameras),
                 "codecs": codecs(s),
                 "size_mb": round(_du(s.dir) / 1e6, 1),
                 "pairs": (s.dir / layout.PAIRS).is_file(),
-                "warnings": len(m.get("warnings", [])),
+                "warnings": len(m.warnings),
             }
         )
     return {

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
-import json
+import contextlib
 import os
+from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import cv2
 import h5py
@@ -16,10 +18,21 @@ import yaml
 
 from . import layout
 from .calibration import RigCalibration
-from .dataset import local_dataset
 from .errors import ZjhvoError
+from .layout.documents import SequenceInfo
+from .layout.images import (
+    ImageReader,
+    check_camera,
+    file_version,
+    group_codec,
+    local_dataset,
+    v1_images,
+)
+from .layout.schema import SCHEMA_VERSION, check_table
 from .read.codecs import has_codec
-from .schema import check_document, check_table
+
+#: the schema versions validate reads (version 1 until it is migrated)
+READS = (1, 2)
 
 
 @dataclass(frozen=True, slots=True)
@@ -50,9 +63,10 @@ def validate(
     if not (root / layout.MANIFEST).is_file():
         layout.read_manifest(root)  # not a dataset at all: the LayoutError that says so
     try:
-        manifest = layout.read_manifest(root)
+        manifest = layout.read_manifest(root, versions=READS)
     except ZjhvoError as err:
         return [Finding("", layout.MANIFEST, str(err))]
+    root_version = int(manifest["schema_version"])
     listed = list(manifest["sequences"])
     on_disk = [p.name for p in layout.sequence_dirs(root)]
     for name in listed:
@@ -72,17 +86,33 @@ def validate(
             )
         if p.name.startswith(layout.TMP_PREFIX):
             out.append(
-                Finding(p.name, "", "unfinished conversion draft (a crashed or running convert)")
+                Finding(p.name, "", "unfinished draft (a crashed or running convert or migrate)")
+            )
+        if p.name.startswith(layout.OLD_PREFIX):
+            out.append(
+                Finding(
+                    p.name,
+                    "",
+                    "a copy moved aside by a killed --overwrite or migrate: the next convert or "
+                    "migrate restores or removes it",
+                )
             )
     names = [n for n in listed if n in on_disk and (sequences is None or n in sequences)]
     for name in names:
-        out += validate_sequence(root / name, decode=decode, jobs=jobs, progress=progress)
+        out += validate_sequence(
+            root / name, decode=decode, jobs=jobs, progress=progress, root_version=root_version
+        )
     return out
 
 
 def validate_sequence(
-    seq: Path, decode: bool = False, jobs: int | None = None, progress: bool = False
+    seq: Path,
+    decode: bool = False,
+    jobs: int | None = None,
+    progress: bool = False,
+    root_version: int = SCHEMA_VERSION,
 ) -> list[Finding]:
+    """Every finding for one sequence folder (schema version 1 or 2)."""
     name = seq.name
     f: list[Finding] = []
 
@@ -115,18 +145,21 @@ def validate_sequence(
     except ZjhvoError as err:
         add(layout.CHECKSUMS, str(err))
     try:
-        meta = json.loads((seq / layout.SEQUENCE_JSON).read_text())
-        for problem in check_document("sequence", meta):
-            add(layout.SEQUENCE_JSON, problem)
-        if meta.get("schema_version") != 1:
-            add(layout.SEQUENCE_JSON, f"schema_version {meta.get('schema_version')} is not 1")
-        cams = list(meta.get("cameras", []))
-    except (OSError, json.JSONDecodeError) as err:
-        add(layout.SEQUENCE_JSON, f"unreadable: {err}")
+        info = SequenceInfo.load(seq / layout.SEQUENCE_JSON, versions=READS)
+    except ZjhvoError as err:
+        add(layout.SEQUENCE_JSON, err.problem)
         return f
+    version = info.schema_version
+    if version != root_version:
+        add(
+            layout.SEQUENCE_JSON,
+            f"schema version {version} in a root of version {root_version} (an unfinished "
+            f"migration: run zjhvo migrate {seq.parent})",
+        )
+    cams = list(info.cameras)
     rig = None
     try:
-        rig = RigCalibration.load(seq / layout.CALIBRATION)
+        rig = RigCalibration.load(seq / layout.CALIBRATION, versions=READS)
         if list(rig.names) != cams:
             add(layout.CALIBRATION, f"cameras {list(rig.names)} differ from sequence.json {cams}")
     except (ZjhvoError, yaml.YAMLError) as err:
@@ -134,7 +167,7 @@ def validate_sequence(
     n = None
     try:
         t = pq.read_table(seq / layout.FRAMES)
-        for problem in check_table("frames", t.schema):
+        for problem in check_table("frames", t.schema, version):
             add(layout.FRAMES, problem)
         n = t.num_rows
         fr = {c: t.column(c).to_numpy(zero_copy_only=False) for c in t.column_names}
@@ -149,58 +182,70 @@ def validate_sequence(
             add(layout.FRAMES, "rows with has_pose hold NaN")
         elif q.size and np.max(np.abs(np.linalg.norm(q, axis=1) - 1)) > 1e-6:
             add(layout.FRAMES, "rows with has_pose hold non-unit quaternions")
-        if meta.get("counts", {}).get("frames") != n:
-            add(
-                layout.FRAMES,
-                f"{n} rows but sequence.json counts {meta.get('counts', {}).get('frames')} frames",
-            )
+        if info.counts.frames != n:
+            add(layout.FRAMES, f"{n} rows but sequence.json counts {info.counts.frames} frames")
     except Exception as err:
         add(layout.FRAMES, f"unreadable: {err}")
     try:
         t = pq.read_table(seq / layout.POSES)
-        for problem in check_table("poses", t.schema):
+        for problem in check_table("poses", t.schema, version):
             add(layout.POSES, problem)
         pt = t.column("t_ns").to_numpy()
         if pt.size > 1 and not np.all(np.diff(pt) > 0):
             add(layout.POSES, "t_ns is not strictly increasing")
     except Exception as err:
         add(layout.POSES, f"unreadable: {err}")
-    try:
-        with h5py.File(seq / layout.IMAGES, "r") as h:
-            for c in cams:
-                try:
-                    for part in ("jpeg", "t_ns"):
-                        local_dataset(h, f"{c}/{part}", seq / layout.IMAGES)
-                except ZjhvoError as err:
-                    add(layout.IMAGES, f"camera {c}: {err.problem}")
-                    continue
-                if n is not None and (h[c]["jpeg"].shape[0] != n or h[c]["t_ns"].shape[0] != n):
-                    add(layout.IMAGES, f"camera {c}: {h[c]['jpeg'].shape[0]} images for {n} frames")
-                ct = h[c]["t_ns"][:]
-                if ct.size > 1 and not np.all(np.diff(ct) > 0):
-                    add(layout.IMAGES, f"camera {c}: t_ns is not strictly increasing")
-    except OSError as err:
-        add(layout.IMAGES, f"unreadable: {err}")
+    for problem in _check_images(seq / layout.IMAGES, cams, n, version):
+        add(layout.IMAGES, problem)
     if (seq / layout.PAIRS).is_file():
         try:
-            for problem in check_table("pairs", pq.read_schema(seq / layout.PAIRS)):
+            for problem in check_table("pairs", pq.read_schema(seq / layout.PAIRS), version):
                 add(layout.PAIRS, problem)
         except Exception as err:
             add(layout.PAIRS, f"unreadable: {err}")
     if decode and rig is not None and n:
-        f += _decode_all(seq, rig, n, jobs, progress)
+        f += _decode_all(seq, rig, n, jobs, progress, version)
     return f
 
 
-def _decode_range(args: tuple[str, str, int, int, int, int]) -> list[tuple[str, int, str]]:
-    path, cam, a, b, w, h = args
+def _check_images(path: Path, cams: list[str], n: int | None, version: int) -> list[str]:
+    """Findings for ``images.h5`` of schema ``version``: every camera's datasets inside the file,
+    one image and one stamp per frame, offsets that describe the bytes, stamps increasing."""
+    out: list[str] = []
+    try:
+        with h5py.File(path, "r") as h:
+            if file_version(h) != version:
+                out.append(f"schema version {file_version(h)}, sequence.json says {version}")
+                return out
+            for c in cams:
+                try:
+                    stamps = local_dataset(h, f"{c}/t_ns", path)[:]
+                    if version == 1:
+                        count = v1_images(h, c, path).shape[0]
+                    else:
+                        count = check_camera(h, c, path)
+                except ZjhvoError as err:
+                    out.append(f"camera {c}: {err.problem}")
+                    continue
+                if n is not None and (count != n or stamps.shape[0] != n):
+                    out.append(
+                        f"camera {c}: {count} images, {stamps.shape[0]} stamps for {n} frames"
+                    )
+                if stamps.size > 1 and not np.all(np.diff(stamps) > 0):
+                    out.append(f"camera {c}: t_ns is not strictly increasing")
+    except OSError as err:
+        out.append(f"unreadable: {err}")
+    return out
+
+
+def _decode_range(
+    args: tuple[str, str, int, int, int, int, int],
+) -> list[tuple[str, int, str]]:
+    path, cam, a, b, w, h, version = args
     bad = []
-    with h5py.File(path, "r") as f:
-        ds = f[cam]["jpeg"]
-        raw = f[cam].attrs.get("codec", "jpeg")
-        codec = raw.decode() if isinstance(raw, bytes) else str(raw)
+    with _images_of(Path(path), cam, version) as (read, codec):
         for k in range(a, b):
-            buf = ds[k]
+            buf = read(k)
             if not has_codec(buf, codec):
                 bad.append((cam, k, f"is not a {codec.upper()} (the codec named for {cam})"))
                 continue
@@ -214,13 +259,32 @@ def _decode_range(args: tuple[str, str, int, int, int, int]) -> list[tuple[str, 
     return bad
 
 
+@contextlib.contextmanager
+def _images_of(path: Path, cam: str, version: int) -> Iterator[tuple[Callable[[int], Any], str]]:
+    """(read(k) -> image k's bytes, codec) of one camera of an ``images.h5`` of ``version``."""
+    if version == 1:
+        with h5py.File(path, "r") as f:
+            yield v1_images(f, cam, path).__getitem__, group_codec(f[cam], path)
+        return
+    r = ImageReader(path)
+    try:
+        yield (lambda k: r.read(cam, k)), r.codec(cam)
+    finally:
+        r.close()
+
+
 def _decode_all(
-    seq: Path, rig: RigCalibration, n: int, jobs: int | None, progress: bool = False
+    seq: Path,
+    rig: RigCalibration,
+    n: int,
+    jobs: int | None,
+    progress: bool = False,
+    version: int = SCHEMA_VERSION,
 ) -> list[Finding]:
     jobs = jobs or os.cpu_count() or 1
     step = max(1, min(256, n // jobs + 1))
     tasks = [
-        (str(seq / layout.IMAGES), c.name, a, min(n, a + step), c.width, c.height)
+        (str(seq / layout.IMAGES), c.name, a, min(n, a + step), c.width, c.height, version)
         for c in rig.cameras
         for a in range(0, n, step)
     ]

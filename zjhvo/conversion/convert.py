@@ -4,17 +4,15 @@
 argument fails before any work. Each planned source is then opened through its kind, its camera
 images are synchronised into frames and stored, and its localisation and calibration are
 written, the same way for every kind. A sequence is written under a temporary name and renamed
-when complete (``writer.SequenceDraft``); sources run one by one or in processes (``--jobs``).
+when complete (``layout.draft.SequenceDraft``); sources run one by one or in processes (``--jobs``).
 """
 
 from __future__ import annotations
 
 import contextlib
 import hashlib
-import json
 import logging
 import multiprocessing as mp
-import os
 import threading
 import time
 from collections import Counter
@@ -29,14 +27,24 @@ from tqdm import tqdm
 
 from .. import layout, sources
 from ..calibration import RigCalibration
-from ..errors import CalibrationError, ProfileError, SourceError, ZjhvoError
+from ..errors import (
+    CalibrationError,
+    LayoutError,
+    ProfileError,
+    SchemaVersionError,
+    SourceError,
+    ZjhvoError,
+)
+from ..layout.documents import SequenceInfo
+from ..layout.draft import SequenceDraft, heal_root
+from ..layout.images import ImageWriter
+from ..layout.schema import SCHEMA_VERSION
+from ..layout.tables import write_table
 from ..profiles import Profile, load_profile
 from ..read.codecs import image_size
-from ..schema import SCHEMA_VERSION
 from ..sources.base import CameraImage, OpenOptions, SourceKind
 from .poses import PoseStream, frame_poses
 from .sync import CameraMsg, Frame, FrameSynchronizer
-from .writer import ImageStore, SequenceDraft, write_table
 
 log = logging.getLogger(__name__)
 
@@ -226,16 +234,18 @@ class _Hasher(threading.Thread):
 
 def _already_done(
     root: Path, name: str, files: list[Path], base: Path
-) -> tuple[bool, dict[str, Any] | None]:
+) -> tuple[bool, SequenceInfo | None]:
     """(skip?, previous sequence.json): skipped when the source's sha256 is the one recorded."""
     seq = root / name / layout.SEQUENCE_JSON
     if not seq.is_file():
         return False, None
     try:
-        prev = json.loads(seq.read_text())
-    except json.JSONDecodeError:
-        return False, None
-    src = prev.get("source", {})
+        prev = SequenceInfo.load(seq)
+    except SchemaVersionError:
+        raise
+    except LayoutError:
+        return False, None  # unreadable: converted again (the old copy is replaced)
+    src = prev.source
     same_files = src.get("files") == _fingerprint(files, base)
     if same_files and not src.get("sha256"):
         return True, prev
@@ -251,7 +261,7 @@ class _FrameSink:
     structurally broken image or one of another size than the camera's first is kept out of
     frames (its frame is dropped, counted by reason)."""
 
-    def __init__(self, profile: Profile, store: ImageStore) -> None:
+    def __init__(self, profile: Profile, store: ImageWriter) -> None:
         self.cams = profile.camera_names
         self.sync = FrameSynchronizer(
             self.cams, profile.sync.tolerance_ns, profile.sync.reorder_window_ns
@@ -331,15 +341,14 @@ def convert_job(job: Job, root: str | Path, opt: ConvertOptions) -> SequenceSumm
         skip, prev = (False, None) if opt.overwrite else _already_done(root, job.name, files, src)
         if prev is not None:
             if skip:
-                c = prev.get("counts", {})
                 return SequenceSummary(
                     job.name,
                     job.path,
                     "skipped",
-                    frames=c.get("frames", 0),
-                    frames_with_pose=c.get("frames_with_pose", 0),
-                    duration_s=prev.get("time_span", {}).get("duration_s", 0.0),
-                    path_length_m=prev.get("path_length_m", 0.0),
+                    frames=prev.counts.frames,
+                    frames_with_pose=prev.counts.frames_with_pose,
+                    duration_s=prev.time_span.duration_s,
+                    path_length_m=prev.path_length_m,
                 )
             raise ZjhvoError(
                 "a sequence of this name exists, converted from a different source",
@@ -359,7 +368,7 @@ def convert_job(job: Job, root: str | Path, opt: ConvertOptions) -> SequenceSumm
                 doc["source"]["sha256"] = hasher.digest
             doc["source"]["files"] = _fingerprint(files, src)
             doc["source"]["size"] = sum(f["size"] for f in doc["source"]["files"])
-            draft.write_json(layout.SEQUENCE_JSON, doc)
+            draft.write_info(SequenceInfo.from_dict(doc, draft.dir / layout.SEQUENCE_JSON))
             draft.publish(overwrite=opt.overwrite)
         except BaseException:
             if hasher and hasher.is_alive():
@@ -391,7 +400,7 @@ def _convert_source(
 ) -> dict[str, Any]:
     """Stream the source's images into frames, then write its poses and calibration."""
     src = Path(job.path)
-    store = ImageStore(draft.dir / layout.IMAGES, profile.camera_names)
+    store = ImageWriter(draft.dir / layout.IMAGES, profile.camera_names)
     sink = _FrameSink(profile, store)
     bar = tqdm(
         desc=job.name,
@@ -408,8 +417,7 @@ def _convert_source(
         sink.finish()
     finally:
         bar.close()
-        if store.f.id.valid:  # failed mid-stream: the draft is discarded
-            store.f.close()
+        store.abandon()  # a no-op after finish; failed mid-stream: the draft is discarded
     poses = source.localisation()
     rig = source.calibration(dict(sink.first_size))
     rep = source.report()
@@ -573,11 +581,9 @@ def convert(
     layout.check_writable_root(root)
     if opt.calibration and not Path(opt.calibration).is_file():
         raise CalibrationError("calibration file not found", path=opt.calibration)
-    layout.remove_partial_files(root, [layout.MANIFEST])
-    for stale in root.glob(f"{layout.TMP_PREFIX}*"):
-        _remove_stale(stale)
-    for old in root.glob(f"{layout.OLD_PREFIX}*"):
-        _restore_or_remove_old(root, old)
+    if (root / layout.MANIFEST).is_file():
+        layout.read_manifest(root)  # an older root: the error names `zjhvo migrate`
+    heal_root(root)
     results: list[SequenceSummary] = []
 
     def done(s: SequenceSummary) -> None:
@@ -633,50 +639,3 @@ def _remove_new_root(root: Path, existed: bool) -> None:
     if not existed:
         with contextlib.suppress(OSError):  # someone else put something there meanwhile: keep it
             root.rmdir()
-
-
-def _restore_or_remove_old(root: Path, old: Path) -> None:
-    """A run killed while replacing a sequence (``--overwrite``) leaves its previous copy as
-    ``.old-<name>-<id>``: put it back when the sequence is missing, else remove it."""
-    import shutil
-
-    name = old.name[len(layout.OLD_PREFIX) :].rsplit("-", 1)[0]
-    final = root / name
-    if (
-        old.is_dir()
-        and not old.is_symlink()
-        and not final.exists()
-        and (old / layout.SEQUENCE_JSON).is_file()
-    ):
-        try:
-            os.rename(old, final)
-            log.warning("%s: restored the copy a killed --overwrite run had moved aside", final)
-            return
-        except OSError:
-            pass
-    if old.is_dir() and not old.is_symlink():
-        shutil.rmtree(old, ignore_errors=True)
-
-
-def _remove_stale(path: Path) -> None:
-    """Drafts left by a crashed run on *this* host (its process is gone) are removed; live ones,
-    and every draft of another host (whose processes this host cannot see), are left alone.
-    Drafts are named ``.tmp-<name>-<host>-<pid>-<id>``."""
-    import shutil
-
-    parts = path.name[len(layout.TMP_PREFIX) :].rsplit("-", 3)
-    if len(parts) != 4 or parts[1] != layout.host_id() or path.is_symlink():
-        return
-    try:
-        pid = int(parts[2])
-    except ValueError:
-        return
-    try:
-        os.kill(pid, 0)
-        alive = pid != os.getpid()
-    except ProcessLookupError:
-        alive = False
-    except PermissionError:
-        alive = True
-    if not alive:
-        shutil.rmtree(path, ignore_errors=True)

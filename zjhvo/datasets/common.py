@@ -8,8 +8,8 @@ import numpy as np
 import torch
 
 from ..calibration import CameraCalibration
-from ..dataset import Dataset, Sequence
 from ..errors import LayoutError, ProfileError
+from ..layout.root import Root, Sequence
 from ..pairs.splits import load_split, split_sequences
 from .decode import decode_chw_into, decode_resized
 
@@ -26,7 +26,7 @@ def set_opencv_threads(n: int | None) -> None:
 
 
 def select_sequences(
-    ds: Dataset,
+    ds: Root,
     split: str | None,
     split_file: str | Path | None,
     sequences: list[str] | tuple[str, ...] | None,

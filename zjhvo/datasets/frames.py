@@ -10,9 +10,9 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset as TorchDataset
 
-from ..dataset import Dataset
 from ..errors import ProfileError
 from ..geometry import pose3_of, relative_pose
+from ..layout.root import Root
 from .common import CameraSet, select_sequences, set_opencv_threads, to_image_tensor
 
 
@@ -46,7 +46,7 @@ class FrameDataset(TorchDataset):
         if image_dtype not in ("uint8", "float32"):
             raise ProfileError("image_dtype must be 'uint8' or 'float32'")
         set_opencv_threads(opencv_threads)
-        self.ds = Dataset(root)
+        self.ds = Root(root)
         self.names = select_sequences(self.ds, split, split_file, sequences)
         self.mode, self.stride, self.image_dtype = mode, int(stride), image_dtype
         self.cams = {n: CameraSet(self.ds[n], cameras, size) for n in self.names}

@@ -19,11 +19,11 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset as TorchDataset
 
-from ..dataset import Dataset
 from ..errors import PairsError, ProfileError
 from ..flow.grid import BevGrid, Region
 from ..flow.render import camera_footprint_np, flow_mask, flow_numpy, ground_points
 from ..geometry import pose3_of, relative_pose
+from ..layout.root import Root
 from ..pairs.index import load_pair_index
 from ..pairs.sampler import SharedEpoch, draw_partners, stable_key, uniform
 from .common import CameraSet, select_sequences, set_opencv_threads
@@ -75,7 +75,7 @@ class PairDataset(TorchDataset):
         if int(stride) != stride or stride < 1:
             raise ProfileError(f"stride must be a whole number >= 1, got {stride!r}")
         set_opencv_threads(opencv_threads)
-        self.ds = Dataset(root)
+        self.ds = Root(root)
         self.names = select_sequences(self.ds, split, split_file, sequences)
         grid = grid or BevGrid()
         self.grid, self.region = grid, grid.region(region)

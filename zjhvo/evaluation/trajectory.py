@@ -158,10 +158,10 @@ def read_trajectory(
     """
     s = str(spec)
     if "::" in s and not Path(s).exists():
-        from ..dataset import Dataset
+        from ..layout.root import Root
 
         root, name = s.split("::", 1)
-        seq = Dataset(root)[name]
+        seq = Root(root)[name]
         ok = seq.has_pose
         return Trajectory(np.asarray(seq.t_ns)[ok], seq.T_map_ego[ok], name)
     path = Path(s)

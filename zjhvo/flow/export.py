@@ -12,11 +12,11 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from ..dataset import Dataset
 from ..errors import LayoutError, OutputError, PairsError, ProfileError, ZjhvoError
 from ..layout import atomic_output, remove_partial_files, save_figure
+from ..layout.root import Root
+from ..layout.schema import SCHEMA_VERSION
 from ..pairs.index import load_pair_index
-from ..schema import SCHEMA_VERSION
 from .grid import BevGrid
 from .ipm import PhotometricCheck
 from .render import flow_and_mask
@@ -49,12 +49,11 @@ def estimate_flow_export(
 ) -> dict[str, int]:
     """``{"pairs": P, "bytes": B}``: how many pairs ``render_flow`` would write and the bytes of
     their arrays before compression (flow float32 2 x h x w plus the mask, per pair)."""
-    ds = Dataset(root)
+    ds = Root(root)
     names = ds.select(sequences)
     _check_camera(ds, names, options.camera)
-    import pyarrow.parquet as pq
-
     from ..layout import PAIRS
+    from ..layout.pairs_table import count_pairs
 
     total = 0
     for n in names:
@@ -63,13 +62,13 @@ def estimate_flow_export(
             raise PairsError(
                 "no pairs.parquet", path=ds[n].dir, hint="build it first: zjhvo build-pairs ROOT"
             )
-        total += pq.read_metadata(path).num_rows
+        total += count_pairs(path)
     P = total if options.pairs is None else min(options.pairs, total)
     reg = options.grid.region(options.region)
     return {"pairs": P, "bytes": P * reg.height * reg.width * (2 * 4 + 1)}
 
 
-def _check_camera(ds: Dataset, names: list[str], camera: str | None) -> None:
+def _check_camera(ds: Root, names: list[str], camera: str | None) -> None:
     for n in names if camera else []:
         rig = ds[n].calibration
         if camera not in rig.names:
@@ -80,7 +79,7 @@ def _check_camera(ds: Dataset, names: list[str], camera: str | None) -> None:
             )
 
 
-def _chosen_pairs(ds: Dataset, sequences: list[str], n: int | None, seed: int):
+def _chosen_pairs(ds: Root, sequences: list[str], n: int | None, seed: int):
     rows = []
     for name in sequences:
         idx = load_pair_index(ds[name])
@@ -117,7 +116,7 @@ def render_flow(
     """Write flow for the chosen pairs to ``output`` (HDF5); ``png`` previews next to it."""
     from ..geometry import relative_pose
 
-    ds = Dataset(root)
+    ds = Root(root)
     names = ds.select(sequences)
     _check_camera(ds, names, options.camera)
     out = Path(output)
@@ -211,7 +210,7 @@ def render_flow(
 
 
 def preview_png(
-    ds: Dataset,
+    ds: Root,
     sequence: str,
     i: int,
     j: int,

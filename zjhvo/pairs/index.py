@@ -6,12 +6,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import pyarrow.parquet as pq
 
 from .. import layout
-from ..dataset import Sequence
 from ..errors import PairsError
-from .build import frames_digest, read_pairs_meta
+from ..layout.pairs_table import read_pairs, read_pairs_meta
+from ..layout.root import Sequence
+from .build import frames_digest
 
 KINDS = ("standard", "high")
 
@@ -82,12 +82,12 @@ def load_pair_index(seq: Sequence, check_stale: bool = True) -> PairIndex:
             path=path,
             hint="rebuild: zjhvo build-pairs --overwrite",
         )
-    t = pq.read_table(path, columns=["i", "j", "tx", "ty", "dyaw", "kind"])
-    i = t.column("i").to_numpy()
-    j = t.column("j").to_numpy()
-    kind = np.asarray(t.column("kind").to_numpy(zero_copy_only=False)).astype(str)
-    pose3 = np.stack([t.column(c).to_numpy() for c in ("tx", "ty", "dyaw")], 1)
-    return PairIndex.from_columns(seq.name, len(seq), i, j, kind, pose3, meta.get("params"))
+    t = read_pairs(path, columns=["i", "j", "tx", "ty", "dyaw", "kind"])
+    kind = np.where(t["high"], "high", "standard")
+    pose3 = np.stack([t["tx"], t["ty"], t["dyaw"]], 1)
+    return PairIndex.from_columns(
+        seq.name, len(seq), t["i"], t["j"], kind, pose3, meta.get("params")
+    )
 
 
 def load_pair_indices(
@@ -99,10 +99,10 @@ def load_pair_indices(
 ) -> dict[str, PairIndex]:
     """The pair indices of several sequences of ``root``, chosen by name or by split part
     (``"train"``/``"test"``); ``kind`` keeps only ``"high"`` or ``"standard"`` partners."""
-    from ..dataset import Dataset
+    from ..layout.root import Root
     from .splits import load_split, split_sequences
 
-    ds = Dataset(root)
+    ds = Root(root)
     names = sequences or (
         split_sequences(load_split(split_file or "paper"), ds.names, split) if split else ds.names
     )

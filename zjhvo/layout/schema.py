@@ -3,10 +3,13 @@
 Version history (also in ``schema/versions.json``):
 
 - 1 (2026-12): initial layout.
+- 2 (2026-12): ``images.h5`` per camera ``bytes`` + ``offsets`` (read through public HDF5 calls);
+  ``sequence.json`` one typed document; ``pairs.parquet`` ``kind`` a dictionary column and the
+  derived ``dt_s``/``dist_m``/``yaw_deg`` float32. Migration: ``zjhvo migrate ROOT``.
 
 A reader refuses a dataset whose major version is newer than ``SCHEMA_VERSION``. For an older one
 it names the migration when ``MIGRATIONS`` has one (``zjhvo migrate ROOT``), and otherwise says to
-re-convert. Version 1 is the first, so ``MIGRATIONS`` is empty today.
+re-convert.
 """
 
 from __future__ import annotations
@@ -16,13 +19,15 @@ from functools import cache
 from pathlib import Path
 from typing import Any
 
-from .errors import LayoutError, SchemaVersionError
-from .resources import data_dir
+from ..errors import LayoutError, SchemaVersionError
+from ..resources import data_dir
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 
-#: from-version -> (description, function(root)) bringing a root to from-version + 1
-MIGRATIONS: dict[int, tuple[str, object]] = {}
+#: from-version -> what its migration (``zjhvo migrate``, ``zjhvo.layout.migrate``) changes
+MIGRATIONS: dict[int, str] = {
+    1: "images.h5 vlen -> bytes + offsets; pairs.parquet kind as dictionary, derived floats float32",
+}
 
 _ARROW_TYPES = {
     "int32": "int32",
@@ -31,6 +36,7 @@ _ARROW_TYPES = {
     "float64": "double",
     "bool": "bool",
     "string": "string",
+    "dictionary": "dictionary<values=string, indices=int8, ordered=0>",
 }
 
 
@@ -50,8 +56,9 @@ def load(name: str) -> dict[str, Any]:
     return doc
 
 
-def check_version(found: Any, path: str | Path) -> None:
-    """Refuse documents of a newer (or unknown) schema version, name the migration for older."""
+def check_version(found: Any, path: str | Path, root: str | Path | None = None) -> None:
+    """Refuse documents of a newer (or unknown) schema version, name the migration for older
+    (``zjhvo migrate ROOT``, with ``root`` or else the document's folder's parent)."""
     if not isinstance(found, int):
         raise LayoutError(f"schema_version is {found!r}, expected an integer", path=path)
     if found > SCHEMA_VERSION:
@@ -62,9 +69,8 @@ def check_version(found: Any, path: str | Path) -> None:
         )
     if found < SCHEMA_VERSION:
         if all(v in MIGRATIONS for v in range(found, SCHEMA_VERSION)):
-            hint = (
-                f"run `zjhvo migrate {Path(path).parent}` to bring it to version {SCHEMA_VERSION}"
-            )
+            where = root if root is not None else _root_of(Path(path))
+            hint = f"run `zjhvo migrate {where}` to bring it to version {SCHEMA_VERSION}"
         else:
             hint = (
                 f"no migration from version {found} exists; re-convert the source with this zjhvo"
@@ -72,16 +78,29 @@ def check_version(found: Any, path: str | Path) -> None:
         raise SchemaVersionError(f"written with old schema version {found}", path=path, hint=hint)
 
 
+def _root_of(path: Path) -> Path:
+    """The root a layout file belongs to: its folder for ``zjhvo.json``, else the parent's."""
+    return path.parent if path.name == "zjhvo.json" else path.parent.parent
+
+
 def table_columns(name: str) -> list[dict[str, Any]]:
     return list(load(name)["columns"])
 
 
-def check_table(name: str, arrow_schema: Any) -> list[str]:
-    """Findings (empty when fine) comparing a pyarrow schema with ``schema/<name>.json``."""
+#: column types that version 1 wrote where version 2 writes others (read by validate, migrate)
+V1_TYPES = {
+    "pairs": {"dt_s": "float64", "dist_m": "float64", "yaw_deg": "float64", "kind": "string"},
+}
+
+
+def check_table(name: str, arrow_schema: Any, version: int = SCHEMA_VERSION) -> list[str]:
+    """Findings (empty when fine) comparing a pyarrow schema with ``schema/<name>.json`` (as
+    written by schema ``version``)."""
     findings = []
+    old = V1_TYPES.get(name, {}) if version == 1 else {}
     present = {f.name: str(f.type) for f in arrow_schema}
     for col in table_columns(name):
-        want = _ARROW_TYPES[col["type"]]
+        want = _ARROW_TYPES[old.get(col["name"], col["type"])]
         got = present.get(col["name"])
         if got is None:
             if col.get("required", False):

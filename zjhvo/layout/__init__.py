@@ -1,0 +1,118 @@
+"""The on-disk layout, owned here and nowhere else (schema version 2; version 1 read to migrate).
+
+- ``names``: the files of a root and a sequence, safe sequence names, the writer's id;
+- ``files``: atomic writes that never follow a link, the umask's file modes, partial-file cleanup;
+- ``schema``: the machine-readable schema (``schema/``), version checks and the migrations;
+- ``manifest``: ``zjhvo.json`` under the root lock; ``checksums``: ``checksums.sha256``;
+- ``documents``: ``SequenceInfo``, the typed ``sequence.json``;
+- ``tables``: the Parquet tables; ``pairs_table``: ``pairs.parquet`` and its metadata;
+- ``images``: ``images.h5``, writer and reader (public HDF5 calls only);
+- ``draft``: a sequence written under a temporary name and published by one rename;
+- ``root``: ``Root`` and ``Sequence``, the readers; ``migrate``: version 1 to 2.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from .checksums import (
+    checksums_match,
+    read_checksums,
+    sha256_file,
+    update_checksums,
+    write_checksums,
+)
+from .files import (
+    atomic_output,
+    atomic_write_bytes,
+    atomic_write_text,
+    check_writable_root,
+    create_temporary,
+    ensure_parent,
+    remove_partial_files,
+    save_figure,
+)
+from .manifest import (
+    LOCK,
+    read_manifest,
+    refresh_manifest,
+    root_lock,
+    sequence_dirs,
+    write_manifest,
+)
+from .names import (
+    CALIBRATION,
+    CHECKSUMS,
+    FRAMES,
+    IMAGES,
+    MANIFEST,
+    OLD_PREFIX,
+    PAIRS,
+    PAIRS_STATS,
+    POSES,
+    SEQUENCE_JSON,
+    TMP_PREFIX,
+    check_sequence_name,
+    host_id,
+    sanitise_name,
+    writer_id,
+)
+from .schema import SCHEMA_VERSION
+
+__all__ = [
+    "CALIBRATION",
+    "CHECKSUMS",
+    "FRAMES",
+    "IMAGES",
+    "LOCK",
+    "MANIFEST",
+    "OLD_PREFIX",
+    "PAIRS",
+    "PAIRS_STATS",
+    "POSES",
+    "SCHEMA_VERSION",
+    "SEQUENCE_JSON",
+    "TMP_PREFIX",
+    "Root",
+    "Sequence",
+    "SequenceInfo",
+    "atomic_output",
+    "atomic_write_bytes",
+    "atomic_write_text",
+    "check_sequence_name",
+    "check_writable_root",
+    "checksums_match",
+    "create_temporary",
+    "ensure_parent",
+    "host_id",
+    "read_checksums",
+    "read_manifest",
+    "refresh_manifest",
+    "remove_partial_files",
+    "root_lock",
+    "sanitise_name",
+    "save_figure",
+    "sequence_dirs",
+    "sha256_file",
+    "update_checksums",
+    "write_checksums",
+    "write_manifest",
+    "writer_id",
+]
+
+_LAZY = {
+    "Root": ".root",
+    "Sequence": ".root",
+    "SequenceInfo": ".documents",
+}
+
+
+def __getattr__(name: str) -> Any:
+    """The readers load on first use (they import OpenCV and the calibration model)."""
+    if name in _LAZY:
+        import importlib
+
+        value = getattr(importlib.import_module(_LAZY[name], __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'zjhvo.layout' has no attribute {name!r}")

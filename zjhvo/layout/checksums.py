@@ -1,0 +1,68 @@
+"""``checksums.sha256`` of a sequence: every file's sha256, updated with each artifact."""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+
+from ..errors import LayoutError
+from .files import atomic_write_text
+from .names import CHECKSUMS
+
+
+def sha256_file(path: Path, bufsize: int = 1 << 22) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as f:
+        while chunk := f.read(bufsize):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def write_checksums(seq_dir: Path) -> None:
+    lines = []
+    for p in sorted(seq_dir.iterdir()):
+        if p.is_file() and p.name != CHECKSUMS and not p.name.startswith("."):
+            lines.append(f"{sha256_file(p)}  {p.name}")
+    atomic_write_text(seq_dir / CHECKSUMS, "\n".join(lines) + "\n")
+
+
+def update_checksums(seq_dir: Path, names: list[str], known: dict[str, str] | None = None) -> None:
+    """Re-hash only ``names`` in ``checksums.sha256`` (the other entries are kept as they are);
+    names whose file is gone are dropped; ``known``: digests computed while writing (not read
+    again). Without a checksums file, every file is hashed."""
+    try:
+        sums = read_checksums(seq_dir)
+    except LayoutError:
+        write_checksums(seq_dir)
+        return
+    for n in names:
+        p = seq_dir / n
+        if p.is_file():
+            sums[n] = (known or {}).get(n) or sha256_file(p)
+        else:
+            sums.pop(n, None)
+    atomic_write_text(seq_dir / CHECKSUMS, "".join(f"{d}  {n}\n" for n, d in sorted(sums.items())))
+
+
+def checksums_match(seq_dir: Path, names: list[str]) -> bool:
+    """Whether every one of ``names`` exists and is listed in ``checksums.sha256`` with its digest."""
+    try:
+        sums = read_checksums(seq_dir)
+    except LayoutError:
+        return False
+    return all((seq_dir / n).is_file() and sums.get(n) == sha256_file(seq_dir / n) for n in names)
+
+
+def read_checksums(seq_dir: Path) -> dict[str, str]:
+    path = seq_dir / CHECKSUMS
+    if not path.is_file():
+        raise LayoutError("no checksums.sha256", path=seq_dir)
+    out = {}
+    for n, line in enumerate(path.read_text().splitlines(), 1):
+        if not line.strip():
+            continue
+        digest, _, name = line.partition("  ")
+        if len(digest) != 64 or not name:
+            raise LayoutError(f"malformed line {n}", path=path)
+        out[name] = digest
+    return out

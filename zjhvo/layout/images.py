@@ -1,0 +1,331 @@
+"""The image store ``images.h5``: writer and reader, schema version 2 (and version 1 for reading).
+
+Version 2, per camera group ``/<cam>/``:
+
+- ``bytes``: 1-D uint8, the encoded images concatenated in frame order (chunked, unfiltered);
+- ``offsets``: int64 ``(N + 1,)``, image k is ``bytes[offsets[k]:offsets[k + 1]]``;
+- ``t_ns``: int64 ``(N,)``, the camera's own stamp of each frame;
+- attributes ``codec`` (``jpeg``/``png``), ``encoded_by`` (``source``/``zjhvo``) and, for
+  images zjhvo encoded, ``quality`` and ``raw_encoding``.
+
+Version 1 kept each image as one element of a vlen-uint8 dataset ``/<cam>/jpeg``; it is read
+(through h5py, element by element) only to validate and to migrate it.
+
+Reads use public HDF5 calls only: the file position of each chunk of ``bytes`` comes from
+``H5Dget_chunk_info_by_coord`` (h5py ``DatasetID.get_chunk_info_by_coord``; a contiguous dataset:
+``get_offset``), checked once per process, then image k is one ``os.pread`` per chunk it spans.
+Where the storage does not allow that (filters, unallocated chunks, a check that fails) the read
+is an h5py slice, which is always right, only slower.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from ..errors import LayoutError
+from .schema import SCHEMA_VERSION
+
+CODECS = ("jpeg", "png")
+CHUNK_BYTES = 1 << 20
+
+
+def local_dataset(f: h5py.File | h5py.Group, name: str, path: Path) -> h5py.Dataset:
+    """The dataset ``name`` of ``f`` if its data lives inside the file: every link on the way a
+    hard link (no external or soft link), not virtual, no external storage; else ``LayoutError``."""
+    node: h5py.Group | h5py.Dataset = f
+    parts = [p for p in name.split("/") if p]
+    for k, part in enumerate(parts):
+        link = node.get(part, getlink=True)
+        here = "/" + "/".join(parts[: k + 1])
+        if link is None:
+            raise LayoutError(f"no {here} in images.h5", path=path, hint="re-convert the sequence")
+        if not isinstance(link, h5py.HardLink):
+            raise LayoutError(
+                f"{here} is a {type(link).__name__} (a link to data outside the file is refused)",
+                path=path,
+                hint="re-convert the sequence; never link data into a root",
+            )
+        node = node[part]
+    if not isinstance(node, h5py.Dataset):
+        raise LayoutError(f"/{name} is not a dataset", path=path)
+    if node.is_virtual or node.external:
+        raise LayoutError(
+            f"/{name} keeps its data outside the file (virtual or external storage): refused",
+            path=path,
+        )
+    return node
+
+
+def _attr_str(v: Any) -> str:
+    return v.decode() if isinstance(v, bytes) else str(v)
+
+
+def group_codec(g: h5py.Group, path: Path) -> str:
+    """A camera group's ``codec`` attribute (``jpeg`` where absent, as in early version-1 files)."""
+    c = _attr_str(g.attrs.get("codec", "jpeg"))
+    if c not in CODECS:
+        raise LayoutError(
+            f"camera {g.name.strip('/')} stores images as {c!r}; this zjhvo reads jpeg and png",
+            path=path,
+            hint="upgrade zjhvo",
+        )
+    return c
+
+
+def file_version(f: h5py.File) -> int:
+    """The schema version an ``images.h5`` was written with (its ``schema_version`` attribute)."""
+    v = f.attrs.get("schema_version")
+    return int(v) if v is not None else 1
+
+
+class ImageWriter:
+    """Appends encoded images per camera to a new ``images.h5`` (schema 2) in batches of
+    ``batch`` frames (bounded memory); ``describe`` records each camera's codec."""
+
+    def __init__(
+        self,
+        path: Path,
+        cameras: tuple[str, ...],
+        batch: int = 64,
+        chunk_bytes: int = CHUNK_BYTES,
+    ) -> None:
+        self.path = Path(path)
+        self.f = h5py.File(self.path, "w")
+        self.f.attrs["schema_version"] = SCHEMA_VERSION
+        self.f.attrs["cameras"] = json.dumps(list(cameras))
+        self.cameras = cameras
+        self.n = 0
+        self.batch = batch
+        self._buf: list[tuple[dict[str, bytes], dict[str, int]]] = []
+        self._end = dict.fromkeys(cameras, 0)
+        self._bytes, self._off, self._t = {}, {}, {}
+        for c in cameras:
+            g = self.f.create_group(c)
+            self._bytes[c] = g.create_dataset(
+                "bytes", shape=(0,), maxshape=(None,), dtype=np.uint8, chunks=(chunk_bytes,)
+            )
+            self._off[c] = g.create_dataset(
+                "offsets", shape=(1,), maxshape=(None,), dtype=np.int64, chunks=(8192,)
+            )
+            self._off[c][0] = 0
+            self._t[c] = g.create_dataset(
+                "t_ns", shape=(0,), maxshape=(None,), dtype=np.int64, chunks=(8192,)
+            )
+
+    def describe(self, cam: str, codec: str, encoded_by: str, **extra: Any) -> None:
+        """Record a camera's codec (``jpeg``/``png``), who encoded it (``source``/``zjhvo``) and
+        extras (``quality``, ``raw_encoding``) as attributes of its group."""
+        g = self.f[cam]
+        g.attrs["codec"] = codec
+        g.attrs["encoded_by"] = encoded_by
+        for k, v in extra.items():
+            g.attrs[k] = v
+
+    def append(self, images: dict[str, bytes], stamps: dict[str, int]) -> int:
+        """Queue one frame (each camera's encoded bytes and stamp); returns its frame number."""
+        self._buf.append((images, stamps))
+        k = self.n + len(self._buf) - 1
+        if len(self._buf) >= self.batch:
+            self.flush()
+        return k
+
+    def flush(self) -> None:
+        if not self._buf:
+            return
+        a, b = self.n, self.n + len(self._buf)
+        for c in self.cameras:
+            parts = [im[c] for im, _ in self._buf]
+            sizes = np.fromiter((len(p) for p in parts), np.int64, len(parts))
+            start = self._end[c]
+            ends = start + np.cumsum(sizes)
+            data = np.frombuffer(b"".join(parts), np.uint8)
+            ds = self._bytes[c]
+            ds.resize((int(ends[-1]),))
+            if data.size:
+                ds[start : int(ends[-1])] = data
+            self._off[c].resize((b + 1,))
+            self._off[c][a + 1 : b + 1] = ends
+            self._t[c].resize((b,))
+            self._t[c][a:b] = np.fromiter((s[c] for _, s in self._buf), np.int64, len(parts))
+            self._end[c] = int(ends[-1])
+        self.n = b
+        self._buf.clear()
+
+    def close(self) -> None:
+        if self.f.id.valid:
+            self.flush()
+            self.f.close()
+
+    def abandon(self) -> None:
+        """Close without flushing (the file is being discarded)."""
+        if self.f.id.valid:
+            self.f.close()
+
+
+class _Camera:
+    """One camera of an open version-2 file: its offsets and where its chunks lie in the file."""
+
+    def __init__(self, f: h5py.File, cam: str, path: Path) -> None:
+        self.name = cam
+        self.ds = local_dataset(f, f"{cam}/bytes", path)
+        self.offsets = local_dataset(f, f"{cam}/offsets", path)[:].astype(np.int64)
+        self.codec = group_codec(f[cam], path)
+        self.n = self.offsets.size - 1
+        if (
+            self.offsets.size < 1
+            or self.offsets[0] != 0
+            or self.offsets[-1] != self.ds.shape[0]
+            or np.any(np.diff(self.offsets) < 0)
+        ):
+            raise LayoutError(
+                f"camera {cam}: offsets do not describe its bytes (not 0..{self.ds.shape[0]}, "
+                "non-decreasing)",
+                path=path,
+                hint="re-convert the sequence; run zjhvo validate",
+            )
+        # where the chunk data lie: -1 not looked up yet, -2 not readable by offset
+        self.chunk = self.ds.chunks[0] if self.ds.chunks else 0
+        self.contiguous: int | None = None
+        self.direct = self.ds.compression is None and not self.ds.shuffle and not self.ds.fletcher32
+        if self.direct and not self.chunk:
+            off = self.ds.id.get_offset()
+            self.contiguous = None if off is None else int(off)
+            self.direct = self.contiguous is not None
+        n_chunks = -(-self.ds.shape[0] // self.chunk) if self.chunk else 0
+        self.file_pos = np.full(n_chunks, -1, np.int64)
+
+    def _chunk_pos(self, c: int) -> int:
+        p = int(self.file_pos[c])
+        if p == -1:
+            info = self.ds.id.get_chunk_info_by_coord((c * self.chunk,))
+            ok = (
+                info.byte_offset is not None
+                and info.filter_mask == 0
+                and info.size == self.chunk * self.ds.dtype.itemsize
+            )
+            p = int(info.byte_offset) if ok else -2
+            self.file_pos[c] = p
+        return p
+
+    def read_direct(self, fd: int, a: int, b: int) -> bytes | None:
+        """Bytes ``[a, b)`` of the dataset by ``pread``, or None where storage does not allow."""
+        if not self.direct:
+            return None
+        if self.contiguous is not None:
+            return os.pread(fd, b - a, self.contiguous + a)
+        if b == a:
+            return b""
+        C = self.chunk
+        c0, c1 = a // C, (b - 1) // C
+        if c0 == c1:
+            p = self._chunk_pos(c0)
+            return None if p < 0 else os.pread(fd, b - a, p + a - c0 * C)
+        pieces = []
+        for c in range(c0, c1 + 1):
+            p = self._chunk_pos(c)
+            if p < 0:
+                return None
+            lo, hi = max(a, c * C), min(b, (c + 1) * C)
+            pieces.append(os.pread(fd, hi - lo, p + lo - c * C))
+        return b"".join(pieces)
+
+
+def check_camera(f: h5py.File, cam: str, path: Path) -> int:
+    """The number of images of ``cam`` in a version-2 file, after checking its datasets (inside
+    the file), its codec and that its offsets describe its bytes; ``LayoutError`` otherwise."""
+    return _Camera(f, cam, path).n
+
+
+class ImageReader:
+    """Reads images of one version-2 ``images.h5``: ``read(cam, k)`` is the stored bytes of frame
+    k. Holds an h5py handle and a raw fd; make one per process (``Sequence`` does, after a fork)."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        try:
+            self.f = h5py.File(self.path, "r", rdcc_nbytes=4 << 20)
+        except OSError as err:
+            raise LayoutError(f"cannot open images.h5: {err}", path=self.path) from err
+        version = file_version(self.f)
+        if version != SCHEMA_VERSION:
+            self.f.close()
+            raise LayoutError(
+                f"images.h5 has schema version {version}, this reader reads {SCHEMA_VERSION}",
+                path=self.path,
+                hint=f"run `zjhvo migrate {self.path.parent.parent}`",
+            )
+        self.fd = os.open(self.path, os.O_RDONLY | getattr(os, "O_CLOEXEC", 0))
+        self._cams: dict[str, _Camera] = {}
+        self._checked: set[str] = set()
+
+    def camera(self, cam: str) -> _Camera:
+        c = self._cams.get(cam)
+        if c is None:
+            if cam not in self.f:
+                raise LayoutError(f"no camera {cam!r} in images.h5", path=self.path)
+            c = self._cams[cam] = _Camera(self.f, cam, self.path)
+            self._verify(c)
+        return c
+
+    def _verify(self, c: _Camera) -> None:
+        """Compare the direct reads of the first and last image with h5py's; on any mismatch the
+        camera is read through h5py only."""
+        for k in {0, c.n - 1} if c.n else set():
+            a, b = int(c.offsets[k]), int(c.offsets[k + 1])
+            got = c.read_direct(self.fd, a, b)
+            if got is not None and got != c.ds[a:b].tobytes():
+                c.direct = False
+
+    def codec(self, cam: str) -> str:
+        return self.camera(cam).codec
+
+    def attrs(self, cam: str) -> dict[str, Any]:
+        """The camera group's attributes (codec, encoded_by, quality, raw_encoding)."""
+        self.camera(cam)
+        return camera_attrs(self.f[cam])
+
+    def count(self, cam: str) -> int:
+        return self.camera(cam).n
+
+    def t_ns(self, cam: str) -> np.ndarray:
+        return local_dataset(self.f, f"{cam}/t_ns", self.path)[:]
+
+    def read(self, cam: str, k: int) -> np.ndarray:
+        """The stored bytes of ``cam``'s image ``k`` as a uint8 array."""
+        c = self.camera(cam)
+        k = int(k)
+        if not 0 <= k < c.n:
+            raise IndexError(f"frame {k} out of range 0..{c.n - 1} for camera {cam}")
+        a, b = int(c.offsets[k]), int(c.offsets[k + 1])
+        raw = c.read_direct(self.fd, a, b)
+        if raw is None or len(raw) != b - a:
+            return c.ds[a:b]
+        return np.frombuffer(raw, np.uint8)
+
+    def close(self) -> None:
+        if self.f.id.valid:
+            self.f.close()
+        os.close(self.fd)
+
+
+def v1_images(f: h5py.File, cam: str, path: Path) -> h5py.Dataset:
+    """The vlen dataset ``/<cam>/jpeg`` of a version-1 file (``ds[k]`` is image k's bytes)."""
+    return local_dataset(f, f"{cam}/jpeg", path)
+
+
+def camera_attrs(g: h5py.Group) -> dict[str, Any]:
+    """A camera group's attributes as plain Python values."""
+    out: dict[str, Any] = {}
+    for k, v in g.attrs.items():
+        if isinstance(v, bytes):
+            v = v.decode()
+        elif isinstance(v, np.generic):
+            v = v.item()
+        out[k] = v
+    return out

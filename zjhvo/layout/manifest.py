@@ -1,0 +1,93 @@
+"""The root manifest ``zjhvo.json``: read, written under the root lock, listed from disk."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+from collections.abc import Iterator
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+from ..errors import LayoutError, OutputError
+from .files import atomic_write_text
+from .names import MANIFEST, SEQUENCE_JSON, check_sequence_name, writer_id
+from .schema import SCHEMA_VERSION, check_document, check_version
+
+
+def read_manifest(root: Path, versions: tuple[int, ...] | None = None) -> dict[str, Any]:
+    """``zjhvo.json`` checked against its schema; ``versions``: schema versions accepted besides
+    this zjhvo's (an older one is otherwise refused with the migration to run)."""
+    path = root / MANIFEST
+    if not path.is_file():
+        raise LayoutError(
+            "not a zjhvo dataset (no zjhvo.json)",
+            path=root,
+            hint="convert recordings into it first: zjhvo convert SRC -o ROOT",
+        )
+    try:
+        doc = json.loads(path.read_text())
+    except json.JSONDecodeError as err:
+        raise LayoutError(f"zjhvo.json is not valid JSON: {err}", path=path) from err
+    if not isinstance(doc, dict) or doc.get("format") != "zjhvo":
+        raise LayoutError("zjhvo.json does not say format 'zjhvo'", path=path)
+    if versions is None or doc.get("schema_version") not in versions:
+        check_version(doc.get("schema_version"), path)
+    findings = check_document("zjhvo", doc)
+    if findings:
+        raise LayoutError("; ".join(findings), path=path)
+    for name in doc["sequences"]:
+        check_sequence_name(root, name, path)
+    return doc
+
+
+LOCK = ".zjhvo.lock"
+
+
+@contextlib.contextmanager
+def root_lock(root: Path) -> Iterator[None]:
+    """An exclusive lock on the root (``fcntl.flock`` on ``<root>/.zjhvo.lock``): writers of the
+    root manifest hold it, so concurrent converts into one root keep every sequence."""
+    import fcntl
+
+    try:
+        fd = os.open(root / LOCK, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o666)
+    except OSError as err:
+        raise OutputError(
+            f"cannot open the root's lock file: {err.strerror}",
+            path=root / LOCK,
+            hint="it must be a plain file the writer can open (not a link); remove it if unsure",
+        ) from err
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
+def refresh_manifest(root: Path) -> None:
+    """Rewrite the manifest from the complete sequences on disk, under the root lock (the listing
+    and the write are one step, so a sequence another process published meanwhile stays)."""
+    with root_lock(root):
+        write_manifest(root, [p.name for p in sequence_dirs(root)])
+
+
+def write_manifest(root: Path, sequences: list[str]) -> None:
+    doc = {
+        "format": "zjhvo",
+        "schema_version": SCHEMA_VERSION,
+        "sequences": sorted(set(sequences)),
+        "writer": writer_id(),
+        "updated": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+    }
+    atomic_write_text(root / MANIFEST, json.dumps(doc, indent=2) + "\n")
+
+
+def sequence_dirs(root: Path) -> list[Path]:
+    """Complete sequence folders (those with a sequence.json), sorted by name."""
+    return sorted(
+        p
+        for p in root.iterdir()
+        if p.is_dir() and not p.name.startswith(".") and (p / SEQUENCE_JSON).is_file()
+    )

@@ -1,0 +1,267 @@
+"""``zjhvo migrate ROOT``: bring a root of schema version 1 to version 2, in place.
+
+One sequence at a time, under the root lock: the sequence is written anew as a draft
+(``.tmp-<name>-...``: images re-laid as ``bytes`` + ``offsets``, ``pairs.parquet`` with a
+dictionary ``kind`` and float32 derived columns, the documents with version 2, the other files
+copied), verified against the old copy (every image byte, every stamp and attribute, every table
+column, the documents apart from their version), then swapped in by ``SequenceDraft.publish``
+(the old copy is moved aside and removed only after). The manifest says version 2 once every
+sequence does. A run killed at any moment leaves drafts and moved-aside copies that the next run
+(or a convert) clears or restores before it starts, so running it again finishes the job.
+A sequence whose files do not match its ``checksums.sha256`` is not migrated (that would bake
+the damage in under fresh checksums): the error names the file.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import shutil
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+import pyarrow.parquet as pq
+import yaml
+
+from ..calibration import RigCalibration
+from ..errors import LayoutError
+from .checksums import read_checksums, sha256_file
+from .documents import SequenceInfo
+from .draft import SequenceDraft, heal_root
+from .images import ImageReader, ImageWriter, camera_attrs, file_version, v1_images
+from .manifest import read_manifest, root_lock, write_manifest
+from .names import CALIBRATION, CHECKSUMS, IMAGES, OLD_PREFIX, PAIRS, SEQUENCE_JSON, TMP_PREFIX
+from .pairs_table import FLOAT32, PairsWriter, kind_is_high, read_pairs_meta
+from .schema import SCHEMA_VERSION
+
+log = logging.getLogger(__name__)
+
+_REWRITTEN = (IMAGES, SEQUENCE_JSON, CALIBRATION, PAIRS, CHECKSUMS)
+_PAIR_EXACT = ("i", "j", "tx", "ty", "dyaw")
+
+
+@dataclass(frozen=True, slots=True)
+class SequenceMigration:
+    """What ``migrate`` did (or, with ``dry_run``, would do) to one sequence."""
+
+    sequence: str
+    status: str  # migrated | current | would-migrate
+    from_version: int
+    images: int = 0
+    image_bytes: int = 0
+    pairs: int = 0
+    seconds: float = 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def migrate(
+    root: str | Path, dry_run: bool = False, progress: bool = False
+) -> list[SequenceMigration]:
+    """Migrate every sequence of ``root`` to schema version 2 (see the module's docstring).
+
+    A root already at version 2 is left untouched (nothing written). ``dry_run``: report what
+    would be migrated and write nothing.
+    """
+    root = Path(root).expanduser()
+    manifest = read_manifest(root, versions=(1, SCHEMA_VERSION))
+    names = list(manifest["sequences"])
+    leftovers = [*root.glob(f"{TMP_PREFIX}*"), *root.glob(f"{OLD_PREFIX}*")]
+    if dry_run or (manifest["schema_version"] == SCHEMA_VERSION and not leftovers):
+        plan = [_plan(root, n) for n in names if (root / n / SEQUENCE_JSON).is_file()]
+        if dry_run or all(p.status == "current" for p in plan):
+            return plan
+    out = []
+    with root_lock(root):
+        heal_root(root)  # a killed run's drafts and moved-aside copies
+        from tqdm import tqdm
+
+        for name in tqdm(names, desc="migrate", unit="seq", disable=not progress):
+            seq = root / name
+            if not (seq / SEQUENCE_JSON).is_file():
+                raise LayoutError(
+                    "listed in zjhvo.json but missing (or without sequence.json)",
+                    path=seq,
+                    hint="restore it, or remove it from zjhvo.json, then migrate again",
+                )
+            p = _plan(root, name)
+            out.append(_migrate_sequence(root, name) if p.status != "current" else p)
+        write_manifest(root, names)
+    return out
+
+
+def _plan(root: Path, name: str) -> SequenceMigration:
+    seq = root / name
+    info = SequenceInfo.load(seq / SEQUENCE_JSON, versions=(1, SCHEMA_VERSION))
+    v = info.schema_version
+    if v == SCHEMA_VERSION:
+        return SequenceMigration(name, "current", v)
+    with h5py.File(seq / IMAGES, "r") as f:
+        sizes = [v1_images(f, c, seq / IMAGES).id.get_storage_size() for c in info.cameras]
+    pairs = pq.read_metadata(seq / PAIRS).num_rows if (seq / PAIRS).is_file() else 0
+    return SequenceMigration(
+        name, "would-migrate", v, images=info.counts.frames * len(info.cameras),
+        image_bytes=int(sum(sizes)), pairs=pairs,
+    )  # fmt: skip
+
+
+def _migrate_sequence(root: Path, name: str) -> SequenceMigration:
+    t0 = time.perf_counter()
+    src = root / name
+    _check_intact(src)
+    info = SequenceInfo.load(src / SEQUENCE_JSON, versions=(1,))
+    draft = SequenceDraft(root, name)
+    try:
+        for p in sorted(src.iterdir()):
+            if p.is_symlink():
+                raise LayoutError(
+                    "is a symbolic link: roots hold real files", path=p, hint="replace it"
+                )
+            if p.name in _REWRITTEN or p.name.startswith("."):
+                continue
+            if p.is_dir():
+                shutil.copytree(p, draft.dir / p.name, symlinks=True)
+            else:
+                shutil.copy2(p, draft.dir / p.name)
+        n_img, n_bytes = _images_v1_to_v2(src / IMAGES, draft.dir / IMAGES, info.cameras)
+        n_pairs = 0
+        if (src / PAIRS).is_file():
+            n_pairs = _pairs_v1_to_v2(src / PAIRS, draft.dir / PAIRS)
+        RigCalibration.load(src / CALIBRATION, versions=(1,)).save(draft.dir / CALIBRATION)
+        draft.write_info(info.with_version(SCHEMA_VERSION))
+        verify_migrated(src, draft.dir)
+        draft.publish(overwrite=True)
+    except BaseException:
+        draft.discard()
+        raise
+    log.info("%s: migrated to schema version %d", name, SCHEMA_VERSION)
+    return SequenceMigration(
+        name, "migrated", 1, n_img, n_bytes, n_pairs, round(time.perf_counter() - t0, 3)
+    )
+
+
+def _check_intact(seq: Path) -> None:
+    sums = read_checksums(seq)
+    for fname, digest in sums.items():
+        p = seq / fname
+        if not p.is_file() or sha256_file(p) != digest:
+            raise LayoutError(
+                "does not match checksums.sha256 (missing, changed or damaged): not migrated",
+                path=p,
+                hint="restore the file or re-convert the sequence, then migrate again",
+            )
+
+
+def _images_v1_to_v2(src: Path, dst: Path, cameras: tuple[str, ...]) -> tuple[int, int]:
+    """Copy every image of a version-1 store into a new version-2 store, frame by frame."""
+    total = 0
+    with h5py.File(src, "r") as f:
+        if file_version(f) != 1:
+            raise LayoutError(f"images.h5 has schema version {file_version(f)}, not 1", path=src)
+        ds = {c: v1_images(f, c, src) for c in cameras}
+        stamps = {c: f[c]["t_ns"][:] for c in cameras}
+        n = ds[cameras[0]].shape[0]
+        w = ImageWriter(dst, cameras)
+        try:
+            for c in cameras:
+                a = camera_attrs(f[c])
+                w.describe(
+                    c, a.pop("codec", "jpeg"), a.pop("encoded_by", "source"), **a
+                )  # fmt: skip
+            step = 256
+            for a0 in range(0, n, step):
+                b0 = min(n, a0 + step)
+                block = {c: ds[c][a0:b0] for c in cameras}
+                for k in range(b0 - a0):
+                    im = {c: block[c][k].tobytes() for c in cameras}
+                    total += sum(len(x) for x in im.values())
+                    w.append(im, {c: int(stamps[c][a0 + k]) for c in cameras})
+            w.close()
+        except BaseException:
+            w.abandon()
+            raise
+    return n * len(cameras), total
+
+
+def _pairs_v1_to_v2(src: Path, dst: Path) -> int:
+    meta = read_pairs_meta(src)
+    meta["schema_version"] = SCHEMA_VERSION
+    w = PairsWriter(dst)
+    try:
+        for batch in pq.ParquetFile(src).iter_batches(batch_size=1 << 20):
+            c = {n: batch.column(n).to_numpy(zero_copy_only=False) for n in batch.schema.names}
+            c["high"] = np.asarray(c.pop("kind")) == "high"
+            w.write(c)
+        w.finish(meta)
+    except BaseException:
+        w.abort()
+        raise
+    return w.rows
+
+
+def verify_migrated(old: Path, new: Path) -> None:
+    """Raise ``LayoutError`` unless the version-2 sequence ``new`` holds what the version-1
+    sequence ``old`` holds: every image byte, stamp and camera attribute; every table column
+    (pairs: the derived floats as their float32 values); the documents apart from the version;
+    the other files byte for byte."""
+
+    def differ(what: str) -> LayoutError:
+        return LayoutError(
+            f"the migrated copy differs from the original: {what}",
+            path=new,
+            hint="nothing was replaced; please report this with the sequence",
+        )
+
+    with h5py.File(old / IMAGES, "r") as f:
+        r = ImageReader(new / IMAGES)
+        try:
+            for c in json.loads(f.attrs["cameras"]):
+                ds = v1_images(f, c, old / IMAGES)
+                if r.count(c) != ds.shape[0]:
+                    raise differ(f"camera {c} has {r.count(c)} images, not {ds.shape[0]}")
+                if not np.array_equal(r.t_ns(c), f[c]["t_ns"][:]):
+                    raise differ(f"camera {c} stamps")
+                want = {"codec": "jpeg", "encoded_by": "source", **camera_attrs(f[c])}
+                if r.attrs(c) != want:
+                    raise differ(f"camera {c} attributes {r.attrs(c)} != {want}")
+                for a0 in range(0, ds.shape[0], 256):
+                    block = ds[a0 : a0 + 256]
+                    for k, img in enumerate(block):
+                        if r.read(c, a0 + k).tobytes() != img.tobytes():
+                            raise differ(f"camera {c} image {a0 + k}")
+        finally:
+            r.close()
+    if (old / PAIRS).is_file() != (new / PAIRS).is_file():
+        raise differ("pairs.parquet present in one copy only")
+    if (old / PAIRS).is_file():
+        a, b = pq.ParquetFile(old / PAIRS), pq.ParquetFile(new / PAIRS)
+        if a.metadata.num_rows != b.metadata.num_rows:
+            raise differ("pairs.parquet row count")
+        for n in a.schema_arrow.names:
+            x = a.read(columns=[n]).column(0)
+            y = b.read(columns=[n]).column(0)
+            if n == "kind":
+                same = np.array_equal(kind_is_high(x), kind_is_high(y))
+            elif n in FLOAT32:
+                same = np.array_equal(x.to_numpy().astype(np.float32), y.to_numpy())
+            else:
+                same = n in _PAIR_EXACT and np.array_equal(x.to_numpy(), y.to_numpy())
+            if not same:
+                raise differ(f"pairs.parquet column {n}")
+        ma, mb = read_pairs_meta(old / PAIRS), read_pairs_meta(new / PAIRS)
+        if {**ma, "schema_version": 0} != {**mb, "schema_version": 0}:
+            raise differ("pairs.parquet metadata")
+    for doc, load in ((SEQUENCE_JSON, json.loads), (CALIBRATION, yaml.safe_load)):
+        x, y = load((old / doc).read_text()), load((new / doc).read_text())
+        if {**x, "schema_version": 0} != {**y, "schema_version": 0}:
+            raise differ(doc)
+    for p in old.iterdir():
+        if p.is_file() and p.name not in _REWRITTEN and not p.name.startswith("."):
+            q = new / p.name
+            if not q.is_file() or sha256_file(p) != sha256_file(q):
+                raise differ(p.name)

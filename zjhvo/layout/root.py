@@ -1,0 +1,203 @@
+"""Reading a converted root: ``Root(root)`` -> sequences -> frames, poses, calibration, images.
+
+Nothing is loaded until asked for; ``images.h5`` is opened lazily and reopened in a forked child
+(each DataLoader worker gets its own handle, never one shared across a fork). A root of an older
+schema version is refused with the command that migrates it.
+"""
+
+from __future__ import annotations
+
+import os
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from ..calibration import RigCalibration
+from ..errors import LayoutError
+from ..geometry import make_T
+from ..read.codecs import has_codec
+from .documents import SequenceInfo
+from .images import ImageReader
+from .manifest import read_manifest
+from .names import CALIBRATION, FRAMES, IMAGES, POSES, SEQUENCE_JSON
+from .tables import read_columns
+
+
+class Sequence:
+    """One converted sequence (read-only). ``info`` is its typed ``sequence.json``."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.dir = Path(path)
+        meta_path = self.dir / SEQUENCE_JSON
+        if not meta_path.is_file():
+            raise LayoutError(
+                "not a complete sequence (no sequence.json)",
+                path=self.dir,
+                hint="re-run zjhvo convert for its source",
+            )
+        self.info: SequenceInfo = SequenceInfo.load(meta_path)
+        self.name: str = self.info.name
+        self._forget_handles()
+
+    def __repr__(self) -> str:
+        return f"Sequence({self.name!r}, frames={len(self)})"
+
+    def __len__(self) -> int:
+        return self.info.counts.frames
+
+    @property
+    def cameras(self) -> tuple[str, ...]:
+        return self.info.cameras
+
+    @property
+    def meta(self) -> dict[str, Any]:
+        """``sequence.json`` as a plain dict (``info`` is the typed form)."""
+        return self.info.to_dict()
+
+    @cached_property
+    def calibration(self) -> RigCalibration:
+        return RigCalibration.load(self.dir / CALIBRATION)
+
+    @cached_property
+    def frames(self) -> dict[str, np.ndarray]:
+        """Columns of ``frames.parquet`` as numpy arrays."""
+        return read_columns(self.dir / FRAMES)
+
+    @cached_property
+    def poses(self) -> dict[str, np.ndarray]:
+        return read_columns(self.dir / POSES)
+
+    @cached_property
+    def T_map_ego(self) -> np.ndarray:
+        """``(N, 4, 4)`` frame poses; NaN rows where ``has_pose`` is false."""
+        f = self.frames
+        xyz = np.stack([f["x"], f["y"], f["z"]], 1)
+        q = np.stack([f["qx"], f["qy"], f["qz"], f["qw"]], 1)
+        out = np.full((len(xyz), 4, 4), np.nan)
+        ok = f["has_pose"]
+        out[ok] = make_T(xyz[ok], q[ok])
+        return out
+
+    @property
+    def t_ns(self) -> np.ndarray:
+        return self.frames["t_ns"]
+
+    @property
+    def has_pose(self) -> np.ndarray:
+        return self.frames["has_pose"]
+
+    def _forget_handles(self) -> None:
+        """Drop (without closing) this process's reader: a forked child opens its own."""
+        self._reader: ImageReader | None = None
+        self._pid: int | None = None
+
+    def _images(self) -> ImageReader:
+        """This process's image reader (opened on first use, and again after a fork)."""
+        if self._reader is None or self._pid != os.getpid():
+            self._forget_handles()
+            self._reader = ImageReader(self.dir / IMAGES)
+            self._pid = os.getpid()
+        return self._reader
+
+    def _check_camera(self, cam: str) -> None:
+        if cam not in self.info.cameras:
+            raise LayoutError(f"no camera {cam!r}; cameras are {list(self.cameras)}", path=self.dir)
+
+    def encoded(self, cam: str, frame: int) -> np.ndarray:
+        """The stored (encoded) bytes of ``cam`` at ``frame`` as a uint8 array; ``codec(cam)``
+        says whether they are a JPEG or a PNG."""
+        self._check_camera(cam)
+        return self._images().read(cam, frame)
+
+    #: the name before PNG storage existed
+    jpeg_array = encoded
+
+    def codec(self, cam: str) -> str:
+        """How ``cam``'s images are stored: ``"jpeg"`` or ``"png"``."""
+        self._check_camera(cam)
+        return self._images().codec(cam)
+
+    def image_attrs(self, cam: str) -> dict[str, Any]:
+        """How ``cam``'s images are stored: ``codec``, ``encoded_by`` and, for images zjhvo
+        encoded, ``quality`` and ``raw_encoding``."""
+        self._check_camera(cam)
+        return self._images().attrs(cam)
+
+    def jpeg(self, cam: str, frame: int) -> bytes:
+        """The stored bytes of camera ``cam`` at frame ``frame`` (a JPEG or PNG: see ``codec``)."""
+        return self.encoded(cam, frame).tobytes()
+
+    def image(self, cam: str, frame: int) -> np.ndarray:
+        """Decoded ``(H, W, 3)`` uint8 RGB image."""
+        buf = self.encoded(cam, frame)
+        codec = self.codec(cam)
+        if not has_codec(buf, codec):
+            raise LayoutError(
+                f"image of {cam} frame {frame} is not a {codec.upper()} (the codec images.h5 "
+                "names for this camera)",
+                path=self.dir / IMAGES,
+                hint="re-convert the sequence; run zjhvo validate --decode",
+            )
+        img = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+        if img is None:
+            raise LayoutError(
+                f"{codec.upper()} of {cam} frame {frame} does not decode",
+                path=self.dir / IMAGES,
+            )
+        return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+
+    def close(self) -> None:
+        if self._reader is not None and self._pid == os.getpid():
+            self._reader.close()
+        self._forget_handles()
+
+    def __getstate__(self) -> dict[str, Any]:
+        d = self.__dict__.copy()
+        d.update(_reader=None, _pid=None)
+        return d
+
+
+class Root:
+    """A converted root. ``Root(root)["Floor_00_traj_1"]`` is a ``Sequence``."""
+
+    def __init__(self, root: str | Path) -> None:
+        self.root = Path(root).expanduser()
+        self.manifest = read_manifest(self.root)
+        self.names: list[str] = list(self.manifest["sequences"])
+        self._seqs: dict[str, Sequence] = {}
+
+    def __repr__(self) -> str:
+        return f"Root({str(self.root)!r}, sequences={self.names})"
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    def __iter__(self):
+        return (self[n] for n in self.names)
+
+    def __contains__(self, name: object) -> bool:
+        return name in self.names
+
+    def select(self, names: list[str] | tuple[str, ...] | str | None = None) -> list[str]:
+        """``names`` (or every sequence) after checking that each exists; a root without
+        sequences is a ``LayoutError`` that says to convert first."""
+        if not self.names:
+            raise LayoutError(
+                "the root holds no sequences",
+                path=self.root,
+                hint="convert recordings into it first: zjhvo convert SRC -o ROOT",
+            )
+        chosen = [names] if isinstance(names, str) else list(names or self.names)
+        for n in chosen:
+            self[n]  # an unknown name is an error that lists the sequences
+        return chosen
+
+    def __getitem__(self, name: str) -> Sequence:
+        if name not in self.names:
+            raise LayoutError(f"no sequence {name!r}; sequences are {self.names}", path=self.root)
+        if name not in self._seqs:
+            self._seqs[name] = Sequence(self.root / name)
+        return self._seqs[name]
