@@ -8,8 +8,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from zjhvo.conversion.convert import ConvertOptions, convert
-from zjhvo.dataset import Dataset
 from zjhvo.errors import PairsError, ProfileError
+from zjhvo.layout.root import Root
 from zjhvo.pairs import (
     PairIndex,
     PairOptions,
@@ -85,7 +85,16 @@ def test_pairs_match_the_plain_rules(n, seed, stop_frac, dup, stride, yaw_mode):
     frame, t, xyz, q = _traj(steps, n, seed, stop_frac, dup)
     has = rng.random(n) > 0.1
     opt = PairOptions(stride=stride, window_s=8.0, max_dist_m=3.0)
-    got = compute_pairs(frame, t, xyz, q, has, opt, chunk_candidates=int(rng.integers(1, 50)))
+    got = compute_pairs(
+        frame,
+        t,
+        xyz,
+        q,
+        has,
+        opt,
+        chunk_candidates=int(rng.integers(1, 50)),
+        block=int(rng.choice([1, 2, 3, 8, 32])),
+    )
     ref = reference_pairs(frame, t, xyz, q, has, opt)
     keys = list(zip(got["i"].tolist(), got["j"].tolist(), strict=True))
     assert keys == sorted(keys)
@@ -129,7 +138,7 @@ def test_build_pairs_is_idempotent_and_guards_parameters(root):
         )[0].status
         == "built"
     )
-    seq = next(iter(Dataset(root)))
+    seq = next(iter(Root(root)))
     assert not (
         seq.dir / "pairs_stats.png"
     ).exists()  # it described the stride-8 pairs: gone, not stale
@@ -142,14 +151,14 @@ def test_build_pairs_is_idempotent_and_guards_parameters(root):
     assert validate(root) == []
     import pyarrow.parquet as pq
 
-    from zjhvo.schema import check_table
+    from zjhvo.layout.schema import check_table
 
     assert check_table("pairs", pq.read_schema(seq.dir / "pairs.parquet")) == []
 
 
 def test_stale_index_is_detected(root):
     build_pairs(root, progress=False, plots=False)
-    seq = next(iter(Dataset(root)))
+    seq = next(iter(Root(root)))
     idx = load_pair_index(seq)
     assert isinstance(idx, PairIndex)
     import pyarrow as pa
@@ -160,7 +169,7 @@ def test_stale_index_is_detected(root):
     t = t.set_column(t.column_names.index("x"), "x", pa.array(t.column("x").to_numpy() + 1.0))
     pq.write_table(t, path)
     with pytest.raises(PairsError, match="stale"):
-        load_pair_index(Dataset(root)[seq.name])
+        load_pair_index(Root(root)[seq.name])
     with pytest.raises(PairsError, match="frames changed"):
         build_pairs(root, progress=False, plots=False)
 
@@ -169,7 +178,7 @@ def test_index_partners_match_table(root):
     import pyarrow.parquet as pq
 
     build_pairs(root, progress=False, plots=False)
-    seq = next(iter(Dataset(root)))
+    seq = next(iter(Root(root)))
     idx = load_pair_index(seq)
     t = pq.read_table(seq.dir / "pairs.parquet").to_pydict()
     for f in idx.anchors()[:10]:
@@ -231,7 +240,7 @@ def test_indices_filter_by_kind_and_sequence(root):
     from zjhvo.pairs import load_pair_indices
 
     build_pairs(root, progress=False, plots=False)
-    name = Dataset(root).names[0]
+    name = Root(root).names[0]
     both = load_pair_indices(root, sequences=[name])[name]
     high = load_pair_indices(root, kind="high")[name]
     assert high.counts("standard").sum() == 0

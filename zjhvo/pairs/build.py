@@ -24,16 +24,15 @@ from typing import Any
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.parquet as pq
 from tqdm import tqdm
 
 from .. import layout
-from ..dataset import Dataset, Sequence
 from ..errors import PairsError, ProfileError
 from ..geometry import quat_to_rotmat
-from ..schema import SCHEMA_VERSION
+from ..layout.pairs_table import PairsWriter, read_pairs_meta
+from ..layout.root import Root, Sequence
+from ..layout.schema import SCHEMA_VERSION
 
-META_KEY = b"zjhvo"
 BOUND_TOL = 1e-9
 
 
@@ -98,7 +97,8 @@ def compute_pairs(
     q_xyzw: np.ndarray,
     has_pose: np.ndarray,
     options: PairOptions = PairOptions(),
-    chunk_candidates: int = 1_000_000,
+    chunk_candidates: int = 1 << 15,
+    block: int = 32,
 ) -> dict[str, np.ndarray]:
     """All pairs of a sequence as columns ``i j dt_s dist_m yaw_deg tx ty dyaw kind`` sorted by (i, j).
 
@@ -109,7 +109,9 @@ def compute_pairs(
     ``kind`` is an object array of ``"high"`` / ``"standard"``; ``_selected`` holds the number of
     selected frames. For bounded memory at any size use ``iter_pair_chunks``.
     """
-    parts = list(iter_pair_chunks(frame, t_ns, xyz, q_xyzw, has_pose, options, chunk_candidates))
+    parts = list(
+        iter_pair_chunks(frame, t_ns, xyz, q_xyzw, has_pose, options, chunk_candidates, block)
+    )
     names = ("i", "j", "dt_s", "dist_m", "yaw_deg", "tx", "ty", "dyaw", "high")
     cols = {k: np.concatenate([c[k] for c in parts]) if parts else np.zeros(0) for k in names}
     cols["i"] = cols["i"].astype(np.int32)
@@ -131,86 +133,129 @@ def iter_pair_chunks(
     q_xyzw: np.ndarray,
     has_pose: np.ndarray,
     options: PairOptions = PairOptions(),
-    chunk_candidates: int = 1_000_000,
+    chunk_candidates: int = 1 << 15,
+    block: int = 32,
 ):
     """Yield the pairs in (i, j) order as column dicts (with a bool ``high`` column), one chunk of
-    anchors at a time; memory is O(chunk_candidates)."""
+    anchors at a time; memory is O(chunk_candidates).
+
+    Selected frames (in time order) are grouped in blocks of ``block`` frames, each with a centre
+    and a radius. A block of anchors and a block of candidates inside its time window are
+    compared at all only when their centres are within ``max_dist + r_a + r_c`` (a bound that
+    never drops a pair), so the work follows the pairs found, not the frames in the window.
+    """
     frame = np.asarray(frame)
     t_ns = np.asarray(t_ns, dtype=np.int64)
     sel = np.nonzero((frame % options.stride == 0) & np.asarray(has_pose, bool))[0]
     if sel.size > 1 and np.any(np.diff(t_ns[sel]) < 0):
-        order = np.argsort(t_ns[sel], kind="stable")
-        sel = sel[order]
+        sel = sel[np.argsort(t_ns[sel], kind="stable")]
+    m = sel.size
+    if m < 2:
+        return
     fid = frame[sel].astype(np.int32)
     t = t_ns[sel]
-    p = np.ascontiguousarray(np.asarray(xyz, np.float64)[sel])
+    p = np.asarray(xyz, np.float64)[sel]
     R = quat_to_rotmat(np.asarray(q_xyzw, np.float64)[sel])
-    c0 = np.ascontiguousarray(R[:, :, 0])  # first column of each R (M, 3)
-    c1 = np.ascontiguousarray(R[:, :, 1])
+    # structure of arrays: 1-D gathers are several times cheaper than (n, 3) ones
+    px, py, pz = (np.ascontiguousarray(p[:, k]) for k in range(3))
+    a0, a1, a2 = (np.ascontiguousarray(R[:, k, 0]) for k in range(3))  # first column of R
+    b0, b1, b2 = (np.ascontiguousarray(R[:, k, 1]) for k in range(3))  # second column
     w_ns = round(options.window_s * 1e9)
     lo = np.searchsorted(t, t - w_ns, side="left")
     hi = np.searchsorted(t, t + w_ns, side="right")
-    counts = hi - lo
     lo_deg, hi_deg = options.high_deg
     max_d = options.max_dist_m + BOUND_TOL
-    m = sel.size
-    csum = np.concatenate([[0], np.cumsum(counts)])
+    max_d2 = max_d * max_d
+
+    # blocks of B frames: centre and radius (the largest distance of a member from the centre)
+    B = max(1, int(block))
+    nb = -(-m // B)
+    starts = np.arange(nb) * B
+    counts = np.diff(np.append(starts, m))
+    cen = np.add.reduceat(p, starts, axis=0) / counts[:, None]
+    rad = np.maximum.reduceat(np.linalg.norm(p - np.repeat(cen, counts, 0), axis=1), starts)
+    # near block pairs (A, C): C overlaps the union of A's windows and the bound allows a pair
+    first_c = lo[starts] // B
+    last_c = (hi[starts + counts - 1] - 1) // B
+    n_c = last_c - first_c + 1
+    A = np.repeat(np.arange(nb), n_c)
+    C = np.arange(A.size) - np.repeat(np.cumsum(n_c) - n_c, n_c) + np.repeat(first_c, n_c)
+    d = cen[A] - cen[C]
+    slack = 1e-9 * (1.0 + np.abs(cen[A]).max(1) + np.abs(cen[C]).max(1))  # rounding of the bound
+    near = np.einsum("ij,ij->i", d, d) <= (max_d + rad[A] + rad[C] + slack) ** 2
+    A, C = A[near], C[near]
+    k_of = np.bincount(A, minlength=nb)
+    k_pos = np.arange(A.size) - np.repeat(np.cumsum(k_of) - k_of, k_of)
+    a_first = np.cumsum(k_of) - k_of  # first near pair of each anchor block
+    # padded per-frame arrays: block nb is all NaN (a distance to it is never <= max_d), and
+    # the slots after the last frame are NaN too; they have an empty window
+    P = (nb + 1) * B
+    pad = [np.full(P, np.nan) for _ in range(3)]
+    for k, v in enumerate((px, py, pz)):
+        pad[k][:m] = v
+    qx, qy, qz = pad
+    lo_p, hi_p = np.zeros(P, np.int64), np.zeros(P, np.int64)
+    lo_p[:m], hi_p[:m] = lo, hi
+    ar = np.arange(B)
+    budget = max(int(chunk_candidates), 1)
     a = 0
-    while a < m:
-        # the largest b with candidates(a..b) <= budget (at least one anchor)
-        b = int(np.searchsorted(csum, csum[a] + chunk_candidates, side="right")) - 1
-        b = min(max(b, a + 1), m)
-        cnt = counts[a:b]
-        ii = np.repeat(np.arange(a, b), cnt)
-        jj = np.arange(ii.size) + np.repeat(lo[a:b] - (csum[a:b] - csum[a]), cnt)
-        d = p[ii] - p[jj]
-        d2 = np.einsum("ij,ij->i", d, d)
-        dist = np.sqrt(d2)
-        keep = np.nonzero((dist <= max_d) & (jj != ii))[0]
-        ii, jj, d, dist = ii[keep], jj[keep], d[keep], dist[keep]
-        # R_rel = R_j^T R_i: [1,0] = c1_j . c0_i, [0,0] = c0_j . c0_i; t_rel = R_j^T (p_i - p_j)
-        c0i, c0j, c1j = c0[ii], c0[jj], c1[jj]
-        dyaw = np.arctan2(np.einsum("ij,ij->i", c1j, c0i), np.einsum("ij,ij->i", c0j, c0i))
+    while a < nb:
+        # anchor blocks a..b with (b - a) * B * Kmax * B <= budget (at least one)
+        b, kmax = a + 1, max(int(k_of[a]), 1)
+        while b < nb and (b + 1 - a) * B * B * max(kmax, int(k_of[b])) <= budget:
+            kmax = max(kmax, int(k_of[b]))
+            b += 1
+        nA = b - a
+        Cs = np.full((nA, kmax), nb, np.int64)  # near blocks of each anchor block, ascending
+        sl = slice(int(a_first[a]), int(a_first[b - 1] + k_of[b - 1]))
+        Cs[A[sl] - a, k_pos[sl]] = C[sl]
+        a = b
+        anchors = (np.arange(b - nA, b) * B)[:, None] + ar  # (nA, B)
+        cands = ((Cs * B)[:, :, None] + ar).reshape(nA, 1, kmax * B)  # i-major, j ascending
+        ia = anchors[:, :, None]  # (nA, B, 1)
+        dx = qx[ia] - qx[cands]  # (nA, B, kmax * B)
+        dy = qy[ia] - qy[cands]
+        dz = qz[ia] - qz[cands]
+        d2 = dx * dx
+        d2 += dy * dy
+        d2 += dz * dz
+        ok = d2 <= max_d2
+        ok &= lo_p[ia] <= cands
+        ok &= hi_p[ia] > cands
+        ok &= cands != ia
+        f = np.flatnonzero(ok)
+        if f.size == 0:
+            continue
+        row = f // (kmax * B)  # (anchor block, anchor) of each pair, flattened
+        ii = anchors.ravel()[row]
+        jj = cands.ravel()[(row // B) * (kmax * B) + f % (kmax * B)]
+        dx, dy, dz, d2 = dx.ravel()[f], dy.ravel()[f], dz.ravel()[f], d2.ravel()[f]
+        # R_rel = R_j^T R_i: [1,0] = b_j . a_i, [0,0] = a_j . a_i; t_rel = R_j^T (p_i - p_j)
+        ai0, ai1, ai2 = a0[ii], a1[ii], a2[ii]
+        aj0, aj1, aj2 = a0[jj], a1[jj], a2[jj]
+        bj0, bj1, bj2 = b0[jj], b1[jj], b2[jj]
+        dyaw = np.arctan2(bj0 * ai0 + bj1 * ai1 + bj2 * ai2, aj0 * ai0 + aj1 * ai1 + aj2 * ai2)
         yaw_deg = np.abs(np.degrees(dyaw))
-        keep = np.nonzero(yaw_deg <= hi_deg + BOUND_TOL)[0]
-        ii, jj, d, dist, dyaw, yaw_deg = (
-            ii[keep],
-            jj[keep],
-            d[keep],
-            dist[keep],
-            dyaw[keep],
-            yaw_deg[keep],
-        )
+        keep = np.flatnonzero(yaw_deg <= hi_deg + BOUND_TOL)
+        if keep.size != yaw_deg.size:
+            ii, jj, dx, dy, dz, d2, dyaw, yaw_deg = (
+                x[keep] for x in (ii, jj, dx, dy, dz, d2, dyaw, yaw_deg)
+            )
+            aj0, aj1, aj2, bj0, bj1, bj2 = (x[keep] for x in (aj0, aj1, aj2, bj0, bj1, bj2))
         yield {
             "i": fid[ii],
             "j": fid[jj],
             "dt_s": (t[jj] - t[ii]).astype(np.float64) / 1e9,
-            "dist_m": dist,
+            "dist_m": np.sqrt(d2),
             "yaw_deg": yaw_deg,
-            "tx": np.einsum("ij,ij->i", c0j[keep], d),
-            "ty": np.einsum("ij,ij->i", c1j[keep], d),
+            "tx": aj0 * dx + aj1 * dy + aj2 * dz,
+            "ty": bj0 * dx + bj1 * dy + bj2 * dz,
             "dyaw": dyaw,
             "high": yaw_deg >= lo_deg - BOUND_TOL,
         }
-        a = b
 
 
 _KIND_NAMES = np.array(["standard", "high"], dtype=object)
-
-
-_PAIR_SCHEMA = pa.schema(
-    [
-        ("i", pa.int32()),
-        ("j", pa.int32()),
-        ("dt_s", pa.float64()),
-        ("dist_m", pa.float64()),
-        ("yaw_deg", pa.float64()),
-        ("tx", pa.float64()),
-        ("ty", pa.float64()),
-        ("dyaw", pa.float64()),
-        ("kind", pa.string()),
-    ]
-)
 
 
 class _PairStats:
@@ -227,50 +272,56 @@ class _PairStats:
 
     def add(self, c: dict[str, np.ndarray]) -> None:
         h = c["high"]
-        self.n_high += np.bincount(c["i"][h], minlength=self.n_high.size)
-        self.n_std += np.bincount(c["i"][~h], minlength=self.n_std.size)
-        for k, sel in (("high", h), ("standard", ~h)):
-            self.hist[k][0] += np.histogram(c["yaw_deg"][sel], self.yaw_edges)[0]
-            self.hist[k][1] += np.histogram(np.minimum(c["dist_m"][sel], 4.0), self.dist_edges)[0]
+        i = c["i"]
+        if i.size == 0:
+            return
+        a, b = int(i.min()), int(i.max()) + 1  # a chunk holds a run of anchors: count there
+        self.n_high[a:b] += np.bincount(i[h] - a, minlength=b - a)
+        self.n_std[a:b] += np.bincount(i[~h] - a, minlength=b - a)
+        # equal-width bins (the last one closed, as np.histogram's), by index arithmetic
+        yb = np.minimum((c["yaw_deg"] * (60 / 45.0)).astype(np.intp), 59)
+        db = np.minimum((np.minimum(c["dist_m"], 4.0) * (40 / 4.0)).astype(np.intp), 39)
+        code_y = yb + 60 * h
+        code_d = db + 40 * h
+        ny = np.bincount(code_y, minlength=120)
+        nd = np.bincount(code_d, minlength=80)
+        self.hist["standard"][0] += ny[:60]
+        self.hist["high"][0] += ny[60:]
+        self.hist["standard"][1] += nd[:40]
+        self.hist["high"][1] += nd[40:]
 
 
-def _write_pairs_streaming(path: Path, chunks, meta_of, n_frames: int) -> _PairStats:
+def _batched(chunks, rows: int = 1 << 20):
+    """Consecutive chunks in lists of at least ``rows`` pairs (the computation works in
+    cache-sized chunks; the file wants row groups of about a million rows)."""
+    buf: list[dict[str, np.ndarray]] = []
+    n = 0
+    for c in chunks:
+        buf.append(c)
+        n += c["i"].size
+        if n >= rows:
+            yield buf
+            buf, n = [], 0
+    if buf:
+        yield buf
+
+
+def _write_pairs_streaming(path: Path, chunks, meta_of, n_frames: int) -> tuple[_PairStats, str]:
     """Write chunks as row groups to a temporary file, then rename; ``meta_of(stats)`` gives the
-    metadata once every chunk is counted (parquet footers are written last, so that works)."""
+    metadata once every chunk is counted (parquet footers are written last, so that works).
+    Returns the statistics and the file's sha256."""
     stats = _PairStats(n_frames)
-    kinds = pa.array(["standard", "high"])
-    with layout.atomic_output(path) as tmp:
-        writer = None
+    writer = PairsWriter(path, on_chunk=stats.add)  # counted in the writer's thread
+    try:
         for c in chunks:
-            stats.add(c)
-            kind = pa.DictionaryArray.from_arrays(pa.array(c["high"].astype(np.int8)), kinds).cast(
-                pa.string()
-            )
-            arrays = [
-                pa.array(c[n].astype(np.int32) if n in ("i", "j") else c[n])
-                for n in _PAIR_SCHEMA.names[:-1]
-            ]
-            batch = pa.Table.from_arrays([*arrays, kind], schema=_PAIR_SCHEMA)
-            if writer is None:
-                writer = pq.ParquetWriter(tmp, _PAIR_SCHEMA, compression="zstd")
-            writer.write_table(batch)
-        if writer is None:
-            writer = pq.ParquetWriter(tmp, _PAIR_SCHEMA, compression="zstd")
-            writer.write_table(_PAIR_SCHEMA.empty_table())
-        writer.add_key_value_metadata({META_KEY.decode(): json.dumps(meta_of(stats))})
-        writer.close()
-    return stats
-
-
-def read_pairs_meta(path: Path) -> dict[str, Any]:
-    md = pq.read_metadata(path).metadata or {}
-    if META_KEY not in md:
-        raise PairsError(
-            "pairs.parquet has no zjhvo metadata",
-            path=path,
-            hint="rebuild: zjhvo build-pairs --overwrite",
-        )
-    return json.loads(md[META_KEY])
+            writer.write(c)
+        writer.drain()  # every chunk counted: the metadata can be made
+        writer.finish(meta_of(stats))
+    except BaseException:
+        writer.abort()
+        raise
+    assert writer.sha256 is not None
+    return stats, writer.sha256
 
 
 def build_sequence_pairs(
@@ -308,13 +359,15 @@ def build_sequence_pairs(
             raise PairsError(
                 f"pairs.parquet exists and {why}", path=path, hint="pass --overwrite to rebuild it"
             )
-    chunks = iter_pair_chunks(
-        fr["frame"],
-        fr["t_ns"],
-        np.stack([fr["x"], fr["y"], fr["z"]], 1),
-        np.stack([fr["qx"], fr["qy"], fr["qz"], fr["qw"]], 1),
-        fr["has_pose"],
-        options,
+    chunks = _batched(
+        iter_pair_chunks(
+            fr["frame"],
+            fr["t_ns"],
+            np.stack([fr["x"], fr["y"], fr["z"]], 1),
+            np.stack([fr["qx"], fr["qy"], fr["qz"], fr["qw"]], 1),
+            fr["has_pose"],
+            options,
+        )
     )
     summ = PairSummary(
         seq.name, status, selected=_count_selected(fr["frame"], fr["has_pose"], options)
@@ -336,16 +389,25 @@ def build_sequence_pairs(
             },
         }
 
-    stats = _write_pairs_streaming(path, chunks, meta_of, len(fr["frame"]))
+    stats, digest_pairs = _write_pairs_streaming(path, chunks, meta_of, len(fr["frame"]))
     if plots:
         from .stats_plot import plot_pair_stats
 
         plot_pair_stats(seq, stats, seq.dir / layout.PAIRS_STATS, options.stride)
     else:
         (seq.dir / layout.PAIRS_STATS).unlink(missing_ok=True)  # it would describe other pairs
-    layout.update_checksums(seq.dir, [layout.PAIRS, layout.PAIRS_STATS])
+    layout.update_checksums(
+        seq.dir, [layout.PAIRS, layout.PAIRS_STATS], known={layout.PAIRS: digest_pairs}
+    )
     summ.seconds = time.perf_counter() - t0
     return summ
+
+
+def _import_pyplot() -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot  # noqa: F401
 
 
 def build_pairs(
@@ -357,9 +419,13 @@ def build_pairs(
     plots: bool = True,
 ) -> list[PairSummary]:
     """Build ``pairs.parquet`` for every (or the named) sequence of ``root``."""
-    ds = Dataset(root)
+    ds = Root(root)
     names = ds.select(sequences)
     opt = options or PairOptions()
+    if plots:  # matplotlib loads in the background while the first pairs are computed
+        import threading
+
+        threading.Thread(target=_import_pyplot, daemon=True).start()
     return [
         build_sequence_pairs(ds[n], opt, overwrite, plots)
         for n in tqdm(names, desc="pairs", unit="seq", disable=not progress or len(names) < 2)

@@ -6,8 +6,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from ..dataset import Sequence
+import numpy as np
+
 from ..layout import save_figure
+from ..layout.root import Sequence
 
 
 def plot_pair_stats(seq: Sequence, stats: Any, out: Path, stride: int = 8) -> None:
@@ -32,7 +34,8 @@ def plot_pair_stats(seq: Sequence, stats: Any, out: Path, stride: int = 8) -> No
     f = seq.frames
     n_high = stats.n_high
     ax[2].plot(f["x"], f["y"], "-", color="0.8", lw=1, zorder=1)
-    sel = f["has_pose"] & (f["frame"] % stride == 0)
+    sel = np.flatnonzero(f["has_pose"] & (f["frame"] % stride == 0))
+    sel = sel[:: max(1, sel.size // 5000)]  # at most ~5000 dots: the same picture, drawn fast
     sc = ax[2].scatter(f["x"][sel], f["y"][sel], c=n_high[sel], s=12, cmap="viridis", zorder=2)
     fig.colorbar(sc, ax=ax[2], label="high-rotation partners")
     ax[2].set_aspect("equal")
