@@ -93,7 +93,7 @@ def test_pairs_match_the_plain_rules(n, seed, stop_frac, dup, stride, yaw_mode):
         has,
         opt,
         chunk_candidates=int(rng.integers(1, 50)),
-        block=int(rng.choice([1, 2, 3, 8, 32])),
+        block=[None, 1, 2, 3, 8, 32][int(rng.integers(0, 6))],
     )
     ref = reference_pairs(frame, t, xyz, q, has, opt)
     keys = list(zip(got["i"].tolist(), got["j"].tolist(), strict=True))

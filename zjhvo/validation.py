@@ -2,33 +2,22 @@
 
 from __future__ import annotations
 
-import contextlib
 import os
-from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import cv2
-import h5py
 import numpy as np
-import pyarrow.parquet as pq
 import yaml
 
 from . import layout
 from .calibration import RigCalibration
 from .errors import ZjhvoError
 from .layout.documents import SequenceInfo
-from .layout.images import (
-    ImageReader,
-    check_camera,
-    file_version,
-    group_codec,
-    local_dataset,
-    v1_images,
-)
+from .layout.images import camera_images, check_store
 from .layout.schema import SCHEMA_VERSION, check_table
+from .layout.tables import read_schema, read_table
 from .read.codecs import has_codec
 
 #: the schema versions validate reads (version 1 until it is migrated)
@@ -166,7 +155,7 @@ def validate_sequence(
         add(layout.CALIBRATION, str(err))
     n = None
     try:
-        t = pq.read_table(seq / layout.FRAMES)
+        t = read_table(seq / layout.FRAMES)
         for problem in check_table("frames", t.schema, version):
             add(layout.FRAMES, problem)
         n = t.num_rows
@@ -187,7 +176,7 @@ def validate_sequence(
     except Exception as err:
         add(layout.FRAMES, f"unreadable: {err}")
     try:
-        t = pq.read_table(seq / layout.POSES)
+        t = read_table(seq / layout.POSES)
         for problem in check_table("poses", t.schema, version):
             add(layout.POSES, problem)
         pt = t.column("t_ns").to_numpy()
@@ -195,11 +184,11 @@ def validate_sequence(
             add(layout.POSES, "t_ns is not strictly increasing")
     except Exception as err:
         add(layout.POSES, f"unreadable: {err}")
-    for problem in _check_images(seq / layout.IMAGES, cams, n, version):
+    for problem in check_store(seq / layout.IMAGES, cams, n, version):
         add(layout.IMAGES, problem)
     if (seq / layout.PAIRS).is_file():
         try:
-            for problem in check_table("pairs", pq.read_schema(seq / layout.PAIRS), version):
+            for problem in check_table("pairs", read_schema(seq / layout.PAIRS), version):
                 add(layout.PAIRS, problem)
         except Exception as err:
             add(layout.PAIRS, f"unreadable: {err}")
@@ -208,42 +197,12 @@ def validate_sequence(
     return f
 
 
-def _check_images(path: Path, cams: list[str], n: int | None, version: int) -> list[str]:
-    """Findings for ``images.h5`` of schema ``version``: every camera's datasets inside the file,
-    one image and one stamp per frame, offsets that describe the bytes, stamps increasing."""
-    out: list[str] = []
-    try:
-        with h5py.File(path, "r") as h:
-            if file_version(h) != version:
-                out.append(f"schema version {file_version(h)}, sequence.json says {version}")
-                return out
-            for c in cams:
-                try:
-                    stamps = local_dataset(h, f"{c}/t_ns", path)[:]
-                    if version == 1:
-                        count = v1_images(h, c, path).shape[0]
-                    else:
-                        count = check_camera(h, c, path)
-                except ZjhvoError as err:
-                    out.append(f"camera {c}: {err.problem}")
-                    continue
-                if n is not None and (count != n or stamps.shape[0] != n):
-                    out.append(
-                        f"camera {c}: {count} images, {stamps.shape[0]} stamps for {n} frames"
-                    )
-                if stamps.size > 1 and not np.all(np.diff(stamps) > 0):
-                    out.append(f"camera {c}: t_ns is not strictly increasing")
-    except OSError as err:
-        out.append(f"unreadable: {err}")
-    return out
-
-
 def _decode_range(
     args: tuple[str, str, int, int, int, int, int],
 ) -> list[tuple[str, int, str]]:
     path, cam, a, b, w, h, version = args
     bad = []
-    with _images_of(Path(path), cam, version) as (read, codec):
+    with camera_images(Path(path), cam, version) as (read, codec):
         for k in range(a, b):
             buf = read(k)
             if not has_codec(buf, codec):
@@ -257,20 +216,6 @@ def _decode_range(
                     (cam, k, f"decodes to {img.shape[1]}x{img.shape[0]}, calibration says {w}x{h}")
                 )
     return bad
-
-
-@contextlib.contextmanager
-def _images_of(path: Path, cam: str, version: int) -> Iterator[tuple[Callable[[int], Any], str]]:
-    """(read(k) -> image k's bytes, codec) of one camera of an ``images.h5`` of ``version``."""
-    if version == 1:
-        with h5py.File(path, "r") as f:
-            yield v1_images(f, cam, path).__getitem__, group_codec(f[cam], path)
-        return
-    r = ImageReader(path)
-    try:
-        yield (lambda k: r.read(cam, k)), r.codec(cam)
-    finally:
-        r.close()
 
 
 def _decode_all(

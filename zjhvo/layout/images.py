@@ -20,15 +20,17 @@ is an h5py slice, which is always right, only slower.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
 import h5py
 import numpy as np
 
-from ..errors import LayoutError
+from ..errors import LayoutError, ZjhvoError
 from .schema import SCHEMA_VERSION
 
 CODECS = ("jpeg", "png")
@@ -329,3 +331,47 @@ def camera_attrs(g: h5py.Group) -> dict[str, Any]:
             v = v.item()
         out[k] = v
     return out
+
+
+def check_store(path: Path, cams: list[str], n: int | None, version: int) -> list[str]:
+    """Findings for ``images.h5`` of schema ``version``: every camera's datasets inside the file,
+    one image and one stamp per frame, offsets that describe the bytes, stamps increasing."""
+    out: list[str] = []
+    try:
+        with h5py.File(path, "r") as h:
+            if file_version(h) != version:
+                out.append(f"schema version {file_version(h)}, sequence.json says {version}")
+                return out
+            for c in cams:
+                try:
+                    stamps = local_dataset(h, f"{c}/t_ns", path)[:]
+                    if version == 1:
+                        count = v1_images(h, c, path).shape[0]
+                    else:
+                        count = check_camera(h, c, path)
+                except ZjhvoError as err:
+                    out.append(f"camera {c}: {err.problem}")
+                    continue
+                if n is not None and (count != n or stamps.shape[0] != n):
+                    out.append(
+                        f"camera {c}: {count} images, {stamps.shape[0]} stamps for {n} frames"
+                    )
+                if stamps.size > 1 and not np.all(np.diff(stamps) > 0):
+                    out.append(f"camera {c}: t_ns is not strictly increasing")
+    except OSError as err:
+        out.append(f"unreadable: {err}")
+    return out
+
+
+@contextlib.contextmanager
+def camera_images(path: Path, cam: str, version: int) -> Iterator[tuple[Callable[[int], Any], str]]:
+    """(read(k) -> image k's bytes, codec) of one camera of an ``images.h5`` of ``version``."""
+    if version == 1:
+        with h5py.File(path, "r") as f:
+            yield v1_images(f, cam, path).__getitem__, group_codec(f[cam], path)
+        return
+    r = ImageReader(path)
+    try:
+        yield (lambda k: r.read(cam, k)), r.codec(cam)
+    finally:
+        r.close()

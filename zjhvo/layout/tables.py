@@ -57,6 +57,17 @@ def write_table(
         pq.write_table(table, tmp, compression="zstd")
 
 
+def read_table(path: Path) -> pa.Table:
+    """A whole Parquet table (``ParquetFile``: no dataset machinery)."""
+    with pq.ParquetFile(path) as f:
+        return f.read()
+
+
+def read_schema(path: Path) -> pa.Schema:
+    """The Arrow schema of a Parquet file, from its footer."""
+    return pq.read_schema(path)
+
+
 def read_columns(path: Path, columns: list[str] | None = None) -> dict[str, np.ndarray]:
     """Columns of a Parquet table as numpy arrays (``LayoutError`` naming the file if unreadable)."""
     try:  # ParquetFile, not read_table: that builds a dataset (imports pyarrow.dataset, ~1 s)

@@ -98,7 +98,7 @@ def compute_pairs(
     has_pose: np.ndarray,
     options: PairOptions = PairOptions(),
     chunk_candidates: int = 1 << 15,
-    block: int = 32,
+    block: int | None = None,
 ) -> dict[str, np.ndarray]:
     """All pairs of a sequence as columns ``i j dt_s dist_m yaw_deg tx ty dyaw kind`` sorted by (i, j).
 
@@ -134,12 +134,13 @@ def iter_pair_chunks(
     has_pose: np.ndarray,
     options: PairOptions = PairOptions(),
     chunk_candidates: int = 1 << 15,
-    block: int = 32,
+    block: int | None = None,
 ):
     """Yield the pairs in (i, j) order as column dicts (with a bool ``high`` column), one chunk of
     anchors at a time; memory is O(chunk_candidates).
 
-    Selected frames (in time order) are grouped in blocks of ``block`` frames, each with a centre
+    Selected frames (in time order) are grouped in blocks of ``block`` frames (default: about a
+    quarter of ``max_dist_m`` of path, see ``_block_size``), each with a centre
     and a radius. A block of anchors and a block of candidates inside its time window are
     compared at all only when their centres are within ``max_dist + r_a + r_c`` (a bound that
     never drops a pair), so the work follows the pairs found, not the frames in the window.
@@ -168,7 +169,7 @@ def iter_pair_chunks(
     max_d2 = max_d * max_d
 
     # blocks of B frames: centre and radius (the largest distance of a member from the centre)
-    B = max(1, int(block))
+    B = _block_size(p, options.max_dist_m) if block is None else max(1, int(block))
     nb = -(-m // B)
     starts = np.arange(nb) * B
     counts = np.diff(np.append(starts, m))
@@ -253,6 +254,17 @@ def iter_pair_chunks(
             "dyaw": dyaw,
             "high": yaw_deg >= lo_deg - BOUND_TOL,
         }
+
+
+def _block_size(p: np.ndarray, max_dist_m: float) -> int:
+    """Frames per block: about a quarter of ``max_dist_m`` of path at the median step (so the
+    bound prunes well), between 4 and 64."""
+    if p.shape[0] < 2:
+        return 4
+    step = float(np.median(np.linalg.norm(np.diff(p, axis=0), axis=1)))
+    if step <= 0 or not np.isfinite(step):
+        return 64
+    return int(np.clip(round(max_dist_m / 4 / step), 4, 64))
 
 
 _KIND_NAMES = np.array(["standard", "high"], dtype=object)
