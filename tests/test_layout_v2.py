@@ -98,6 +98,25 @@ def test_store_written_by_another_writer_reads_right(tmp_path, kw, direct):
     r.close()
 
 
+def test_a_misread_chunk_position_is_caught_and_h5py_reads_instead(tmp_path, monkeypatch):
+    """The direct path is checked against h5py once per camera: were a chunk position wrong
+    (another HDF5 release, another writer), the reads stay right, through h5py."""
+    from zjhvo.layout import images
+
+    imgs = _random_images(30, 5)
+    p = tmp_path / "images.h5"
+    w = ImageWriter(p, ("a",), chunk_bytes=4096)
+    for k, x in enumerate(imgs):
+        w.append({"a": x}, {"a": k})
+    w.close()
+    real = images._Camera._chunk_pos
+    monkeypatch.setattr(images._Camera, "_chunk_pos", lambda self, c: real(self, c) + 1)
+    r = ImageReader(p)
+    assert [r.read("a", k).tobytes() for k in range(30)] == imgs
+    assert not r.camera("a").direct
+    r.close()
+
+
 def test_store_offsets_that_do_not_fit_are_refused(tmp_path):
     imgs = _random_images(5, 1)
     p = tmp_path / "images.h5"

@@ -601,19 +601,20 @@ WRITER = textwrap.dedent(
     import sys, time
     from pathlib import Path
     from zjhvo import layout
+    from zjhvo.layout import manifest
     from zjhvo.conversion.convert import ConvertOptions, convert
     root, src, role, flags = Path(sys.argv[1]), sys.argv[2], sys.argv[3], Path(sys.argv[4])
     if role == "A":  # has listed the root for its manifest; writes it only once B is updating
-        real_write = layout.write_manifest
+        real_write = manifest.write_manifest
         def slow_write(r, names):
             (flags / "a_listed").write_text("")
             deadline = time.time() + 30
             while not (flags / "b_refreshing").exists() and time.time() < deadline:
                 time.sleep(0.02)
             time.sleep(1.0)  # B, unless it waits for the lock, writes its manifest meanwhile
-            layout.write_manifest = real_write
+            manifest.write_manifest = real_write
             real_write(r, names)
-        layout.write_manifest = slow_write
+        manifest.write_manifest = slow_write
     else:
         real_refresh = layout.refresh_manifest
         def signalled(r):
@@ -641,8 +642,10 @@ def test_two_converts_into_one_root_keep_every_sequence(tmp_path, make_recording
     deadline = time.time() + 60
     while not (flags / "a_listed").exists() and time.time() < deadline:
         time.sleep(0.02)
+    assert (flags / "a_listed").exists(), "the race was not staged (A never reached its write)"
     pb = subprocess.Popen([sys.executable, str(script), str(root), str(b.path), "B", str(flags)])
     assert pb.wait(120) == 0 and pa.wait(120) == 0
+    assert (flags / "b_refreshing").exists()
     manifest = json.loads((root / "zjhvo.json").read_text())
     assert manifest["sequences"] == sorted([a.path.stem, b.path.stem])
 

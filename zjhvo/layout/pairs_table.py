@@ -21,7 +21,7 @@ import pyarrow.parquet as pq
 
 from ..errors import PairsError
 from .files import create_temporary
-from .tables import arrow_schema
+from .tables import arrow_schema, column_numpy
 
 META_KEY = b"zjhvo"
 KIND_NAMES = ("standard", "high")
@@ -164,7 +164,7 @@ def read_pairs(path: Path, columns: list[str] | None = None) -> dict[str, np.nda
         if n == "kind":
             out["high"] = kind_is_high(col)
         else:
-            out[n] = col.to_numpy()
+            out[n] = column_numpy(col)
     return out
 
 
@@ -174,7 +174,8 @@ def kind_is_high(col: pa.ChunkedArray) -> np.ndarray:
         parts = []
         for chunk in col.chunks:
             names = np.asarray(chunk.dictionary.to_pylist(), dtype=object)
-            parts.append(names[chunk.indices.to_numpy(zero_copy_only=False)] == "high")
+            idx = column_numpy(pa.chunked_array([chunk.indices], type=chunk.indices.type))
+            parts.append(names[idx] == "high")
         return np.concatenate(parts) if parts else np.zeros(0, bool)
     return np.asarray(col.to_numpy(zero_copy_only=False)) == "high"
 
