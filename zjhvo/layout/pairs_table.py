@@ -58,12 +58,15 @@ class PairsWriter:
     (``i j dt_s dist_m yaw_deg tx ty dyaw`` and a bool ``high``), ``finish(meta)`` adds the
     metadata (known only once every chunk is counted) and renames it into place; ``sha256`` is
     then the file's digest. Chunks are encoded and written in a thread of their own (pyarrow and
-    hashlib release the GIL), at most two ahead of the caller; ``on_chunk(c)`` runs there too,
-    before each chunk is written (for statistics). ``write`` takes a chunk or a list of chunks
-    (joined in that thread into one row group)."""
+    hashlib release the GIL), at most two ahead of the caller; ``prepare(part)`` (making the
+    columns) and ``on_chunk(c)`` (statistics) run there too, before each chunk is written.
+    ``write`` takes a chunk or a list of chunks (joined in that thread into one row group)."""
 
     def __init__(
-        self, path: Path, on_chunk: Callable[[dict[str, np.ndarray]], None] | None = None
+        self,
+        path: Path,
+        on_chunk: Callable[[dict[str, np.ndarray]], None] | None = None,
+        prepare: Callable[[Any], dict[str, np.ndarray]] | None = None,
     ) -> None:
         from concurrent.futures import ThreadPoolExecutor
 
@@ -75,6 +78,7 @@ class PairsWriter:
         self._pending: list[Any] = []
         self.sha256: str | None = None
         self._on_chunk = on_chunk
+        self._prepare = prepare
         self._writer = pq.ParquetWriter(
             self._file,
             self.schema,
@@ -87,14 +91,17 @@ class PairsWriter:
         self._kinds = pa.array(KIND_NAMES)
         self.rows = 0
 
-    def write(self, c: dict[str, np.ndarray] | list[dict[str, np.ndarray]]) -> None:
+    def write(self, c: Any) -> None:
+        """Queue a chunk (or a list of chunks): column dicts, or what ``prepare`` turns into one."""
         parts = c if isinstance(c, list) else [c]
         while len(self._pending) >= 2:
             self._pending.pop(0).result()
         self._pending.append(self._pool.submit(self._write, parts))
-        self.rows += sum(len(x["i"]) for x in parts)
 
-    def _write(self, parts: list[dict[str, np.ndarray]]) -> None:
+    def _write(self, parts: list[Any]) -> None:
+        if self._prepare is not None:
+            parts = [self._prepare(p) for p in parts]
+        self.rows += sum(len(x["i"]) for x in parts)
         if len(parts) == 1:
             c = parts[0]
         else:

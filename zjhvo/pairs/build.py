@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -126,6 +127,60 @@ def _count_selected(frame: np.ndarray, has_pose: np.ndarray, options: PairOption
     return int(((np.asarray(frame) % options.stride == 0) & np.asarray(has_pose, bool)).sum())
 
 
+@dataclass(frozen=True, slots=True, eq=False)
+class _Selected:
+    """The selected frames in time order, as 1-D arrays (1-D gathers are several times cheaper
+    than (n, 3) ones): frame ids, stamps, positions, first (``a*``) and second (``b*``) columns
+    of each rotation, and each frame's time window ``[lo, hi)``."""
+
+    fid: np.ndarray
+    t: np.ndarray
+    p: np.ndarray
+    px: np.ndarray
+    py: np.ndarray
+    pz: np.ndarray
+    a0: np.ndarray
+    a1: np.ndarray
+    a2: np.ndarray
+    b0: np.ndarray
+    b1: np.ndarray
+    b2: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+
+
+def _select(frame, t_ns, xyz, q_xyzw, has_pose, options: PairOptions) -> _Selected | None:
+    frame = np.asarray(frame)
+    t_ns = np.asarray(t_ns, dtype=np.int64)
+    sel = np.nonzero((frame % options.stride == 0) & np.asarray(has_pose, bool))[0]
+    if sel.size > 1 and np.any(np.diff(t_ns[sel]) < 0):
+        sel = sel[np.argsort(t_ns[sel], kind="stable")]
+    if sel.size < 2:
+        return None
+    t = t_ns[sel]
+    p = np.asarray(xyz, np.float64)[sel]
+    R = quat_to_rotmat(np.asarray(q_xyzw, np.float64)[sel])
+    w_ns = round(options.window_s * 1e9)
+    a = [np.ascontiguousarray(R[:, k, 0]) for k in range(3)]
+    b = [np.ascontiguousarray(R[:, k, 1]) for k in range(3)]
+    return _Selected(
+        fid=frame[sel].astype(np.int32),
+        t=t,
+        p=p,
+        px=np.ascontiguousarray(p[:, 0]),
+        py=np.ascontiguousarray(p[:, 1]),
+        pz=np.ascontiguousarray(p[:, 2]),
+        a0=a[0],
+        a1=a[1],
+        a2=a[2],
+        b0=b[0],
+        b1=b[1],
+        b2=b[2],
+        lo=np.searchsorted(t, t - w_ns, side="left"),
+        hi=np.searchsorted(t, t + w_ns, side="right"),
+    )
+
+
 def iter_pair_chunks(
     frame: np.ndarray,
     t_ns: np.ndarray,
@@ -137,37 +192,55 @@ def iter_pair_chunks(
     block: int | None = None,
 ):
     """Yield the pairs in (i, j) order as column dicts (with a bool ``high`` column), one chunk of
-    anchors at a time; memory is O(chunk_candidates).
+    anchors at a time; memory is O(chunk_candidates). See ``_pair_indices`` for how."""
+    s = _select(frame, t_ns, xyz, q_xyzw, has_pose, options)
+    if s is None:
+        return
+    for ii, jj, dyaw in _pair_indices(s, options, chunk_candidates, block):
+        yield _pair_columns(s, options, ii, jj, dyaw)
+
+
+def _pair_columns(
+    s: _Selected, options: PairOptions, ii: np.ndarray, jj: np.ndarray, dyaw: np.ndarray
+) -> dict[str, np.ndarray]:
+    """The columns of the pairs (ii, jj) (positions in ``s``) whose relative yaw is ``dyaw``."""
+    dx, dy, dz = s.px[ii] - s.px[jj], s.py[ii] - s.py[jj], s.pz[ii] - s.pz[jj]
+    d2 = dx * dx  # summed as in _pair_indices: the same numbers it compared
+    d2 += dy * dy
+    d2 += dz * dz
+    yaw_deg = np.abs(np.degrees(dyaw))
+    # t_rel = R_j^T (p_i - p_j)
+    return {
+        "i": s.fid[ii],
+        "j": s.fid[jj],
+        "dt_s": (s.t[jj] - s.t[ii]).astype(np.float64) / 1e9,
+        "dist_m": np.sqrt(d2),
+        "yaw_deg": yaw_deg,
+        "tx": s.a0[jj] * dx + s.a1[jj] * dy + s.a2[jj] * dz,
+        "ty": s.b0[jj] * dx + s.b1[jj] * dy + s.b2[jj] * dz,
+        "dyaw": dyaw,
+        "high": yaw_deg >= options.high_deg[0] - BOUND_TOL,
+    }
+
+
+def _pair_indices(
+    s: _Selected, options: PairOptions, chunk_candidates: int, block: int | None
+) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """``(ii, jj, dyaw)`` per chunk: positions in ``s`` of every pair, in (i, j) order, and its
+    relative yaw; the columns are made by ``_pair_columns`` (in another thread, by build-pairs).
 
     Selected frames (in time order) are grouped in blocks of ``block`` frames (default: about a
-    quarter of ``max_dist_m`` of path, see ``_block_size``), each with a centre
-    and a radius. A block of anchors and a block of candidates inside its time window are
-    compared at all only when their centres are within ``max_dist + r_a + r_c`` (a bound that
-    never drops a pair), so the work follows the pairs found, not the frames in the window.
+    quarter of ``max_dist_m`` of path, see ``_block_size``), each with a centre and a radius. A
+    block of anchors and a block of candidates inside its time window are compared at all only
+    when their centres are within ``max_dist + r_a + r_c`` (a bound that never drops a pair), so
+    the work follows the pairs found, not the frames in the window.
     """
-    frame = np.asarray(frame)
-    t_ns = np.asarray(t_ns, dtype=np.int64)
-    sel = np.nonzero((frame % options.stride == 0) & np.asarray(has_pose, bool))[0]
-    if sel.size > 1 and np.any(np.diff(t_ns[sel]) < 0):
-        sel = sel[np.argsort(t_ns[sel], kind="stable")]
-    m = sel.size
-    if m < 2:
-        return
-    fid = frame[sel].astype(np.int32)
-    t = t_ns[sel]
-    p = np.asarray(xyz, np.float64)[sel]
-    R = quat_to_rotmat(np.asarray(q_xyzw, np.float64)[sel])
-    # structure of arrays: 1-D gathers are several times cheaper than (n, 3) ones
-    px, py, pz = (np.ascontiguousarray(p[:, k]) for k in range(3))
-    a0, a1, a2 = (np.ascontiguousarray(R[:, k, 0]) for k in range(3))  # first column of R
-    b0, b1, b2 = (np.ascontiguousarray(R[:, k, 1]) for k in range(3))  # second column
-    w_ns = round(options.window_s * 1e9)
-    lo = np.searchsorted(t, t - w_ns, side="left")
-    hi = np.searchsorted(t, t + w_ns, side="right")
-    lo_deg, hi_deg = options.high_deg
+    m = s.t.size
+    p, px, py, pz, lo, hi = s.p, s.px, s.py, s.pz, s.lo, s.hi
+    a0, a1, a2, b0, b1, b2 = s.a0, s.a1, s.a2, s.b0, s.b1, s.b2
+    hi_deg = options.high_deg[1]
     max_d = options.max_dist_m + BOUND_TOL
     max_d2 = max_d * max_d
-
     # blocks of B frames: centre and radius (the largest distance of a member from the centre)
     B = _block_size(p, options.max_dist_m) if block is None else max(1, int(block))
     nb = -(-m // B)
@@ -230,30 +303,19 @@ def iter_pair_chunks(
         row = f // (kmax * B)  # (anchor block, anchor) of each pair, flattened
         ii = anchors.ravel()[row]
         jj = cands.ravel()[(row // B) * (kmax * B) + f % (kmax * B)]
-        dx, dy, dz, d2 = dx.ravel()[f], dy.ravel()[f], dz.ravel()[f], d2.ravel()[f]
-        # R_rel = R_j^T R_i: [1,0] = b_j . a_i, [0,0] = a_j . a_i; t_rel = R_j^T (p_i - p_j)
+        # R_rel = R_j^T R_i: [1,0] = b_j . a_i, [0,0] = a_j . a_i
         ai0, ai1, ai2 = a0[ii], a1[ii], a2[ii]
-        aj0, aj1, aj2 = a0[jj], a1[jj], a2[jj]
-        bj0, bj1, bj2 = b0[jj], b1[jj], b2[jj]
-        dyaw = np.arctan2(bj0 * ai0 + bj1 * ai1 + bj2 * ai2, aj0 * ai0 + aj1 * ai1 + aj2 * ai2)
-        yaw_deg = np.abs(np.degrees(dyaw))
-        keep = np.flatnonzero(yaw_deg <= hi_deg + BOUND_TOL)
-        if keep.size != yaw_deg.size:
-            ii, jj, dx, dy, dz, d2, dyaw, yaw_deg = (
-                x[keep] for x in (ii, jj, dx, dy, dz, d2, dyaw, yaw_deg)
-            )
-            aj0, aj1, aj2, bj0, bj1, bj2 = (x[keep] for x in (aj0, aj1, aj2, bj0, bj1, bj2))
-        yield {
-            "i": fid[ii],
-            "j": fid[jj],
-            "dt_s": (t[jj] - t[ii]).astype(np.float64) / 1e9,
-            "dist_m": np.sqrt(d2),
-            "yaw_deg": yaw_deg,
-            "tx": aj0 * dx + aj1 * dy + aj2 * dz,
-            "ty": bj0 * dx + bj1 * dy + bj2 * dz,
-            "dyaw": dyaw,
-            "high": yaw_deg >= lo_deg - BOUND_TOL,
-        }
+        c = a0[jj] * ai0
+        c += a1[jj] * ai1
+        c += a2[jj] * ai2
+        sn = b0[jj] * ai0
+        sn += b1[jj] * ai1
+        sn += b2[jj] * ai2
+        dyaw = np.arctan2(sn, c)
+        keep = np.flatnonzero(np.abs(np.degrees(dyaw)) <= hi_deg + BOUND_TOL)
+        if keep.size != dyaw.size:
+            ii, jj, dyaw = ii[keep], jj[keep], dyaw[keep]
+        yield ii, jj, dyaw
 
 
 def _block_size(p: np.ndarray, max_dist_m: float) -> int:
@@ -306,11 +368,11 @@ class _PairStats:
 def _batched(chunks, rows: int = 1 << 20):
     """Consecutive chunks in lists of at least ``rows`` pairs (the computation works in
     cache-sized chunks; the file wants row groups of about a million rows)."""
-    buf: list[dict[str, np.ndarray]] = []
+    buf: list[Any] = []
     n = 0
     for c in chunks:
         buf.append(c)
-        n += c["i"].size
+        n += (c["i"] if isinstance(c, dict) else c[0]).size
         if n >= rows:
             yield buf
             buf, n = [], 0
@@ -318,12 +380,14 @@ def _batched(chunks, rows: int = 1 << 20):
         yield buf
 
 
-def _write_pairs_streaming(path: Path, chunks, meta_of, n_frames: int) -> tuple[_PairStats, str]:
+def _write_pairs_streaming(
+    path: Path, chunks, meta_of, n_frames: int, prepare=None
+) -> tuple[_PairStats, str]:
     """Write chunks as row groups to a temporary file, then rename; ``meta_of(stats)`` gives the
     metadata once every chunk is counted (parquet footers are written last, so that works).
     Returns the statistics and the file's sha256."""
     stats = _PairStats(n_frames)
-    writer = PairsWriter(path, on_chunk=stats.add)  # counted in the writer's thread
+    writer = PairsWriter(path, on_chunk=stats.add, prepare=prepare)  # counted in its thread
     try:
         for c in chunks:
             writer.write(c)
@@ -371,16 +435,21 @@ def build_sequence_pairs(
             raise PairsError(
                 f"pairs.parquet exists and {why}", path=path, hint="pass --overwrite to rebuild it"
             )
-    chunks = _batched(
-        iter_pair_chunks(
-            fr["frame"],
-            fr["t_ns"],
-            np.stack([fr["x"], fr["y"], fr["z"]], 1),
-            np.stack([fr["qx"], fr["qy"], fr["qz"], fr["qw"]], 1),
-            fr["has_pose"],
-            options,
-        )
+    sel = _select(
+        fr["frame"],
+        fr["t_ns"],
+        np.stack([fr["x"], fr["y"], fr["z"]], 1),
+        np.stack([fr["qx"], fr["qy"], fr["qz"], fr["qw"]], 1),
+        fr["has_pose"],
+        options,
     )
+    # the pairs are found here; their columns are made in the writer's thread (the other core)
+    chunks = _batched(_pair_indices(sel, options, 1 << 15, None) if sel is not None else iter(()))
+
+    def columns(raw: tuple[np.ndarray, np.ndarray, np.ndarray]) -> dict[str, np.ndarray]:
+        assert sel is not None
+        return _pair_columns(sel, options, *raw)
+
     summ = PairSummary(
         seq.name, status, selected=_count_selected(fr["frame"], fr["has_pose"], options)
     )
@@ -401,7 +470,9 @@ def build_sequence_pairs(
             },
         }
 
-    stats, digest_pairs = _write_pairs_streaming(path, chunks, meta_of, len(fr["frame"]))
+    stats, digest_pairs = _write_pairs_streaming(
+        path, chunks, meta_of, len(fr["frame"]), prepare=columns
+    )
     if plots:
         from .stats_plot import plot_pair_stats
 
