@@ -130,10 +130,13 @@ def cli_vs_loop(data, stride: int, work: Path) -> None:
 
 
 def measure(fn, *args):
-    tracemalloc.start()
+    """(result, seconds, peak MiB): timed without tracemalloc (its hook on every allocation
+    slows code with many small arrays more than code with few), then run again to trace memory."""
     t = time.perf_counter()
     r = fn(*args)
     dt = time.perf_counter() - t
+    tracemalloc.start()
+    fn(*args)
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
     return r, dt, peak / 2**20

@@ -320,13 +320,13 @@ def _pair_indices(
 
 def _block_size(p: np.ndarray, max_dist_m: float) -> int:
     """Frames per block: about a quarter of ``max_dist_m`` of path at the median step (so the
-    bound prunes well), between 4 and 64."""
+    bound prunes well), between 8 and 64 (fewer frames cost more in bookkeeping than they save)."""
     if p.shape[0] < 2:
-        return 4
+        return 8
     step = float(np.median(np.linalg.norm(np.diff(p, axis=0), axis=1)))
     if step <= 0 or not np.isfinite(step):
         return 64
-    return int(np.clip(round(max_dist_m / 4 / step), 4, 64))
+    return int(np.clip(round(max_dist_m / 4 / step), 8, 64))
 
 
 _KIND_NAMES = np.array(["standard", "high"], dtype=object)
