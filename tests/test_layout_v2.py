@@ -44,7 +44,7 @@ def _random_images(n: int, seed: int = 0) -> list[bytes]:
 
 
 # ------------------------------------------------------------------------------- image store
-@pytest.mark.parametrize("chunk", [64, 1000, 1 << 20])
+@pytest.mark.parametrize("chunk", [64, 1000, 1 << 20, None])
 def test_store_reads_every_image_back_through_public_calls(tmp_path, chunk):
     """Images of 0..3000 bytes in chunks of 64 B (most images span many chunks), 1000 B and 1 MiB:
     the direct reads equal the bytes written and h5py's own slices."""
@@ -199,6 +199,8 @@ def test_migrate_keeps_every_byte_and_table(v1_root):
     }
     res = migrate(v1_root)
     assert [r.status for r in res] == ["migrated", "migrated"]
+    for n in ("rec_a", "rec_b"):  # small images get small chunks: no whole 1 MiB chunk each
+        assert (v1_root / n / "images.h5").stat().st_size <= (V1 / n / "images.h5").stat().st_size
     assert json.loads((v1_root / "zjhvo.json").read_text())["schema_version"] == 2
     assert validate(v1_root, decode=True, jobs=1) == []
     root = Root(v1_root)

@@ -86,16 +86,25 @@ def file_version(f: h5py.File) -> int:
     return int(v) if v is not None else 1
 
 
+def chunk_size_for(batch_bytes: int) -> int:
+    """Chunk size of a camera's ``bytes``: about an eighth of its first batch of images, a power
+    of two between 16 KiB and 1 MiB. HDF5 allocates the last chunk whole, so small images get
+    small chunks (a 100 KB sequence stays near 100 KB); an image spans at most a few chunks."""
+    want = max(1, batch_bytes // 8)
+    return int(min(CHUNK_BYTES, max(1 << 14, 1 << (want - 1).bit_length())))
+
+
 class ImageWriter:
     """Appends encoded images per camera to a new ``images.h5`` (schema 2) in batches of
-    ``batch`` frames (bounded memory); ``describe`` records each camera's codec."""
+    ``batch`` frames (bounded memory); ``describe`` records each camera's codec. ``chunk_bytes``
+    (default: ``chunk_size_for`` the first batch) sets the chunks of ``bytes``."""
 
     def __init__(
         self,
         path: Path,
         cameras: tuple[str, ...],
         batch: int = 64,
-        chunk_bytes: int = CHUNK_BYTES,
+        chunk_bytes: int | None = None,
     ) -> None:
         self.path = Path(path)
         self.f = h5py.File(self.path, "w")
@@ -106,18 +115,17 @@ class ImageWriter:
         self.batch = batch
         self._buf: list[tuple[dict[str, bytes], dict[str, int]]] = []
         self._end = dict.fromkeys(cameras, 0)
-        self._bytes, self._off, self._t = {}, {}, {}
+        self._chunk_bytes = chunk_bytes
+        self._bytes: dict[str, h5py.Dataset] = {}  # made at the first flush (chunk size)
+        self._off, self._t = {}, {}
         for c in cameras:
             g = self.f.create_group(c)
-            self._bytes[c] = g.create_dataset(
-                "bytes", shape=(0,), maxshape=(None,), dtype=np.uint8, chunks=(chunk_bytes,)
-            )
             self._off[c] = g.create_dataset(
-                "offsets", shape=(1,), maxshape=(None,), dtype=np.int64, chunks=(8192,)
+                "offsets", shape=(1,), maxshape=(None,), dtype=np.int64, chunks=(1024,)
             )
             self._off[c][0] = 0
             self._t[c] = g.create_dataset(
-                "t_ns", shape=(0,), maxshape=(None,), dtype=np.int64, chunks=(8192,)
+                "t_ns", shape=(0,), maxshape=(None,), dtype=np.int64, chunks=(1024,)
             )
 
     def describe(self, cam: str, codec: str, encoded_by: str, **extra: Any) -> None:
@@ -147,7 +155,7 @@ class ImageWriter:
             start = self._end[c]
             ends = start + np.cumsum(sizes)
             data = np.frombuffer(b"".join(parts), np.uint8)
-            ds = self._bytes[c]
+            ds = self._bytes_of(c, data.size)
             ds.resize((int(ends[-1]),))
             if data.size:
                 ds[start : int(ends[-1])] = data
@@ -159,9 +167,20 @@ class ImageWriter:
         self.n = b
         self._buf.clear()
 
+    def _bytes_of(self, cam: str, first_batch: int) -> h5py.Dataset:
+        ds = self._bytes.get(cam)
+        if ds is None:
+            chunk = self._chunk_bytes or chunk_size_for(first_batch)
+            ds = self._bytes[cam] = self.f[cam].create_dataset(
+                "bytes", shape=(0,), maxshape=(None,), dtype=np.uint8, chunks=(chunk,)
+            )
+        return ds
+
     def close(self) -> None:
         if self.f.id.valid:
             self.flush()
+            for c in self.cameras:  # a store without images still has every dataset
+                self._bytes_of(c, 0)
             self.f.close()
 
     def abandon(self) -> None:

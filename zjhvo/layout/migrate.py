@@ -51,6 +51,7 @@ class SequenceMigration:
     sequence: str
     status: str  # migrated | current | would-migrate
     from_version: int
+    #: images and their bytes (for would-migrate: the size of images.h5, read without opening it)
     images: int = 0
     image_bytes: int = 0
     pairs: int = 0
@@ -101,12 +102,10 @@ def _plan(root: Path, name: str) -> SequenceMigration:
     v = info.schema_version
     if v == SCHEMA_VERSION:
         return SequenceMigration(name, "current", v)
-    with h5py.File(seq / IMAGES, "r") as f:
-        sizes = [v1_images(f, c, seq / IMAGES).id.get_storage_size() for c in info.cameras]
     pairs = pq.read_metadata(seq / PAIRS).num_rows if (seq / PAIRS).is_file() else 0
     return SequenceMigration(
         name, "would-migrate", v, images=info.counts.frames * len(info.cameras),
-        image_bytes=int(sum(sizes)), pairs=pairs,
+        image_bytes=(seq / IMAGES).stat().st_size, pairs=pairs,
     )  # fmt: skip
 
 
