@@ -169,6 +169,14 @@ def test_sequence_info_round_trips_and_is_validated(v1_root, tmp_path):
         info.name = "x"  # type: ignore[misc]
 
 
+def test_the_manifest_is_typed(v1_root):
+    from zjhvo.layout.manifest import read_manifest
+
+    m = read_manifest(v1_root, versions=(1,))
+    assert m.schema_version == 1 and m.sequences == ("rec_a", "rec_b")
+    assert m.to_dict() == json.loads((v1_root / "zjhvo.json").read_text())
+
+
 # ------------------------------------------------------------------------------- migration
 def test_the_new_reader_refuses_version_1_naming_the_command(v1_root):
     with pytest.raises(SchemaVersionError) as e:

@@ -52,8 +52,8 @@ def info(root: str | Path) -> dict[str, Any]:
         )
     return {
         "root": str(ds.root),
-        "schema_version": ds.manifest["schema_version"],
-        "writer": ds.manifest.get("writer"),
+        "schema_version": ds.manifest.schema_version,
+        "writer": ds.manifest.writer,
         "sequences": seqs,
     }
 

@@ -55,8 +55,8 @@ def validate(
         manifest = layout.read_manifest(root, versions=READS)
     except ZjhvoError as err:
         return [Finding("", layout.MANIFEST, str(err))]
-    root_version = int(manifest["schema_version"])
-    listed = list(manifest["sequences"])
+    root_version = manifest.schema_version
+    listed = list(manifest.sequences)
     on_disk = [p.name for p in layout.sequence_dirs(root)]
     for name in listed:
         if name not in on_disk:

@@ -66,6 +66,7 @@ __all__ = [
     "IMAGES",
     "LOCK",
     "MANIFEST",
+    "Manifest",
     "OLD_PREFIX",
     "PAIRS",
     "PAIRS_STATS",
@@ -104,6 +105,7 @@ _LAZY = {
     "Root": ".root",
     "Sequence": ".root",
     "SequenceInfo": ".documents",
+    "Manifest": ".documents",
 }
 
 

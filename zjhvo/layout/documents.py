@@ -34,6 +34,43 @@ def _thaw(v: Any) -> Any:
 
 
 @dataclass(frozen=True, slots=True)
+class Manifest:
+    """The root's ``zjhvo.json``: the schema version, the complete sequences (sorted), who wrote
+    it and when; other keys in ``extra``."""
+
+    schema_version: int
+    sequences: tuple[str, ...]
+    writer: str | None = None
+    updated: str | None = None
+    extra: Mapping[str, Any] = field(default_factory=lambda: _frozen({}))
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> Manifest:
+        """From a document already checked against ``schema/zjhvo.json`` (``read_manifest``)."""
+        known = {"format", "schema_version", "sequences", "writer", "updated"}
+        return cls(
+            int(d["schema_version"]),
+            tuple(d["sequences"]),
+            d.get("writer"),
+            d.get("updated"),
+            _frozen({k: v for k, v in d.items() if k not in known}),
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            "format": "zjhvo",
+            "schema_version": self.schema_version,
+            "sequences": list(self.sequences),
+        }
+        if self.writer is not None:
+            out["writer"] = self.writer
+        if self.updated is not None:
+            out["updated"] = self.updated
+        out.update(_thaw(self.extra))
+        return out
+
+
+@dataclass(frozen=True, slots=True)
 class TimeSpan:
     """First and last frame stamp (ns) and the duration in seconds."""
 

@@ -8,15 +8,15 @@ import os
 from collections.abc import Iterator
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any
 
 from ..errors import LayoutError, OutputError
+from .documents import Manifest
 from .files import atomic_write_text
 from .names import MANIFEST, SEQUENCE_JSON, check_sequence_name, writer_id
 from .schema import SCHEMA_VERSION, check_document, check_version
 
 
-def read_manifest(root: Path, versions: tuple[int, ...] | None = None) -> dict[str, Any]:
+def read_manifest(root: Path, versions: tuple[int, ...] | None = None) -> Manifest:
     """``zjhvo.json`` checked against its schema; ``versions``: schema versions accepted besides
     this zjhvo's (an older one is otherwise refused with the migration to run)."""
     path = root / MANIFEST
@@ -39,7 +39,7 @@ def read_manifest(root: Path, versions: tuple[int, ...] | None = None) -> dict[s
         raise LayoutError("; ".join(findings), path=path)
     for name in doc["sequences"]:
         check_sequence_name(root, name, path)
-    return doc
+    return Manifest.from_dict(doc)
 
 
 LOCK = ".zjhvo.lock"
@@ -74,14 +74,13 @@ def refresh_manifest(root: Path) -> None:
 
 
 def write_manifest(root: Path, sequences: list[str]) -> None:
-    doc = {
-        "format": "zjhvo",
-        "schema_version": SCHEMA_VERSION,
-        "sequences": sorted(set(sequences)),
-        "writer": writer_id(),
-        "updated": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-    }
-    atomic_write_text(root / MANIFEST, json.dumps(doc, indent=2) + "\n")
+    doc = Manifest(
+        SCHEMA_VERSION,
+        tuple(sorted(set(sequences))),
+        writer_id(),
+        datetime.now(timezone.utc).isoformat(timespec="seconds"),
+    )
+    atomic_write_text(root / MANIFEST, json.dumps(doc.to_dict(), indent=2) + "\n")
 
 
 def sequence_dirs(root: Path) -> list[Path]:

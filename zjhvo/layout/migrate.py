@@ -71,9 +71,9 @@ def migrate(
     """
     root = Path(root).expanduser()
     manifest = read_manifest(root, versions=(1, SCHEMA_VERSION))
-    names = list(manifest["sequences"])
+    names = list(manifest.sequences)
     leftovers = [*root.glob(f"{TMP_PREFIX}*"), *root.glob(f"{OLD_PREFIX}*")]
-    if dry_run or (manifest["schema_version"] == SCHEMA_VERSION and not leftovers):
+    if dry_run or (manifest.schema_version == SCHEMA_VERSION and not leftovers):
         plan = [_plan(root, n) for n in names if (root / n / SEQUENCE_JSON).is_file()]
         if dry_run or all(p.status == "current" for p in plan):
             return plan

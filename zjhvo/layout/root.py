@@ -166,7 +166,7 @@ class Root:
     def __init__(self, root: str | Path) -> None:
         self.root = Path(root).expanduser()
         self.manifest = read_manifest(self.root)
-        self.names: list[str] = list(self.manifest["sequences"])
+        self.names: list[str] = list(self.manifest.sequences)
         self._seqs: dict[str, Sequence] = {}
 
     def __repr__(self) -> str:
