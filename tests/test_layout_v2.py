@@ -289,3 +289,32 @@ def test_root_is_the_reader_and_dataset_a_deprecated_alias():
     assert any(issubclass(x.category, DeprecationWarning) for x in w)
     pkg = Path(zjhvo.__file__).parent
     assert not (pkg / "dataset.py").exists() and not (pkg / "schema.py").exists()
+
+
+def test_a_failure_in_the_pairs_writer_thread_leaves_the_old_file(tmp_path):
+    from zjhvo.layout.pairs_table import PairsWriter
+
+    path = tmp_path / "pairs.parquet"
+    path.write_bytes(b"the old file")
+
+    def prepare(k):
+        if k == 2:
+            raise OSError(28, "No space left on device")
+        n = 5
+        return {
+            "i": np.full(n, k, np.int32), "j": np.arange(n, dtype=np.int32),
+            **{c: np.zeros(n) for c in ("dt_s", "dist_m", "yaw_deg", "tx", "ty", "dyaw")},
+            "high": np.zeros(n, bool),
+        }  # fmt: skip
+
+    w = PairsWriter(path, prepare=prepare)
+    with pytest.raises(OSError, match="No space left"):
+        try:
+            for k in range(5):
+                w.write(k)
+            w.drain()
+        except BaseException:
+            w.abort()
+            raise
+    assert path.read_bytes() == b"the old file"
+    assert [p.name for p in tmp_path.iterdir()] == ["pairs.parquet"]  # no temporary file left

@@ -7,6 +7,7 @@ Version 1 (``kind`` a string column, every float float64) is read too (validate,
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import io
 import json
@@ -143,8 +144,10 @@ class PairsWriter:
             for f in self._pending:
                 f.cancel()
             self._pool.shutdown(wait=True, cancel_futures=True)
-            self._writer.close()
-            self._file.close()
+            with contextlib.suppress(Exception):  # the error being raised is the one to report
+                self._writer.close()
+            with contextlib.suppress(Exception):
+                self._file.close()
         finally:
             self._tmp.unlink(missing_ok=True)
 
