@@ -342,9 +342,16 @@ MUTANTS = [
     Mutant(
         "image offsets shifted by one",
         "zjhvo/layout/images.py",
-        "        a, b = int(c.offsets[k]), int(c.offsets[k + 1])\n        raw = c.read_direct",
-        "        a, b = int(c.offsets[k]), int(c.offsets[k + 1]) - 1\n        raw = c.read_direct",
+        "        a, b = c.bounds[k], c.bounds[k + 1]\n",
+        "        a, b = c.bounds[k], c.bounds[k + 1] - 1\n",
         "tests/test_layout_v2.py tests/test_convert.py",
+    ),
+    Mutant(
+        "one-chunk read from the chunk's start",
+        "zjhvo/layout/images.py",
+        "                one = os.pread(self.fd, b - a, p + a % C)",
+        "                one = os.pread(self.fd, b - a, p)",
+        "tests/test_layout_v2.py",
     ),
     Mutant(
         "chunk position not checked once",

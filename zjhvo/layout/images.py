@@ -219,10 +219,11 @@ class _Camera:
             self.contiguous = None if off is None else int(off)
             self.direct = self.contiguous is not None
         n_chunks = -(-self.ds.shape[0] // self.chunk) if self.chunk else 0
-        self.file_pos = np.full(n_chunks, -1, np.int64)
+        self.file_pos: list[int] = [-1] * n_chunks  # Python ints: the read path is per image
+        self.bounds: list[int] = self.offsets.tolist()
 
     def _chunk_pos(self, c: int) -> int:
-        p = int(self.file_pos[c])
+        p = self.file_pos[c]
         if p == -1:
             info = self.ds.id.get_chunk_info_by_coord((c * self.chunk,))
             ok = (
@@ -319,15 +320,28 @@ class ImageReader:
 
     def read(self, cam: str, k: int) -> np.ndarray:
         """The stored bytes of ``cam``'s image ``k`` as a uint8 array."""
-        c = self.camera(cam)
+        c = self._cams.get(cam) or self.camera(cam)
         k = int(k)
         if not 0 <= k < c.n:
             raise IndexError(f"frame {k} out of range 0..{c.n - 1} for camera {cam}")
-        a, b = int(c.offsets[k]), int(c.offsets[k + 1])
+        a, b = c.bounds[k], c.bounds[k + 1]
+        C = c.chunk
+        if c.direct and C and b > a and a // C == (b - 1) // C:  # the common case: one chunk
+            p = c.file_pos[a // C]
+            if p == -1:
+                p = c._chunk_pos(a // C)
+            if p >= 0:
+                one = os.pread(self.fd, b - a, p + a % C)
+                if len(one) == b - a:
+                    return np.frombuffer(one, np.uint8)
         raw = c.read_direct(self.fd, a, b)
         if raw is None or len(raw) != b - a:
             return c.ds[a:b]
         return np.frombuffer(raw, np.uint8)
+
+    def is_open(self, cam: str) -> bool:
+        """Whether ``cam`` has been opened (and checked) in this reader."""
+        return cam in self._cams
 
     def close(self) -> None:
         if self.f.id.valid:
