@@ -110,6 +110,37 @@ def decode_limit(blobs: list[bytes], n_decodes: int) -> float:
     return 2 * half / (time.perf_counter() - t)
 
 
+def image_read_us(seq, cam: str, reps: int = 5) -> tuple[float, float]:
+    """Microseconds per ``Sequence.encoded`` call and per bare ``os.pread`` of the same bytes
+    (file offsets taken from h5py's chunk positions), over every frame, warm page cache."""
+    import os
+
+    import h5py
+
+    n = len(seq)
+    for k in range(n):
+        seq.encoded(cam, k)
+    t = time.perf_counter()
+    for _ in range(reps):
+        for k in range(n):
+            seq.encoded(cam, k)
+    ours = (time.perf_counter() - t) / (reps * n) * 1e6
+    path = seq.dir / "images.h5"
+    with h5py.File(path, "r") as f:
+        ds, off = f[cam]["bytes"], f[cam]["offsets"][:]
+        C = ds.chunks[0]
+        pos = [ds.id.get_chunk_info_by_coord((int(off[k]) // C * C,)).byte_offset for k in range(n)]
+    where = [(int(pos[k]) + int(off[k]) % C, int(off[k + 1] - off[k])) for k in range(n)]
+    fd = os.open(path, os.O_RDONLY)
+    t = time.perf_counter()
+    for _ in range(reps):
+        for o, size in where:
+            os.pread(fd, size, o)
+    bare = (time.perf_counter() - t) / (reps * n) * 1e6
+    os.close(fd)
+    return ours, bare
+
+
 def run_loader(ds, batches: int, collate_fn) -> tuple[float, float]:
     loader = DataLoader(
         ds,
@@ -142,6 +173,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seconds", type=float, default=40.0)
     ap.add_argument("--batches", type=int, default=30)
+    ap.add_argument("--rounds", type=int, default=3, help="alternating limit/loader rounds")
     ap.add_argument("--workdir", default="/tmp/zjhvo-bench-loader-v2")
     ap.add_argument(
         "--sharing",
@@ -186,21 +218,20 @@ def main() -> None:
     ref = ReferenceLoader(files, np.asarray(seq.t_ns), poses, pairs)
     n = a.batches * 16
     blobs = [seq.jpeg(cam, k) for k in range(0, len(seq), max(1, len(seq) // 64))]
-    limit = decode_limit(blobs, 2 * n) / 2  # two decodes per sample
-    for k in range(len(seq)):  # warm: the page cache holds the file
-        seq.encoded(cam, k)
-    t = time.perf_counter()
-    reps = 5
-    for _ in range(reps):
-        for k in range(len(seq)):
-            seq.encoded(cam, k)
-    read_us = (time.perf_counter() - t) / (reps * len(seq)) * 1e6
+    read_us, bare_us = image_read_us(seq, cam)
     size_kb = np.mean([len(b) for b in blobs]) / 1024
     print(
-        f"image read (public HDF5 calls + pread, warm cache): {read_us:.1f} us per "
-        f"{size_kb:.0f} KiB image (goal <= 25 us)"
+        f"image read (public HDF5 calls + pread, warm cache): {read_us:.1f} us per {size_kb:.0f} "
+        f"KiB image (goal <= 25 us); a bare os.pread of the same bytes: {bare_us:.1f} us"
     )
-    ours, ours_hwm = run_loader(ds, a.batches, collate_with_mem)
+    # this machine's speed drifts within minutes: the limit and our loader are measured in
+    # alternation, a ratio per round, and the median reported
+    rounds = []
+    for _ in range(a.rounds):
+        lim = decode_limit(blobs, 2 * n) / 2  # two decodes per sample
+        got, ours_hwm = run_loader(ds, a.batches, collate_with_mem)
+        rounds.append((got / lim, got, lim))
+    ratio, ours, limit = sorted(rounds)[len(rounds) // 2]
     theirs, ref_hwm = run_loader(ref, a.batches, None)
     ceiling, _ = run_loader(DecodeOnly(blobs, len(ds)), a.batches, collate_with_mem)
     print(
@@ -209,7 +240,8 @@ def main() -> None:
     )
     print(f"decode limit (2 processes, same decode path): {limit:.0f} samples/s")
     print(
-        f"PairDataset loader:  {ours:.0f} samples/s = {ours / limit:.2f} of the decode limit (goal >= 0.8); "
+        f"PairDataset loader:  {ours:.0f} samples/s = {ratio:.2f} of the decode limit (goal >= 0.8; "
+        f"median of {len(rounds)} alternating rounds: {', '.join(f'{r[0]:.2f}' for r in rounds)}); "
         f"peak RSS per worker {ours_hwm:.0f} MiB"
     )
     print(
