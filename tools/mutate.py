@@ -342,15 +342,15 @@ MUTANTS = [
     Mutant(
         "image offsets shifted by one",
         "zjhvo/layout/images.py",
-        "        a, b = c.bounds[k], c.bounds[k + 1]\n",
-        "        a, b = c.bounds[k], c.bounds[k + 1] - 1\n",
+        "        a, b = c.bounds[k], c.bounds[k + 1]\n        raw = c.read_direct",
+        "        a, b = c.bounds[k], c.bounds[k + 1] - 1\n        raw = c.read_direct",
         "tests/test_layout_v2.py tests/test_convert.py",
     ),
     Mutant(
         "one-chunk read from the chunk's start",
         "zjhvo/layout/images.py",
-        "                one = os.pread(self.fd, b - a, p + a % C)",
-        "                one = os.pread(self.fd, b - a, p)",
+        "            return None if p < 0 else os.pread(fd, b - a, p + a % C)",
+        "            return None if p < 0 else os.pread(fd, b - a, p)",
         "tests/test_layout_v2.py",
     ),
     Mutant(

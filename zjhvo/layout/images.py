@@ -195,14 +195,14 @@ class _Camera:
     def __init__(self, f: h5py.File, cam: str, path: Path) -> None:
         self.name = cam
         self.ds = local_dataset(f, f"{cam}/bytes", path)
-        self.offsets = local_dataset(f, f"{cam}/offsets", path)[:].astype(np.int64)
+        offsets = local_dataset(f, f"{cam}/offsets", path)[:].astype(np.int64)
         self.codec = group_codec(f[cam], path)
-        self.n = self.offsets.size - 1
+        self.n = offsets.size - 1
         if (
-            self.offsets.size < 1
-            or self.offsets[0] != 0
-            or self.offsets[-1] != self.ds.shape[0]
-            or np.any(np.diff(self.offsets) < 0)
+            offsets.size < 1
+            or offsets[0] != 0
+            or offsets[-1] != self.ds.shape[0]
+            or np.any(np.diff(offsets) < 0)
         ):
             raise LayoutError(
                 f"camera {cam}: offsets do not describe its bytes (not 0..{self.ds.shape[0]}, "
@@ -219,8 +219,9 @@ class _Camera:
             self.contiguous = None if off is None else int(off)
             self.direct = self.contiguous is not None
         n_chunks = -(-self.ds.shape[0] // self.chunk) if self.chunk else 0
-        self.file_pos: list[int] = [-1] * n_chunks  # Python ints: the read path is per image
-        self.bounds: list[int] = self.offsets.tolist()
+        # Python ints, not numpy scalars: the read path runs once per image
+        self.file_pos: list[int] = [-1] * n_chunks
+        self.bounds: list[int] = offsets.tolist()
 
     def _chunk_pos(self, c: int) -> int:
         p = self.file_pos[c]
@@ -245,9 +246,11 @@ class _Camera:
             return b""
         C = self.chunk
         c0, c1 = a // C, (b - 1) // C
-        if c0 == c1:
-            p = self._chunk_pos(c0)
-            return None if p < 0 else os.pread(fd, b - a, p + a - c0 * C)
+        if c0 == c1:  # the common case: one chunk, one pread
+            p = self.file_pos[c0]
+            if p == -1:
+                p = self._chunk_pos(c0)
+            return None if p < 0 else os.pread(fd, b - a, p + a % C)
         pieces = []
         for c in range(c0, c1 + 1):
             p = self._chunk_pos(c)
@@ -284,7 +287,6 @@ class ImageReader:
             )
         self.fd = os.open(self.path, os.O_RDONLY | getattr(os, "O_CLOEXEC", 0))
         self._cams: dict[str, _Camera] = {}
-        self._checked: set[str] = set()
 
     def camera(self, cam: str) -> _Camera:
         c = self._cams.get(cam)
@@ -299,7 +301,7 @@ class ImageReader:
         """Compare the direct reads of the first and last image with h5py's; on any mismatch the
         camera is read through h5py only."""
         for k in {0, c.n - 1} if c.n else set():
-            a, b = int(c.offsets[k]), int(c.offsets[k + 1])
+            a, b = c.bounds[k], c.bounds[k + 1]
             got = c.read_direct(self.fd, a, b)
             if got is not None and got != c.ds[a:b].tobytes():
                 c.direct = False
@@ -325,15 +327,6 @@ class ImageReader:
         if not 0 <= k < c.n:
             raise IndexError(f"frame {k} out of range 0..{c.n - 1} for camera {cam}")
         a, b = c.bounds[k], c.bounds[k + 1]
-        C = c.chunk
-        if c.direct and C and b > a and a // C == (b - 1) // C:  # the common case: one chunk
-            p = c.file_pos[a // C]
-            if p == -1:
-                p = c._chunk_pos(a // C)
-            if p >= 0:
-                one = os.pread(self.fd, b - a, p + a % C)
-                if len(one) == b - a:
-                    return np.frombuffer(one, np.uint8)
         raw = c.read_direct(self.fd, a, b)
         if raw is None or len(raw) != b - a:
             return c.ds[a:b]

@@ -109,9 +109,7 @@ class Sequence:
     def encoded(self, cam: str, frame: int) -> np.ndarray:
         """The stored (encoded) bytes of ``cam`` at ``frame`` as a uint8 array; ``codec(cam)``
         says whether they are a JPEG or a PNG."""
-        r = self._reader
-        if r is None or self._pid != os.getpid():
-            r = self._images()
+        r = self._images()
         if not r.is_open(cam):  # first read of this camera in this process
             self._check_camera(cam)
         return r.read(cam, frame)
