@@ -16,12 +16,10 @@ from .calibration import RigCalibration
 from .errors import ZjhvoError
 from .layout.documents import SequenceInfo
 from .layout.images import camera_images, check_store
+from .layout.schema import READABLE as READS
 from .layout.schema import SCHEMA_VERSION, check_table
 from .layout.tables import read_schema, read_table
 from .read.codecs import has_codec
-
-#: the schema versions validate reads (version 1 until it is migrated)
-READS = (1, 2)
 
 
 @dataclass(frozen=True, slots=True)

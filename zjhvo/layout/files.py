@@ -43,6 +43,14 @@ def create_temporary(path: Path) -> tuple[int, Path]:
         ) from err
 
 
+def _make_folder(folder: Path, what: str, hint: str) -> None:
+    """``mkdir -p folder``, or an ``OutputError`` that says why not."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise OutputError(f"cannot create {what}: {err.strerror}", path=folder, hint=hint) from err
+
+
 def ensure_parent(path: Path) -> None:
     """Create the folder that will hold ``path`` (an ``OutputError`` that says why if it cannot)."""
     parent = Path(path).parent
@@ -52,14 +60,7 @@ def ensure_parent(path: Path) -> None:
         raise OutputError(
             "is not a folder", path=parent, hint=f"choose another place for {Path(path).name}"
         )
-    try:
-        parent.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise OutputError(
-            f"cannot create the folder: {err.strerror}",
-            path=parent,
-            hint="choose a place you can write",
-        ) from err
+    _make_folder(parent, "the folder", "choose a place you can write")
 
 
 @contextlib.contextmanager
@@ -112,14 +113,7 @@ def check_writable_root(root: Path) -> None:
         raise OutputError(
             "output path exists and is not a folder", path=root, hint="choose a folder (-o DIR)"
         )
-    try:
-        root.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise OutputError(
-            f"cannot create the output folder: {err.strerror}",
-            path=root,
-            hint="choose a folder you can write (-o DIR)",
-        ) from err
+    _make_folder(root, "the output folder", "choose a folder you can write (-o DIR)")
     if not root.is_dir():
         raise OutputError(
             "output path exists and is not a folder", path=root, hint="choose a folder (-o DIR)"

@@ -32,11 +32,25 @@ from ..errors import LayoutError
 from .checksums import read_checksums, sha256_file
 from .documents import SequenceInfo
 from .draft import SequenceDraft, heal_root
-from .images import ImageReader, ImageWriter, camera_attrs, file_version, v1_images
+from .images import (
+    ImageReader,
+    ImageWriter,
+    camera_attrs,
+    file_version,
+    local_dataset,
+    v1_images,
+)
 from .manifest import read_manifest, root_lock, write_manifest
 from .names import CALIBRATION, CHECKSUMS, IMAGES, OLD_PREFIX, PAIRS, SEQUENCE_JSON, TMP_PREFIX
-from .pairs_table import FLOAT32, PairsWriter, kind_is_high, read_pairs_meta
-from .schema import SCHEMA_VERSION
+from .pairs_table import (
+    FLOAT32,
+    PairsWriter,
+    count_pairs,
+    iter_pair_batches,
+    kind_is_high,
+    read_pairs_meta,
+)
+from .schema import READABLE, SCHEMA_VERSION
 
 log = logging.getLogger(__name__)
 
@@ -70,7 +84,7 @@ def migrate(
     would be migrated and write nothing.
     """
     root = Path(root).expanduser()
-    manifest = read_manifest(root, versions=(1, SCHEMA_VERSION))
+    manifest = read_manifest(root, versions=READABLE)
     names = list(manifest.sequences)
     leftovers = [*root.glob(f"{TMP_PREFIX}*"), *root.glob(f"{OLD_PREFIX}*")]
     if dry_run or (manifest.schema_version == SCHEMA_VERSION and not leftovers):
@@ -98,11 +112,11 @@ def migrate(
 
 def _plan(root: Path, name: str) -> SequenceMigration:
     seq = root / name
-    info = SequenceInfo.load(seq / SEQUENCE_JSON, versions=(1, SCHEMA_VERSION))
+    info = SequenceInfo.load(seq / SEQUENCE_JSON, versions=READABLE)
     v = info.schema_version
     if v == SCHEMA_VERSION:
         return SequenceMigration(name, "current", v)
-    pairs = pq.read_metadata(seq / PAIRS).num_rows if (seq / PAIRS).is_file() else 0
+    pairs = count_pairs(seq / PAIRS) if (seq / PAIRS).is_file() else 0
     return SequenceMigration(
         name, "would-migrate", v, images=info.counts.frames * len(info.cameras),
         image_bytes=(seq / IMAGES).stat().st_size, pairs=pairs,
@@ -163,7 +177,7 @@ def _images_v1_to_v2(src: Path, dst: Path, cameras: tuple[str, ...]) -> tuple[in
         if file_version(f) != 1:
             raise LayoutError(f"images.h5 has schema version {file_version(f)}, not 1", path=src)
         ds = {c: v1_images(f, c, src) for c in cameras}
-        stamps = {c: f[c]["t_ns"][:] for c in cameras}
+        stamps = {c: local_dataset(f, f"{c}/t_ns", src)[:] for c in cameras}
         n = ds[cameras[0]].shape[0]
         w = ImageWriter(dst, cameras)
         try:
@@ -192,7 +206,7 @@ def _pairs_v1_to_v2(src: Path, dst: Path) -> int:
     meta["schema_version"] = SCHEMA_VERSION
     w = PairsWriter(dst)
     try:
-        for batch in pq.ParquetFile(src).iter_batches(batch_size=1 << 20):
+        for batch in iter_pair_batches(src):
             c = {n: batch.column(n).to_numpy(zero_copy_only=False) for n in batch.schema.names}
             c["high"] = np.asarray(c.pop("kind")) == "high"
             w.write(c)
@@ -223,7 +237,7 @@ def verify_migrated(old: Path, new: Path) -> None:
                 ds = v1_images(f, c, old / IMAGES)
                 if r.count(c) != ds.shape[0]:
                     raise differ(f"camera {c} has {r.count(c)} images, not {ds.shape[0]}")
-                if not np.array_equal(r.t_ns(c), f[c]["t_ns"][:]):
+                if not np.array_equal(r.t_ns(c), local_dataset(f, f"{c}/t_ns", old / IMAGES)[:]):
                     raise differ(f"camera {c} stamps")
                 want = {"codec": "jpeg", "encoded_by": "source", **camera_attrs(f[c])}
                 if r.attrs(c) != want:

@@ -35,6 +35,8 @@ from ..layout.root import Root, Sequence
 from ..layout.schema import SCHEMA_VERSION
 
 BOUND_TOL = 1e-9
+#: candidate comparisons per step of the pair search (a cache-sized working set)
+CHUNK_CANDIDATES = 1 << 15
 
 
 @dataclass(frozen=True, slots=True)
@@ -98,7 +100,7 @@ def compute_pairs(
     q_xyzw: np.ndarray,
     has_pose: np.ndarray,
     options: PairOptions = PairOptions(),
-    chunk_candidates: int = 1 << 15,
+    chunk_candidates: int = CHUNK_CANDIDATES,
     block: int | None = None,
 ) -> dict[str, np.ndarray]:
     """All pairs of a sequence as columns ``i j dt_s dist_m yaw_deg tx ty dyaw kind`` sorted by (i, j).
@@ -188,7 +190,7 @@ def iter_pair_chunks(
     q_xyzw: np.ndarray,
     has_pose: np.ndarray,
     options: PairOptions = PairOptions(),
-    chunk_candidates: int = 1 << 15,
+    chunk_candidates: int = CHUNK_CANDIDATES,
     block: int | None = None,
 ):
     """Yield the pairs in (i, j) order as column dicts (with a bool ``high`` column), one chunk of
@@ -444,7 +446,9 @@ def build_sequence_pairs(
         options,
     )
     # the pairs are found here; their columns are made in the writer's thread (the other core)
-    chunks = _batched(_pair_indices(sel, options, 1 << 15, None) if sel is not None else iter(()))
+    chunks = _batched(
+        _pair_indices(sel, options, CHUNK_CANDIDATES, None) if sel is not None else iter(())
+    )
 
     def columns(raw: tuple[np.ndarray, np.ndarray, np.ndarray]) -> dict[str, np.ndarray]:
         assert sel is not None

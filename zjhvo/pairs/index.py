@@ -42,9 +42,16 @@ class PairIndex:
         pose3: np.ndarray,
         params: dict | None = None,
     ) -> PairIndex:
+        """``kind``: ``(P,)`` strings (``"standard"``/``"high"``), or bool (True: high)."""
+        kind = np.asarray(kind)
+        masks = (
+            {"high": kind, "standard": ~kind}
+            if kind.dtype == bool
+            else {k: kind == k for k in KINDS}
+        )
         offsets, js, ps = {}, {}, {}
         for k in KINDS:
-            sel = kind == k
+            sel = masks[k]
             ik, jk = i[sel], j[sel]
             order = np.lexsort((jk, ik))
             ik, jk = ik[order], jk[order]
