@@ -25,6 +25,8 @@ LOCALISATION_TYPES = (
 )
 POSE_FIELD_KEYS = ("position", "orientation", "x", "y", "z", "yaw", "stamp")
 CODECS = ("jpeg", "png")
+#: ``bag``: message recordings; ``release``: trajectory trees; the published datasets' folders.
+PROFILE_KINDS = ("bag", "release", "kitti", "nclt", "oxford")
 
 
 def _take(d: Mapping[str, Any], allowed: set[str], where: str, path: str | None) -> dict[str, Any]:
@@ -158,15 +160,15 @@ class Profile:
     """A converter profile (see ``converters/*.yaml``)."""
 
     name: str
-    kind: str  # "bag" or "release"
+    kind: str  # one of PROFILE_KINDS
     cameras: tuple[CameraSource, ...]
     localisation: LocalisationSource = field(default_factory=LocalisationSource)
     calibration: CalibrationSource = field(default_factory=CalibrationSource)
     sync: SyncOptions = field(default_factory=SyncOptions)
 
     def __post_init__(self) -> None:
-        if self.kind not in ("bag", "release"):
-            raise ProfileError(f"profile kind must be 'bag' or 'release', got {self.kind!r}")
+        if self.kind not in PROFILE_KINDS:
+            raise ProfileError(f"profile kind must be one of {PROFILE_KINDS}, got {self.kind!r}")
         if not self.cameras:
             raise ProfileError(f"profile {self.name!r} names no cameras")
 

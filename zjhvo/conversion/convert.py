@@ -43,6 +43,7 @@ from ..layout.tables import write_table
 from ..profiles import Profile, load_profile
 from ..read.codecs import image_size
 from ..sources.base import CameraImage, OpenOptions, SourceKind
+from ..sources.published import relpath
 from .poses import PoseStream, frame_poses
 from .sync import CameraMsg, Frame, FrameSynchronizer
 
@@ -106,29 +107,44 @@ class SequenceSummary:
 
 
 # --------------------------------------------------------------------------------------- plan
-def _resolve_profile(opt: ConvertOptions, kind: SourceKind) -> Profile | None:
-    """The profile a source kind reads with; ``None`` when the user's profile is for another."""
+def _resolve_profile(opt: ConvertOptions, kind: SourceKind) -> Profile | ProfileError | None:
+    """The profile a source kind reads with; ``None`` when the user's profile is for another;
+    the error when the overrides do not fit this kind's default profile (raised only if this
+    kind claims a path: ``--topic image_2.codec=jpeg`` is for KITTI, not for bags)."""
     if opt.profile is None:
         prof = load_profile(kind.default_profile)
     else:
         prof = load_profile(opt.profile)
         if prof.kind != kind.profile_kind:
             return None
-    return prof.with_overrides(dict(opt.overrides)) if opt.overrides else prof
+    if not opt.overrides:
+        return prof
+    try:
+        return prof.with_overrides(dict(opt.overrides))
+    except ProfileError as err:
+        if opt.profile is not None:
+            raise
+        return err
 
 
-def _find(p: Path, profiles: dict[str, Profile | None], root: Path) -> list[Job]:
+def _find(p: Path, profiles: dict[str, Profile | ProfileError | None], root: Path) -> list[Job]:
     """The jobs of the first registered kind that claims ``p`` (``profiles``: each kind's)."""
     for kind in sources.KINDS:
         prof = profiles[kind.name]
         if prof is None:
+            continue
+        if isinstance(prof, ProfileError):
+            if kind.find(p, load_profile(kind.default_profile)):
+                raise prof
             continue
         found = kind.find(p, prof)
         if not found:
             continue
         jobs = []
         for f in found:
-            if kind.profile_kind == "release":  # trees: the path below the given root
+            if kind.name_of is not None:
+                name = kind.name_of(f)
+            elif kind.profile_kind == "release":  # trees: the path below the given root
                 rel = f.relative_to(root) if f != root else Path(f.name)
                 name = "_".join(rel.parts)
             else:
@@ -139,7 +155,7 @@ def _find(p: Path, profiles: dict[str, Profile | None], root: Path) -> list[Job]
                     str(f),
                     layout.sanitise_name(name or f.name),
                     prof.to_dict(),
-                    str(root) if kind.profile_kind == "release" else None,
+                    str(root) if kind.profile_kind != "bag" else None,
                 )
             )
         return jobs
@@ -193,7 +209,7 @@ def _fingerprint(files: list[Path], base: Path) -> list[dict[str, Any]]:
         st = f.stat()
         out.append(
             {
-                "path": str(f.relative_to(base)) if f != base else f.name,
+                "path": relpath(f, base),
                 "size": st.st_size,
                 "mtime_ns": st.st_mtime_ns,
             }
@@ -206,7 +222,7 @@ def _sha256_files(files: list[Path], base: Path) -> str:
     plain file sha256 for a single file)."""
     if len(files) == 1 and files[0] == base:
         return layout.sha256_file(files[0])
-    return _tree_digest({str(f.relative_to(base)): layout.sha256_file(f) for f in files})
+    return _tree_digest({relpath(f, base): layout.sha256_file(f) for f in files})
 
 
 def _tree_digest(digests: dict[str, str]) -> str:
@@ -356,7 +372,7 @@ def convert_job(job: Job, root: str | Path, opt: ConvertOptions) -> SequenceSumm
                 hint="pass --overwrite to replace it",
             )
         draft = SequenceDraft(root, job.name)
-        hasher = None if kind.profile_kind == "release" else _Hasher(files, src)
+        hasher = None if getattr(source, "hashes_files", False) else _Hasher(files, src)
         try:
             if hasher:
                 hasher.start()
@@ -427,7 +443,7 @@ def _convert_source(
     if digests is not None:  # a tree hashed its images while reading them: hash the rest
         digests = dict(digests)
         for f in files:
-            rel = str(f.relative_to(src))
+            rel = relpath(f, src)
             if rel not in digests:
                 digests[rel] = layout.sha256_file(f)
         doc["source"]["sha256"] = _tree_digest(digests)
@@ -471,7 +487,9 @@ def _finish(
         )
     _check_sizes(rig, sink, src)
     t_src, xyz, q = poses.finish()
-    if t_src.size == 0:
+    if t_src.size == 0 and poses.absent:
+        warnings.append(f"no localisation: {poses.absent}; every frame has has_pose = false")
+    elif t_src.size == 0:
         raise SourceError(
             f"no valid localisation sample (rejected: {dict(poses.rejected)})",
             path=src,
@@ -508,7 +526,7 @@ def _finish(
     p = np.stack([cols["x"], cols["y"], cols["z"]], 1)
     both = has[1:] & has[:-1]
     length = float(np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1)[both])) if n > 1 else 0.0
-    if (~has).any():
+    if (~has).any() and t_src.size:
         warnings.append(
             f"{int((~has).sum())} of {n} frames have no pose (localisation gap > "
             f"{profile.localisation.max_gap_s} s or outside the localisation stream)"

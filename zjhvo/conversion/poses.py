@@ -12,7 +12,9 @@ from ..geometry import interpolate_poses, make_T, rotmat_to_quat, se3_inverse, y
 
 @dataclass
 class PoseStream:
-    """Accumulates localisation samples; ``finish`` cleans and sorts them."""
+    """Accumulates localisation samples; ``finish`` cleans and sorts them. ``absent``: why a
+    source has no localisation at all (KITTI's test sequences): its frames are written with
+    ``has_pose = false`` instead of failing the conversion."""
 
     source: str
     t_ns: list[int] = field(default_factory=list)
@@ -20,6 +22,7 @@ class PoseStream:
     q: list[tuple[float, float, float, float]] = field(default_factory=list)
     rejected: Counter[str] = field(default_factory=Counter)
     out_of_order: int = 0
+    absent: str | None = None
     _last: int = -(2**62)
 
     def add(

@@ -76,6 +76,17 @@ def to_array(msg: Any, topic: str = "") -> np.ndarray:
     return np.ascontiguousarray(px)
 
 
+def demosaic(px: np.ndarray, pattern: str) -> np.ndarray:
+    """A one-channel Bayer mosaic ``(H, W)`` -> BGR ``(H, W, 3)``; ``pattern`` names the first two
+    pixels of the first row and of the second (``rggb``, ``bggr``, ``gbrg``, ``grbg``)."""
+    code = _BAYER.get(f"bayer_{pattern.lower()}8")
+    if code is None:
+        raise SourceError(
+            f"unknown Bayer pattern {pattern!r}", hint="use one of rggb, bggr, gbrg, grbg"
+        )
+    return cv2.cvtColor(np.ascontiguousarray(px), code)
+
+
 def encode(px: np.ndarray, codec: str, quality: int = 95) -> tuple[bytes, str]:
     """``(bytes, codec used)``; 16-bit images become PNG whatever ``codec`` says."""
     if codec not in CODECS:

@@ -7,7 +7,7 @@ an ``open`` and one ``register`` call (or one line below).
 
 from __future__ import annotations
 
-from . import recording, tree
+from . import kitti, nclt, oxford, recording, tree
 from .base import CameraImage, OpenOptions, Source, SourceKind, SourceReport
 
 KINDS: list[SourceKind] = [
@@ -18,6 +18,33 @@ KINDS: list[SourceKind] = [
         tree.find,
         tree.open_source,
         "trajectory folders: camera image folders, a TUM pose file, a calibration file",
+    ),
+    SourceKind(
+        "kitti",
+        "kitti",
+        "kitti",
+        kitti.find,
+        kitti.open_source,
+        "KITTI odometry: dataset/sequences/NN with calib.txt, times.txt, image_0..3",
+        kitti.name_of,
+    ),
+    SourceKind(
+        "nclt",
+        "nclt",
+        "nclt",
+        nclt.find,
+        nclt.open_source,
+        "NCLT sessions: <date>/ with groundtruth_<date>.csv and Ladybug3 images",
+        nclt.name_of,
+    ),
+    SourceKind(
+        "oxford",
+        "oxford",
+        "oxford",
+        oxford.find,
+        oxford.open_source,
+        "Oxford Radar RobotCar runs: <run>/ with gps/ins.csv and camera folders",
+        oxford.name_of,
     ),
     SourceKind(
         "recording",

@@ -116,6 +116,8 @@ class SourceKind:
     of this kind), ``[]`` when ``path`` is not of this kind. ``profile_kind``: the kind of profile
     it reads (``bag`` for message recordings, ``release`` for trees) and ``default_profile`` the
     profile used when none is given. ``open(path, profile, options)`` opens one source;
+    ``name_of(path)``, when given, names its sequence (``kitti_00``; default: the file's stem, or
+    for trees the folders below the given root);
     ``options`` carries ``calibration`` (a file overriding the profile's) and ``max_chunk_bytes``.
     """
 
@@ -125,6 +127,7 @@ class SourceKind:
     find: Callable[[Path, Profile], list[Path]]
     open: Callable[[Path, Profile, OpenOptions], Source]
     describe: str = ""
+    name_of: Callable[[Path], str] | None = None  # the sequence name of a found source
 
 
 @dataclass(frozen=True, slots=True)

@@ -56,6 +56,7 @@ class TreeSource(ClosingSource):
     """One trajectory folder opened for conversion with ``profile``."""
 
     kind = "release"
+    hashes_files = True  # images are hashed as they are read (file_digests)
 
     def __init__(self, path: Path, profile: Profile, options: OpenOptions) -> None:
         self.path = Path(path)

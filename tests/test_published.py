@@ -1,0 +1,239 @@
+"""KITTI odometry, NCLT and Oxford Radar RobotCar in the layout: small trees in each published
+format (``published_formats``, written from the datasets' documentation with known truth) are
+converted and checked against that truth: ego-frame relative motions (1 mm, 0.01 degree),
+REP-103 axes, intrinsics as published, stamps as recorded, stored images equal (or >= 40 dB
+PSNR) to the source images; then pairs and a PairDataset item on each."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import yaml
+from published_formats import Truth, inv, write_kitti, write_nclt, write_oxford
+
+from zjhvo import PairDataset, Root
+from zjhvo.calibration import RigCalibration
+from zjhvo.conversion.convert import ConvertOptions, convert
+from zjhvo.errors import CalibrationError, SourceError
+from zjhvo.flow.grid import BevGrid
+from zjhvo.pairs import PairOptions, build_pairs
+
+
+def _convert(src: Path, out: Path, **kw) -> list:
+    res = convert([src], out, ConvertOptions(progress=False, **kw))
+    assert all(r.status == "converted" for r in res), [r.error for r in res]
+    return res
+
+
+def _psnr(a: np.ndarray, b: np.ndarray) -> float:
+    m = float(np.mean((a.astype(np.float64) - b.astype(np.float64)) ** 2))
+    return 99.0 if m == 0 else 10 * np.log10(255.0**2 / m)
+
+
+def _check_motion(seq, truth: Truth) -> None:
+    """Every consecutive relative motion in the ego frame equals the truth's."""
+    T = seq.T_map_ego
+    assert seq.has_pose.all()
+    for i in range(len(T) - 1):
+        got = inv(T[i + 1]) @ T[i]
+        want = inv(truth.T_map_ego[i + 1]) @ truth.T_map_ego[i]
+        assert np.linalg.norm(got[:3, 3] - want[:3, 3]) < 1e-3
+        c = np.clip((np.trace(got[:3, :3].T @ want[:3, :3]) - 1) / 2, -1, 1)
+        assert np.degrees(np.arccos(c)) < 0.01
+    # REP-103: the drive goes forward along ego x and the map's z is up
+    steps = np.array([(inv(T[i]) @ T[i + 1])[:3, 3] for i in range(len(T) - 1)])
+    assert (steps[:, 0] > 0.1).all() and (np.abs(steps[:, 1]) < 0.2 * steps[:, 0]).all()
+    assert (T[:, 2, 2] > 0.99).all()
+
+
+def _check_calibration(seq_dir: Path, truth: Truth) -> RigCalibration:
+    rig = RigCalibration.load(seq_dir / "calibration.yaml")
+    for cam, ct in truth.cameras.items():
+        c = rig[cam]
+        assert (c.width, c.height) == (ct.width, ct.height)
+        np.testing.assert_allclose(c.K, ct.K, atol=1e-9)
+        np.testing.assert_allclose(c.T_ego_cam, ct.T_ego_cam, atol=1e-6)
+    return rig
+
+
+def _pairs_and_item(root: Path, name: str, cam: str) -> None:
+    build_pairs(root, options=PairOptions(stride=1), progress=False, plots=False)
+    ds = PairDataset(
+        root,
+        split=None,
+        sequences=[name],
+        cameras=(cam,),
+        size=(32, 48),
+        stride=1,
+        grid=BevGrid(32, 0.5),
+    )
+    assert len(ds) > 0
+    item = ds[0]
+    assert item["images"].shape == (2, 1, 3, 32, 48)
+    assert np.isfinite(np.asarray(item["T_rel"])).all()
+    assert item["flow"].shape[0] == 2
+
+
+# ------------------------------------------------------------------------------------- KITTI
+def test_kitti_sequence_with_and_without_ground_truth(tmp_path: Path) -> None:
+    truth = write_kitti(tmp_path / "src", "00")
+    write_kitti(tmp_path / "src", "11", with_poses=False)
+    prof = tmp_path / "kitti2.yaml"
+    prof.write_text(
+        yaml.safe_dump(
+            {
+                "name": "kitti-two",
+                "kind": "kitti",
+                "cameras": {"image_2": {"codec": "png"}, "image_0": {"codec": "png"}},
+            }
+        )
+    )
+    out = tmp_path / "out"
+    res = _convert(tmp_path / "src", out, profile=str(prof))
+    assert [r.name for r in res] == ["kitti_00", "kitti_11"]
+    root = Root(out)
+    seq = root["kitti_00"]
+    _check_motion(seq, truth)
+    _check_calibration(seq.dir, truth)
+    # stamps as recorded in times.txt; images: the PNG files themselves
+    np.testing.assert_array_equal(seq.t_ns, truth.t_ns)
+    for cam, ct in truth.cameras.items():
+        assert seq.codec(cam) == "png"
+        assert seq.image_attrs(cam)["encoded_by"] == "source"
+        for k in (0, len(ct.source_bytes) - 1):
+            assert bytes(seq.encoded(cam, k)) == ct.source_bytes[k]
+    assert (seq.image("image_0", 3)[..., 0] == truth.cameras["image_0"].images[3]).all()
+    test_seq = root["kitti_11"]
+    assert not test_seq.has_pose.any() and test_seq.info.counts.frames == 30
+    assert any("11" in w and "has_pose = false" in w for w in test_seq.info.warnings)
+
+
+def test_kitti_jpeg_on_request_and_pairs(tmp_path: Path) -> None:
+    truth = write_kitti(tmp_path / "src", "04")
+    out = tmp_path / "out"
+    _convert(tmp_path / "src", out, overrides=(("image_2.codec", "jpeg"),))
+    seq = Root(out)["kitti_04"]
+    attrs = seq.image_attrs("image_2")
+    assert (seq.codec("image_2"), attrs["encoded_by"], int(attrs["quality"])) == (
+        "jpeg",
+        "zjhvo",
+        95,
+    )
+    ct = truth.cameras["image_2"]
+    assert min(_psnr(seq.image("image_2", k)[..., ::-1], ct.images[k]) for k in range(5)) > 40
+    _pairs_and_item(out, "kitti_04", "image_2")
+
+
+def test_kitti_frames_that_do_not_match_times_txt_are_an_error(tmp_path: Path) -> None:
+    truth = write_kitti(tmp_path / "src", "02", n=12)
+    (truth.root / "sequences" / "02" / "image_2" / "000005.png").unlink()
+    res = convert([tmp_path / "src"], tmp_path / "out", ConvertOptions(progress=False))
+    assert res[0].status == "failed"
+    assert isinstance(res[0].exception, SourceError)
+    assert "image_2" in res[0].error and "times.txt" in res[0].error
+
+
+# -------------------------------------------------------------------------------------- NCLT
+@pytest.mark.parametrize("raw", [False, True], ids=["lb3_u_s_384", "lb3_raw"])
+def test_nclt_session(tmp_path: Path, raw: bool) -> None:
+    truth = write_nclt(tmp_path / "src", raw=raw)
+    out = tmp_path / "out"
+    _convert(tmp_path / "src", out, profile="nclt-lb3" if raw else "nclt")
+    seq = Root(out)[truth.name]
+    _check_motion(seq, truth)
+    _check_calibration(seq.dir, truth)
+    np.testing.assert_array_equal(seq.t_ns, truth.t_ns)
+    ct = truth.cameras["Cam5"]
+    h, w = ct.height, ct.width
+    assert seq.image("Cam5", 0).shape == (h, w, 3)  # upright: taller than wide
+    for k in (0, 7):
+        got = seq.image("Cam5", k)[..., ::-1]
+        if raw:  # undistorted: compare where the recorded image covers the view
+            assert _psnr(got[4:-4, 4:-4], ct.images[k][4:-4, 4:-4]) > 40
+        else:  # the source JPEG, turned upright
+            src = cv2.imdecode(np.frombuffer(ct.source_bytes[k], np.uint8), cv2.IMREAD_COLOR)
+            assert _psnr(got, cv2.rotate(src, cv2.ROTATE_90_CLOCKWISE)) > 40
+    assert seq.image_attrs("Cam5")["encoded_by"] == "zjhvo"
+    if not raw:
+        _pairs_and_item(out, truth.name, "Cam5")
+
+
+def test_nclt_cropped_images_need_their_calibration(tmp_path: Path) -> None:
+    truth = write_nclt(tmp_path / "src", n=6)
+    folder = truth.root / truth.sequence / "lb3_u_s_384" / "Cam5"
+    for p in folder.iterdir():
+        img = cv2.imread(str(p))
+        cv2.imwrite(str(p), img[:, 10:])
+    res = convert([tmp_path / "src"], tmp_path / "out", ConvertOptions(progress=False))
+    assert isinstance(res[0].exception, CalibrationError)
+    assert "--calibration" in res[0].error
+
+
+# ------------------------------------------------------------------------------------ Oxford
+@pytest.mark.parametrize("rect", [False, True], ids=["bayer", "rect"])
+def test_oxford_run(tmp_path: Path, rect: bool) -> None:
+    truth = write_oxford(tmp_path / "src", rect=rect)
+    kw = {}
+    if rect:
+        prof = tmp_path / "rect.yaml"
+        prof.write_text(
+            yaml.safe_dump(
+                {
+                    "name": "oxford-rect",
+                    "kind": "oxford",
+                    "cameras": {"mono_rear": {"image_dir": "mono_rear_rect", "codec": "png"}},
+                    "localisation": {"max_gap_s": 0.1},
+                }
+            )
+        )
+        kw["profile"] = str(prof)
+    out = tmp_path / "out"
+    _convert(tmp_path / "src", out, **kw)
+    seq = Root(out)[truth.name]
+    _check_motion(seq, truth)
+    _check_calibration(seq.dir, truth)
+    # frames at the image stamps (between INS samples: interpolated with the true fraction)
+    np.testing.assert_array_equal(seq.t_ns, truth.t_ns)
+    assert (seq.t_ns % 20_000_000 != 0).all()
+    ct = truth.cameras["mono_rear"]
+    for k in (0, 9):
+        got = seq.image("mono_rear", k)[..., ::-1]
+        if rect:
+            assert bytes(seq.encoded("mono_rear", k)) == ct.source_bytes[k]
+        else:  # demosaiced (a wrong Bayer pattern swaps red and blue: ~20 dB) and undistorted
+            assert _psnr(got[3:-3, 3:-3], ct.images[k][3:-3, 3:-3]) > 40
+    _pairs_and_item(out, truth.name, "mono_rear")
+
+
+def test_oxford_without_the_sdk_models_says_where_to_put_them(tmp_path: Path) -> None:
+    truth = write_oxford(tmp_path / "src", n=6)
+    (truth.root / "models" / "mono_rear_distortion_lut.bin").unlink()
+    res = convert([tmp_path / "src"], tmp_path / "out", ConvertOptions(progress=False))
+    assert isinstance(res[0].exception, CalibrationError)
+    assert "mono_rear_distortion_lut.bin" in res[0].error and "models/" in res[0].error
+
+
+def test_oxford_images_missing_from_the_timestamps_list_are_counted(tmp_path: Path) -> None:
+    truth = write_oxford(tmp_path / "src", n=10)
+    folder = truth.root / truth.sequence / "mono_rear"
+    sorted(folder.iterdir())[4].unlink()
+    out = tmp_path / "out"
+    _convert(tmp_path / "src", out)
+    seq = Root(out)[truth.name]
+    assert seq.info.counts.frames == 9
+    assert any("not in the camera folders" in w for w in seq.info.warnings)
+
+
+def test_converting_twice_skips_and_a_changed_pose_file_is_noticed(tmp_path: Path) -> None:
+    truth = write_kitti(tmp_path / "src", "00", n=10)
+    out = tmp_path / "out"
+    _convert(tmp_path / "src", out)
+    again = convert([tmp_path / "src"], out, ConvertOptions(progress=False))
+    assert again[0].status == "skipped"
+    pose = truth.root / "poses" / "00.txt"  # outside the sequence folder, still fingerprinted
+    pose.write_text(pose.read_text().replace("e+00", "e+00 ", 1))
+    changed = convert([tmp_path / "src"], out, ConvertOptions(progress=False))
+    assert changed[0].status == "failed" and "--overwrite" in changed[0].error

@@ -1,0 +1,230 @@
+"""KITTI odometry as a Source: ``dataset/sequences/NN/`` with ``image_0`` .. ``image_3``
+(``NNNNNN.png``), ``calib.txt`` and ``times.txt``, and the ground truth ``dataset/poses/NN.txt``.
+
+Conventions (KITTI odometry devkit, ``readme.txt``):
+
+- ``calib.txt``: ``P0`` .. ``P3`` (3x4) project a point in rectified camera-0 coordinates into
+  camera ``i``'s image: ``P_i = K_i [I | t_i]`` (the rectified cameras share camera 0's rotation);
+  ``Tr`` (3x4) maps velodyne coordinates into camera-0 coordinates.
+- ``times.txt``: one stamp per frame, seconds since the start of the sequence.
+- ``poses/NN.txt``: per frame, 12 numbers (3x4, row-major): camera 0 at frame k in the frame of
+  camera 0 at frame 0 (``T_cam0(0)_cam0(k)``). Sequences 11-21 have none.
+
+zjhvo's frames: **ego = the velodyne frame** (x forward, y left, z up: REP-103), so
+``T_ego_cam_i = inv(Tr) @ [I | -t_i]`` and ``T_map_ego(k) = inv(Tr) @ pose(k) @ Tr``, with the
+map the velodyne frame at frame 0. The stored images are the PNG files as published (``codec:
+png``), or JPEG at the profile's quality on request (``--topic image_2.codec=jpeg``).
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+
+from ..calibration import CameraCalibration, RigCalibration
+from ..conversion.poses import PoseStream
+from ..errors import CalibrationError, SourceError
+from ..geometry import se3_inverse
+from ..profiles import Profile
+from ..read.release import parse_stamp_ns
+from .base import OpenOptions
+from .published import (
+    ImageFile,
+    ImagePlan,
+    PublishedSource,
+    add_poses,
+    numbers,
+    read_text,
+    relpath,
+    search_up,
+)
+
+_FRAME_RE = re.compile(r"^(\d{6})\.png$")
+
+
+def _image_dir(cam_dir: str | None, name: str) -> str:
+    return cam_dir or name
+
+
+def is_sequence(path: Path, profile: Profile) -> bool:
+    return (
+        path.is_dir()
+        and (path / "calib.txt").is_file()
+        and (path / "times.txt").is_file()
+        and any((path / _image_dir(c.image_dir, c.name)).is_dir() for c in profile.cameras)
+    )
+
+
+def find(path: Path, profile: Profile) -> list[Path]:
+    """A sequence folder, ``sequences/``, or the ``dataset`` folder above it."""
+    if not path.is_dir():
+        return []
+    if is_sequence(path, profile):
+        return [path]
+    for base in (path / "sequences", path / "dataset" / "sequences", path):
+        if base.is_dir():
+            found = sorted(p for p in base.iterdir() if is_sequence(p, profile))
+            if found:
+                return found
+    return []
+
+
+def name_of(path: Path) -> str:
+    return f"kitti_{path.name}"
+
+
+def open_source(path: Path, profile: Profile, options: OpenOptions) -> KittiSource:
+    return KittiSource(path, profile, options)
+
+
+def read_calib(path: Path) -> dict[str, np.ndarray]:
+    """``calib.txt`` -> name -> ``(3, 4)``."""
+    out: dict[str, np.ndarray] = {}
+    for k, line in enumerate(read_text(path).splitlines(), 1):
+        if not line.strip():
+            continue
+        key, sep, rest = line.partition(":")
+        if not sep:
+            raise SourceError(f"line {k} is not 'NAME: 12 numbers'", path=path)
+        out[key.strip()] = np.array(numbers(path, rest, k, 12)).reshape(3, 4)
+    return out
+
+
+def read_matrices(path: Path) -> np.ndarray:
+    """A KITTI pose file -> ``(N, 4, 4)``."""
+    rows = [
+        numbers(path, line, k, 12)
+        for k, line in enumerate(read_text(path).splitlines(), 1)
+        if line.strip()
+    ]
+    T = np.tile(np.eye(4), (len(rows), 1, 1))
+    if rows:
+        T[:, :3, :] = np.array(rows).reshape(-1, 3, 4)
+    return T
+
+
+def camera_model(P: np.ndarray, where: str) -> tuple[np.ndarray, np.ndarray]:
+    """``P = K [I | t]`` -> ``(K (3, 3), t (3,))``."""
+    K = P[:, :3].copy()
+    if abs(K[1, 0]) > 1e-9 or abs(K[2, 0]) > 1e-9 or abs(K[2, 1]) > 1e-9 or K[2, 2] != 1:
+        raise CalibrationError(
+            "the projection matrix is not K [I | t] with an upper-triangular K", where=where
+        )
+    return K, np.linalg.solve(K, P[:, 3])
+
+
+class KittiSource(PublishedSource):
+    """One KITTI odometry sequence folder."""
+
+    kind = "kitti"
+
+    def __init__(self, path: Path, profile: Profile, options: OpenOptions) -> None:
+        super().__init__(path, profile, options)
+        self.seq = self.path.name
+        self.calib_file = self.path / "calib.txt"
+        times = self.path / "times.txt"
+        lines = [s for s in read_text(times).split() if s]
+        try:
+            self.t_ns = np.array([parse_stamp_ns(s) for s in lines], dtype=np.int64)
+        except ValueError:
+            raise SourceError(
+                "times.txt holds something that is not a number", path=times
+            ) from None
+        self.extra_files += [self.calib_file, times]
+        for cam in profile.cameras:
+            d = self.camera_folder(cam, cam.name)
+            items = []
+            for p in d.iterdir():
+                m = _FRAME_RE.match(p.name)
+                if m:
+                    items.append((int(m.group(1)), p))
+            items.sort()
+            idx = [k for k, _ in items]
+            if idx != list(range(len(idx))) or len(idx) != self.t_ns.size:
+                raise SourceError(
+                    f"camera folder {d.name} holds {len(idx)} images NNNNNN.png (frames "
+                    f"{idx[:1]}..{idx[-1:]}), times.txt {self.t_ns.size} stamps",
+                    path=d,
+                    hint="every frame 000000.png .. of times.txt must be there, once",
+                )
+            self.lists[cam.name] = [ImageFile(cam.name, int(self.t_ns[k]), p) for k, p in items]
+            self.plans[cam.name] = ImagePlan(cam)
+        stop = options.tree_root or self.path
+        self.pose_file = search_up(self.path.parent, stop, [f"poses/{self.seq}.txt"])
+        if self.pose_file is not None:
+            self.extra_files.append(self.pose_file)
+        self.topics = {
+            "localisation": {
+                "file": relpath(self.pose_file, self.path) if self.pose_file else None,
+                "type": "kitti",
+            },
+            "ego_frame": "velodyne (KITTI's Tr: velodyne -> camera 0)",
+        }
+
+    def _tr(self, calib: dict[str, np.ndarray]) -> np.ndarray:
+        tr = calib.get("Tr", calib.get("Tr_velo_to_cam"))
+        if tr is None:
+            raise CalibrationError(
+                "calib.txt has no Tr (velodyne -> camera 0)",
+                path=self.calib_file,
+                hint="use the calib.txt of the odometry benchmark (P0..P3 and Tr)",
+            )
+        T = np.eye(4)
+        T[:3] = tr
+        return T
+
+    def localisation(self) -> PoseStream:
+        stream = PoseStream(source=self.pose_file.name if self.pose_file else "none")
+        if self.pose_file is None:
+            stream.absent = (
+                f"no poses/{self.seq}.txt (KITTI publishes ground truth for sequences 00-10 only; "
+                "for those it is the separate download data_odometry_poses)"
+            )
+            return stream
+        T = read_matrices(self.pose_file)
+        if len(T) != self.t_ns.size:
+            raise SourceError(
+                f"{len(T)} poses for {self.t_ns.size} frames (times.txt)",
+                path=self.pose_file,
+                hint="the pose file belongs to another sequence",
+            )
+        tr = self._tr(read_calib(self.calib_file))
+        T_map_ego = se3_inverse(tr) @ T @ tr
+        self.counts["ground_truth_poses"] = len(T)
+        return add_poses(stream, self.t_ns, T_map_ego)
+
+    def calibration(self, sizes: dict[str, tuple[int, int]] | None = None) -> RigCalibration:
+        calib = read_calib(self.calib_file)
+        T_ego_cam0 = se3_inverse(self._tr(calib))
+        cams = []
+        for cam in self.profile.cameras:
+            folder = Path(cam.image_dir or cam.name).name
+            m = re.fullmatch(r"image_(\d)", folder)
+            key = f"P{m.group(1)}" if m else None
+            if key is None or key not in calib:
+                raise CalibrationError(
+                    f"camera {cam.name} (folder {folder}) has no projection matrix in calib.txt",
+                    path=self.calib_file,
+                    hint="KITTI's camera folders are image_0 .. image_3, with P0 .. P3",
+                )
+            K, t = camera_model(calib[key], f"{key} of {self.calib_file}")
+            T_cam_cam0 = np.eye(4)
+            T_cam_cam0[:3, 3] = t
+            w, h = (sizes or {}).get(cam.name, (0, 0))
+            try:
+                cams.append(
+                    CameraCalibration(
+                        cam.name,
+                        w,
+                        h,
+                        K,
+                        np.zeros(0),
+                        "none",
+                        T_ego_cam0 @ se3_inverse(T_cam_cam0),
+                    )
+                )
+            except CalibrationError as err:
+                raise CalibrationError(err.problem, path=self.calib_file, where=key) from err
+        return RigCalibration(tuple(cams))

@@ -1,0 +1,303 @@
+"""NCLT (University of Michigan North Campus Long-Term) as a Source.
+
+A session folder ``<date>/`` holds the Ladybug3 images of one camera folder (the profile's
+``image_dir``): the published ``lb3/Cam{0..5}/<utime>.tiff`` (distorted, sideways) or the
+undistorted, scaled ``lb3_u_s_384/Cam{n}/<utime>.jpg`` that BEV-ODOM2 reads; the ground truth
+``ground_truth/groundtruth_<date>.csv`` (or beside the images); and, in the session folder or
+above it, ``cam_params/`` with ``K_cam{n}.csv``, ``x_lb3_c{n}.csv`` and, for the raw images, the
+undistortion map ``U2D_Cam{n}_1616X1232.txt``.
+
+Conventions (NCLT's paper and its ``project_vel_to_cam.py`` / ``undistort.py``):
+
+- ground truth rows ``utime, x, y, z, roll, pitch, yaw``: the body (x forward, y right, z down)
+  in a world frame with z down, R = Rz(yaw) Ry(pitch) Rx(roll), radians, microseconds;
+- ``x_lb3_c{n}.csv``: camera n in the Ladybug3 frame, ``x y z roll pitch yaw`` in degrees, the
+  same Euler order; the Ladybug3 in the body: ``[0.035, 0.002, -1.23, -179.93, -0.23, 0.50]``;
+- ``K_cam{n}.csv``: the intrinsics of the undistorted 1616 x 1232 image, in the camera's
+  "normal" frame, which is the ``x_lb3_c`` frame turned -90 degrees about its z axis;
+- ``U2D``: per undistorted pixel (``row col``), the distorted one (``v u``): a ``cv2.remap``.
+
+What zjhvo stores: **ego** = the body turned into REP-103 (x forward, y left, z up) and the map
+= the world turned likewise (both a half turn about x, done once); images **undistorted** (the
+raw ones through U2D: distortion *applied*, ``D`` empty) and **upright** (turned 90 degrees
+clockwise, as BEV-ODOM2 turns them), with K and ``T_ego_cam`` of the stored image. For
+``lb3_u_s_384`` the scale is measured from the images (their width over 1616, checked against
+1232) and the pixel-centre convention of OpenCV's resize is assumed; a folder cropped as well
+needs its own calibration (``--calibration``).
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+
+from ..calibration import CameraCalibration, RigCalibration, read_release_calibration
+from ..conversion.poses import PoseStream
+from ..errors import CalibrationError, SourceError
+from ..geometry import se3_inverse
+from ..profiles import Profile
+from ..read.codecs import image_size
+from .base import OpenOptions
+from .published import (
+    FLIP_X,
+    ROT_CW_OLD_NEW,
+    SOURCE_CODECS,
+    ImageFile,
+    ImagePlan,
+    K_turned_cw,
+    PublishedSource,
+    add_poses,
+    numbers,
+    read_text,
+    relpath,
+    se3_xyzrpy,
+    search_up,
+)
+
+#: The Ladybug3 in NCLT's body frame (x y z metres, roll pitch yaw degrees), from NCLT's tools.
+X_BODY_LB3 = (0.035, 0.002, -1.23, -179.93, -0.23, 0.50)
+LB3_SIZE = (1616, 1232)  # the undistorted image K_cam describes (width, height)
+_UTIME_RE = re.compile(r"^(\d+)$")
+
+
+def _ssc(vals: list[float] | tuple[float, ...]) -> np.ndarray:
+    """NCLT's ``ssc_to_homo``: x y z and roll pitch yaw in degrees."""
+    return se3_xyzrpy(vals[:3], np.radians(vals[3:6]))
+
+
+def ground_truth_file(path: Path) -> Path | None:
+    for p in (
+        path / "ground_truth" / f"groundtruth_{path.name}.csv",
+        path / f"groundtruth_{path.name}.csv",
+    ):
+        if p.is_file():
+            return p
+    return None
+
+
+def is_session(path: Path, profile: Profile) -> bool:
+    return (
+        path.is_dir()
+        and ground_truth_file(path) is not None
+        and all((path / (c.image_dir or c.name)).is_dir() for c in profile.cameras)
+    )
+
+
+def find(path: Path, profile: Profile) -> list[Path]:
+    """A session folder ``<date>/``, or a folder of them."""
+    if not path.is_dir():
+        return []
+    if is_session(path, profile):
+        return [path]
+    return sorted(p for p in path.iterdir() if is_session(p, profile))
+
+
+def name_of(path: Path) -> str:
+    return f"nclt_{path.name}"
+
+
+def open_source(path: Path, profile: Profile, options: OpenOptions) -> NcltSource:
+    return NcltSource(path, profile, options)
+
+
+def read_u2d(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """An NCLT undistortion map -> ``(map_x, map_y)`` float32 ``(H, W)`` for ``cv2.remap``."""
+    text = read_text(path)
+    head, _, body = text.partition("\n")
+    size = re.sub(r"[^0-9,]", "", head).split(",")
+    try:
+        w, h = int(size[0]), int(size[1])
+        vals = np.array(body.split(), dtype=np.float64)
+    except (ValueError, IndexError):
+        raise SourceError(
+            "not an NCLT undistortion map (header 'width,height', then 'row col v u' lines)",
+            path=path,
+        ) from None
+    if vals.size != 4 * w * h:
+        raise SourceError(
+            f"the map holds {vals.size // 4} pixels, its header says {w}x{h}", path=path
+        )
+    rows = vals.reshape(-1, 4)
+    r, c = rows[:, 0].astype(np.int64), rows[:, 1].astype(np.int64)
+    if r.min() < 0 or c.min() < 0 or r.max() >= h or c.max() >= w:
+        raise SourceError(f"the map names pixels outside {w}x{h}", path=path)
+    mx = np.zeros((h, w), np.float32)
+    my = np.zeros((h, w), np.float32)
+    mx[r, c] = rows[:, 3]
+    my[r, c] = rows[:, 2]
+    return mx, my
+
+
+class NcltSource(PublishedSource):
+    """One NCLT session."""
+
+    kind = "nclt"
+
+    def __init__(self, path: Path, profile: Profile, options: OpenOptions) -> None:
+        super().__init__(path, profile, options)
+        gt = ground_truth_file(self.path)
+        if gt is None:
+            raise SourceError(
+                f"no groundtruth_{self.path.name}.csv in the session (or its ground_truth/)",
+                path=self.path,
+            )
+        self.gt_file = gt
+        self.extra_files.append(gt)
+        stop = options.tree_root or self.path
+        params = search_up(self.path, stop, ["cam_params"])
+        self.params = params if params is not None and params.is_dir() else None
+        self.cams: dict[str, dict] = {}
+        for cam in profile.cameras:
+            d = self.camera_folder(cam, cam.name)
+            m = re.search(r"Cam(\d)", d.name)
+            if m is None:
+                raise SourceError(
+                    f"camera folder {d.name!r} is not a Ladybug3 camera folder Cam0..Cam5",
+                    path=d,
+                )
+            n = int(m.group(1))
+            items = []
+            for p in d.iterdir():
+                sm = _UTIME_RE.match(p.stem)
+                if sm and p.suffix.lower() in SOURCE_CODECS:
+                    items.append(ImageFile(cam.name, int(sm.group(1)) * 1000, p))
+            items.sort(key=lambda r: r.stamp_ns)
+            if not items:
+                raise SourceError(f"camera folder {d.name} holds no <utime>.jpg/.tiff", path=d)
+            self.lists[cam.name] = items
+            raw = items[0].path.suffix.lower() in (".tif", ".tiff")
+            self.cams[cam.name] = self._camera(cam.name, n, raw, items[0].path)
+            remap = self.cams[cam.name].get("remap")
+            self.plans[cam.name] = ImagePlan(cam, remap=remap, turn_cw=True)
+        self.topics = {"localisation": {"file": relpath(gt, self.path), "type": "nclt"}}
+
+    def _param(self, name: str) -> Path:
+        p = self.params / name if self.params else None
+        if p is None or not p.is_file():
+            raise CalibrationError(
+                f"NCLT camera parameter file {name} not found (looked for cam_params/ in the "
+                "session folder and above it)",
+                path=self.path,
+                hint="unpack NCLT's cam_params beside the sessions, or pass --calibration FILE",
+            )
+        self.extra_files.append(p)
+        return p
+
+    def _camera(self, cam: str, n: int, raw: bool, first: Path) -> dict:
+        info: dict = {"n": n, "raw": raw}
+        if self.options.calibration:
+            if raw:
+                raise CalibrationError(
+                    "the raw lb3 images are undistorted with NCLT's own map, so their "
+                    "calibration comes from cam_params/, not --calibration",
+                    path=self.options.calibration,
+                )
+            return info
+        info["K_file"] = self._param(f"K_cam{n}.csv")
+        info["x_file"] = self._param(f"x_lb3_c{n}.csv")
+        u2d = None
+        if self.params is not None:
+            found = sorted(self.params.glob(f"U2D_Cam{n}_*.txt"))
+            u2d = found[0] if found else None
+        if raw:
+            if u2d is None:
+                raise CalibrationError(
+                    f"the raw lb3 images need NCLT's undistortion map U2D_Cam{n}_1616X1232.txt "
+                    "in cam_params/",
+                    path=self.path,
+                    hint="unpack NCLT's cam_params, or convert lb3_u_s_384 instead (profile nclt)",
+                )
+            self.extra_files.append(u2d)
+            info["remap"] = read_u2d(u2d)
+            h, w = info["remap"][0].shape
+            info["full"] = (w, h)
+            info["scale"] = 1.0
+        else:
+            full = LB3_SIZE
+            if u2d is not None:
+                head = read_text(u2d).split("\n", 1)[0]
+                wh = re.sub(r"[^0-9,]", "", head).split(",")
+                full = (int(wh[0]), int(wh[1]))
+            size = image_size(first.read_bytes(), SOURCE_CODECS.get(first.suffix.lower(), ""))
+            if isinstance(size, str):
+                raise SourceError(f"cannot read the image's size: {size}", path=first)
+            s = size[0] / full[0]
+            if abs(full[1] * s - size[1]) > 1.0:
+                raise CalibrationError(
+                    f"images of {size[0]}x{size[1]} are not the {full[0]}x{full[1]} camera scaled "
+                    "(cropped as well?)",
+                    path=first.parent,
+                    hint="pass their calibration with --calibration FILE",
+                )
+            info["full"], info["scale"] = full, s
+        return info
+
+    def localisation(self) -> PoseStream:
+        stream = PoseStream(source=self.gt_file.name)
+        try:
+            rows = np.loadtxt(self.gt_file, delimiter=",", ndmin=2)
+        except ValueError as err:
+            raise SourceError(f"not an NCLT ground-truth CSV: {err}", path=self.gt_file) from err
+        if rows.size and rows.shape[1] < 7:
+            raise SourceError(
+                f"ground-truth rows have {rows.shape[1]} columns, expected 7 (utime, x, y, z, "
+                "roll, pitch, yaw)",
+                path=self.gt_file,
+            )
+        ok = np.isfinite(rows[:, 0]) if rows.size else np.zeros(0, bool)
+        stream.rejected["nan"] += int((~ok).sum())
+        rows = rows[ok]
+        W = se3_xyzrpy(rows[:, 1:4], rows[:, 4:7])  # world (z down) <- body (z down)
+        T_map_ego = FLIP_X @ W @ FLIP_X
+        self.counts["ground_truth_rows"] = int(ok.sum())
+        return add_poses(stream, rows[:, 0].astype(np.int64) * 1000, T_map_ego)
+
+    def calibration(self, sizes: dict[str, tuple[int, int]] | None = None) -> RigCalibration:
+        if self.options.calibration:
+            return read_release_calibration(
+                Path(self.options.calibration), self.profile.camera_names, sizes or (0, 0)
+            )
+        cams = []
+        for cam in self.profile.camera_names:
+            info = self.cams[cam]
+            kfile, xfile = info["K_file"], info["x_file"]
+            K = np.array(
+                [
+                    numbers(kfile, ln, k, 3)
+                    for k, ln in enumerate(read_text(kfile).splitlines(), 1)
+                    if ln.strip()
+                ]
+            )
+            if K.shape != (3, 3):
+                raise CalibrationError(f"K is {K.shape}, expected 3x3", path=kfile)
+            x = [
+                v
+                for ln in read_text(xfile).splitlines()
+                if ln.strip()
+                for v in numbers(xfile, ln, 1)
+            ]
+            if len(x) != 6:
+                raise CalibrationError(
+                    f"{len(x)} numbers, expected 6 (x y z roll pitch yaw)", path=xfile
+                )
+            s = info["scale"]
+            Ks = K.copy()
+            if s != 1.0:  # resized: pixel centres map c -> (c + 0.5) s - 0.5
+                Ks[0, 0] *= s
+                Ks[1, 1] *= s
+                Ks[0, 2] = (K[0, 2] + 0.5) * s - 0.5
+                Ks[1, 2] = (K[1, 2] + 0.5) * s - 0.5
+            side_h = round(info["full"][1] * s)
+            T_body_normal = _ssc(X_BODY_LB3) @ _ssc(x) @ se3_inverse(_ssc([0, 0, 0, 0, 0, -90]))
+            T = FLIP_X @ T_body_normal
+            T[:3, :3] = T[:3, :3] @ ROT_CW_OLD_NEW
+            w, h = (sizes or {}).get(cam, (side_h, round(info["full"][0] * s)))
+            try:
+                cams.append(
+                    CameraCalibration(cam, w, h, K_turned_cw(Ks, side_h), np.zeros(0), "none", T)
+                )
+            except CalibrationError as err:
+                raise CalibrationError(err.problem, path=kfile) from err
+        return RigCalibration(tuple(cams), source="nclt cam_params")

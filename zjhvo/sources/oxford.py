@@ -1,0 +1,259 @@
+"""Oxford Radar RobotCar as a Source.
+
+A run folder ``<run>/`` (``2019-01-11-12-26-55``) holds the camera folders (the profile's
+``image_dir``: ``mono_rear`` with ``<us>.png`` Bayer images, or already rectified colour folders
+such as BEV-ODOM2's ``mono_rear_rect``), ``<camera>.timestamps`` (``<us> <chunk>`` per line, the
+frames), and ``gps/ins.csv``. The SDK's ``models/`` and ``extrinsics/`` folders are looked for in
+the run folder and above it.
+
+Conventions (the RobotCar SDK):
+
+- ``gps/ins.csv``: ``timestamp`` (us), ``northing, easting, down`` (a NED map) and ``roll,
+  pitch, yaw`` of the INS (x forward, y right, z down), R = Rz(yaw) Ry(pitch) Rx(roll);
+- ``extrinsics/<sensor>.txt``: ``x y z roll pitch yaw``, built as in ``build_se3_transform``:
+  the sensor's pose in the vehicle frame, ``p_vehicle = T p_sensor`` (the reading of the
+  maintainers in robotcar-dataset-sdk#9 and of ``build_pointcloud.py``; the naming
+  ``G_camera_vehicle`` in ``project_laser_into_camera.py`` suggests the inverse and is disputed
+  in the SDK's issue threads);
+- ``models/<camera>.txt``: ``fx fy cx cy``, then ``G_camera_image`` (4x4: image axes -> camera
+  axes); ``models/<camera>_distortion_lut.bin``: per undistorted pixel, the distorted x and y
+  (float64, all x then all y);
+- Bayer patterns (``image.py``): ``gbrg`` for the stereo cameras, ``rggb`` for the mono ones.
+
+What zjhvo stores: map = NED turned z up (x north, y west, z up), **ego** = the vehicle frame
+turned into REP-103 (both a half turn about x); frames at the image stamps, poses interpolated
+between the INS samples with the true fraction (the SDK's Python ``interpolate_poses.py`` floors
+it); images demosaiced and undistorted with the LUT (distortion *applied*), stored as PNG.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+
+from ..calibration import CameraCalibration, RigCalibration, read_release_calibration
+from ..conversion.poses import PoseStream
+from ..errors import CalibrationError, SourceError
+from ..geometry import se3_inverse
+from ..profiles import Profile
+from ..read.codecs import image_size
+from .base import OpenOptions
+from .published import (
+    FLIP_X,
+    ImageFile,
+    ImagePlan,
+    PublishedSource,
+    add_poses,
+    numbers,
+    read_text,
+    relpath,
+    se3_xyzrpy,
+    search_up,
+)
+
+INS_COLUMNS = ("timestamp", "northing", "easting", "down", "roll", "pitch", "yaw")
+_US_RE = re.compile(r"^(\d+)$")
+
+
+def _folder(profile_dir: str | None, name: str) -> str:
+    return profile_dir or name
+
+
+def is_run(path: Path, profile: Profile) -> bool:
+    return (
+        path.is_dir()
+        and (path / "gps" / "ins.csv").is_file()
+        and all((path / _folder(c.image_dir, c.name)).is_dir() for c in profile.cameras)
+    )
+
+
+def find(path: Path, profile: Profile) -> list[Path]:
+    """A run folder, or a folder of them."""
+    if not path.is_dir():
+        return []
+    if is_run(path, profile):
+        return [path]
+    return sorted(p for p in path.iterdir() if is_run(p, profile))
+
+
+def name_of(path: Path) -> str:
+    return f"oxford_{path.name}"
+
+
+def open_source(path: Path, profile: Profile, options: OpenOptions) -> OxfordSource:
+    return OxfordSource(path, profile, options)
+
+
+def model_name(folder: str) -> str:
+    """``mono_rear_rect`` -> ``mono_rear``; ``stereo/centre`` -> ``stereo``."""
+    name = Path(folder).parts[0]
+    return re.sub(r"_rect(ified)?$", "", name)
+
+
+def read_extrinsics(path: Path) -> np.ndarray:
+    """``x y z roll pitch yaw`` -> ``(4, 4)`` (``build_se3_transform``)."""
+    lines = [ln for ln in read_text(path).splitlines() if ln.strip()]
+    if not lines:
+        raise CalibrationError("empty extrinsics file", path=path)
+    v = numbers(path, lines[0], 1, 6)
+    return se3_xyzrpy(v[:3], v[3:])
+
+
+class OxfordSource(PublishedSource):
+    """One RobotCar run."""
+
+    kind = "oxford"
+
+    def __init__(self, path: Path, profile: Profile, options: OpenOptions) -> None:
+        super().__init__(path, profile, options)
+        self.ins_file = self.path / "gps" / "ins.csv"
+        self.extra_files.append(self.ins_file)
+        stop = options.tree_root or self.path
+        self.models = search_up(self.path, stop, ["models", "robotcar-dataset-sdk/models"])
+        self.extrinsics = search_up(
+            self.path, stop, ["extrinsics", "robotcar-dataset-sdk/extrinsics"]
+        )
+        self.model: dict[str, tuple[np.ndarray, np.ndarray, str]] = {}
+        missing = 0
+        for cam in profile.cameras:
+            folder = _folder(cam.image_dir, cam.name)
+            d = self.camera_folder(cam, cam.name)
+            sensor = model_name(folder)
+            rect = sensor != Path(folder).parts[0]
+            ts = self.path / f"{sensor}.timestamps"
+            if ts.is_file():
+                self.extra_files.append(ts)
+                stamps = []
+                for k, line in enumerate(read_text(ts).splitlines(), 1):
+                    if line.strip():
+                        stamps.append(int(numbers(ts, line, k)[0]))
+                have = {p.stem for p in d.iterdir() if p.suffix.lower() == ".png"}
+                items = [
+                    ImageFile(cam.name, t * 1000, d / f"{t}.png") for t in stamps if str(t) in have
+                ]
+                missing += len(stamps) - len(items)
+            else:
+                items = [
+                    ImageFile(cam.name, int(p.stem) * 1000, p)
+                    for p in d.iterdir()
+                    if p.suffix.lower() == ".png" and _US_RE.match(p.stem)
+                ]
+            items.sort(key=lambda r: r.stamp_ns)
+            if not items:
+                raise SourceError(f"camera folder {d.name} holds no <us>.png images", path=d)
+            self.lists[cam.name] = items
+            remap = None
+            bayer = None
+            if not rect:
+                bayer = "gbrg" if sensor.startswith("stereo") else "rggb"
+                remap = self._lut(sensor, items[0].path) if not options.calibration else None
+            if not options.calibration:
+                self.model[cam.name] = self._intrinsics(sensor)
+            self.plans[cam.name] = ImagePlan(cam, bayer=bayer, remap=remap)
+        if missing:
+            self.warnings.append(
+                f"{missing} images listed in the .timestamps files are not in the camera "
+                "folders (a chunk not downloaded?): skipped"
+            )
+            self.counts["images_listed_missing"] = missing
+        self.topics = {"localisation": {"file": "gps/ins.csv", "type": "oxford-ins"}}
+
+    # ------------------------------------------------------------------ SDK files
+    def _sdk(self, folder: Path | None, name: str, what: str) -> Path:
+        p = folder / name if folder is not None else None
+        if p is None or not p.is_file():
+            raise CalibrationError(
+                f"the RobotCar SDK's {what} {name} was not found (looked for models/ and "
+                "extrinsics/ in the run folder and above it)",
+                path=self.path,
+                hint="put the SDK's models/ and extrinsics/ folders beside the runs, or pass "
+                "--calibration FILE",
+            )
+        if p not in self.extra_files:
+            self.extra_files.append(p)
+        return p
+
+    def _intrinsics(self, sensor: str) -> tuple[np.ndarray, np.ndarray, str]:
+        p = self._sdk(self.models, f"{sensor}.txt", "camera model")
+        lines = [ln for ln in read_text(p).splitlines() if ln.strip()]
+        fx, fy, cx, cy = numbers(p, lines[0], 1, 4)
+        G = np.array([numbers(p, ln, k, 4) for k, ln in enumerate(lines[1:5], 2)])
+        if G.shape != (4, 4):
+            raise CalibrationError("expected fx fy cx cy, then 4 rows of G_camera_image", path=p)
+        K = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+        ext = self._sdk(self.extrinsics, f"{sensor}.txt", "extrinsics")
+        return K, G, str(ext)
+
+    def _lut(self, sensor: str, first: Path) -> tuple[np.ndarray, np.ndarray]:
+        """The undistortion maps ``(x, y)`` ``(H, W)`` of the images (the size of the first)."""
+        p = self._sdk(self.models, f"{sensor}_distortion_lut.bin", "distortion LUT")
+        size = image_size(first.read_bytes(), "png")
+        if isinstance(size, str):
+            raise SourceError(f"not a sound PNG: {size}", path=first)
+        w, h = size
+        lut = np.fromfile(p, dtype=np.float64)
+        if lut.size != 2 * w * h:
+            raise CalibrationError(
+                f"the LUT holds {lut.size // 2} pixels, the images are {w}x{h}",
+                path=p,
+                hint="use the models/ of the RobotCar SDK that belongs to this camera",
+            )
+        maps = lut.reshape(2, h, w).astype(np.float32)
+        return maps[0], maps[1]
+
+    def localisation(self) -> PoseStream:
+        stream = PoseStream(source="gps/ins.csv")
+        text = read_text(self.ins_file)
+        head, _, body = text.partition("\n")
+        cols = [c.strip() for c in head.split(",")]
+        try:
+            idx = [cols.index(c) for c in INS_COLUMNS]
+        except ValueError:
+            raise SourceError(
+                f"ins.csv lacks some of the columns {list(INS_COLUMNS)} (header: {cols})",
+                path=self.ins_file,
+            ) from None
+        t_list, vals = [], []
+        for line in body.splitlines():
+            f = line.split(",")
+            if len(f) != len(cols):
+                if line.strip():
+                    stream.rejected["malformed_row"] += 1
+                continue
+            try:
+                t_list.append(int(f[idx[0]]))
+                vals.append([float(f[i]) for i in idx[1:]])
+            except ValueError:
+                stream.rejected["malformed_row"] += 1
+        a = np.array(vals, dtype=np.float64).reshape(-1, 6)
+        T_ned_ins = se3_xyzrpy(a[:, 0:3], a[:, 3:6])
+        ins_ext = self._sdk(self.extrinsics, "ins.txt", "extrinsics")
+        T_v_ins = read_extrinsics(ins_ext)
+        T_map_ego = FLIP_X @ T_ned_ins @ se3_inverse(T_v_ins) @ FLIP_X
+        self.counts["ins_rows"] = len(t_list)
+        return add_poses(stream, np.array(t_list, np.int64) * 1000, T_map_ego)
+
+    def files(self) -> list[Path]:
+        if self.extrinsics is not None:
+            p = self.extrinsics / "ins.txt"
+            if p.is_file() and p not in self.extra_files:
+                self.extra_files.append(p)
+        return super().files()
+
+    def calibration(self, sizes: dict[str, tuple[int, int]] | None = None) -> RigCalibration:
+        if self.options.calibration:
+            return read_release_calibration(
+                Path(self.options.calibration), self.profile.camera_names, sizes or (0, 0)
+            )
+        cams = []
+        for cam in self.profile.camera_names:
+            K, G, ext = self.model[cam]
+            T = FLIP_X @ read_extrinsics(Path(ext)) @ G
+            w, h = (sizes or {}).get(cam, (0, 0))
+            try:
+                cams.append(CameraCalibration(cam, w, h, K, np.zeros(0), "none", T))
+            except CalibrationError as err:
+                raise CalibrationError(err.problem, path=ext) from err
+        return RigCalibration(tuple(cams), source=f"RobotCar SDK {relpath(Path(ext), self.path)}")
