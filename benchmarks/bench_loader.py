@@ -5,9 +5,12 @@
 - vs a reference-style loader: per item a nearest-pose scan over a pandas table, one
   ``cv2.imread`` per file, full-size decode then resize (same DataLoader settings).
 
-Data: a synthetic recording at 1152x720 (the ZJH-VO size), converted; target 224x384.
+Data: a synthetic recording at 1152x720 (the ZJH-VO size), converted; target 224x384. With
+``--codec png`` (or ``both``, the default) the same frames are also written as a KITTI-format
+tree of PNG files, converted with the ``kitti`` source (PNG kept as is: how KITTI, NCLT's raw and
+Oxford's images are stored by default), and measured the same way against the PNG decode limit.
 
-    python benchmarks/bench_loader.py [--seconds 40] [--batches 30]
+    python benchmarks/bench_loader.py [--seconds 40] [--batches 30] [--codec both|jpeg|png]
 """
 
 from __future__ import annotations
@@ -89,19 +92,19 @@ class DecodeOnly(Dataset):
         return {"images": torch.from_numpy(out), "worker_hwm_mib": vmhwm_mib()}
 
 
-def _decode_worker(blobs: list[bytes], n: int, q) -> None:
+def _decode_worker(blobs: list[bytes], n: int, q, codec: str) -> None:
     t = time.perf_counter()
     for k in range(n):
-        decode_resized(blobs[k % len(blobs)], (1152, 720), SIZE)
+        decode_resized(blobs[k % len(blobs)], (1152, 720), SIZE, codec)
     q.put(time.perf_counter() - t)
 
 
-def decode_limit(blobs: list[bytes], n_decodes: int) -> float:
+def decode_limit(blobs: list[bytes], n_decodes: int, codec: str = "jpeg") -> float:
     """Decodes per second of two processes doing nothing else."""
     ctx = mp.get_context("fork")
     q = ctx.Queue()
     half = n_decodes // 2
-    ps = [ctx.Process(target=_decode_worker, args=(blobs, half, q)) for _ in range(2)]
+    ps = [ctx.Process(target=_decode_worker, args=(blobs, half, q, codec)) for _ in range(2)]
     t = time.perf_counter()
     for p in ps:
         p.start()
@@ -169,6 +172,61 @@ def run_loader(ds, batches: int, collate_fn) -> tuple[float, float]:
     return n / (time.perf_counter() - t), hwm
 
 
+def png_root(seq, cam: str, wd: Path, frames: int) -> Path:
+    """The first ``frames`` frames of ``seq`` as a KITTI odometry tree of PNG files, converted
+    with the kitti source (the PNGs kept as they are); pairs built."""
+    from zjhvo.calibration import RigCalibration
+    from zjhvo.conversion.convert import ConvertOptions, convert
+    from zjhvo.geometry import se3_inverse
+    from zjhvo.pairs import build_pairs
+
+    root = wd / "png_data"
+    if (root / "zjhvo.json").exists():
+        return root
+    sdir = wd / "kitti" / "dataset" / "sequences" / "00"
+    shutil.rmtree(wd / "kitti", ignore_errors=True)
+    (sdir / "image_2").mkdir(parents=True)
+    n = min(frames, len(seq))
+    for k in range(n):
+        cv2.imwrite(str(sdir / "image_2" / f"{k:06d}.png"), seq.image(cam, k)[..., ::-1])
+    t = np.asarray(seq.t_ns[:n]) - int(seq.t_ns[0])
+    (sdir / "times.txt").write_text("".join(f"{v / 1e9:.9f}\n" for v in t))
+    c = RigCalibration.load(seq.dir / "calibration.yaml")[cam]
+    tr = se3_inverse(c.T_ego_cam)  # ego -> camera: KITTI's Tr
+    P = np.hstack([c.K, np.zeros((3, 1))])
+    lines = [f"P{i}: " + " ".join(f"{v:.12e}" for v in P.ravel()) for i in range(4)]
+    lines.append("Tr: " + " ".join(f"{v:.12e}" for v in tr[:3].ravel()))
+    (sdir / "calib.txt").write_text("\n".join(lines) + "\n")
+    T = seq.T_map_ego[:n]
+    cams = tr @ se3_inverse(T[0]) @ T @ se3_inverse(tr)
+    (wd / "kitti" / "dataset" / "poses").mkdir()
+    (wd / "kitti" / "dataset" / "poses" / "00.txt").write_text(
+        "".join(" ".join(f"{v:.12e}" for v in m[:3].ravel()) + "\n" for m in cams)
+    )
+    convert([wd / "kitti"], root, ConvertOptions(progress=False))
+    build_pairs(root, progress=False, plots=False)
+    return root
+
+
+def measure(label: str, ds, blobs: list[bytes], codec: str, a) -> tuple[float, float]:
+    """Our loader against the decode limit of ``codec`` in alternating rounds: (ratio, samples/s)."""
+    n = a.batches * 16
+    rounds = []
+    for _ in range(a.rounds):
+        lim = decode_limit(blobs, 2 * n, codec) / 2  # two decodes per sample
+        got, ours_hwm = run_loader(ds, a.batches, collate_with_mem)
+        rounds.append((got / lim, got, lim))
+    ratio, ours, limit = sorted(rounds)[len(rounds) // 2]
+    size_kb = np.mean([len(b) for b in blobs]) / 1024
+    print(
+        f"[{label}] {size_kb:.0f} KiB per image; decode limit (2 processes, same decode path): "
+        f"{limit:.0f} samples/s; PairDataset loader: {ours:.0f} samples/s = {ratio:.2f} of it "
+        f"(goal >= 0.8; median of {len(rounds)} alternating rounds: "
+        f"{', '.join(f'{r[0]:.2f}' for r in rounds)}); peak RSS per worker {ours_hwm:.0f} MiB"
+    )
+    return ratio, ours
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seconds", type=float, default=40.0)
@@ -181,6 +239,8 @@ def main() -> None:
         choices=["file_descriptor", "file_system"],
         help="torch.multiprocessing sharing strategy for the DataLoader batches",
     )
+    ap.add_argument("--codec", default="both", choices=["both", "jpeg", "png"])
+    ap.add_argument("--png-frames", type=int, default=150, help="frames of the PNG variant")
     a = ap.parse_args()
     torch.multiprocessing.set_sharing_strategy(a.sharing)
     wd = Path(a.workdir)
@@ -216,7 +276,6 @@ def main() -> None:
     ds = PairDataset(root, split=None, cameras=(cam,), size=SIZE)
     pairs = [ds.partner(k)[1:3] for k in range(len(ds))]
     ref = ReferenceLoader(files, np.asarray(seq.t_ns), poses, pairs)
-    n = a.batches * 16
     blobs = [seq.jpeg(cam, k) for k in range(0, len(seq), max(1, len(seq) // 64))]
     read_us, bare_us = image_read_us(seq, cam)
     size_kb = np.mean([len(b) for b in blobs]) / 1024
@@ -226,30 +285,30 @@ def main() -> None:
     )
     # this machine's speed drifts within minutes: the limit and our loader are measured in
     # alternation, a ratio per round, and the median reported
-    rounds = []
-    for _ in range(a.rounds):
-        lim = decode_limit(blobs, 2 * n) / 2  # two decodes per sample
-        got, ours_hwm = run_loader(ds, a.batches, collate_with_mem)
-        rounds.append((got / lim, got, lim))
-    ratio, ours, limit = sorted(rounds)[len(rounds) // 2]
-    theirs, ref_hwm = run_loader(ref, a.batches, None)
-    ceiling, _ = run_loader(DecodeOnly(blobs, len(ds)), a.batches, collate_with_mem)
     print(
-        f"data: {len(seq)} frames at 1152x720, {len(ds)} anchors; target {SIZE[0]}x{SIZE[1]}, batch 16, 2 workers, "
-        f"sharing strategy {a.sharing}"
+        f"data: {len(seq)} frames at 1152x720, {len(ds)} anchors; target {SIZE[0]}x{SIZE[1]}, "
+        f"batch 16, 2 workers, sharing strategy {a.sharing}"
     )
-    print(f"decode limit (2 processes, same decode path): {limit:.0f} samples/s")
-    print(
-        f"PairDataset loader:  {ours:.0f} samples/s = {ratio:.2f} of the decode limit (goal >= 0.8; "
-        f"median of {len(rounds)} alternating rounds: {', '.join(f'{r[0]:.2f}' for r in rounds)}); "
-        f"peak RSS per worker {ours_hwm:.0f} MiB"
-    )
-    print(
-        f"decode-only dataset through the same DataLoader: {ceiling:.0f} samples/s = {ceiling / limit:.2f} of the "
-        f"decode limit (the DataLoader's own ceiling); PairDataset reaches {ours / ceiling:.2f} of it"
-    )
-    print(f"reference loader:    {theirs:.0f} samples/s; peak RSS per worker {ref_hwm:.0f} MiB")
-    print(f"PairDataset / reference: {ours / theirs:.1f}x (goal >= 3x)")
+    if a.codec in ("both", "jpeg"):
+        ratio, ours = measure("jpeg", ds, blobs, "jpeg", a)
+        theirs, ref_hwm = run_loader(ref, a.batches, None)
+        ceiling, _ = run_loader(DecodeOnly(blobs, len(ds)), a.batches, collate_with_mem)
+        print(
+            f"[jpeg] decode-only dataset through the same DataLoader: {ceiling:.0f} samples/s; "
+            f"PairDataset reaches {ours / ceiling:.2f} of it"
+        )
+        print(
+            f"[jpeg] reference loader: {theirs:.0f} samples/s; peak RSS per worker {ref_hwm:.0f} MiB"
+        )
+        print(f"[jpeg] PairDataset / reference: {ours / theirs:.1f}x (goal >= 3x)")
+    if a.codec in ("both", "png"):
+        proot = png_root(seq, cam, wd, a.png_frames)
+        pseq = Root(proot)["kitti_00"]
+        pds = PairDataset(proot, split=None, cameras=("image_2",), size=SIZE)
+        pblobs = [
+            bytes(pseq.encoded("image_2", k)) for k in range(0, len(pseq), max(1, len(pseq) // 32))
+        ]
+        measure("png", pds, pblobs, "png", a)
 
 
 if __name__ == "__main__":

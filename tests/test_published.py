@@ -20,11 +20,13 @@ from zjhvo.conversion.convert import ConvertOptions, convert
 from zjhvo.errors import CalibrationError, SourceError
 from zjhvo.flow.grid import BevGrid
 from zjhvo.pairs import PairOptions, build_pairs
+from zjhvo.validation import validate
 
 
 def _convert(src: Path, out: Path, **kw) -> list:
     res = convert([src], out, ConvertOptions(progress=False, **kw))
     assert all(r.status == "converted" for r in res), [r.error for r in res]
+    assert [str(f) for f in validate(out, decode=True)] == []
     return res
 
 
@@ -237,3 +239,25 @@ def test_converting_twice_skips_and_a_changed_pose_file_is_noticed(tmp_path: Pat
     pose.write_text(pose.read_text().replace("e+00", "e+00 ", 1))
     changed = convert([tmp_path / "src"], out, ConvertOptions(progress=False))
     assert changed[0].status == "failed" and "--overwrite" in changed[0].error
+
+
+def test_inspect_names_the_dataset_and_the_profile_to_convert_with(tmp_path: Path) -> None:
+    from zjhvo.inspection import inspect
+
+    write_kitti(tmp_path / "k", "00", n=5)
+    write_kitti(tmp_path / "k", "13", n=5, with_poses=False)
+    found = inspect([tmp_path / "k"])
+    assert [(i.kind, i.profile.name, Path(i.path).name) for i in found] == [
+        ("kitti", "kitti", "00"),
+        ("kitti", "kitti", "13"),
+    ]
+    assert found[0].topics[0].count == 5 and found[0].topics[0].sample["width"] == 96
+    assert any("none (frames get has_pose = false)" in n for n in found[1].notes)
+    nclt = write_nclt(tmp_path / "n", raw=True, n=4)
+    (ins,) = inspect([tmp_path / "n"])
+    assert ins.profile.name == "nclt-lb3" and "--profile nclt-lb3" in ins.notes[0]
+    ox = write_oxford(tmp_path / "o", n=4)
+    (ox.root / "extrinsics" / "mono_rear.txt").unlink()
+    (ins,) = inspect([tmp_path / "o"])
+    assert any("conversion would fail" in n and "mono_rear.txt" in n for n in ins.notes)
+    assert nclt.name == "nclt_2012-02-02"

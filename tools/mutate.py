@@ -31,6 +31,7 @@ class Mutant:
 
 E = "tests/test_exact.py tests/test_eval.py tests/test_eval_reference.py"
 CONV = "tests/test_exact.py tests/test_convert.py tests/test_bad_input.py"
+PUB = "tests/test_published.py"
 MUTANTS = [
     # the list of issue 10
     Mutant(
@@ -422,6 +423,84 @@ MUTANTS = [
         "        self._writer.close()\n        self._file.close()\n        self.sha256 = self._file.sha.hexdigest()",
         "        self.sha256 = self._file.sha.hexdigest()\n        self._writer.close()\n        self._file.close()",
         "tests/test_pairs.py tests/test_crash_safety.py -k pairs",
+    ),
+    # the paper's datasets (issue 13)
+    Mutant(
+        "KITTI poses taken as the ego's (no Tr)",
+        "zjhvo/sources/kitti.py",
+        "T_map_ego = se3_inverse(tr) @ T @ tr",
+        "T_map_ego = T",
+        PUB,
+    ),
+    Mutant(
+        "KITTI camera offset with the wrong sign",
+        "zjhvo/sources/kitti.py",
+        "T_ego_cam0 @ se3_inverse(T_cam_cam0)",
+        "T_ego_cam0 @ T_cam_cam0",
+        PUB,
+    ),
+    Mutant(
+        "NCLT world and body left z down",
+        "zjhvo/sources/nclt.py",
+        "T_map_ego = FLIP_X @ W @ FLIP_X",
+        "T_map_ego = W",
+        PUB,
+    ),
+    Mutant(
+        "NCLT camera normal frame not applied",
+        "zjhvo/sources/nclt.py",
+        "_ssc(X_BODY_LB3) @ _ssc(x) @ se3_inverse(_ssc([0, 0, 0, 0, 0, -90]))",
+        "_ssc(X_BODY_LB3) @ _ssc(x)",
+        PUB,
+    ),
+    Mutant(
+        "turned K off by a pixel",
+        "zjhvo/sources/published.py",
+        "[[fy, 0.0, height - 1 - cy]",
+        "[[fy, 0.0, height - cy]",
+        PUB,
+    ),
+    Mutant(
+        "scaled K without the pixel-centre convention",
+        "zjhvo/sources/nclt.py",
+        'Ks[0, 2] = (K[0, 2] + 0.5) * s - 0.5',
+        'Ks[0, 2] = K[0, 2] * s',
+        PUB,
+    ),
+    Mutant(
+        "Oxford Bayer pattern of the stereo camera",
+        "zjhvo/sources/oxford.py",
+        'bayer = "gbrg" if sensor.startswith("stereo") else "rggb"',
+        'bayer = "gbrg"',
+        PUB,
+    ),
+    Mutant(
+        "Oxford extrinsics read the other way round",
+        "zjhvo/sources/oxford.py",
+        "T = FLIP_X @ read_extrinsics(Path(ext)) @ G",
+        "T = FLIP_X @ se3_inverse(read_extrinsics(Path(ext))) @ G",
+        PUB,
+    ),
+    Mutant(
+        "Oxford INS lever arm ignored",
+        "zjhvo/sources/oxford.py",
+        "FLIP_X @ T_ned_ins @ se3_inverse(T_v_ins) @ FLIP_X",
+        "FLIP_X @ T_ned_ins @ FLIP_X",
+        PUB,
+    ),
+    Mutant(
+        "Oxford LUT axes swapped",
+        "zjhvo/sources/oxford.py",
+        "return maps[0], maps[1]",
+        "return maps[1], maps[0]",
+        PUB,
+    ),
+    Mutant(
+        "ceiling share of the wrong tier",
+        "zjhvo/evaluation/run.py",
+        'dr.availability[h][f"{ceiling_m:g}"]',
+        'dr.availability[h]["3.66"]',
+        "tests/test_paper_tables.py",
     ),
 ]
 

@@ -726,10 +726,24 @@ def render_flow_cmd(
 )
 @click.option(
     "--preset",
-    type=click.Choice(["auto", "kitti", "short"]),
+    type=click.Choice(["auto", "kitti", "oxford", "nclt", "zjhvo", "short"]),
     default="auto",
     show_default=True,
-    help="Segment lengths: kitti 100..800 m, short 10..80 m (indoor); auto picks by path length.",
+    help="Segment lengths and dead-reckoning ceiling of a dataset (kitti, oxford, nclt: "
+    "100..800 m; zjhvo, short: 10..80 m); auto picks kitti or short by path length.",
+)
+@click.option(
+    "--table",
+    "tables",
+    multiple=True,
+    type=click.Path(path_type=Path, dir_okay=False),
+    help="Write the paper's table (RTE, RRE, ATE per sequence and Average): .md or .tex.",
+)
+@click.option(
+    "--method",
+    default="method",
+    show_default=True,
+    help="The row name of this prediction in --table.",
 )
 @click.option(
     "--times",
@@ -796,6 +810,8 @@ def eval_cmd(
     output: Path | None,
     plots: Path | None,
     preset: str,
+    tables: tuple[Path, ...],
+    method: str,
     times: tuple[Path, ...],
     rpe_delta: float,
     rpe_unit: str,
@@ -814,9 +830,16 @@ def eval_cmd(
       zjhvo eval poses/09.txt res/09.txt poses/10.txt res/10.txt --preset kitti -o report.json
       zjhvo eval Floor_00_traj_3 pred.txt --root data/ --plots plots/
       zjhvo eval gt.txt pred.txt --times times.txt --rpe-delta 10 --rpe-unit frames --json
+      zjhvo eval kitti_09 p/09.txt kitti_10 p/10.txt --root kitti/ --preset kitti \\
+          --table table.md --table table.tex --method ours
     The report has each sequence, their mean (the paper's Average) and pooled (the KITTI devkit's).
     """
     from .evaluation.run import EvalOptions, evaluate, markdown_table, unique_names
+    from .evaluation.tables import write_paper_table
+
+    for t in tables:
+        if t.suffix not in (".md", ".tex"):
+            raise click.BadParameter(f"{t}: give a .md or .tex file", param_hint="--table")
 
     if len(specs) % 2:
         raise click.BadParameter(
@@ -859,6 +882,8 @@ def eval_cmd(
         plots=plots,
         times=[str(t) for t in times] if times else None,
     )
+    for t in tables:
+        write_paper_table([(method, rep)], t)
     if as_json:
         click.echo(json.dumps(rep, indent=2, allow_nan=False))
         return
@@ -884,8 +909,43 @@ def eval_cmd(
                 click.secho(f"warning: {inp[side]['spec']}: {w}", fg="yellow", err=True)
     if output:
         click.echo(f"report: {output}")
+    for t in tables:
+        click.echo(f"table: {t}")
     for p in rep.get("plots", []):
         click.echo(f"plot: {p}")
+
+
+@main.command("table")
+@click.argument("reports", nargs=-1, required=True, type=click.Path(path_type=Path, dir_okay=False))
+@click.option("--name", "names", multiple=True, help="Row name per report (default: file stem).")
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(path_type=Path, dir_okay=False),
+    default=None,
+    help="A .md or .tex file (default: Markdown on stdout).",
+)
+def table_cmd(reports: tuple[Path, ...], names: tuple[str, ...], output: Path | None) -> None:
+    """The paper's table from several eval reports (JSON, from zjhvo eval -o), one row each.
+
+    \b
+    Examples:
+      zjhvo table bevodom2.json ours.json --name BEV-ODOM2 --name ours -o kitti.tex
+    """
+    from .evaluation.tables import paper_table, read_report, write_paper_table
+
+    if names and len(names) != len(reports):
+        raise click.BadParameter(
+            f"{len(names)} names for {len(reports)} reports", param_hint="--name"
+        )
+    if output is not None and output.suffix not in (".md", ".tex"):
+        raise click.BadParameter(f"{output}: give a .md or .tex file", param_hint="--output")
+    rows = [(names[k] if names else r.stem, read_report(r)) for k, r in enumerate(reports)]
+    if output is None:
+        click.echo(paper_table(rows, "markdown"), nl=False)
+    else:
+        write_paper_table(rows, output)
+        click.echo(f"table: {output}")
 
 
 @main.command("export-tum")

@@ -26,7 +26,6 @@ from .metrics import (
     ARITHMETICS,
     DR_CEILINGS_M,
     KITTI_LENGTHS_M,
-    SHORT_LENGTHS_M,
     SegmentErrors,
     dead_reckoning_lateral,
     kitti_segment_errors,
@@ -34,9 +33,9 @@ from .metrics import (
     scale_drift,
     scale_first_distance,
 )
+from .presets import PRESETS
 from .trajectory import Trajectory, align, associate, read_trajectory
 
-PRESETS = {"kitti": KITTI_LENGTHS_M, "short": SHORT_LENGTHS_M}
 PRESET_CHOICES = ("auto", *PRESETS)
 ALIGNS = ("se3", "sim3", "se2", "none")
 RPE_UNITS = ("m", "frames")
@@ -55,9 +54,11 @@ CONVENTIONS = {
 class EvalOptions:
     """Options of ``evaluate`` (checked on construction).
 
-    ``preset``: segment lengths ``kitti`` (100..800 m), ``short`` (10..80 m, indoor) or ``auto``
-    (``kitti`` when every ground truth is longer than 100 m, else ``short``); ``lengths_m``
-    overrides it. ``frame``: the axes of the files (``auto`` detects KITTI's camera frame).
+    ``preset``: a dataset of the paper (``kitti``, ``oxford``, ``nclt``: 100..800 m; ``zjhvo``:
+    10..80 m; each with its dead-reckoning ceiling, see ``presets``), ``short`` (10..80 m, no
+    ceiling) or ``auto`` (``kitti`` when every ground truth is longer than 100 m, else
+    ``short``); ``lengths_m`` overrides the segment lengths. ``frame``: the axes of the files
+    (``auto`` detects KITTI's camera frame).
     ``kitti_arithmetic``: ``devkit`` (float32 steps, as the C++ devkit) or ``float64``.
     """
 
@@ -130,18 +131,25 @@ class EvalOptions:
         if self.lengths_m:
             return tuple(float(x) for x in self.lengths_m), "custom", "lengths_m given"
         if self.preset != "auto":
-            return PRESETS[self.preset], self.preset, "asked for"
-        if shortest_path_m > KITTI_LENGTHS_M[0]:
+            return PRESETS[self.preset].lengths_m, self.preset, "asked for"
+        name = self.resolved_preset(shortest_path_m)
+        if name == "kitti":
             return (
-                KITTI_LENGTHS_M,
-                "kitti",
+                PRESETS[name].lengths_m,
+                name,
                 f"auto: shortest ground truth {shortest_path_m:.0f} m > 100 m",
             )
         return (
-            SHORT_LENGTHS_M,
-            "short",
+            PRESETS[name].lengths_m,
+            name,
             f"auto: shortest ground truth {shortest_path_m:.0f} m <= 100 m (indoor)",
         )
+
+    def resolved_preset(self, shortest_path_m: float) -> str:
+        """The preset ``auto`` stands for, given the shortest ground truth."""
+        if self.preset != "auto":
+            return self.preset
+        return "kitti" if shortest_path_m > KITTI_LENGTHS_M[0] else "short"
 
 
 @dataclass
@@ -181,12 +189,15 @@ def evaluate_pair(
     opt: EvalOptions | None = None,
     name: str = "",
     lengths: tuple[float, ...] | None = None,
+    ceiling_m: float | None = None,
 ) -> PairResult:
-    """All metrics of one prediction against its ground truth (associated by stamp)."""
+    """All metrics of one prediction against its ground truth (associated by stamp);
+    ``ceiling_m``: the preset's dead-reckoning ceiling (default: that of ``opt``'s preset)."""
     opt = opt or EvalOptions()
     ref, est = associate(gt, pred, round(opt.max_dt_ms * 1e6))
     if lengths is None:
         lengths = opt.lengths_for(float(ref.path_lengths()[-1]))[0]
+        ceiling_m = PRESETS[opt.resolved_preset(float(ref.path_lengths()[-1]))].lateral_ceiling_m
     frame = resolve_frame(ref, opt.frame)
     scale = 1.0
     if opt.scale_first_m:
@@ -219,6 +230,12 @@ def evaluate_pair(
         for h in dr.horizons_s
     }
     m["dr_starts"] = dr.starts
+    m["dr_ceiling_m"] = ceiling_m
+    m["dr_within_ceiling"] = (
+        {f"{h:g}": dr.availability[h][f"{ceiling_m:g}"] for h in opt.dr_horizons_s}
+        if ceiling_m is not None
+        else {}
+    )
     drift = scale_drift(ref, est, opt.drift_window_m)
     lr = drift["log2_ratio"]
     m["scale_drift_log2_mean"] = float(np.mean(lr)) if lr.size else float("nan")
@@ -272,6 +289,11 @@ def _mean_of(results: list[PairResult]) -> dict[str, Any]:
         vals = [r.metrics["dr_availability"].get(c, float("nan")) for r in results]
         vals = [v for v in vals if math.isfinite(v)]
         mean["dr_availability"][c] = float(np.mean(vals)) if vals else float("nan")
+    mean["dr_within_ceiling"] = {}
+    for h in results[0].metrics["dr_within_ceiling"] if results else ():
+        vals = [r.metrics["dr_within_ceiling"].get(h, float("nan")) for r in results]
+        vals = [v for v in vals if math.isfinite(v)]
+        mean["dr_within_ceiling"][h] = float(np.mean(vals)) if vals else float("nan")
     mean["sequences"] = len(results)
     return mean
 
@@ -297,6 +319,13 @@ def _pooled_of(results: list[PairResult], horizon_s: float) -> dict[str, Any]:
     out["dr_availability"] = {
         f"{c:g}": (float(np.mean(lat < c)) if lat.size else float("nan")) for c in DR_CEILINGS_M
     }
+    ceiling = results[0].metrics["dr_ceiling_m"] if results else None
+    out["dr_within_ceiling"] = {}
+    for h in results[0].metrics["dr_within_ceiling"] if results else ():
+        lat_h = np.concatenate([r.raw["dr"].get(float(h), np.zeros(0)) for r in results])
+        out["dr_within_ceiling"][h] = (
+            float(np.mean(lat_h < ceiling)) if lat_h.size else float("nan")
+        )
     d = cat("drift")
     out["scale_drift_log2_mean"] = float(np.mean(d)) if d.size else float("nan")
     out["poses_matched"] = int(sum(r.metrics["poses_matched"] for r in results))
@@ -416,10 +445,11 @@ def evaluate(
         loaded.append((gt, pred, tf))
     shortest = min(float(gt.path_lengths()[-1]) for gt, _, _ in loaded)
     lengths, preset_used, why = opt.lengths_for(shortest)
+    ceiling = PRESETS[opt.resolved_preset(shortest)].lateral_ceiling_m
     results = []
     for (gt, pred, _), name in zip(loaded, names, strict=True):
         try:
-            results.append(evaluate_pair(gt, pred, opt, name, lengths))
+            results.append(evaluate_pair(gt, pred, opt, name, lengths, ceiling))
         except ZjhvoError as err:
             raise type(err)(
                 f"{name}: {err.problem}", path=err.path, where=err.where, hint=err.hint
@@ -434,6 +464,7 @@ def evaluate(
             **asdict(opt),
             "preset_used": preset_used,
             "preset_reason": why,
+            "lateral_ceiling_m": ceiling,
             "lengths_m": list(lengths),
         },
         "inputs": [

@@ -18,9 +18,11 @@ from collections.abc import Iterable
 from pathlib import Path
 
 from ..errors import SourceError
+from ..profiles import Profile
 from ..sources import recording as recording_source
 from .model import Inspection, TopicInfo
 from .propose import ANY_BAG, propose
+from .published import find_published, inspect_published
 from .recording import inspect_recording
 from .report import format_text, write_profile
 from .tree import find_image_trees, inspect_tree
@@ -43,13 +45,19 @@ def inspect(paths: Iterable[str | Path], max_chunk_mb: int = 256) -> list[Inspec
         for kind, f in found:
             if kind == "tree":
                 out.append(inspect_tree(f, p))
+            elif isinstance(kind, Profile):
+                out.append(inspect_published(kind, f, p))
             else:
                 out.append(inspect_recording(f, max_chunk_mb << 20))
     return out
 
 
-def _sources(p: Path) -> list[tuple[str, Path]]:
-    """Recordings (by the registry's rule) and trees (any folder of camera image folders)."""
+def _sources(p: Path) -> list[tuple[str | Profile, Path]]:
+    """Recordings (by the registry's rule), the published datasets' folders (by their shipped
+    profiles) and trees (any folder of camera image folders)."""
+    published: list[tuple[str | Profile, Path]] = list(find_published(p))
+    if published:
+        return published
     rec = recording_source.find(p, ANY_BAG)
     if rec:
         return [("recording", r) for r in rec]
@@ -57,7 +65,7 @@ def _sources(p: Path) -> list[tuple[str, Path]]:
         trees = find_image_trees(p)
         if trees:
             return [("tree", t) for t in trees]
-        out: list[tuple[str, Path]] = []
+        out: list[tuple[str | Profile, Path]] = []
         for child in sorted(p.iterdir()):
             if not child.name.startswith("."):
                 out += [("recording", r) for r in recording_source.find(child, ANY_BAG)]

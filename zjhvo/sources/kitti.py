@@ -160,7 +160,12 @@ class KittiSource(PublishedSource):
                 "file": relpath(self.pose_file, self.path) if self.pose_file else None,
                 "type": "kitti",
             },
-            "ego_frame": "velodyne (KITTI's Tr: velodyne -> camera 0)",
+        }
+        self.frames = {
+            "ego": "the velodyne frame (x forward, y left, z up)",
+            "map": "the velodyne frame at frame 0",
+            "T_map_ego": "inv(Tr) @ pose @ Tr (pose: camera 0 in camera 0 at frame 0)",
+            "T_ego_cam": "inv(Tr) @ [I | -t_i], P_i = K_i [I | t_i]",
         }
 
     def _tr(self, calib: dict[str, np.ndarray]) -> np.ndarray:
@@ -191,6 +196,7 @@ class KittiSource(PublishedSource):
                 hint="the pose file belongs to another sequence",
             )
         tr = self._tr(read_calib(self.calib_file))
+        self.frames["Tr"] = tr.tolist()
         T_map_ego = se3_inverse(tr) @ T @ tr
         self.counts["ground_truth_poses"] = len(T)
         return add_poses(stream, self.t_ns, T_map_ego)

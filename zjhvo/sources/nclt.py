@@ -172,6 +172,13 @@ class NcltSource(PublishedSource):
             remap = self.cams[cam.name].get("remap")
             self.plans[cam.name] = ImagePlan(cam, remap=remap, turn_cw=True)
         self.topics = {"localisation": {"file": relpath(gt, self.path), "type": "nclt"}}
+        self.frames = {
+            "ego": "NCLT's body (x forward, y right, z down) turned half a turn about x",
+            "map": "NCLT's ground-truth world (z down) turned half a turn about x",
+            "T_map_ego": "F @ T_world_body @ F, F = diag(1, -1, -1)",
+            "T_ego_cam": "F @ T_body_lb3 @ T_lb3_c @ inv(T_normal_c), turned upright",
+            "x_body_lb3": list(X_BODY_LB3),
+        }
 
     def _param(self, name: str) -> Path:
         p = self.params / name if self.params else None

@@ -159,6 +159,13 @@ class OxfordSource(PublishedSource):
             )
             self.counts["images_listed_missing"] = missing
         self.topics = {"localisation": {"file": "gps/ins.csv", "type": "oxford-ins"}}
+        self.frames = {
+            "ego": "the vehicle frame (x forward, y right, z down) turned half a turn about x",
+            "map": "NED (northing, easting, down) turned half a turn about x: x north, y west",
+            "T_map_ego": "F @ T_ned_ins @ inv(T_vehicle_ins) @ F, F = diag(1, -1, -1)",
+            "T_ego_cam": "F @ T_vehicle_camera @ G_camera_image",
+            "extrinsics": "the sensor's pose in the vehicle frame (p_vehicle = T p_sensor)",
+        }
 
     # ------------------------------------------------------------------ SDK files
     def _sdk(self, folder: Path | None, name: str, what: str) -> Path:

@@ -216,6 +216,9 @@ class PublishedSource(ClosingSource):
         self.counts: dict[str, Any] = {}
         self.topics: dict[str, Any] = {}
         self.digests: dict[str, str] = {}
+        self.frames: dict[
+            str, Any
+        ] = {}  # how the dataset's frames map into REP-103 (sequence.json)
 
     # ------------------------------------------------------------------ for subclasses
     def camera_folder(self, cam: CameraSource, default: str) -> Path:
@@ -274,5 +277,5 @@ class PublishedSource(ClosingSource):
             topics={"cameras": cams, **self.topics},
             counts={"camera_messages": self.progress_total(), **self.counts},
             warnings=list(self.warnings),
-            extra={"file_digests": dict(self.digests)},
+            extra={"file_digests": dict(self.digests), "frames": dict(self.frames)},
         )
