@@ -463,8 +463,8 @@ MUTANTS = [
     Mutant(
         "scaled K without the pixel-centre convention",
         "zjhvo/sources/nclt.py",
-        'Ks[0, 2] = (K[0, 2] + 0.5) * s - 0.5',
-        'Ks[0, 2] = K[0, 2] * s',
+        "Ks[0, 2] = (K[0, 2] + 0.5) * s - 0.5",
+        "Ks[0, 2] = K[0, 2] * s",
         PUB,
     ),
     Mutant(
