@@ -297,7 +297,7 @@ def _resample(g_ns: np.ndarray, g_T: np.ndarray, t_ns: np.ndarray) -> np.ndarray
 # frame (x fwd, y right, z down; maintainers in robotcar-dataset-sdk#9: T * p_sensor = p_vehicle);
 # models/<camera>.txt: "fx fy cx cy", then the 4x4 G_camera_image (image/optical -> camera).
 EXT_MONO_REAR = (-2.0582, 0.0894, 0.3675, -0.0119, -0.2498, 3.1283)
-EXT_INS = (-0.10, 0.0, -0.55, 0.0, 0.0, 0.0)
+EXT_INS = (-1.7132, 0.1181, 1.1948, -0.0125, 0.0400, 0.0050)  # the SDK's, about
 G_CAMERA_IMAGE = np.array([[0, 0, 1.0, 0], [1.0, 0, 0, 0], [0, 1.0, 0, 0], [0, 0, 0, 1.0]])
 
 

@@ -41,11 +41,13 @@ def test_the_splits_are_the_papers() -> None:
         assert "assumption" in load_split(name)
 
 
-def _pairs(tmp_path: Path, n: int = 2, seconds: float = 600.0) -> list[tuple[str, str]]:
+def _pairs(
+    tmp_path: Path, n: int = 2, seconds: float = 600.0, yaw_deg_per_m: float = 0.02
+) -> list[tuple[str, str]]:
     out = []
     for k in range(n):
         gt = gt_traj(seconds, seed=k)
-        est = drifted(gt, scale=1.01 + 0.01 * k, yaw_deg_per_m=0.02, seed=k)
+        est = drifted(gt, scale=1.01 + 0.01 * k, yaw_deg_per_m=yaw_deg_per_m, seed=k)
         g, p = tmp_path / f"gt{k}.tum", tmp_path / f"{['09', '10'][k]}.tum"
         gt.write_tum(g)
         est.write_tum(p)
@@ -65,7 +67,7 @@ def _pairs(tmp_path: Path, n: int = 2, seconds: float = 600.0) -> list[tuple[str
 def test_dataset_presets_give_lengths_and_the_lateral_tier(
     tmp_path: Path, preset: str, lengths: tuple, ceiling: float
 ) -> None:
-    rep = evaluate(_pairs(tmp_path, 1), EvalOptions(preset=preset))
+    rep = evaluate(_pairs(tmp_path, 1, yaw_deg_per_m=3.0), EvalOptions(preset=preset))
     assert rep["options"]["lengths_m"] == list(lengths)
     assert rep["options"]["lateral_ceiling_m"] == ceiling
     m = rep["sequences"]["09"]
@@ -76,6 +78,10 @@ def test_dataset_presets_give_lengths_and_the_lateral_tier(
     for h, share in within.items():
         assert share == m["dr_by_horizon"][h]["availability"][f"{ceiling:g}"]
     assert within["5"] >= within["30"]
+    lane = {h: v["availability"]["3.66"] for h, v in m["dr_by_horizon"].items()}
+    assert 0 < within["30"] < 1 < within["5"] + 1e-9  # the drift crosses the tier
+    if ceiling < 3.66:  # a tighter tier keeps fewer windows
+        assert any(within[h] < lane[h] for h in within)
     assert rep["mean"]["dr_within_ceiling"]["10"] == within["10"]
 
 
