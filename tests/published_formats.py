@@ -301,11 +301,25 @@ EXT_INS = (-1.7132, 0.1181, 1.1948, -0.0125, 0.0400, 0.0050)  # the SDK's, about
 G_CAMERA_IMAGE = np.array([[0, 0, 1.0, 0], [1.0, 0, 0, 0], [0, 1.0, 0, 0], [0, 0, 0, 1.0]])
 
 
-def write_oxford(base: Path, run: str = "2019-01-11-12-26-55", n: int = 24, rect: bool = False):
+def write_oxford(
+    base: Path,
+    run: str = "2019-01-11-12-26-55",
+    n: int = 24,
+    rect: bool = False,
+    stereo: bool = False,
+):
     """``base/<run>/`` with ``mono_rear/<us>.png`` (Bayer RGGB, one channel) or
     ``mono_rear_rect/<us>.png`` (colour), ``mono_rear.timestamps`` and ``gps/ins.csv`` at 50 Hz;
     ``base/models/mono_rear.txt`` (+ ``mono_rear_distortion_lut.bin``) and
-    ``base/extrinsics/{mono_rear,ins}.txt``."""
+    ``base/extrinsics/{mono_rear,ins}.txt``. ``stereo``: the Bumblebee's centre camera instead:
+    ``stereo/centre/<us>.png`` (Bayer GBRG), ``stereo.timestamps``, model
+    ``stereo_narrow_left``, extrinsics ``stereo.txt`` (the vehicle frame's origin)."""
+    folder_name, ts_name, model, ext_name = (
+        ("stereo/centre", "stereo", "stereo_narrow_left", "stereo")
+        if stereo
+        else ("mono_rear", "mono_rear", "mono_rear", "mono_rear")
+    )
+    ext_cam = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0) if stereo else EXT_MONO_REAR
     w, h = 48, 32
     fx, fy, cx, cy = 30.0, 31.0, 23.4, 15.8
     t0_us = 1547209615000000
@@ -334,11 +348,11 @@ def write_oxford(base: Path, run: str = "2019-01-11-12-26-55", n: int = 24, rect
             f"0,0,0,{r:.9f},{p:.9f},{y:.9f}"
         )
     (sdir / "gps" / "ins.csv").write_text("\n".join(rows) + "\n")
-    (sdir / "mono_rear.timestamps").write_text("".join(f"{t} 1\n" for t in t_us))
+    (sdir / f"{ts_name}.timestamps").write_text("".join(f"{t} 1\n" for t in t_us))
     mdir, edir = base / "models", base / "extrinsics"
     mdir.mkdir(exist_ok=True)
     edir.mkdir(exist_ok=True)
-    (mdir / "mono_rear.txt").write_text(
+    (mdir / f"{model}.txt").write_text(
         f"{fx} {fy} {cx} {cy}\n"
         + "".join(" ".join(f"{v:g}" for v in r) + "\n" for r in G_CAMERA_IMAGE)
     )
@@ -349,16 +363,14 @@ def write_oxford(base: Path, run: str = "2019-01-11-12-26-55", n: int = 24, rect
     lut = np.stack(
         [(fx * xn * (1 + 0.04 * r2) + cx).ravel(), (fy * yn * (1 + 0.04 * r2) + cy).ravel()]
     )
-    lut.astype(np.float64).tofile(mdir / "mono_rear_distortion_lut.bin")
-    (edir / "mono_rear.txt").write_text(" ".join(f"{v}" for v in EXT_MONO_REAR) + "\n")
+    lut.astype(np.float64).tofile(mdir / f"{model}_distortion_lut.bin")
+    (edir / f"{ext_name}.txt").write_text(" ".join(f"{v}" for v in ext_cam) + "\n")
     (edir / "ins.txt").write_text(" ".join(f"{v}" for v in EXT_INS) + "\n")
-    T_v_cam = hom(
-        rz(EXT_MONO_REAR[5]) @ ry(EXT_MONO_REAR[4]) @ rx(EXT_MONO_REAR[3]), EXT_MONO_REAR[:3]
-    )
+    T_v_cam = hom(rz(ext_cam[5]) @ ry(ext_cam[4]) @ rx(ext_cam[3]), ext_cam[:3])
     K = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]])
     cam = CameraTruth(K, FLIP @ T_v_cam @ G_CAMERA_IMAGE, w, h)
-    folder = sdir / ("mono_rear_rect" if rect else "mono_rear")
-    folder.mkdir()
+    folder = sdir / (f"{folder_name}_rect" if rect else folder_name)
+    folder.mkdir(parents=True)
     for k, tt in enumerate(t_us):
         ideal = texture(h, w, 11 * k + 5)  # BGR, undistorted
         if rect:
@@ -376,12 +388,16 @@ def write_oxford(base: Path, run: str = "2019-01-11-12-26-55", n: int = 24, rect
             dist = cv2.remap(ideal, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
             b, g, r = dist[..., 0], dist[..., 1], dist[..., 2]
             mosaic = np.empty((h, w), np.uint8)
-            mosaic[0::2, 0::2] = r[0::2, 0::2]
-            mosaic[0::2, 1::2] = g[0::2, 1::2]
-            mosaic[1::2, 0::2] = g[1::2, 0::2]
-            mosaic[1::2, 1::2] = b[1::2, 1::2]
+            first, second = (g, b), (r, g)  # GBRG: row 0 G B G B, row 1 R G R G
+            if not stereo:
+                first, second = (r, g), (g, b)
+            mosaic[0::2, 0::2] = first[0][0::2, 0::2]
+            mosaic[0::2, 1::2] = first[1][0::2, 1::2]
+            mosaic[1::2, 0::2] = second[0][1::2, 0::2]
+            mosaic[1::2, 1::2] = second[1][1::2, 1::2]
             data = _png(mosaic)
         (folder / f"{tt}.png").write_bytes(data)
         cam.images.append(ideal)
         cam.source_bytes.append(data)
-    return Truth(base, run, f"oxford_{run}", t_ns, T_map_ego, True, {"mono_rear": cam})
+    cam_name = "stereo_centre" if stereo else "mono_rear"
+    return Truth(base, run, f"oxford_{run}", t_ns, T_map_ego, True, {cam_name: cam})

@@ -175,18 +175,24 @@ def test_nclt_cropped_images_need_their_calibration(tmp_path: Path) -> None:
 
 
 # ------------------------------------------------------------------------------------ Oxford
-@pytest.mark.parametrize("rect", [False, True], ids=["bayer", "rect"])
-def test_oxford_run(tmp_path: Path, rect: bool) -> None:
-    truth = write_oxford(tmp_path / "src", rect=rect)
+@pytest.mark.parametrize(
+    ("rect", "stereo"),
+    [(False, False), (True, False), (False, True)],
+    ids=["bayer", "rect", "stereo"],
+)
+def test_oxford_run(tmp_path: Path, rect: bool, stereo: bool) -> None:
+    truth = write_oxford(tmp_path / "src", rect=rect, stereo=stereo)
+    cam = "stereo_centre" if stereo else "mono_rear"
     kw = {}
-    if rect:
-        prof = tmp_path / "rect.yaml"
+    if rect or stereo:
+        folder = ("stereo/centre" if stereo else "mono_rear") + ("_rect" if rect else "")
+        prof = tmp_path / "other.yaml"
         prof.write_text(
             yaml.safe_dump(
                 {
-                    "name": "oxford-rect",
+                    "name": "oxford-other",
                     "kind": "oxford",
-                    "cameras": {"mono_rear": {"image_dir": "mono_rear_rect", "codec": "png"}},
+                    "cameras": {cam: {"image_dir": folder, "codec": "png"}},
                     "localisation": {"max_gap_s": 0.1},
                 }
             )
@@ -200,14 +206,14 @@ def test_oxford_run(tmp_path: Path, rect: bool) -> None:
     # frames at the image stamps (between INS samples: interpolated with the true fraction)
     np.testing.assert_array_equal(seq.t_ns, truth.t_ns)
     assert (seq.t_ns % 20_000_000 != 0).all()
-    ct = truth.cameras["mono_rear"]
+    ct = truth.cameras[cam]
     for k in (0, 9):
-        got = seq.image("mono_rear", k)[..., ::-1]
+        got = seq.image(cam, k)[..., ::-1]
         if rect:
-            assert bytes(seq.encoded("mono_rear", k)) == ct.source_bytes[k]
+            assert bytes(seq.encoded(cam, k)) == ct.source_bytes[k]
         else:  # demosaiced (a wrong Bayer pattern swaps red and blue: ~20 dB) and undistorted
             assert _psnr(got[3:-3, 3:-3], ct.images[k][3:-3, 3:-3]) > 40
-    _pairs_and_item(out, truth.name, "mono_rear")
+    _pairs_and_item(out, truth.name, cam)
 
 
 def test_oxford_without_the_sdk_models_says_where_to_put_them(tmp_path: Path) -> None:

@@ -468,10 +468,10 @@ MUTANTS = [
         PUB,
     ),
     Mutant(
-        "Oxford Bayer pattern of the stereo camera",
+        "Oxford mono cameras read as GBRG",
         "zjhvo/sources/oxford.py",
-        'bayer = "gbrg" if sensor.startswith("stereo") else "rggb"',
-        'bayer = "gbrg"',
+        'return Sensor(base, base, base, "rggb", rect)',
+        'return Sensor(base, base, base, "gbrg", rect)',
         PUB,
     ),
     Mutant(

@@ -29,6 +29,7 @@ it); images demosaiced and undistorted with the LUT (distortion *applied*), stor
 from __future__ import annotations
 
 import re
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -86,10 +87,38 @@ def open_source(path: Path, profile: Profile, options: OpenOptions) -> OxfordSou
     return OxfordSource(path, profile, options)
 
 
-def model_name(folder: str) -> str:
-    """``mono_rear_rect`` -> ``mono_rear``; ``stereo/centre`` -> ``stereo``."""
-    name = Path(folder).parts[0]
-    return re.sub(r"_rect(ified)?$", "", name)
+#: The SDK's camera model of each stereo image folder (``camera_model.py``).
+STEREO_MODELS = {
+    "left": "stereo_wide_left",
+    "right": "stereo_wide_right",
+    "centre": "stereo_narrow_left",
+}
+
+
+@dataclass(frozen=True, slots=True)
+class Sensor:
+    """A camera folder's names in the SDK: its ``.timestamps`` file, camera model, extrinsics
+    and Bayer pattern; ``rect``: an already rectified colour folder (``*_rect``)."""
+
+    timestamps: str
+    model: str
+    extrinsics: str
+    bayer: str
+    rect: bool
+
+
+def sensor_of(folder: str) -> Sensor:
+    """``mono_rear`` -> mono_rear everywhere (RGGB); ``mono_rear_rect`` -> rectified;
+    ``stereo/centre`` -> ``stereo.timestamps``, model ``stereo_narrow_left``, ``stereo.txt``,
+    GBRG."""
+    parts = Path(folder).parts
+    base = re.sub(r"_rect(ified)?$", "", parts[0])
+    rect = base != parts[0]
+    if base == "stereo":
+        side = parts[1] if len(parts) > 1 else "centre"
+        model = STEREO_MODELS.get(re.sub(r"_rect(ified)?$", "", side), "stereo_narrow_left")
+        return Sensor("stereo", model, "stereo", "gbrg", rect or side.endswith("_rect"))
+    return Sensor(base, base, base, "rggb", rect)
 
 
 def read_extrinsics(path: Path) -> np.ndarray:
@@ -120,9 +149,8 @@ class OxfordSource(PublishedSource):
         for cam in profile.cameras:
             folder = _folder(cam.image_dir, cam.name)
             d = self.camera_folder(cam, cam.name)
-            sensor = model_name(folder)
-            rect = sensor != Path(folder).parts[0]
-            ts = self.path / f"{sensor}.timestamps"
+            sensor = sensor_of(folder)
+            ts = self.path / f"{sensor.timestamps}.timestamps"
             if ts.is_file():
                 self.extra_files.append(ts)
                 stamps = []
@@ -146,8 +174,8 @@ class OxfordSource(PublishedSource):
             self.lists[cam.name] = items
             remap = None
             bayer = None
-            if not rect:
-                bayer = "gbrg" if sensor.startswith("stereo") else "rggb"
+            if not sensor.rect:
+                bayer = sensor.bayer
                 remap = self._lut(sensor, items[0].path) if not options.calibration else None
             if not options.calibration:
                 self.model[cam.name] = self._intrinsics(sensor)
@@ -182,20 +210,20 @@ class OxfordSource(PublishedSource):
             self.extra_files.append(p)
         return p
 
-    def _intrinsics(self, sensor: str) -> tuple[np.ndarray, np.ndarray, str]:
-        p = self._sdk(self.models, f"{sensor}.txt", "camera model")
+    def _intrinsics(self, sensor: Sensor) -> tuple[np.ndarray, np.ndarray, str]:
+        p = self._sdk(self.models, f"{sensor.model}.txt", "camera model")
         lines = [ln for ln in read_text(p).splitlines() if ln.strip()]
         fx, fy, cx, cy = numbers(p, lines[0], 1, 4)
         G = np.array([numbers(p, ln, k, 4) for k, ln in enumerate(lines[1:5], 2)])
         if G.shape != (4, 4):
             raise CalibrationError("expected fx fy cx cy, then 4 rows of G_camera_image", path=p)
         K = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
-        ext = self._sdk(self.extrinsics, f"{sensor}.txt", "extrinsics")
+        ext = self._sdk(self.extrinsics, f"{sensor.extrinsics}.txt", "extrinsics")
         return K, G, str(ext)
 
-    def _lut(self, sensor: str, first: Path) -> tuple[np.ndarray, np.ndarray]:
+    def _lut(self, sensor: Sensor, first: Path) -> tuple[np.ndarray, np.ndarray]:
         """The undistortion maps ``(x, y)`` ``(H, W)`` of the images (the size of the first)."""
-        p = self._sdk(self.models, f"{sensor}_distortion_lut.bin", "distortion LUT")
+        p = self._sdk(self.models, f"{sensor.model}_distortion_lut.bin", "distortion LUT")
         size = image_size(first.read_bytes(), "png")
         if isinstance(size, str):
             raise SourceError(f"not a sound PNG: {size}", path=first)
