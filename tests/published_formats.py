@@ -210,8 +210,9 @@ def write_nclt(base: Path, date: str = "2012-02-02", n: int = 25, raw: bool = Fa
         "\n".join(",".join(f"{v:.6f}" for v in row) for row in K_full) + "\n"
     )
     (pdir / "x_lb3_c5.csv").write_text(",".join(f"{v}" for v in X_LB3_C5) + "\n")
-    # T_body_camNormal: the optical frame of the stored (sideways) image
-    T_body_cam = ssc(*X_BODY_LB3) @ ssc(*X_LB3_C5) @ inv(ssc(0, 0, 0, 0, 0, -90))
+    # NCLT's project_vel_to_cam.py: pixel = K @ inv(T_lb3_c) @ inv(T_body_lb3) @ p_body on the
+    # (undistorted) image as stored: the x_lb3_c frame is the optical frame of the sideways image
+    T_body_cam = ssc(*X_BODY_LB3) @ ssc(*X_LB3_C5)
     T_ego_cam_side = FLIP @ T_body_cam
     # turned upright (clockwise): x' = -y, y' = x of the sideways image's optical frame
     R_turn = np.array([[0, 1.0, 0], [-1.0, 0, 0], [0, 0, 1.0]])

@@ -159,8 +159,7 @@ def test_nclt_session(tmp_path: Path, raw: bool) -> None:
             src = cv2.imdecode(np.frombuffer(ct.source_bytes[k], np.uint8), cv2.IMREAD_COLOR)
             assert _psnr(got, cv2.rotate(src, cv2.ROTATE_90_CLOCKWISE)) > 40
     assert seq.image_attrs("Cam5")["encoded_by"] == "zjhvo"
-    if not raw:
-        _pairs_and_item(out, truth.name, "Cam5")
+    _pairs_and_item(out, truth.name, "Cam5")
 
 
 def test_nclt_cropped_images_need_their_calibration(tmp_path: Path) -> None:
@@ -267,3 +266,21 @@ def test_inspect_names_the_dataset_and_the_profile_to_convert_with(tmp_path: Pat
     (ins,) = inspect([tmp_path / "o"])
     assert any("conversion would fail" in n and "mono_rear.txt" in n for n in ins.notes)
     assert nclt.name == "nclt_2012-02-02"
+
+
+@pytest.mark.parametrize("dataset", ["kitti", "nclt", "oxford"])
+def test_cameras_look_where_the_vehicles_cameras_look(tmp_path: Path, dataset: str) -> None:
+    """With the datasets' own published extrinsics, the stored cameras point as mounted: KITTI's
+    image_2 and NCLT's Cam5 forward, Oxford's mono_rear backward, image down = ego down (the
+    stored images upright), image right = ego right (-y) for the forward ones."""
+    write = {"kitti": write_kitti, "nclt": write_nclt, "oxford": write_oxford}[dataset]
+    truth = write(tmp_path / "src", n=6)
+    out = tmp_path / "out"
+    _convert(tmp_path / "src", out)
+    cam = {"kitti": "image_2", "nclt": "Cam5", "oxford": "mono_rear"}[dataset]
+    R = RigCalibration.load(out / truth.name / "calibration.yaml")[cam].T_ego_cam[:3, :3]
+    forward = -1.0 if dataset == "oxford" else 1.0
+    # within 20 degrees (Oxford's rear camera looks 14 degrees down)
+    assert np.allclose(R[:, 2], [forward, 0, 0], atol=0.35)  # optical axis
+    assert np.allclose(R[:, 1], [0, 0, -1], atol=0.35)  # image down
+    assert np.allclose(R[:, 0], [0, -forward, 0], atol=0.35)  # image right

@@ -447,10 +447,10 @@ MUTANTS = [
         PUB,
     ),
     Mutant(
-        "NCLT camera normal frame not applied",
+        "NCLT camera rolled by BEV-ODOM2's camNormal",
         "zjhvo/sources/nclt.py",
-        "_ssc(X_BODY_LB3) @ _ssc(x) @ se3_inverse(_ssc([0, 0, 0, 0, 0, -90]))",
-        "_ssc(X_BODY_LB3) @ _ssc(x)",
+        "T = FLIP_X @ _ssc(X_BODY_LB3) @ _ssc(x)  #",
+        "T = FLIP_X @ _ssc(X_BODY_LB3) @ _ssc(x) @ _ssc([0, 0, 0, 0, 0, 90])  #",
         PUB,
     ),
     Mutant(

@@ -13,8 +13,8 @@ Conventions (NCLT's paper and its ``project_vel_to_cam.py`` / ``undistort.py``):
   in a world frame with z down, R = Rz(yaw) Ry(pitch) Rx(roll), radians, microseconds;
 - ``x_lb3_c{n}.csv``: camera n in the Ladybug3 frame, ``x y z roll pitch yaw`` in degrees, the
   same Euler order; the Ladybug3 in the body: ``[0.035, 0.002, -1.23, -179.93, -0.23, 0.50]``;
-- ``K_cam{n}.csv``: the intrinsics of the undistorted 1616 x 1232 image, in the camera's
-  "normal" frame, which is the ``x_lb3_c`` frame turned -90 degrees about its z axis;
+- ``K_cam{n}.csv``: the intrinsics of the undistorted 1616 x 1232 image as stored (sideways),
+  applied to the ``x_lb3_c`` frame itself (``project_vel_to_cam.py``: ``K @ T_c_body @ p``);
 - ``U2D``: per undistorted pixel (``row col``), the distorted one (``v u``): a ``cv2.remap``.
 
 What zjhvo stores: **ego** = the body turned into REP-103 (x forward, y left, z up) and the map
@@ -36,7 +36,6 @@ import numpy as np
 from ..calibration import CameraCalibration, RigCalibration, read_release_calibration
 from ..conversion.poses import PoseStream
 from ..errors import CalibrationError, SourceError
-from ..geometry import se3_inverse
 from ..profiles import Profile
 from ..read.codecs import image_size
 from .base import OpenOptions
@@ -176,7 +175,7 @@ class NcltSource(PublishedSource):
             "ego": "NCLT's body (x forward, y right, z down) turned half a turn about x",
             "map": "NCLT's ground-truth world (z down) turned half a turn about x",
             "T_map_ego": "F @ T_world_body @ F, F = diag(1, -1, -1)",
-            "T_ego_cam": "F @ T_body_lb3 @ T_lb3_c @ inv(T_normal_c), turned upright",
+            "T_ego_cam": "F @ T_body_lb3 @ T_lb3_c, turned upright (90 degrees clockwise)",
             "x_body_lb3": list(X_BODY_LB3),
         }
 
@@ -297,8 +296,7 @@ class NcltSource(PublishedSource):
                 Ks[0, 2] = (K[0, 2] + 0.5) * s - 0.5
                 Ks[1, 2] = (K[1, 2] + 0.5) * s - 0.5
             side_h = round(info["full"][1] * s)
-            T_body_normal = _ssc(X_BODY_LB3) @ _ssc(x) @ se3_inverse(_ssc([0, 0, 0, 0, 0, -90]))
-            T = FLIP_X @ T_body_normal
+            T = FLIP_X @ _ssc(X_BODY_LB3) @ _ssc(x)  # ego <- camera (as stored: sideways)
             T[:3, :3] = T[:3, :3] @ ROT_CW_OLD_NEW
             w, h = (sizes or {}).get(cam, (side_h, round(info["full"][0] * s)))
             try:
