@@ -284,3 +284,26 @@ def test_cameras_look_where_the_vehicles_cameras_look(tmp_path: Path, dataset: s
     assert np.allclose(R[:, 2], [forward, 0, 0], atol=0.35)  # optical axis
     assert np.allclose(R[:, 1], [0, 0, -1], atol=0.35)  # image down
     assert np.allclose(R[:, 0], [0, -forward, 0], atol=0.35)  # image right
+
+
+def test_pose_stream_extend_is_add_for_many() -> None:
+    from zjhvo.conversion.poses import PoseStream
+
+    rng = np.random.default_rng(0)
+    n = 200
+    t = rng.integers(0, 10**9, n)
+    xyz = rng.normal(size=(n, 3))
+    q = rng.normal(size=(n, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    xyz[3, 1] = np.nan
+    q[7] = 0.0
+    q[9] *= 1.1
+    one, many = PoseStream("a"), PoseStream("b")
+    for k in range(n):
+        one.add(int(t[k]), tuple(xyz[k]), tuple(q[k]))
+    many.extend(t[:50], xyz[:50], q[:50])
+    many.extend(t[50:], xyz[50:], q[50:])
+    assert one.rejected == many.rejected and one.out_of_order == many.out_of_order
+    a, b = one.finish(), many.finish()
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_array_equal(x, y)

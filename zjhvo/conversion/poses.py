@@ -46,6 +46,33 @@ class PoseStream:
         self.xyz.append(tuple(vals[:3]))
         self.q.append(tuple(vals[3:] / n))
 
+    def extend(self, t_ns: np.ndarray, xyz: np.ndarray, q_xyzw: np.ndarray) -> None:
+        """``add`` for many samples at once: ``t_ns (M,)``, ``xyz (M, 3)``, ``q_xyzw (M, 4)``
+        (the same checks and counts, vectorised)."""
+        t = np.asarray(t_ns, dtype=np.int64).reshape(-1)
+        xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
+        q = np.asarray(q_xyzw, dtype=np.float64).reshape(-1, 4)
+        finite = np.isfinite(xyz).all(axis=1) & np.isfinite(q).all(axis=1)
+        n = np.linalg.norm(np.where(finite[:, None], q, 0.0), axis=1)
+        zero = finite & (n < 1e-6)
+        non_unit = finite & ~zero & (np.abs(n - 1.0) > 1e-3)
+        for reason, mask in (
+            ("nan", ~finite),
+            ("zero_quaternion", zero),
+            ("non_unit_quaternion", non_unit),
+        ):
+            if mask.any():
+                self.rejected[reason] += int(mask.sum())
+        ok = finite & ~zero & ~non_unit
+        t, xyz, q = t[ok], xyz[ok], q[ok] / n[ok, None]
+        if t.size:
+            before = np.maximum.accumulate(np.concatenate([[self._last], t[:-1]]))
+            self.out_of_order += int((t < before).sum())
+            self._last = max(self._last, int(t.max()))
+        self.t_ns.extend(t.tolist())
+        self.xyz.extend(map(tuple, xyz.tolist()))
+        self.q.extend(map(tuple, q.tolist()))
+
     def __len__(self) -> int:
         return len(self.t_ns)
 

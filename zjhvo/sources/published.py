@@ -83,8 +83,7 @@ def add_poses(stream: PoseStream, t_ns: Iterable[int], T: np.ndarray) -> PoseStr
     """Append ``T`` ``(M, 4, 4)`` (``T_map_ego``) at ``t_ns`` to ``stream``."""
     T = np.asarray(T, dtype=np.float64).reshape(-1, 4, 4)
     q = rotmat_to_quat(T[:, :3, :3]) if len(T) else np.zeros((0, 4))
-    for t, xyz, qq in zip(t_ns, T[:, :3, 3].tolist(), q.tolist(), strict=True):
-        stream.add(int(t), tuple(xyz), tuple(qq))
+    stream.extend(np.asarray(t_ns, dtype=np.int64), T[:, :3, 3], q)
     return stream
 
 
