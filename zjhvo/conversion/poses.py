@@ -52,7 +52,7 @@ class PoseStream:
         t = np.asarray(t_ns, dtype=np.int64).reshape(-1)
         xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
         q = np.asarray(q_xyzw, dtype=np.float64).reshape(-1, 4)
-        finite: np.ndarray = np.isfinite(xyz).all(axis=1) & np.isfinite(q).all(axis=1)
+        finite = np.asarray(np.isfinite(xyz).all(axis=1) & np.isfinite(q).all(axis=1))
         n = np.linalg.norm(np.where(finite[:, None], q, 0.0), axis=1)
         zero = finite & (n < 1e-6)
         non_unit = finite & ~zero & (np.abs(n - 1.0) > 1e-3)
