@@ -35,6 +35,8 @@ from .published import (
     ImagePlan,
     PublishedSource,
     add_poses,
+    camera_dir,
+    find_folders,
     numbers,
     read_text,
     relpath,
@@ -44,31 +46,19 @@ from .published import (
 _FRAME_RE = re.compile(r"^(\d{6})\.png$")
 
 
-def _image_dir(cam_dir: str | None, name: str) -> str:
-    return cam_dir or name
-
-
 def is_sequence(path: Path, profile: Profile) -> bool:
     return (
         path.is_dir()
         and (path / "calib.txt").is_file()
         and (path / "times.txt").is_file()
-        and any((path / _image_dir(c.image_dir, c.name)).is_dir() for c in profile.cameras)
+        and any((path / camera_dir(c)).is_dir() for c in profile.cameras)
     )
 
 
 def find(path: Path, profile: Profile) -> list[Path]:
     """A sequence folder, ``sequences/``, or the ``dataset`` folder above it."""
-    if not path.is_dir():
-        return []
-    if is_sequence(path, profile):
-        return [path]
-    for base in (path / "sequences", path / "dataset" / "sequences", path):
-        if base.is_dir():
-            found = sorted(p for p in base.iterdir() if is_sequence(p, profile))
-            if found:
-                return found
-    return []
+    bases = (path / "sequences", path / "dataset" / "sequences", path)
+    return find_folders(path, lambda p: is_sequence(p, profile), bases)
 
 
 def name_of(path: Path) -> str:
@@ -134,7 +124,7 @@ class KittiSource(PublishedSource):
             ) from None
         self.extra_files += [self.calib_file, times]
         for cam in profile.cameras:
-            d = self.camera_folder(cam, cam.name)
+            d = self.camera_folder(cam)
             items = []
             for p in d.iterdir():
                 m = _FRAME_RE.match(p.name)

@@ -29,6 +29,7 @@ needs its own calibration (``--calibration``).
 from __future__ import annotations
 
 import re
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -48,6 +49,8 @@ from .published import (
     K_turned_cw,
     PublishedSource,
     add_poses,
+    camera_dir,
+    find_folders,
     numbers,
     read_text,
     relpath,
@@ -59,6 +62,20 @@ from .published import (
 X_BODY_LB3 = (0.035, 0.002, -1.23, -179.93, -0.23, 0.50)
 LB3_SIZE = (1616, 1232)  # the undistorted image K_cam describes (width, height)
 _UTIME_RE = re.compile(r"^(\d+)$")
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Lb3Camera:
+    """One Ladybug3 camera: its number, parameter files, the undistorted image size ``full``
+    that ``K_cam`` describes, the scale of the stored images, and the undistortion maps
+    (raw images only)."""
+
+    n: int
+    k_file: Path | None = None
+    x_file: Path | None = None
+    full: tuple[int, int] = LB3_SIZE
+    scale: float = 1.0
+    remap: tuple[np.ndarray, np.ndarray] | None = None
 
 
 def _ssc(vals: list[float] | tuple[float, ...]) -> np.ndarray:
@@ -80,17 +97,13 @@ def is_session(path: Path, profile: Profile) -> bool:
     return (
         path.is_dir()
         and ground_truth_file(path) is not None
-        and all((path / (c.image_dir or c.name)).is_dir() for c in profile.cameras)
+        and all((path / camera_dir(c)).is_dir() for c in profile.cameras)
     )
 
 
 def find(path: Path, profile: Profile) -> list[Path]:
     """A session folder ``<date>/``, or a folder of them."""
-    if not path.is_dir():
-        return []
-    if is_session(path, profile):
-        return [path]
-    return sorted(p for p in path.iterdir() if is_session(p, profile))
+    return find_folders(path, lambda p: is_session(p, profile))
 
 
 def name_of(path: Path) -> str:
@@ -101,19 +114,26 @@ def open_source(path: Path, profile: Profile, options: OpenOptions) -> NcltSourc
     return NcltSource(path, profile, options)
 
 
-def read_u2d(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """An NCLT undistortion map -> ``(map_x, map_y)`` float32 ``(H, W)`` for ``cv2.remap``."""
-    text = read_text(path)
-    head, _, body = text.partition("\n")
+_U2D_FORMAT = "an NCLT undistortion map is a header 'width,height', then 'row col v u' lines"
+
+
+def u2d_size(head: str, path: Path) -> tuple[int, int]:
+    """``(width, height)`` from the header line of an NCLT undistortion map."""
     size = re.sub(r"[^0-9,]", "", head).split(",")
     try:
-        w, h = int(size[0]), int(size[1])
-        vals = np.array(body.split(), dtype=np.float64)
+        return int(size[0]), int(size[1])
     except (ValueError, IndexError):
-        raise SourceError(
-            "not an NCLT undistortion map (header 'width,height', then 'row col v u' lines)",
-            path=path,
-        ) from None
+        raise SourceError(f"{_U2D_FORMAT}; the header is {head[:40]!r}", path=path) from None
+
+
+def read_u2d(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """An NCLT undistortion map -> ``(map_x, map_y)`` float32 ``(H, W)`` for ``cv2.remap``."""
+    head, _, body = read_text(path).partition("\n")
+    w, h = u2d_size(head, path)
+    try:
+        vals = np.array(body.split(), dtype=np.float64)
+    except ValueError:
+        raise SourceError(f"{_U2D_FORMAT}: a line is not numbers", path=path) from None
     if vals.size != 4 * w * h:
         raise SourceError(
             f"the map holds {vals.size // 4} pixels, its header says {w}x{h}", path=path
@@ -147,9 +167,9 @@ class NcltSource(PublishedSource):
         stop = options.tree_root or self.path
         params = search_up(self.path, stop, ["cam_params"])
         self.params = params if params is not None and params.is_dir() else None
-        self.cams: dict[str, dict] = {}
+        self.cams: dict[str, Lb3Camera] = {}
         for cam in profile.cameras:
-            d = self.camera_folder(cam, cam.name)
+            d = self.camera_folder(cam)
             m = re.search(r"Cam(\d)", d.name)
             if m is None:
                 raise SourceError(
@@ -168,8 +188,7 @@ class NcltSource(PublishedSource):
             self.lists[cam.name] = items
             raw = items[0].path.suffix.lower() in (".tif", ".tiff")
             self.cams[cam.name] = self._camera(cam.name, n, raw, items[0].path)
-            remap = self.cams[cam.name].get("remap")
-            self.plans[cam.name] = ImagePlan(cam, remap=remap, turn_cw=True)
+            self.plans[cam.name] = ImagePlan(cam, remap=self.cams[cam.name].remap, turn_cw=True)
         self.topics = {"localisation": {"file": relpath(gt, self.path), "type": "nclt"}}
         self.frames = {
             "ego": "NCLT's body (x forward, y right, z down) turned half a turn about x",
@@ -191,8 +210,7 @@ class NcltSource(PublishedSource):
         self.extra_files.append(p)
         return p
 
-    def _camera(self, cam: str, n: int, raw: bool, first: Path) -> dict:
-        info: dict = {"n": n, "raw": raw}
+    def _camera(self, cam: str, n: int, raw: bool, first: Path) -> Lb3Camera:
         if self.options.calibration:
             if raw:
                 raise CalibrationError(
@@ -200,9 +218,8 @@ class NcltSource(PublishedSource):
                     "calibration comes from cam_params/, not --calibration",
                     path=self.options.calibration,
                 )
-            return info
-        info["K_file"] = self._param(f"K_cam{n}.csv")
-        info["x_file"] = self._param(f"x_lb3_c{n}.csv")
+            return Lb3Camera(n)
+        k_file, x_file = self._param(f"K_cam{n}.csv"), self._param(f"x_lb3_c{n}.csv")
         u2d = None
         if self.params is not None:
             found = sorted(self.params.glob(f"U2D_Cam{n}_*.txt"))
@@ -216,29 +233,22 @@ class NcltSource(PublishedSource):
                     hint="unpack NCLT's cam_params, or convert lb3_u_s_384 instead (profile nclt)",
                 )
             self.extra_files.append(u2d)
-            info["remap"] = read_u2d(u2d)
-            h, w = info["remap"][0].shape
-            info["full"] = (w, h)
-            info["scale"] = 1.0
-        else:
-            full = LB3_SIZE
-            if u2d is not None:
-                head = read_text(u2d).split("\n", 1)[0]
-                wh = re.sub(r"[^0-9,]", "", head).split(",")
-                full = (int(wh[0]), int(wh[1]))
-            size = image_size(first.read_bytes(), SOURCE_CODECS.get(first.suffix.lower(), ""))
-            if isinstance(size, str):
-                raise SourceError(f"cannot read the image's size: {size}", path=first)
-            s = size[0] / full[0]
-            if abs(full[1] * s - size[1]) > 1.0:
-                raise CalibrationError(
-                    f"images of {size[0]}x{size[1]} are not the {full[0]}x{full[1]} camera scaled "
-                    "(cropped as well?)",
-                    path=first.parent,
-                    hint="pass their calibration with --calibration FILE",
-                )
-            info["full"], info["scale"] = full, s
-        return info
+            remap = read_u2d(u2d)
+            h, w = remap[0].shape
+            return Lb3Camera(n, k_file, x_file, (w, h), 1.0, remap)
+        full = u2d_size(read_text(u2d).split("\n", 1)[0], u2d) if u2d else LB3_SIZE
+        size = image_size(first.read_bytes(), SOURCE_CODECS.get(first.suffix.lower(), ""))
+        if isinstance(size, str):
+            raise SourceError(f"cannot read the image's size: {size}", path=first)
+        s = size[0] / full[0]
+        if abs(full[1] * s - size[1]) > 1.0:
+            raise CalibrationError(
+                f"images of {size[0]}x{size[1]} are not the {full[0]}x{full[1]} camera scaled "
+                "(cropped as well?)",
+                path=first.parent,
+                hint="pass their calibration with --calibration FILE",
+            )
+        return Lb3Camera(n, k_file, x_file, full, s)
 
     def localisation(self) -> PoseStream:
         stream = PoseStream(source=self.gt_file.name)
@@ -268,7 +278,8 @@ class NcltSource(PublishedSource):
         cams = []
         for cam in self.profile.camera_names:
             info = self.cams[cam]
-            kfile, xfile = info["K_file"], info["x_file"]
+            kfile, xfile = info.k_file, info.x_file
+            assert kfile is not None and xfile is not None  # read with cam_params
             K = np.array(
                 [
                     numbers(kfile, ln, k, 3)
@@ -288,17 +299,17 @@ class NcltSource(PublishedSource):
                 raise CalibrationError(
                     f"{len(x)} numbers, expected 6 (x y z roll pitch yaw)", path=xfile
                 )
-            s = info["scale"]
+            s = info.scale
             Ks = K.copy()
             if s != 1.0:  # resized: pixel centres map c -> (c + 0.5) s - 0.5
                 Ks[0, 0] *= s
                 Ks[1, 1] *= s
                 Ks[0, 2] = (K[0, 2] + 0.5) * s - 0.5
                 Ks[1, 2] = (K[1, 2] + 0.5) * s - 0.5
-            side_h = round(info["full"][1] * s)
+            side_h = round(info.full[1] * s)
             T = FLIP_X @ _ssc(X_BODY_LB3) @ _ssc(x)  # ego <- camera (as stored: sideways)
             T[:3, :3] = T[:3, :3] @ ROT_CW_OLD_NEW
-            w, h = (sizes or {}).get(cam, (side_h, round(info["full"][0] * s)))
+            w, h = (sizes or {}).get(cam, (side_h, round(info.full[0] * s)))
             try:
                 cams.append(
                     CameraCalibration(cam, w, h, K_turned_cw(Ks, side_h), np.zeros(0), "none", T)

@@ -47,6 +47,8 @@ from .published import (
     ImagePlan,
     PublishedSource,
     add_poses,
+    camera_dir,
+    find_folders,
     numbers,
     read_text,
     relpath,
@@ -58,25 +60,17 @@ INS_COLUMNS = ("timestamp", "northing", "easting", "down", "roll", "pitch", "yaw
 _US_RE = re.compile(r"^(\d+)$")
 
 
-def _folder(profile_dir: str | None, name: str) -> str:
-    return profile_dir or name
-
-
 def is_run(path: Path, profile: Profile) -> bool:
     return (
         path.is_dir()
         and (path / "gps" / "ins.csv").is_file()
-        and all((path / _folder(c.image_dir, c.name)).is_dir() for c in profile.cameras)
+        and all((path / camera_dir(c)).is_dir() for c in profile.cameras)
     )
 
 
 def find(path: Path, profile: Profile) -> list[Path]:
     """A run folder, or a folder of them."""
-    if not path.is_dir():
-        return []
-    if is_run(path, profile):
-        return [path]
-    return sorted(p for p in path.iterdir() if is_run(p, profile))
+    return find_folders(path, lambda p: is_run(p, profile))
 
 
 def name_of(path: Path) -> str:
@@ -147,8 +141,8 @@ class OxfordSource(PublishedSource):
         self.model: dict[str, tuple[np.ndarray, np.ndarray, str]] = {}
         missing = 0
         for cam in profile.cameras:
-            folder = _folder(cam.image_dir, cam.name)
-            d = self.camera_folder(cam, cam.name)
+            folder = camera_dir(cam)
+            d = self.camera_folder(cam)
             sensor = sensor_of(folder)
             ts = self.path / f"{sensor.timestamps}.timestamps"
             if ts.is_file():

@@ -18,7 +18,7 @@ from __future__ import annotations
 import hashlib
 import heapq
 import os
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -85,6 +85,28 @@ def add_poses(stream: PoseStream, t_ns: Iterable[int], T: np.ndarray) -> PoseStr
     q = rotmat_to_quat(T[:, :3, :3]) if len(T) else np.zeros((0, 4))
     stream.extend(np.asarray(t_ns, dtype=np.int64), T[:, :3, 3], q)
     return stream
+
+
+def camera_dir(cam: CameraSource) -> str:
+    """The folder of a camera's images (the profile's ``image_dir``, default its name)."""
+    return cam.image_dir or cam.name
+
+
+def find_folders(
+    path: Path, is_one: Callable[[Path], bool], bases: Iterable[Path] | None = None
+) -> list[Path]:
+    """``[path]`` when it is one dataset folder, else the ones among the children of the first of
+    ``bases`` (default: ``path``) that holds any, sorted."""
+    if not path.is_dir():
+        return []
+    if is_one(path):
+        return [path]
+    for base in bases or (path,):
+        if base.is_dir():
+            found = sorted(p for p in base.iterdir() if is_one(p))
+            if found:
+                return found
+    return []
 
 
 def relpath(f: Path, base: Path) -> str:
@@ -220,8 +242,8 @@ class PublishedSource(ClosingSource):
         ] = {}  # how the dataset's frames map into REP-103 (sequence.json)
 
     # ------------------------------------------------------------------ for subclasses
-    def camera_folder(self, cam: CameraSource, default: str) -> Path:
-        d = self.path / (cam.image_dir or default)
+    def camera_folder(self, cam: CameraSource) -> Path:
+        d = self.path / camera_dir(cam)
         if not d.is_dir():
             raise SourceError(
                 f"camera folder {relpath(d, self.path)!r} (camera {cam.name}) is missing",
