@@ -307,3 +307,13 @@ def test_pose_stream_extend_is_add_for_many() -> None:
     a, b = one.finish(), many.finish()
     for x, y in zip(a, b, strict=True):
         np.testing.assert_allclose(x, y, rtol=0, atol=1e-15)
+
+
+def test_a_session_the_default_profile_cannot_read_names_the_profile_that_can(
+    tmp_path: Path,
+) -> None:
+    write_nclt(tmp_path / "src", raw=True, n=3)
+    with pytest.raises(SourceError) as err:
+        convert([tmp_path / "src"], tmp_path / "out", ConvertOptions(progress=False))
+    assert err.value.hint == "pass --profile nclt-lb3"
+    assert not (tmp_path / "out").exists()

@@ -241,14 +241,17 @@ def convert(
     no_progress: bool,
     as_json: bool,
 ) -> None:
-    """Convert recordings (.bag, .db3, .mcap, ROS2 bag folders) or trees (the release, image
-    folders with a pose file) into ROOT. For a rig unlike ZJH-VO's, `zjhvo inspect SRC
+    """Convert recordings (.bag, .db3, .mcap, ROS2 bag folders), trees (the release, image
+    folders with a pose file) or the paper's other datasets as published (KITTI odometry, NCLT,
+    Oxford Radar RobotCar) into ROOT. For a rig unlike ZJH-VO's, `zjhvo inspect SRC
     --write-profile P.yaml` proposes the profile to pass as --profile P.yaml.
 
     \b
     Examples:
       zjhvo convert run1.bag run2.mcap -o data/
       zjhvo convert ZJH-VO/ -o data/ --jobs 4
+      zjhvo convert kitti/dataset -o kitti/ --topic image_2.codec=jpeg
+      zjhvo convert nclt/ -o nclt/ --profile nclt-lb3
       zjhvo convert lab.bag -o data/ --topic cam_left.image_topic=/left/compressed \\
                                      --topic localisation.topic=/amcl_pose
     Re-running skips sequences whose source is unchanged; --overwrite replaces them.

@@ -162,6 +162,21 @@ def _find(p: Path, profiles: dict[str, Profile | ProfileError | None], root: Pat
     return []
 
 
+def _suggest_profile(p: Path, opt: ConvertOptions) -> None:
+    """Raise the error that names the shipped profile which would read ``p``, if one would
+    (an NCLT session with only the raw ``lb3`` images: ``--profile nclt-lb3``)."""
+    from ..inspection.published import find_published
+
+    found = [prof.name for prof, _ in find_published(p) if prof.name != opt.profile]
+    if found:
+        raise SourceError(
+            f"the folder holds data for profile {found[0]!r}, not for "
+            f"{opt.profile or 'the default profiles'}",
+            path=p,
+            hint=f"pass --profile {found[0]}",
+        )
+
+
 def plan(paths: Sequence[str | Path], opt: ConvertOptions) -> list[Job]:
     """Expand paths (recordings, bag folders, trees, folders of recordings) into jobs."""
     jobs: list[Job] = []
@@ -177,6 +192,7 @@ def plan(paths: Sequence[str | Path], opt: ConvertOptions) -> list[Job]:
                     continue
                 found += _find(child, profiles, child)
             if not found:
+                _suggest_profile(p, opt)
                 raise SourceError(
                     "folder holds no recordings and no trajectory folders",
                     path=p,
