@@ -129,3 +129,11 @@ def test_cli_writes_the_tables_and_combines_reports(tmp_path: Path) -> None:
     assert r.exit_code == 2 and "bad.json" in r.output and "not a zjhvo eval report" in r.output
     r = CliRunner().invoke(main, ["table", str(tmp_path / "a.json"), "-o", str(tmp_path / "c.tex")])
     assert r.exit_code == 0 and (tmp_path / "c.tex").read_text().startswith("\\begin{tabular}")
+
+
+def test_the_cli_offers_every_preset() -> None:
+    from zjhvo.cli import eval_cmd
+    from zjhvo.evaluation.run import PRESET_CHOICES
+
+    opt = next(p for p in eval_cmd.params if p.name == "preset")
+    assert tuple(opt.type.choices) == PRESET_CHOICES

@@ -164,7 +164,7 @@ class KittiSource(PublishedSource):
             raise CalibrationError(
                 "calib.txt has no Tr (velodyne -> camera 0)",
                 path=self.calib_file,
-                hint="use the calib.txt of the odometry benchmark (P0..P3 and Tr)",
+                hint="use the calib.txt of data_odometry_calib (P0..P3 and Tr) for each sequence",
             )
         T = np.eye(4)
         T[:3] = tr
