@@ -12,7 +12,19 @@ import cv2
 import numpy as np
 import pytest
 import yaml
-from published_formats import Truth, inv, write_kitti, write_nclt, write_oxford
+from published_formats import (
+    EXT_INS,
+    FLIP,
+    Truth,
+    hom,
+    inv,
+    rx,
+    ry,
+    rz,
+    write_kitti,
+    write_nclt,
+    write_oxford,
+)
 
 from zjhvo import PairDataset, Root
 from zjhvo.calibration import RigCalibration
@@ -49,6 +61,16 @@ def _check_motion(seq, truth: Truth) -> None:
     steps = np.array([(inv(T[i]) @ T[i + 1])[:3, 3] for i in range(len(T) - 1)])
     assert (steps[:, 0] > 0.1).all() and (np.abs(steps[:, 1]) < 0.2 * steps[:, 0]).all()
     assert (T[:, 2, 2] > 0.99).all()
+
+
+def _check_ground_truth_mapping(seq, gt_motions: list[np.ndarray]) -> None:
+    """The dataset's own relative motions, mapped through ``source.frames.T_ego_gt`` of
+    sequence.json, are the stored ones."""
+    E = np.array(seq.info.source["frames"]["T_ego_gt"])
+    T = seq.T_map_ego
+    for i, rel in enumerate(gt_motions):
+        got = inv(T[i + 1]) @ T[i]
+        np.testing.assert_allclose(got, E @ rel @ inv(E), atol=1e-5)
 
 
 def _check_calibration(seq_dir: Path, truth: Truth) -> RigCalibration:
@@ -99,6 +121,10 @@ def test_kitti_sequence_with_and_without_ground_truth(tmp_path: Path) -> None:
     root = Root(out)
     seq = root["kitti_00"]
     _check_motion(seq, truth)
+    from zjhvo.sources.kitti import read_matrices  # the file as published, cam0 in cam0(0)
+
+    P = read_matrices(truth.root / "poses" / "00.txt")
+    _check_ground_truth_mapping(seq, [inv(P[i + 1]) @ P[i] for i in range(len(P) - 1)])
     _check_calibration(seq.dir, truth)
     # stamps as recorded in times.txt; images: the PNG files themselves
     np.testing.assert_array_equal(seq.t_ns, truth.t_ns)
@@ -147,6 +173,7 @@ def test_nclt_session(tmp_path: Path, raw: bool) -> None:
     seq = Root(out)[truth.name]
     _check_motion(seq, truth)
     _check_calibration(seq.dir, truth)
+    np.testing.assert_allclose(seq.info.source["frames"]["T_ego_gt"], FLIP)
     np.testing.assert_array_equal(seq.t_ns, truth.t_ns)
     ct = truth.cameras["Cam5"]
     h, w = ct.height, ct.width
@@ -202,6 +229,9 @@ def test_oxford_run(tmp_path: Path, rect: bool, stereo: bool) -> None:
     seq = Root(out)[truth.name]
     _check_motion(seq, truth)
     _check_calibration(seq.dir, truth)
+    e = EXT_INS
+    T_v_ins = hom(rz(e[5]) @ ry(e[4]) @ rx(e[3]), e[:3])
+    np.testing.assert_allclose(seq.info.source["frames"]["T_ego_gt"], FLIP @ T_v_ins)
     # frames at the image stamps (between INS samples: interpolated with the true fraction)
     np.testing.assert_array_equal(seq.t_ns, truth.t_ns)
     assert (seq.t_ns % 20_000_000 != 0).all()

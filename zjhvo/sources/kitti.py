@@ -187,6 +187,7 @@ class KittiSource(PublishedSource):
             )
         tr = self._tr(read_calib(self.calib_file))
         self.frames["Tr"] = tr.tolist()
+        self.frames["T_ego_gt"] = se3_inverse(tr).tolist()
         T_map_ego = se3_inverse(tr) @ T @ tr
         self.counts["ground_truth_poses"] = len(T)
         return add_poses(stream, self.t_ns, T_map_ego)

@@ -196,6 +196,7 @@ class NcltSource(PublishedSource):
             "T_map_ego": "F @ T_world_body @ F, F = diag(1, -1, -1)",
             "T_ego_cam": "F @ T_body_lb3 @ T_lb3_c, turned upright (90 degrees clockwise)",
             "x_body_lb3": list(X_BODY_LB3),
+            "T_ego_gt": FLIP_X.tolist(),
         }
 
     def _param(self, name: str) -> Path:

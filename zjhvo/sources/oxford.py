@@ -260,6 +260,7 @@ class OxfordSource(PublishedSource):
         T_ned_ins = se3_xyzrpy(a[:, 0:3], a[:, 3:6])
         ins_ext = self._sdk(self.extrinsics, "ins.txt", "extrinsics")
         T_v_ins = read_extrinsics(ins_ext)
+        self.frames["T_ego_gt"] = (FLIP_X @ T_v_ins).tolist()
         T_map_ego = FLIP_X @ T_ned_ins @ se3_inverse(T_v_ins) @ FLIP_X
         self.counts["ins_rows"] = len(t_list)
         return add_poses(stream, np.array(t_list, np.int64) * 1000, T_map_ego)

@@ -237,9 +237,10 @@ class PublishedSource(ClosingSource):
         self.counts: dict[str, Any] = {}
         self.topics: dict[str, Any] = {}
         self.digests: dict[str, str] = {}
-        self.frames: dict[
-            str, Any
-        ] = {}  # how the dataset's frames map into REP-103 (sequence.json)
+        # how the dataset's frames map into REP-103 (sequence.json ``source.frames``); with
+        # ``T_ego_gt``, the ground truth's body in the ego frame: a relative motion of the ground
+        # truth maps as T_ego_gt @ T_rel_gt @ inv(T_ego_gt)
+        self.frames: dict[str, Any] = {}
 
     # ------------------------------------------------------------------ for subclasses
     def camera_folder(self, cam: CameraSource) -> Path:
