@@ -32,6 +32,7 @@ class Mutant:
 E = "tests/test_exact.py tests/test_eval.py tests/test_eval_reference.py"
 CONV = "tests/test_exact.py tests/test_convert.py tests/test_bad_input.py"
 PUB = "tests/test_published.py"
+VIEW = "tests/test_view.py"
 MUTANTS = [
     # the list of issue 10
     Mutant(
@@ -501,6 +502,35 @@ MUTANTS = [
         'dr.availability[h][f"{ceiling_m:g}"]',
         'dr.availability[h]["3.66"]',
         "tests/test_paper_tables.py",
+    ),
+    # zjhvo view (issue 14)
+    Mutant(
+        "view: ego poses without the origin",
+        "zjhvo/view/streams.py",
+        "translation=T[posed, :3, 3] - origin,",
+        "translation=T[posed, :3, 3],",
+        VIEW,
+    ),
+    Mutant(
+        "view: images of the next frame",
+        "zjhvo/view/streams.py",
+        "blobs = [seq.encoded(cam, int(k)) for k in part]",
+        "blobs = [seq.encoded(cam, min(int(k) + 1, len(seq) - 1)) for k in part]",
+        VIEW,
+    ),
+    Mutant(
+        "view: K transposed",
+        "zjhvo/view/streams.py",
+        "image_from_camera=c.K,",
+        "image_from_camera=c.K.T,",
+        VIEW,
+    ),
+    Mutant(
+        "view: flow in the paper convention whatever was asked",
+        "zjhvo/view/streams.py",
+        "flow = flow_numpy(T_rel, grid, region)",
+        "flow = flow_numpy(T_rel, BevGrid(grid.size, grid.resolution_m), region)",
+        VIEW,
     ),
 ]
 

@@ -951,6 +951,136 @@ def table_cmd(reports: tuple[Path, ...], names: tuple[str, ...], output: Path | 
         click.echo(f"table: {output}")
 
 
+@main.command("view")
+@click.argument("root", type=click.Path(path_type=Path))
+@click.argument("sequence", required=False)
+@click.option(
+    "--save",
+    type=click.Path(path_type=Path, dir_okay=False),
+    default=None,
+    help="Write a Rerun recording (.rrd) instead of opening a viewer (headless machines).",
+)
+@click.option("--serve", is_flag=True, help="Serve the web viewer (until Ctrl-C).")
+@click.option("--every", default=1, show_default=True, type=click.IntRange(min=1))
+@click.option("--start", default=0, show_default=True, type=click.IntRange(min=0))
+@click.option("--stop", default=None, type=click.IntRange(min=1), help="First frame not shown.")
+@click.option("--no-pairs", is_flag=True, help="Do not draw the partner lines.")
+@click.option(
+    "--flow",
+    "flow_pair",
+    nargs=2,
+    type=int,
+    default=None,
+    metavar="I J",
+    help="Frames whose BEV flow is shown (default: the first anchor and a partner).",
+)
+@click.option("--size", default=128, show_default=True, type=click.IntRange(min=2))
+@click.option(
+    "--resolution-m", default=0.8, show_default=True, type=click.FloatRange(min=0, min_open=True)
+)
+@click.option(
+    "--convention", default="paper", show_default=True, type=click.Choice(["paper", "top-view"])
+)
+@click.option(
+    "--region", default="full", show_default=True, type=click.Choice(["full", "front", "rear"])
+)
+@click.option(
+    "--pred",
+    type=click.Path(path_type=Path, exists=True, dir_okay=False),
+    default=None,
+    help="A predicted trajectory (any format zjhvo eval reads), aligned as eval aligns it.",
+)
+@click.option(
+    "--times",
+    type=click.Path(path_type=Path, exists=True, dir_okay=False),
+    default=None,
+    help="KITTI times.txt for a 12-column --pred file.",
+)
+@click.option(
+    "--align",
+    default="se3",
+    show_default=True,
+    type=click.Choice(["se3", "sim3", "se2", "none"]),
+)
+@click.option("--camera", "cameras", multiple=True, help="Only these cameras (repeatable).")
+@click.option("--json", "as_json", is_flag=True, help="Print what was sent as JSON.")
+def view_cmd(
+    root: Path,
+    sequence: str | None,
+    save: Path | None,
+    serve: bool,
+    every: int,
+    start: int,
+    stop: int | None,
+    no_pairs: bool,
+    flow_pair: tuple[int, int] | None,
+    size: int,
+    resolution_m: float,
+    convention: str,
+    region: str,
+    pred: Path | None,
+    times: Path | None,
+    align: str,
+    cameras: tuple[str, ...],
+    as_json: bool,
+) -> None:
+    """Look at a sequence in the Rerun viewer: images, cameras, path, pairs, flow, predictions.
+
+    Needs the optional extra: pip install "zjhvo[view]".
+
+    \b
+    Examples:
+      zjhvo view data/ Floor_00_traj_1                  # the native viewer
+      zjhvo view data/ --save run.rrd && rerun run.rrd  # headless: a file to open elsewhere
+      zjhvo view data/ seq --serve --every 4            # the web viewer
+      zjhvo view data/ seq --pred pred.txt --flow 100 140 --convention top-view
+    """
+    from .flow.grid import BevGrid
+    from .view import ViewOptions, view
+
+    opt = ViewOptions(
+        save=save,
+        serve=serve,
+        every=every,
+        start=start,
+        stop=stop,
+        pairs=not no_pairs,
+        flow=tuple(flow_pair) if flow_pair else None,  # type: ignore[arg-type]
+        grid=BevGrid(size, resolution_m, convention=convention),
+        region=region,
+        pred=pred,
+        times=times,
+        align=align,
+        cameras=cameras or None,
+    )
+    s = view(root, sequence, opt)
+    if as_json:
+        from dataclasses import asdict
+
+        _echo_json(asdict(s))
+    else:
+        imgs = ", ".join(f"{c} {k}" for c, k in s.images.items())
+        click.echo(
+            f"{s.sequence}: {s.frames} frames ({imgs} images) -> {s.target} in {s.seconds:.1f} s"
+        )
+        if s.anchors:
+            click.echo(f"pairs: lines at {s.anchors} anchors")
+        if s.flow:
+            click.echo(
+                f"flow: frames {s.flow['i']} -> {s.flow['j']} ({s.flow['valid_cells']} valid cells)"
+            )
+        if s.prediction_poses:
+            click.echo(f"prediction: {s.prediction_poses} poses, aligned ({align})")
+        for n in s.notes:
+            click.echo(f"note: {n}")
+    if serve:
+        click.echo("serving; Ctrl-C to stop", err=True)
+        import time
+
+        while True:
+            time.sleep(3600)
+
+
 @main.command("export-tum")
 @click.argument("root", type=click.Path(path_type=Path))
 @click.argument("sequence")
@@ -997,17 +1127,24 @@ def export_tum(root: Path, sequence: str, output: Path | None) -> None:
     show_default=True,
     type=click.Choice(["ros1", "ros2-db3", "ros2-mcap", "mcap-ros2", "mcap-ros1"]),
 )
-def demo(directory: Path, seconds: float, fmt: str) -> None:
+@click.option(
+    "--view",
+    "with_view",
+    is_flag=True,
+    help='Also write demo.rrd for the Rerun viewer (needs pip install "zjhvo[view]").',
+)
+def demo(directory: Path, seconds: float, fmt: str, with_view: bool) -> None:
     """Synthesise a small recording and run the whole chain on it, ending with a picture.
 
     \b
     Examples:
       zjhvo demo                    # into ./zjhvo-demo, ~30 s on 2 cores
       zjhvo demo /tmp/d --seconds 10 --format ros1
+      zjhvo demo --view && rerun zjhvo-demo/demo.rrd
     """
     from .demo import run_demo
 
-    run_demo(directory, seconds=seconds, fmt=fmt, echo=click.echo)
+    run_demo(directory, seconds=seconds, fmt=fmt, echo=click.echo, view=with_view)
 
 
 if __name__ == "__main__":  # pragma: no cover

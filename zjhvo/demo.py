@@ -30,14 +30,20 @@ def run_demo(
     echo: Callable[[str], Any] = print,
     width: int = 576,
     height: int = 360,
+    view: bool = False,
 ) -> dict[str, Any]:
-    """Run the whole chain on a synthetic recording in ``directory``; returns what it made."""
+    """Run the whole chain on a synthetic recording in ``directory``; returns what it made.
+    ``view``: also write ``demo.rrd`` beside ``demo.png`` (the ``view`` extra)."""
     from .conversion.convert import ConvertOptions, convert
     from .overview import format_table, info
     from .synth import RigOptions, synthesize
     from .validation import validate
 
     t0 = time.perf_counter()
+    if view:  # before any work: the extra is missing
+        from .view import require_rerun
+
+        require_rerun()
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
     if any(d.iterdir()) and not (d / ".zjhvo-demo").exists():
@@ -84,6 +90,16 @@ def run_demo(
     _picture(root, png, extra)
     out["png"] = png
     echo(f"[6/6] picture -> {png}   ({time.perf_counter() - t0:.1f} s in all)")
+    if view:
+        from .view import ViewOptions
+        from .view import view as send
+
+        rrd = d / "demo.rrd"
+        if rrd.exists():
+            rrd.unlink()
+        s = send(root, None, ViewOptions(save=rrd))
+        out["rrd"] = rrd
+        echo(f"      view -> {rrd} ({s.frames} frames); open it with: rerun {rrd}")
     return out
 
 
