@@ -188,3 +188,18 @@ assert "rerun" not in sys.modules, "imported rerun"
 """
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert p.returncode == 0, p.stderr
+
+
+def test_png_stores_go_through_as_png(tmp_path: Path) -> None:
+    from published_formats import write_kitti
+
+    truth = write_kitti(tmp_path / "src", "00", n=8)
+    convert([tmp_path / "src"], tmp_path / "data", ConvertOptions(progress=False))
+    s = view(tmp_path / "data", "kitti_00", ViewOptions(save=tmp_path / "k.rrd"))
+    imgs = [
+        x for x in rows(tmp_path / "k.rrd")["/map/ego/image_2/image"] if x.get("EncodedImage:blob")
+    ]
+    assert s.images["image_2"] == len(imgs) == 8
+    assert imgs[3]["EncodedImage:media_type"] == ["image/png"]
+    assert bytes(imgs[3]["EncodedImage:blob"][0]) == truth.cameras["image_2"].source_bytes[3]
+    assert any("no pairs shown" in n for n in s.notes)  # build-pairs was not run

@@ -74,6 +74,7 @@ def log_static(
         ),
         static=True,
     )
+    rec.log("map/ego", rr.TransformAxes3D(1.0), static=True)  # the current pose, drawn
     T = seq.T_map_ego
     ok = np.asarray(seq.has_pose, bool)
     if ok.any():
