@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -56,6 +57,9 @@ def test_a_sequence_goes_into_an_rrd_as_stored(root: Path, tmp_path: Path) -> No
     s = view(root, "rec", ViewOptions(save=out))
     assert s.frames == len(seq) and out.is_file()
     assert not list(tmp_path.glob(".*tmp*"))  # written under a temporary name, renamed
+    umask = os.umask(0)
+    os.umask(umask)
+    assert out.stat().st_mode & 0o777 == 0o666 & ~umask
     r = rows(out)
     for cam in seq.cameras:
         imgs = [x for x in r[f"/map/ego/{cam}/image"] if x.get("EncodedImage:blob")]

@@ -111,13 +111,16 @@ def view(
 def _open_sink(rec: Any, rr: Any, opt: ViewOptions, summary: ViewSummary) -> Path | None:
     """Connect ``rec`` to its sink; for ``save``, the temporary file beside the target."""
     if opt.save is not None:
-        from ..layout.files import ensure_parent
+        from ..layout.files import create_temporary, ensure_parent
 
         out = Path(opt.save)
         ensure_parent(out)
-        if out.is_symlink():
-            raise OutputError("the output is a link; not written through", path=out)
-        tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
+        if out.is_dir():
+            raise OutputError("is a folder", path=out, hint="give a file name ending in .rrd")
+        # an exclusive temporary file beside the target (never a planted link, the umask's
+        # mode), renamed at the end
+        fd, tmp = create_temporary(out)
+        os.close(fd)
         rec.save(tmp)
         summary.target = str(out)
         return tmp
