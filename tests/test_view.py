@@ -102,6 +102,7 @@ def test_a_sequence_goes_into_an_rrd_as_stored(root: Path, tmp_path: Path) -> No
     # pairs: lines at every anchor, two kinds; the flow of the first pair
     assert s.anchors == len(r["/map/pairs/high"]) == len(r["/map/pairs/standard"]) > 0
     assert s.flow is not None and "static:/bev/flow" in r and "static:/bev/arrows" in r
+    assert len(RrdReader(out).blueprints()) == 1  # the first layout travels with the file
 
 
 def test_frame_range_every_and_cameras(root: Path, tmp_path: Path) -> None:

@@ -176,6 +176,7 @@ def _send(
     if opt.pred is not None:
         t, T, err = _aligned_prediction(seq, opt)
         summary.prediction_poses = streams.log_prediction(rec, t, T, err, origin)
+    rec.send_blueprint(streams.blueprint(cams, summary.flow is not None, opt.pred is not None))
 
 
 def _pair_index(seq: Any, summary: ViewSummary) -> Any:

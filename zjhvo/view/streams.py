@@ -56,6 +56,33 @@ def _time(rec: rr.RecordingStream, seq: Sequence, k: int) -> None:
     rec.set_time("frame", sequence=int(k))
 
 
+def blueprint(cams: tuple[str, ...], flow: bool, pred: bool) -> Any:
+    """The first layout of the viewer: the map in 3D beside the camera images, the BEV flow and
+    the plots (the user may rearrange it)."""
+    import rerun.blueprint as rrb
+
+    side: list[Any] = [
+        rrb.Grid(*(rrb.Spatial2DView(origin=f"map/ego/{c}/image", name=c) for c in cams))
+    ]
+    if flow:
+        side.append(rrb.Spatial2DView(origin="bev", name="BEV flow"))
+    plots: list[Any] = [rrb.TimeSeriesView(origin="status", name="has pose")]
+    if pred:
+        plots.append(rrb.TimeSeriesView(origin="errors", name="prediction error (m)"))
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(
+                rrb.Spatial3DView(origin="map", name="map"),
+                *plots,
+                row_shares=[3] + [1] * len(plots),
+            ),
+            rrb.Vertical(*side),
+            column_shares=[3, 2],
+        ),
+        collapse_panels=False,
+    )
+
+
 def origin_of(seq: Sequence) -> np.ndarray:
     """``(3,)`` the position of the first frame with a pose (zeros without any)."""
     ok = np.flatnonzero(np.asarray(seq.has_pose, bool))
