@@ -336,7 +336,7 @@ def test_pose_stream_extend_is_add_for_many() -> None:
     assert one.rejected == many.rejected and one.out_of_order == many.out_of_order
     a, b = one.finish(), many.finish()
     for x, y in zip(a, b, strict=True):
-        np.testing.assert_allclose(x, y, rtol=0, atol=1e-15)
+        np.testing.assert_array_equal(x, y)
 
 
 def test_a_session_the_default_profile_cannot_read_names_the_profile_that_can(

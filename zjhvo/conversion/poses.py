@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..geometry import interpolate_poses, make_T, rotmat_to_quat, se3_inverse, yaw_from_quat
+
+#: Quaternion norms below this are no rotation; further than this from 1, a broken sample.
+ZERO_QUATERNION = 1e-6
+UNIT_TOLERANCE = 1e-3
 
 
 @dataclass
@@ -28,15 +33,17 @@ class PoseStream:
     def add(
         self, t_ns: int, xyz: tuple[float, float, float], q_xyzw: tuple[float, float, float, float]
     ) -> None:
+        """One sample (the checks of ``extend``, without its array overhead per call)."""
         vals = np.array([*xyz, *q_xyzw], dtype=np.float64)
         if not np.all(np.isfinite(vals)):
             self.rejected["nan"] += 1
             return
-        n = float(np.linalg.norm(vals[3:]))
-        if n < 1e-6:
+        a, b, c, d = vals[3:].tolist()
+        n = math.sqrt(a * a + b * b + c * c + d * d)  # the same operations as extend's
+        if n < ZERO_QUATERNION:
             self.rejected["zero_quaternion"] += 1
             return
-        if abs(n - 1.0) > 1e-3:
+        if abs(n - 1.0) > UNIT_TOLERANCE:
             self.rejected["non_unit_quaternion"] += 1
             return
         if t_ns < self._last:
@@ -53,9 +60,12 @@ class PoseStream:
         xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
         q = np.asarray(q_xyzw, dtype=np.float64).reshape(-1, 4)
         finite = np.asarray(np.isfinite(xyz).all(axis=1) & np.isfinite(q).all(axis=1))
-        n = np.linalg.norm(np.where(finite[:, None], q, 0.0), axis=1)
-        zero = finite & (n < 1e-6)
-        non_unit = finite & ~zero & (np.abs(n - 1.0) > 1e-3)
+        qf = np.where(finite[:, None], q, 0.0)
+        n = np.sqrt(
+            qf[:, 0] * qf[:, 0] + qf[:, 1] * qf[:, 1] + qf[:, 2] * qf[:, 2] + qf[:, 3] * qf[:, 3]
+        )
+        zero = finite & (n < ZERO_QUATERNION)
+        non_unit = finite & ~zero & (np.abs(n - 1.0) > UNIT_TOLERANCE)
         for reason, mask in (
             ("nan", ~finite),
             ("zero_quaternion", zero),
@@ -193,9 +203,7 @@ class TfChain:
         dropped = int((~keep).sum())
         if dropped:
             out.rejected["chain_unmatched"] += dropped
-        q = rotmat_to_quat(total[keep, :3, :3])
-        for t, p, qq in zip(t_ref[keep], total[keep, :3, 3], q, strict=True):
-            out.add(int(t), tuple(p), tuple(qq))
+        out.extend(t_ref[keep], total[keep, :3, 3], rotmat_to_quat(total[keep, :3, :3]))
         frames = [self.parent] + [a if inv else b for a, b, inv in hops]
         return out, " -> ".join(frames)
 

@@ -12,6 +12,8 @@ from __future__ import annotations
 from collections.abc import Iterator
 from pathlib import Path
 
+import numpy as np
+
 from ..calibration import RigCalibration, read_release_calibration
 from ..conversion.poses import PoseStream
 from ..errors import CalibrationError
@@ -89,8 +91,8 @@ class TreeSource(ClosingSource):
     def localisation(self) -> PoseStream:
         tum = read_tum(self.traj.pose_file)
         poses = PoseStream(source=self.traj.pose_file.name)
-        for t, row in zip(tum.t_ns, tum.rows, strict=True):
-            poses.add(t, (row[0], row[1], row[2]), (row[3], row[4], row[5], row[6]))
+        rows = np.asarray(tum.rows, dtype=np.float64).reshape(-1, 7)
+        poses.extend(np.asarray(tum.t_ns, dtype=np.int64), rows[:, :3], rows[:, 3:])
         self._malformed = tum.malformed
         return poses
 
