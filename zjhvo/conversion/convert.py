@@ -107,10 +107,18 @@ class SequenceSummary:
 
 
 # --------------------------------------------------------------------------------------- plan
-def _resolve_profile(opt: ConvertOptions, kind: SourceKind) -> Profile | ProfileError | None:
-    """The profile a source kind reads with; ``None`` when the user's profile is for another;
-    the error when the overrides do not fit this kind's default profile (raised only if this
-    kind claims a path: ``--topic image_2.codec=jpeg`` is for KITTI, not for bags)."""
+@dataclass(frozen=True, slots=True)
+class _KindProfile:
+    """The profile a source kind finds and reads with; ``error``: the overrides did not fit it
+    (raised only if this kind claims a path: ``--topic image_2.codec=jpeg`` is for KITTI, not
+    for bags)."""
+
+    profile: Profile
+    error: ProfileError | None = None
+
+
+def _resolve_profile(opt: ConvertOptions, kind: SourceKind) -> _KindProfile | None:
+    """The profile of a source kind; ``None`` when the user's profile is for another kind."""
     if opt.profile is None:
         prof = load_profile(kind.default_profile)
     else:
@@ -118,28 +126,27 @@ def _resolve_profile(opt: ConvertOptions, kind: SourceKind) -> Profile | Profile
         if prof.kind != kind.profile_kind:
             return None
     if not opt.overrides:
-        return prof
+        return _KindProfile(prof)
     try:
-        return prof.with_overrides(dict(opt.overrides))
+        return _KindProfile(prof.with_overrides(dict(opt.overrides)))
     except ProfileError as err:
         if opt.profile is not None:
             raise
-        return err
+        return _KindProfile(prof, err)
 
 
-def _find(p: Path, profiles: dict[str, Profile | ProfileError | None], root: Path) -> list[Job]:
+def _find(p: Path, profiles: dict[str, _KindProfile | None], root: Path) -> list[Job]:
     """The jobs of the first registered kind that claims ``p`` (``profiles``: each kind's)."""
     for kind in sources.KINDS:
-        prof = profiles[kind.name]
-        if prof is None:
+        resolved = profiles[kind.name]
+        if resolved is None:
             continue
-        if isinstance(prof, ProfileError):
-            if kind.find(p, load_profile(kind.default_profile)):
-                raise prof
-            continue
+        prof = resolved.profile
         found = kind.find(p, prof)
         if not found:
             continue
+        if resolved.error is not None:
+            raise resolved.error
         jobs = []
         for f in found:
             if kind.name_of is not None:
@@ -165,9 +172,7 @@ def _find(p: Path, profiles: dict[str, Profile | ProfileError | None], root: Pat
 def _suggest_profile(p: Path, opt: ConvertOptions) -> None:
     """Raise the error that names the shipped profile which would read ``p``, if one would
     (an NCLT session with only the raw ``lb3`` images: ``--profile nclt-lb3``)."""
-    from ..inspection.published import find_published
-
-    found = [prof.name for prof, _ in find_published(p) if prof.name != opt.profile]
+    found = [prof.name for prof, _ in sources.find_published(p) if prof.name != opt.profile]
     if found:
         raise SourceError(
             f"the folder holds data for profile {found[0]!r}, not for "

@@ -19,10 +19,11 @@ from pathlib import Path
 
 from ..errors import SourceError
 from ..profiles import Profile
+from ..sources import find_published
 from ..sources import recording as recording_source
 from .model import Inspection, TopicInfo
 from .propose import ANY_BAG, propose
-from .published import find_published, inspect_published
+from .published import inspect_published
 from .recording import inspect_recording
 from .report import format_text, write_profile
 from .tree import find_image_trees, inspect_tree

@@ -1,7 +1,8 @@
 """``zjhvo inspect`` of the published datasets' folders (KITTI odometry, NCLT, Oxford RobotCar).
 
 Each shipped profile of a dataset kind (``kitti``, ``nclt``, ``nclt-lb3``, ``oxford``) is tried
-on the path; the first whose source finds something names the profile to convert with. The
+on the path (``sources.find_published``); the first whose source finds something names the
+profile to convert with. The
 source is opened as conversion would open it (its image lists, pose and calibration files), so
 what would fail there is reported here as a note, before any work.
 """
@@ -13,33 +14,11 @@ from typing import Any
 
 from .. import sources
 from ..errors import ZjhvoError
-from ..profiles import Profile, available_profiles, load_profile
+from ..profiles import Profile
 from ..read.codecs import image_size
 from ..sources.base import OpenOptions
 from ..sources.published import SOURCE_CODECS, PublishedSource, relpath
 from .model import Inspection, TopicInfo
-
-DATASET_KINDS = ("kitti", "nclt", "oxford")
-
-
-def dataset_profiles() -> list[Profile]:
-    """The shipped profiles of the dataset kinds, default profile of each kind first."""
-    profs = [load_profile(n) for n in available_profiles()]
-    profs = [p for p in profs if p.kind in DATASET_KINDS]
-    return sorted(profs, key=lambda p: (p.kind, p.name != p.kind))
-
-
-def find_published(path: Path) -> list[tuple[Profile, Path]]:
-    """``(profile, source folder)`` for every dataset folder at or under ``path``."""
-    out: list[tuple[Profile, Path]] = []
-    seen: set[Path] = set()
-    for prof in dataset_profiles():
-        kind = sources.kind_named(prof.kind)
-        for f in kind.find(path, prof):
-            if f not in seen:
-                seen.add(f)
-                out.append((prof, f))
-    return sorted(out, key=lambda x: str(x[1]))
 
 
 def inspect_published(profile: Profile, path: Path, root: Path) -> Inspection:

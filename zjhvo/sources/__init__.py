@@ -7,6 +7,9 @@ an ``open`` and one ``register`` call (or one line below).
 
 from __future__ import annotations
 
+from pathlib import Path
+
+from ..profiles import Profile, available_profiles, load_profile
 from . import kitti, nclt, oxford, recording, tree
 from .base import CameraImage, OpenOptions, Source, SourceKind, SourceReport
 
@@ -64,6 +67,22 @@ def register(kind: SourceKind, first: bool = False) -> None:
     KINDS.insert(0, kind) if first else KINDS.append(kind)
 
 
+def find_published(path: Path) -> list[tuple[Profile, Path]]:
+    """``(shipped profile, source folder)`` for every folder of a published dataset (a kind
+    with its own profile kind, not a recording or a tree) at or under ``path``, trying each
+    kind's default profile first (``nclt`` before ``nclt-lb3``)."""
+    kinds = {k.profile_kind for k in KINDS} - {"bag", "release"}
+    profs = [p for p in map(load_profile, available_profiles()) if p.kind in kinds]
+    out: list[tuple[Profile, Path]] = []
+    seen: set[Path] = set()
+    for prof in sorted(profs, key=lambda p: (p.kind, p.name != p.kind)):
+        for f in kind_named(prof.kind).find(path, prof):
+            if f not in seen:
+                seen.add(f)
+                out.append((prof, f))
+    return sorted(out, key=lambda x: str(x[1]))
+
+
 def kind_named(name: str) -> SourceKind:
     for k in KINDS:
         if k.name == name:
@@ -78,6 +97,7 @@ __all__ = [
     "Source",
     "SourceKind",
     "SourceReport",
+    "find_published",
     "kind_named",
     "register",
 ]
