@@ -393,6 +393,7 @@ def convert_job(job: Job, root: str | Path, opt: ConvertOptions) -> SequenceSumm
                 hint="pass --overwrite to replace it",
             )
         draft = SequenceDraft(root, job.name)
+        # optional for plug-in sources (ClosingSource declares it False)
         hasher = None if getattr(source, "hashes_files", False) else _Hasher(files, src)
         try:
             if hasher:

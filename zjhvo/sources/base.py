@@ -91,7 +91,10 @@ class Source(Protocol):
 
 class ClosingSource:
     """The context-manager half of ``Source``: ``with`` closes it (``close`` does nothing unless
-    a source holds something open)."""
+    a source holds something open). ``hashes_files``: the source hashes its files as it reads
+    them (``file_digests`` in its report), so conversion does not hash them a second time."""
+
+    hashes_files: bool = False
 
     def __enter__(self: _S) -> _S:
         return self

@@ -114,6 +114,7 @@ class KittiSource(PublishedSource):
         super().__init__(path, profile, options)
         self.seq = self.path.name
         self.calib_file = self.path / "calib.txt"
+        self.calib = read_calib(self.calib_file)
         times = self.path / "times.txt"
         lines = [s for s in read_text(times).split() if s]
         try:
@@ -185,7 +186,7 @@ class KittiSource(PublishedSource):
                 path=self.pose_file,
                 hint="the pose file belongs to another sequence",
             )
-        tr = self._tr(read_calib(self.calib_file))
+        tr = self._tr(self.calib)
         self.frames["Tr"] = tr.tolist()
         self.frames["T_ego_gt"] = se3_inverse(tr).tolist()
         T_map_ego = se3_inverse(tr) @ T @ tr
@@ -193,7 +194,7 @@ class KittiSource(PublishedSource):
         return add_poses(stream, self.t_ns, T_map_ego)
 
     def calibration(self, sizes: dict[str, tuple[int, int]] | None = None) -> RigCalibration:
-        calib = read_calib(self.calib_file)
+        calib = self.calib
         T_ego_cam0 = se3_inverse(self._tr(calib))
         cams = []
         for cam in self.profile.cameras:

@@ -138,6 +138,7 @@ class OxfordSource(PublishedSource):
         self.extrinsics = search_up(
             self.path, stop, ["extrinsics", "robotcar-dataset-sdk/extrinsics"]
         )
+        self.ins_extrinsics = self._sdk(self.extrinsics, "ins.txt", "extrinsics")
         self.model: dict[str, tuple[np.ndarray, np.ndarray, str]] = {}
         missing = 0
         for cam in profile.cameras:
@@ -258,19 +259,11 @@ class OxfordSource(PublishedSource):
                 stream.rejected["malformed_row"] += 1
         a = np.array(vals, dtype=np.float64).reshape(-1, 6)
         T_ned_ins = se3_xyzrpy(a[:, 0:3], a[:, 3:6])
-        ins_ext = self._sdk(self.extrinsics, "ins.txt", "extrinsics")
-        T_v_ins = read_extrinsics(ins_ext)
+        T_v_ins = read_extrinsics(self.ins_extrinsics)
         self.frames["T_ego_gt"] = (FLIP_X @ T_v_ins).tolist()
         T_map_ego = FLIP_X @ T_ned_ins @ se3_inverse(T_v_ins) @ FLIP_X
         self.counts["ins_rows"] = len(t_list)
         return add_poses(stream, np.array(t_list, np.int64) * 1000, T_map_ego)
-
-    def files(self) -> list[Path]:
-        if self.extrinsics is not None:
-            p = self.extrinsics / "ins.txt"
-            if p.is_file() and p not in self.extra_files:
-                self.extra_files.append(p)
-        return super().files()
 
     def calibration(self, sizes: dict[str, tuple[int, int]] | None = None) -> RigCalibration:
         if self.options.calibration:
