@@ -24,6 +24,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import torch
+from _data import synthetic_root
 from torch.utils.data import DataLoader, Dataset
 
 from zjhvo import PairDataset, Root, collate
@@ -244,23 +245,7 @@ def main() -> None:
     a = ap.parse_args()
     torch.multiprocessing.set_sharing_strategy(a.sharing)
     wd = Path(a.workdir)
-    root = wd / "data"
-    if not (root / "zjhvo.json").exists():
-        from zjhvo.conversion.convert import ConvertOptions, convert
-        from zjhvo.pairs import build_pairs
-        from zjhvo.synth import RigOptions, synthesize
-
-        shutil.rmtree(wd, ignore_errors=True)
-        wd.mkdir(parents=True)
-        synthesize(
-            wd / "rec.mcap",
-            "mcap-ros2",
-            RigOptions(
-                duration_s=a.seconds, width=1152, height=720, jpeg_quality=95, keep_images=False
-            ),
-        )
-        convert([wd / "rec.mcap"], root, ConvertOptions(progress=False))
-        build_pairs(root, progress=False, plots=False)
+    root = synthetic_root(wd, a.seconds)
     seq = Root(root)["rec"]
     cam = "cam_front_left"
     # the same JPEGs as files, for the reference loader

@@ -11,9 +11,10 @@ Data: a synthetic four-camera recording at 1152x720 (the ZJH-VO size), converted
 from __future__ import annotations
 
 import argparse
-import shutil
 import time
 from pathlib import Path
+
+from _data import synthetic_root
 
 from zjhvo import Root
 
@@ -25,23 +26,7 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=3)
     a = ap.parse_args()
     wd = Path(a.workdir)
-    root = wd / "data"
-    if not (root / "zjhvo.json").exists():
-        from zjhvo.conversion.convert import ConvertOptions, convert
-        from zjhvo.pairs import build_pairs
-        from zjhvo.synth import RigOptions, synthesize
-
-        shutil.rmtree(wd, ignore_errors=True)
-        wd.mkdir(parents=True)
-        synthesize(
-            wd / "rec.mcap",
-            "mcap-ros2",
-            RigOptions(
-                duration_s=a.seconds, width=1152, height=720, jpeg_quality=95, keep_images=False
-            ),
-        )
-        convert([wd / "rec.mcap"], root, ConvertOptions(progress=False))
-        build_pairs(root, progress=False, plots=False)
+    root = synthetic_root(wd, a.seconds)
     from zjhvo.view import ViewOptions, view
 
     seq = Root(root)["rec"]
