@@ -191,13 +191,17 @@ def evaluate_pair(
     lengths: tuple[float, ...] | None = None,
     ceiling_m: float | None = None,
 ) -> PairResult:
-    """All metrics of one prediction against its ground truth (associated by stamp);
-    ``ceiling_m``: the preset's dead-reckoning ceiling (default: that of ``opt``'s preset)."""
+    """All metrics of one prediction against its ground truth (associated by stamp).
+
+    ``lengths`` and ``ceiling_m`` (the dead-reckoning tier) travel together, as ``evaluate``
+    resolves them for all its sequences; without ``lengths``, both come from ``opt``'s preset
+    for this ground truth."""
     opt = opt or EvalOptions()
     ref, est = associate(gt, pred, round(opt.max_dt_ms * 1e6))
     if lengths is None:
-        lengths = opt.lengths_for(float(ref.path_lengths()[-1]))[0]
-        ceiling_m = PRESETS[opt.resolved_preset(float(ref.path_lengths()[-1]))].lateral_ceiling_m
+        path_m = float(ref.path_lengths()[-1])
+        lengths = opt.lengths_for(path_m)[0]
+        ceiling_m = PRESETS[opt.resolved_preset(path_m)].lateral_ceiling_m
     frame = resolve_frame(ref, opt.frame)
     scale = 1.0
     if opt.scale_first_m:
@@ -278,22 +282,25 @@ _MEAN_KEYS = (
 )
 
 
+def _finite_mean(vals: list[float]) -> float:
+    """The mean of the finite values (NaN for none): a sequence without a figure is left out."""
+    ok = [v for v in vals if math.isfinite(v)]
+    return float(np.mean(ok)) if ok else float("nan")
+
+
 def _mean_of(results: list[PairResult]) -> dict[str, Any]:
-    mean: dict[str, Any] = {}
-    for key in _MEAN_KEYS:
-        vals = [r.metrics[key] for r in results if math.isfinite(r.metrics[key])]
-        mean[key] = float(np.mean(vals)) if vals else float("nan")
-    ceilings = [f"{c:g}" for c in DR_CEILINGS_M]
-    mean["dr_availability"] = {}
-    for c in ceilings:
-        vals = [r.metrics["dr_availability"].get(c, float("nan")) for r in results]
-        vals = [v for v in vals if math.isfinite(v)]
-        mean["dr_availability"][c] = float(np.mean(vals)) if vals else float("nan")
-    mean["dr_within_ceiling"] = {}
-    for h in results[0].metrics["dr_within_ceiling"] if results else ():
-        vals = [r.metrics["dr_within_ceiling"].get(h, float("nan")) for r in results]
-        vals = [v for v in vals if math.isfinite(v)]
-        mean["dr_within_ceiling"][h] = float(np.mean(vals)) if vals else float("nan")
+    mean: dict[str, Any] = {
+        key: _finite_mean([r.metrics[key] for r in results]) for key in _MEAN_KEYS
+    }
+    nan = float("nan")
+    mean["dr_availability"] = {
+        c: _finite_mean([r.metrics["dr_availability"].get(c, nan) for r in results])
+        for c in (f"{c:g}" for c in DR_CEILINGS_M)
+    }
+    mean["dr_within_ceiling"] = {
+        h: _finite_mean([r.metrics["dr_within_ceiling"].get(h, nan) for r in results])
+        for h in (results[0].metrics["dr_within_ceiling"] if results else ())
+    }
     mean["sequences"] = len(results)
     return mean
 
