@@ -103,6 +103,12 @@ def _echo_json(obj: Any) -> None:
     click.echo(json.dumps(strict_json(obj), indent=2, allow_nan=False))
 
 
+def _check_table_file(path: Path, option: str) -> None:
+    """A table file the CLI writes: Markdown (``.md``) or LaTeX (``.tex``), nothing else."""
+    if path.suffix not in (".md", ".tex"):
+        raise click.BadParameter(f"{path}: give a .md or .tex file", param_hint=option)
+
+
 class _PairsCount(click.ParamType):
     """``all`` or a whole number >= 1."""
 
@@ -841,8 +847,7 @@ def eval_cmd(
     from .evaluation.tables import write_paper_table
 
     for t in tables:
-        if t.suffix not in (".md", ".tex"):
-            raise click.BadParameter(f"{t}: give a .md or .tex file", param_hint="--table")
+        _check_table_file(t, "--table")
 
     if len(specs) % 2:
         raise click.BadParameter(
@@ -941,8 +946,8 @@ def table_cmd(reports: tuple[Path, ...], names: tuple[str, ...], output: Path | 
         raise click.BadParameter(
             f"{len(names)} names for {len(reports)} reports", param_hint="--name"
         )
-    if output is not None and output.suffix not in (".md", ".tex"):
-        raise click.BadParameter(f"{output}: give a .md or .tex file", param_hint="--output")
+    if output is not None:
+        _check_table_file(output, "--output")
     rows = [(names[k] if names else r.stem, read_report(r)) for k, r in enumerate(reports)]
     if output is None:
         click.echo(paper_table(rows, "markdown"), nl=False)
