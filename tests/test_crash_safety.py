@@ -21,7 +21,9 @@ from zjhvo.validation import validate
 
 # Runs in a child process: for k = 1, 2, ... fork a grandchild that runs the command and dies
 # (os._exit(137)) just before or just after its k-th os.replace/os.rename; then the same command
-# again, whole, in a fresh state copied from `base`; stop once a grandchild finishes unharmed.
+# again, whole, on what the killed one left (in a grandchild too: this process never runs a
+# command itself, so no OpenMP pool of torch's is alive when it forks, which deadlocks a forked
+# child's first parallel op); stop once a grandchild finishes unharmed.
 TRIALS = r"""
 import json, os, shutil, sys
 from pathlib import Path
@@ -40,6 +42,14 @@ def run(args):
         return rc if isinstance(rc, int) else 0
     except SystemExit as e:
         return e.code or 0
+
+
+def forked(args):
+    pid = os.fork()
+    if pid == 0:
+        os._exit(run(args))
+    _, status = os.waitpid(pid, 0)
+    return os.waitstatus_to_exitcode(status)
 
 
 def fresh():
@@ -72,7 +82,7 @@ for when in ("before", "after"):
             os._exit(run(spec["args"]))
         _, status = os.waitpid(pid, 0)
         rc = os.waitstatus_to_exitcode(status)
-        rerun = run(spec["args"])
+        rerun = forked(spec["args"])
         findings = [str(f) for f in validate(work / spec["root"])] if (work / spec["root"]).exists() else ["no root"]
         extra = spec.get("output")
         whole = True
