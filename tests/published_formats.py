@@ -294,12 +294,29 @@ def _resample(g_ns: np.ndarray, g_T: np.ndarray, t_ns: np.ndarray) -> np.ndarray
 
 
 # ----------------------------------------------------------------------------------- Oxford
-# RobotCar SDK: extrinsics/<sensor>.txt "x y z roll pitch yaw" is the sensor's pose in the vehicle
-# frame (x fwd, y right, z down; maintainers in robotcar-dataset-sdk#9: T * p_sensor = p_vehicle);
-# models/<camera>.txt: "fx fy cx cy", then the 4x4 G_camera_image (image/optical -> camera).
-EXT_MONO_REAR = (-2.0582, 0.0894, 0.3675, -0.0119, -0.2498, 3.1283)
+# RobotCar SDK: extrinsics/<sensor>.txt "x y z roll pitch yaw", built as build_se3_transform
+# (R = Rz(yaw) Ry(pitch) Rx(roll); vehicle frame x fwd, y right, z down), means two things:
+# - ins.txt (and the lasers'): the sensor's pose in the vehicle frame, p_vehicle = T p_ins
+#   (build_pointcloud.py);
+# - a camera's: vehicle -> camera, G_camera_vehicle, p_camera = T p_vehicle
+#   (project_laser_into_camera.py: G_camera_posesource = G_camera_vehicle * build(ins.txt));
+# models/<camera>.txt: "fx fy cx cy", then the 4x4 G_camera_image (image/optical -> camera), and
+# a point projects as CameraModel.project does: K, pinhole of inv(G_camera_image) p_camera.
+# The mono cameras' files as published in the SDK:
+EXT_MONO = {
+    "mono_rear": (-2.0582, 0.0894, 0.3675, -0.0119, -0.2498, 3.1283),
+    "mono_left": (-0.0905, 1.6375, 0.2803, 0.2079, -0.2339, 1.2321),
+    "mono_right": (-0.2587, -1.6810, 0.3226, -0.1961, -0.2469, -1.2675),
+}
+EXT_MONO_REAR = EXT_MONO["mono_rear"]
 EXT_INS = (-1.7132, 0.1181, 1.1948, -0.0125, 0.0400, 0.0050)  # the SDK's, about
 G_CAMERA_IMAGE = np.array([[0, 0, 1.0, 0], [1.0, 0, 0, 0], [0, 1.0, 0, 0], [0, 0, 0, 1.0]])
+
+
+def build_se3(xyzrpy) -> np.ndarray:
+    """The SDK's ``build_se3_transform``: ``x y z roll pitch yaw`` -> 4x4."""
+    x, y, z, roll, pitch, yaw = xyzrpy
+    return hom(rz(yaw) @ ry(pitch) @ rx(roll), (x, y, z))
 
 
 def write_oxford(
@@ -308,19 +325,21 @@ def write_oxford(
     n: int = 24,
     rect: bool = False,
     stereo: bool = False,
+    camera: str = "mono_rear",
 ):
-    """``base/<run>/`` with ``mono_rear/<us>.png`` (Bayer RGGB, one channel) or
-    ``mono_rear_rect/<us>.png`` (colour), ``mono_rear.timestamps`` and ``gps/ins.csv`` at 50 Hz;
-    ``base/models/mono_rear.txt`` (+ ``mono_rear_distortion_lut.bin``) and
-    ``base/extrinsics/{mono_rear,ins}.txt``. ``stereo``: the Bumblebee's centre camera instead:
-    ``stereo/centre/<us>.png`` (Bayer GBRG), ``stereo.timestamps``, model
-    ``stereo_narrow_left``, extrinsics ``stereo.txt`` (the vehicle frame's origin)."""
+    """``base/<run>/`` with ``<camera>/<us>.png`` (Bayer RGGB, one channel) or
+    ``<camera>_rect/<us>.png`` (colour), ``<camera>.timestamps`` and ``gps/ins.csv`` at 50 Hz;
+    ``base/models/<camera>.txt`` (+ ``<camera>_distortion_lut.bin``) and
+    ``base/extrinsics/{<camera>,ins}.txt``; ``camera``: one of ``EXT_MONO`` (the SDK's published
+    extrinsics). ``stereo``: the Bumblebee's centre camera instead: ``stereo/centre/<us>.png``
+    (Bayer GBRG), ``stereo.timestamps``, model ``stereo_narrow_left``, extrinsics ``stereo.txt``
+    (the vehicle frame's origin)."""
     folder_name, ts_name, model, ext_name = (
         ("stereo/centre", "stereo", "stereo_narrow_left", "stereo")
         if stereo
-        else ("mono_rear", "mono_rear", "mono_rear", "mono_rear")
+        else (camera, camera, camera, camera)
     )
-    ext_cam = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0) if stereo else EXT_MONO_REAR
+    ext_cam = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0) if stereo else EXT_MONO[camera]
     w, h = 48, 32
     fx, fy, cx, cy = 30.0, 31.0, 23.4, 15.8
     t0_us = 1547209615000000
@@ -332,7 +351,7 @@ def write_oxford(
     T_map_ego = _resample(g_ns, g_T_vehicle_rep, t_ns)
     sdir = base / run
     (sdir / "gps").mkdir(parents=True)
-    T_v_ins = hom(rz(EXT_INS[5]) @ ry(EXT_INS[4]) @ rx(EXT_INS[3]), EXT_INS[:3])
+    T_v_ins = build_se3(EXT_INS)  # the INS's pose in the vehicle frame
     head = (
         "timestamp,ins_status,latitude,longitude,altitude,northing,easting,down,utm_zone,"
         "velocity_north,velocity_east,velocity_down,roll,pitch,yaw"
@@ -367,7 +386,7 @@ def write_oxford(
     lut.astype(np.float64).tofile(mdir / f"{model}_distortion_lut.bin")
     (edir / f"{ext_name}.txt").write_text(" ".join(f"{v}" for v in ext_cam) + "\n")
     (edir / "ins.txt").write_text(" ".join(f"{v}" for v in EXT_INS) + "\n")
-    T_v_cam = hom(rz(ext_cam[5]) @ ry(ext_cam[4]) @ rx(ext_cam[3]), ext_cam[:3])
+    T_v_cam = inv(build_se3(ext_cam))  # the file is G_camera_vehicle: the pose is its inverse
     K = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]])
     cam = CameraTruth(K, FLIP @ T_v_cam @ G_CAMERA_IMAGE, w, h)
     folder = sdir / (f"{folder_name}_rect" if rect else folder_name)
@@ -400,5 +419,5 @@ def write_oxford(
         (folder / f"{tt}.png").write_bytes(data)
         cam.images.append(ideal)
         cam.source_bytes.append(data)
-    cam_name = "stereo_centre" if stereo else "mono_rear"
+    cam_name = "stereo_centre" if stereo else camera
     return Truth(base, run, f"oxford_{run}", t_ns, T_map_ego, True, {cam_name: cam})

@@ -201,6 +201,22 @@ def test_nclt_cropped_images_need_their_calibration(tmp_path: Path) -> None:
 
 
 # ------------------------------------------------------------------------------------ Oxford
+def _oxford_profile(tmp_path: Path, cam: str, folder: str) -> str:
+    """A profile file for one Oxford camera ``cam`` read from ``folder``."""
+    prof = tmp_path / f"{cam}.yaml"
+    prof.write_text(
+        yaml.safe_dump(
+            {
+                "name": f"oxford-{cam}",
+                "kind": "oxford",
+                "cameras": {cam: {"image_dir": folder, "codec": "png"}},
+                "localisation": {"max_gap_s": 0.1},
+            }
+        )
+    )
+    return str(prof)
+
+
 @pytest.mark.parametrize(
     ("rect", "stereo"),
     [(False, False), (True, False), (False, True)],
@@ -212,18 +228,7 @@ def test_oxford_run(tmp_path: Path, rect: bool, stereo: bool) -> None:
     kw = {}
     if rect or stereo:
         folder = ("stereo/centre" if stereo else "mono_rear") + ("_rect" if rect else "")
-        prof = tmp_path / "other.yaml"
-        prof.write_text(
-            yaml.safe_dump(
-                {
-                    "name": "oxford-other",
-                    "kind": "oxford",
-                    "cameras": {cam: {"image_dir": folder, "codec": "png"}},
-                    "localisation": {"max_gap_s": 0.1},
-                }
-            )
-        )
-        kw["profile"] = str(prof)
+        kw["profile"] = _oxford_profile(tmp_path, cam, folder)
     out = tmp_path / "out"
     _convert(tmp_path / "src", out, **kw)
     seq = Root(out)[truth.name]
@@ -314,6 +319,160 @@ def test_cameras_look_where_the_vehicles_cameras_look(tmp_path: Path, dataset: s
     assert np.allclose(R[:, 2], [forward, 0, 0], atol=0.35)  # optical axis
     assert np.allclose(R[:, 1], [0, 0, -1], atol=0.35)  # image down
     assert np.allclose(R[:, 0], [0, -forward, 0], atol=0.35)  # image right
+
+
+# The SDK's mono cameras as mounted (the car's sensor drawing; the published extrinsics files
+# read as vehicle -> camera and inverted by hand): where each sits in the ego frame (REP-103:
+# x forward, y left, z up; metres from the vehicle origin, the stereo camera on the roof), which
+# ego axis its optical axis and its image's right point along. Read as poses instead, mono_left
+# sits 1.64 m to the right looking right, mono_right the mirror image, mono_rear 0.21 m lower
+# and turned 1.7 degrees.
+MONO_MOUNTS = {
+    "mono_left": ((-1.538, 0.600, -0.207), (0, 1, 0), (1, 0, 0)),
+    "mono_right": ((-1.560, -0.723, -0.205), (0, -1, 0), (-1, 0, 0)),
+    "mono_rear": ((-2.086, -0.060, -0.154), (-1, 0, 0), (0, 1, 0)),
+}
+
+
+@pytest.fixture(scope="module", params=sorted(MONO_MOUNTS))
+def oxford_mono(request, tmp_path_factory) -> tuple[Truth, Path, str]:
+    """One small run of each mono camera, converted: (truth, root, camera)."""
+    cam = request.param
+    tmp = tmp_path_factory.mktemp(cam)
+    truth = write_oxford(tmp / "src", n=4, camera=cam)
+    _convert(tmp / "src", tmp / "out", profile=_oxford_profile(tmp, cam, cam))
+    return truth, tmp / "out", cam
+
+
+def test_oxford_mono_cameras_sit_and_look_where_the_car_carries_them(oxford_mono) -> None:
+    """Each mono camera on its side of the car (ego y > 0 is left), behind the front, at the
+    SDK's numbers to 3 cm, looking out of its side (left: +y, right: -y, rear: -x), image down =
+    ego down and image right along the car (forward for the left camera, backward for the right
+    one)."""
+    truth, out, cam = oxford_mono
+    c = Root(out)[truth.name].calibration[cam]
+    where, axis, right = MONO_MOUNTS[cam]
+    t, R = c.T_ego_cam[:3, 3], c.T_ego_cam[:3, :3]
+    np.testing.assert_allclose(t, where, atol=0.03)
+    assert t[0] < -1.0  # behind the front
+    side = {"mono_left": t[1] > 0.3, "mono_right": t[1] < -0.3, "mono_rear": abs(t[1]) < 0.2}
+    assert side[cam], t
+    # within 30 degrees: the side cameras look 19 degrees forward and are rolled 16
+    cos30 = np.cos(np.radians(30))
+    assert R[:, 2] @ axis > cos30, R[:, 2]  # optical axis
+    assert R[:, 1] @ (0, 0, -1) > cos30, R[:, 1]  # image down
+    assert R[:, 0] @ right > cos30, R[:, 0]  # image right
+
+
+def _sdk_pixels(sdk: Path, cam: str, p_vehicle: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The SDK's own chain (``project_laser_into_camera.py``, ``CameraModel.project``) from the
+    files as written: ``G_camera_vehicle = build_se3_transform(extrinsics/<cam>.txt)``, then
+    ``inv(G_camera_image)``, then ``K``. ``(uv (N, 2), depth (N,))``."""
+    ext = np.loadtxt(sdk / "extrinsics" / f"{cam}.txt")
+    model = np.loadtxt(sdk / "models" / f"{cam}.txt", max_rows=1)
+    G_camera_image = np.loadtxt(sdk / "models" / f"{cam}.txt", skiprows=1)
+    G_camera_vehicle = hom(rz(ext[5]) @ ry(ext[4]) @ rx(ext[3]), ext[:3])
+    p_h = np.c_[p_vehicle, np.ones(len(p_vehicle))].T
+    xyzw = np.linalg.solve(G_camera_image, G_camera_vehicle @ p_h)
+    fx, fy, cx, cy = model
+    uv = np.stack([fx * xyzw[0] / xyzw[2] + cx, fy * xyzw[1] / xyzw[2] + cy], 1)
+    return uv, xyzw[2]
+
+
+def test_oxford_stored_calibration_projects_as_the_sdk_does(oxford_mono) -> None:
+    """Points all around the car (vehicle frame), projected by the SDK's chain and by the stored
+    calibration.yaml (``K @ inv(T_ego_cam) @ p_ego``, ``p_ego = F @ p_vehicle``): the same points
+    in front, on the same pixels."""
+    truth, out, cam = oxford_mono
+    c = RigCalibration.load(out / truth.name / "calibration.yaml")[cam]
+    a = np.radians(np.arange(0, 360, 10.0))
+    p_vehicle = np.concatenate(
+        [np.c_[8 * np.cos(a), 8 * np.sin(a), np.full_like(a, z)] for z in (-1, 0.5, 2)]
+    )
+    uv_sdk, depth_sdk = _sdk_pixels(truth.root, cam, p_vehicle)
+    p_cam = (inv(c.T_ego_cam) @ FLIP @ np.c_[p_vehicle, np.ones(len(p_vehicle))].T)[:3]
+    uv = (c.K @ p_cam)[:2] / p_cam[2]
+    seen = (depth_sdk > 0) & ((uv_sdk >= 0) & (uv_sdk < (c.width, c.height))).all(1)
+    assert seen.sum() >= 4, seen.sum()  # in the image
+    np.testing.assert_array_equal(p_cam[2] > 0, depth_sdk > 0)
+    np.testing.assert_allclose(uv.T[seen], uv_sdk[seen], atol=1e-6)
+
+
+def _as_converted_before_the_camera_fix(seq_dir: Path) -> None:
+    """Make a sequence look as zjhvo wrote Oxford runs before the cameras' extrinsics were read as
+    vehicle -> camera: no ``source.frames.camera_extrinsics`` and the old text (written as
+    conversion writes sequence.json, with its checksum)."""
+    from zjhvo.layout import SEQUENCE_JSON, SequenceInfo, update_checksums
+
+    doc = SequenceInfo.load(seq_dir / SEQUENCE_JSON).to_dict()
+    frames = doc["source"]["frames"]
+    del frames["camera_extrinsics"]
+    frames["extrinsics"] = "the sensor's pose in the vehicle frame (p_vehicle = T p_sensor)"
+    SequenceInfo.from_dict(doc).save(seq_dir / SEQUENCE_JSON)
+    update_checksums(seq_dir, [SEQUENCE_JSON])
+
+
+def test_oxford_roots_converted_with_the_cameras_read_as_poses_are_refused(
+    tmp_path: Path,
+) -> None:
+    """Their camera extrinsics are refused (calibration, PairDataset, validate) with the command
+    that re-converts; frames, poses, images, pairs and eval's reading of the poses still work;
+    re-converting with --overwrite makes the sequence whole."""
+    from click.testing import CliRunner
+
+    from zjhvo.cli import main
+    from zjhvo.errors import LayoutError, OutdatedSequenceError
+    from zjhvo.evaluation import read_trajectory
+
+    truth = write_oxford(tmp_path / "src", n=8)
+    out = tmp_path / "out"
+    _convert(tmp_path / "src", out)
+    _as_converted_before_the_camera_fix(out / truth.name)
+    seq = Root(out)[truth.name]
+    with pytest.raises(OutdatedSequenceError) as err:
+        _ = seq.calibration
+    assert isinstance(err.value, LayoutError)
+    msg = str(err.value)
+    assert truth.name in msg and "vehicle to camera" in msg
+    run = truth.root / truth.sequence
+    assert f"zjhvo convert {run} -o {out} --overwrite" in msg
+    # what does not depend on the camera extrinsics
+    _check_motion(seq, truth)
+    assert seq.image("mono_rear", 2).shape == (32, 48, 3)
+    build_pairs(out, options=PairOptions(stride=1), progress=False, plots=False)
+    assert len(read_trajectory(f"{out}::{truth.name}").t_ns) == 8
+    with pytest.raises(OutdatedSequenceError):
+        ds = PairDataset(out, split=None, sequences=[truth.name], size=(32, 48), stride=1)
+        ds[0]
+    findings = validate(out)
+    assert [(f.sequence, f.file) for f in findings] == [(truth.name, "calibration.yaml")]
+    assert "--overwrite" in findings[0].problem
+    res = CliRunner().invoke(main, ["validate", str(out)])
+    assert res.exit_code == 1 and "re-convert it" in res.output, res.output
+    # converted again: whole
+    _convert(tmp_path / "src", out, overwrite=True)
+    np.testing.assert_allclose(
+        Root(out)[truth.name].calibration["mono_rear"].T_ego_cam,
+        truth.cameras["mono_rear"].T_ego_cam,
+        atol=1e-6,
+    )
+
+
+def test_oxford_roots_with_their_own_calibration_file_are_kept(tmp_path: Path) -> None:
+    """An old root whose calibration came from the user's file (``--calibration``), not from the
+    SDK's extrinsics, is not refused: its extrinsics were never read from the SDK."""
+    from zjhvo.layout import CALIBRATION, update_checksums
+
+    truth = write_oxford(tmp_path / "src", n=4)
+    out = tmp_path / "out"
+    _convert(tmp_path / "src", out)
+    seq_dir = out / truth.name
+    rig = RigCalibration.load(seq_dir / CALIBRATION)
+    RigCalibration(rig.cameras, source=str(tmp_path / "mine.yaml")).save(seq_dir / CALIBRATION)
+    update_checksums(seq_dir, [CALIBRATION])
+    _as_converted_before_the_camera_fix(seq_dir)
+    assert Root(out)[truth.name].calibration.names == ("mono_rear",)
+    assert validate(out) == []
 
 
 def test_pose_stream_extend_is_add_for_many() -> None:

@@ -8,7 +8,8 @@ message from them, so a user always learns *where* the problem is and *what to t
     │   └── TopicError     a topic that is missing or has an unexpected message type
     ├── CalibrationError   calibration that is missing, malformed or physically implausible
     ├── LayoutError        a converted dataset that is damaged, incomplete or of another version
-    │   └── SchemaVersionError
+    │   ├── SchemaVersionError
+    │   └── OutdatedSequenceError  converted with a reading since found wrong: re-convert it
     ├── OutputError        an output location that cannot be written
     ├── ProfileError       a converter profile or option that is not valid (also a ValueError)
     ├── PairsError         a pair index that is missing, stale or built with other parameters
@@ -78,6 +79,11 @@ class LayoutError(ZjhvoError):
 
 class SchemaVersionError(LayoutError):
     """A dataset or document written with a schema version this zjhvo cannot read."""
+
+
+class OutdatedSequenceError(LayoutError):
+    """A sequence an older zjhvo converted with a reading of its source since found wrong (the
+    part it affects is refused; the hint names the command that re-converts it)."""
 
 
 class OutputError(ZjhvoError):

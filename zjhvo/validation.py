@@ -16,6 +16,7 @@ from .calibration import RigCalibration
 from .errors import ZjhvoError
 from .layout.documents import SequenceInfo
 from .layout.images import camera_images, check_store
+from .layout.outdated import outdated_calibration, reconvert_hint
 from .layout.schema import READABLE as READS
 from .layout.schema import SCHEMA_VERSION, check_table
 from .layout.tables import read_schema, read_table
@@ -151,6 +152,9 @@ def validate_sequence(
             add(layout.CALIBRATION, f"cameras {list(rig.names)} differ from sequence.json {cams}")
     except (ZjhvoError, yaml.YAMLError) as err:
         add(layout.CALIBRATION, str(err))
+    outdated = outdated_calibration(info, rig.source) if rig is not None else None
+    if outdated is not None:
+        add(layout.CALIBRATION, f"{outdated} -> {reconvert_hint(info, seq)}")
     n = None
     try:
         t = read_table(seq / layout.FRAMES)

@@ -23,6 +23,7 @@ from .documents import SequenceInfo
 from .images import ImageReader
 from .manifest import read_manifest
 from .names import CALIBRATION, FRAMES, IMAGES, POSES, SEQUENCE_JSON
+from .outdated import check_calibration
 from .tables import read_columns
 
 
@@ -59,7 +60,11 @@ class Sequence:
 
     @cached_property
     def calibration(self) -> RigCalibration:
-        return RigCalibration.load(self.dir / CALIBRATION)
+        """``calibration.yaml``; ``OutdatedSequenceError`` for a sequence whose camera
+        extrinsics an older zjhvo is known to have stored wrongly (``layout.outdated``)."""
+        rig = RigCalibration.load(self.dir / CALIBRATION)
+        check_calibration(self.info, rig.source, self.dir)
+        return rig
 
     @cached_property
     def frames(self) -> dict[str, np.ndarray]:

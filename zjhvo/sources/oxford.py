@@ -10,18 +10,28 @@ Conventions (the RobotCar SDK):
 
 - ``gps/ins.csv``: ``timestamp`` (us), ``northing, easting, down`` (a NED map) and ``roll,
   pitch, yaw`` of the INS (x forward, y right, z down), R = Rz(yaw) Ry(pitch) Rx(roll);
-- ``extrinsics/<sensor>.txt``: ``x y z roll pitch yaw``, built as in ``build_se3_transform``:
-  the sensor's pose in the vehicle frame, ``p_vehicle = T p_sensor`` (the reading of the
-  maintainers in robotcar-dataset-sdk#9 and of ``build_pointcloud.py``; the naming
-  ``G_camera_vehicle`` in ``project_laser_into_camera.py`` suggests the inverse and is disputed
-  in the SDK's issue threads);
+- ``extrinsics/<sensor>.txt``: ``x y z roll pitch yaw``, built as in ``build_se3_transform``,
+  read two ways as the SDK reads them:
+
+  - ``ins.txt`` (and the lasers'): the sensor's pose in the vehicle frame,
+    ``p_vehicle = T_vehicle_ins p_ins`` (``build_pointcloud.py``);
+  - a camera's (``mono_left.txt``, ``stereo.txt``, ...): vehicle to camera,
+    ``G_camera_vehicle``, ``p_camera = G p_vehicle`` (``project_laser_into_camera.py``:
+    ``G_camera_posesource = G_camera_vehicle * build_se3_transform(ins)``), so the camera's pose
+    is ``T_vehicle_camera = inv(G_camera_vehicle)``. The published numbers settle it: inverted,
+    mono_left sits 1.54 m back and 0.60 m left looking left, mono_right mirrors it, mono_rear
+    sits 2.09 m back looking back and 14 degrees down (read as poses, mono_left would sit on
+    the right looking right; robotcar-dataset-sdk#22 found the same). ``stereo.txt`` is the
+    vehicle frame's origin, the same either way. Roots converted before this reading (no
+    ``source.frames.camera_extrinsics``) have their calibration refused (``layout.outdated``);
 - ``models/<camera>.txt``: ``fx fy cx cy``, then ``G_camera_image`` (4x4: image axes -> camera
   axes); ``models/<camera>_distortion_lut.bin``: per undistorted pixel, the distorted x and y
   (float64, all x then all y);
 - Bayer patterns (``image.py``): ``gbrg`` for the stereo cameras, ``rggb`` for the mono ones.
 
 What zjhvo stores: map = NED turned z up (x north, y west, z up), **ego** = the vehicle frame
-turned into REP-103 (both a half turn about x); frames at the image stamps, poses interpolated
+turned into REP-103 (both a half turn about x, ``F = diag(1, -1, -1)``), ``T_ego_cam = F @
+T_vehicle_camera @ G_camera_image``; frames at the image stamps, poses interpolated
 between the INS samples with the true fraction (the SDK's Python ``interpolate_poses.py`` floors
 it); images demosaiced and undistorted with the LUT (distortion *applied*), stored as PNG.
 """
@@ -38,6 +48,11 @@ from ..calibration import CameraCalibration, RigCalibration, read_release_calibr
 from ..conversion.poses import PoseStream
 from ..errors import CalibrationError, SourceError
 from ..geometry import se3_inverse
+from ..layout.outdated import (
+    OXFORD_CAMERA_EXTRINSICS,
+    OXFORD_CAMERA_EXTRINSICS_KEY,
+    OXFORD_SDK_CALIBRATION,
+)
 from ..profiles import Profile
 from ..read.codecs import image_size
 from .base import OpenOptions
@@ -116,12 +131,21 @@ def sensor_of(folder: str) -> Sensor:
 
 
 def read_extrinsics(path: Path) -> np.ndarray:
-    """``x y z roll pitch yaw`` -> ``(4, 4)`` (``build_se3_transform``)."""
+    """``x y z roll pitch yaw`` -> ``(4, 4)`` (``build_se3_transform``), the matrix as the file
+    gives it: ``T_vehicle_sensor`` for the INS and the lasers, ``G_camera_vehicle`` for a camera
+    (``read_T_vehicle_camera``)."""
     lines = [ln for ln in read_text(path).splitlines() if ln.strip()]
     if not lines:
         raise CalibrationError("empty extrinsics file", path=path)
     v = numbers(path, lines[0], 1, 6)
     return se3_xyzrpy(v[:3], v[3:])
+
+
+def read_T_vehicle_camera(path: Path) -> np.ndarray:
+    """A camera's extrinsics file (vehicle to camera, ``G_camera_vehicle``, as
+    ``project_laser_into_camera.py`` reads it) -> the camera's pose in the vehicle frame
+    ``T_vehicle_camera`` ``(4, 4)`` (SDK camera axes: x along the optical axis, y right, z down)."""
+    return se3_inverse(read_extrinsics(path))
 
 
 class OxfordSource(PublishedSource):
@@ -186,8 +210,12 @@ class OxfordSource(PublishedSource):
             "ego": "the vehicle frame (x forward, y right, z down) turned half a turn about x",
             "map": "NED (northing, easting, down) turned half a turn about x: x north, y west",
             "T_map_ego": "F @ T_ned_ins @ inv(T_vehicle_ins) @ F, F = diag(1, -1, -1)",
-            "T_ego_cam": "F @ T_vehicle_camera @ G_camera_image",
-            "extrinsics": "the sensor's pose in the vehicle frame (p_vehicle = T p_sensor)",
+            "T_ego_cam": "F @ T_vehicle_camera @ G_camera_image, "
+            "T_vehicle_camera = inv(G_camera_vehicle)",
+            "extrinsics": "ins.txt: the INS's pose in the vehicle frame (p_vehicle = T p_ins, "
+            "as build_pointcloud.py); <camera>.txt: vehicle to camera, G_camera_vehicle "
+            "(p_camera = G p_vehicle, as project_laser_into_camera.py)",
+            OXFORD_CAMERA_EXTRINSICS_KEY: OXFORD_CAMERA_EXTRINSICS,
         }
 
     # ------------------------------------------------------------------ SDK files
@@ -259,9 +287,9 @@ class OxfordSource(PublishedSource):
                 stream.rejected["malformed_row"] += 1
         a = np.array(vals, dtype=np.float64).reshape(-1, 6)
         T_ned_ins = se3_xyzrpy(a[:, 0:3], a[:, 3:6])
-        T_v_ins = read_extrinsics(self.ins_extrinsics)
-        self.frames["T_ego_gt"] = (FLIP_X @ T_v_ins).tolist()
-        T_map_ego = FLIP_X @ T_ned_ins @ se3_inverse(T_v_ins) @ FLIP_X
+        T_vehicle_ins = read_extrinsics(self.ins_extrinsics)
+        self.frames["T_ego_gt"] = (FLIP_X @ T_vehicle_ins).tolist()
+        T_map_ego = FLIP_X @ T_ned_ins @ se3_inverse(T_vehicle_ins) @ FLIP_X
         self.counts["ins_rows"] = len(t_list)
         return add_poses(stream, np.array(t_list, np.int64) * 1000, T_map_ego)
 
@@ -272,11 +300,13 @@ class OxfordSource(PublishedSource):
             )
         cams = []
         for cam in self.profile.camera_names:
-            K, G, ext = self.model[cam]
-            T = FLIP_X @ read_extrinsics(Path(ext)) @ G
+            K, G_camera_image, ext = self.model[cam]
+            T_ego_cam = FLIP_X @ read_T_vehicle_camera(Path(ext)) @ G_camera_image
             w, h = (sizes or {}).get(cam, (0, 0))
             try:
-                cams.append(CameraCalibration(cam, w, h, K, np.zeros(0), "none", T))
+                cams.append(CameraCalibration(cam, w, h, K, np.zeros(0), "none", T_ego_cam))
             except CalibrationError as err:
                 raise CalibrationError(err.problem, path=ext) from err
-        return RigCalibration(tuple(cams), source=f"RobotCar SDK {relpath(Path(ext), self.path)}")
+        return RigCalibration(
+            tuple(cams), source=f"{OXFORD_SDK_CALIBRATION} {relpath(Path(ext), self.path)}"
+        )
