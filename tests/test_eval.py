@@ -112,23 +112,33 @@ def test_ate_and_rpe_agree_with_evo():
         (metrics.PoseRelation.translation_part, "trans_m"),
         (metrics.PoseRelation.rotation_angle_deg, "rot_deg"),
     ):
-        rpe = metrics.RPE(
-            rel,
-            delta=10.0,
-            delta_unit=metrics.Unit.meters,
-            all_pairs=False,
-            pairs_from_reference=True,
-        )
-        rpe.process_data((r, e))
-        ours = rpe_by_distance(gt, est, 10.0)[key]
-        np.testing.assert_allclose(ours, rpe.error, rtol=1e-6, atol=1e-9)
+        # evo's default pairs on the estimate's path; --pairs_from_reference on the reference's
+        for from_ref, pairs_from in ((False, "estimate"), (True, "reference")):
+            rpe = metrics.RPE(
+                rel,
+                delta=10.0,
+                delta_unit=metrics.Unit.meters,
+                pairs_from_reference=from_ref,
+            )
+            rpe.process_data((r, e))
+            ours = rpe_by_distance(gt, est, 10.0, pairs_from)[key]
+            np.testing.assert_allclose(ours, rpe.error, rtol=1e-6, atol=1e-9)
+    # the default is evo's default
+    assert (
+        rpe_by_distance(gt, est, 10.0)["trans_m"].size
+        != rpe_by_distance(gt, est, 10.0, "reference")["trans_m"].size
+    )
 
 
 def test_association_needs_enough_matches():
     gt = gt_traj(60.0)
     shifted = Trajectory(gt.t_ns + 537_000_000, gt.T)  # a clock offset: nothing within 10 ms
-    with pytest.raises(ZjhvoError, match="match a reference pose within 10 ms"):
+    with pytest.raises(ZjhvoError, match="match a ground-truth pose within 10 ms"):
         associate(gt, shifted)
+    with pytest.raises(
+        ZjhvoError, match="the prediction holds 2 poses: the metrics need at least 10"
+    ):
+        associate(gt, gt.subset(np.arange(2)))
     a, b = associate(gt, Trajectory(gt.t_ns[::3] + 2_000_000, gt.T[::3]))
     assert len(a) == len(b) == len(gt.t_ns[::3])
 

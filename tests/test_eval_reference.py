@@ -252,17 +252,16 @@ def test_rpe_follows_evo_on_seven_digit_files(kitti_files):
             (1.0, "m", metrics.Unit.meters),
             (10, "frames", metrics.Unit.frames),
         ):
-            m = metrics.RPE(
-                rel, delta=delta, delta_unit=evo_unit, all_pairs=False, pairs_from_reference=True
-            )
-            m.process_data((r_evo, e_evo))
-            ours = rpe(ref, est, delta, unit)[key]
-            assert ours.size == len(m.error)
-            rmse = float(np.sqrt(np.mean(ours**2)))
-            assert rmse == pytest.approx(m.get_statistic(metrics.StatisticsType.rmse), rel=1e-4), (
-                key,
-                unit,
-            )
+            for from_ref, pairs_from in ((False, "estimate"), (True, "reference")):
+                m = metrics.RPE(
+                    rel, delta=delta, delta_unit=evo_unit, pairs_from_reference=from_ref
+                )
+                m.process_data((r_evo, e_evo))
+                ours = rpe(ref, est, delta, unit, pairs_from)[key]
+                assert ours.size == len(m.error)
+                rmse = float(np.sqrt(np.mean(ours**2)))
+                want = m.get_statistic(metrics.StatisticsType.rmse)
+                assert rmse == pytest.approx(want, rel=1e-6), (key, unit, pairs_from)
 
 
 def test_camera_frame_ground_truth_is_detected_for_se2_and_lateral(kitti_files, tmp_path):
@@ -408,7 +407,7 @@ def test_auto_preset_and_indoor_hint(tmp_path):
     rep = json.loads(
         out.read_text(), parse_constant=lambda c: pytest.fail(f"non-strict constant {c}")
     )
-    assert rep["sequences"]["est"]["rte_pct"] is None and rep["pooled"]["rte_pct"] is None
+    assert rep["sequences"]["gt"]["rte_pct"] is None and rep["pooled"]["rte_pct"] is None
 
 
 def test_kitti_without_times_says_the_horizons_need_them(kitti_files):
@@ -416,3 +415,44 @@ def test_kitti_without_times_says_the_horizons_need_them(kitti_files):
     rep = evaluate([(str(g), str(p))])
     assert any("times" in w for w in rep["inputs"][0]["gt"]["warnings"])
     assert rep["sequences"]["02"]["dr_lateral_median_m"] is None  # not a silent number
+
+
+def test_report_rpe_and_ate_equal_evo_run_as_its_commands_do(tmp_path):
+    """The TUM files through ``zjhvo eval`` and through evo's own command functions with their
+    defaults (``evo_rpe tum gt est --delta 1 --delta_unit m``; ``evo_ape tum gt est -a``): the
+    same figures to 1e-6, and the report names the pairing."""
+    evo_io = pytest.importorskip("evo.tools.file_interface")
+    from evo.core import metrics, sync
+    from evo.main_ape import ape
+    from evo.main_rpe import rpe as evo_rpe
+
+    gt = _gt(120.0, seed=7)
+    est = _drift(gt, 1.02, 0.05, 0.003, seed=8)
+    gt.write_tum(tmp_path / "gt.tum")
+    est.write_tum(tmp_path / "est.tum")
+
+    def both():
+        r = evo_io.read_tum_trajectory_file(str(tmp_path / "gt.tum"))
+        e = evo_io.read_tum_trajectory_file(str(tmp_path / "est.tum"))
+        return sync.associate_trajectories(r, e)
+
+    from zjhvo.evaluation import EvalOptions
+
+    for pairs_from, from_ref in (("estimate", False), ("reference", True)):
+        opt = EvalOptions(preset="short")  # the default: evo's default
+        if from_ref:
+            opt = EvalOptions(preset="short", rpe_pairs="reference")
+        rep = evaluate([(tmp_path / "gt.tum", tmp_path / "est.tum")], opt)
+        m = rep["sequences"]["gt"]
+        assert pairs_from in m["rpe_pairing"]
+        for rel, key in (
+            (metrics.PoseRelation.translation_part, "rpe_trans_rmse_m"),
+            (metrics.PoseRelation.rotation_angle_deg, "rpe_rot_rmse_deg"),
+        ):
+            kw = {"pairs_from_reference": True} if from_ref else {}
+            res = evo_rpe(*both(), rel, delta=1.0, delta_unit=metrics.Unit.meters, **kw)
+            assert m[key] == pytest.approx(res.stats["rmse"], rel=1e-6), (pairs_from, key)
+    res = ape(*both(), metrics.PoseRelation.translation_part, align=True)
+    assert m["ate_se3_m"] == pytest.approx(res.stats["rmse"], rel=1e-6)
+    res = ape(*both(), metrics.PoseRelation.translation_part, align=True, correct_scale=True)
+    assert m["ate_sim3_m"] == pytest.approx(res.stats["rmse"], rel=1e-6)

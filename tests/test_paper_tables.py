@@ -48,7 +48,10 @@ def _pairs(
     for k in range(n):
         gt = gt_traj(seconds, seed=k)
         est = drifted(gt, scale=1.01 + 0.01 * k, yaw_deg_per_m=yaw_deg_per_m, seed=k)
-        g, p = tmp_path / f"gt{k}.tum", tmp_path / f"{['09', '10'][k]}.tum"
+        seq = ["09", "10"][k]
+        (tmp_path / "gt").mkdir(exist_ok=True)
+        (tmp_path / "pred").mkdir(exist_ok=True)
+        g, p = tmp_path / "gt" / f"{seq}.tum", tmp_path / "pred" / f"{seq}.tum"
         gt.write_tum(g)
         est.write_tum(p)
         out.append((str(g), str(p)))
@@ -103,7 +106,8 @@ def test_paper_table_in_markdown_and_latex(tmp_path: Path) -> None:
     assert lines[3].split("|")[2].strip() == "9.88"
     tex = paper_table([("ours", rep)], "latex")
     assert "\\multicolumn{3}{c}{09}" in tex and "\\multicolumn{3}{c}{Average}" in tex
-    assert f"ours & {s09['rte_pct']:.2f} & " in tex and tex.strip().endswith("\\end{tabular}")
+    assert f"ours & {s09['rte_pct']:.2f} & " in tex and "\\end{tabular}\n\\caption{" in tex
+    assert "Average over the 2 sequences (09, 10)" in tex and "\\end{table}" in tex
     with pytest.raises(ProfileError):
         paper_table([("ours", rep)], "html")
 
@@ -128,7 +132,8 @@ def test_cli_writes_the_tables_and_combines_reports(tmp_path: Path) -> None:
     r = CliRunner().invoke(main, ["table", str(tmp_path / "bad.json")])
     assert r.exit_code == 2 and "bad.json" in r.output and "not a zjhvo eval report" in r.output
     r = CliRunner().invoke(main, ["table", str(tmp_path / "a.json"), "-o", str(tmp_path / "c.tex")])
-    assert r.exit_code == 0 and (tmp_path / "c.tex").read_text().startswith("\\begin{tabular}")
+    tex = (tmp_path / "c.tex").read_text()
+    assert r.exit_code == 0 and tex.startswith("\\begin{table}") and "\\begin{tabular}" in tex
 
 
 def test_the_cli_offers_every_preset() -> None:

@@ -151,6 +151,26 @@ def test_a_prediction_is_aligned_and_its_error_plotted(root: Path, tmp_path: Pat
     assert "/map/pairs/high" not in r
 
 
+def test_a_camera_frame_kitti_prediction_is_placed_as_eval_places_it(
+    root: Path, tmp_path: Path
+) -> None:
+    """KITTI's format in camera axes, without stamps (one pose per frame, frames without a pose
+    too): placed in the ego frame, paired by index, aligned: a perfect prediction has no error."""
+    seq = Root(root)["rec"]
+    ok = np.asarray(seq.has_pose)
+    posed = np.flatnonzero(ok)
+    fill = posed[np.clip(np.searchsorted(posed, np.arange(len(seq))), 0, posed.size - 1)]
+    C = np.array([[0, 0, 1.0, 0], [-1.0, 0, 0, 0], [0, -1.0, 0, 0], [0, 0, 0, 1.0]])
+    T = np.linalg.inv(C) @ seq.T_map_ego[fill] @ C
+    T = np.linalg.inv(T[0]) @ T
+    pred = tmp_path / "cam.txt"
+    pred.write_text("".join(" ".join(f"{v:.9e}" for v in M[:3].ravel()) + "\n" for M in T))
+    out = tmp_path / "cam.rrd"
+    s = view(root, "rec", ViewOptions(save=out, pred=pred, pairs=False))
+    err = [x["Scalars:scalars"][0] for x in rows(out)["/errors/position_m"]]
+    assert s.prediction_poses == ok.sum() < len(seq) and max(err) < 1e-4
+
+
 def test_cli_view_and_demo(root: Path, tmp_path: Path) -> None:
     out = tmp_path / "cli.rrd"
     res = CliRunner().invoke(main, ["view", str(root), "--save", str(out), "--json"])

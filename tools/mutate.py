@@ -30,6 +30,7 @@ class Mutant:
 
 
 E = "tests/test_exact.py tests/test_eval.py tests/test_eval_reference.py"
+EJ = f"{E} tests/test_eval_journeys.py"
 CONV = "tests/test_exact.py tests/test_convert.py tests/test_bad_input.py"
 PUB = "tests/test_published.py"
 VIEW = "tests/test_view.py"
@@ -161,15 +162,100 @@ MUTANTS = [
         "zjhvo/evaluation/run.py",
         "            if len(set(names)) == len(names):\n                return names",
         "            return names",
-        E,
+        EJ,
     ),
     Mutant("NaN in JSON", "zjhvo/evaluation/run.py", "    report = strict_json(report)\n", "", E),
     Mutant(
         "camera frame never detected",
         "zjhvo/evaluation/frames.py",
-        'return "camera" if s[2] > s[0] and s[2] > s[1] else "rep103"',
-        'return "rep103"',
+        '        for name, fwd, vert in (("ego", "+x", "z"), ("camera", "+z", "y")):',
+        '        for name, fwd, vert in (("ego", "+x", "z"),):',
+        EJ,
+    ),
+    # issue 20: every documented prediction format scores what it is
+    Mutant(
+        "camera-frame files not mapped through T_ego_gt",
+        "zjhvo/evaluation/frames.py",
+        '        return conj(est, E), Placement("camera", f"{how}; as {dataset_gt}", "T_ego_gt")',
+        '        return est, Placement("camera", f"{how}; as {dataset_gt}", "T_ego_gt")',
+        EJ,
+    ),
+    Mutant(
+        "z-down ground-truth body never recognised",
+        "zjhvo/evaluation/frames.py",
+        "            if r < 0:\n",
+        "            if r < -2:\n",
+        EJ,
+    ),
+    Mutant(
+        "coverage never fails",
+        "zjhvo/evaluation/run.py",
+        "    if mt.coverage < opt.min_coverage:\n",
+        "    if mt.coverage < 0:\n",
+        EJ,
+    ),
+    Mutant(
+        "coverage over every frame, not at the stride",
+        "zjhvo/evaluation/matching.py",
+        "    expected = int(np.floor((len(ref_all) - 1) / stride + 1e-9)) + 1\n",
+        "    expected = len(ref_all)\n",
+        EJ,
+    ),
+    Mutant(
+        "KITTI files without stamps paired with the posed frames only",
+        "zjhvo/evaluation/matching.py",
+        "        if n == gt.frames:\n",
+        "        if n == -1:\n",
+        "tests/test_eval_journeys.py tests/test_sources.py",
+    ),
+    Mutant(
+        "RPE pairs on the reference's path by default",
+        "zjhvo/evaluation/metrics.py",
+        '    a, b = rpe_pairs(est if pairs_from == "estimate" else ref, delta, unit)',
+        "    a, b = rpe_pairs(ref, delta, unit)",
         E,
+    ),
+    Mutant(
+        "scored in the ego frame whatever the option",
+        "zjhvo/evaluation/run.py",
+        '    if gt.is_sequence and gt.T_ego_gt is not None and opt.score_frame == "gt":',
+        "    if False:",
+        EJ,
+    ),
+    Mutant(
+        "raw 7-digit rotations against a converted sequence",
+        "zjhvo/evaluation/metrics.py",
+        "    P = est.T_as_read if ref.T_raw is not None else est.T\n",
+        "    P = est.T_as_read\n",
+        EJ,
+    ),
+    Mutant(
+        "--align does not reach the reported ATE",
+        "zjhvo/evaluation/run.py",
+        '    m["ate_m"] = _rms({"se3": e3, "sim3": e7, "se2": e2, "none": e0}[opt.align])',
+        '    m["ate_m"] = _rms(e3)',
+        EJ,
+    ),
+    Mutant(
+        "table Average over each row's own sequences",
+        "zjhvo/evaluation/tables.py",
+        '            out.append(_num(_mean([_value(rep["sequences"][s], k) for s in self.common]), digits))',
+        '            out.append(_num(_mean([_value(m, k) for m in rep["sequences"].values()]), digits))',
+        "tests/test_eval_journeys.py tests/test_paper_tables.py",
+    ),
+    Mutant(
+        "table columns from the first report only",
+        "zjhvo/evaluation/tables.py",
+        "                if s not in self.seqs:\n",
+        "                if method == rows[0][0] and s not in self.seqs:\n",
+        "tests/test_eval_journeys.py tests/test_paper_tables.py",
+    ),
+    Mutant(
+        "a failed sequence counted in the mean",
+        "zjhvo/evaluation/run.py",
+        "    passed = [r for r in results if r.failed is None]\n",
+        "    passed = results\n",
+        EJ,
     ),
     Mutant(
         "repeated stamps keep the last",

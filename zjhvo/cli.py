@@ -777,10 +777,29 @@ def render_flow_cmd(
 )
 @click.option(
     "--frame",
-    type=click.Choice(["auto", "rep103", "camera"]),
+    type=click.Choice(["auto", "ego", "camera", "gt", "rep103"]),
     default="auto",
     show_default=True,
-    help="Axes of the files (camera: KITTI's y-down ground truth); auto detects.",
+    help="Frame of the prediction files: auto tells it from the motion; ego (x forward, z up); "
+    "camera (y down, z forward: KITTI's poses/NN.txt); gt (the dataset's ground-truth body of a "
+    "converted sequence). With a ground-truth file, the frame of both files. rep103 = ego.",
+)
+@click.option(
+    "--score-frame",
+    type=click.Choice(["ego", "gt"]),
+    default="ego",
+    show_default=True,
+    help="Against a converted sequence: score RTE, RRE, ATE and RPE in its ego frame, or in the "
+    "body its dataset publishes its ground truth in (gt: KITTI's camera 0, so the figures are "
+    "the devkit's on poses/NN.txt; NCLT's body; Oxford's INS).",
+)
+@click.option(
+    "--min-coverage",
+    type=click.FloatRange(0, 1),
+    default=0.95,
+    show_default=True,
+    help="A sequence whose prediction covers less of its ground truth (at the prediction's "
+    "stride) fails: exit 1, left out of the mean.",
 )
 @click.option(
     "--kitti-arithmetic",
@@ -808,12 +827,23 @@ def render_flow_cmd(
     type=click.Choice(["se3", "sim3", "se2", "none"]),
     default="se3",
     show_default=True,
-    help="Alignment used for the plots.",
+    help="Alignment of the reported ATE (ate_m, the table's ATE) and of the plots; ate_se3_m, "
+    "ate_sim3_m and ate_se2_m are always in the report.",
+)
+@click.option(
+    "--rpe-pairs",
+    type=click.Choice(["estimate", "reference"]),
+    default="estimate",
+    show_default=True,
+    help="Take the RPE pairs on the estimate's path (evo's default) or on the reference's "
+    "(evo's --pairs_from_reference).",
 )
 @click.option(
     "--json", "as_json", is_flag=True, help="Print the whole report as JSON (instead of the table)."
 )
+@click.pass_context
 def eval_cmd(
+    ctx: click.Context,
     specs: tuple[str, ...],
     root: Path | None,
     output: Path | None,
@@ -825,10 +855,13 @@ def eval_cmd(
     rpe_delta: float,
     rpe_unit: str,
     frame: str,
+    score_frame: str,
+    min_coverage: float,
     kitti_arithmetic: str,
     scale_first_m: float | None,
     max_dt_ms: float,
     align_: str,
+    rpe_pairs: str,
     as_json: bool,
 ) -> None:
     """Evaluate predictions: GT PRED [GT PRED ...] (TUM, KITTI, relative 3-DoF, or a sequence name).
@@ -841,9 +874,12 @@ def eval_cmd(
       zjhvo eval gt.txt pred.txt --times times.txt --rpe-delta 10 --rpe-unit frames --json
       zjhvo eval kitti_09 p/09.txt kitti_10 p/10.txt --root kitti/ --preset kitti \\
           --table table.md --table table.tex --method ours
-    The report has each sequence, their mean (the paper's Average) and pooled (the KITTI devkit's).
+    Rows are the ground truths' sequences. A KITTI file (camera or ego frame, told from its motion)
+    against a converted sequence is mapped through the sequence's T_ego_gt; without --times it is
+    paired by index when it has one pose per frame. Exit 1 when a sequence fails its coverage.
     """
-    from .evaluation.run import EvalOptions, evaluate, markdown_table, unique_names
+    from .evaluation.run import EvalOptions, evaluate, markdown_table
+    from .evaluation.summary import failures, notes, warnings
     from .evaluation.tables import write_paper_table
 
     for t in tables:
@@ -854,19 +890,10 @@ def eval_cmd(
             "give GT PRED pairs (an even number of arguments)", param_hint="SPECS"
         )
     pairs: list[tuple[str, str]] = []
-    seq_names: list[str | None] = []
     for g, p in zip(specs[::2], specs[1::2], strict=True):
         if root is not None and not Path(g).exists():
-            seq_names.append(g)
             g = f"{root}::{g}"
-        else:
-            seq_names.append(None)
         pairs.append((g, p))
-    names = unique_names([p for _, p in pairs])
-    by_seq = [
-        s if s is not None and seq_names.count(s) == 1 else n
-        for s, n in zip(seq_names, names, strict=True)
-    ]
     if times and len(times) not in (1, len(pairs)):
         raise click.BadParameter(
             f"{len(times)} files for {len(pairs)} pairs: give one for all, or one per pair",
@@ -879,13 +906,15 @@ def eval_cmd(
         align=align_,
         rpe_delta=rpe_delta,
         rpe_unit=rpe_unit,
+        rpe_pairs=rpe_pairs,
         frame=frame,
+        score_frame=score_frame,
+        min_coverage=min_coverage,
         kitti_arithmetic=kitti_arithmetic,
     )
     rep = evaluate(
         pairs,
         opt,
-        names=by_seq,
         output=output,
         plots=plots,
         times=[str(t) for t in times] if times else None,
@@ -894,33 +923,23 @@ def eval_cmd(
         write_paper_table([(method, rep)], t)
     if as_json:
         click.echo(json.dumps(rep, indent=2, allow_nan=False))
-        return
-    click.echo(markdown_table(rep))
-    o = rep["options"]
-    if o["preset_used"] != "custom":
-        click.echo(f"note: segment lengths of preset {o['preset_used']} ({o['preset_reason']})")
-    for n, m in rep["sequences"].items():
-        if m["lengths_skipped_m"]:
-            tip = "; --preset short suits indoor runs" if o["preset_used"] == "kitti" else ""
-            click.echo(
-                f"note: {n}: segment lengths {m['lengths_skipped_m']} m exceed the trajectory "
-                f"({m['path_length_m']:.0f} m) and were skipped{tip}"
-            )
-        if m["frame"] != "rep103":
-            click.echo(
-                f"note: {n}: files in the {m['frame']} frame (y down, z forward): mapped to z-up for "
-                "SE(2) ATE and the lateral error"
-            )
-    for inp in rep["inputs"]:
-        for side in ("gt", "pred"):
-            for w in inp[side]["warnings"]:
-                click.secho(f"warning: {inp[side]['spec']}: {w}", fg="yellow", err=True)
-    if output:
-        click.echo(f"report: {output}")
-    for t in tables:
-        click.echo(f"table: {t}")
-    for p in rep.get("plots", []):
-        click.echo(f"plot: {p}")
+    else:
+        click.echo(markdown_table(rep))
+        for line in notes(rep):
+            click.echo(f"note: {line}")
+    for w in warnings(rep):
+        click.secho(f"warning: {w}", fg="yellow", err=True)
+    for f in failures(rep):
+        click.secho(f"failed: {f} (see --min-coverage)", fg="red", err=True)
+    if not as_json:
+        if output:
+            click.echo(f"report: {output}")
+        for t in tables:
+            click.echo(f"table: {t}")
+        for p in rep.get("plots", []):
+            click.echo(f"plot: {p}")
+    if rep["failed"]:
+        ctx.exit(EXIT_FINDINGS)
 
 
 @main.command("table")

@@ -4,7 +4,8 @@
 Two families, each computed the way its reference tool does:
 
 KITTI protocol (``kitti_segment_errors``), as the KITTI odometry devkit's ``evaluate_odometry``
-computes the published numbers, on the matrices *as read* (``Trajectory.T_as_read``): start
+computes the published numbers, on the matrices *as read* (``Trajectory.T_as_read``; against a
+ground truth held as rotations, such as a converted sequence, the estimate's projected ones): start
 frames every ``step`` frames; for each start, every segment length L in order; the end frame is
 the first whose reference path length exceeds the start's by more than L; the error pose is
 ``E = inv(inv(P_a) P_b) @ inv(Q_a) Q_b`` (P estimate, Q reference) with the general 4x4 inverse;
@@ -64,6 +65,7 @@ class SegmentErrors:
     seg_len: np.ndarray
     start: np.ndarray
     arithmetic: str = "devkit"
+    end: np.ndarray = field(default_factory=lambda: np.zeros(0, int))  # per segment, last frame
 
     @staticmethod
     def concat(parts: list[SegmentErrors]) -> SegmentErrors:
@@ -71,7 +73,7 @@ class SegmentErrors:
         if not parts:
             return SegmentErrors(
                 (), [], [], np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0, int)
-            )
+            )  # end: empty
         cat = np.concatenate
         used = sorted({x for p in parts for x in p.used_lengths_m})
         skipped = sorted({x for p in parts for x in p.skipped_lengths_m} - set(used))
@@ -84,6 +86,7 @@ class SegmentErrors:
             cat([p.seg_len for p in parts]),
             cat([p.start for p in parts]),
             parts[0].arithmetic,
+            cat([p.end for p in parts]),
         )
 
     def _mean(self, x: np.ndarray) -> float:
@@ -142,7 +145,12 @@ def kitti_segment_errors(
         raise ZjhvoError(f"unknown arithmetic {arithmetic!r}", hint=f"use one of {ARITHMETICS}")
     if step < 1:
         raise ZjhvoError(f"step must be >= 1, got {step}")
-    Q, P = ref.T_as_read, est.T_as_read
+    # the matrices as read where both sides were read from text (the devkit's case); against a
+    # ground truth held as rotations (a converted sequence, a TUM file) the estimate's rotations
+    # are taken projected too: a 7-digit matrix's non-orthonormal part would otherwise show up as
+    # rotation error in the devkit's float32 acos
+    Q = ref.T_as_read
+    P = est.T_as_read if ref.T_raw is not None else est.T
     n = len(ref)
     f32 = arithmetic == "devkit"
     dist = devkit_path_lengths(Q, arithmetic) if n else np.zeros(0)
@@ -184,6 +192,7 @@ def kitti_segment_errors(
         L.astype(np.float64),
         a.astype(int),
         arithmetic,
+        b.astype(int),
     )
 
 
@@ -198,21 +207,24 @@ def ate(ref: Trajectory, est_aligned: Trajectory) -> dict[str, float]:
     }
 
 
-def rpe_pairs(ref: Trajectory, delta: float, unit: str = "m") -> tuple[np.ndarray, np.ndarray]:
-    """evo's consecutive pairs (``all_pairs=False``, from the reference): ``unit="m"`` walks the
-    path and closes a pair when the accumulated distance reaches ``delta``; ``unit="frames"``
-    takes every ``delta``-th pose."""
+RPE_PAIRINGS = ("estimate", "reference")
+
+
+def rpe_pairs(tr: Trajectory, delta: float, unit: str = "m") -> tuple[np.ndarray, np.ndarray]:
+    """evo's consecutive pairs (``all_pairs=False``) on the path of ``tr``: ``unit="m"`` walks
+    the path from the first pose and closes a pair when the accumulated distance reaches
+    ``delta``; ``unit="frames"`` takes every ``delta``-th pose."""
     if unit == "frames":
         k = int(delta)
         if k < 1 or k != delta:
             raise ZjhvoError(f"an RPE delta in frames must be a whole number >= 1, got {delta}")
-        ids = np.arange(0, len(ref), k)
+        ids = np.arange(0, len(tr), k)
     elif unit == "m":
         if not delta > 0:
             raise ZjhvoError(f"an RPE delta in metres must be > 0, got {delta}")
         ids_l = [0]
         acc = 0.0
-        steps = np.linalg.norm(np.diff(ref.positions, axis=0), axis=1)
+        steps = np.linalg.norm(np.diff(tr.positions, axis=0), axis=1)
         for k, d in enumerate(steps, start=1):
             acc += float(d)
             if acc >= delta:
@@ -225,11 +237,18 @@ def rpe_pairs(ref: Trajectory, delta: float, unit: str = "m") -> tuple[np.ndarra
 
 
 def rpe(
-    ref: Trajectory, est: Trajectory, delta: float = 1.0, unit: str = "m"
+    ref: Trajectory,
+    est: Trajectory,
+    delta: float = 1.0,
+    unit: str = "m",
+    pairs_from: str = "estimate",
 ) -> dict[str, np.ndarray]:
-    """Relative pose error as evo's ``RPE`` (``pairs_from_reference``): per pair the
-    translation (m) and rotation (deg) of ``E = inv(Q_rel) @ P_rel``."""
-    a, b = rpe_pairs(ref, delta, unit)
+    """Relative pose error as evo's ``RPE``: per pair the translation (m) and rotation (deg) of
+    ``E = inv(Q_rel) @ P_rel``. ``pairs_from``: whose path the pairs are taken on: ``estimate``
+    (evo's default) or ``reference`` (evo's ``pairs_from_reference``)."""
+    if pairs_from not in RPE_PAIRINGS:
+        raise ZjhvoError(f"unknown RPE pairing {pairs_from!r}", hint=f"use one of {RPE_PAIRINGS}")
+    a, b = rpe_pairs(est if pairs_from == "estimate" else ref, delta, unit)
     q_rel = se3_inverse(ref.T[a]) @ ref.T[b]
     p_rel = se3_inverse(est.T[a]) @ est.T[b]
     E = se3_inverse(q_rel) @ p_rel
@@ -241,9 +260,11 @@ def rpe(
     }
 
 
-def rpe_by_distance(ref: Trajectory, est: Trajectory, delta_m: float) -> dict[str, np.ndarray]:
+def rpe_by_distance(
+    ref: Trajectory, est: Trajectory, delta_m: float, pairs_from: str = "estimate"
+) -> dict[str, np.ndarray]:
     """``rpe`` over ``delta_m`` metres of path."""
-    return rpe(ref, est, delta_m, "m")
+    return rpe(ref, est, delta_m, "m", pairs_from)
 
 
 def scale_first_distance(ref: Trajectory, est: Trajectory, distance_m: float = 10.0) -> float:

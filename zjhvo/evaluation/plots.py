@@ -1,52 +1,150 @@
-"""Evaluation plots: trajectory overlay, error along the path, scale drift, lateral error vs horizon."""
+"""Evaluation plots, per sequence two figures (PNG):
+
+- ``eval_<name>.png``: the trajectories seen from above (the plane of the path: the two axes
+  across its up axis, metres on both), the position error along the path, the scale drift over
+  the whole path, and the median lateral error against the dead-reckoning horizon;
+- ``eval_<name>_kitti.png``: the KITTI devkit's own plots: translation (%) and rotation
+  (deg/100 m) error against segment length and against speed.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+_AXES = "xyz"
+
+
+def plane_axes(positions: np.ndarray) -> tuple[int, int]:
+    """The two coordinate axes of the plot, ``(horizontal, vertical)``: the path seen along its
+    up axis, the coordinate axis nearest the normal of its plane (z for a straight path, whose
+    plane is not defined, unless it runs along z). Camera axes (y up or down) give (x, z)."""
+    c = positions - positions.mean(0) if len(positions) else np.zeros((0, 3))
+    ptp = np.ptp(c, axis=0) if len(c) else np.zeros(3)
+    sv = np.linalg.svd(c, compute_uv=False) if len(c) >= 3 else np.zeros(3)
+    if len(c) < 3 or sv[1] < 0.05 * max(sv[0], 1e-12):
+        up = 2 if ptp[2] <= max(ptp[0], ptp[1]) else int(np.argmin(ptp))
+    else:
+        up = int(np.argmax(np.abs(np.linalg.svd(c, full_matrices=False)[2][-1])))
+    if up == 1:
+        return 0, 2
+    a, b = (k for k in range(3) if k != up)
+    return a, b
+
+
+def _limits(ax: Any, x: np.ndarray, y: np.ndarray) -> None:
+    """Equal axes that show the whole path with a margin (a straight path is not a strip)."""
+    cx, cy = (np.nanmin(x) + np.nanmax(x)) / 2, (np.nanmin(y) + np.nanmax(y)) / 2
+    half = max(np.nanmax(x) - np.nanmin(x), np.nanmax(y) - np.nanmin(y), 1e-3) * 0.55
+    ax.set_xlim(cx - half, cx + half)
+    ax.set_ylim(cy - half, cy + half)
+    ax.set_aspect("equal", adjustable="box")
+
+
+def _binned(x: np.ndarray, y: np.ndarray, bins: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Means of ``y`` per bin of ``x`` with at least three values (as the devkit's ``num > 2.5``)."""
+    centres, means = [], []
+    for lo, hi in zip(bins[:-1], bins[1:], strict=True):
+        sel = (x >= lo) & (x <= hi)
+        if sel.sum() >= 3:
+            centres.append((lo + hi) / 2)
+            means.append(float(np.mean(y[sel])))
+    return np.array(centres), np.array(means)
+
+
+def _overview(r: Any, plt: Any) -> Any:
+    fig, ax = plt.subplots(2, 2, figsize=(12, 9))
+    i, j = plane_axes(r.ref.positions)
+    ref, est = r.ref.positions, r.est_aligned.positions
+    a = ax[0, 0]
+    a.plot(ref[:, i], ref[:, j], "k-", lw=1.5, label="ground truth")
+    align = r.metrics.get("ate_align", "se3")
+    label = "estimate" if align == "none" else f"estimate ({align}-aligned)"
+    a.plot(est[:, i], est[:, j], "-", color="tab:red", lw=1, label=label)
+    a.plot(ref[:1, i], ref[:1, j], "ko", ms=5, label="start")
+    _limits(a, np.concatenate([ref[:, i], est[:, i]]), np.concatenate([ref[:, j], est[:, j]]))
+    a.set_xlabel(f"{_AXES[i]} (m)")
+    a.set_ylabel(f"{_AXES[j]} (m)")
+    a.legend(loc="best")
+    a.set_title(f"{r.name}: trajectories (seen along the path's up axis)")
+    d = r.ref.path_lengths()
+    path_m = float(d[-1]) if d.size else 0.0
+    a = ax[0, 1]
+    a.plot(d, r.curves["ate_along"], color="tab:purple")
+    a.set_xlim(0, max(path_m, 1e-3))
+    a.set_xlabel("distance along the ground truth (m)")
+    a.set_ylabel("position error (m)")
+    a.set_title(f"position error after {align} alignment")
+    dr = r.curves["drift"]
+    a = ax[1, 0]
+    a.plot(dr["at_m"], dr["log2_ratio"], color="tab:green")
+    a.axhline(0, color="0.5", lw=0.8)
+    a.set_xlim(0, max(path_m, 1e-3))
+    a.set_xlabel("start of the window along the ground truth (m)")
+    a.set_ylabel("log2(estimated / true distance)")
+    a.set_title(
+        "scale drift over 10 m windows" if dr["at_m"].size else "scale drift: path too short"
+    )
+    h = r.curves["dr"]
+    hs = [x for x in h.horizons_s if np.isfinite(h.median_m[x])]
+    a = ax[1, 1]
+    a.plot(hs, [h.median_m[x] for x in hs], "o-")
+    a.set_xlabel("dead-reckoning horizon (s)")
+    a.set_ylabel("median lateral error (m)")
+    a.set_title(
+        "lateral error of dead reckoning" if hs else "lateral error: no stamps or too short"
+    )
+    fig.tight_layout()
+    return fig
+
+
+def _devkit(r: Any, plt: Any) -> Any:
+    seg = r.curves["segments"]
+    speeds = r.curves["speeds_mps"]
+    t = seg.t_err.astype(np.float64) * 100
+    rot = np.degrees(seg.r_err.astype(np.float64)) * 100
+    fig, ax = plt.subplots(2, 2, figsize=(12, 8))
+    lens = np.array(sorted(set(seg.seg_len.tolist())))
+    for row, (vals, what) in enumerate(
+        ((t, "translation error (%)"), (rot, "rotation error (deg/100 m)"))
+    ):
+        per_len = [float(np.mean(vals[seg.seg_len == L])) for L in lens]
+        a = ax[row, 0]
+        a.plot(lens, per_len, "bo-")
+        a.set_xlabel("segment length (m)")
+        a.set_ylabel(what)
+        a.set_title(f"{what.split(' (')[0]} vs. length ({seg.t_err.size} segments)")
+        a = ax[row, 1]
+        if speeds.size:
+            lo, hi = float(speeds.min()), float(speeds.max())
+            bins = np.linspace(lo, hi if hi > lo else lo + 1e-6, 9)
+            c, mv = _binned(speeds, vals, bins)
+            a.plot(c, mv, "bo-")
+        a.set_xlabel("speed (m/s)")
+        a.set_ylabel(what)
+        a.set_title(f"{what.split(' (')[0]} vs. speed")
+    fig.suptitle(f"{r.name}: the KITTI devkit's plots")
+    fig.tight_layout()
+    return fig
+
 
 def plot_results(results: list, out_dir: Path) -> list[str]:
+    """Both figures of every result into ``out_dir`` (created); the paths written."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ..layout import sanitise_name, save_figure
+    from ..layout import ensure_parent, sanitise_name, save_figure
 
-    out_dir.mkdir(parents=True, exist_ok=True)
+    ensure_parent(out_dir / "x")
     files = []
     for r in results:
-        fig, ax = plt.subplots(2, 2, figsize=(12, 9))
-        ax[0, 0].plot(*r.ref.positions[:, :2].T, "k-", lw=1.5, label="ground truth")
-        ax[0, 0].plot(
-            *r.est_aligned.positions[:, :2].T,
-            "-",
-            color="tab:red",
-            lw=1,
-            label="estimate (aligned)",
-        )
-        ax[0, 0].set_aspect("equal")
-        ax[0, 0].legend()
-        ax[0, 0].set_title(f"{r.name}: trajectories")
-        d = r.ref.path_lengths()
-        ax[0, 1].plot(d, r.curves["ate_along"], color="tab:purple")
-        ax[0, 1].set_xlabel("distance along ground truth (m)")
-        ax[0, 1].set_ylabel("position error after alignment (m)")
-        dr = r.curves["drift"]
-        ax[1, 0].plot(dr["at_m"], dr["log2_ratio"], color="tab:green")
-        ax[1, 0].axhline(0, color="0.5", lw=0.8)
-        ax[1, 0].set_xlabel("distance (m)")
-        ax[1, 0].set_ylabel("log2(estimated / true distance)")
-        ax[1, 0].set_title("scale drift")
-        h = r.curves["dr"]
-        hs = [x for x in h.horizons_s if np.isfinite(h.median_m[x])]
-        ax[1, 1].plot(hs, [h.median_m[x] for x in hs], "o-")
-        ax[1, 1].set_xlabel("dead-reckoning horizon (s)")
-        ax[1, 1].set_ylabel("median lateral error (m)")
-        fig.tight_layout()
-        p = out_dir / f"eval_{sanitise_name(r.name or 'seq')}.png"
-        save_figure(fig, p, dpi=80)
-        files.append(str(p))
+        stem = f"eval_{sanitise_name(r.name or 'seq')}"
+        for suffix, make in (("", _overview), ("_kitti", _devkit)):
+            p = out_dir / f"{stem}{suffix}.png"
+            save_figure(make(r, plt), p, dpi=80)
+            files.append(str(p))
     return files

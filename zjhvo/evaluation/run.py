@@ -1,15 +1,18 @@
-"""``zjhvo eval``: every metric for (ground truth, prediction) pairs, tables, strict JSON, plots.
+"""``zjhvo eval``: every metric for (ground truth, prediction) pairs, strict JSON, plots.
 
 The report (``../shared/DESIGN.md``, Exports) is ``{"sequences": {NAME: METRICS}, "mean":
-METRICS, "pooled": METRICS, ...}``: ``mean`` averages the sequences (the paper's Average
-columns), ``pooled`` takes every segment, pose and start of every sequence together (the KITTI
-devkit's overall figure). Beside them: the zjhvo version, every input with its sha256, every
-option, the preset and frame convention used, and which reference each metric follows.
+METRICS, "pooled": METRICS, "failed": {NAME: why}, ...}``: a sequence is named after its ground
+truth (the sequence's name, or the ground-truth file's); ``mean`` averages the sequences that
+passed (the paper's Average columns), ``pooled`` takes every segment, pose and start of those
+sequences together (the KITTI devkit's overall figure). Per sequence, beside the metrics: how the
+prediction was paired with the ground truth (by stamp or by index), which frame it was found in
+and how it was mapped, how much of the ground truth it covers, and the segment counts. Beside
+them: the zjhvo version, every input with its sha256, every option, the preset used, and which
+reference each metric follows.
 """
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 from dataclasses import asdict, dataclass, field
@@ -20,12 +23,20 @@ from typing import Any
 import numpy as np
 
 from .._version import __version__
-from ..errors import ProfileError, ZjhvoError
-from .frames import FRAMES, resolve_frame, to_rep103
+from ..errors import ZjhvoError
+from ..geometry import se3_inverse
+from .frames import (
+    Placement,
+    files_frame,
+    place_on_sequence,
+    resolve_frame,
+    to_rep103,
+    turn_agreement,
+)
+from .ground_truth import GroundTruth, read_ground_truth, sha256_of
+from .matching import Match, match
 from .metrics import (
-    ARITHMETICS,
     DR_CEILINGS_M,
-    KITTI_LENGTHS_M,
     SegmentErrors,
     dead_reckoning_lateral,
     kitti_segment_errors,
@@ -33,127 +44,44 @@ from .metrics import (
     scale_drift,
     scale_first_distance,
 )
+from .options import ALIGNS, MIN_SEGMENTS, PRESET_CHOICES, RPE_UNITS, EvalOptions
 from .presets import PRESETS
-from .trajectory import Trajectory, align, associate, read_trajectory
+from .trajectory import Trajectory, align, read_trajectory
 
-PRESET_CHOICES = ("auto", *PRESETS)
-ALIGNS = ("se3", "sim3", "se2", "none")
-RPE_UNITS = ("m", "frames")
+__all__ = [
+    "ALIGNS",
+    "CONVENTIONS",
+    "PRESET_CHOICES",
+    "RPE_UNITS",
+    "EvalOptions",
+    "PairResult",
+    "evaluate",
+    "evaluate_one",
+    "evaluate_pair",
+    "strict_json",
+    "unique_names",
+]
 
 CONVENTIONS = {
     "kitti_protocol": "rte/rre (mean and rmse): the KITTI odometry devkit's evaluate_odometry on the matrices as "
     "read (general 4x4 inverse; segments every `step` frames; with arithmetic 'devkit' its float32 steps)",
-    "evo": "ate_*, rpe_*: as evo (Umeyama alignment on positions; RPE pairs from the reference; rotations "
-    "projected onto SO(3) when read, angles as |log R|)",
-    "mean": "the average over sequences of each sequence's figure (the paper's Average columns)",
-    "pooled": "every segment / pose / start of every sequence together (the KITTI devkit's overall figure)",
+    "evo": "ate_*, rpe_*: as evo (Umeyama alignment on positions; RPE pairs on the estimate's path as evo's "
+    "default, or on the reference's with rpe_pairs 'reference'; rotations projected onto SO(3) when read, "
+    "angles as |log R|)",
+    "score_frame": "against a converted sequence, rte/rre/ate/rpe in its ego frame, or with score_frame "
+    "'gt' in its dataset's ground-truth body (sequence.json source.frames.T_ego_gt: KITTI camera 0, "
+    "NCLT's body, Oxford's INS); ate_se2 and the lateral error in the ego frame (z up)",
+    "coverage": "poses matched / ground-truth poses at the prediction's stride over the whole sequence",
+    "mean": "the average over the sequences that passed of each sequence's figure (the paper's Average columns)",
+    "pooled": "every segment / pose / start of every sequence that passed together (the KITTI devkit's overall figure)",
 }
-
-
-@dataclass(frozen=True, slots=True)
-class EvalOptions:
-    """Options of ``evaluate`` (checked on construction).
-
-    ``preset``: a dataset of the paper (``kitti``, ``oxford``, ``nclt``: 100..800 m; ``zjhvo``:
-    10..80 m; each with its dead-reckoning ceiling, see ``presets``), ``short`` (10..80 m, no
-    ceiling) or ``auto`` (``kitti`` when every ground truth is longer than 100 m, else
-    ``short``); ``lengths_m`` overrides the segment lengths. ``frame``: the axes of the files
-    (``auto`` detects KITTI's camera frame).
-    ``kitti_arithmetic``: ``devkit`` (float32 steps, as the C++ devkit) or ``float64``.
-    """
-
-    preset: str = "auto"
-    lengths_m: tuple[float, ...] | None = None
-    step: int = 10
-    align: str = "se3"  # for the plots: se3 | sim3 | se2 | none
-    scale_first_m: float | None = None  # monocular: scale the prediction on the first N m first
-    max_dt_ms: float = 10.0
-    dr_horizon_s: float = 10.0
-    dr_horizons_s: tuple[float, ...] = (5.0, 10.0, 15.0, 20.0, 25.0, 30.0)
-    dr_starts: int = 500
-    drift_window_m: float = 10.0
-    rpe_delta: float = 1.0
-    rpe_unit: str = "m"  # m | frames
-    frame: str = "auto"  # auto | rep103 | camera
-    kitti_arithmetic: str = "devkit"  # devkit | float64
-
-    def __post_init__(self) -> None:
-        def bad(what: str, hint: str) -> None:
-            raise ProfileError(f"eval option {what}", hint=hint)
-
-        if self.preset not in PRESET_CHOICES:
-            bad(f"preset {self.preset!r} is unknown", f"use one of {PRESET_CHOICES}")
-        if self.lengths_m is not None and (
-            not self.lengths_m or any(not (x > 0) for x in self.lengths_m)
-        ):
-            bad(
-                f"lengths_m {self.lengths_m} must be positive numbers",
-                "e.g. lengths_m=(10, 20, 40)",
-            )
-        if self.step < 1:
-            bad(
-                f"step {self.step} must be >= 1", "the devkit uses 10 (one start a second at 10 Hz)"
-            )
-        if self.align not in ALIGNS:
-            bad(f"align {self.align!r} is unknown", f"use one of {ALIGNS}")
-        if self.scale_first_m is not None and not self.scale_first_m > 0:
-            bad(f"scale_first_m {self.scale_first_m} must be > 0", "e.g. 10 (metres)")
-        if not self.max_dt_ms >= 0:
-            bad(f"max_dt_ms {self.max_dt_ms} must be >= 0", "e.g. 10")
-        if self.rpe_unit not in RPE_UNITS:
-            bad(f"rpe_unit {self.rpe_unit!r} is unknown", f"use one of {RPE_UNITS}")
-        if not self.rpe_delta > 0 or (
-            self.rpe_unit == "frames" and self.rpe_delta != int(self.rpe_delta)
-        ):
-            bad(
-                f"rpe_delta {self.rpe_delta} must be > 0 (whole frames for unit 'frames')",
-                "e.g. 1 (m) or 10 (frames)",
-            )
-        if self.frame not in FRAMES:
-            bad(f"frame {self.frame!r} is unknown", f"use one of {FRAMES}")
-        if self.kitti_arithmetic not in ARITHMETICS:
-            bad(
-                f"kitti_arithmetic {self.kitti_arithmetic!r} is unknown",
-                f"use one of {ARITHMETICS}",
-            )
-        if self.dr_starts < 1 or any(not h > 0 for h in (self.dr_horizon_s, *self.dr_horizons_s)):
-            bad("dead-reckoning horizons must be > 0 s and dr_starts >= 1", "e.g. dr_horizon_s=10")
-        if not self.drift_window_m > 0:
-            bad(f"drift_window_m {self.drift_window_m} must be > 0", "e.g. 10")
-
-    @property
-    def lengths(self) -> tuple[float, ...]:
-        """The segment lengths of a fixed preset (``auto`` resolves per evaluation: ``lengths_for``)."""
-        return self.lengths_for(float("inf"))[0]
-
-    def lengths_for(self, shortest_path_m: float) -> tuple[tuple[float, ...], str, str]:
-        """``(lengths, preset used, why)`` for ground truths whose shortest path is given."""
-        if self.lengths_m:
-            return tuple(float(x) for x in self.lengths_m), "custom", "lengths_m given"
-        if self.preset != "auto":
-            return PRESETS[self.preset].lengths_m, self.preset, "asked for"
-        name = self.resolved_preset(shortest_path_m)
-        if name == "kitti":
-            return (
-                PRESETS[name].lengths_m,
-                name,
-                f"auto: shortest ground truth {shortest_path_m:.0f} m > 100 m",
-            )
-        return (
-            PRESETS[name].lengths_m,
-            name,
-            f"auto: shortest ground truth {shortest_path_m:.0f} m <= 100 m (indoor)",
-        )
-
-    def resolved_preset(self, shortest_path_m: float) -> str:
-        """The preset ``auto`` stands for, given the shortest ground truth."""
-        if self.preset != "auto":
-            return self.preset
-        return "kitti" if shortest_path_m > KITTI_LENGTHS_M[0] else "short"
 
 
 @dataclass
 class PairResult:
+    """One sequence's evaluation. ``ref``, ``est`` and ``est_aligned`` are in REP-103 axes (z
+    up, for plots); ``failed``: why the sequence failed (``None``: it passed)."""
+
     name: str
     metrics: dict[str, Any]
     ref: Trajectory
@@ -161,6 +89,7 @@ class PairResult:
     est_aligned: Trajectory
     curves: dict[str, Any] = field(default_factory=dict)
     raw: dict[str, Any] = field(default_factory=dict)  # per-segment / per-pose errors, for pooling
+    failed: str | None = None
 
 
 def _rms(e: np.ndarray) -> float:
@@ -183,48 +112,58 @@ def _stats(e: np.ndarray, prefix: str, unit: str) -> dict[str, float]:
     }
 
 
-def evaluate_pair(
-    gt: Trajectory,
-    pred: Trajectory,
-    opt: EvalOptions | None = None,
-    name: str = "",
-    lengths: tuple[float, ...] | None = None,
-    ceiling_m: float | None = None,
-) -> PairResult:
-    """All metrics of one prediction against its ground truth (associated by stamp).
+def segment_speeds(seg: SegmentErrors, ref: Trajectory) -> np.ndarray:
+    """Per segment the speed (m/s): its length over the time between its frames, or, for frames
+    without stamps, over 0.1 s a frame as the devkit assumes (``len / (0.1 * num_frames)``)."""
+    if seg.t_err.size == 0:
+        return np.zeros(0)
+    if ref.stamped:
+        dt = (ref.t_ns[seg.end] - ref.t_ns[seg.start]) / 1e9
+    else:
+        dt = 0.1 * (seg.end - seg.start + 1)
+    return np.asarray(seg.seg_len / np.maximum(dt, 1e-9))
 
-    ``lengths`` and ``ceiling_m`` (the dead-reckoning tier) travel together, as ``evaluate``
-    resolves them for all its sequences; without ``lengths``, both come from ``opt``'s preset
-    for this ground truth."""
-    opt = opt or EvalOptions()
-    ref, est = associate(gt, pred, round(opt.max_dt_ms * 1e6))
-    if lengths is None:
-        path_m = float(ref.path_lengths()[-1])
-        lengths = opt.lengths_for(path_m)[0]
-        ceiling_m = PRESETS[opt.resolved_preset(path_m)].lateral_ceiling_m
-    frame = resolve_frame(ref, opt.frame)
+
+def _score(
+    ref_s: Trajectory,
+    est_s: Trajectory,
+    ref_f: Trajectory,
+    est_f: Trajectory,
+    opt: EvalOptions,
+    lengths: tuple[float, ...],
+    ceiling_m: float | None,
+) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any], Trajectory]:
+    """The metrics of associated trajectories: ``*_s`` in the scoring frame, ``*_f`` the same in
+    REP-103 axes (SE(2), the lateral error, plots). Returns ``(metrics, curves, raw, aligned)``."""
     scale = 1.0
     if opt.scale_first_m:
-        scale = scale_first_distance(ref, est, opt.scale_first_m)
-        est = est.transformed(np.eye(4), scale)
-    seg = kitti_segment_errors(ref, est, lengths, opt.step, opt.kitti_arithmetic)
+        scale = scale_first_distance(ref_s, est_s, opt.scale_first_m)
+        est_s = est_s.transformed(np.eye(4), scale)
+        est_f = est_f.transformed(np.eye(4), scale)
+    seg = kitti_segment_errors(ref_s, est_s, lengths, opt.step, opt.kitti_arithmetic)
     m: dict[str, Any] = dict(seg.summary())
     m["lengths_used_m"] = seg.used_lengths_m
     m["lengths_skipped_m"] = seg.skipped_lengths_m
-    al3, _, _ = align(ref, est, "se3")
-    al7, _, s7 = align(ref, est, "sim3")
-    ref_f, est_f = to_rep103(ref, frame), to_rep103(est, frame)  # z up, x forward: for SE(2) and DR
+    al3, _, _ = align(ref_s, est_s, "se3")
+    al7, _, s7 = align(ref_s, est_s, "sim3")
     al2, _, _ = align(ref_f, est_f, "se2")
-    e3 = np.linalg.norm(ref.positions - al3.positions, axis=1)
-    e7 = np.linalg.norm(ref.positions - al7.positions, axis=1)
+    e3 = np.linalg.norm(ref_s.positions - al3.positions, axis=1)
+    e7 = np.linalg.norm(ref_s.positions - al7.positions, axis=1)
     e2 = np.linalg.norm(ref_f.positions - al2.positions, axis=1)
+    e0 = np.linalg.norm(ref_s.positions - est_s.positions, axis=1)
     m["ate_se3_m"], m["ate_sim3_m"], m["ate_se2_m"] = _rms(e3), _rms(e7), _rms(e2)
+    m["ate_m"] = _rms({"se3": e3, "sim3": e7, "se2": e2, "none": e0}[opt.align])
+    m["ate_align"] = opt.align
     m["sim3_scale"] = s7
     m["scale_first_applied"] = scale
-    r = rpe(ref, est, opt.rpe_delta, opt.rpe_unit)
+    r = rpe(ref_s, est_s, opt.rpe_delta, opt.rpe_unit, opt.rpe_pairs)
     m.update(_stats(r["trans_m"], "rpe_trans", "m"))
     m.update(_stats(r["rot_deg"], "rpe_rot", "deg"))
     m["rpe_pairs"] = int(r["trans_m"].size)
+    m["rpe_pairing"] = (
+        f"consecutive pairs every {opt.rpe_delta:g} {opt.rpe_unit} of the {opt.rpe_pairs}'s path"
+        + (" (evo's default)" if opt.rpe_pairs == "estimate" else " (evo's --pairs_from_reference)")
+    )
     horizons = tuple(sorted({opt.dr_horizon_s, *opt.dr_horizons_s}))
     dr = dead_reckoning_lateral(ref_f, est_f, horizons, opt.dr_starts)
     m["dr_lateral_median_m"] = dr.median_m.get(opt.dr_horizon_s, float("nan"))
@@ -240,29 +179,142 @@ def evaluate_pair(
         if ceiling_m is not None
         else {}
     )
-    drift = scale_drift(ref, est, opt.drift_window_m)
+    drift = scale_drift(ref_s, est_s, opt.drift_window_m)
     lr = drift["log2_ratio"]
     m["scale_drift_log2_mean"] = float(np.mean(lr)) if lr.size else float("nan")
     m["scale_drift_log2_abs_max"] = float(np.max(np.abs(lr))) if lr.size else float("nan")
-    m["poses_matched"] = len(ref)
-    m["path_length_m"] = float(ref.path_lengths()[-1])
-    m["frame"] = frame
-    al = {"se3": al3, "sim3": al7, "se2": al2}.get(opt.align) or est
-    along = {"se3": e3, "sim3": e7, "se2": e2}.get(opt.align)
-    if along is None:
-        along = np.linalg.norm(ref.positions - est.positions, axis=1)
-    curves = {"segments": seg, "drift": drift, "dr": dr, "ate_along": along}
+    m["path_length_m"] = float(ref_s.path_lengths()[-1])
+    plot_al = align(ref_f, est_f, opt.align)[0]
+    curves = {
+        "segments": seg,
+        "speeds_mps": segment_speeds(seg, ref_s),
+        "drift": drift,
+        "dr": dr,
+        "ate_along": np.linalg.norm(ref_f.positions - plot_al.positions, axis=1),
+    }
     raw = {
         "segments": seg,
         "ate_se3": e3,
         "ate_sim3": e7,
         "ate_se2": e2,
+        "ate": {"se3": e3, "sim3": e7, "se2": e2, "none": e0}[opt.align],
         "rpe_trans": r["trans_m"],
         "rpe_rot": r["rot_deg"],
         "dr": dr.lateral_m,
         "drift": lr,
     }
-    return PairResult(name, m, ref if opt.align != "se2" else ref_f, est, al, curves, raw)
+    return m, curves, raw, plot_al
+
+
+def _warnings(m: dict[str, Any], lengths: tuple[float, ...], turns: float) -> list[str]:
+    out = []
+    n = m["segments"]
+    if n == 0:
+        out.append(
+            f"no RTE/RRE segment: the path ({m['path_length_m']:.0f} m) is shorter than the "
+            f"shortest segment length ({min(lengths):g} m)"
+        )
+    elif n < MIN_SEGMENTS:
+        out.append(
+            f"RTE/RRE rest on {n} segment{'s' * (n != 1)} only (fewer than {MIN_SEGMENTS}): "
+            "too few to be reliable"
+        )
+    if turns < -0.3:
+        out.append(
+            f"the prediction turns the other way to the ground truth (yaw correlation {turns:.2f}): "
+            "a mirrored or upside-down frame? see --frame"
+        )
+    return out
+
+
+def _score_frames(
+    gt: GroundTruth, ref: Trajectory, est: Trajectory, opt: EvalOptions
+) -> tuple[Trajectory, Trajectory, str]:
+    """The trajectories in the frame they are scored in, and its name."""
+    if gt.is_sequence and gt.T_ego_gt is not None and opt.score_frame == "gt":
+        E_inv = se3_inverse(gt.T_ego_gt)
+        return ref.with_frames(E_inv, E_inv), est.with_frames(E_inv, E_inv), gt.dataset_gt
+    if gt.is_sequence:
+        return ref, est, "the ego frame"
+    return ref, est, "the files' own frame"
+
+
+def evaluate_one(
+    gt: GroundTruth,
+    pred: Trajectory,
+    opt: EvalOptions | None = None,
+    name: str = "",
+    lengths: tuple[float, ...] | None = None,
+    ceiling_m: float | None = None,
+    pred_path: str = "",
+    start_from_gt: bool = True,
+    same_frame: bool = False,
+) -> PairResult:
+    """All metrics of one prediction against its ground truth: paired (by stamp, or by index
+    for a file without stamps), placed onto the ground truth's frame (see ``frames``), scored.
+
+    ``lengths`` and ``ceiling_m`` (the dead-reckoning tier) travel together, as ``evaluate``
+    resolves them for all its sequences; without ``lengths``, both come from ``opt``'s preset
+    for this ground truth. ``start_from_gt``: a chained relative prediction starts at the
+    ground-truth pose of its first stamp. ``same_frame``: the prediction is known to be in the
+    ground truth's frame (``opt.frame`` then names that frame for SE(2) and the lateral error)."""
+    opt = opt or EvalOptions()
+    mt: Match = match(gt, pred, round(opt.max_dt_ms * 1e6), pred_path)
+    ref, est = mt.ref, mt.est
+    if lengths is None:
+        path_m = float(gt.trajectory.path_lengths()[-1])
+        lengths = opt.lengths_for(path_m)[0]
+        ceiling_m = PRESETS[opt.resolved_preset(path_m)].lateral_ceiling_m
+    placement: Placement
+    if gt.is_sequence and not same_frame:
+        est, placement = place_on_sequence(est, ref, gt.T_ego_gt, opt.frame, gt.dataset_gt)
+        frame = "ego"
+    elif same_frame:
+        frame = resolve_frame(ref, opt.frame)
+        placement = Placement(frame, "given in the ground truth's frame", "none")
+    else:
+        frame, placement = files_frame(ref, est, opt.frame)
+    if start_from_gt and est.kind == "relative":
+        est = est.transformed(ref.T[0] @ se3_inverse(est.T[0]))
+    ref_f, est_f = to_rep103(ref, frame), to_rep103(est, frame)
+    ref_s, est_s, scored_in = _score_frames(gt, ref, est, opt)
+    m, curves, raw, al = _score(ref_s, est_s, ref_f, est_f, opt, lengths, ceiling_m)
+    m["gt"] = gt.name
+    m["gt_sha256"] = gt.sha256
+    m["poses_matched"] = mt.matched
+    m["gt_poses"] = mt.gt_poses
+    m["expected_poses"] = mt.expected
+    m["stride"] = round(mt.stride, 3)
+    m["coverage"] = mt.coverage
+    m["pairing"] = {"by": mt.pairing, "how": mt.pairing_note}
+    m["frame"] = frame
+    m["placement"] = placement.as_dict()
+    m["scored_in"] = scored_in
+    m["warnings"] = _warnings(m, lengths, turn_agreement(ref_f, est_f))
+    failed = None
+    if mt.coverage < opt.min_coverage:
+        failed = (
+            f"the prediction covers {mt.matched} of {mt.expected} ground-truth poses "
+            f"({100 * mt.coverage:.1f} %"
+            + (f", every {mt.stride:g}th" if mt.stride > 1.001 else "")
+            + f"), below the minimum coverage of {100 * opt.min_coverage:g} %"
+        )
+    m["status"] = "failed" if failed else "ok"
+    m["failure"] = failed
+    return PairResult(name or gt.name, m, ref_f, est_f, al, curves, raw, failed)
+
+
+def evaluate_pair(
+    gt: Trajectory,
+    pred: Trajectory,
+    opt: EvalOptions | None = None,
+    name: str = "",
+    lengths: tuple[float, ...] | None = None,
+    ceiling_m: float | None = None,
+) -> PairResult:
+    """``evaluate_one`` for two trajectories known to be in the same frame."""
+    g = GroundTruth(gt, name or gt.name, gt.name)
+    return evaluate_one(g, pred, opt, name, lengths, ceiling_m, same_frame=True)
 
 
 _MEAN_KEYS = (
@@ -273,6 +325,7 @@ _MEAN_KEYS = (
     "ate_se3_m",
     "ate_sim3_m",
     "ate_se2_m",
+    "ate_m",
     "rpe_trans_rmse_m",
     "rpe_rot_rmse_deg",
     "rpe_trans_mean_m",
@@ -302,6 +355,8 @@ def _mean_of(results: list[PairResult]) -> dict[str, Any]:
         for h in (results[0].metrics["dr_within_ceiling"] if results else ())
     }
     mean["sequences"] = len(results)
+    mean["names"] = [r.name for r in results]
+    mean["segments"] = int(sum(r.metrics["segments"] for r in results))
     return mean
 
 
@@ -312,7 +367,7 @@ def _pooled_of(results: list[PairResult], horizon_s: float) -> dict[str, Any]:
     def cat(key: str) -> np.ndarray:
         return np.concatenate([r.raw[key] for r in results]) if results else np.zeros(0)
 
-    for key in ("ate_se3", "ate_sim3", "ate_se2"):
+    for key in ("ate_se3", "ate_sim3", "ate_se2", "ate"):
         e = cat(key)
         out[f"{key}_m"] = _rms(e)
     out.update(_stats(cat("rpe_trans"), "rpe_trans", "m"))
@@ -363,14 +418,22 @@ def unique_names(paths: list[str]) -> list[str]:
     return list(paths)
 
 
-def _sha256(path: Path) -> str | None:
-    if not path.is_file():
-        return None
-    h = hashlib.sha256()
-    with path.open("rb") as f:
-        while chunk := f.read(1 << 20):
-            h.update(chunk)
-    return h.hexdigest()
+def sequence_names(gt_specs: list[str], pred_paths: list[str]) -> list[str]:
+    """Row names: each ground truth's sequence (``ROOT::SEQ`` -> ``SEQ``; a file: the shortest
+    distinct part of its path); where one ground truth is given twice, the predictions' names."""
+    names: list[str | None] = []
+    files = [g for g in gt_specs if not ("::" in g and not Path(g).exists())]
+    file_names = (
+        dict(zip(files, unique_names(files), strict=True)) if len(set(files)) == len(files) else {}
+    )
+    for g in gt_specs:
+        if "::" in g and not Path(g).exists():
+            names.append(g.split("::", 1)[1])
+        else:
+            names.append(file_names.get(g))
+    if None not in names and len(set(names)) == len(names):
+        return [str(n) for n in names]
+    return unique_names(pred_paths)
 
 
 def _describe_input(spec: str | Path, tr: Trajectory, times: str | Path | None) -> dict[str, Any]:
@@ -378,13 +441,13 @@ def _describe_input(spec: str | Path, tr: Trajectory, times: str | Path | None) 
     d: dict[str, Any] = {"spec": s, "poses": len(tr), "warnings": list(tr.warnings)}
     path = Path(s)
     if path.is_file():
-        d["sha256"] = _sha256(path)
+        d["sha256"] = sha256_of(path)
     elif "::" in s:
         root, name = s.split("::", 1)
-        d["sha256"] = _sha256(Path(root) / name / "frames.parquet")
+        d["sha256"] = sha256_of(Path(root) / name / "frames.parquet")
         d["sha256_of"] = "frames.parquet"
     if times is not None:
-        d["times"] = {"path": str(times), "sha256": _sha256(Path(times))}
+        d["times"] = {"path": str(times), "sha256": sha256_of(Path(times))}
     return d
 
 
@@ -408,6 +471,17 @@ def strict_json(obj: Any) -> Any:
     return obj
 
 
+def _check_names(names: list[str], n: int) -> None:
+    if len(names) != n:
+        raise ZjhvoError(f"{len(names)} names for {n} pairs", hint="give one name per pair")
+    dup = sorted({x for x in names if names.count(x) > 1})
+    if dup:
+        raise ZjhvoError(
+            f"names {dup} are given to more than one pair: rows would merge",
+            hint="give every pair its own name",
+        )
+
+
 def evaluate(
     pairs: list[tuple[str | Path, str | Path]] | list[tuple[str, str]],
     opt: EvalOptions | None = None,
@@ -419,26 +493,18 @@ def evaluate(
 ) -> dict[str, Any]:
     """Evaluate ``(gt, pred)`` specs; returns the report (see the module text).
 
-    ``names``: one unique name per pair (default: the shortest distinct trailing parts of the
-    prediction paths). ``times``: per pair, a KITTI ``times.txt`` for 12-column files of that pair.
-    """
+    ``names``: one unique name per pair (default: each ground truth's sequence name, see
+    ``sequence_names``). ``times``: per pair, a KITTI ``times.txt`` for 12-column files of that
+    pair. A sequence whose prediction covers less than ``opt.min_coverage`` of it is reported
+    (``failed``) and left out of ``mean`` and ``pooled``."""
     opt = opt or EvalOptions()
     pairs = [(str(g), str(p)) for g, p in pairs]
     if not pairs:
         raise ZjhvoError("nothing to evaluate", hint="give GT PRED pairs")
     if names is not None:
-        if len(names) != len(pairs):
-            raise ZjhvoError(
-                f"{len(names)} names for {len(pairs)} pairs", hint="give one name per pair"
-            )
-        dup = sorted({n for n in names if names.count(n) > 1})
-        if dup:
-            raise ZjhvoError(
-                f"names {dup} are given to more than one pair: rows would merge",
-                hint="give every pair its own name",
-            )
+        _check_names(names, len(pairs))
     else:
-        names = unique_names([p for _, p in pairs])
+        names = sequence_names([g for g, _ in pairs], [p for _, p in pairs])
     if times is not None and len(times) not in (1, len(pairs)):
         raise ZjhvoError(
             f"{len(times)} times files for {len(pairs)} pairs",
@@ -447,26 +513,26 @@ def evaluate(
     loaded = []
     for k, (g, p) in enumerate(pairs):
         tf = None if times is None else times[0 if len(times) == 1 else k]
-        gt = read_trajectory(g, times=tf)
-        pred = read_trajectory(p, times=tf, start=gt.T[0] if start_from_gt else None)
-        loaded.append((gt, pred, tf))
-    shortest = min(float(gt.path_lengths()[-1]) for gt, _, _ in loaded)
+        loaded.append((read_ground_truth(g, times=tf), read_trajectory(p, times=tf), tf))
+    shortest = min(float(gt.trajectory.path_lengths()[-1]) for gt, _, _ in loaded)
     lengths, preset_used, why = opt.lengths_for(shortest)
     ceiling = PRESETS[opt.resolved_preset(shortest)].lateral_ceiling_m
     results = []
-    for (gt, pred, _), name in zip(loaded, names, strict=True):
+    for (gt, pred, _), name, (_, p) in zip(loaded, names, pairs, strict=True):
         try:
-            results.append(evaluate_pair(gt, pred, opt, name, lengths, ceiling))
+            results.append(evaluate_one(gt, pred, opt, name, lengths, ceiling, p, start_from_gt))
         except ZjhvoError as err:
             raise type(err)(
                 f"{name}: {err.problem}", path=err.path, where=err.where, hint=err.hint
             ) from err
+    passed = [r for r in results if r.failed is None]
     report: dict[str, Any] = {
         "zjhvo": __version__,
         "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "sequences": {r.name: r.metrics for r in results},
-        "mean": _mean_of(results),
-        "pooled": _pooled_of(results, opt.dr_horizon_s),
+        "mean": _mean_of(passed),
+        "pooled": _pooled_of(passed, opt.dr_horizon_s),
+        "failed": {r.name: r.failed for r in results if r.failed is not None},
         "options": {
             **asdict(opt),
             "preset_used": preset_used,
@@ -475,7 +541,11 @@ def evaluate(
             "lengths_m": list(lengths),
         },
         "inputs": [
-            {"name": r.name, "gt": _describe_input(g, gt, tf), "pred": _describe_input(p, pr, tf)}
+            {
+                "name": r.name,
+                "gt": _describe_input(g, gt.trajectory, tf),
+                "pred": _describe_input(p, pr, tf),
+            }
             for r, (g, p), (gt, pr, tf) in zip(results, pairs, loaded, strict=True)
         ],
         "conventions": CONVENTIONS,
@@ -495,29 +565,8 @@ def evaluate(
     return report
 
 
-def _fmt(v: Any) -> str:
-    return "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f"{v:.3f}"
-
-
 def markdown_table(report: dict[str, Any]) -> str:
-    cols = [
-        ("rte_pct", "RTE %"),
-        ("rre_deg_per_100m", "RRE deg/100m"),
-        ("rte_rmse_pct", "RTE rmse %"),
-        ("rre_rmse_deg_per_100m", "RRE rmse deg/100m"),
-        ("ate_se3_m", "ATE SE3 m"),
-        ("ate_sim3_m", "ATE Sim3 m"),
-        ("rpe_trans_rmse_m", "RPE m"),
-        ("rpe_rot_rmse_deg", "RPE deg"),
-        ("dr_lateral_median_m", "DR lat. med. m"),
-    ]
-    head = "| sequence | " + " | ".join(c[1] for c in cols) + " |"
-    sep = "|" + "---|" * (len(cols) + 1)
-    rows = [head, sep]
-    for name, m in [
-        *report["sequences"].items(),
-        ("**mean**", report["mean"]),
-        ("**pooled**", report["pooled"]),
-    ]:
-        rows.append(f"| {name} | " + " | ".join(_fmt(m.get(k)) for k, _ in cols) + " |")
-    return "\n".join(rows)
+    """The report's summary table (Markdown); see ``summary``."""
+    from .summary import markdown_table as table
+
+    return table(report)

@@ -1,9 +1,16 @@
-"""The paper's tables from ``zjhvo eval`` reports: per test sequence RTE (%), RRE (deg/100 m)
-and ATE (m), then the Average column (the mean over sequences), one row per method.
+"""The paper's tables from ``zjhvo eval`` reports: one row per method, one column group per
+ground-truth sequence (RTE %, RRE deg/100 m, ATE m), then the Average column.
 
-``paper_table([("BEV-ODOM2", report), ("ours", other)], "latex")``; the sequences are the
-columns of the first report, in its order (a method that lacks one shows ``-``). ATE is the
-SE(3)-aligned one (``ate_se3_m``), as the odometry papers of this family report it.
+``paper_table([("BEV-ODOM2", report), ("ours", other)], "latex")``. Columns are the sequences of
+the reports' ground truths (a report names each sequence after its ground truth, whatever the
+prediction files are called), in the order they first appear. The Average of every row is the
+mean over the sequences *every* row has and passed, so rows stay comparable; the caption says
+which. A sequence a method lacks shows ``-``; one that failed its coverage shows its figure
+marked with a dagger and stays out of the Average. The same sequence name evaluated against
+different ground truths (another sha256) in two reports is an error. ATE is the report's
+``ate_m`` (SE(3)-aligned by default, as the odometry papers of this family report it); reports
+with different alignments are an error. Below the table: per method and sequence the coverage,
+the frame the prediction was found in, the pairing and the segment count.
 """
 
 from __future__ import annotations
@@ -13,14 +20,20 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from ..errors import ProfileError
+from ..errors import ProfileError, ZjhvoError
 
 METRICS = (
     ("rte_pct", "RTE (%)", r"$t_{rel}$ (\%)"),
     ("rre_deg_per_100m", "RRE (°/100 m)", r"$r_{rel}$ ($^\circ$/100m)"),
-    ("ate_se3_m", "ATE (m)", "ATE (m)"),
+    ("ate_m", "ATE (m)", "ATE (m)"),
 )
 FORMATS = ("markdown", "latex")
+ALIGN_TEXT = {
+    "se3": "SE(3)-aligned",
+    "sim3": "Sim(3)-aligned",
+    "se2": "SE(2)-aligned",
+    "none": "unaligned",
+}
 
 
 def _num(v: Any, digits: int) -> str:
@@ -33,6 +46,118 @@ def _tex(text: str) -> str:
     return "".join("\\" + c if c in "_%&#$" else c for c in text)
 
 
+def _value(m: dict[str, Any], key: str) -> Any:
+    if key == "ate_m" and "ate_m" not in m:
+        return m.get("ate_se3_m")  # a report written before ate_m
+    return m.get(key)
+
+
+def _segments(n: Any) -> str:
+    return f"{n} segment" + ("" if n == 1 else "s")
+
+
+def _count(seqs: list[str]) -> str:
+    return "the 1 sequence" if len(seqs) == 1 else f"the {len(seqs)} sequences"
+
+
+def _mean(vals: list[Any]) -> float:
+    ok = [float(v) for v in vals if v is not None and math.isfinite(float(v))]
+    return sum(ok) / len(ok) if ok else float("nan")
+
+
+class _Layout:
+    """The columns, the sequences of the Average, and what the caption and notes say."""
+
+    def __init__(self, rows: Sequence[tuple[str, dict[str, Any]]]) -> None:
+        self.rows = rows
+        self.seqs: list[str] = []
+        digests: dict[str, tuple[str, str]] = {}
+        aligns = set()
+        for method, rep in rows:
+            for s, m in rep["sequences"].items():
+                if s not in self.seqs:
+                    self.seqs.append(s)
+                d = m.get("gt_sha256")
+                if d:
+                    seen = digests.setdefault(s, (d, method))
+                    if seen[0] != d:
+                        raise ZjhvoError(
+                            f"sequence {s!r} of {method!r} was evaluated against another ground "
+                            f"truth than in {seen[1]!r} (sha256 {d[:12]} vs {seen[0][:12]})",
+                            hint="evaluate every method against the same ground truth",
+                        )
+                aligns.add(m.get("ate_align", "se3"))
+        if len(aligns) > 1:
+            raise ZjhvoError(
+                f"the reports align ATE differently ({sorted(aligns)})",
+                hint="evaluate every method with the same --align",
+            )
+        self.align = aligns.pop() if aligns else "se3"
+        self.common = [
+            s
+            for s in self.seqs
+            if all(s in rep["sequences"] and s not in rep.get("failed", {}) for _, rep in rows)
+        ]
+
+    def failed(self, rep: dict[str, Any], s: str) -> bool:
+        return s in rep.get("failed", {}) or rep["sequences"].get(s, {}).get("status") == "failed"
+
+    def cells(self, rep: dict[str, Any], digits: int, dagger: str) -> list[str]:
+        out = []
+        for s in self.seqs:
+            m = rep["sequences"].get(s)
+            for k, _, _ in METRICS:
+                if m is None:
+                    out.append("-")
+                else:
+                    v = _num(_value(m, k), digits)
+                    out.append(v + dagger if self.failed(rep, s) and v != "-" else v)
+        for k, _, _ in METRICS:
+            out.append(_num(_mean([_value(rep["sequences"][s], k) for s in self.common]), digits))
+        return out
+
+    def caption(self) -> str:
+        what = f"RTE (%), RRE (deg/100 m) and ATE (m, {ALIGN_TEXT.get(self.align, self.align)})"
+        if not self.common:
+            avg = "no sequence is common to every method, so there is no Average"
+        elif self.common == self.seqs:
+            avg = f"Average over {_count(self.common)} ({', '.join(self.common)})"
+        else:
+            missing = [s for s in self.seqs if s not in self.common]
+            avg = (
+                f"Average over {_count(self.common)} every method has and passed "
+                f"({', '.join(self.common)}; not {', '.join(missing)})"
+            )
+        return f"{what} per sequence; {avg}."
+
+    def notes(self) -> list[str]:
+        out = []
+        for method, rep in self.rows:
+            parts = []
+            for s, m in rep["sequences"].items():
+                cov = m.get("coverage")
+                pl = m.get("placement", {})
+                by = m.get("pairing", {}).get("by", "?")
+                parts.append(
+                    f"{s}: coverage {'-' if cov is None else f'{100 * cov:.1f} %'}, "
+                    f"{pl.get('frame', m.get('frame', '?'))} frame"
+                    + (
+                        f" (via {pl['mapped_by']})"
+                        if pl.get("mapped_by") not in (None, "none")
+                        else ""
+                    )
+                    + f", paired by {'stamp' if by == 'stamps' else by}, "
+                    + _segments(m.get("segments"))
+                    + (" (failed)" if self.failed(rep, s) else "")
+                )
+            out.append(f"{method}: " + "; ".join(parts))
+        if any(self.failed(rep, s) for _, rep in self.rows for s in rep["sequences"]):
+            out.append(
+                "dagger: the prediction covers too little of the sequence (not in the Average)"
+            )
+        return out
+
+
 def paper_table(
     rows: Sequence[tuple[str, dict[str, Any]]], fmt: str = "markdown", digits: int = 2
 ) -> str:
@@ -41,33 +166,38 @@ def paper_table(
         raise ProfileError(f"table format {fmt!r} is unknown", hint=f"use one of {FORMATS}")
     if not rows:
         raise ProfileError("no reports to tabulate", hint="give at least one eval report")
-    seqs = list(rows[0][1]["sequences"])
-    cols = [*seqs, "Average"]
-
-    def cells(rep: dict[str, Any]) -> list[str]:
-        out = []
-        for c in cols:
-            m = rep["mean"] if c == "Average" else rep["sequences"].get(c, {})
-            out += [_num(m.get(k), digits) for k, _, _ in METRICS]
-        return out
-
+    lay = _Layout(rows)
+    cols = [*lay.seqs, "Average"]
     if fmt == "markdown":
         head = "| method | " + " | ".join(f"{c} {lab}" for c in cols for _, lab, _ in METRICS)
         lines = [head + " |", "|---|" + "---:|" * (len(cols) * len(METRICS))]
-        lines += [f"| {name} | " + " | ".join(cells(rep)) + " |" for name, rep in rows]
+        lines += [
+            f"| {name} | " + " | ".join(lay.cells(rep, digits, "†")) + " |" for name, rep in rows
+        ]
+        lines += ["", f"*{lay.caption()}*", ""]
+        lines += [f"- {n}" for n in lay.notes()]
         return "\n".join(lines) + "\n"
     spec = "l" + "|ccc" * len(cols)
     groups = " & ".join(f"\\multicolumn{{3}}{{c}}{{{_tex(c)}}}" for c in cols)
     subs = " & ".join(tex for _ in cols for _, _, tex in METRICS)
+    caption = _tex(lay.caption()).replace("(deg", "($^\\circ$")
     lines = [
+        "\\begin{table}[t]",
+        "\\centering",
         f"\\begin{{tabular}}{{{spec}}}",
         "\\hline",
         f"Method & {groups} \\\\",
         f" & {subs} \\\\",
         "\\hline",
-        *(f"{_tex(name)} & " + " & ".join(cells(rep)) + " \\\\" for name, rep in rows),
+        *(
+            f"{_tex(name)} & " + " & ".join(lay.cells(rep, digits, "$^\\dagger$")) + " \\\\"
+            for name, rep in rows
+        ),
         "\\hline",
         "\\end{tabular}",
+        f"\\caption{{{caption}}}",
+        "\\end{table}",
+        *(f"% {n}" for n in lay.notes()),
     ]
     return "\n".join(lines) + "\n"
 
@@ -86,8 +216,6 @@ def read_report(path: str | Path) -> dict[str, Any]:
     """An eval report written by ``zjhvo eval -o`` (checked for its per-sequence and mean parts)."""
     import json
 
-    from ..errors import ZjhvoError
-
     p = Path(path)
     try:
         doc = json.loads(p.read_text())
@@ -99,4 +227,6 @@ def read_report(path: str | Path) -> dict[str, Any]:
             path=p,
             hint="write one with zjhvo eval ... -o report.json",
         )
+    if not all(isinstance(m, dict) for m in doc["sequences"].values()):
+        raise ZjhvoError("a sequence of the report is not an object", path=p)
     return doc

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import logging
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +28,9 @@ from ..read.release import parse_stamp_ns
 log = logging.getLogger(__name__)
 
 
+_NUMBERED = "KITTI poses without --times"
+
+
 @dataclass(frozen=True, slots=True, eq=False)
 class Trajectory:
     """``t_ns`` ``(N,)`` int64 and ``T`` = ``T_world_body`` ``(N, 4, 4)``.
@@ -35,6 +38,8 @@ class Trajectory:
     ``T`` has rotations projected onto SO(3) (evo's metrics assume that); ``T_raw``, when set,
     keeps the matrices exactly as read (a KITTI file's 7-digit rotations are not orthonormal): the
     KITTI-protocol metrics use those, as the devkit does. ``warnings`` says what reading changed.
+    ``kind``: the format read (``tum``, ``kitti``, ``relative``, ``sequence``; empty when built in
+    code); ``stamped``: ``False`` when ``t_ns`` are frame numbers (a KITTI file without times).
     """
 
     t_ns: np.ndarray
@@ -42,6 +47,8 @@ class Trajectory:
     name: str = ""
     T_raw: np.ndarray | None = None
     warnings: tuple[str, ...] = ()
+    kind: str = ""
+    stamped: bool = True
 
     def __len__(self) -> int:
         return len(self.t_ns)
@@ -62,7 +69,15 @@ class Trajectory:
 
     def subset(self, idx: np.ndarray) -> Trajectory:
         raw = None if self.T_raw is None else self.T_raw[idx]
-        return Trajectory(self.t_ns[idx], self.T[idx], self.name, raw, self.warnings)
+        return replace(self, t_ns=self.t_ns[idx], T=self.T[idx], T_raw=raw)
+
+    def with_stamps(self, t_ns: np.ndarray, note: str = "") -> Trajectory:
+        """The same poses at other stamps (``(N,)`` int64), e.g. a KITTI file paired by index."""
+        t = np.asarray(t_ns, dtype=np.int64)
+        if t.shape != self.t_ns.shape:
+            raise ValueError(f"{t.size} stamps for {len(self)} poses")
+        kept = tuple(w for w in self.warnings if not w.startswith(_NUMBERED))
+        return replace(self, t_ns=t, stamped=True, warnings=(*kept, note) if note else kept)
 
     def transformed(self, S: np.ndarray, scale: float = 1.0) -> Trajectory:
         """``S @ T`` with positions scaled by ``scale`` first (a new trajectory)."""
@@ -73,13 +88,13 @@ class Trajectory:
             return S @ T
 
         raw = None if self.T_raw is None else apply(self.T_raw)
-        return Trajectory(self.t_ns, apply(self.T), self.name, raw, self.warnings)
+        return replace(self, T=apply(self.T), T_raw=raw)
 
     def with_frames(self, C_world: np.ndarray, C_body: np.ndarray) -> Trajectory:
         """``C_world @ T @ inv(C_body)``: the same motion in other world and body axes."""
         Cb_inv = np.linalg.inv(C_body)
         raw = None if self.T_raw is None else C_world @ self.T_raw @ Cb_inv
-        return Trajectory(self.t_ns, C_world @ self.T @ Cb_inv, self.name, raw, self.warnings)
+        return replace(self, T=C_world @ self.T @ Cb_inv, T_raw=raw)
 
     def write_tum(self, path: str | Path) -> None:
         q = rotmat_to_quat(self.T[:, :3, :3])
@@ -163,7 +178,7 @@ def read_trajectory(
         root, name = s.split("::", 1)
         seq = Root(root)[name]
         ok = seq.has_pose
-        return Trajectory(np.asarray(seq.t_ns)[ok], seq.T_map_ego[ok], name)
+        return Trajectory(np.asarray(seq.t_ns)[ok], seq.T_map_ego[ok], name, kind="sequence")
     path = Path(s)
     rows = _rows(path)
     if not rows:
@@ -194,7 +209,8 @@ def read_trajectory(
                     path=path,
                     hint="is this a TUM file (timestamp x y z qx qy qz qw)?",
                 )
-            return _sorted(Trajectory(t, make_T(v[:, :3], q), path.stem), path, lines)
+            tum = Trajectory(t, make_T(v[:, :3], q), path.stem, kind="tum")
+            return _sorted(tum, path, lines)
         if cols == 12:
             m = np.array([[float(x) for x in r] for _, r in rows]).reshape(-1, 3, 4)
             if not np.all(np.isfinite(m)):
@@ -210,16 +226,19 @@ def read_trajectory(
                         path=times,
                         hint="give the times.txt of the same sequence",
                     )
+                stamped = True
                 notes: tuple[str, ...] = ()
             else:
                 t = np.arange(len(T), dtype=np.int64)  # frame numbers
+                stamped = False
                 notes = (
-                    "KITTI poses without --times: numbered, not stamped; the dead-reckoning "
-                    "horizons (seconds) need the sequence's times.txt",
+                    f"{_NUMBERED}: numbered, not stamped; the dead-reckoning horizons (seconds) "
+                    "need the sequence's times.txt",
                 )
             P = T.copy()
             P[:, :3, :3] = project_so3(T[:, :3, :3])
-            return _sorted(Trajectory(t, P, path.stem, T, notes), path, lines)
+            kitti = Trajectory(t, P, path.stem, T, notes, kind="kitti", stamped=stamped)
+            return _sorted(kitti, path, lines)
         if cols == 5:
             ti, _ = parse_stamps([r[0] for _, r in rows], path)
             tj, _ = parse_stamps([r[1] for _, r in rows], path)
@@ -248,7 +267,7 @@ def _sorted(tr: Trajectory, path: Path, lines: np.ndarray) -> Trajectory:
         tr = tr.subset(order[~dup])
     for w in notes[len(tr.warnings) :]:
         log.warning("%s: %s", path, w)
-    return Trajectory(tr.t_ns, tr.T, tr.name, tr.T_raw, tuple(notes))
+    return replace(tr, warnings=tuple(notes))
 
 
 def chain_relative(
@@ -272,22 +291,16 @@ def chain_relative(
     T[0] = np.eye(4) if start is None else start
     for k in range(len(ti)):
         T[k + 1] = T[k] @ step[k]
-    return Trajectory(np.concatenate([ti[:1], tj]), T, name)
+    return Trajectory(np.concatenate([ti[:1], tj]), T, name, kind="relative")
 
 
-def associate(
-    ref: Trajectory,
-    est: Trajectory,
-    max_dt_ns: int = 10_000_000,
-    min_matches: int = 10,
-    min_share: float = 0.5,
-) -> tuple[Trajectory, Trajectory]:
-    """Match each estimated pose to the reference pose nearest in time (within ``max_dt_ns``).
-
-    Raises ``ZjhvoError`` when fewer than ``min_matches`` or ``min_share`` of the estimates match.
-    """
+def match_indices(
+    ref: Trajectory, est: Trajectory, max_dt_ns: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(ref index, est index)`` of the estimated poses matched to the reference pose nearest in
+    time (within ``max_dt_ns``), at most one estimate per reference pose, in time order."""
     if len(ref) == 0 or len(est) == 0:
-        raise ZjhvoError("a trajectory is empty")
+        return np.zeros(0, int), np.zeros(0, int)
     k = (
         np.clip(np.searchsorted(ref.t_ns, est.t_ns), 1, len(ref) - 1)
         if len(ref) > 1
@@ -300,13 +313,55 @@ def associate(
     ok = dt <= max_dt_ns
     _, first = np.unique(k[ok], return_index=True)  # one estimate per reference pose
     idx = np.nonzero(ok)[0][first]
-    n = idx.size
-    if n < min_matches or n < min_share * len(est):
+    return k[idx], idx
+
+
+def _span(tr: Trajectory) -> str:
+    if not tr.stamped:
+        return f"frames 0..{len(tr) - 1}"
+    return f"{tr.t_ns[0] / 1e9:.3f}..{tr.t_ns[-1] / 1e9:.3f} s"
+
+
+def associate(
+    ref: Trajectory,
+    est: Trajectory,
+    max_dt_ns: int = 10_000_000,
+    min_matches: int = 10,
+    min_share: float = 0.5,
+) -> tuple[Trajectory, Trajectory]:
+    """Match each estimated pose to the reference pose nearest in time (within ``max_dt_ns``).
+
+    Raises ``ZjhvoError`` when either trajectory holds fewer than ``min_matches`` poses, or fewer
+    than ``min_matches`` or ``min_share`` of the estimates match.
+    """
+    a, b = match_indices(ref, est, max_dt_ns)
+    check_matches(ref, est, a.size, max_dt_ns, min_matches, min_share)
+    return ref.subset(a), est.subset(b)
+
+
+def check_matches(
+    ref: Trajectory,
+    est: Trajectory,
+    matched: int,
+    max_dt_ns: int,
+    min_matches: int = 10,
+    min_share: float = 0.5,
+) -> None:
+    """The errors of ``associate``, each stating the real problem."""
+    for what, tr in (("ground truth", ref), ("prediction", est)):
+        if len(tr) < min_matches:
+            raise ZjhvoError(
+                f"the {what} holds {len(tr)} pose{'s' * (len(tr) != 1)}: the metrics need at "
+                f"least {min_matches}",
+                hint=f"give a {what} of the whole sequence",
+            )
+    if matched < min_matches or matched < min_share * len(est):
         raise ZjhvoError(
-            f"only {n} of {len(est)} estimated poses match a reference pose within {max_dt_ns / 1e6:g} ms",
-            hint="check that both use the same clock and unit (TUM stamps are seconds), or raise --max-dt-ms",
+            f"only {matched} of {len(est)} estimated poses match a ground-truth pose within "
+            f"{max_dt_ns / 1e6:g} ms (prediction {_span(est)}, ground truth {_span(ref)})",
+            hint="check that both use the same clock and unit (TUM stamps are seconds), or raise "
+            "--max-dt-ms",
         )
-    return ref.subset(k[idx]), est.subset(idx)
 
 
 def umeyama(

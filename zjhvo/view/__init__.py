@@ -201,15 +201,21 @@ def _check_pair(seq: Any, pair: tuple[int, int]) -> None:
 
 
 def _aligned_prediction(seq: Any, opt: ViewOptions) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The prediction matched to the sequence by stamp and aligned as ``zjhvo eval`` aligns it:
-    ``(t_ns, T_aligned (M, 4, 4), position error (M,))``."""
-    from ..evaluation.run import EvalOptions, evaluate_pair
-    from ..evaluation.trajectory import Trajectory, read_trajectory
+    """The prediction paired with the sequence, placed onto its frame and aligned as ``zjhvo
+    eval`` does: ``(t_ns, T_aligned (M, 4, 4), position error (M,))``."""
+    from ..evaluation.ground_truth import read_sequence_gt
+    from ..evaluation.run import EvalOptions, evaluate_one
+    from ..evaluation.trajectory import read_trajectory
 
-    ok = np.asarray(seq.has_pose, bool)
-    gt = Trajectory(np.asarray(seq.t_ns)[ok], seq.T_map_ego[ok], seq.dir.name)
-    pred = read_trajectory(opt.pred, times=opt.times, start=gt.T[0])  # type: ignore[arg-type]
-    res = evaluate_pair(gt, pred, EvalOptions(align=opt.align), name=seq.dir.name)
+    gt = read_sequence_gt(seq.dir.parent, seq.dir.name)
+    pred = read_trajectory(opt.pred, times=opt.times)  # type: ignore[arg-type]
+    res = evaluate_one(
+        gt,
+        pred,
+        EvalOptions(align=opt.align, min_coverage=0),
+        seq.dir.name,
+        pred_path=str(opt.pred),
+    )
     al = res.est_aligned
     err = np.linalg.norm(res.ref.T[:, :3, 3] - al.T[:, :3, 3], axis=1)
     return np.asarray(al.t_ns), al.T, err

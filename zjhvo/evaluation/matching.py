@@ -1,0 +1,124 @@
+"""Pairing a prediction with its ground truth: by stamp, or by index for files without stamps,
+and how much of the ground truth the prediction covers."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ZjhvoError
+from .ground_truth import GroundTruth
+from .trajectory import Trajectory, check_matches, match_indices
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Match:
+    """A prediction matched to its ground truth.
+
+    ``ref``, ``est``: the associated poses (pose k of one is pose k of the other), ``est`` in the
+    frame it was read in; ``pairing``: ``stamps`` or ``index``, with ``pairing_note`` saying how;
+    ``stride``: the prediction's step in ground-truth poses (8 for every 8th frame; the mean step
+    without gaps); ``expected``: the ground-truth poses at that stride over the whole sequence;
+    ``coverage``: matched / expected (1 for a prediction of every frame at its stride)."""
+
+    ref: Trajectory
+    est: Trajectory
+    pairing: str
+    pairing_note: str
+    gt_poses: int
+    stride: float
+    expected: int
+    coverage: float
+
+    @property
+    def matched(self) -> int:
+        return len(self.ref)
+
+
+def _no_stamps(pred: Trajectory, path: str, gt: GroundTruth, what: str, n_gt: int) -> ZjhvoError:
+    return ZjhvoError(
+        f"{len(pred)} poses without stamps (a KITTI file) for {what} of {n_gt}: they cannot be "
+        "paired by index",
+        path=path,
+        hint="give --times (the sequence's times.txt) to pair them by stamp, or one pose per frame",
+    )
+
+
+def pair_by_index(gt: GroundTruth, pred: Trajectory, pred_path: str = "") -> tuple[Trajectory, str]:
+    """A prediction without stamps given the ground truth's stamps, pose k to frame k."""
+    n = len(pred)
+    if gt.is_sequence and gt.frame_t_ns is not None:
+        if n == gt.frames:
+            return pred.with_stamps(gt.frame_t_ns), (
+                f"by index: {n} poses, one per frame of {gt.name}"
+            )
+        if n == len(gt.trajectory):
+            return pred.with_stamps(gt.trajectory.t_ns), (
+                f"by index: {n} poses, one per frame of {gt.name} with a pose"
+            )
+        what = f"the sequence {gt.name}"
+        if gt.frames != len(gt.trajectory):
+            what += f" ({len(gt.trajectory)} with a pose)"
+        raise _no_stamps(pred, pred_path, gt, what + ", frames", gt.frames)
+    if gt.trajectory.stamped:
+        if n == len(gt.trajectory):
+            return pred.with_stamps(
+                gt.trajectory.t_ns
+            ), f"by index: {n} poses, one per pose of {gt.name}"
+        raise _no_stamps(
+            pred, pred_path, gt, f"the ground truth {gt.name}, poses", len(gt.trajectory)
+        )
+    if n > len(gt.trajectory):
+        raise ZjhvoError(
+            f"{n} poses for the {len(gt.trajectory)} frames of the ground truth {gt.spec}",
+            path=pred_path,
+            hint="give the prediction of the same sequence (the KITTI devkit needs one pose per "
+            "frame)",
+        )
+    return pred, f"by index: frame k of both files (neither has stamps; {n} poses)"
+
+
+def match(
+    gt: GroundTruth,
+    pred: Trajectory,
+    max_dt_ns: int,
+    pred_path: str = "",
+    min_matches: int = 10,
+) -> Match:
+    """``pred`` matched to ``gt`` (see ``Match``); ``ZjhvoError`` when they cannot be paired."""
+    ref_all = gt.trajectory
+    if not pred.stamped:
+        est_all, note = pair_by_index(gt, pred, pred_path)
+        pairing = "index"
+    elif not ref_all.stamped:
+        raise ZjhvoError(
+            f"the ground truth {gt.spec} has no stamps (a KITTI file) and the prediction has",
+            path=Path(pred_path) if pred_path else None,
+            hint="give --times (the sequence's times.txt), or the ground truth as a converted "
+            "sequence (--root ROOT)",
+        )
+    else:
+        est_all, pairing = pred, "stamps"
+        note = f"by stamp, within {max_dt_ns / 1e6:g} ms"
+    a, b = match_indices(ref_all, est_all, max_dt_ns)
+    check_matches(ref_all, est_all, a.size, max_dt_ns, min_matches)
+    steps = np.diff(a)
+    if steps.size:
+        med = float(np.median(steps))
+        stride = float(np.mean(steps[steps <= 2 * med]))
+    else:
+        stride = 1.0
+    expected = int(np.floor((len(ref_all) - 1) / stride + 1e-9)) + 1
+    coverage = min(1.0, a.size / expected)
+    return Match(
+        ref_all.subset(a),
+        est_all.subset(b),
+        pairing,
+        note,
+        len(ref_all),
+        stride,
+        expected,
+        coverage,
+    )

@@ -1,0 +1,134 @@
+"""``EvalOptions``: every option of ``zjhvo eval``, checked on construction."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ..errors import ProfileError
+from .frames import FRAMES, SCORE_FRAMES
+from .metrics import ARITHMETICS, KITTI_LENGTHS_M, RPE_PAIRINGS
+from .presets import PRESETS
+
+PRESET_CHOICES = ("auto", *PRESETS)
+ALIGNS = ("se3", "sim3", "se2", "none")
+RPE_UNITS = ("m", "frames")
+MIN_SEGMENTS = 10  # fewer RTE/RRE segments than this give a warning
+
+
+@dataclass(frozen=True, slots=True)
+class EvalOptions:
+    """Options of ``evaluate`` (checked on construction).
+
+    ``preset``: a dataset of the paper (``kitti``, ``oxford``, ``nclt``: 100..800 m; ``zjhvo``:
+    10..80 m; each with its dead-reckoning ceiling, see ``presets``), ``short`` (10..80 m, no
+    ceiling) or ``auto`` (``kitti`` when every ground truth is longer than 100 m, else
+    ``short``); ``lengths_m`` overrides the segment lengths.
+    ``frame``: the frame of the prediction files (``auto``: told from their motion; ``ego``;
+    ``camera``; ``gt``: the dataset's ground-truth body of a converted sequence; see ``frames``).
+    ``score_frame``: against a converted sequence, ``ego`` (DESIGN's default) scores in its ego
+    frame; ``gt`` scores RTE, RRE, ATE and RPE in the body its dataset publishes its ground truth
+    in (KITTI's camera 0, NCLT's body, Oxford's INS), so KITTI's figures are the devkit's on
+    ``poses/NN.txt``. SE(2) ATE and the lateral error are always in the ego frame (z up).
+    ``align``: the alignment of ``ate_m`` (the table's ATE) and of the plots.
+    ``rpe_pairs``: whose path the RPE pairs are taken on (``estimate``: evo's default).
+    ``min_coverage``: a sequence whose prediction covers less of its ground truth fails.
+    ``kitti_arithmetic``: ``devkit`` (float32 steps, as the C++ devkit) or ``float64``.
+    """
+
+    preset: str = "auto"
+    lengths_m: tuple[float, ...] | None = None
+    step: int = 10
+    align: str = "se3"  # se3 | sim3 | se2 | none
+    scale_first_m: float | None = None  # monocular: scale the prediction on the first N m first
+    max_dt_ms: float = 10.0
+    dr_horizon_s: float = 10.0
+    dr_horizons_s: tuple[float, ...] = (5.0, 10.0, 15.0, 20.0, 25.0, 30.0)
+    dr_starts: int = 500
+    drift_window_m: float = 10.0
+    rpe_delta: float = 1.0
+    rpe_unit: str = "m"  # m | frames
+    rpe_pairs: str = "estimate"  # estimate (evo's default) | reference
+    frame: str = "auto"  # auto | ego | camera | gt
+    score_frame: str = "ego"  # ego | gt
+    min_coverage: float = 0.95
+    kitti_arithmetic: str = "devkit"  # devkit | float64
+
+    def __post_init__(self) -> None:
+        def bad(what: str, hint: str) -> None:
+            raise ProfileError(f"eval option {what}", hint=hint)
+
+        if self.preset not in PRESET_CHOICES:
+            bad(f"preset {self.preset!r} is unknown", f"use one of {PRESET_CHOICES}")
+        if self.lengths_m is not None and (
+            not self.lengths_m or any(not (x > 0) for x in self.lengths_m)
+        ):
+            bad(
+                f"lengths_m {self.lengths_m} must be positive numbers",
+                "e.g. lengths_m=(10, 20, 40)",
+            )
+        if self.step < 1:
+            bad(
+                f"step {self.step} must be >= 1", "the devkit uses 10 (one start a second at 10 Hz)"
+            )
+        if self.align not in ALIGNS:
+            bad(f"align {self.align!r} is unknown", f"use one of {ALIGNS}")
+        if self.scale_first_m is not None and not self.scale_first_m > 0:
+            bad(f"scale_first_m {self.scale_first_m} must be > 0", "e.g. 10 (metres)")
+        if not self.max_dt_ms >= 0:
+            bad(f"max_dt_ms {self.max_dt_ms} must be >= 0", "e.g. 10")
+        if self.rpe_unit not in RPE_UNITS:
+            bad(f"rpe_unit {self.rpe_unit!r} is unknown", f"use one of {RPE_UNITS}")
+        if not self.rpe_delta > 0 or (
+            self.rpe_unit == "frames" and self.rpe_delta != int(self.rpe_delta)
+        ):
+            bad(
+                f"rpe_delta {self.rpe_delta} must be > 0 (whole frames for unit 'frames')",
+                "e.g. 1 (m) or 10 (frames)",
+            )
+        if self.rpe_pairs not in RPE_PAIRINGS:
+            bad(f"rpe_pairs {self.rpe_pairs!r} is unknown", f"use one of {RPE_PAIRINGS}")
+        if self.frame not in FRAMES:
+            bad(f"frame {self.frame!r} is unknown", f"use one of {FRAMES}")
+        if self.score_frame not in SCORE_FRAMES:
+            bad(f"score_frame {self.score_frame!r} is unknown", f"use one of {SCORE_FRAMES}")
+        if not 0 <= self.min_coverage <= 1:
+            bad(f"min_coverage {self.min_coverage} must be within 0..1", "e.g. 0.95")
+        if self.kitti_arithmetic not in ARITHMETICS:
+            bad(
+                f"kitti_arithmetic {self.kitti_arithmetic!r} is unknown",
+                f"use one of {ARITHMETICS}",
+            )
+        if self.dr_starts < 1 or any(not h > 0 for h in (self.dr_horizon_s, *self.dr_horizons_s)):
+            bad("dead-reckoning horizons must be > 0 s and dr_starts >= 1", "e.g. dr_horizon_s=10")
+        if not self.drift_window_m > 0:
+            bad(f"drift_window_m {self.drift_window_m} must be > 0", "e.g. 10")
+
+    @property
+    def lengths(self) -> tuple[float, ...]:
+        """The segment lengths of a fixed preset (``auto`` resolves per evaluation: ``lengths_for``)."""
+        return self.lengths_for(float("inf"))[0]
+
+    def lengths_for(self, shortest_path_m: float) -> tuple[tuple[float, ...], str, str]:
+        """``(lengths, preset used, why)`` for ground truths whose shortest path is given."""
+        if self.lengths_m:
+            return tuple(float(x) for x in self.lengths_m), "custom", "lengths_m given"
+        if self.preset != "auto":
+            return PRESETS[self.preset].lengths_m, self.preset, "asked for"
+        name = self.resolved_preset(shortest_path_m)
+        if name == "kitti":
+            return (
+                PRESETS[name].lengths_m,
+                name,
+                f"auto: shortest ground truth {shortest_path_m:.0f} m > 100 m",
+            )
+        return (
+            PRESETS[name].lengths_m,
+            name,
+            f"auto: shortest ground truth {shortest_path_m:.0f} m <= 100 m (indoor)",
+        )
+
+    def resolved_preset(self, shortest_path_m: float) -> str:
+        """The preset ``auto`` stands for, given the shortest ground truth."""
+        if self.preset != "auto":
+            return self.preset
+        return "kitti" if shortest_path_m > KITTI_LENGTHS_M[0] else "short"

@@ -1,0 +1,117 @@
+"""The human-readable summary of an eval report: one table row per sequence (with its coverage,
+segment count and frame), then notes on how each prediction was paired and placed, warnings and
+failures. ``zjhvo eval`` prints these; nothing here computes a metric."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+ALIGN_NAMES = {"se3": "SE3", "sim3": "Sim3", "se2": "SE2", "none": "unaligned"}
+
+
+def _segments(n: Any, what: str = "segment") -> str:
+    return f"{n} {what}" + ("" if n == 1 else "s")
+
+
+def _fmt(v: Any, digits: int = 3) -> str:
+    return (
+        "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f"{v:.{digits}f}"
+    )
+
+
+def _cov(m: dict[str, Any]) -> str:
+    c = m.get("coverage")
+    return "-" if c is None else f"{100 * c:.1f}"
+
+
+def markdown_table(report: dict[str, Any]) -> str:
+    """Per sequence, then ``mean`` and ``pooled``: RTE/RRE (mean and RMSE), ATE (the report's
+    alignment, and Sim3), RPE, the lateral error, segments, coverage (%) and frame."""
+    align = report.get("options", {}).get("align", "se3")
+    cols = [
+        ("rte_pct", "RTE %"),
+        ("rre_deg_per_100m", "RRE deg/100m"),
+        ("rte_rmse_pct", "RTE rmse %"),
+        ("rre_rmse_deg_per_100m", "RRE rmse deg/100m"),
+        ("ate_m", f"ATE {ALIGN_NAMES.get(align, align)} m"),
+        ("ate_sim3_m", "ATE Sim3 m"),
+        ("rpe_trans_rmse_m", "RPE m"),
+        ("rpe_rot_rmse_deg", "RPE deg"),
+        ("dr_lateral_median_m", "DR lat. med. m"),
+    ]
+    head = "| sequence | " + " | ".join(c[1] for c in cols) + " | segments | coverage % | frame |"
+    sep = "|" + "---|" * (len(cols) + 4)
+    rows = [head, sep]
+    failed = report.get("failed", {})
+    for name, m in report["sequences"].items():
+        mark = " (failed)" if name in failed else ""
+        frame = m.get("placement", {}).get("frame", m.get("frame", "-"))
+        rows.append(
+            f"| {name}{mark} | "
+            + " | ".join(
+                _fmt(m.get(k, m.get("ate_se3_m") if k == "ate_m" else None)) for k, _ in cols
+            )
+            + f" | {m.get('segments', '-')} | {_cov(m)} | {frame} |"
+        )
+    for label, key in (("**mean**", "mean"), ("**pooled**", "pooled")):
+        m = report[key]
+        rows.append(
+            f"| {label} | "
+            + " | ".join(_fmt(m.get(k)) for k, _ in cols)
+            + f" | {m.get('segments', '-')} | | |"
+        )
+    return "\n".join(rows)
+
+
+def notes(report: dict[str, Any]) -> list[str]:
+    """One line per fact a reader of the table needs: the preset and lengths, per sequence how
+    the prediction was paired, which frame it was found in and how, what it was scored in, its
+    coverage, skipped lengths, and what the mean covers."""
+    o = report.get("options", {})
+    out = []
+    if o.get("preset_used") not in (None, "custom"):
+        out.append(f"segment lengths of preset {o['preset_used']} ({o.get('preset_reason', '')})")
+    for name, m in report["sequences"].items():
+        pl = m.get("placement", {})
+        pairing = m.get("pairing", {})
+        out.append(
+            f"{name}: paired {pairing.get('how', '?')}; {m.get('poses_matched')} of "
+            f"{m.get('expected_poses')} ground-truth poses ({_cov(m)} % coverage"
+            + (f", every {m['stride']:g}th frame" if m.get("stride", 1) > 1.001 else "")
+            + ")"
+        )
+        mapped = {"T_ego_gt": "mapped through T_ego_gt", "axes": "axes turned", "none": "as read"}
+        out.append(
+            f"{name}: prediction in the {pl.get('frame', '?')} frame ({pl.get('how', '?')}); "
+            f"{mapped.get(pl.get('mapped_by', ''), pl.get('mapped_by', ''))}; scored in "
+            f"{m.get('scored_in', '?')}; {_segments(m.get('segments'), 'RTE/RRE segment')}"
+        )
+        if m.get("lengths_skipped_m"):
+            tip = "; --preset short suits indoor runs" if o.get("preset_used") == "kitti" else ""
+            out.append(
+                f"{name}: segment lengths {m['lengths_skipped_m']} m exceed the trajectory "
+                f"({m['path_length_m']:.0f} m) and were skipped{tip}"
+            )
+    mean = report.get("mean", {})
+    if report.get("failed"):
+        out.append(
+            f"mean and pooled cover the {mean.get('sequences', 0)} sequences that passed: "
+            + (", ".join(mean.get("names", [])) or "none")
+        )
+    return out
+
+
+def warnings(report: dict[str, Any]) -> list[str]:
+    """Every warning of the report, each prefixed with what it is about."""
+    out = []
+    for name, m in report["sequences"].items():
+        out += [f"{name}: {w}" for w in m.get("warnings", [])]
+    for inp in report.get("inputs", []):
+        for side in ("gt", "pred"):
+            out += [f"{inp[side]['spec']}: {w}" for w in inp[side].get("warnings", [])]
+    return out
+
+
+def failures(report: dict[str, Any]) -> list[str]:
+    return [f"{name}: {why}" for name, why in report.get("failed", {}).items()]
