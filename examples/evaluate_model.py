@@ -15,6 +15,7 @@ from torch.utils.data import DataLoader
 
 from zjhvo import FrameDataset, collate
 from zjhvo.evaluation.run import EvalOptions, evaluate, markdown_table
+from zjhvo.evaluation.summary import notes, warnings
 from zjhvo.evaluation.writer import RelativePredictionWriter
 
 
@@ -73,6 +74,8 @@ def main() -> None:
         plots=out,
     )
     print(markdown_table(rep))
+    for line in notes(rep) + [f"warning: {w}" for w in warnings(rep)]:
+        print(line)
     print(f"report: {out / 'report.json'}; plots: {', '.join(rep['plots'])}")
 
 
