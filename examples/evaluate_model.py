@@ -68,13 +68,13 @@ def main() -> None:
         pairs.append((f"{root}::{name}", pred))
     rep = evaluate(
         pairs,
-        EvalOptions(preset="short"),
+        EvalOptions(preset="zjhvo"),
         names=list(ds.names),
         output=out / "report.json",
         plots=out,
     )
     print(markdown_table(rep))
-    for line in notes(rep) + [f"warning: {w}" for w in warnings(rep)]:
+    for line in [f"note: {n}" for n in notes(rep)] + [f"warning: {w}" for w in warnings(rep)]:
         print(line)
     print(f"report: {out / 'report.json'}; plots: {', '.join(rep['plots'])}")
 

@@ -199,6 +199,7 @@ def test_kitti_published_poses_against_the_converted_sequence_in_the_cli(cases) 
         assert "prediction in the camera frame (detected from the motion" in r.output
         assert "mapped through T_ego_gt" in r.output and "100.0 % coverage" in r.output
         assert ("by index" in r.output) == (not extra)
+        assert "numbered, not stamped" not in r.output  # paired by index: it has stamps
 
 
 def test_scored_in_the_ground_truths_body_equals_the_devkit_on_the_published_files(cases) -> None:
@@ -327,6 +328,35 @@ def test_a_partial_prediction_fails_its_coverage(cases) -> None:
         + ["--times", str(times), "--min-coverage", "0.4"],
     )
     assert r.exit_code == 0, r.output
+    # the sequence's whole times.txt with the first half of its poses: frames 0..74, failing
+    r = CliRunner().invoke(
+        main,
+        ["eval", "kitti_09", str(pred), "--root", str(c.root), "--preset", "short"]
+        + ["--times", str(c.times())],
+    )
+    assert r.exit_code == 1 and "75 poses for the 150 stamps of times.txt" in r.output
+    assert "covers 75 of 150" in r.output
+
+
+def test_a_times_file_of_another_clock_is_not_silent(cases, tmp_path: Path) -> None:
+    """The right number of stamps at twice the spacing: half the prediction matches nothing."""
+    c = cases["kitti"]
+    pred = _kitti(tmp_path / "p.txt", c.in_frame(_drifted(c.T), "camera"))
+    wrong = _times(tmp_path / "t2.txt", c.t_ns[0] + 2 * (c.t_ns - c.t_ns[0]))
+    rep = evaluate([(c.gt, pred)], OPT, times=[wrong])
+    w = rep["sequences"]["kitti_09"]["warnings"]
+    assert any("75 of 150 predicted poses match no ground-truth pose" in x for x in w), w
+
+
+def test_a_frame_the_motion_contradicts_gives_a_warning(cases, tmp_path: Path) -> None:
+    c = cases["kitti"]
+    pred = c.kitti_src / "poses" / "09.txt"  # camera axes
+    rep = evaluate([(c.gt, pred)], EvalOptions(preset="short", frame="ego"))
+    w = rep["sequences"]["kitti_09"]["warnings"]
+    assert any(
+        "--frame ego was given, but the prediction's motion says camera axes" in x for x in w
+    )
+    assert not evaluate([(c.gt, pred)], OPT)["sequences"]["kitti_09"]["warnings"]
 
 
 def test_a_prediction_at_a_stride_covers_its_frames(cases) -> None:
@@ -386,18 +416,42 @@ def test_table_rows_are_methods_and_columns_the_ground_truths(cases, tmp_path: P
     cells_a = [x.strip() for x in row_a.split("|")[1:-1]]
     assert cells_a[7] == f"{a['sequences']['kitti_09']['rte_pct']:.2f}"
     assert cells_b[7] == cells_b[1]
-    assert f"Average over the 1 sequence every method has and passed (kitti_09; not {z.seq})" in md
+    assert (
+        f"Average over the 1 sequence every method has with all three figures (kitti_09; not {z.seq})"
+        in md
+    )
     assert "coverage 100.0 %" in md and "segments" in md
     r = CliRunner().invoke(main, ["table", str(tmp_path / "a.json"), str(tmp_path / "b.json")])
     assert r.exit_code == 0 and r.output == paper_table([("a", a), ("b", b)])
     # the baseline first: the columns are still every ground truth's, in order of appearance
     head = paper_table([("baseline", b), ("ours", a)]).splitlines()[0]
     assert head.index("kitti_09 RTE") < head.index(f"{z.seq} RTE") < head.index("Average RTE")
+    # reports scored otherwise are not comparable
+    for key, value in (("lengths_m", [100.0]), ("score_frame", "gt"), ("align", "sim3")):
+        other = json.loads(json.dumps(b))
+        other["options"][key] = value
+        with pytest.raises(ZjhvoError, match=f"scored differently \\({key}"):
+            paper_table([("ours", a), ("x", other)])
     # the same name against another ground truth is an error
     other = json.loads(json.dumps(b))
     other["sequences"]["kitti_09"]["gt_sha256"] = "0" * 64
     with pytest.raises(ZjhvoError, match="another ground truth"):
         paper_table([("ours", a), ("x", other)])
+
+
+def test_the_average_is_over_one_set_of_sequences_for_every_column(cases, tmp_path: Path) -> None:
+    """A sequence without RTE (too short for its lengths) stays out of every Average column, and
+    the caption and the report's mean say so."""
+    k, n = cases["kitti"], cases["nclt"]  # 45 m and 26 m
+    opt = EvalOptions(lengths_m=(30.0,))
+    preds = [_tum(tmp_path / f"{c.name}.tum", c.t_ns, _drifted(c.T, 1.02)) for c in (k, n)]
+    rep = evaluate([(k.gt, preds[0]), (n.gt, preds[1])], opt)
+    assert rep["sequences"][n.seq]["rte_pct"] is None and rep["sequences"][n.seq]["ate_m"] > 0
+    assert rep["mean"]["left_out"]["rte_pct"] == [n.seq] and "ate_m" not in rep["mean"]["left_out"]
+    md = paper_table([("ours", rep)])
+    row = [x.strip() for x in md.splitlines()[2].split("|")[1:-1]]
+    assert row[7:10] == row[1:4]  # the Average is kitti_09's, ATE included
+    assert f"not {n.seq})" in md and f"{n.seq}: not in the Average: a row lacks a figure" in md
 
 
 def test_align_sets_the_reported_ate_and_few_segments_warn(cases, tmp_path: Path) -> None:
@@ -419,6 +473,16 @@ def test_align_sets_the_reported_ate_and_few_segments_warn(cases, tmp_path: Path
         main, ["eval", c.seq, str(pred), "--root", str(c.root), "--preset", "kitti"]
     )
     assert r.exit_code == 0 and "warning: nclt_2012-02-02: no RTE/RRE segment" in r.output
+
+
+def test_arguments_in_the_wrong_order_say_so(cases) -> None:
+    c = cases["zjhvo"]
+    tum = c.work / "export.tum"
+    CliRunner().invoke(main, ["export-tum", str(c.root), c.seq, "-o", str(tum)])
+    r = CliRunner().invoke(main, ["eval", c.seq, str(tum)])  # no --root
+    assert r.exit_code == 2 and "needs --root ROOT" in r.output
+    r = CliRunner().invoke(main, ["eval", str(tum), c.seq, "--root", str(c.root)])  # swapped
+    assert r.exit_code == 2 and "the arguments go GT PRED" in r.output
 
 
 def test_two_poses_say_so(cases, tmp_path: Path) -> None:

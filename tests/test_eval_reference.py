@@ -276,19 +276,23 @@ def test_camera_frame_ground_truth_is_detected_for_se2_and_lateral(kitti_files, 
     assert next(iter(wrong["sequences"].values()))["ate_se2_m"] > 1.5 * m["ate_se3_m"]
 
 
-def test_rows_are_unique_and_clashes_are_errors(kitti_files, tmp_path):
-    g, _ = kitti_files[0]
+def test_rows_are_the_ground_truths_and_clashes_are_errors(kitti_files, tmp_path):
+    (g0, p0), (g1, p1) = kitti_files[0], kitti_files[1]
+    rep = evaluate([(str(g0), str(p0)), (str(g1), str(p1))])
+    assert sorted(rep["sequences"]) == ["00", "01"] and rep["mean"]["sequences"] == 2
     for d in ("a", "b"):
         (tmp_path / d).mkdir()
-        shutil.copy(kitti_files[0][1], tmp_path / d / "pred.txt")
-    rep = evaluate(
-        [(str(g), str(tmp_path / "a" / "pred.txt")), (str(g), str(tmp_path / "b" / "pred.txt"))]
-    )
-    assert sorted(rep["sequences"]) == ["a/pred", "b/pred"] and rep["mean"]["sequences"] == 2
+        shutil.copy(p0, tmp_path / d / "pred.txt")
+    # two methods on one ground truth: one report each, or the mean averages the methods
+    with pytest.raises(ZjhvoError, match="given twice") as err:
+        evaluate([(str(g0), str(tmp_path / d / "pred.txt")) for d in ("a", "b")])
+    assert "zjhvo table" in str(err.value)
     with pytest.raises(ZjhvoError, match="more than one pair"):
-        evaluate([(str(g), str(tmp_path / "a" / "pred.txt"))] * 2, names=["x", "x"])
-    with pytest.raises(ZjhvoError, match="given twice"):
-        evaluate([(str(g), str(tmp_path / "a" / "pred.txt"))] * 2)
+        evaluate([(str(g0), str(p0)), (str(g1), str(p1))], names=["x", "x"])
+    (tmp_path / "c").mkdir()
+    shutil.copy(g0, tmp_path / "c" / "00.txt")  # another ground truth, the same name
+    rep = evaluate([(str(g0), str(p0)), (str(tmp_path / "c" / "00.txt"), str(p1))])
+    assert len(rep["sequences"]) == 2  # named by their distinct paths
 
 
 def test_report_is_strict_json_with_provenance(kitti_files, tmp_path):
@@ -340,6 +344,14 @@ def test_tum_with_repeated_and_integer_nanosecond_stamps(tmp_path, caplog):
     _tum(tmp_path / "ns.txt", gt, [str(int(t)) for t in gt.t_ns])
     ns = read_trajectory(tmp_path / "ns.txt")
     np.testing.assert_array_equal(ns.t_ns, gt.t_ns)
+    # nanoseconds from 0 (fewer than 17 digits, too large for seconds) are nanoseconds too
+    rel = gt.t_ns - gt.t_ns[0]
+    _tum(tmp_path / "rel.txt", gt, [str(int(t)) for t in rel])
+    np.testing.assert_array_equal(read_trajectory(tmp_path / "rel.txt").t_ns, rel)
+    # epoch microseconds are neither, and said to be
+    _tum(tmp_path / "us.txt", gt, [str(int(t) // 1000) for t in gt.t_ns])
+    with pytest.raises(ZjhvoError, match="look like epoch microseconds"):
+        read_trajectory(tmp_path / "us.txt")
     r = CliRunner().invoke(
         main, ["eval", str(tmp_path / "ns.txt"), str(tmp_path / "dup.txt"), "--json"]
     )

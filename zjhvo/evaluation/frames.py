@@ -22,7 +22,7 @@ the motion alone: ``place`` decides it from the sense of the turns, against the 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -176,9 +176,35 @@ class Placement:
     frame: str
     how: str
     mapped_by: str
+    warning: str | None = None
 
-    def as_dict(self) -> dict[str, str]:
-        return {"frame": self.frame, "how": self.how, "mapped_by": self.mapped_by}
+    def as_dict(self) -> dict[str, str | None]:
+        return {
+            "frame": self.frame,
+            "how": self.how,
+            "mapped_by": self.mapped_by,
+            "warning": self.warning,
+        }
+
+
+def _axes_of(frame: str, E: np.ndarray | None) -> str:
+    """The axes (``ego`` or ``camera`` convention) a file in ``frame`` has."""
+    if frame == "camera" or (frame == "gt" and E is not None and is_optical(E)):
+        return "camera"
+    return "ego"
+
+
+def _told(placement: Placement, tr: Trajectory, what: str, E: np.ndarray | None) -> Placement:
+    """``placement`` as asked for, with a warning when the motion says other axes."""
+    axes = detect_axes(tr)
+    conv = axes.convention
+    if conv is None or axes.path_m < MIN_PATH_M or conv == _axes_of(placement.frame, E):
+        return placement
+    return replace(
+        placement,
+        warning=f"{placement.how} was given, but the {what}'s motion says {conv} axes "
+        f"({axes.describe()}): its figures are then those of a turned trajectory",
+    )
 
 
 def conj(tr: Trajectory, T_ego_body: np.ndarray) -> Trajectory:
@@ -236,13 +262,16 @@ def place_on_sequence(
             how += f"; z up (its turns agree with the ground truth's: correlation {r:.2f})"
         return est, Placement("ego", how, "none")
     if frame == "ego":
-        return est, Placement("ego", "--frame ego", "none")
+        return est, _told(Placement("ego", "--frame ego", "none"), est, "prediction", E)
     if frame == "camera":
-        return _camera(est, E, dataset_gt, "--frame camera")
+        placed, pl = _camera(est, E, dataset_gt, "--frame camera")
+        return placed, _told(pl, est, "prediction", E)
     if frame == "gt":
         if E is None:
-            return est, Placement("gt", "--frame gt (the ground truth is the ego itself)", "none")
-        return conj(est, E), Placement("gt", f"--frame gt ({dataset_gt})", "T_ego_gt")
+            pl = Placement("gt", "--frame gt (the ground truth is the ego itself)", "none")
+            return est, _told(pl, est, "prediction", E)
+        pl = Placement("gt", f"--frame gt ({dataset_gt})", "T_ego_gt")
+        return conj(est, E), _told(pl, est, "prediction", E)
     raise ZjhvoError(f"unknown frame {frame!r}", hint=f"use one of {FRAMES}")
 
 
@@ -265,7 +294,10 @@ def files_frame(ref: Trajectory, est: Trajectory, frame: str = "auto") -> tuple[
     if frame == "rep103":
         frame = "ego"
     if frame in ("ego", "camera"):
-        return frame, Placement(frame, f"--frame {frame} (both files)", "none")
+        pl = _told(
+            Placement(frame, f"--frame {frame} (both files)", "none"), est, "prediction", None
+        )
+        return frame, _told(pl, ref, "ground truth", None) if pl.warning is None else pl
     if frame == "gt":
         raise ZjhvoError(
             "--frame gt needs a converted sequence as ground truth (its sequence.json says where "

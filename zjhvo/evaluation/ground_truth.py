@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import LayoutError
+from ..errors import LayoutError, SourceError
 from .trajectory import Trajectory, read_trajectory
 
 #: what each dataset publishes as ground truth (``source.kind`` of sequence.json)
@@ -117,5 +117,12 @@ def read_ground_truth(spec: str | Path, times: str | Path | None = None) -> Grou
     if "::" in s and not Path(s).exists():
         root, name = s.split("::", 1)
         return read_sequence_gt(root, name)
+    if not Path(s).exists():
+        raise SourceError(
+            f"no ground truth {s}: neither a file nor a sequence",
+            path=s,
+            hint="a sequence name needs --root ROOT (or write ROOT::SEQUENCE); the arguments go "
+            "GT PRED [GT PRED ...], the ground truth first",
+        )
     tr = read_trajectory(s, times=times)
     return GroundTruth(tr, Path(s).stem, s, sha256=sha256_of(Path(s)))

@@ -21,7 +21,9 @@ class Match:
     frame it was read in; ``pairing``: ``stamps`` or ``index``, with ``pairing_note`` saying how;
     ``stride``: the prediction's step in ground-truth poses (8 for every 8th frame; the mean step
     without gaps); ``expected``: the ground-truth poses at that stride over the whole sequence;
-    ``coverage``: matched / expected (1 for a prediction of every frame at its stride)."""
+    ``coverage``: matched / expected (1 for a prediction of every frame at its stride);
+    ``pred_poses``: the prediction's poses, ``pred_denser``: whether it is sampled more densely
+    than the ground truth (then most of its poses match none, and that is no problem)."""
 
     ref: Trajectory
     est: Trajectory
@@ -31,6 +33,8 @@ class Match:
     stride: float
     expected: int
     coverage: float
+    pred_poses: int = 0
+    pred_denser: bool = False
 
     @property
     def matched(self) -> int:
@@ -112,6 +116,8 @@ def match(
         stride = 1.0
     expected = int(np.floor((len(ref_all) - 1) / stride + 1e-9)) + 1
     coverage = min(1.0, a.size / expected)
+    dt_est = np.median(np.diff(est_all.t_ns)) if len(est_all) > 1 else 0
+    dt_ref = np.median(np.diff(ref_all.t_ns)) if len(ref_all) > 1 else 0
     return Match(
         ref_all.subset(a),
         est_all.subset(b),
@@ -121,4 +127,18 @@ def match(
         stride,
         expected,
         coverage,
+        len(est_all),
+        bool(dt_est < 0.9 * dt_ref),
+    )
+
+
+def unmatched_warning(m: Match, max_dt_ns: int) -> str | None:
+    """A warning when more than 5 % of the predicted poses match no ground-truth pose although
+    the prediction is no denser than the ground truth: a wrong clock or ``--times`` file."""
+    lost = m.pred_poses - m.matched
+    if m.pred_denser or lost <= 0.05 * m.pred_poses:
+        return None
+    return (
+        f"{lost} of {m.pred_poses} predicted poses match no ground-truth pose within "
+        f"{max_dt_ns / 1e6:g} ms: a --times file or clock of another sequence?"
     )

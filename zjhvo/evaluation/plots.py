@@ -43,6 +43,14 @@ def _limits(ax: Any, x: np.ndarray, y: np.ndarray) -> None:
     ax.set_aspect("equal", adjustable="box")
 
 
+def _floor(ax: Any, values: np.ndarray, at_least: float, symmetric: bool = False) -> None:
+    """Errors at float noise (1e-8 m) are not drawn as if they were real: the axis spans at least
+    ``at_least`` (from 0, or around 0 when ``symmetric``)."""
+    top = float(np.nanmax(values)) if np.size(values) and np.isfinite(values).any() else 0.0
+    if top < at_least:
+        ax.set_ylim(-at_least if symmetric else 0.0, at_least)
+
+
 def _binned(x: np.ndarray, y: np.ndarray, bins: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Means of ``y`` per bin of ``x`` with at least three values (as the devkit's ``num > 2.5``)."""
     centres, means = [], []
@@ -74,6 +82,7 @@ def _overview(r: Any, plt: Any) -> Any:
     a = ax[0, 1]
     a.plot(d, r.curves["ate_along"], color="tab:purple")
     a.set_xlim(0, max(path_m, 1e-3))
+    _floor(a, r.curves["ate_along"], 0.01)
     a.set_xlabel("distance along the ground truth (m)")
     a.set_ylabel("position error (m)")
     a.set_title(f"position error after {align} alignment")
@@ -82,6 +91,7 @@ def _overview(r: Any, plt: Any) -> Any:
     a.plot(dr["at_m"], dr["log2_ratio"], color="tab:green")
     a.axhline(0, color="0.5", lw=0.8)
     a.set_xlim(0, max(path_m, 1e-3))
+    _floor(a, np.abs(dr["log2_ratio"]), 0.01, symmetric=True)
     a.set_xlabel("start of the window along the ground truth (m)")
     a.set_ylabel("log2(estimated / true distance)")
     a.set_title(
@@ -91,6 +101,7 @@ def _overview(r: Any, plt: Any) -> Any:
     hs = [x for x in h.horizons_s if np.isfinite(h.median_m[x])]
     a = ax[1, 1]
     a.plot(hs, [h.median_m[x] for x in hs], "o-")
+    _floor(a, np.array([h.median_m[x] for x in hs]), 0.01)
     a.set_xlabel("dead-reckoning horizon (s)")
     a.set_ylabel("median lateral error (m)")
     a.set_title(
@@ -107,12 +118,23 @@ def _devkit(r: Any, plt: Any) -> Any:
     rot = np.degrees(seg.r_err.astype(np.float64)) * 100
     fig, ax = plt.subplots(2, 2, figsize=(12, 8))
     lens = np.array(sorted(set(seg.seg_len.tolist())))
+    if not lens.size:
+        for a in ax.ravel():
+            a.text(
+                0.5,
+                0.5,
+                "no segment: the path is shorter than the shortest length",
+                ha="center",
+                va="center",
+                transform=a.transAxes,
+            )
     for row, (vals, what) in enumerate(
         ((t, "translation error (%)"), (rot, "rotation error (deg/100 m)"))
     ):
         per_len = [float(np.mean(vals[seg.seg_len == L])) for L in lens]
         a = ax[row, 0]
         a.plot(lens, per_len, "bo-")
+        _floor(a, np.array(per_len), 0.01)
         a.set_xlabel("segment length (m)")
         a.set_ylabel(what)
         a.set_title(f"{what.split(' (')[0]} vs. length ({seg.t_err.size} segments)")
@@ -122,6 +144,7 @@ def _devkit(r: Any, plt: Any) -> Any:
             bins = np.linspace(lo, hi if hi > lo else lo + 1e-6, 9)
             c, mv = _binned(speeds, vals, bins)
             a.plot(c, mv, "bo-")
+            _floor(a, mv, 0.01)
         a.set_xlabel("speed (m/s)")
         a.set_ylabel(what)
         a.set_title(f"{what.split(' (')[0]} vs. speed")

@@ -34,7 +34,7 @@ from .frames import (
     turn_agreement,
 )
 from .ground_truth import GroundTruth, read_ground_truth, sha256_of
-from .matching import Match, match
+from .matching import Match, match, unmatched_warning
 from .metrics import (
     DR_CEILINGS_M,
     SegmentErrors,
@@ -291,12 +291,16 @@ def evaluate_one(
     m["placement"] = placement.as_dict()
     m["scored_in"] = scored_in
     m["warnings"] = _warnings(m, lengths, turn_agreement(ref_f, est_f))
+    m["pred_poses"] = mt.pred_poses
+    for w in (placement.warning, unmatched_warning(mt, round(opt.max_dt_ms * 1e6))):
+        if w:
+            m["warnings"].append(w)
     failed = None
     if mt.coverage < opt.min_coverage:
         failed = (
             f"the prediction covers {mt.matched} of {mt.expected} ground-truth poses "
             f"({100 * mt.coverage:.1f} %"
-            + (f", every {mt.stride:g}th" if mt.stride > 1.001 else "")
+            + (f", at stride {mt.stride:g}" if mt.stride > 1.001 else "")
             + f"), below the minimum coverage of {100 * opt.min_coverage:g} %"
         )
     m["status"] = "failed" if failed else "ok"
@@ -356,6 +360,13 @@ def _mean_of(results: list[PairResult]) -> dict[str, Any]:
     }
     mean["sequences"] = len(results)
     mean["names"] = [r.name for r in results]
+    # a sequence without a figure (no RTE segment, no stamps for the lateral error) is left out
+    # of that figure's mean: say which
+    mean["left_out"] = {
+        key: lacking
+        for key in _MEAN_KEYS
+        if (lacking := [r.name for r in results if not math.isfinite(r.metrics[key])])
+    }
     mean["segments"] = int(sum(r.metrics["segments"] for r in results))
     return mean
 
@@ -418,27 +429,48 @@ def unique_names(paths: list[str]) -> list[str]:
     return list(paths)
 
 
-def sequence_names(gt_specs: list[str], pred_paths: list[str]) -> list[str]:
+def _same_gt(gt_specs: list[str], pred_paths: list[str]) -> None:
+    """One prediction per ground truth: a report is one method's (``zjhvo table`` joins them)."""
+    seen: dict[str, str] = {}
+    for g, p in zip(gt_specs, pred_paths, strict=True):
+        key = g if "::" in g and not Path(g).exists() else str(Path(g).resolve())
+        if key in seen:
+            raise ZjhvoError(
+                f"the ground truth {g} is given twice (with {seen[key]} and {p}): a report holds "
+                "one prediction per sequence, and its mean would average two methods",
+                hint="evaluate each method in a run of its own (-o ours.json, -o other.json) and "
+                "put them in one table with zjhvo table ours.json other.json",
+            )
+        seen[key] = p
+
+
+def sequence_names(gt_specs: list[str]) -> list[str]:
     """Row names: each ground truth's sequence (``ROOT::SEQ`` -> ``SEQ``; a file: the shortest
-    distinct part of its path); where one ground truth is given twice, the predictions' names."""
-    names: list[str | None] = []
+    distinct part of its path, ``gt/09.txt`` -> ``09``)."""
     files = [g for g in gt_specs if not ("::" in g and not Path(g).exists())]
-    file_names = (
-        dict(zip(files, unique_names(files), strict=True)) if len(set(files)) == len(files) else {}
-    )
-    for g in gt_specs:
-        if "::" in g and not Path(g).exists():
-            names.append(g.split("::", 1)[1])
-        else:
-            names.append(file_names.get(g))
-    if None not in names and len(set(names)) == len(names):
-        return [str(n) for n in names]
-    return unique_names(pred_paths)
+    file_names = dict(zip(files, unique_names(files), strict=True))
+    names = [g.split("::", 1)[1] if g not in file_names else file_names[g] for g in gt_specs]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise ZjhvoError(
+            f"two ground truths are both named {dup[0]!r} (sequences of different roots?): rows "
+            "would merge",
+            hint="give each its own name (names=...), or evaluate them in runs of their own",
+        )
+    return names
 
 
-def _describe_input(spec: str | Path, tr: Trajectory, times: str | Path | None) -> dict[str, Any]:
+def _describe_input(
+    spec: str | Path,
+    tr: Trajectory,
+    times: str | Path | None,
+    warnings: tuple[str, ...] | None = None,
+) -> dict[str, Any]:
+    """What was read from ``spec``; ``warnings``: those still true after pairing (default: the
+    reader's)."""
     s = str(spec)
-    d: dict[str, Any] = {"spec": s, "poses": len(tr), "warnings": list(tr.warnings)}
+    notes = list(tr.warnings if warnings is None else warnings)
+    d: dict[str, Any] = {"spec": s, "poses": len(tr), "warnings": notes}
     path = Path(s)
     if path.is_file():
         d["sha256"] = sha256_of(path)
@@ -494,17 +526,18 @@ def evaluate(
     """Evaluate ``(gt, pred)`` specs; returns the report (see the module text).
 
     ``names``: one unique name per pair (default: each ground truth's sequence name, see
-    ``sequence_names``). ``times``: per pair, a KITTI ``times.txt`` for 12-column files of that
+    ``sequence_names``); a ground truth given twice is an error (one method per report). ``times``: per pair, a KITTI ``times.txt`` for 12-column files of that
     pair. A sequence whose prediction covers less than ``opt.min_coverage`` of it is reported
     (``failed``) and left out of ``mean`` and ``pooled``."""
     opt = opt or EvalOptions()
     pairs = [(str(g), str(p)) for g, p in pairs]
     if not pairs:
         raise ZjhvoError("nothing to evaluate", hint="give GT PRED pairs")
+    _same_gt([g for g, _ in pairs], [p for _, p in pairs])
     if names is not None:
         _check_names(names, len(pairs))
     else:
-        names = sequence_names([g for g, _ in pairs], [p for _, p in pairs])
+        names = sequence_names([g for g, _ in pairs])
     if times is not None and len(times) not in (1, len(pairs)):
         raise ZjhvoError(
             f"{len(times)} times files for {len(pairs)} pairs",
@@ -544,7 +577,7 @@ def evaluate(
             {
                 "name": r.name,
                 "gt": _describe_input(g, gt.trajectory, tf),
-                "pred": _describe_input(p, pr, tf),
+                "pred": _describe_input(p, pr, tf, r.est.warnings),
             }
             for r, (g, p), (gt, pr, tf) in zip(results, pairs, loaded, strict=True)
         ],

@@ -35,7 +35,7 @@ def markdown_table(report: dict[str, Any]) -> str:
         ("rte_rmse_pct", "RTE rmse %"),
         ("rre_rmse_deg_per_100m", "RRE rmse deg/100m"),
         ("ate_m", f"ATE {ALIGN_NAMES.get(align, align)} m"),
-        ("ate_sim3_m", "ATE Sim3 m"),
+        ("ate_se3_m", "ATE SE3 m") if align == "sim3" else ("ate_sim3_m", "ATE Sim3 m"),
         ("rpe_trans_rmse_m", "RPE m"),
         ("rpe_rot_rmse_deg", "RPE deg"),
         ("dr_lateral_median_m", "DR lat. med. m"),
@@ -78,7 +78,7 @@ def notes(report: dict[str, Any]) -> list[str]:
         out.append(
             f"{name}: paired {pairing.get('how', '?')}; {m.get('poses_matched')} of "
             f"{m.get('expected_poses')} ground-truth poses ({_cov(m)} % coverage"
-            + (f", every {m['stride']:g}th frame" if m.get("stride", 1) > 1.001 else "")
+            + (f", at stride {m['stride']:g}" if m.get("stride", 1) > 1.001 else "")
             + ")"
         )
         mapped = {"T_ego_gt": "mapped through T_ego_gt", "axes": "axes turned", "none": "as read"}
@@ -94,6 +94,10 @@ def notes(report: dict[str, Any]) -> list[str]:
                 f"({m['path_length_m']:.0f} m) and were skipped{tip}"
             )
     mean = report.get("mean", {})
+    for key in ("rte_pct", "ate_m", "dr_lateral_median_m"):
+        lacking = mean.get("left_out", {}).get(key)
+        if lacking and len(lacking) < mean.get("sequences", 0):
+            out.append(f"mean {key} leaves out {', '.join(lacking)} (no figure)")
     if report.get("failed"):
         out.append(
             f"mean and pooled cover the {mean.get('sequences', 0)} sequences that passed: "

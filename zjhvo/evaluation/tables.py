@@ -60,9 +60,21 @@ def _count(seqs: list[str]) -> str:
     return "the 1 sequence" if len(seqs) == 1 else f"the {len(seqs)} sequences"
 
 
+def _norm(v: Any) -> Any:
+    return [float(x) for x in v] if isinstance(v, (list, tuple)) else v
+
+
 def _mean(vals: list[Any]) -> float:
     ok = [float(v) for v in vals if v is not None and math.isfinite(float(v))]
     return sum(ok) / len(ok) if ok else float("nan")
+
+
+#: options a table's rows must share to be comparable (eval report ``options``)
+SHARED_OPTIONS = ("lengths_m", "step", "kitti_arithmetic", "score_frame", "align", "scale_first_m")
+
+
+def _finite(v: Any) -> bool:
+    return v is not None and isinstance(v, (int, float)) and math.isfinite(float(v))
 
 
 class _Layout:
@@ -72,7 +84,6 @@ class _Layout:
         self.rows = rows
         self.seqs: list[str] = []
         digests: dict[str, tuple[str, str]] = {}
-        aligns = set()
         for method, rep in rows:
             for s, m in rep["sequences"].items():
                 if s not in self.seqs:
@@ -86,18 +97,40 @@ class _Layout:
                             f"truth than in {seen[1]!r} (sha256 {d[:12]} vs {seen[0][:12]})",
                             hint="evaluate every method against the same ground truth",
                         )
-                aligns.add(m.get("ate_align", "se3"))
-        if len(aligns) > 1:
-            raise ZjhvoError(
-                f"the reports align ATE differently ({sorted(aligns)})",
-                hint="evaluate every method with the same --align",
-            )
-        self.align = aligns.pop() if aligns else "se3"
-        self.common = [
+        self._check_options()
+        self.align = str(rows[0][1].get("options", {}).get("align", "se3"))
+        present = [
             s
             for s in self.seqs
-            if all(s in rep["sequences"] and s not in rep.get("failed", {}) for _, rep in rows)
+            if all(s in rep["sequences"] and not self.failed(rep, s) for _, rep in rows)
         ]
+        # one set for every Average column: the sequences with all three figures in every row
+        self.no_figure = [
+            s
+            for s in present
+            if not all(
+                _finite(_value(rep["sequences"][s], k)) for _, rep in rows for k, _, _ in METRICS
+            )
+        ]
+        self.common = [s for s in present if s not in self.no_figure]
+
+    def _check_options(self) -> None:
+        first_method, first = self.rows[0][0], self.rows[0][1].get("options", {})
+        for method, rep in self.rows[1:]:
+            o = rep.get("options", {})
+            differ = [
+                k
+                for k in SHARED_OPTIONS
+                if k in o and k in first and _norm(o[k]) != _norm(first[k])
+            ]
+            if differ:
+                what = ", ".join(f"{k} {first[k]!r} vs {o[k]!r}" for k in differ)
+                raise ZjhvoError(
+                    f"{first_method!r} and {method!r} were scored differently ({what}): their "
+                    "figures are not comparable",
+                    hint="evaluate every method with the same --preset, --score-frame, --align, "
+                    "--kitti-arithmetic and --scale-first-m",
+                )
 
     def failed(self, rep: dict[str, Any], s: str) -> bool:
         return s in rep.get("failed", {}) or rep["sequences"].get(s, {}).get("status") == "failed"
@@ -119,13 +152,13 @@ class _Layout:
     def caption(self) -> str:
         what = f"RTE (%), RRE (deg/100 m) and ATE (m, {ALIGN_TEXT.get(self.align, self.align)})"
         if not self.common:
-            avg = "no sequence is common to every method, so there is no Average"
+            avg = "no sequence has all three figures in every row, so there is no Average"
         elif self.common == self.seqs:
             avg = f"Average over {_count(self.common)} ({', '.join(self.common)})"
         else:
             missing = [s for s in self.seqs if s not in self.common]
             avg = (
-                f"Average over {_count(self.common)} every method has and passed "
+                f"Average over {_count(self.common)} every method has with all three figures "
                 f"({', '.join(self.common)}; not {', '.join(missing)})"
             )
         return f"{what} per sequence; {avg}."
@@ -138,9 +171,11 @@ class _Layout:
                 cov = m.get("coverage")
                 pl = m.get("placement", {})
                 by = m.get("pairing", {}).get("by", "?")
+                stride = m.get("stride", 1) or 1
                 parts.append(
-                    f"{s}: coverage {'-' if cov is None else f'{100 * cov:.1f} %'}, "
-                    f"{pl.get('frame', m.get('frame', '?'))} frame"
+                    f"{s}: coverage {'-' if cov is None else f'{100 * cov:.1f} %'}"
+                    + (f" at stride {stride:g}" if stride > 1.001 else "")
+                    + f", {pl.get('frame', m.get('frame', '?'))} frame"
                     + (
                         f" (via {pl['mapped_by']})"
                         if pl.get("mapped_by") not in (None, "none")
@@ -150,7 +185,26 @@ class _Layout:
                     + _segments(m.get("segments"))
                     + (" (failed)" if self.failed(rep, s) else "")
                 )
-            out.append(f"{method}: " + "; ".join(parts))
+            scored = {m.get("scored_in") for m in rep["sequences"].values()} - {None}
+            out.append(
+                f"{method}: "
+                + "; ".join(parts)
+                + (f"; scored in {', '.join(sorted(scored))}" if scored else "")
+            )
+        for s in self.seqs:
+            strides = {
+                method: rep["sequences"][s].get("stride", 1)
+                for method, rep in self.rows
+                if s in rep["sequences"]
+            }
+            if len({round(float(v or 1), 1) for v in strides.values()}) > 1:
+                each = ", ".join(f"{k} {v:g}" for k, v in strides.items())
+                out.append(
+                    f"{s}: the rows rest on different frames (stride {each}): their RTE and RRE "
+                    "come from different segments"
+                )
+        for s in self.no_figure:
+            out.append(f"{s}: not in the Average: a row lacks a figure (no RTE/RRE segment?)")
         if any(self.failed(rep, s) for _, rep in self.rows for s in rep["sequences"]):
             out.append(
                 "dagger: the prediction covers too little of the sequence (not in the Average)"

@@ -122,6 +122,13 @@ def _rows(path: Path) -> list[tuple[int, list[str]]]:
         raise SourceError(
             "not a text file", path=path, hint="give a TUM, KITTI or relative-3-DoF text file"
         ) from err
+    except FileNotFoundError as err:
+        raise SourceError(
+            "no such trajectory file",
+            path=path,
+            hint="the arguments go GT PRED [GT PRED ...]: a sequence name is a ground truth "
+            "(with --root ROOT), a prediction is a file",
+        ) from err
     except OSError as err:
         raise SourceError(f"cannot read trajectory: {err.strerror}", path=path) from err
     out = []
@@ -134,18 +141,48 @@ def _rows(path: Path) -> list[tuple[int, list[str]]]:
 _INT_RE = re.compile(r"^\d+$")
 
 
+def _numbers(rows: list[tuple[int, list[str]]], first: int, path: Path) -> np.ndarray:
+    """The fields from column ``first`` on of every row as floats ``(N, C)``; a ``SourceError``
+    naming the line of the first field that is no number."""
+    out = np.empty((len(rows), len(rows[0][1]) - first))
+    for k, (ln, r) in enumerate(rows):
+        try:
+            out[k] = [float(x) for x in r[first:]]
+        except ValueError:
+            bad = next(x for x in r[first:] if not _is_float(x))
+            raise SourceError(f"line {ln}: {bad!r} is not a number", path=path) from None
+    return out
+
+
+def _is_float(x: str) -> bool:
+    try:
+        float(x)
+    except ValueError:
+        return False
+    return True
+
+
+_MAX_S = np.iinfo(np.int64).max // 1_000_000_000  # seconds beyond this do not fit int64 ns
+
+
 def parse_stamps(fields: list[str], path: Path) -> tuple[np.ndarray, str]:
-    """Stamps of a trajectory file -> ``(t_ns int64, unit)``. Decimal seconds are read exactly;
-    integers of 17 or more digits are nanoseconds (seconds that large would be past the year 3e9)."""
-    if (
-        fields
-        and all(_INT_RE.match(f) for f in fields)
-        and max(len(f.lstrip("0")) for f in fields) >= 17
-    ):
-        if max(len(f.lstrip("0")) for f in fields) > 19 or any(
-            int(f) > np.iinfo(np.int64).max for f in fields
-        ):
+    """Stamps of a trajectory file -> ``(t_ns int64, unit)``. Decimal seconds are read exactly.
+    Integers are seconds while they can be (up to ~9.2e9 s, the year 2262); larger ones are
+    nanoseconds, except 15- and 16-digit epoch stamps, which are microseconds (or milliseconds)
+    and refused with a hint: as nanoseconds they would fall in 1970."""
+    ints = bool(fields) and all(_INT_RE.match(f) for f in fields)
+    biggest = max((int(f) for f in fields), default=0) if ints else 0
+    if ints and biggest > _MAX_S:
+        if biggest > np.iinfo(np.int64).max:
             raise SourceError("integer stamps too large for nanoseconds", path=path)
+        if 10**14 <= biggest < 10**17 and min(int(f) for f in fields) >= 10**14:
+            unit = "microseconds" if biggest >= 10**15 else "tenths of microseconds or so"
+            raise SourceError(
+                f"integer stamps of {len(str(biggest))} digits ({biggest}) look like epoch "
+                f"{unit}: neither seconds nor nanoseconds",
+                path=path,
+                hint="write the stamps in seconds (1547209615.123456) or integer nanoseconds",
+            )
         return np.array([int(f) for f in fields], dtype=np.int64), "ns"
     try:
         vals = [parse_stamp_ns(f) for f in fields]
@@ -156,8 +193,11 @@ def parse_stamps(fields: list[str], path: Path) -> tuple[np.ndarray, str]:
             hint="stamps are seconds (1700000000.123) or integer nanoseconds",
         ) from err
     if any(abs(v) > np.iinfo(np.int64).max for v in vals):
+        k = next(i for i, v in enumerate(vals) if abs(v) > np.iinfo(np.int64).max)
         raise SourceError(
-            "timestamps too large", path=path, hint="stamps are seconds or integer nanoseconds"
+            f"stamp {fields[k]} is too large for seconds (past the year 2262)",
+            path=path,
+            hint="stamps are seconds or integer nanoseconds",
         )
     return np.array(vals, dtype=np.int64), "s"
 
@@ -196,7 +236,7 @@ def read_trajectory(
     try:
         if cols == 8:
             t, _ = parse_stamps([r[0] for _, r in rows], path)
-            v = np.array([[float(x) for x in r[1:]] for _, r in rows])
+            v = _numbers(rows, 1, path)
             if not np.all(np.isfinite(v)):
                 raise SourceError(
                     f"non-finite values on line {lines[~np.isfinite(v).all(1)][0]}", path=path
@@ -212,22 +252,29 @@ def read_trajectory(
             tum = Trajectory(t, make_T(v[:, :3], q), path.stem, kind="tum")
             return _sorted(tum, path, lines)
         if cols == 12:
-            m = np.array([[float(x) for x in r] for _, r in rows]).reshape(-1, 3, 4)
+            m = _numbers(rows, 0, path).reshape(-1, 3, 4)
             if not np.all(np.isfinite(m)):
-                raise SourceError("non-finite values", path=path)
+                bad_line = lines[~np.isfinite(m).reshape(len(m), -1).all(1)][0]
+                raise SourceError(f"non-finite values on line {bad_line}", path=path)
             T = np.tile(np.eye(4), (len(m), 1, 1))
             T[:, :3, :] = m
             if times is not None:
                 trows = _rows(Path(times))
                 t, _ = parse_stamps([r[0] for _, r in trows], Path(times))
-                if len(t) != len(T):
+                notes: tuple[str, ...] = ()
+                if len(t) < len(T):
                     raise SourceError(
                         f"{len(t)} stamps for {len(T)} poses of {path}",
                         path=times,
                         hint="give the times.txt of the same sequence",
                     )
+                if len(t) > len(T):  # a prediction of the first frames only
+                    notes = (
+                        f"{len(T)} poses for the {len(t)} stamps of {Path(times).name}: taken as "
+                        f"frames 0..{len(T) - 1}",
+                    )
+                    t = t[: len(T)]
                 stamped = True
-                notes: tuple[str, ...] = ()
             else:
                 t = np.arange(len(T), dtype=np.int64)  # frame numbers
                 stamped = False
@@ -242,7 +289,7 @@ def read_trajectory(
         if cols == 5:
             ti, _ = parse_stamps([r[0] for _, r in rows], path)
             tj, _ = parse_stamps([r[1] for _, r in rows], path)
-            v = np.array([[float(x) for x in r[2:]] for _, r in rows])
+            v = _numbers(rows, 2, path)
             return chain_relative(ti, tj, v, start, path.stem, path)
     except ValueError as err:
         raise SourceError(f"not numeric: {err}", path=path) from err
