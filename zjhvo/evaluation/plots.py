@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 _AXES = "xyz"
+_ALIGN = {"se3": "SE(3)", "sim3": "Sim(3)", "se2": "SE(2)", "none": "no"}
 
 
 def plane_axes(positions: np.ndarray) -> tuple[int, int]:
@@ -69,7 +70,7 @@ def _overview(r: Any, plt: Any) -> Any:
     a = ax[0, 0]
     a.plot(ref[:, i], ref[:, j], "k-", lw=1.5, label="ground truth")
     align = r.metrics.get("ate_align", "se3")
-    label = "estimate" if align == "none" else f"estimate ({align}-aligned)"
+    label = "estimate" if align == "none" else f"estimate ({_ALIGN[align]}-aligned)"
     a.plot(est[:, i], est[:, j], "-", color="tab:red", lw=1, label=label)
     a.plot(ref[:1, i], ref[:1, j], "ko", ms=5, label="start")
     _limits(a, np.concatenate([ref[:, i], est[:, i]]), np.concatenate([ref[:, j], est[:, j]]))
@@ -85,7 +86,11 @@ def _overview(r: Any, plt: Any) -> Any:
     _floor(a, r.curves["ate_along"], 0.01)
     a.set_xlabel("distance along the ground truth (m)")
     a.set_ylabel("position error (m)")
-    a.set_title(f"position error after {align} alignment")
+    a.set_title(
+        "position error, unaligned"
+        if align == "none"
+        else f"position error after {_ALIGN[align]} alignment"
+    )
     dr = r.curves["drift"]
     a = ax[1, 0]
     a.plot(dr["at_m"], dr["log2_ratio"], color="tab:green")
