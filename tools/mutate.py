@@ -596,6 +596,28 @@ MUTANTS = [
         'dr.availability[h]["3.66"]',
         "tests/test_paper_tables.py",
     ),
+    # issue 21: commands answer before the heavy libraries load
+    Mutant(
+        "OpenCV loaded with the root reader",
+        "zjhvo/layout/root.py",
+        "import numpy as np\n",
+        "import cv2  # noqa: F401\nimport numpy as np\n",
+        "tests/test_startup.py",
+    ),
+    Mutant(
+        "torch loaded with the numpy flow (so by the viewer)",
+        "zjhvo/flow/render.py",
+        "import numpy as np\n",
+        "import numpy as np\nimport torch  # noqa: F401\n",
+        "tests/test_startup.py",
+    ),
+    Mutant(
+        "rerun loaded before the sequence is checked",
+        "zjhvo/view/__init__.py",
+        "    opt = options or ViewOptions()\n    t0 = time.perf_counter()\n",
+        "    opt = options or ViewOptions()\n    require_rerun()\n    t0 = time.perf_counter()\n",
+        "tests/test_startup.py",
+    ),
     # zjhvo view (issue 14)
     Mutant(
         "view: ego poses without the origin",

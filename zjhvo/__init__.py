@@ -10,9 +10,10 @@ from typing import Any
 
 from ._version import __version__
 from .errors import ZjhvoError
-from .layout.root import Root, Sequence
 
 _LAZY = {
+    "Root": ("zjhvo.layout.root", "Root"),
+    "Sequence": ("zjhvo.layout.root", "Sequence"),
     "PairDataset": ("zjhvo.datasets", "PairDataset"),
     "FrameDataset": ("zjhvo.datasets", "FrameDataset"),
     "collate": ("zjhvo.datasets", "collate"),
@@ -34,7 +35,8 @@ _LAZY = {
 
 
 def __getattr__(name: str) -> Any:
-    """Heavy parts (torch, kornia) load on first use, so the CLI starts fast.
+    """Everything but the version and the errors loads on first use (``Root`` brings numpy,
+    pyarrow, h5py and OpenCV; the datasets torch and kornia), so the CLI starts fast.
 
     No public name is also the name of a submodule (``zjhvo.conversion`` holds ``convert``,
     ``zjhvo.validation`` holds ``validate``, ``zjhvo.overview`` holds ``info``): importing a
@@ -49,7 +51,7 @@ def __getattr__(name: str) -> Any:
             DeprecationWarning,
             stacklevel=2,
         )
-        return Root
+        return __getattr__("Root")
     if name in _LAZY:
         import importlib
 
@@ -60,4 +62,4 @@ def __getattr__(name: str) -> Any:
     raise AttributeError(f"module 'zjhvo' has no attribute {name!r}")
 
 
-__all__ = ["Root", "Sequence", "ZjhvoError", "__version__", *_LAZY]
+__all__ = ["ZjhvoError", "__version__", *_LAZY]

@@ -187,7 +187,7 @@ def main(verbose: int, quiet: bool, debug: bool) -> None:
 
 
 @main.command()
-@click.argument("sources", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.argument("sources", nargs=-1, required=True, type=click.Path(path_type=Path, exists=True))
 @click.option(
     "-o",
     "--output",
@@ -262,16 +262,16 @@ def convert(
                                      --topic localisation.topic=/amcl_pose
     Re-running skips sequences whose source is unchanged; --overwrite replaces them.
     """
-    from .conversion.convert import ConvertOptions
-    from .conversion.convert import convert as run
-    from .overview import format_table
-
     overrides = []
     for t in topics:
         k, sep, v = t.partition("=")
         if not sep or not k.strip():
             raise click.BadParameter(f"{t!r} must look like KEY=VALUE", param_hint="--topic")
         overrides.append((k.strip(), v.strip()))
+    from .conversion.convert import ConvertOptions
+    from .conversion.convert import convert as run
+    from .overview import format_table
+
     opt = ConvertOptions(
         profile,
         str(calibration) if calibration else None,
@@ -310,7 +310,7 @@ def convert(
 
 
 @main.command("inspect")
-@click.argument("sources", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.argument("sources", nargs=-1, required=True, type=click.Path(path_type=Path, exists=True))
 @click.option(
     "--write-profile",
     type=click.Path(path_type=Path, dir_okay=False),

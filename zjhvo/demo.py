@@ -34,24 +34,24 @@ def run_demo(
 ) -> dict[str, Any]:
     """Run the whole chain on a synthetic recording in ``directory``; returns what it made.
     ``view``: also write ``demo.rrd`` beside ``demo.png`` (the ``view`` extra)."""
-    from .conversion.convert import ConvertOptions, convert
-    from .overview import format_table, info
-    from .synth import RigOptions, synthesize
-    from .validation import validate
-
     t0 = time.perf_counter()
-    if view:  # before any work: the extra is missing
-        from .view import require_rerun
-
-        require_rerun()
     d = Path(directory)
-    d.mkdir(parents=True, exist_ok=True)
-    if any(d.iterdir()) and not (d / ".zjhvo-demo").exists():
+    if d.is_dir() and any(d.iterdir()) and not (d / ".zjhvo-demo").exists():
         raise OutputError(
             "folder is not empty and was not made by zjhvo demo",
             path=d,
             hint="give a new or empty folder",
         )
+    if view:  # before any work: the extra is missing
+        from .view import require_rerun
+
+        require_rerun()
+    from .conversion.convert import ConvertOptions, convert
+    from .overview import format_table, info
+    from .synth import RigOptions, synthesize
+    from .validation import validate
+
+    d.mkdir(parents=True, exist_ok=True)
     (d / ".zjhvo-demo").touch()
     rec = d / f"recording{_SUFFIX[fmt]}"
     root = d / "data"

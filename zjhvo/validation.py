@@ -7,7 +7,6 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
 import yaml
 
@@ -15,7 +14,6 @@ from . import layout
 from .calibration import RigCalibration
 from .errors import ZjhvoError
 from .layout.documents import SequenceInfo
-from .layout.images import camera_images, check_store
 from .layout.outdated import outdated_calibration, reconvert_hint
 from .layout.schema import READABLE as READS
 from .layout.schema import SCHEMA_VERSION, check_table
@@ -101,6 +99,8 @@ def validate_sequence(
     root_version: int = SCHEMA_VERSION,
 ) -> list[Finding]:
     """Every finding for one sequence folder (schema version 1 or 2)."""
+    from .layout.images import check_store  # h5py: only once there is a sequence to read
+
     name = seq.name
     f: list[Finding] = []
 
@@ -202,6 +202,10 @@ def validate_sequence(
 def _decode_range(
     args: tuple[str, str, int, int, int, int, int],
 ) -> list[tuple[str, int, str]]:
+    import cv2
+
+    from .layout.images import camera_images
+
     path, cam, a, b, w, h, version = args
     bad = []
     with camera_images(Path(path), cam, version) as (read, codec):

@@ -6,11 +6,9 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import h5py
 import numpy as np
-import torch
-from tqdm import tqdm
 
 from ..errors import LayoutError, OutputError, PairsError, ProfileError, ZjhvoError
 from ..layout import atomic_output, remove_partial_files, save_figure
@@ -18,8 +16,9 @@ from ..layout.root import Root
 from ..layout.schema import SCHEMA_VERSION
 from ..pairs.index import load_pair_index
 from .grid import BevGrid
-from .ipm import PhotometricCheck
-from .render import flow_and_mask
+
+if TYPE_CHECKING:
+    from .ipm import PhotometricCheck
 
 log = logging.getLogger(__name__)
 
@@ -114,7 +113,12 @@ def render_flow(
     progress: bool = True,
 ) -> dict:
     """Write flow for the chosen pairs to ``output`` (HDF5); ``png`` previews next to it."""
+    import h5py
+    import torch
+    from tqdm import tqdm
+
     from ..geometry import relative_pose
+    from .render import flow_and_mask
 
     ds = Root(root)
     names = ds.select(sequences)

@@ -16,15 +16,25 @@ when a camera is given, when the ground point is seen by that camera in both fra
 
 from __future__ import annotations
 
+import sys
 from functools import lru_cache
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
-import torch
 
-from ..calibration import CameraCalibration
 from ..errors import ShapeError
 from .grid import BevGrid, Region
+
+if TYPE_CHECKING:
+    import torch
+
+    from ..calibration import CameraCalibration
+
+
+def _is_tensor(x: Any) -> bool:
+    """Whether ``x`` is a torch tensor (without importing torch for numpy input)."""
+    torch_mod = sys.modules.get("torch")
+    return torch_mod is not None and isinstance(x, torch_mod.Tensor)
 
 
 def affine_coefficients(T: np.ndarray | torch.Tensor, grid: BevGrid):
@@ -39,7 +49,9 @@ def affine_coefficients(T: np.ndarray | torch.Tensor, grid: BevGrid):
     tx, ty = T[..., 0, 3], T[..., 1, 3]
     cu = (ox + s * R10 * oy - R11 * ox + s * ty / r, R11 - 1, -s * R10)
     cv = (oy - R00 * oy + s * R01 * ox - tx / r, -s * R01, R00 - 1)
-    if isinstance(T, torch.Tensor):
+    if _is_tensor(T):
+        import torch
+
         return torch.stack([torch.stack(cu, -1), torch.stack(cv, -1)], -2)  # type: ignore[arg-type]
     return np.stack([np.stack(cu, -1), np.stack(cv, -1)], -2)
 
@@ -73,6 +85,8 @@ def _basis_np(reg: Region) -> np.ndarray:
 
 def _cells(reg: Region, device: Any, dtype: torch.dtype) -> tuple[torch.Tensor, torch.Tensor]:
     """Column ``u`` and row ``v`` grid coordinates ``(h, w)`` of the region's cells."""
+    import torch
+
     v = (
         torch.arange(reg.v0, reg.v0 + reg.height, device=device, dtype=dtype)
         .view(-1, 1)
@@ -87,6 +101,8 @@ def _cells(reg: Region, device: Any, dtype: torch.dtype) -> tuple[torch.Tensor, 
 
 
 def _basis(reg: Region, device: torch.device, dtype: torch.dtype) -> torch.Tensor:
+    import torch
+
     u, v = _cells(reg, device, dtype)
     return torch.stack([torch.ones_like(u), u, v]).reshape(3, -1)
 
@@ -103,6 +119,8 @@ def flow_torch(
     the dense field is one batched matmul in the output dtype (default: ``T_rel``'s floating
     dtype; float32 for integer input). float32 results agree with float64 to ~1e-5 px.
     """
+    import torch
+
     if T_rel.ndim != 3 or T_rel.shape[-2:] != (4, 4):
         raise ShapeError(f"T_rel has shape {tuple(T_rel.shape)}, expected (B, 4, 4)")
     out_dtype = dtype or (T_rel.dtype if T_rel.is_floating_point() else torch.float32)
@@ -121,23 +139,30 @@ def flow_mask(flow: torch.Tensor | np.ndarray, grid: BevGrid, region: str | Regi
         raise ShapeError(f"flow is {h}x{w} but region {reg.name} is {reg.height}x{reg.width}")
     uu: torch.Tensor | np.ndarray
     vv: torch.Tensor | np.ndarray
-    if isinstance(flow, torch.Tensor):
-        uu = torch.arange(w, device=flow.device, dtype=flow.dtype).view(1, w)
-        vv = torch.arange(h, device=flow.device, dtype=flow.dtype).view(h, 1)
+    if _is_tensor(flow):
+        import torch
+
+        t = cast("torch.Tensor", flow)
+        uu = torch.arange(w, device=t.device, dtype=t.dtype).view(1, w)
+        vv = torch.arange(h, device=t.device, dtype=t.dtype).view(h, 1)
     else:
-        uu = np.arange(w, dtype=flow.dtype).reshape(1, w)
-        vv = np.arange(h, dtype=flow.dtype).reshape(h, 1)
+        a = cast(np.ndarray, flow)
+        uu = np.arange(w, dtype=a.dtype).reshape(1, w)
+        vv = np.arange(h, dtype=a.dtype).reshape(h, 1)
     tu = flow[..., 0, :, :] + uu
     tv = flow[..., 1, :, :] + vv
     return (tu >= -0.5) & (tu < w - 0.5) & (tv >= -0.5) & (tv < h - 0.5)
 
 
 def ground_points(
-    grid: BevGrid, region: str | Region = "full", device=None, dtype=torch.float64
+    grid: BevGrid, region: str | Region = "full", device=None, dtype: torch.dtype | None = None
 ) -> torch.Tensor:
-    """Ego coordinates ``(h, w, 4)`` of the region's cells on the ground (z = 0, homogeneous)."""
+    """Ego coordinates ``(h, w, 4)`` of the region's cells on the ground (z = 0, homogeneous);
+    ``dtype`` default float64."""
+    import torch
+
     reg = grid.region(region)
-    u, v = _cells(reg, device, dtype)
+    u, v = _cells(reg, device, dtype or torch.float64)
     x = (grid.o_y - v) * grid.resolution_m
     y = grid.sign * (u - grid.o_x) * grid.resolution_m
     return torch.stack([x, y, torch.zeros_like(x), torch.ones_like(x)], dim=-1)
@@ -146,7 +171,7 @@ def ground_points(
 def _seen(pc, K, width: int, height: int):
     """Bool ``(…)``: camera-frame points ``(…, 4)`` in front of the camera and inside its image
     (numpy or torch, whichever ``pc`` is)."""
-    xp = torch if isinstance(pc, torch.Tensor) else np
+    xp: Any = sys.modules["torch"] if _is_tensor(pc) else np
     z = pc[..., 2]
     front = z > 1e-6
     pix = pc[..., :3] @ K.T
@@ -162,6 +187,8 @@ def camera_footprint(
     K: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Bool ``(…)``: ego points ``(…, 4)`` in front of ``cam`` and inside its image."""
+    import torch
+
     dev, dt = points_ego.device, points_ego.dtype
     T = (
         torch.tensor(np.array(cam.T_ego_cam), device=dev, dtype=dt)
@@ -188,6 +215,8 @@ def flow_and_mask(
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """``(flow (B, 2, h, w), valid (B, h, w))``; with ``camera``, valid also needs the ground point
     seen by that camera in frame i and its image ``T_rel @ p`` seen in frame j."""
+    import torch
+
     flow = flow_torch(T_rel, grid, region, dtype)
     valid = flow_mask(flow, grid, region)
     if camera is not None:

@@ -22,7 +22,6 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-import h5py
 import numpy as np
 import pyarrow.parquet as pq
 import yaml
@@ -32,14 +31,6 @@ from ..errors import LayoutError
 from .checksums import read_checksums, sha256_file
 from .documents import SequenceInfo
 from .draft import SequenceDraft, heal_root
-from .images import (
-    ImageReader,
-    ImageWriter,
-    camera_attrs,
-    file_version,
-    local_dataset,
-    v1_images,
-)
 from .manifest import read_manifest, root_lock, write_manifest
 from .names import CALIBRATION, CHECKSUMS, IMAGES, OLD_PREFIX, PAIRS, SEQUENCE_JSON, TMP_PREFIX
 from .pairs_table import (
@@ -173,6 +164,10 @@ def _check_intact(seq: Path) -> None:
 def _images_v1_to_v2(src: Path, dst: Path, cameras: tuple[str, ...]) -> tuple[int, int]:
     """Copy every image of a version-1 store into a new version-2 store, frame by frame."""
     total = 0
+    import h5py  # h5py on first use: `zjhvo migrate` of a wrong path answers at once
+
+    from .images import ImageWriter, camera_attrs, file_version, local_dataset, v1_images
+
     with h5py.File(src, "r") as f:
         if file_version(f) != 1:
             raise LayoutError(f"images.h5 has schema version {file_version(f)}, not 1", path=src)
@@ -229,6 +224,10 @@ def verify_migrated(old: Path, new: Path) -> None:
             path=new,
             hint="nothing was replaced; please report this with the sequence",
         )
+
+    import h5py
+
+    from .images import ImageReader, camera_attrs, local_dataset, v1_images
 
     with h5py.File(old / IMAGES, "r") as f:
         r = ImageReader(new / IMAGES)

@@ -10,9 +10,8 @@ from __future__ import annotations
 import os
 from functools import cached_property
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import cv2
 import numpy as np
 
 from ..calibration import RigCalibration
@@ -20,11 +19,13 @@ from ..errors import LayoutError
 from ..geometry import make_T
 from ..read.codecs import has_codec
 from .documents import SequenceInfo
-from .images import ImageReader
 from .manifest import read_manifest
 from .names import CALIBRATION, FRAMES, IMAGES, POSES, SEQUENCE_JSON
 from .outdated import check_calibration
 from .tables import read_columns
+
+if TYPE_CHECKING:
+    from .images import ImageReader
 
 
 class Sequence:
@@ -102,6 +103,8 @@ class Sequence:
     def _images(self) -> ImageReader:
         """This process's image reader (opened on first use, and again after a fork)."""
         if self._reader is None or self._pid != os.getpid():
+            from .images import ImageReader  # h5py, on first use
+
             self._forget_handles()
             self._reader = ImageReader(self.dir / IMAGES)
             self._pid = os.getpid()
@@ -148,6 +151,8 @@ class Sequence:
                 path=self.dir / IMAGES,
                 hint="re-convert the sequence; run zjhvo validate --decode",
             )
+        import cv2
+
         img = cv2.imdecode(buf, cv2.IMREAD_COLOR)
         if img is None:
             raise LayoutError(

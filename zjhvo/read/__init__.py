@@ -1,17 +1,40 @@
-"""Reading recordings: one small interface (``RecordingReader``), one module per source kind."""
+"""Reading recordings: one small interface (``RecordingReader``), one module per source kind.
+
+The readers load on first use (``mcap`` and ``rosbags`` are not imported by ``zjhvo.read``
+itself, so commands that only need ``zjhvo.read.codecs`` start fast)."""
 
 from __future__ import annotations
 
+import importlib
 import re
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from ..errors import SourceError
 from .base import RawMessage, RecordingReader
 from .bounded import DEFAULT_MAX_CHUNK_BYTES
-from .chain import ChainReader
-from .mcap_reader import McapFileReader
-from .ros1_scan import Ros1ScanReader
-from .rosbags_reader import RosbagsReader
+
+if TYPE_CHECKING:
+    from .chain import ChainReader
+    from .mcap_reader import McapFileReader
+    from .ros1_scan import Ros1ScanReader
+    from .rosbags_reader import RosbagsReader
+
+_READERS = {
+    "ChainReader": ".chain",
+    "McapFileReader": ".mcap_reader",
+    "Ros1ScanReader": ".ros1_scan",
+    "RosbagsReader": ".rosbags_reader",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _READERS:
+        value = getattr(importlib.import_module(_READERS[name], __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 _SPLIT = re.compile(r"^(?P<base>.+)_(?P<k>\d+)\.(?P<ext>db3|mcap)$")
 
@@ -51,6 +74,11 @@ def open_recording(
     """Pick the reader for a recording path (``.bag``, ``.db3``, ``.mcap`` or a ROS2 bag folder).
 
     ``max_chunk_bytes`` bounds the memory of one record or decompressed chunk (see ``bounded``)."""
+    from .chain import ChainReader
+    from .mcap_reader import McapFileReader
+    from .ros1_scan import Ros1ScanReader
+    from .rosbags_reader import RosbagsReader
+
     path = Path(path)
     if not path.exists():
         raise SourceError("no such file or folder", path=path)
@@ -88,5 +116,6 @@ __all__ = [
     "RecordingReader",
     "open_recording",
     "McapFileReader",
+    "Ros1ScanReader",
     "RosbagsReader",
 ]

@@ -5,9 +5,10 @@ from __future__ import annotations
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
-from .types import Definition
+if TYPE_CHECKING:
+    from .types import Definition
 
 
 @dataclass(frozen=True, slots=True)

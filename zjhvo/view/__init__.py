@@ -72,7 +72,6 @@ def view(
     from ..layout.root import Root
 
     opt = options or ViewOptions()
-    rr = require_rerun()
     t0 = time.perf_counter()
     ds = Root(root)
     sequence = sequence or ds.select()[0]
@@ -87,6 +86,7 @@ def view(
             f"--start {opt.start} is past the last frame ({n - 1})", path=seq.dir, hint="lower it"
         )
     frames = np.arange(int(opt.start), stop, int(opt.every), dtype=np.int64)
+    rr = require_rerun()  # after the arguments were checked: a typo answers at once
     summary = ViewSummary(sequence, int(frames.size), sink=opt.sink)
     rec = rr.RecordingStream("zjhvo", recording_id=f"{Path(ds.root).resolve()}::{sequence}")
     tmp = _open_sink(rec, rr, opt, summary)
