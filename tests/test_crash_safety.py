@@ -31,6 +31,15 @@ from pathlib import Path
 from zjhvo.cli import main
 from zjhvo.validation import validate
 
+# what the commands import, imported once here (importing starts no thread pool; running an op
+# would): each forked child then starts at once
+import cv2, h5py, torch  # noqa: E401,F401
+import matplotlib; matplotlib.use("Agg"); import matplotlib.pyplot  # noqa: E401,E702,F401
+import zjhvo.conversion.convert, zjhvo.evaluation.run, zjhvo.flow.export  # noqa: E401,F401
+import zjhvo.layout.migrate, zjhvo.pairs.build, zjhvo.sources  # noqa: E401,F401
+import zjhvo.read.mcap_reader, zjhvo.read.rosbags_reader, zjhvo.read.ros1_scan  # noqa: E401,F401
+import pyarrow as pa; pa.array([0])  # noqa: E401,E702 (pyarrow imports pandas on its first array)
+
 spec = json.loads(sys.argv[1])
 work, base = Path(spec["work"]), Path(spec["base"])
 results = []
@@ -102,9 +111,7 @@ def rig(tmp_path_factory):
     from zjhvo.synth import RigOptions, synthesize
 
     d = tmp_path_factory.mktemp("crash")
-    synthesize(
-        d / "rec.mcap", "mcap-ros2", RigOptions(duration_s=12.0, width=96, height=60, seed=4)
-    )
+    synthesize(d / "rec.mcap", "mcap-ros2", RigOptions(duration_s=6.0, width=48, height=30, seed=4))
     return d
 
 

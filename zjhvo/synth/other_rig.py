@@ -24,7 +24,7 @@ from ..calibration import RigCalibration
 from ..errors import OutputError
 from ..geometry import make_T, rotmat_to_quat, se3_inverse
 from .record import _WRITERS, T_MAP_ODOM, RigOptions, SyntheticTruth
-from .rig import GroundTexture, default_rig_calibration, ground_mask, make_trajectory, render_view
+from .rig import default_rig_calibration, ground_mask, ground_texture, make_trajectory, render_view
 
 POSE2D_DEF = "std_msgs/Header header\nfloat64 x\nfloat64 y\nfloat64 theta\n"
 POSE2D_BARE_DEF = "float64 x\nfloat64 y\nfloat64 theta\n"  # no header: stamped by log time
@@ -95,7 +95,7 @@ def synthesize_other_rig(path: str | Path, fmt: str, rig: OtherRig | None = None
         cams.append(replace(src, name=oc.name))
     calib = RigCalibration(tuple(cams), source="synthetic other rig")
     traj = make_trajectory(rig.duration_s + 1.0, seed=rig.seed, radius_m=8.0)
-    tex = GroundTexture(half_extent_m=22.0, res_m=0.02, seed=rig.seed)
+    tex = ground_texture(22.0, 0.02, rig.seed)
     period = round(1e9 / rig.camera_hz)
     n = int(rig.duration_s * rig.camera_hz)
     cam_t = traj.t0_ns + np.arange(n, dtype=np.int64) * period + 1_000_000

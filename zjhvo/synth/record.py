@@ -26,6 +26,7 @@ from .rig import (
     Trajectory,
     default_rig_calibration,
     ground_mask,
+    ground_texture,
     make_trajectory,
     render_view,
 )
@@ -332,7 +333,7 @@ def synthesize(
         raise OutputError("exists already; choose a new path", path=path)
     rig = rig or default_rig_calibration(opts.width, opts.height)
     traj = make_trajectory(opts.duration_s + 1.0, seed=opts.seed, radius_m=opts.radius_m)
-    tex = GroundTexture(half_extent_m=opts.radius_m + 15.0, res_m=0.02, seed=opts.seed)
+    tex = ground_texture(opts.radius_m + 15.0, 0.02, opts.seed)
     truth = SyntheticTruth(path, fmt, rig, traj, np.zeros(0, np.int64), np.zeros((0, 4, 4)))
     truth.jpegs = {c: [] for c in rig.names}
     truth.jpeg_sha256 = {c: [] for c in rig.names}
@@ -522,7 +523,7 @@ def synthesize_release(
         rig = rig or default_rig_calibration(opts.width, opts.height)
         tdir = root / rel
         traj = make_trajectory(opts.duration_s + 1.0, seed=opts.seed, radius_m=opts.radius_m)
-        tex = GroundTexture(half_extent_m=opts.radius_m + 15.0, res_m=0.02, seed=opts.seed)
+        tex = ground_texture(opts.radius_m + 15.0, 0.02, opts.seed)
         period = round(1e9 / opts.camera_hz)
         n = int(opts.duration_s * opts.camera_hz)
         cam_t = traj.t0_ns + np.arange(n, dtype=np.int64) * period + 1_000_000

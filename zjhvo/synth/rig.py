@@ -6,6 +6,7 @@ robot; cameras optical (x right, y down, z forward); ``T_ego_cam`` maps camera i
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import cv2
@@ -170,6 +171,7 @@ class GroundTexture:
         for k in range(width):
             tex[:, k::step] = (240, 240, 240)
             tex[k::step, :] = (200, 220, 40)
+        tex.setflags(write=False)  # shared by ground_texture's cache
         self.image = tex
         self.res_m = res_m
         self.half = half_extent_m
@@ -177,6 +179,13 @@ class GroundTexture:
         self.A_map_tex = np.array(
             [[res_m, 0, -half_extent_m], [0, -res_m, half_extent_m], [0, 0, 1]]
         )
+
+
+@functools.lru_cache(maxsize=4)
+def ground_texture(half_extent_m: float, res_m: float, seed: int) -> GroundTexture:
+    """A ``GroundTexture``, made once per process for the same arguments (it is read-only, and
+    a 54 m texture at 2 cm takes ~0.8 s to make)."""
+    return GroundTexture(half_extent_m, res_m, seed)
 
 
 def ground_mask(cam: CameraCalibration, max_range_m: float = 40.0) -> np.ndarray:
