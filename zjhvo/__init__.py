@@ -8,30 +8,32 @@ from __future__ import annotations
 
 from typing import Any
 
+from ._lazy import lazy_getattr
 from ._version import __version__
 from .errors import ZjhvoError
 
 _LAZY = {
-    "Root": ("zjhvo.layout.root", "Root"),
-    "Sequence": ("zjhvo.layout.root", "Sequence"),
-    "PairDataset": ("zjhvo.datasets", "PairDataset"),
-    "FrameDataset": ("zjhvo.datasets", "FrameDataset"),
-    "collate": ("zjhvo.datasets", "collate"),
-    "convert": ("zjhvo.conversion.convert", "convert"),
-    "ConvertOptions": ("zjhvo.conversion.convert", "ConvertOptions"),
-    "build_pairs": ("zjhvo.pairs.build", "build_pairs"),
-    "PairOptions": ("zjhvo.pairs.build", "PairOptions"),
-    "PairIndex": ("zjhvo.pairs.index", "PairIndex"),
-    "PairSampler": ("zjhvo.pairs.sampler", "PairSampler"),
-    "BevGrid": ("zjhvo.flow.grid", "BevGrid"),
-    "render_flow": ("zjhvo.flow.export", "render_flow"),
-    "validate": ("zjhvo.validation", "validate"),
-    "info": ("zjhvo.overview", "info"),
-    "inspect": ("zjhvo.inspection", "inspect"),
-    "export_tum": ("zjhvo.export", "export_tum"),
-    "migrate": ("zjhvo.layout.migrate", "migrate"),
-    "SequenceInfo": ("zjhvo.layout.documents", "SequenceInfo"),
+    "Root": "zjhvo.layout.root",
+    "Sequence": "zjhvo.layout.root",
+    "PairDataset": "zjhvo.datasets",
+    "FrameDataset": "zjhvo.datasets",
+    "collate": "zjhvo.datasets",
+    "convert": "zjhvo.conversion.convert",
+    "ConvertOptions": "zjhvo.conversion.convert",
+    "build_pairs": "zjhvo.pairs.build",
+    "PairOptions": "zjhvo.pairs.build",
+    "PairIndex": "zjhvo.pairs.index",
+    "PairSampler": "zjhvo.pairs.sampler",
+    "BevGrid": "zjhvo.flow.grid",
+    "render_flow": "zjhvo.flow.export",
+    "validate": "zjhvo.validation",
+    "info": "zjhvo.overview",
+    "inspect": "zjhvo.inspection",
+    "export_tum": "zjhvo.export",
+    "migrate": "zjhvo.layout.migrate",
+    "SequenceInfo": "zjhvo.layout.documents",
 }
+_load = lazy_getattr(__name__, _LAZY, globals())
 
 
 def __getattr__(name: str) -> Any:
@@ -51,15 +53,8 @@ def __getattr__(name: str) -> Any:
             DeprecationWarning,
             stacklevel=2,
         )
-        return __getattr__("Root")
-    if name in _LAZY:
-        import importlib
-
-        mod, attr = _LAZY[name]
-        value = getattr(importlib.import_module(mod), attr)
-        globals()[name] = value  # later look-ups skip __getattr__
-        return value
-    raise AttributeError(f"module 'zjhvo' has no attribute {name!r}")
+        return _load("Root")
+    return _load(name)
 
 
 __all__ = ["ZjhvoError", "__version__", *_LAZY]

@@ -5,19 +5,11 @@ and ``zjhvo.flow.render`` imports torch only for its torch functions: the viewer
 the numpy flow, never imports torch.
 """
 
-from typing import Any
-
+from .._lazy import lazy_getattr
 from .grid import REGIONS, BevGrid, Region
 
 _RENDER = ("camera_footprint", "flow_mask", "flow_numpy", "flow_torch", "ground_points")
-
-
-def __getattr__(name: str) -> Any:
-    if name in _RENDER:
-        from . import render
-
-        return getattr(render, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__ = lazy_getattr(__name__, dict.fromkeys(_RENDER, ".render"), globals())
 
 
 __all__ = [

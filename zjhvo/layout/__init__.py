@@ -15,8 +15,7 @@
 
 from __future__ import annotations
 
-from typing import Any
-
+from .._lazy import lazy_getattr
 from .checksums import (
     checksums_match,
     read_checksums,
@@ -111,12 +110,5 @@ _LAZY = {
 }
 
 
-def __getattr__(name: str) -> Any:
-    """The readers load on first use (they import OpenCV and the calibration model)."""
-    if name in _LAZY:
-        import importlib
-
-        value = getattr(importlib.import_module(_LAZY[name], __name__), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'zjhvo.layout' has no attribute {name!r}")
+#: The readers load on first use (they import OpenCV and the calibration model).
+__getattr__ = lazy_getattr(__name__, _LAZY, globals())

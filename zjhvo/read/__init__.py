@@ -5,11 +5,11 @@ itself, so commands that only need ``zjhvo.read.codecs`` start fast)."""
 
 from __future__ import annotations
 
-import importlib
 import re
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
+from .._lazy import lazy_getattr
 from ..errors import SourceError
 from .base import RawMessage, RecordingReader
 from .bounded import DEFAULT_MAX_CHUNK_BYTES
@@ -28,12 +28,7 @@ _READERS = {
 }
 
 
-def __getattr__(name: str) -> Any:
-    if name in _READERS:
-        value = getattr(importlib.import_module(_READERS[name], __name__), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__ = lazy_getattr(__name__, _READERS, globals())
 
 
 _SPLIT = re.compile(r"^(?P<base>.+)_(?P<k>\d+)\.(?P<ext>db3|mcap)$")
