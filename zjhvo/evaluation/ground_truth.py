@@ -4,7 +4,6 @@ the ego frame)."""
 
 from __future__ import annotations
 
-import hashlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -12,7 +11,8 @@ from typing import Any
 import numpy as np
 
 from ..errors import LayoutError, SourceError
-from .trajectory import Trajectory, read_trajectory
+from ..geometry import is_rotation
+from .trajectory import Trajectory, read_trajectory, sequence_trajectory
 
 #: what each dataset publishes as ground truth (``source.kind`` of sequence.json)
 DATASET_GT = {
@@ -54,13 +54,10 @@ class GroundTruth:
 
 
 def sha256_of(path: Path) -> str | None:
-    if not path.is_file():
-        return None
-    h = hashlib.sha256()
-    with path.open("rb") as f:
-        while chunk := f.read(1 << 20):
-            h.update(chunk)
-    return h.hexdigest()
+    """The sha256 of a file (``None`` for anything else)."""
+    from ..layout.checksums import sha256_file
+
+    return sha256_file(path) if path.is_file() else None
 
 
 def _rigid(value: Any, path: Path) -> np.ndarray:
@@ -68,14 +65,12 @@ def _rigid(value: Any, path: Path) -> np.ndarray:
         T = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):
         T = np.zeros(0)
-    ok = T.shape == (4, 4) and bool(np.isfinite(T).all())
-    if ok:
-        R = T[:3, :3]
-        ok = (
-            np.allclose(R.T @ R, np.eye(3), atol=1e-5)
-            and np.linalg.det(R) > 0
-            and np.allclose(T[3], [0, 0, 0, 1])
-        )
+    ok = (
+        T.shape == (4, 4)
+        and bool(np.isfinite(T).all())
+        and is_rotation(T[:3, :3], 1e-5)
+        and bool(np.allclose(T[3], [0, 0, 0, 1]))
+    )
     if not ok:
         raise LayoutError(
             "source.frames.T_ego_gt is not a rigid 4x4 transform",
@@ -87,24 +82,27 @@ def _rigid(value: Any, path: Path) -> np.ndarray:
 
 def read_sequence_gt(root: str | Path, name: str) -> GroundTruth:
     """The ground truth of sequence ``name`` of a converted ``root``."""
-    from ..layout.names import FRAMES, SEQUENCE_JSON
     from ..layout.root import Root
 
-    seq = Root(root)[name]
-    ok = np.asarray(seq.has_pose, bool)
-    t_all = np.asarray(seq.t_ns, dtype=np.int64)
-    tr = Trajectory(t_all[ok], seq.T_map_ego[ok], name, kind="sequence")
+    return sequence_gt(Root(root)[name], f"{root}::{name}")
+
+
+def sequence_gt(seq: Any, spec: str = "") -> GroundTruth:
+    """The ground truth of an open ``Sequence`` (``spec``: how it was named)."""
+    from ..layout.names import FRAMES, SEQUENCE_JSON
+
     frames = seq.info.source.get("frames")
     E = None
     if isinstance(frames, dict) and "T_ego_gt" in frames:
         E = _rigid(frames["T_ego_gt"], seq.dir / SEQUENCE_JSON)
     kind = str(seq.info.source.get("kind", ""))
+    name = seq.dir.name
     return GroundTruth(
-        tr,
+        sequence_trajectory(seq),
         name,
-        f"{root}::{name}",
+        spec or name,
         True,
-        t_all,
+        np.asarray(seq.t_ns, dtype=np.int64),
         E,
         DATASET_GT.get(kind, f"the {kind} ground truth") if E is not None else "the ego",
         sha256_of(seq.dir / FRAMES),

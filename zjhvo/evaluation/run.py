@@ -461,26 +461,39 @@ def sequence_names(gt_specs: list[str]) -> list[str]:
 
 
 def _describe_input(
-    spec: str | Path,
+    spec: str,
     tr: Trajectory,
-    times: str | Path | None,
+    times: dict[str, Any] | None,
     warnings: tuple[str, ...] | None = None,
+    digest: str | None = None,
 ) -> dict[str, Any]:
     """What was read from ``spec``; ``warnings``: those still true after pairing (default: the
-    reader's)."""
-    s = str(spec)
+    reader's); ``digest``: its sha256 when already known (else hashed here); ``times``: the
+    description of the times file it was read with."""
     notes = list(tr.warnings if warnings is None else warnings)
-    d: dict[str, Any] = {"spec": s, "poses": len(tr), "warnings": notes}
-    path = Path(s)
+    d: dict[str, Any] = {"spec": spec, "poses": len(tr), "warnings": notes}
+    path = Path(spec)
     if path.is_file():
-        d["sha256"] = sha256_of(path)
-    elif "::" in s:
-        root, name = s.split("::", 1)
-        d["sha256"] = sha256_of(Path(root) / name / "frames.parquet")
+        d["sha256"] = digest or sha256_of(path)
+    elif "::" in spec:
+        root, name = spec.split("::", 1)
+        d["sha256"] = digest or sha256_of(Path(root) / name / "frames.parquet")
         d["sha256_of"] = "frames.parquet"
     if times is not None:
-        d["times"] = {"path": str(times), "sha256": sha256_of(Path(times))}
+        d["times"] = times
     return d
+
+
+def _inputs(
+    r: PairResult, g: str, p: str, gt: GroundTruth, pred: Trajectory, tf: str | Path | None
+) -> dict[str, Any]:
+    """One pair's inputs, each file hashed once (the ground truth's digest is known already)."""
+    times = None if tf is None else {"path": str(tf), "sha256": sha256_of(Path(tf))}
+    return {
+        "name": r.name,
+        "gt": _describe_input(g, gt.trajectory, times, digest=gt.sha256),
+        "pred": _describe_input(p, pred, times, r.est.warnings),
+    }
 
 
 def strict_json(obj: Any) -> Any:
@@ -574,11 +587,7 @@ def evaluate(
             "lengths_m": list(lengths),
         },
         "inputs": [
-            {
-                "name": r.name,
-                "gt": _describe_input(g, gt.trajectory, tf),
-                "pred": _describe_input(p, pr, tf, r.est.warnings),
-            }
+            _inputs(r, g, p, gt, pr, tf)
             for r, (g, p), (gt, pr, tf) in zip(results, pairs, loaded, strict=True)
         ],
         "conventions": CONVENTIONS,

@@ -17,6 +17,7 @@ import logging
 import re
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -216,9 +217,7 @@ def read_trajectory(
         from ..layout.root import Root
 
         root, name = s.split("::", 1)
-        seq = Root(root)[name]
-        ok = seq.has_pose
-        return Trajectory(np.asarray(seq.t_ns)[ok], seq.T_map_ego[ok], name, kind="sequence")
+        return sequence_trajectory(Root(root)[name])
     path = Path(s)
     rows = _rows(path)
     if not rows:
@@ -294,6 +293,12 @@ def read_trajectory(
     except ValueError as err:
         raise SourceError(f"not numeric: {err}", path=path) from err
     raise SourceError(f"{cols} columns: not TUM (8), KITTI (12) or relative 3-DoF (5)", path=path)
+
+
+def sequence_trajectory(seq: Any) -> Trajectory:
+    """The frames with a pose of a converted ``Sequence``, in its ego frame."""
+    ok = np.asarray(seq.has_pose, bool)
+    return Trajectory(np.asarray(seq.t_ns)[ok], seq.T_map_ego[ok], seq.dir.name, kind="sequence")
 
 
 def _sorted(tr: Trajectory, path: Path, lines: np.ndarray) -> Trajectory:

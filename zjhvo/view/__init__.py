@@ -203,11 +203,11 @@ def _check_pair(seq: Any, pair: tuple[int, int]) -> None:
 def _aligned_prediction(seq: Any, opt: ViewOptions) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The prediction paired with the sequence, placed onto its frame and aligned as ``zjhvo
     eval`` does: ``(t_ns, T_aligned (M, 4, 4), position error (M,))``."""
-    from ..evaluation.ground_truth import read_sequence_gt
+    from ..evaluation.ground_truth import sequence_gt
     from ..evaluation.run import EvalOptions, evaluate_one
     from ..evaluation.trajectory import read_trajectory
 
-    gt = read_sequence_gt(seq.dir.parent, seq.dir.name)
+    gt = sequence_gt(seq)
     pred = read_trajectory(opt.pred, times=opt.times)  # type: ignore[arg-type]
     res = evaluate_one(
         gt,
