@@ -232,7 +232,7 @@ MUTANTS = [
     Mutant(
         "--align does not reach the reported ATE",
         "zjhvo/evaluation/run.py",
-        '    m["ate_m"] = _rms({"se3": e3, "sim3": e7, "se2": e2, "none": e0}[opt.align])',
+        '    m["ate_m"] = _rms(e_asked)',
         '    m["ate_m"] = _rms(e3)',
         EJ,
     ),

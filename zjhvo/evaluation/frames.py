@@ -27,6 +27,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..errors import ZjhvoError
+from .metrics import so3_angle
 from .trajectory import Trajectory
 
 FRAMES = ("auto", "ego", "camera", "gt", "rep103")  # rep103: the older name of ego
@@ -37,8 +38,6 @@ SCORE_FRAMES = ("ego", "gt")
 C_FLU_CAM = np.array(
     [[0.0, 0.0, 1.0, 0.0], [-1.0, 0.0, 0.0, 0.0], [0.0, -1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]]
 )
-#: a half turn about x: x forward, y right, z down <-> REP-103
-FLIP_X = np.diag([1.0, -1.0, -1.0, 1.0])
 
 _AXES = "xyz"
 MIN_SHARE = 0.6  # an axis decides when it carries this share of the motion
@@ -93,13 +92,18 @@ class Axes:
 
 
 def _rotvec(R: np.ndarray) -> np.ndarray:
-    """Rotation vectors ``(N, 3)`` of rotations ``(N, 3, 3)`` (axis times angle, radians)."""
+    """Rotation vectors ``(N, 3)`` of rotations ``(N, 3, 3)`` (axis times angle, radians): the
+    skew part scaled to the angle ``so3_angle`` gives."""
     v = np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], -1)
     s = 0.5 * np.linalg.norm(v, axis=1)
-    c = 0.5 * (np.trace(R, axis1=1, axis2=2) - 1)
-    ang = np.arctan2(s, c)
-    scale = np.where(s > 1e-12, ang / np.maximum(2 * s, 1e-300), 0.5)
+    scale = np.where(s > 1e-12, so3_angle(R) / np.maximum(2 * s, 1e-300), 0.5)
     return v * scale[:, None]
+
+
+def _step_rotvecs(tr: Trajectory) -> np.ndarray:
+    """Per step, the body's rotation ``R_k^T R_k+1`` as a rotation vector ``(N - 1, 3)``."""
+    R = tr.T[:, :3, :3]
+    return _rotvec(np.einsum("nji,njk->nik", R[:-1], R[1:]))
 
 
 def detect_axes(tr: Trajectory) -> Axes:
@@ -116,7 +120,7 @@ def detect_axes(tr: Trajectory) -> Axes:
         share = float(a[k] / a.sum())
         if share >= MIN_SHARE:
             forward = ("+" if d[:, k].sum() > 0 else "-") + _AXES[k]
-    w = _rotvec(np.einsum("nji,njk->nik", R[:-1], R[1:]))
+    w = _step_rotvecs(tr)
     b = np.abs(w).sum(0)
     turned = float(np.degrees(np.linalg.norm(w, axis=1).sum()))
     turn, turn_share = None, 0.0
@@ -125,13 +129,12 @@ def detect_axes(tr: Trajectory) -> Axes:
         turn_share = float(b[k] / b.sum())
         turn = _AXES[k] if turn_share >= MIN_SHARE else None
     up = None
-    c = p - p.mean(0)
-    sv = np.linalg.svd(c, compute_uv=False) if len(p) >= 3 else np.zeros(3)
-    if len(p) >= 3 and sv[0] > MIN_PATH_M and sv[1] > 0.1 * sv[0]:
-        normal = np.linalg.svd(c, full_matrices=False)[2][-1]
-        nb = np.abs(np.einsum("nji,j->ni", R, normal)).mean(0)  # the normal in the body's axes
-        k = int(np.argmax(nb))
-        up = _AXES[k] if nb[k] >= 0.8 else None
+    if len(p) >= 3:
+        _, sv, Vt = np.linalg.svd(p - p.mean(0), full_matrices=False)
+        if sv[0] > MIN_PATH_M and sv[1] > 0.1 * sv[0]:
+            nb = np.abs(np.einsum("nji,j->ni", R, Vt[-1])).mean(0)  # the normal in body axes
+            k = int(np.argmax(nb))
+            up = _AXES[k] if nb[k] >= 0.8 else None
     return Axes(forward, share, turn, turn_share, up, path_m, turned)
 
 
@@ -151,8 +154,7 @@ def yaw_rates(tr: Trajectory) -> np.ndarray:
     """Per step, the rotation about the body's z axis (radians) of an ego-frame trajectory."""
     if len(tr) < 2:
         return np.zeros(0)
-    R = tr.T[:, :3, :3]
-    return _rotvec(np.einsum("nji,njk->nik", R[:-1], R[1:]))[:, 2]
+    return _step_rotvecs(tr)[:, 2]
 
 
 def turn_agreement(ref: Trajectory, est: Trajectory) -> float:

@@ -27,6 +27,7 @@ from ..errors import ZjhvoError
 from ..geometry import se3_inverse
 from .frames import (
     Placement,
+    conj,
     files_frame,
     place_on_sequence,
     resolve_frame,
@@ -152,7 +153,8 @@ def _score(
     e2 = np.linalg.norm(ref_f.positions - al2.positions, axis=1)
     e0 = np.linalg.norm(ref_s.positions - est_s.positions, axis=1)
     m["ate_se3_m"], m["ate_sim3_m"], m["ate_se2_m"] = _rms(e3), _rms(e7), _rms(e2)
-    m["ate_m"] = _rms({"se3": e3, "sim3": e7, "se2": e2, "none": e0}[opt.align])
+    e_asked = {"se3": e3, "sim3": e7, "se2": e2, "none": e0}[opt.align]  # --align's ATE
+    m["ate_m"] = _rms(e_asked)
     m["ate_align"] = opt.align
     m["sim3_scale"] = s7
     m["scale_first_applied"] = scale
@@ -197,7 +199,7 @@ def _score(
         "ate_se3": e3,
         "ate_sim3": e7,
         "ate_se2": e2,
-        "ate": {"se3": e3, "sim3": e7, "se2": e2, "none": e0}[opt.align],
+        "ate": e_asked,
         "rpe_trans": r["trans_m"],
         "rpe_rot": r["rot_deg"],
         "dr": dr.lateral_m,
@@ -233,7 +235,7 @@ def _score_frames(
     """The trajectories in the frame they are scored in, and its name."""
     if gt.is_sequence and gt.T_ego_gt is not None and opt.score_frame == "gt":
         E_inv = se3_inverse(gt.T_ego_gt)
-        return ref.with_frames(E_inv, E_inv), est.with_frames(E_inv, E_inv), gt.dataset_gt
+        return conj(ref, E_inv), conj(est, E_inv), gt.dataset_gt
     if gt.is_sequence:
         return ref, est, "the ego frame"
     return ref, est, "the files' own frame"
@@ -259,7 +261,8 @@ def evaluate_one(
     ground-truth pose of its first stamp. ``same_frame``: the prediction is known to be in the
     ground truth's frame (``opt.frame`` then names that frame for SE(2) and the lateral error)."""
     opt = opt or EvalOptions()
-    mt: Match = match(gt, pred, round(opt.max_dt_ms * 1e6), pred_path)
+    max_dt_ns = round(opt.max_dt_ms * 1e6)
+    mt: Match = match(gt, pred, max_dt_ns, pred_path)
     ref, est = mt.ref, mt.est
     if lengths is None:
         path_m = float(gt.trajectory.path_lengths()[-1])
@@ -292,7 +295,7 @@ def evaluate_one(
     m["scored_in"] = scored_in
     m["warnings"] = _warnings(m, lengths, turn_agreement(ref_f, est_f))
     m["pred_poses"] = mt.pred_poses
-    for w in (placement.warning, unmatched_warning(mt, round(opt.max_dt_ms * 1e6))):
+    for w in (placement.warning, unmatched_warning(mt, max_dt_ns)):
         if w:
             m["warnings"].append(w)
     failed = None
