@@ -239,8 +239,8 @@ MUTANTS = [
     Mutant(
         "table Average over each row's own sequences",
         "zjhvo/evaluation/tables.py",
-        '            out.append(_num(_mean([_value(rep["sequences"][s], k) for s in self.common]), digits))',
-        '            out.append(_num(_mean([_value(m, k) for m in rep["sequences"].values()]), digits))',
+        'number(finite_mean([metric(rep["sequences"][s], k) for s in self.common]), digits)',
+        'number(finite_mean([metric(m, k) for m in rep["sequences"].values()]), digits)',
         "tests/test_eval_journeys.py tests/test_paper_tables.py",
     ),
     Mutant(

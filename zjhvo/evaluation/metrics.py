@@ -24,6 +24,7 @@ when read; rotation angles as the norm of the rotation vector (stable for small 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -36,6 +37,13 @@ KITTI_LENGTHS_M = (100.0, 200.0, 300.0, 400.0, 500.0, 600.0, 700.0, 800.0)
 SHORT_LENGTHS_M = (10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 70.0, 80.0)  # indoor preset: KITTI / 10
 DR_CEILINGS_M = (3.66, 1.83, 0.50, 0.25)
 ARITHMETICS = ("devkit", "float64")
+
+
+def finite_mean(vals: list[float | None]) -> float:
+    """The mean of the finite values (NaN for none): a sequence without a figure (NaN, or a
+    report's null) is left out."""
+    ok = [float(v) for v in vals if v is not None and math.isfinite(v)]
+    return float(np.mean(ok)) if ok else float("nan")
 
 
 def rotation_angle(R: np.ndarray) -> np.ndarray:

@@ -11,6 +11,8 @@ from .presets import PRESETS
 
 PRESET_CHOICES = ("auto", *PRESETS)
 ALIGNS = ("se3", "sim3", "se2", "none")
+#: how the plots and tables name an alignment (``none``: unaligned)
+ALIGN_LABELS = {"se3": "SE(3)", "sim3": "Sim(3)", "se2": "SE(2)"}
 RPE_UNITS = ("m", "frames")
 MIN_SEGMENTS = 10  # fewer RTE/RRE segments than this give a warning
 

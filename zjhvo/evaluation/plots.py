@@ -14,8 +14,9 @@ from typing import Any
 
 import numpy as np
 
+from .options import ALIGN_LABELS
+
 _AXES = "xyz"
-_ALIGN = {"se3": "SE(3)", "sim3": "Sim(3)", "se2": "SE(2)", "none": "no"}
 
 
 def plane_axes(positions: np.ndarray) -> tuple[int, int]:
@@ -70,7 +71,7 @@ def _overview(r: Any, plt: Any) -> Any:
     a = ax[0, 0]
     a.plot(ref[:, i], ref[:, j], "k-", lw=1.5, label="ground truth")
     align = r.metrics.get("ate_align", "se3")
-    label = "estimate" if align == "none" else f"estimate ({_ALIGN[align]}-aligned)"
+    label = "estimate" if align == "none" else f"estimate ({ALIGN_LABELS[align]}-aligned)"
     a.plot(est[:, i], est[:, j], "-", color="tab:red", lw=1, label=label)
     a.plot(ref[:1, i], ref[:1, j], "ko", ms=5, label="start")
     _limits(a, np.concatenate([ref[:, i], est[:, i]]), np.concatenate([ref[:, j], est[:, j]]))
@@ -89,7 +90,7 @@ def _overview(r: Any, plt: Any) -> Any:
     a.set_title(
         "position error, unaligned"
         if align == "none"
-        else f"position error after {_ALIGN[align]} alignment"
+        else f"position error after {ALIGN_LABELS[align]} alignment"
     )
     dr = r.curves["drift"]
     a = ax[1, 0]

@@ -40,6 +40,7 @@ from .metrics import (
     DR_CEILINGS_M,
     SegmentErrors,
     dead_reckoning_lateral,
+    finite_mean,
     kitti_segment_errors,
     rpe,
     scale_drift,
@@ -342,23 +343,17 @@ _MEAN_KEYS = (
 )
 
 
-def _finite_mean(vals: list[float]) -> float:
-    """The mean of the finite values (NaN for none): a sequence without a figure is left out."""
-    ok = [v for v in vals if math.isfinite(v)]
-    return float(np.mean(ok)) if ok else float("nan")
-
-
 def _mean_of(results: list[PairResult]) -> dict[str, Any]:
     mean: dict[str, Any] = {
-        key: _finite_mean([r.metrics[key] for r in results]) for key in _MEAN_KEYS
+        key: finite_mean([r.metrics[key] for r in results]) for key in _MEAN_KEYS
     }
     nan = float("nan")
     mean["dr_availability"] = {
-        c: _finite_mean([r.metrics["dr_availability"].get(c, nan) for r in results])
+        c: finite_mean([r.metrics["dr_availability"].get(c, nan) for r in results])
         for c in (f"{c:g}" for c in DR_CEILINGS_M)
     }
     mean["dr_within_ceiling"] = {
-        h: _finite_mean([r.metrics["dr_within_ceiling"].get(h, nan) for r in results])
+        h: finite_mean([r.metrics["dr_within_ceiling"].get(h, nan) for r in results])
         for h in (results[0].metrics["dr_within_ceiling"] if results else ())
     }
     mean["sequences"] = len(results)

@@ -10,14 +10,23 @@ from typing import Any
 ALIGN_NAMES = {"se3": "SE3", "sim3": "Sim3", "se2": "SE2", "none": "unaligned"}
 
 
-def _segments(n: Any, what: str = "segment") -> str:
+def plural(n: Any, what: str = "segment") -> str:
+    """``1 segment``, ``4 segments``."""
     return f"{n} {what}" + ("" if n == 1 else "s")
 
 
-def _fmt(v: Any, digits: int = 3) -> str:
-    return (
-        "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f"{v:.{digits}f}"
-    )
+def number(v: Any, digits: int = 3) -> str:
+    """A figure with ``digits`` decimals, ``-`` for none (JSON null, NaN)."""
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "-"
+    return f"{float(v):.{digits}f}"
+
+
+def metric(m: dict[str, Any], key: str) -> Any:
+    """Figure ``key`` of a sequence's metrics (``ate_m`` of a report written before it: SE(3))."""
+    if key == "ate_m" and "ate_m" not in m:
+        return m.get("ate_se3_m")
+    return m.get(key)
 
 
 def _cov(m: dict[str, Any]) -> str:
@@ -49,16 +58,14 @@ def markdown_table(report: dict[str, Any]) -> str:
         frame = m.get("placement", {}).get("frame", m.get("frame", "-"))
         rows.append(
             f"| {name}{mark} | "
-            + " | ".join(
-                _fmt(m.get(k, m.get("ate_se3_m") if k == "ate_m" else None)) for k, _ in cols
-            )
+            + " | ".join(number(metric(m, k)) for k, _ in cols)
             + f" | {m.get('segments', '-')} | {_cov(m)} | {frame} |"
         )
     for label, key in (("**mean**", "mean"), ("**pooled**", "pooled")):
         m = report[key]
         rows.append(
             f"| {label} | "
-            + " | ".join(_fmt(m.get(k)) for k, _ in cols)
+            + " | ".join(number(m.get(k)) for k, _ in cols)
             + f" | {m.get('segments', '-')} | | |"
         )
     return "\n".join(rows)
@@ -85,7 +92,7 @@ def notes(report: dict[str, Any]) -> list[str]:
         out.append(
             f"{name}: prediction in the {pl.get('frame', '?')} frame ({pl.get('how', '?')}); "
             f"{mapped.get(pl.get('mapped_by', ''), pl.get('mapped_by', ''))}; scored in "
-            f"{m.get('scored_in', '?')}; {_segments(m.get('segments'), 'RTE/RRE segment')}"
+            f"{m.get('scored_in', '?')}; {plural(m.get('segments'), 'RTE/RRE segment')}"
         )
         if m.get("lengths_skipped_m"):
             tip = "; --preset short suits indoor runs" if o.get("preset_used") == "kitti" else ""

@@ -21,6 +21,9 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import ProfileError, ZjhvoError
+from .metrics import finite_mean
+from .options import ALIGN_LABELS
+from .summary import metric, number, plural
 
 METRICS = (
     ("rte_pct", "RTE (%)", r"$t_{rel}$ (\%)"),
@@ -28,32 +31,10 @@ METRICS = (
     ("ate_m", "ATE (m)", "ATE (m)"),
 )
 FORMATS = ("markdown", "latex")
-ALIGN_TEXT = {
-    "se3": "SE(3)-aligned",
-    "sim3": "Sim(3)-aligned",
-    "se2": "SE(2)-aligned",
-    "none": "unaligned",
-}
-
-
-def _num(v: Any, digits: int) -> str:
-    if v is None or (isinstance(v, float) and not math.isfinite(v)):
-        return "-"
-    return f"{float(v):.{digits}f}"
 
 
 def _tex(text: str) -> str:
     return "".join("\\" + c if c in "_%&#$" else c for c in text)
-
-
-def _value(m: dict[str, Any], key: str) -> Any:
-    if key == "ate_m" and "ate_m" not in m:
-        return m.get("ate_se3_m")  # a report written before ate_m
-    return m.get(key)
-
-
-def _segments(n: Any) -> str:
-    return f"{n} segment" + ("" if n == 1 else "s")
 
 
 def _count(seqs: list[str]) -> str:
@@ -62,11 +43,6 @@ def _count(seqs: list[str]) -> str:
 
 def _norm(v: Any) -> Any:
     return [float(x) for x in v] if isinstance(v, (list, tuple)) else v
-
-
-def _mean(vals: list[Any]) -> float:
-    ok = [float(v) for v in vals if v is not None and math.isfinite(float(v))]
-    return sum(ok) / len(ok) if ok else float("nan")
 
 
 #: options a table's rows must share to be comparable (eval report ``options``)
@@ -109,7 +85,7 @@ class _Layout:
             s
             for s in present
             if not all(
-                _finite(_value(rep["sequences"][s], k)) for _, rep in rows for k, _, _ in METRICS
+                _finite(metric(rep["sequences"][s], k)) for _, rep in rows for k, _, _ in METRICS
             )
         ]
         self.common = [s for s in present if s not in self.no_figure]
@@ -143,14 +119,19 @@ class _Layout:
                 if m is None:
                     out.append("-")
                 else:
-                    v = _num(_value(m, k), digits)
+                    v = number(metric(m, k), digits)
                     out.append(v + dagger if self.failed(rep, s) and v != "-" else v)
         for k, _, _ in METRICS:
-            out.append(_num(_mean([_value(rep["sequences"][s], k) for s in self.common]), digits))
+            out.append(
+                number(finite_mean([metric(rep["sequences"][s], k) for s in self.common]), digits)
+            )
         return out
 
     def caption(self) -> str:
-        what = f"RTE (%), RRE (deg/100 m) and ATE (m, {ALIGN_TEXT.get(self.align, self.align)})"
+        aligned = (
+            f"{ALIGN_LABELS[self.align]}-aligned" if self.align in ALIGN_LABELS else "unaligned"
+        )
+        what = f"RTE (%), RRE (deg/100 m) and ATE (m, {aligned})"
         if not self.common:
             avg = "no sequence has all three figures in every row, so there is no Average"
         elif self.common == self.seqs:
@@ -182,7 +163,7 @@ class _Layout:
                         else ""
                     )
                     + f", paired by {'stamp' if by == 'stamps' else by}, "
-                    + _segments(m.get("segments"))
+                    + plural(m.get("segments"))
                     + (" (failed)" if self.failed(rep, s) else "")
                 )
             scored = {m.get("scored_in") for m in rep["sequences"].values()} - {None}
