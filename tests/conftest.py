@@ -49,6 +49,22 @@ def make_release(tmp_path: Path):
     return make
 
 
+def converted_recording(
+    mcap: Path, root: Path, faults: Faults | None = None, pairs: bool = False, **rig
+) -> Path:
+    """A ROS2 MCAP recording of the synthetic rig (``RigOptions(**rig)``) written to ``mcap`` and
+    converted into ``root``, with its pairs when ``pairs``; returns ``root``."""
+    from zjhvo.conversion.convert import ConvertOptions, convert
+    from zjhvo.pairs import build_pairs
+
+    synthesize(mcap, "mcap-ros2", RigOptions(**rig), faults)
+    res = convert([mcap], root, ConvertOptions(progress=False))
+    assert all(r.status == "converted" for r in res), [r.error for r in res]
+    if pairs:
+        build_pairs(root, progress=False, plots=False)
+    return root
+
+
 def seq_name(truth_path: Path) -> str:
     return truth_path.stem if truth_path.suffix else truth_path.name
 

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from conftest import converted_recording
 from published_formats import write_kitti, write_nclt, write_oxford
 
 from zjhvo import Root
@@ -264,16 +265,20 @@ def test_rotations_rounded_off_orthonormal_are_not_rotation_error(cases) -> None
 @pytest.fixture(scope="module")
 def gappy(tmp_path_factory) -> Case:
     """A recording with a localisation gap: frames without a pose."""
-    from zjhvo.synth import Faults, synthesize
+    from zjhvo.synth import Faults
 
     d = tmp_path_factory.mktemp("gappy")
-    synthesize(
+    gap = Faults(loc_gap_s=(10.0, 2.0))
+    converted_recording(
         d / "gap.mcap",
-        "mcap-ros2",
-        RigOptions(duration_s=30.0, width=32, height=20, keep_images=False, seed=2),
-        Faults(loc_gap_s=(10.0, 2.0)),
+        d / "root",
+        gap,
+        duration_s=30.0,
+        width=32,
+        height=20,
+        keep_images=False,
+        seed=2,
     )
-    _convert(d / "gap.mcap", d / "root")
     c = Case.__new__(Case)
     s = Root(d / "root")["gap"]
     c.name, c.root, c.seq, c.work, c.kitti_src, c.E = "gap", d / "root", "gap", d, None, None
@@ -571,18 +576,20 @@ def test_the_readme_paper_table_recipe_runs(tmp_path: Path, monkeypatch) -> None
     import importlib.util
 
     from zjhvo.evaluation.writer import RelativePredictionWriter
-    from zjhvo.synth import synthesize
 
     lines = _readme_block("### The paper's tables, from a model's predictions to `table.tex`")
     assert lines[0] == "zjhvo demo"
     assert lines[1] == "python3 examples/evaluate_model.py --root zjhvo-demo/data --out preds"
     monkeypatch.chdir(tmp_path)
-    synthesize(
+    converted_recording(
         Path("recording.mcap"),
-        "mcap-ros2",
-        RigOptions(duration_s=30.0, width=48, height=30, keep_images=False, seed=1),
+        Path("zjhvo-demo/data"),
+        duration_s=30.0,
+        width=48,
+        height=30,
+        keep_images=False,
+        seed=1,
     )
-    _convert(Path("recording.mcap"), Path("zjhvo-demo/data"))
     spec = importlib.util.spec_from_file_location(
         "evaluate_model", Path(__file__).parents[1] / "examples" / "evaluate_model.py"
     )

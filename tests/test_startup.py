@@ -15,9 +15,7 @@ import sys
 from pathlib import Path
 
 import pytest
-
-from zjhvo.conversion.convert import ConvertOptions, convert
-from zjhvo.pairs import build_pairs
+from conftest import converted_recording
 
 HEAVY = {"torch", "rerun", "matplotlib", "cv2", "h5py", "kornia"}
 
@@ -67,13 +65,10 @@ def _imports(cases: list[list[str]]) -> list[dict]:
 
 @pytest.fixture(scope="module")
 def root(tmp_path_factory) -> Path:
-    from zjhvo.synth import RigOptions, synthesize
-
     d = tmp_path_factory.mktemp("startup")
-    synthesize(d / "rec.mcap", "mcap-ros2", RigOptions(duration_s=4.0, width=48, height=30, seed=3))
-    convert([d / "rec.mcap"], d / "data", ConvertOptions(progress=False))
-    build_pairs(d / "data", progress=False, plots=False)
-    return d / "data"
+    return converted_recording(
+        d / "rec.mcap", d / "data", pairs=True, duration_s=4.0, width=48, height=30, seed=3
+    )
 
 
 COMMANDS = (

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from conftest import converted_recording
 
 rr = pytest.importorskip("rerun")
 from rerun.chunk import RrdReader  # noqa: E402
@@ -21,24 +22,18 @@ from zjhvo.conversion.convert import ConvertOptions, convert  # noqa: E402
 from zjhvo.errors import ZjhvoError  # noqa: E402
 from zjhvo.evaluation.trajectory import Trajectory  # noqa: E402
 from zjhvo.flow.grid import BevGrid  # noqa: E402
-from zjhvo.pairs import build_pairs  # noqa: E402
 from zjhvo.view import ViewOptions, view  # noqa: E402
 
 
 @pytest.fixture(scope="module")
 def root(tmp_path_factory) -> Path:
-    from zjhvo.synth import Faults, RigOptions, synthesize
+    from zjhvo.synth import Faults
 
     d = tmp_path_factory.mktemp("view")
-    synthesize(
-        d / "rec.mcap",
-        "mcap-ros2",
-        RigOptions(duration_s=4.0, width=192, height=120),
-        Faults(loc_gap_s=(1.5, 0.8)),  # frames without a pose
+    faults = Faults(loc_gap_s=(1.5, 0.8))  # frames without a pose
+    return converted_recording(
+        d / "rec.mcap", d / "data", faults, pairs=True, duration_s=4.0, width=192, height=120
     )
-    convert([d / "rec.mcap"], d / "data", ConvertOptions(progress=False))
-    build_pairs(d / "data", progress=False, plots=False)
-    return d / "data"
 
 
 def rows(path: Path) -> dict[str, list[dict]]:
