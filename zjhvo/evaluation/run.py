@@ -48,7 +48,7 @@ from .metrics import (
 )
 from .options import ALIGNS, MIN_SEGMENTS, PRESET_CHOICES, RPE_UNITS, EvalOptions
 from .presets import PRESETS
-from .trajectory import Trajectory, align, read_trajectory
+from .trajectory import NUMBERED_NOTE, Trajectory, align, read_trajectory
 
 __all__ = [
     "ALIGNS",
@@ -462,13 +462,14 @@ def _describe_input(
     spec: str,
     tr: Trajectory,
     times: dict[str, Any] | None,
-    warnings: tuple[str, ...] | None = None,
+    now: Trajectory | None = None,
     digest: str | None = None,
 ) -> dict[str, Any]:
-    """What was read from ``spec``; ``warnings``: those still true after pairing (default: the
-    reader's); ``digest``: its sha256 when already known (else hashed here); ``times``: the
-    description of the times file it was read with."""
-    notes = list(tr.warnings if warnings is None else warnings)
+    """What was read from ``spec`` into ``tr``. ``now``: the same poses after pairing (their
+    warnings, and whether they have stamps, are what holds; default ``tr``); ``digest``: its
+    sha256 when already known (else hashed here); ``times``: the times file it was read with."""
+    now = tr if now is None else now
+    notes = [*now.warnings, *([] if now.stamped else [NUMBERED_NOTE])]
     d: dict[str, Any] = {"spec": spec, "poses": len(tr), "warnings": notes}
     path = Path(spec)
     if path.is_file():
@@ -490,7 +491,7 @@ def _inputs(
     return {
         "name": r.name,
         "gt": _describe_input(g, gt.trajectory, times, digest=gt.sha256),
-        "pred": _describe_input(p, pred, times, r.est.warnings),
+        "pred": _describe_input(p, pred, times, now=r.est),
     }
 
 

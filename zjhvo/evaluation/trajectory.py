@@ -29,7 +29,11 @@ from ..read.release import parse_stamp_ns
 log = logging.getLogger(__name__)
 
 
-_NUMBERED = "KITTI poses without --times"
+#: what a report says of a trajectory whose stamps are frame numbers (``Trajectory.stamped``)
+NUMBERED_NOTE = (
+    "KITTI poses without --times: numbered, not stamped; the dead-reckoning horizons (seconds) "
+    "need the sequence's times.txt"
+)
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -72,13 +76,12 @@ class Trajectory:
         raw = None if self.T_raw is None else self.T_raw[idx]
         return replace(self, t_ns=self.t_ns[idx], T=self.T[idx], T_raw=raw)
 
-    def with_stamps(self, t_ns: np.ndarray, note: str = "") -> Trajectory:
+    def with_stamps(self, t_ns: np.ndarray) -> Trajectory:
         """The same poses at other stamps (``(N,)`` int64), e.g. a KITTI file paired by index."""
         t = np.asarray(t_ns, dtype=np.int64)
         if t.shape != self.t_ns.shape:
             raise ValueError(f"{t.size} stamps for {len(self)} poses")
-        kept = tuple(w for w in self.warnings if not w.startswith(_NUMBERED))
-        return replace(self, t_ns=t, stamped=True, warnings=(*kept, note) if note else kept)
+        return replace(self, t_ns=t, stamped=True)
 
     def transformed(self, S: np.ndarray, scale: float = 1.0) -> Trajectory:
         """``S @ T`` with positions scaled by ``scale`` first (a new trajectory)."""
@@ -257,10 +260,10 @@ def read_trajectory(
                 raise SourceError(f"non-finite values on line {bad_line}", path=path)
             T = np.tile(np.eye(4), (len(m), 1, 1))
             T[:, :3, :] = m
+            notes: tuple[str, ...] = ()
             if times is not None:
                 trows = _rows(Path(times))
                 t, _ = parse_stamps([r[0] for _, r in trows], Path(times))
-                notes: tuple[str, ...] = ()
                 if len(t) < len(T):
                     raise SourceError(
                         f"{len(t)} stamps for {len(T)} poses of {path}",
@@ -275,12 +278,8 @@ def read_trajectory(
                     t = t[: len(T)]
                 stamped = True
             else:
-                t = np.arange(len(T), dtype=np.int64)  # frame numbers
+                t = np.arange(len(T), dtype=np.int64)  # frame numbers (NUMBERED_NOTE)
                 stamped = False
-                notes = (
-                    f"{_NUMBERED}: numbered, not stamped; the dead-reckoning horizons (seconds) "
-                    "need the sequence's times.txt",
-                )
             P = T.copy()
             P[:, :3, :3] = project_so3(T[:, :3, :3])
             kitti = Trajectory(t, P, path.stem, T, notes, kind="kitti", stamped=stamped)
