@@ -343,3 +343,72 @@ def test_one_bad_recording_never_stops_the_others(tmp_path, make_recording, monk
         "bad_ros1.bag" in res[0].error and "ValueError" in res[0].error and "choked" in res[0].error
     )
     assert validate(tmp_path / "out") == []
+
+
+# ---------------------------------------------------------------- YAML aliases
+LAUGHS = 'a: &a ["lol","lol","lol","lol","lol","lol","lol","lol","lol"]\n' + "".join(
+    f"{chr(98 + k)}: &{chr(98 + k)} [{','.join(['*' + chr(97 + k)] * 9)}]\n" for k in range(8)
+)  # 9^9 = 387 million leaves from 700 bytes
+
+_READERS = """
+import resource, sys, json
+from pathlib import Path
+from zjhvo.errors import ZjhvoError
+from zjhvo.calibration import RigCalibration, read_release_calibration
+from zjhvo.profiles import load_profile
+from zjhvo.pairs.splits import load_split
+from zjhvo.validation import validate
+seq, bomb = Path(sys.argv[1]), Path(sys.argv[2])
+out = {}
+for name, call in [
+    ("calibration", lambda: RigCalibration.load(seq / "calibration.yaml")),
+    ("release", lambda: read_release_calibration(bomb, ("cam_left",))),
+    ("profile", lambda: load_profile(bomb)),
+    ("split", lambda: load_split(bomb)),
+]:
+    try:
+        call()
+        out[name] = "accepted"
+    except ZjhvoError as err:
+        out[name] = str(err)
+out["validate"] = [str(f) for f in validate(seq.parent)]
+out["maxrss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+print(json.dumps(out))
+"""
+
+
+def test_yaml_aliases_are_refused_by_every_reader_before_they_expand(root, tmp_path):
+    import json
+
+    seq = root / json.loads((root / "zjhvo.json").read_text())["sequences"][0]
+    (seq / "calibration.yaml").write_text(LAUGHS + (seq / "calibration.yaml").read_text())
+    bomb = tmp_path / "bomb.yaml"
+    bomb.write_text(LAUGHS)
+    run = subprocess.run(
+        [sys.executable, "-c", _READERS, str(seq), str(bomb)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert run.returncode == 0, run.stderr
+    out = json.loads(run.stdout)
+    for name in ("calibration", "release", "profile", "split"):
+        assert "alias *a" in out[name] and "line 2" in out[name], (name, out[name])
+    assert "calibration.yaml" in out["calibration"] and "bomb.yaml" in out["profile"]
+    assert any("calibration.yaml" in f and "alias" in f for f in out["validate"])
+    assert out["maxrss_mib"] < 1024
+
+
+def test_yaml_documents_read_as_before_without_aliases(root):
+    """The fast loader builds the same values as PyYAML's safe_load (floats, ints, nulls,
+    booleans, nested lists) for a calibration and for every shipped profile."""
+    import yaml
+
+    from zjhvo.resources import data_dir
+    from zjhvo.yamlio import safe_load
+
+    texts = [p.read_text() for p in sorted(data_dir("converters").glob("*.yaml"))]
+    texts += [p.read_text() for p in root.glob("*/calibration.yaml")]
+    texts.append("a: [1, 1.5e-3, .inf, null, true, '007', 2026-12-18]\nb: {c: [[0.1, -2]]}\n")
+    for text in texts:
+        assert safe_load(text) == yaml.safe_load(text)

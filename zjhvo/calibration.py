@@ -24,6 +24,7 @@ import yaml
 from .errors import CalibrationError
 from .geometry import is_rotation, make_T, rotmat_to_quat
 from .layout.schema import SCHEMA_VERSION, check_version
+from .yamlio import safe_load
 
 #: Rotations printed with a few decimals are orthonormal only to ~1e-6: accept them as given (so
 #: values stay equal to the file's) up to this tolerance; readers warn above 1e-9.
@@ -207,7 +208,7 @@ class RigCalibration:
         ``versions``: older schema versions accepted too (the document is the same in 1 and 2)."""
         path = Path(path)
         try:
-            doc = yaml.safe_load(path.read_text())
+            doc = safe_load(path.read_text())
         except (OSError, yaml.YAMLError) as err:
             raise CalibrationError(f"cannot read calibration: {err}", path=path) from err
         if not isinstance(doc, dict) or "cameras" not in doc:
@@ -319,7 +320,7 @@ def _release_document(path: Path) -> Mapping[str, Any]:
         if text.lstrip().startswith("%YAML:1.0"):  # OpenCV FileStorage: drop the directive and tags
             text = text.split("\n", 1)[1] if "\n" in text else ""
             text = text.replace("!!opencv-matrix", "")
-        doc = yaml.safe_load(text)
+        doc = safe_load(text)
     except (OSError, UnicodeDecodeError, yaml.YAMLError) as err:
         raise CalibrationError(f"cannot read calibration: {err}", path=path) from err
     if not isinstance(doc, Mapping):

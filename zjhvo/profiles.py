@@ -13,6 +13,7 @@ import yaml
 
 from .errors import ProfileError
 from .resources import data_dir
+from .yamlio import safe_load
 
 LOCALISATION_TYPES = (
     "auto",
@@ -320,7 +321,7 @@ def load_profile(name_or_path: str | Path) -> Profile:
                 hint=f"shipped profiles: {available_profiles()}, or give a YAML path",
             )
     try:
-        doc = yaml.safe_load(p.read_text())
-    except yaml.YAMLError as err:
+        doc = safe_load(p.read_text())
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as err:
         raise ProfileError(f"invalid YAML: {err}", path=p) from err
     return Profile.from_dict(doc or {}, path=str(p))

@@ -24,10 +24,10 @@ from typing import Any
 
 import numpy as np
 import pyarrow.parquet as pq
-import yaml
 
 from ..calibration import RigCalibration
 from ..errors import LayoutError
+from ..yamlio import safe_load
 from .checksums import read_checksums, sha256_file
 from .documents import SequenceInfo
 from .draft import SequenceDraft, heal_root
@@ -268,7 +268,7 @@ def verify_migrated(old: Path, new: Path) -> None:
         ma, mb = read_pairs_meta(old / PAIRS), read_pairs_meta(new / PAIRS)
         if {**ma, "schema_version": 0} != {**mb, "schema_version": 0}:
             raise differ("pairs.parquet metadata")
-    for doc, load in ((SEQUENCE_JSON, json.loads), (CALIBRATION, yaml.safe_load)):
+    for doc, load in ((SEQUENCE_JSON, json.loads), (CALIBRATION, safe_load)):
         x, y = load((old / doc).read_text()), load((new / doc).read_text())
         if {**x, "schema_version": 0} != {**y, "schema_version": 0}:
             raise differ(doc)

@@ -1,9 +1,17 @@
-"""Pairs: the high/standard-rotation partner lists, their index and the partner draw."""
+"""Pairs: the high/standard-rotation partner lists, their index and the partner draw.
 
-from .build import PairOptions, PairSummary, build_pairs, compute_pairs
-from .index import PairIndex, load_pair_index, load_pair_indices
-from .sampler import PairSampler, draw_partners
-from .splits import load_split, split_sequences
+The names load on first use, so reading one sequence's pair index (the viewer) does not import
+the builder's progress bars or the sampler."""
+
+from .._lazy import lazy_getattr
+
+_MODULES = {
+    **dict.fromkeys(("PairOptions", "PairSummary", "build_pairs", "compute_pairs"), ".build"),
+    **dict.fromkeys(("PairIndex", "load_pair_index", "load_pair_indices"), ".index"),
+    **dict.fromkeys(("PairSampler", "draw_partners"), ".sampler"),
+    **dict.fromkeys(("load_split", "split_sequences"), ".splits"),
+}
+__getattr__ = lazy_getattr(__name__, _MODULES, globals())
 
 __all__ = [
     "PairIndex",

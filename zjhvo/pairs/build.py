@@ -25,7 +25,6 @@ from typing import Any
 
 import numpy as np
 import pyarrow as pa
-from tqdm import tqdm
 
 from .. import layout
 from ..errors import PairsError, ProfileError
@@ -513,6 +512,8 @@ def build_pairs(
         import threading
 
         threading.Thread(target=_import_pyplot, daemon=True).start()
+    from tqdm import tqdm
+
     return [
         build_sequence_pairs(ds[n], opt, overwrite, plots)
         for n in tqdm(names, desc="pairs", unit="seq", disable=not progress or len(names) < 2)

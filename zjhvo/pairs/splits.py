@@ -9,6 +9,7 @@ from typing import Any
 import yaml
 
 from ..errors import ProfileError
+from ..yamlio import safe_load
 
 SPLITS_DIR = Path(__file__).resolve().parent / "splits"
 
@@ -23,7 +24,10 @@ def load_split(name_or_path: str | Path = "paper") -> dict[str, Any]:
             f"no split {str(name_or_path)!r}",
             hint=f"shipped: {sorted(x.stem for x in SPLITS_DIR.glob('*.yaml'))}, or give a YAML path",
         )
-    doc = yaml.safe_load(p.read_text()) or {}
+    try:
+        doc = safe_load(p.read_text()) or {}
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as err:
+        raise ProfileError(f"cannot read the split file: {err}", path=p) from err
     if not isinstance(doc, dict) or not any(k in doc for k in ("train", "test", "val")):
         raise ProfileError("a split file needs 'train' and/or 'test' lists", path=p)
     unknown = set(doc) - {"name", "assumption", "train", "val", "test", "notes"}
