@@ -1,19 +1,28 @@
 """A small mutation run: plant one plausible bug at a time, run the tests that should notice,
 and report the mutants that survive. Every mutant must be killed (fail at least one test).
 
-    python tools/mutate.py            # all mutants
-    python tools/mutate.py -k dyaw    # those whose name contains "dyaw"
+    python tools/mutate.py                    # all mutants
+    python tools/mutate.py -k dyaw            # those whose name contains "dyaw"
+    python tools/mutate.py --jobs 2           # two at a time
+    python tools/mutate.py --json bugs.json   # another set: [{"name", "file", "old", "new"}, ...]
+                                              # run against the whole suite (or each one's "tests")
 
-Mutants are exact text replacements in the package, restored after each run (also on Ctrl-C).
+Mutants are exact text replacements, each planted in its own scratch copy of the checkout (the
+files git tracks or would track), which the tests import through PYTHONPATH: the working tree is
+never changed, so a run can go on beside other work, several mutants at once.
 """
 
 from __future__ import annotations
 
 import argparse
-import signal
+import json
+import os
+import shutil
 import subprocess
 import sys
+import tempfile
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -650,54 +659,81 @@ MUTANTS = [
 ]
 
 
+def scratch_copy(dest: Path) -> None:
+    """The checkout's files (tracked, and untracked but not ignored) copied into ``dest``."""
+    files = subprocess.run(
+        ["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"],
+        cwd=ROOT,
+        capture_output=True,
+        check=True,
+    ).stdout.split(b"\0")
+    for f in filter(None, files):
+        src = ROOT / os.fsdecode(f)
+        if src.is_file():
+            (dest / os.fsdecode(f)).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(src, dest / os.fsdecode(f))
+
+
 def run(m: Mutant, timeout: int) -> tuple[str, float, str]:
-    path = ROOT / m.file
-    text = path.read_text()
+    text = (ROOT / m.file).read_text()
     if text.count(m.old) != 1:
         return "NOT FOUND", 0.0, f"{m.old[:60]!r} occurs {text.count(m.old)} times in {m.file}"
     t0 = time.perf_counter()
-    try:
-        path.write_text(text.replace(m.old, m.new))
-        r = subprocess.run(
-            [
-                sys.executable,
-                "-m",
-                "pytest",
-                "-x",
-                "-q",
-                "-p",
-                "no:cacheprovider",
-                *m.tests.split(),
-            ],
-            cwd=ROOT,
-            capture_output=True,
-            text=True,
-            timeout=timeout,
-        )
-        status = "killed" if r.returncode != 0 else "SURVIVED"
-        last = (r.stdout.strip().splitlines() or [""])[-1]
-    except subprocess.TimeoutExpired:
-        status, last = "killed", "(timeout)"
-    finally:
-        path.write_text(text)
+    with tempfile.TemporaryDirectory(prefix="zjhvo-mutant-") as tmp:
+        work = Path(tmp)
+        scratch_copy(work)
+        (work / m.file).write_text(text.replace(m.old, m.new))
+        env = {**os.environ, "PYTHONPATH": str(work)}
+        cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider"]
+        try:
+            r = subprocess.run(
+                [*cmd, *m.tests.split()],
+                cwd=work,
+                env=env,
+                capture_output=True,
+                text=True,
+                timeout=timeout,
+            )
+            status = "killed" if r.returncode not in (0, 5) else "SURVIVED"
+            if r.returncode == 5:
+                status = "NO TESTS"
+            last = (r.stdout.strip().splitlines() or [""])[-1]
+        except subprocess.TimeoutExpired:
+            status, last = "killed", "(timeout)"
     return status, time.perf_counter() - t0, last
+
+
+def load_json(path: Path) -> list[Mutant]:
+    """A set written elsewhere (e.g. by someone who has not seen the tests): the whole suite
+    unless an entry names its ``tests``."""
+    doc = json.loads(path.read_text())
+    return [
+        Mutant(d["name"], d["file"], d["old"], d["new"], d.get("tests", "tests -n 2")) for d in doc
+    ]
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("-k", default="", help="only mutants whose name contains this")
     ap.add_argument("--timeout", type=int, default=600)
+    ap.add_argument("--jobs", type=int, default=1, help="mutants run at once")
+    ap.add_argument("--json", type=Path, help="a set of mutants from a JSON file instead")
     a = ap.parse_args()
-    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # restore the file when killed, too
-    chosen = [m for m in MUTANTS if a.k.lower() in m.name.lower()]
+    chosen = [
+        m for m in (load_json(a.json) if a.json else MUTANTS) if a.k.lower() in m.name.lower()
+    ]
     survivors = []
-    for m in chosen:
-        status, secs, last = run(m, a.timeout)
-        print(f"{status:9s} {secs:6.1f} s  {m.name}  [{last}]", flush=True)
-        if status != "killed":
-            survivors.append(m.name)
+    t0 = time.perf_counter()
+    with ThreadPoolExecutor(max_workers=a.jobs) as ex:
+        for m, (status, secs, last) in zip(
+            chosen, ex.map(lambda m: run(m, a.timeout), chosen), strict=True
+        ):
+            print(f"{status:9s} {secs:6.1f} s  {m.name}  [{last}]", flush=True)
+            if status != "killed":
+                survivors.append(m.name)
     print(
-        f"{len(chosen) - len(survivors)} of {len(chosen)} mutants killed; survivors: {survivors or 'none'}"
+        f"{len(chosen) - len(survivors)} of {len(chosen)} mutants killed in "
+        f"{time.perf_counter() - t0:.0f} s; survivors: {survivors or 'none'}"
     )
     return 1 if survivors else 0
 
