@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import pytest
@@ -63,6 +64,11 @@ def converted_recording(
     if pairs:
         build_pairs(root, progress=False, plots=False)
     return root
+
+
+def copy_of(template: Path, tmp_path: Path, name: str = "out") -> Path:
+    """A test's own copy of a root built once per module (tests change the roots they get)."""
+    return Path(shutil.copytree(template, tmp_path / name, symlinks=True))
 
 
 def seq_name(truth_path: Path) -> str:

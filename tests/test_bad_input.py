@@ -11,22 +11,30 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
-from conftest import seq_name
+from conftest import SMALL, copy_of, recording_path, seq_name
 
 from zjhvo.conversion.convert import ConvertOptions, convert, plan
 from zjhvo.errors import OutputError, SourceError
-from zjhvo.synth import Faults
+from zjhvo.synth import Faults, RigOptions, synthesize
 from zjhvo.validation import validate
 
 OPT = ConvertOptions(progress=False)
 
 
+@pytest.fixture(scope="module")
+def good_root(tmp_path_factory):
+    d = tmp_path_factory.mktemp("good")
+    good = synthesize(
+        recording_path(d, "ros1", "good"), "ros1", RigOptions(**{**SMALL, "duration_s": 1.0})
+    )
+    assert convert([good.path], d / "out", OPT)[0].status == "converted"
+    return d / "out", good
+
+
 @pytest.fixture
-def root_with_good(tmp_path, make_recording):
+def root_with_good(tmp_path, good_root):
     """An output root that already holds one good sequence (which must survive every failure)."""
-    good = make_recording("ros1", duration_s=1.0, stem="good")
-    root = tmp_path / "out"
-    assert convert([good.path], root, OPT)[0].status == "converted"
+    root, good = copy_of(good_root[0], tmp_path), good_root[1]
     before = (root / seq_name(good.path) / "checksums.sha256").read_text()
     yield root
     assert (root / seq_name(good.path) / "checksums.sha256").read_text() == before

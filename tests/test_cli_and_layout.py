@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import yaml
 from click.testing import CliRunner
-from conftest import seq_name
+from conftest import SMALL, copy_of, recording_path, seq_name
 
 from zjhvo.calibration import CameraCalibration, RigCalibration, read_release_calibration
 from zjhvo.cli import main
@@ -17,17 +17,27 @@ from zjhvo.errors import CalibrationError, LayoutError, ProfileError, SchemaVers
 from zjhvo.layout.root import Root
 from zjhvo.profiles import Profile, load_profile
 from zjhvo.read.jpeg import jpeg_size
-from zjhvo.synth import default_rig_calibration
+from zjhvo.synth import RigOptions, default_rig_calibration, synthesize
+
+
+@pytest.fixture(scope="module")
+def converted_template(tmp_path_factory):
+    d = tmp_path_factory.mktemp("cli")
+    truth = synthesize(
+        recording_path(d, "ros1"), "ros1", RigOptions(**{**SMALL, "duration_s": 2.0})
+    )
+    r = CliRunner().invoke(
+        main, ["convert", str(truth.path), "-o", str(d / "out"), "--no-progress"]
+    )
+    assert r.exit_code == 0, r.output
+    return d / "out", truth
 
 
 @pytest.fixture
-def converted(tmp_path, make_recording):
-    truth = make_recording("ros1", duration_s=2.0)
-    r = CliRunner().invoke(
-        main, ["convert", str(truth.path), "-o", str(tmp_path / "out"), "--no-progress"]
-    )
-    assert r.exit_code == 0, r.output
-    return tmp_path / "out", seq_name(truth.path), truth
+def converted(tmp_path, converted_template):
+    """A root converted by the CLI from a 2 s ROS1 bag: (root, sequence name, truth)."""
+    template, truth = converted_template
+    return copy_of(template, tmp_path), seq_name(truth.path), truth
 
 
 def test_cli_convert_info_validate_export(converted):

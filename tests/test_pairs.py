@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import SMALL, copy_of, recording_path
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -22,6 +23,7 @@ from zjhvo.pairs import (
     split_sequences,
 )
 from zjhvo.pairs.sampler import stable_key
+from zjhvo.synth import RigOptions, synthesize
 
 
 def reference_pairs(frame, t_ns, xyz, q, has, opt: PairOptions):
@@ -120,10 +122,17 @@ def test_inclusive_bounds_exactly():
 
 
 @pytest.fixture
-def root(tmp_path, make_recording):
-    truth = make_recording("mcap-ros2", duration_s=30.0, width=96, height=60)
-    convert([truth.path], tmp_path / "out", ConvertOptions(progress=False))
-    return tmp_path / "out"
+def root(tmp_path, root_template):
+    return copy_of(root_template, tmp_path)
+
+
+@pytest.fixture(scope="module")
+def root_template(tmp_path_factory):
+    d = tmp_path_factory.mktemp("pairs")
+    opts = RigOptions(**{**SMALL, "duration_s": 30.0, "width": 96, "height": 60})
+    truth = synthesize(recording_path(d, "mcap-ros2"), "mcap-ros2", opts)
+    convert([truth.path], d / "out", ConvertOptions(progress=False))
+    return d / "out"
 
 
 def test_build_pairs_is_idempotent_and_guards_parameters(root):

@@ -13,11 +13,13 @@ from pathlib import Path
 
 import h5py
 import pytest
+from conftest import SMALL, copy_of, recording_path
 
 from zjhvo.conversion.convert import ConvertOptions, convert
 from zjhvo.errors import LayoutError, SourceError
 from zjhvo.read import open_recording
 from zjhvo.read.mcap_reader import McapFileReader
+from zjhvo.synth import RigOptions, synthesize
 from zjhvo.validation import validate
 
 OPT = ConvertOptions(progress=False)
@@ -181,11 +183,19 @@ def test_compressed_bags_are_bounded_too(tmp_path, fmt, compression):
 
 
 # ---------------------------------------------------------------- names and links
+@pytest.fixture(scope="module")
+def root_template(tmp_path_factory):
+    d = tmp_path_factory.mktemp("untrusted")
+    truth = synthesize(
+        recording_path(d, "ros1"), "ros1", RigOptions(**{**SMALL, "duration_s": 1.0})
+    )
+    convert([truth.path], d / "out", OPT)
+    return d / "out"
+
+
 @pytest.fixture
-def root(tmp_path, make_recording):
-    truth = make_recording("ros1", duration_s=1.0)
-    convert([truth.path], tmp_path / "out", OPT)
-    return tmp_path / "out"
+def root(tmp_path, root_template):
+    return copy_of(root_template, tmp_path)
 
 
 def test_names_in_the_manifest_cannot_leave_the_root(root, tmp_path):
