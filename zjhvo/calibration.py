@@ -63,7 +63,10 @@ class CameraCalibration:
     def __post_init__(self) -> None:
         where = f"camera {self.name}"
         object.__setattr__(self, "K", _frozen_array(self.K, (3, 3), "K", where))
-        d = np.array(self.D, dtype=np.float64).reshape(-1)
+        try:
+            d = np.array(self.D, dtype=np.float64).reshape(-1)
+        except (TypeError, ValueError) as err:
+            raise CalibrationError(f"D is not numeric: {self.D!r}", where=where) from err
         if not np.all(np.isfinite(d)):
             raise CalibrationError("D has NaN or infinite entries", where=where)
         d.setflags(write=False)
@@ -71,6 +74,9 @@ class CameraCalibration:
         object.__setattr__(
             self, "T_ego_cam", _frozen_array(self.T_ego_cam, (4, 4), "T_ego_cam", where)
         )
+        for key, v in (("width", self.width), ("height", self.height)):
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
+                raise CalibrationError(f"{key} must be an integer, got {v!r}", where=where)
         if int(self.width) <= 0 or int(self.height) <= 0:
             raise CalibrationError(
                 f"image size {self.width}x{self.height} is not positive", where=where
@@ -87,10 +93,12 @@ class CameraCalibration:
                 f"principal point ({cx}, {cy}) lies outside the {self.width}x{self.height} image",
                 where=where,
             )
-        if not np.allclose(self.K[2], [0, 0, 1]) or self.K[1, 0] != 0:
+        if not np.allclose(self.K[2], [0, 0, 1]):
             raise CalibrationError(
                 f"K's last row must be [0, 0, 1], got {self.K[2].tolist()}", where=where
             )
+        if self.K[1, 0] != 0:
+            raise CalibrationError(f"K[1][0] must be 0, got {self.K[1, 0]}", where=where)
         if not is_rotation(self.T_ego_cam[:3, :3], tol=ROTATION_TOL):
             raise CalibrationError(
                 f"T_ego_cam's rotation is not orthonormal with det +1 (to {ROTATION_TOL:g})",
@@ -116,6 +124,12 @@ class CameraCalibration:
 
     @classmethod
     def from_dict(cls, name: str, d: Mapping[str, Any]) -> CameraCalibration:
+        if not isinstance(d, Mapping):
+            raise CalibrationError(
+                f"is {type(d).__name__} {d!r}, not a mapping of width, height, K, D, "
+                "distortion_model and T_ego_cam",
+                where=f"camera {name}",
+            )
         allowed = set(cls._KEYS) | {"T_ego_cam_xyz_qxyzw"}
         unknown = set(d) - allowed
         if unknown:
@@ -209,9 +223,9 @@ class RigCalibration:
         path = Path(path)
         try:
             doc = safe_load(path.read_text())
-        except (OSError, yaml.YAMLError) as err:
+        except (OSError, UnicodeDecodeError, yaml.YAMLError) as err:
             raise CalibrationError(f"cannot read calibration: {err}", path=path) from err
-        if not isinstance(doc, dict) or "cameras" not in doc:
+        if not isinstance(doc, dict) or not isinstance(doc.get("cameras"), dict):
             raise CalibrationError("not a zjhvo calibration (no 'cameras' mapping)", path=path)
         if versions is None or doc.get("schema_version") not in versions:
             check_version(doc.get("schema_version"), path)

@@ -442,7 +442,7 @@ def validate(ctx: click.Context, root: Path, decode: bool, jobs: int | None, as_
         for f in findings:
             click.secho(f"FAIL {f}", fg="red")
         if findings:
-            click.echo(f"{len(findings)} findings")
+            click.echo(f"{len(findings)} finding{'s' * (len(findings) != 1)}")
         else:
             click.secho("ok: no findings", fg="green")
     if findings:

@@ -132,6 +132,8 @@ def validate_sequence(
                 add(p.name, "not covered by checksums.sha256")
     except ZjhvoError as err:
         add(layout.CHECKSUMS, str(err))
+    except UnicodeDecodeError as err:  # not text at all
+        add(layout.CHECKSUMS, f"unreadable: {err}")
     try:
         info = SequenceInfo.load(seq / layout.SEQUENCE_JSON, versions=READS)
     except ZjhvoError as err:
@@ -152,6 +154,8 @@ def validate_sequence(
             add(layout.CALIBRATION, f"cameras {list(rig.names)} differ from sequence.json {cams}")
     except (ZjhvoError, yaml.YAMLError) as err:
         add(layout.CALIBRATION, str(err))
+    except Exception as err:  # not text, or a value of the wrong kind (a list for 'cameras')
+        add(layout.CALIBRATION, f"unreadable: {err}")
     outdated = outdated_calibration(info, rig.source) if rig is not None else None
     if outdated is not None:
         add(layout.CALIBRATION, f"{outdated} -> {reconvert_hint(info, seq)}")
@@ -186,7 +190,8 @@ def validate_sequence(
             add(layout.POSES, "t_ns is not strictly increasing")
     except Exception as err:
         add(layout.POSES, f"unreadable: {err}")
-    for problem in check_store(seq / layout.IMAGES, cams, n, version):
+    store = check_store(seq / layout.IMAGES, cams, n, version)
+    for problem in store:
         add(layout.IMAGES, problem)
     if (seq / layout.PAIRS).is_file():
         try:
@@ -194,7 +199,9 @@ def validate_sequence(
                 add(layout.PAIRS, problem)
         except Exception as err:
             add(layout.PAIRS, f"unreadable: {err}")
-    if decode and rig is not None and n:
+    # decode only a store whose structure checked out, with a calibration of its cameras (the
+    # findings above say what is wrong with the others; reading them would raise)
+    if decode and rig is not None and n and not store and list(rig.names) == cams:
         f += _decode_all(seq, rig, n, jobs, progress, version)
     return f
 
