@@ -303,7 +303,6 @@ class DeadReckoning:
     horizons_s: tuple[float, ...]
     median_m: dict[float, float] = field(default_factory=dict)
     availability: dict[float, dict[str, float]] = field(default_factory=dict)
-    starts: int = 0
     lateral_m: dict[float, np.ndarray] = field(default_factory=dict)  # per horizon, per start
 
 
@@ -345,5 +344,4 @@ def dead_reckoning_lateral(
         out.lateral_m[h] = lat
         out.median_m[h] = float(np.median(lat))
         out.availability[h] = {f"{c:g}": float(np.mean(lat < c)) for c in ceilings_m}
-        out.starts = max(out.starts, int(starts.size))
     return out

@@ -172,10 +172,14 @@ def _score(
     m["dr_lateral_median_m"] = dr.median_m.get(opt.dr_horizon_s, float("nan"))
     m["dr_availability"] = dr.availability.get(opt.dr_horizon_s, {})
     m["dr_by_horizon"] = {
-        f"{h:g}": {"median_m": dr.median_m[h], "availability": dr.availability[h]}
+        f"{h:g}": {
+            "median_m": dr.median_m[h],
+            "availability": dr.availability[h],
+            "starts": int(dr.lateral_m[h].size),
+        }
         for h in dr.horizons_s
     }
-    m["dr_starts"] = dr.starts
+    m["dr_starts"] = int(dr.lateral_m[opt.dr_horizon_s].size)  # behind dr_lateral_median_m
     m["dr_ceiling_m"] = ceiling_m
     m["dr_within_ceiling"] = (
         {f"{h:g}": dr.availability[h][f"{ceiling_m:g}"] for h in opt.dr_horizons_s}
