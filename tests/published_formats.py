@@ -96,6 +96,7 @@ class CameraTruth:
     height: int
     images: list[np.ndarray] = field(default_factory=list)  # BGR (or gray) as stored
     source_bytes: list[bytes] = field(default_factory=list)  # the files as written
+    t_ns: list[int] = field(default_factory=list)  # the stamp of each file as written
 
 
 @dataclass
@@ -120,29 +121,70 @@ def _fmt_e(vals) -> str:
     return " ".join(f"{v:e}" for v in np.ravel(vals))
 
 
-def write_kitti(base: Path, seq: str = "00", n: int = 30, with_poses: bool = True) -> Truth:
-    """``base/dataset/sequences/<seq>/`` (image_0 gray, image_2 colour, calib.txt, times.txt)
-    and ``base/dataset/poses/<seq>.txt``, as the odometry devkit describes them."""
-    w, h = 96, 40
+# calib.txt as data_odometry_calib publishes it: every P_i = K [I | t_i] shares the rectified K,
+# and the 4th columns K t_i are nonzero in all three rows: the colour cameras 2 and 3 sit 6 cm
+# left / 48 cm right of camera 0 and also a few millimetres off its optical axis and its image
+# plane (t_y, t_z). P2's and P3's 4th columns as quoted from the published files
+# (4.485728e+01 2.163791e-01 2.745884e-03; -3.395242e+02 2.199936e+00 2.729905e-03); K, P1's
+# -3.798145e+02 and the 1226 x 370 images are those of the sequences these columns belong to,
+# recalled, not checked against the download (the tests derive everything from the file).
+KITTI_K = np.array([[7.070912e02, 0.0, 6.018873e02], [0.0, 7.070912e02, 1.831104e02], [0, 0, 1.0]])
+KITTI_P_COL4 = {
+    0: (0.0, 0.0, 0.0),
+    1: (-3.798145e02, 0.0, 0.0),
+    2: (4.485728e01, 2.163791e-01, 2.745884e-03),
+    3: (-3.395242e02, 2.199936e00, 2.729905e-03),
+}
+KITTI_SIZE = (1226, 370)
+
+
+def kitti_offsets() -> dict[int, np.ndarray]:
+    """Camera i's ``t_i`` (``X_cam_i = X_cam0 + t_i``) of the published calib.txt:
+    ``K^-1 P_i[:, 3]``."""
+    return {i: np.linalg.solve(KITTI_K, np.array(c)) for i, c in KITTI_P_COL4.items()}
+
+
+def write_kitti(
+    base: Path,
+    seq: str = "00",
+    n: int = 30,
+    with_poses: bool = True,
+    cameras: tuple[str, ...] = ("image_0", "image_2"),
+    missing_last: dict[str, int] | None = None,
+    calib: str = "scaled",
+) -> Truth:
+    """``base/dataset/sequences/<seq>/`` (``cameras``: image_0/1 gray, image_2/3 colour, each
+    missing its last ``missing_last[cam]`` images; calib.txt, times.txt) and
+    ``base/dataset/poses/<seq>.txt``, as the odometry devkit describes them.
+
+    ``calib``: ``"scaled"`` (96 x 40 images with a small K, the cameras at the published offsets
+    ``t_i``: P_i = K [I | t_i]) or ``"published"`` (the published P0..P3 rows themselves, with
+    images of the published 1226 x 370)."""
+    if calib not in ("scaled", "published"):
+        raise ValueError(calib)
+    w, h = (96, 40) if calib == "scaled" else KITTI_SIZE
     sdir = base / "dataset" / "sequences" / seq
     t_rel_ns, T_map_velo = drive(n, 10.0, 0, speed=3.0)
     # velodyne -> camera 0 (rectified): x right = -y_velo, y down = -z_velo, z fwd = x_velo, with
     # a small misalignment and the lever arm, as the real calibration has
     R0 = np.array([[0, -1.0, 0], [0, 0, -1.0], [1.0, 0, 0]])
     Tr = hom(rx(0.01) @ R0 @ rz(0.004), (-0.0119, -0.0540, -0.2921))
-    K = np.array([[60.0, 0, 47.3], [0, 60.0, 19.6], [0, 0, 1.0]])
-    baselines = {"image_0": 0.0, "image_2": 0.06}  # camera i sits b metres left of camera 0
+    K = np.array([[60.0, 0, 47.3], [0, 60.0, 19.6], [0, 0, 1.0]]) if calib == "scaled" else KITTI_K
+    offsets = kitti_offsets()
     cams: dict[str, CameraTruth] = {}
     lines = []
     for i in range(4):
-        b = {0: 0.0, 1: -0.54, 2: 0.06, 3: -0.48}[i]
-        t = np.array([b, 0.0, 0.0])  # X_cam_i = X_cam0 + t
-        P = K @ np.hstack([np.eye(3), t[:, None]])
+        if calib == "published":
+            P = np.hstack([KITTI_K, np.array(KITTI_P_COL4[i])[:, None]])
+        else:
+            P = K @ np.hstack([np.eye(3), offsets[i][:, None]])
         lines.append(f"P{i}: {_fmt_e(P)}")
+        P_file = np.array([float(v) for v in _fmt_e(P).split()]).reshape(3, 4)  # as printed
+        t = np.linalg.solve(P_file[:, :3], P_file[:, 3])  # X_cam_i = X_cam0 + t
         name = f"image_{i}"
-        if name in baselines:
+        if name in cameras:
             T_cam0_cami = hom(np.eye(3), -t)
-            cams[name] = CameraTruth(K, inv(Tr) @ T_cam0_cami, w, h)
+            cams[name] = CameraTruth(P_file[:, :3], inv(Tr) @ T_cam0_cami, w, h)
     lines.append(f"Tr: {_fmt_e(Tr[:3])}")
     sdir.mkdir(parents=True)
     (sdir / "calib.txt").write_text("\n".join(lines) + "\n")
@@ -150,12 +192,14 @@ def write_kitti(base: Path, seq: str = "00", n: int = 30, with_poses: bool = Tru
     t_ns = np.array([round(float(f"{t / 1e9:e}") * 1e9) for t in t_rel_ns], dtype=np.int64)
     for name, cam in cams.items():
         (sdir / name).mkdir()
-        for k in range(n):
-            img = texture(h, w, 100 * k + int(name[-1]), 1 if name == "image_0" else 3)
+        gray = name in ("image_0", "image_1")
+        for k in range(n - (missing_last or {}).get(name, 0)):
+            img = texture(h, w, 100 * k + int(name[-1]), 1 if gray else 3)
             data = _png(img)
             (sdir / name / f"{k:06d}.png").write_bytes(data)
             cam.images.append(img)
             cam.source_bytes.append(data)
+            cam.t_ns.append(int(t_ns[k]))
     if with_poses:
         pdir = base / "dataset" / "poses"
         pdir.mkdir(parents=True, exist_ok=True)
@@ -175,13 +219,17 @@ X_BODY_LB3 = (0.035, 0.002, -1.23, -179.93, -0.23, 0.50)  # NCLT's project_vel_t
 X_LB3_C5 = (0.041862, -0.001905, -0.000212, 160.868615, 89.914152, 160.619894)
 
 
-def write_nclt(base: Path, date: str = "2012-02-02", n: int = 25, raw: bool = False) -> Truth:
+def write_nclt(
+    base: Path, date: str = "2012-02-02", n: int = 25, raw: bool = False, missing_last: int = 0
+) -> Truth:
     """``base/<date>/`` with ``ground_truth/groundtruth_<date>.csv`` (utime, x, y, z, roll,
     pitch, yaw in NCLT's body (x fwd, y right, z down) and world (z down) frames) and either the
     undistorted, scaled ``lb3_u_s_384/Cam5/<utime>.jpg`` (``raw=False``) or the raw Ladybug3
     ``lb3/Cam5/<utime>.tiff`` (``raw=True``, with an undistortion map ``U2D_Cam5_*.txt``);
     ``base/cam_params/`` with ``K_cam5.csv`` and ``x_lb3_c5.csv``. Images are stored sideways, as
-    the Ladybug3 records them; upright is 90 degrees clockwise."""
+    the Ladybug3 records them; upright is 90 degrees clockwise. ``missing_last``: the camera
+    stops that many frames before the end (the ground truth goes on); the truth's frames are the
+    images written."""
     if raw:  # a small camera, its size given by the undistortion map's header
         full_w, full_h = 64, 48
         K_full = np.array([[40.0, 0, 31.2], [0, 41.0, 24.3], [0, 0, 1.0]])
@@ -250,7 +298,7 @@ def write_nclt(base: Path, date: str = "2012-02-02", n: int = 25, raw: bool = Fa
     T_up = T_ego_cam_side.copy()
     T_up[:3, :3] = T_ego_cam_side[:3, :3] @ R_turn
     truth = CameraTruth(K_up, T_up, h, w)  # upright: h wide, w tall
-    for k, tt in enumerate(t_us):
+    for k, tt in enumerate(t_us[: n - missing_last]):
         up = texture(w, h, 7 * k + 3)  # the upright image (h wide, w tall)
         side = cv2.rotate(up, cv2.ROTATE_90_COUNTERCLOCKWISE)  # as recorded
         if raw:
@@ -276,7 +324,9 @@ def write_nclt(base: Path, date: str = "2012-02-02", n: int = 25, raw: bool = Fa
         (folder / name).write_bytes(buf.tobytes())
         truth.images.append(up)
         truth.source_bytes.append(buf.tobytes())
-    return Truth(base, date, f"nclt_{date}", t_ns, T_map_ego, True, {cam: truth})
+        truth.t_ns.append(int(tt) * 1000)
+    kept = n - missing_last
+    return Truth(base, date, f"nclt_{date}", t_ns[:kept], T_map_ego[:kept], True, {cam: truth})
 
 
 def _resample(g_ns: np.ndarray, g_T: np.ndarray, t_ns: np.ndarray) -> np.ndarray:
@@ -326,6 +376,9 @@ def write_oxford(
     rect: bool = False,
     stereo: bool = False,
     camera: str = "mono_rear",
+    also: tuple[str, ...] = (),
+    missing_last: dict[str, int] | None = None,
+    listed: bool = True,
 ):
     """``base/<run>/`` with ``<camera>/<us>.png`` (Bayer RGGB, one channel) or
     ``<camera>_rect/<us>.png`` (colour), ``<camera>.timestamps`` and ``gps/ins.csv`` at 50 Hz;
@@ -333,13 +386,17 @@ def write_oxford(
     ``base/extrinsics/{<camera>,ins}.txt``; ``camera``: one of ``EXT_MONO`` (the SDK's published
     extrinsics). ``stereo``: the Bumblebee's centre camera instead: ``stereo/centre/<us>.png``
     (Bayer GBRG), ``stereo.timestamps``, model ``stereo_narrow_left``, extrinsics ``stereo.txt``
-    (the vehicle frame's origin)."""
-    folder_name, ts_name, model, ext_name = (
-        ("stereo/centre", "stereo", "stereo_narrow_left", "stereo")
-        if stereo
-        else (camera, camera, camera, camera)
-    )
-    ext_cam = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0) if stereo else EXT_MONO[camera]
+    (the vehicle frame's origin).
+
+    ``also``: more mono cameras (of ``EXT_MONO``) written the same way, the m-th exposed
+    ``150 * m`` us after the first. ``missing_last``: camera -> how many of its last images are
+    missing; ``listed``: whether its ``.timestamps`` still lists them (a chunk not downloaded)
+    or ends with its images (the camera stopped). The truth's frames (``t_ns``, ``T_map_ego``:
+    the first camera's stamps) are those every camera has; each camera's truth holds the images
+    written, with their stamps."""
+    if stereo and also:
+        raise ValueError("also: mono cameras beside a mono camera")
+    missing_last = missing_last or {}
     w, h = 48, 32
     fx, fy, cx, cy = 30.0, 31.0, 23.4, 15.8
     t0_us = 1547209615000000
@@ -368,14 +425,10 @@ def write_oxford(
             f"0,0,0,{r:.9f},{p:.9f},{y:.9f}"
         )
     (sdir / "gps" / "ins.csv").write_text("\n".join(rows) + "\n")
-    (sdir / f"{ts_name}.timestamps").write_text("".join(f"{t} 1\n" for t in t_us))
     mdir, edir = base / "models", base / "extrinsics"
     mdir.mkdir(exist_ok=True)
     edir.mkdir(exist_ok=True)
-    (mdir / f"{model}.txt").write_text(
-        f"{fx} {fy} {cx} {cy}\n"
-        + "".join(" ".join(f"{v:g}" for v in r) + "\n" for r in G_CAMERA_IMAGE)
-    )
+    (edir / "ins.txt").write_text(" ".join(f"{v}" for v in EXT_INS) + "\n")
     # the SDK's bilinear LUT: per undistorted pixel (row-major), the distorted x, then y
     vv, uu = np.mgrid[0:h, 0:w].astype(np.float64)
     xn, yn = (uu - cx) / fx, (vv - cy) / fy
@@ -383,41 +436,59 @@ def write_oxford(
     lut = np.stack(
         [(fx * xn * (1 + 0.04 * r2) + cx).ravel(), (fy * yn * (1 + 0.04 * r2) + cy).ravel()]
     )
-    lut.astype(np.float64).tofile(mdir / f"{model}_distortion_lut.bin")
-    (edir / f"{ext_name}.txt").write_text(" ".join(f"{v}" for v in ext_cam) + "\n")
-    (edir / "ins.txt").write_text(" ".join(f"{v}" for v in EXT_INS) + "\n")
-    T_v_cam = inv(build_se3(ext_cam))  # the file is G_camera_vehicle: the pose is its inverse
     K = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]])
-    cam = CameraTruth(K, FLIP @ T_v_cam @ G_CAMERA_IMAGE, w, h)
-    folder = sdir / (f"{folder_name}_rect" if rect else folder_name)
-    folder.mkdir(parents=True)
-    for k, tt in enumerate(t_us):
-        ideal = texture(h, w, 11 * k + 5)  # BGR, undistorted
-        if rect:
-            data = _png(ideal)
-        else:
-            # distort (the LUT's inverse by fixed-point steps), then mosaic RGGB: row 0 R G R G,
-            # row 1 G B G B
-            xd, yd = (uu - cx) / fx, (vv - cy) / fy
-            xu, yu = xd.copy(), yd.copy()
-            for _ in range(10):
-                r2 = xu**2 + yu**2
-                xu, yu = xd / (1 + 0.04 * r2), yd / (1 + 0.04 * r2)
-            mx = (xu * fx + cx).astype(np.float32)
-            my = (yu * fy + cy).astype(np.float32)
-            dist = cv2.remap(ideal, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
-            b, g, r = dist[..., 0], dist[..., 1], dist[..., 2]
-            mosaic = np.empty((h, w), np.uint8)
-            first, second = (g, b), (r, g)  # GBRG: row 0 G B G B, row 1 R G R G
-            if not stereo:
-                first, second = (r, g), (g, b)
-            mosaic[0::2, 0::2] = first[0][0::2, 0::2]
-            mosaic[0::2, 1::2] = first[1][0::2, 1::2]
-            mosaic[1::2, 0::2] = second[0][1::2, 0::2]
-            mosaic[1::2, 1::2] = second[1][1::2, 1::2]
-            data = _png(mosaic)
-        (folder / f"{tt}.png").write_bytes(data)
-        cam.images.append(ideal)
-        cam.source_bytes.append(data)
-    cam_name = "stereo_centre" if stereo else camera
-    return Truth(base, run, f"oxford_{run}", t_ns, T_map_ego, True, {cam_name: cam})
+    cams: dict[str, CameraTruth] = {}
+    for ci, name in enumerate((camera, *also)):
+        folder_name, ts_name, model, ext_name = (
+            ("stereo/centre", "stereo", "stereo_narrow_left", "stereo")
+            if stereo
+            else (name, name, name, name)
+        )
+        ext_cam = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0) if stereo else EXT_MONO[name]
+        cam_us = t_us + 150 * ci
+        cam_name = "stereo_centre" if stereo else name
+        written = n - missing_last.get(cam_name, 0)
+        ts_rows = cam_us if listed else cam_us[:written]
+        (sdir / f"{ts_name}.timestamps").write_text("".join(f"{t} 1\n" for t in ts_rows))
+        (mdir / f"{model}.txt").write_text(
+            f"{fx} {fy} {cx} {cy}\n"
+            + "".join(" ".join(f"{v:g}" for v in r) + "\n" for r in G_CAMERA_IMAGE)
+        )
+        lut.astype(np.float64).tofile(mdir / f"{model}_distortion_lut.bin")
+        (edir / f"{ext_name}.txt").write_text(" ".join(f"{v}" for v in ext_cam) + "\n")
+        T_v_cam = inv(build_se3(ext_cam))  # the file is G_camera_vehicle: the pose is its inverse
+        cam = CameraTruth(K, FLIP @ T_v_cam @ G_CAMERA_IMAGE, w, h)
+        folder = sdir / (f"{folder_name}_rect" if rect else folder_name)
+        folder.mkdir(parents=True)
+        for k, tt in enumerate(cam_us[:written]):
+            ideal = texture(h, w, 11 * k + 5 + 1000 * ci)  # BGR, undistorted
+            if rect:
+                data = _png(ideal)
+            else:
+                # distort (the LUT's inverse by fixed-point steps), then mosaic RGGB: row 0 R G
+                # R G, row 1 G B G B
+                xd, yd = (uu - cx) / fx, (vv - cy) / fy
+                xu, yu = xd.copy(), yd.copy()
+                for _ in range(10):
+                    r2 = xu**2 + yu**2
+                    xu, yu = xd / (1 + 0.04 * r2), yd / (1 + 0.04 * r2)
+                mx = (xu * fx + cx).astype(np.float32)
+                my = (yu * fy + cy).astype(np.float32)
+                dist = cv2.remap(ideal, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+                b, g, r = dist[..., 0], dist[..., 1], dist[..., 2]
+                mosaic = np.empty((h, w), np.uint8)
+                first, second = (g, b), (r, g)  # GBRG: row 0 G B G B, row 1 R G R G
+                if not stereo:
+                    first, second = (r, g), (g, b)
+                mosaic[0::2, 0::2] = first[0][0::2, 0::2]
+                mosaic[0::2, 1::2] = first[1][0::2, 1::2]
+                mosaic[1::2, 0::2] = second[0][1::2, 0::2]
+                mosaic[1::2, 1::2] = second[1][1::2, 1::2]
+                data = _png(mosaic)
+            (folder / f"{tt}.png").write_bytes(data)
+            cam.images.append(ideal)
+            cam.source_bytes.append(data)
+            cam.t_ns.append(int(tt) * 1000)
+        cams[cam_name] = cam
+    kept = min(len(c.images) for c in cams.values())
+    return Truth(base, run, f"oxford_{run}", t_ns[:kept], T_map_ego[:kept], True, cams)

@@ -165,9 +165,14 @@ def test_kitti_frames_that_do_not_match_times_txt_are_an_error(tmp_path: Path) -
 
 
 # -------------------------------------------------------------------------------------- NCLT
-@pytest.mark.parametrize("raw", [False, True], ids=["lb3_u_s_384", "lb3_raw"])
-def test_nclt_session(tmp_path: Path, raw: bool) -> None:
-    truth = write_nclt(tmp_path / "src", raw=raw)
+@pytest.mark.parametrize(
+    ("raw", "missing_last"),
+    [(False, 0), (True, 0), (False, 4)],
+    ids=["lb3_u_s_384", "lb3_raw", "camera-stops-early"],
+)
+def test_nclt_session(tmp_path: Path, raw: bool, missing_last: int) -> None:
+    """``camera-stops-early``: the ground truth goes on 4 frames after the last image."""
+    truth = write_nclt(tmp_path / "src", raw=raw, missing_last=missing_last)
     out = tmp_path / "out"
     _convert(tmp_path / "src", out, profile="nclt-lb3" if raw else "nclt")
     seq = Root(out)[truth.name]

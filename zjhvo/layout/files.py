@@ -144,6 +144,11 @@ def check_writable_root(root: Path) -> None:
         ) from err
 
 
+def is_partial_file(p: Path) -> bool:
+    """Whether ``p`` is a temporary file of ``atomic_output`` (``.NAME.<random>.tmp``)."""
+    return p.name.startswith(".") and p.name.endswith(".tmp") and p.name.count(".") >= 3
+
+
 def remove_partial_files(folder: Path, names: list[str]) -> None:
     """Temporary files of ``atomic_output`` for ``names`` left by a killed run (``.NAME.*.tmp``)."""
     for n in names:

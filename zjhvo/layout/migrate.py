@@ -31,6 +31,7 @@ from ..yamlio import safe_load
 from .checksums import read_checksums, sha256_file
 from .documents import SequenceInfo
 from .draft import SequenceDraft, heal_root
+from .files import is_partial_file
 from .manifest import read_manifest, root_lock, write_manifest
 from .names import CALIBRATION, CHECKSUMS, IMAGES, OLD_PREFIX, PAIRS, SEQUENCE_JSON, TMP_PREFIX
 from .pairs_table import (
@@ -126,8 +127,8 @@ def _migrate_sequence(root: Path, name: str) -> SequenceMigration:
                 raise LayoutError(
                     "is a symbolic link: roots hold real files", path=p, hint="replace it"
                 )
-            if p.name in _REWRITTEN or p.name.startswith("."):
-                continue
+            if p.name in _REWRITTEN or (p.is_file() and is_partial_file(p)):
+                continue  # rewritten below, or a temporary of a killed writer; the rest is kept
             if p.is_dir():
                 shutil.copytree(p, draft.dir / p.name, symlinks=True)
             else:
@@ -273,7 +274,7 @@ def verify_migrated(old: Path, new: Path) -> None:
         if {**x, "schema_version": 0} != {**y, "schema_version": 0}:
             raise differ(doc)
     for p in old.iterdir():
-        if p.is_file() and p.name not in _REWRITTEN and not p.name.startswith("."):
+        if p.is_file() and p.name not in _REWRITTEN and not is_partial_file(p):
             q = new / p.name
             if not q.is_file() or sha256_file(p) != sha256_file(q):
                 raise differ(p.name)
