@@ -4,6 +4,7 @@ and report the mutants that survive. Every mutant must be killed (fail at least 
     python tools/mutate.py                    # all mutants
     python tools/mutate.py -k dyaw            # those whose name contains "dyaw"
     python tools/mutate.py --jobs 2           # two at a time
+    python tools/mutate.py --rev HEAD         # into the last commit's files, not the working tree
     python tools/mutate.py --json bugs.json   # another set: [{"name", "file", "old", "new"}, ...]
                                               # run against the whole suite (or each one's "tests")
 
@@ -659,8 +660,13 @@ MUTANTS = [
 ]
 
 
-def scratch_copy(dest: Path) -> None:
-    """The checkout's files (tracked, and untracked but not ignored) copied into ``dest``."""
+def scratch_copy(dest: Path, rev: str | None = None) -> None:
+    """The checkout's files (tracked, and untracked but not ignored) copied into ``dest``; with
+    ``rev``, the files of that commit instead (a run that edits go on beside cannot disturb)."""
+    if rev is not None:
+        archive = subprocess.run(["git", "archive", rev], cwd=ROOT, capture_output=True, check=True)
+        subprocess.run(["tar", "-x", "-C", str(dest)], input=archive.stdout, check=True)
+        return
     files = subprocess.run(
         ["git", "ls-files", "-z", "--cached", "--others", "--exclude-standard"],
         cwd=ROOT,
@@ -674,14 +680,14 @@ def scratch_copy(dest: Path) -> None:
             shutil.copy2(src, dest / os.fsdecode(f))
 
 
-def run(m: Mutant, timeout: int) -> tuple[str, float, str]:
-    text = (ROOT / m.file).read_text()
-    if text.count(m.old) != 1:
-        return "NOT FOUND", 0.0, f"{m.old[:60]!r} occurs {text.count(m.old)} times in {m.file}"
+def run(m: Mutant, timeout: int, rev: str | None = None) -> tuple[str, float, str]:
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="zjhvo-mutant-") as tmp:
         work = Path(tmp)
-        scratch_copy(work)
+        scratch_copy(work, rev)
+        text = (work / m.file).read_text()
+        if text.count(m.old) != 1:
+            return "NOT FOUND", 0.0, f"{m.old[:60]!r} occurs {text.count(m.old)} times in {m.file}"
         (work / m.file).write_text(text.replace(m.old, m.new))
         env = {**os.environ, "PYTHONPATH": str(work)}
         cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider"]
@@ -718,6 +724,7 @@ def main() -> int:
     ap.add_argument("--timeout", type=int, default=600)
     ap.add_argument("--jobs", type=int, default=1, help="mutants run at once")
     ap.add_argument("--json", type=Path, help="a set of mutants from a JSON file instead")
+    ap.add_argument("--rev", help="plant into the files of this commit (default: the working tree)")
     a = ap.parse_args()
     chosen = [
         m for m in (load_json(a.json) if a.json else MUTANTS) if a.k.lower() in m.name.lower()
@@ -726,7 +733,7 @@ def main() -> int:
     t0 = time.perf_counter()
     with ThreadPoolExecutor(max_workers=a.jobs) as ex:
         for m, (status, secs, last) in zip(
-            chosen, ex.map(lambda m: run(m, a.timeout), chosen), strict=True
+            chosen, ex.map(lambda m: run(m, a.timeout, a.rev), chosen), strict=True
         ):
             print(f"{status:9s} {secs:6.1f} s  {m.name}  [{last}]", flush=True)
             if status != "killed":
