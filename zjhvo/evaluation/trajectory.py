@@ -169,16 +169,31 @@ def _is_float(x: str) -> bool:
 _MAX_S = np.iinfo(np.int64).max // 1_000_000_000  # seconds beyond this do not fit int64 ns
 
 
-def parse_stamps(fields: list[str], path: Path) -> tuple[np.ndarray, str]:
+def parse_stamps(
+    fields: list[str], path: Path, lines: list[int] | None = None
+) -> tuple[np.ndarray, str]:
     """Stamps of a trajectory file -> ``(t_ns int64, unit)``. Decimal seconds are read exactly.
     Integers are seconds while they can be (up to ~9.2e9 s, the year 2262); larger ones are
     nanoseconds, except 15- and 16-digit epoch stamps, which are microseconds (or milliseconds)
-    and refused with a hint: as nanoseconds they would fall in 1970."""
+    and refused with a hint: as nanoseconds they would fall in 1970. ``lines``: the file's line
+    number of each field, named by the errors."""
+
+    def at(k: int) -> str:
+        return f"line {lines[k]}: " if lines is not None else ""
+
+    for k, f in enumerate(fields):  # a field that is no finite number, before any unit guess
+        if not _INT_RE.match(f) and not (_is_float(f) and np.isfinite(float(f))):
+            raise SourceError(
+                f"{at(k)}{f!r} is not a timestamp",
+                path=path,
+                hint="stamps are seconds (1700000000.123) or integer nanoseconds",
+            )
     ints = bool(fields) and all(_INT_RE.match(f) for f in fields)
     biggest = max((int(f) for f in fields), default=0) if ints else 0
     if ints and biggest > _MAX_S:
         if biggest > np.iinfo(np.int64).max:
-            raise SourceError("integer stamps too large for nanoseconds", path=path)
+            k = next(i for i, f in enumerate(fields) if int(f) > np.iinfo(np.int64).max)
+            raise SourceError(f"{at(k)}integer stamps too large for nanoseconds", path=path)
         if 10**14 <= biggest < 10**17 and min(int(f) for f in fields) >= 10**14:
             unit = "microseconds" if biggest >= 10**15 else "tenths of microseconds or so"
             raise SourceError(
@@ -188,18 +203,20 @@ def parse_stamps(fields: list[str], path: Path) -> tuple[np.ndarray, str]:
                 hint="write the stamps in seconds (1547209615.123456) or integer nanoseconds",
             )
         return np.array([int(f) for f in fields], dtype=np.int64), "ns"
-    try:
-        vals = [parse_stamp_ns(f) for f in fields]
-    except (ValueError, OverflowError) as err:
-        raise SourceError(
-            f"not a timestamp: {err}",
-            path=path,
-            hint="stamps are seconds (1700000000.123) or integer nanoseconds",
-        ) from err
+    vals = []
+    for k, f in enumerate(fields):
+        try:
+            vals.append(parse_stamp_ns(f))
+        except (ValueError, OverflowError) as err:
+            raise SourceError(
+                f"{at(k)}not a timestamp: {err}",
+                path=path,
+                hint="stamps are seconds (1700000000.123) or integer nanoseconds",
+            ) from err
     if any(abs(v) > np.iinfo(np.int64).max for v in vals):
         k = next(i for i, v in enumerate(vals) if abs(v) > np.iinfo(np.int64).max)
         raise SourceError(
-            f"stamp {fields[k]} is too large for seconds (past the year 2262)",
+            f"{at(k)}stamp {fields[k]} is too large for seconds (past the year 2262)",
             path=path,
             hint="stamps are seconds or integer nanoseconds",
         )
@@ -228,7 +245,10 @@ def read_trajectory(
     n = {len(r) for _, r in rows}
     if len(n) > 1:
         lens = [len(r) for _, r in rows]
-        bad = next(ln for ln, r in rows if len(r) != lens[0])
+        # the odd line is one off the most common count (a format's own count on a tie), not off
+        # the first line's: a broken first line must not make its good neighbour "the odd one"
+        expect = max(n, key=lambda c: (lens.count(c), c in (5, 8, 12), -lens.index(c)))
+        bad = next(ln for ln, r in rows if len(r) != expect)
         raise SourceError(
             f"lines have different numbers of columns {sorted(n)} (first odd one: line {bad})",
             path=path,
@@ -237,7 +257,7 @@ def read_trajectory(
     lines = np.array([ln for ln, _ in rows])
     try:
         if cols == 8:
-            t, _ = parse_stamps([r[0] for _, r in rows], path)
+            t, _ = parse_stamps([r[0] for _, r in rows], path, lines.tolist())
             v = _numbers(rows, 1, path)
             if not np.all(np.isfinite(v)):
                 raise SourceError(
@@ -263,7 +283,7 @@ def read_trajectory(
             notes: tuple[str, ...] = ()
             if times is not None:
                 trows = _rows(Path(times))
-                t, _ = parse_stamps([r[0] for _, r in trows], Path(times))
+                t, _ = parse_stamps([r[0] for _, r in trows], Path(times), [ln for ln, _ in trows])
                 if len(t) < len(T):
                     raise SourceError(
                         f"{len(t)} stamps for {len(T)} poses of {path}",
@@ -285,9 +305,13 @@ def read_trajectory(
             kitti = Trajectory(t, P, path.stem, T, notes, kind="kitti", stamped=stamped)
             return _sorted(kitti, path, lines)
         if cols == 5:
-            ti, _ = parse_stamps([r[0] for _, r in rows], path)
-            tj, _ = parse_stamps([r[1] for _, r in rows], path)
+            ti, _ = parse_stamps([r[0] for _, r in rows], path, lines.tolist())
+            tj, _ = parse_stamps([r[1] for _, r in rows], path, lines.tolist())
             v = _numbers(rows, 2, path)
+            if not np.all(np.isfinite(v)):
+                raise SourceError(
+                    f"non-finite values on line {lines[~np.isfinite(v).all(1)][0]}", path=path
+                )
             return chain_relative(ti, tj, v, start, path.stem, path)
     except ValueError as err:
         raise SourceError(f"not numeric: {err}", path=path) from err
