@@ -375,12 +375,12 @@ CASES: dict[str, Case] = {
         _append_line(SUMS, "deadbeef  frames.parquet"), SUMS, "malformed line 7", resum=False
     ),
     "checksums-not-text": Case(
-        write(SUMS, b"\xff\xfe\x00\x01"), SUMS, "unreadable: 'utf-8' codec", resum=False
+        write(SUMS, b"\xff\xfe\x00\x01"), SUMS, "cannot read checksums.sha256: 'utf-8' codec", resum=False
     ),
     # --- sequence.json (SequenceInfo.load)
     "sequence-json-not-json": Case(write(SJ, b"{"), SJ, "sequence.json is not valid JSON"),
     "sequence-json-not-utf8": Case(
-        write(SJ, b"\xff{}"), SJ, "sequence.json is not valid JSON: 'utf-8' codec"
+        write(SJ, b"\xff{}"), SJ, "sequence.json is not UTF-8 text"
     ),
     "sequence-json-not-an-object": Case(
         _sequence_json_in_a_list, SJ, "expected a JSON object, found list"

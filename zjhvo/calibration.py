@@ -23,6 +23,7 @@ import yaml
 
 from .errors import CalibrationError
 from .geometry import is_rotation, make_T, rotmat_to_quat
+from .layout.inputs import read_text
 from .layout.schema import SCHEMA_VERSION, check_version
 from .yamlio import safe_load
 
@@ -222,7 +223,7 @@ class RigCalibration:
         ``versions``: older schema versions accepted too (the document is the same in 1 and 2)."""
         path = Path(path)
         try:
-            doc = safe_load(path.read_text())
+            doc = safe_load(read_text(path))
         except (OSError, UnicodeDecodeError, yaml.YAMLError) as err:
             raise CalibrationError(f"cannot read calibration: {err}", path=path) from err
         if not isinstance(doc, dict) or not isinstance(doc.get("cameras"), dict):
@@ -330,7 +331,7 @@ def _quaternion(v: Any, where: str) -> tuple[np.ndarray, bool]:
 def _release_document(path: Path) -> Mapping[str, Any]:
     """A release calibration file as a mapping (OpenCV FileStorage's directive and tags dropped)."""
     try:
-        text = path.read_text()
+        text = read_text(path)
         if text.lstrip().startswith("%YAML:1.0"):  # OpenCV FileStorage: drop the directive and tags
             text = text.split("\n", 1)[1] if "\n" in text else ""
             text = text.replace("!!opencv-matrix", "")

@@ -12,6 +12,7 @@ from typing import Any
 import yaml
 
 from .errors import ProfileError
+from .layout.inputs import read_text
 from .resources import data_dir
 from .yamlio import safe_load
 
@@ -321,7 +322,7 @@ def load_profile(name_or_path: str | Path) -> Profile:
                 hint=f"shipped profiles: {available_profiles()}, or give a YAML path",
             )
     try:
-        doc = safe_load(p.read_text())
+        doc = safe_load(read_text(p))
     except (OSError, UnicodeDecodeError, yaml.YAMLError) as err:
         raise ProfileError(f"invalid YAML: {err}", path=p) from err
     return Profile.from_dict(doc or {}, path=str(p))

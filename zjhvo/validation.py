@@ -57,6 +57,12 @@ def validate(
     on_disk = [p.name for p in layout.sequence_dirs(root)]
     for name in listed:
         if name not in on_disk:
+            doc = root / name / layout.SEQUENCE_JSON
+            if doc.exists() and not doc.is_file() and not doc.is_symlink():
+                out.append(
+                    Finding(name, layout.SEQUENCE_JSON, "not a regular file (a FIFO or device)")
+                )
+                continue
             out.append(
                 Finding(name, "", "listed in zjhvo.json but missing (or without sequence.json)")
             )
@@ -118,22 +124,25 @@ def validate_sequence(
         sums = layout.read_checksums(seq)
         for fname, digest in sums.items():
             p = seq / fname
-            if not p.is_file():
+            if p.is_symlink():
+                continue  # reported above; never followed
+            if p.exists() and not p.is_file():
+                add(fname, "not a regular file (a folder, FIFO or device): roots hold files")
+            elif not p.is_file():
                 add(fname, "listed in checksums.sha256 but missing")
             elif layout.sha256_file(p) != digest:
                 add(fname, "sha256 does not match checksums.sha256 (file changed or damaged)")
         for p in seq.iterdir():
-            if (
-                p.is_file()
-                and p.name not in sums
-                and p.name != layout.CHECKSUMS
-                and not p.name.startswith(".")
-            ):
+            if p.name in sums or p.name == layout.CHECKSUMS or p.name.startswith("."):
+                continue
+            if p.is_symlink():
+                continue  # reported above
+            if p.is_file():
                 add(p.name, "not covered by checksums.sha256")
+            elif not p.is_dir():
+                add(p.name, "not a regular file (a FIFO or device): roots hold files")
     except ZjhvoError as err:
         add(layout.CHECKSUMS, str(err))
-    except UnicodeDecodeError as err:  # not text at all
-        add(layout.CHECKSUMS, f"unreadable: {err}")
     try:
         info = SequenceInfo.load(seq / layout.SEQUENCE_JSON, versions=READS)
     except ZjhvoError as err:
@@ -161,7 +170,7 @@ def validate_sequence(
         add(layout.CALIBRATION, f"{outdated} -> {reconvert_hint(info, seq)}")
     n = None
     try:
-        t = read_table(seq / layout.FRAMES)
+        t = read_table(seq / layout.FRAMES, max_rows=info.counts.frames)
         for problem in check_table("frames", t.schema, version):
             add(layout.FRAMES, problem)
         n = t.num_rows
@@ -179,18 +188,28 @@ def validate_sequence(
             add(layout.FRAMES, "rows with has_pose hold non-unit quaternions")
         if info.counts.frames != n:
             add(layout.FRAMES, f"{n} rows but sequence.json counts {info.counts.frames} frames")
+    except ZjhvoError as err:
+        add(layout.FRAMES, err.problem)
     except Exception as err:
         add(layout.FRAMES, f"unreadable: {err}")
     try:
-        t = read_table(seq / layout.POSES)
+        t = read_table(seq / layout.POSES, max_rows=info.counts.poses)
         for problem in check_table("poses", t.schema, version):
             add(layout.POSES, problem)
         pt = t.column("t_ns").to_numpy()
         if pt.size > 1 and not np.all(np.diff(pt) > 0):
             add(layout.POSES, "t_ns is not strictly increasing")
+        if t.num_rows != info.counts.poses:
+            add(
+                layout.POSES,
+                f"{t.num_rows} rows but sequence.json counts {info.counts.poses} poses",
+            )
+    except ZjhvoError as err:
+        add(layout.POSES, err.problem)
     except Exception as err:
         add(layout.POSES, f"unreadable: {err}")
-    store = check_store(seq / layout.IMAGES, cams, n, version)
+    sizes = {c.name: (c.width, c.height) for c in rig.cameras} if rig is not None else None
+    store = check_store(seq / layout.IMAGES, cams, n, version, sizes)
     for problem in store:
         add(layout.IMAGES, problem)
     if (seq / layout.PAIRS).is_file():

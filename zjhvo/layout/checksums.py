@@ -7,6 +7,7 @@ from pathlib import Path
 
 from ..errors import LayoutError
 from .files import atomic_write_text
+from .inputs import read_text
 from .names import CHECKSUMS
 
 
@@ -53,16 +54,41 @@ def checksums_match(seq_dir: Path, names: list[str]) -> bool:
     return all((seq_dir / n).is_file() and sums.get(n) == sha256_file(seq_dir / n) for n in names)
 
 
+def is_plain_name(name: str) -> bool:
+    """A file name the folder itself could hold and checksums list: no separator, not ``.`` or
+    ``..`` (or hidden), no control characters."""
+    return (
+        bool(name)
+        and "/" not in name
+        and "\\" not in name
+        and not name.startswith(".")
+        and all(ord(c) >= 32 and c != "\x7f" for c in name)
+    )
+
+
 def read_checksums(seq_dir: Path) -> dict[str, str]:
+    """``{file name: sha256}`` of ``seq_dir/checksums.sha256``; a ``LayoutError`` naming the
+    line for anything but a 64-digit hex digest and a plain file name of the folder (a name
+    with a path would make the checker open files elsewhere)."""
     path = seq_dir / CHECKSUMS
     if not path.is_file():
-        raise LayoutError("no checksums.sha256", path=seq_dir)
+        what = "checksums.sha256 is not a regular file (a FIFO or device)"
+        raise LayoutError(what if path.exists() else "no checksums.sha256", path=seq_dir)
+    try:
+        text = read_text(path, 16 << 20)
+    except (OSError, UnicodeDecodeError) as err:
+        raise LayoutError(f"cannot read checksums.sha256: {err}", path=path) from err
     out = {}
-    for n, line in enumerate(path.read_text().splitlines(), 1):
+    for n, line in enumerate(text.splitlines(), 1):
         if not line.strip():
             continue
         digest, _, name = line.partition("  ")
-        if len(digest) != 64 or not name:
+        if len(digest) != 64 or not name or any(c not in "0123456789abcdef" for c in digest):
             raise LayoutError(f"malformed line {n}", path=path)
+        if not is_plain_name(name):
+            raise LayoutError(
+                f"line {n} names {name!r}, not a file of this folder (plain file names only)",
+                path=path,
+            )
         out[name] = digest
     return out

@@ -17,6 +17,7 @@ import numpy as np
 
 from ..errors import LayoutError
 from .files import atomic_write_text
+from .inputs import DocumentError, load_json
 from .schema import check_document, check_version
 
 
@@ -223,18 +224,19 @@ class SequenceInfo:
     def load(cls, path: str | Path, versions: tuple[int, ...] | None = None) -> SequenceInfo:
         path = Path(path)
         try:
-            doc = json.loads(path.read_text())
+            doc = load_json(path)
         except OSError as err:
             raise LayoutError(f"cannot read sequence.json: {err.strerror}", path=path) from err
-        except (json.JSONDecodeError, UnicodeDecodeError) as err:
-            raise LayoutError(f"sequence.json is not valid JSON: {err}", path=path) from err
+        except DocumentError as err:
+            raise LayoutError(f"sequence.json {err}", path=path) from err
         return cls.from_dict(doc, path, versions)
 
     def save(self, path: str | Path) -> None:
         """Write atomically (validated: a document this class cannot read is never written)."""
         doc = self.to_dict()
         SequenceInfo.from_dict(doc, path, versions=(self.schema_version,))
-        atomic_write_text(path, json.dumps(doc, indent=2, default=json_default) + "\n")
+        text = json.dumps(doc, indent=2, default=json_default, allow_nan=False)  # as load reads
+        atomic_write_text(path, text + "\n")
 
 
 def json_default(o: Any) -> Any:

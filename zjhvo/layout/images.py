@@ -21,9 +21,10 @@ is an h5py slice, which is always right, only slower.
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
 import os
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +32,7 @@ import h5py
 import numpy as np
 
 from ..errors import LayoutError, ZjhvoError
+from .inputs import require_regular
 from .schema import SCHEMA_VERSION
 
 CODECS = ("jpeg", "png")
@@ -81,9 +83,22 @@ def group_codec(g: h5py.Group, path: Path) -> str:
 
 
 def file_version(f: h5py.File) -> int:
-    """The schema version an ``images.h5`` was written with (its ``schema_version`` attribute)."""
+    """The schema version an ``images.h5`` was written with (its ``schema_version`` attribute;
+    ``LayoutError`` when that is no integer)."""
     v = f.attrs.get("schema_version")
-    return int(v) if v is not None else 1
+    if v is None:
+        return 1
+    if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)):
+        raise LayoutError(
+            f"images.h5's schema_version attribute is {v!r}, not an integer", path=Path(f.filename)
+        )
+    return int(v)
+
+
+def max_image_bytes(width: int, height: int) -> int:
+    """The most bytes one stored image of ``width x height`` may have: 8 per pixel (16-bit RGBA
+    uncompressed) and 1 MiB of headers, well above any JPEG or PNG of it."""
+    return 8 * width * height + (1 << 20)
 
 
 def chunk_size_for(batch_bytes: int) -> int:
@@ -192,10 +207,23 @@ class ImageWriter:
 class _Camera:
     """One camera of an open version-2 file: its offsets and where its chunks lie in the file."""
 
-    def __init__(self, f: h5py.File, cam: str, path: Path) -> None:
+    def __init__(self, f: h5py.File, cam: str, path: Path, max_images: int | None = None) -> None:
         self.name = cam
         self.ds = local_dataset(f, f"{cam}/bytes", path)
-        offsets = local_dataset(f, f"{cam}/offsets", path)[:].astype(np.int64)
+        bad = functools.partial(
+            LayoutError, path=path, hint="re-convert the sequence; run zjhvo validate"
+        )
+        if self.ds.ndim != 1 or self.ds.dtype != np.uint8:
+            raise bad(f"camera {cam}: bytes are {self.ds.shape} {self.ds.dtype}, not 1-D uint8")
+        off = local_dataset(f, f"{cam}/offsets", path)
+        if off.ndim != 1 or off.dtype.kind not in "iu":
+            raise bad(f"camera {cam}: offsets are {off.shape} {off.dtype}, not 1-D integers")
+        if max_images is not None and off.shape[0] > max_images + 1:
+            raise bad(
+                f"camera {cam}: offsets declare {off.shape[0] - 1} images, more than the "
+                f"{max_images} frames of the sequence"
+            )
+        offsets = off[:].astype(np.int64)
         self.codec = group_codec(f[cam], path)
         self.n = offsets.size - 1
         if (
@@ -204,11 +232,15 @@ class _Camera:
             or offsets[-1] != self.ds.shape[0]
             or np.any(np.diff(offsets) < 0)
         ):
-            raise LayoutError(
+            raise bad(
                 f"camera {cam}: offsets do not describe its bytes (not 0..{self.ds.shape[0]}, "
-                "non-decreasing)",
-                path=path,
-                hint="re-convert the sequence; run zjhvo validate",
+                "non-decreasing)"
+            )
+        unwritten = _unwritten_chunks(self.ds)
+        if unwritten:
+            raise bad(
+                f"camera {cam}: {unwritten} chunks of its bytes were never written (the offsets "
+                "claim data the file does not hold)"
             )
         # where the chunk data lie: -1 not looked up yet, -2 not readable by offset
         self.chunk = self.ds.chunks[0] if self.ds.chunks else 0
@@ -261,19 +293,30 @@ class _Camera:
         return b"".join(pieces)
 
 
-def check_camera(f: h5py.File, cam: str, path: Path) -> int:
-    """The number of images of ``cam`` in a version-2 file, after checking its datasets (inside
-    the file), its codec and that its offsets describe its bytes; ``LayoutError`` otherwise."""
-    return _Camera(f, cam, path).n
+def _unwritten_chunks(ds: h5py.Dataset) -> int:
+    """How many chunks of ``ds`` were never written (a resized dataset reads them as zeros);
+    for contiguous storage, 1 when none was allocated although the dataset is not empty."""
+    if ds.chunks:
+        return -(-ds.shape[0] // ds.chunks[0]) - int(ds.id.get_num_chunks())
+    return int(ds.shape[0] > 0 and ds.id.get_storage_size() == 0)
+
+
+def check_camera(f: h5py.File, cam: str, path: Path, max_images: int | None = None) -> np.ndarray:
+    """The image sizes (bytes) of ``cam`` in a version-2 file, after checking its datasets (inside
+    the file, 1-D, fully written), its codec and that its offsets describe its bytes (at most
+    ``max_images`` of them); ``LayoutError`` otherwise."""
+    return np.diff(np.asarray(_Camera(f, cam, path, max_images).bounds, np.int64))
 
 
 class ImageReader:
     """Reads images of one version-2 ``images.h5``: ``read(cam, k)`` is the stored bytes of frame
     k. Holds an h5py handle and a raw fd; make one per process (``Sequence`` does, after a fork)."""
 
-    def __init__(self, path: str | Path) -> None:
+    def __init__(self, path: str | Path, max_images: int | None = None) -> None:
         self.path = Path(path)
+        self.max_images = max_images  # a camera declaring more images is refused
         try:
+            require_regular(self.path)
             self.f = h5py.File(self.path, "r", rdcc_nbytes=4 << 20)
         except OSError as err:
             raise LayoutError(f"cannot open images.h5: {err}", path=self.path) from err
@@ -293,7 +336,7 @@ class ImageReader:
         if c is None:
             if cam not in self.f:
                 raise LayoutError(f"no camera {cam!r} in images.h5", path=self.path)
-            c = self._cams[cam] = _Camera(self.f, cam, self.path)
+            c = self._cams[cam] = _Camera(self.f, cam, self.path, self.max_images)
             self._verify(c)
         return c
 
@@ -359,33 +402,55 @@ def camera_attrs(g: h5py.Group) -> dict[str, Any]:
     return out
 
 
-def check_store(path: Path, cams: list[str], n: int | None, version: int) -> list[str]:
+def check_store(
+    path: Path,
+    cams: list[str],
+    n: int | None,
+    version: int,
+    image_sizes: Mapping[str, tuple[int, int]] | None = None,
+) -> list[str]:
     """Findings for ``images.h5`` of schema ``version``: every camera's datasets inside the file,
-    one image and one stamp per frame, offsets that describe the bytes, stamps increasing."""
+    one image and one stamp per frame (shapes checked before anything is read), offsets that
+    describe fully written bytes, stamps increasing; with ``image_sizes`` (camera: width,
+    height), no image larger than ``max_image_bytes`` of its size."""
     out: list[str] = []
     try:
+        require_regular(path)
         with h5py.File(path, "r") as h:
             if file_version(h) != version:
                 out.append(f"schema version {file_version(h)}, sequence.json says {version}")
                 return out
             for c in cams:
                 try:
-                    stamps = local_dataset(h, f"{c}/t_ns", path)[:]
+                    ts = local_dataset(h, f"{c}/t_ns", path)
+                    if ts.ndim != 1 or ts.dtype.kind not in "iu":
+                        out.append(f"camera {c}: t_ns is {ts.shape} {ts.dtype}, not 1-D integers")
+                        continue
                     if version == 1:
                         count = v1_images(h, c, path).shape[0]
+                        sizes = None
                     else:
-                        count = check_camera(h, c, path)
+                        sizes = check_camera(h, c, path, n)
+                        count = sizes.size
                 except ZjhvoError as err:
                     out.append(f"camera {c}: {err.problem}")
                     continue
-                if n is not None and (count != n or stamps.shape[0] != n):
-                    out.append(
-                        f"camera {c}: {count} images, {stamps.shape[0]} stamps for {n} frames"
-                    )
+                if n is not None and (count != n or ts.shape[0] != n):
+                    out.append(f"camera {c}: {count} images, {ts.shape[0]} stamps for {n} frames")
+                    continue  # a length that does not fit is not read
+                stamps = ts[:]
                 if stamps.size > 1 and not np.all(np.diff(stamps) > 0):
                     out.append(f"camera {c}: t_ns is not strictly increasing")
-    except OSError as err:
-        out.append(f"unreadable: {err}")
+                wh = (image_sizes or {}).get(c)
+                if sizes is not None and sizes.size and wh is not None:
+                    k = int(np.argmax(sizes))
+                    if sizes[k] > max_image_bytes(*wh):
+                        out.append(
+                            f"camera {c}: image {k} claims {sizes[k]} bytes, more than a "
+                            f"{wh[0]}x{wh[1]} image can take"
+                        )
+    except (OSError, ZjhvoError) as err:
+        out.append(f"unreadable: {err.problem if isinstance(err, ZjhvoError) else err}")
     return out
 
 

@@ -12,6 +12,7 @@ from pathlib import Path
 from ..errors import LayoutError, OutputError
 from .documents import Manifest
 from .files import atomic_write_text
+from .inputs import DocumentError, load_json
 from .names import MANIFEST, SEQUENCE_JSON, check_sequence_name, writer_id
 from .schema import SCHEMA_VERSION, check_document, check_version
 
@@ -20,6 +21,12 @@ def read_manifest(root: Path, versions: tuple[int, ...] | None = None) -> Manife
     """``zjhvo.json`` checked against its schema; ``versions``: schema versions accepted besides
     this zjhvo's (an older one is otherwise refused with the migration to run)."""
     path = root / MANIFEST
+    if path.exists() and not path.is_file():
+        raise LayoutError(
+            "zjhvo.json is not a regular file (a folder, FIFO or device)",
+            path=path,
+            hint="a root's zjhvo.json is a JSON file; this folder is not a zjhvo root",
+        )
     if not path.is_file():
         raise LayoutError(
             "not a zjhvo dataset (no zjhvo.json)",
@@ -27,9 +34,11 @@ def read_manifest(root: Path, versions: tuple[int, ...] | None = None) -> Manife
             hint="convert recordings into it first: zjhvo convert SRC -o ROOT",
         )
     try:
-        doc = json.loads(path.read_text())
-    except json.JSONDecodeError as err:
-        raise LayoutError(f"zjhvo.json is not valid JSON: {err}", path=path) from err
+        doc = load_json(path)
+    except OSError as err:
+        raise LayoutError(f"cannot read zjhvo.json: {err.strerror}", path=path) from err
+    except DocumentError as err:
+        raise LayoutError(f"zjhvo.json {err}", path=path) from err
     if not isinstance(doc, dict) or doc.get("format") != "zjhvo":
         raise LayoutError("zjhvo.json does not say format 'zjhvo'", path=path)
     if versions is None or doc.get("schema_version") not in versions:

@@ -70,11 +70,11 @@ class Sequence:
     @cached_property
     def frames(self) -> dict[str, np.ndarray]:
         """Columns of ``frames.parquet`` as numpy arrays."""
-        return read_columns(self.dir / FRAMES)
+        return read_columns(self.dir / FRAMES, max_rows=self.info.counts.frames)
 
     @cached_property
     def poses(self) -> dict[str, np.ndarray]:
-        return read_columns(self.dir / POSES)
+        return read_columns(self.dir / POSES, max_rows=self.info.counts.poses)
 
     @cached_property
     def T_map_ego(self) -> np.ndarray:
@@ -106,7 +106,7 @@ class Sequence:
             from .images import ImageReader  # h5py, on first use
 
             self._forget_handles()
-            self._reader = ImageReader(self.dir / IMAGES)
+            self._reader = ImageReader(self.dir / IMAGES, max_images=self.info.counts.frames)
             self._pid = os.getpid()
         return self._reader
 

@@ -11,6 +11,7 @@ import pyarrow.parquet as pq
 
 from ..errors import LayoutError
 from .files import atomic_output
+from .inputs import require_regular
 from .schema import table_columns
 
 _ARROW = {
@@ -57,22 +58,43 @@ def write_table(
         pq.write_table(table, tmp, compression="zstd")
 
 
-def read_table(path: Path) -> pa.Table:
-    """A whole Parquet table (``ParquetFile``: no dataset machinery)."""
+def read_table(path: Path, max_rows: int | None = None) -> pa.Table:
+    """A whole Parquet table (``ParquetFile``: no dataset machinery) of a regular file;
+    ``max_rows``: a ``LayoutError`` before anything is read when the footer declares more rows
+    (a table of a few KB can declare millions of constant rows)."""
+    require_regular(path)
     with pq.ParquetFile(path) as f:
+        _check_rows(path, f.metadata.num_rows, max_rows)
         return f.read()
 
 
 def read_schema(path: Path) -> pa.Schema:
     """The Arrow schema of a Parquet file, from its footer."""
+    require_regular(path)
     return pq.read_schema(path)
 
 
-def read_columns(path: Path, columns: list[str] | None = None) -> dict[str, np.ndarray]:
-    """Columns of a Parquet table as numpy arrays (``LayoutError`` naming the file if unreadable)."""
+def _check_rows(path: Path, rows: int, max_rows: int | None) -> None:
+    if max_rows is not None and rows > max_rows:
+        raise LayoutError(
+            f"declares {rows} rows, more than the {max_rows} sequence.json counts",
+            path=path,
+            hint="the table does not belong to this sequence; re-convert it",
+        )
+
+
+def read_columns(
+    path: Path, columns: list[str] | None = None, max_rows: int | None = None
+) -> dict[str, np.ndarray]:
+    """Columns of a Parquet table as numpy arrays (``LayoutError`` naming the file if unreadable;
+    ``max_rows``: as ``read_table``)."""
     try:  # ParquetFile, not read_table: that builds a dataset (imports pyarrow.dataset, ~1 s)
+        require_regular(path)
         with pq.ParquetFile(path) as f:
+            _check_rows(path, f.metadata.num_rows, max_rows)
             t = f.read(columns=columns)
+    except LayoutError:
+        raise
     except Exception as err:
         raise LayoutError(f"cannot read table: {err}", path=path) from err
     return {n: column_numpy(t.column(n)) for n in t.column_names}

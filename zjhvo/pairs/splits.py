@@ -9,6 +9,7 @@ from typing import Any
 import yaml
 
 from ..errors import ProfileError
+from ..layout.inputs import read_text
 from ..yamlio import safe_load
 
 SPLITS_DIR = Path(__file__).resolve().parent / "splits"
@@ -25,7 +26,7 @@ def load_split(name_or_path: str | Path = "paper") -> dict[str, Any]:
             hint=f"shipped: {sorted(x.stem for x in SPLITS_DIR.glob('*.yaml'))}, or give a YAML path",
         )
     try:
-        doc = safe_load(p.read_text()) or {}
+        doc = safe_load(read_text(p)) or {}
     except (OSError, UnicodeDecodeError, yaml.YAMLError) as err:
         raise ProfileError(f"cannot read the split file: {err}", path=p) from err
     if not isinstance(doc, dict) or not any(k in doc for k in ("train", "test", "val")):
