@@ -144,6 +144,16 @@ def _replace(h: h5py.File, name: str, **kw: object) -> None:
     ds.attrs.update(attrs)
 
 
+def _far_position(root: Path, seq: Path) -> None:
+    """frames.parquet: frame 5 at x = 1e300 m (finite: past the NaN check)."""
+    p = seq / "frames.parquet"
+    t = pq.read_table(p)
+    k = t.schema.get_field_index("x")
+    x = t.column("x").to_numpy().copy()
+    x[5] = 1e300
+    pq.write_table(t.set_column(k, t.schema.field(k), pa.array(x, pa.float64())), p)
+
+
 def _json(name: str, text: bytes, in_root: bool = False) -> Callable[[Path, Path], None]:
     def damage(root: Path, seq: Path) -> None:
         ((root if in_root else seq) / name).write_bytes(text)
@@ -255,6 +265,11 @@ CASES: dict[str, tuple[Callable[[Path, Path], None], str, str]] = {
         "sequence.json",
         "holds 1e999, which overflows",
     ),
+    "frames-position-1e300": (
+        _far_position,
+        "frames.parquet",
+        "rows with has_pose hold positions beyond 1e+09 m",
+    ),
     "manifest-nested": (_json("zjhvo.json", NESTED, True), "zjhvo.json", "nested too deeply"),
     "manifest-not-utf8": (
         _json("zjhvo.json", b'{"format": "zjhvo\xff"}', True),
@@ -270,6 +285,7 @@ VALIDATE_ONLY = {
     "t_ns-strings",
     "checksums-escape-the-folder",
     "checksums-absolute-path",
+    "frames-position-1e300",  # the API reads it; eval refuses it (test_crafted_pose_inputs)
 }
 
 
@@ -308,7 +324,7 @@ def outcomes(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict]:
         timeout=LIMIT_S * len(CASES) + 60,
     )
     assert run.returncode == 0, run.stderr[-3000:]
-    return json.loads(run.stdout)
+    return {**json.loads(run.stdout), "__base__": str(base)}
 
 
 @pytest.mark.parametrize("name", list(CASES))
@@ -325,3 +341,93 @@ def test_a_crafted_root_is_a_finding_and_an_error_within_bounds(name, outcomes):
     where = file if name in MANIFEST_CASES else f"{SEQ}/{file}"
     assert any(f.startswith(f"{where}: ") and text in f for f in out["validate"]), out
     assert out["exit"] == 1, out
+
+
+# ------------------------------------------------------------------------- pose files for eval
+EVAL_HARNESS = r"""
+import json, os, resource, signal, sys, time
+
+import numpy, pyarrow as pa  # noqa: E401,F401
+pa.array([0])
+from click.testing import CliRunner
+
+from zjhvo.cli import main
+import zjhvo.evaluation.run  # noqa: F401
+
+results = {}
+for name, args in json.loads(sys.argv[1]).items():
+    r, w = os.pipe()
+    t0 = time.monotonic()
+    pid = os.fork()
+    if pid == 0:
+        os.close(r)
+        signal.alarm(int(sys.argv[2]))
+        res = CliRunner().invoke(main, ["eval", *args, "--preset", "short"])
+        out = {"exit": res.exit_code, "output": res.output[-2000:]}
+        os.write(w, json.dumps(out).encode())
+        os._exit(0)
+    os.close(w)
+    with os.fdopen(r, "rb") as f:
+        data = f.read()
+    _, status, usage = os.wait4(pid, 0)
+    res = json.loads(data) if data else {"exit": None, "output": f"killed ({status}): a hang"}
+    res["seconds"] = time.monotonic() - t0
+    res["maxrss_bytes"] = usage.ru_maxrss * 1024
+    results[name] = res
+print(json.dumps(results))
+"""
+
+
+def _tum(path: Path, rows: list[str]) -> Path:
+    path.write_text("".join(f"{k * 0.1:.1f} {r} 0 0 0 1\n" for k, r in enumerate(rows)))
+    return path
+
+
+@pytest.fixture(scope="module")
+def eval_outcomes(tmp_path_factory: pytest.TempPathFactory, outcomes) -> dict[str, dict]:
+    d = tmp_path_factory.mktemp("poses")
+    gt = _tum(d / "gt.tum", [f"{0.5 * k} 0 0" for k in range(200)])
+    far = _tum(d / "far.tum", [f"{0.5 * k} 0 0" for k in range(100)] + ["1e308 0 0"] * 100)
+    kitti = d / "far_kitti.txt"
+    kitti.write_text("1 0 0 0 0 1 0 0 0 0 1 0\n" * 5 + "1 0 0 1e308 0 1 0 0 0 0 1 0\n")
+    line = d / "one_line.txt"
+    with line.open("w") as f:  # 200 MB without a newline
+        chunk = "0.1 " * 250_000
+        for _ in range(200):
+            f.write(chunk)
+    fifo = d / "fifo.tum"
+    os.mkfifo(fifo)
+    root = outcomes["__base__"]
+    cases = {
+        "tum-1e308": [str(gt), str(far)],
+        "kitti-1e308": [str(gt), str(kitti)],
+        "one-200-MB-line": [str(gt), str(line)],
+        "a-fifo-prediction": [str(gt), str(fifo)],
+        "root-position-1e300": [f"{root}/frames-position-1e300::{SEQ}", str(gt)],
+    }
+    run = subprocess.run(
+        [sys.executable, "-c", EVAL_HARNESS, json.dumps(cases), str(LIMIT_S)],
+        capture_output=True,
+        text=True,
+        timeout=LIMIT_S * len(cases) + 60,
+    )
+    assert run.returncode == 0, run.stderr[-3000:]
+    return json.loads(run.stdout)
+
+
+EVAL_EXPECT = {
+    "tum-1e308": ("far.tum", "line 101: 1e+308 is beyond 1e+09 in magnitude"),
+    "kitti-1e308": ("far_kitti.txt", "line 6: 1e+308 is beyond 1e+09 in magnitude"),
+    "one-200-MB-line": ("one_line.txt", "line 1 is longer than 4096 characters"),
+    "a-fifo-prediction": ("fifo.tum", "a FIFO (named pipe), not a regular file"),
+    "root-position-1e300": ("frames.parquet", "frame 5's pose is not finite or beyond 1e+09 m"),
+}
+
+
+@pytest.mark.parametrize("name", list(EVAL_EXPECT))
+def test_crafted_pose_inputs_are_refused_with_the_line_within_bounds(name, eval_outcomes):
+    out = eval_outcomes[name]
+    file, text = EVAL_EXPECT[name]
+    assert out["seconds"] < LIMIT_S and out["maxrss_bytes"] < GIB, out
+    assert out["exit"] == 2, out
+    assert file in out["output"] and text in out["output"], out

@@ -20,6 +20,10 @@ from .layout.schema import SCHEMA_VERSION, check_table
 from .layout.tables import read_schema, read_table
 from .read.codecs import has_codec
 
+#: Positions further from the map origin are damage (the Earth's circumference is 4e7 m), and
+#: the evaluation's sums of squares would lose them.
+MAX_POSITION_M = 1e9
+
 
 @dataclass(frozen=True, slots=True)
 class Finding:
@@ -186,6 +190,8 @@ def validate_sequence(
             add(layout.FRAMES, "rows with has_pose hold NaN")
         elif q.size and np.max(np.abs(np.linalg.norm(q, axis=1) - 1)) > 1e-6:
             add(layout.FRAMES, "rows with has_pose hold non-unit quaternions")
+        elif xyz.size and np.max(np.abs(xyz)) > MAX_POSITION_M:
+            add(layout.FRAMES, f"rows with has_pose hold positions beyond {MAX_POSITION_M:g} m")
         if info.counts.frames != n:
             add(layout.FRAMES, f"{n} rows but sequence.json counts {info.counts.frames} frames")
     except ZjhvoError as err:

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import logging
 import re
+from collections.abc import Iterator
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -118,10 +119,34 @@ def project_so3(R: np.ndarray) -> np.ndarray:
     return U @ Vt
 
 
+#: The longest line a pose file may have: a KITTI line of 12 numbers at full precision is ~300.
+MAX_LINE_CHARS = 4096
+#: The largest magnitude of a number in a pose file (metres, or rotation entries): beyond it the
+#: alignment's sums of squares lose every digit (1e308 overflows them to inf).
+MAX_ABS_VALUE = 1e9
+
+
+def _lines(path: Path) -> Iterator[str]:
+    """The lines of the regular file ``path`` (a FIFO or device is refused, not waited on), each
+    at most ``MAX_LINE_CHARS`` long: a SourceError names the first longer one."""
+    from ..layout.inputs import require_regular
+
+    require_regular(path)
+    with path.open(encoding="utf-8", newline=None) as f:
+        for n, line in enumerate(iter(lambda: f.readline(MAX_LINE_CHARS + 2), ""), 1):
+            if len(line.rstrip("\r\n")) > MAX_LINE_CHARS:
+                raise SourceError(
+                    f"line {n} is longer than {MAX_LINE_CHARS} characters: not a pose file",
+                    path=path,
+                    hint="give a TUM, KITTI or relative-3-DoF text file (one pose per line)",
+                )
+            yield line
+
+
 def _rows(path: Path) -> list[tuple[int, list[str]]]:
     """``(line number, fields)`` of every non-empty, non-comment line."""
     try:
-        text = path.read_text()
+        text = list(_lines(path))
     except UnicodeDecodeError as err:
         raise SourceError(
             "not a text file", path=path, hint="give a TUM, KITTI or relative-3-DoF text file"
@@ -136,7 +161,7 @@ def _rows(path: Path) -> list[tuple[int, list[str]]]:
     except OSError as err:
         raise SourceError(f"cannot read trajectory: {err.strerror}", path=path) from err
     out = []
-    for n, ln in enumerate(text.splitlines(), 1):
+    for n, ln in enumerate(text, 1):
         if ln.strip() and not ln.lstrip().startswith("#"):
             out.append((n, ln.replace(",", " ").split()))
     return out
@@ -155,6 +180,14 @@ def _numbers(rows: list[tuple[int, list[str]]], first: int, path: Path) -> np.nd
         except ValueError:
             bad = next(x for x in r[first:] if not _is_float(x))
             raise SourceError(f"line {ln}: {bad!r} is not a number", path=path) from None
+    huge = np.isfinite(out) & (np.abs(out) > MAX_ABS_VALUE)
+    if np.any(huge):
+        k = int(np.nonzero(huge.any(1))[0][0])
+        raise SourceError(
+            f"line {rows[k][0]}: {out[k][huge[k]][0]:g} is beyond {MAX_ABS_VALUE:g} in magnitude "
+            "(no pose file holds such numbers; the alignment's arithmetic would lose them)",
+            path=path,
+        )
     return out
 
 
@@ -319,9 +352,19 @@ def read_trajectory(
 
 
 def sequence_trajectory(seq: Any) -> Trajectory:
-    """The frames with a pose of a converted ``Sequence``, in its ego frame."""
+    """The frames with a pose of a converted ``Sequence``, in its ego frame (a SourceError naming
+    the first frame whose pose is not finite or beyond ``MAX_ABS_VALUE``: never aligned)."""
     ok = np.asarray(seq.has_pose, bool)
-    return Trajectory(np.asarray(seq.t_ns)[ok], seq.T_map_ego[ok], seq.dir.name, kind="sequence")
+    T = seq.T_map_ego[ok]
+    bad = ~(np.isfinite(T) & (np.abs(T) <= MAX_ABS_VALUE)).all((1, 2))
+    if np.any(bad):
+        k = int(np.nonzero(ok)[0][np.argmax(bad)])
+        raise SourceError(
+            f"frame {k}'s pose is not finite or beyond {MAX_ABS_VALUE:g} m",
+            path=seq.dir / "frames.parquet",
+            hint=f"run zjhvo validate {seq.dir.parent}",
+        )
+    return Trajectory(np.asarray(seq.t_ns)[ok], T, seq.dir.name, kind="sequence")
 
 
 def _sorted(tr: Trajectory, path: Path, lines: np.ndarray) -> Trajectory:
