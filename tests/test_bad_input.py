@@ -157,7 +157,11 @@ def test_localisation_out_of_order(tmp_path, make_recording):
 
 @pytest.mark.parametrize(
     ("fault", "reason"),
-    [(Faults(nan_pose=(4, 9)), "nan"), (Faults(zero_quat=(6, 7)), "zero_quaternion")],
+    [
+        (Faults(nan_pose=(4, 9)), "nan"),
+        (Faults(zero_quat=(6, 7)), "zero_quaternion"),
+        (Faults(loc_repeat=(4, 9)), "duplicate_stamp"),  # the second, 1 m aside, is dropped
+    ],
 )
 def test_bad_pose_samples_are_rejected_and_counted(tmp_path, make_recording, fault, reason):
     from test_convert import assert_matches_truth
@@ -167,6 +171,14 @@ def test_bad_pose_samples_are_rejected_and_counted(tmp_path, make_recording, fau
     assert res[0].status == "converted"
     assert meta(tmp_path / "out", truth)["counts"]["poses_rejected"] == {reason: 2}
     assert_matches_truth(tmp_path / "out", seq_name(truth.path), truth)
+    # the stored samples are the true ones, at every stamp written (the first of a repeat)
+    poses = pq.read_table(tmp_path / "out" / seq_name(truth.path) / "poses.parquet")
+    t = poses.column("t_ns").to_numpy()
+    rejected = list(fault.nan_pose + fault.zero_quat)
+    assert np.array_equal(t, np.delete(truth.loc_t_ns, rejected))
+    x, y, _ = truth.trajectory.planar_at(t)
+    np.testing.assert_allclose(poses.column("x").to_numpy(), x, atol=1e-9)
+    np.testing.assert_allclose(poses.column("y").to_numpy(), y, atol=1e-9)
 
 
 def test_zero_quaternion_in_tf_localisation(tmp_path, make_recording):

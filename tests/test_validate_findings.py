@@ -375,13 +375,14 @@ CASES: dict[str, Case] = {
         _append_line(SUMS, "deadbeef  frames.parquet"), SUMS, "malformed line 7", resum=False
     ),
     "checksums-not-text": Case(
-        write(SUMS, b"\xff\xfe\x00\x01"), SUMS, "cannot read checksums.sha256: 'utf-8' codec", resum=False
+        write(SUMS, b"\xff\xfe\x00\x01"),
+        SUMS,
+        "cannot read checksums.sha256: 'utf-8' codec",
+        resum=False,
     ),
     # --- sequence.json (SequenceInfo.load)
     "sequence-json-not-json": Case(write(SJ, b"{"), SJ, "sequence.json is not valid JSON"),
-    "sequence-json-not-utf8": Case(
-        write(SJ, b"\xff{}"), SJ, "sequence.json is not UTF-8 text"
-    ),
+    "sequence-json-not-utf8": Case(write(SJ, b"\xff{}"), SJ, "sequence.json is not UTF-8 text"),
     "sequence-json-not-an-object": Case(
         _sequence_json_in_a_list, SJ, "expected a JSON object, found list"
     ),
@@ -417,6 +418,18 @@ CASES: dict[str, Case] = {
         sequence_json(lambda d: d["counts"].pop("frames")),
         SJ,
         "counts or time_span incomplete",
+    ),
+    "sequence-json-duration-not-its-span": Case(
+        sequence_json(lambda d: d["time_span"].__setitem__("duration_s", 1933.0)),
+        SJ,
+        "time_span.duration_s 1933 is not end_ns - start_ns (1.93333 s)",
+    ),
+    "sequence-json-span-not-the-frames": Case(
+        sequence_json(
+            lambda d: d["time_span"].__setitem__("start_ns", d["time_span"]["start_ns"] - 1)
+        ),
+        SJ,
+        "is not the frames'",
     ),
     "sequence-behind-its-root": Case(
         manifest(lambda d: d.__setitem__("schema_version", 1)),

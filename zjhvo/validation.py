@@ -194,6 +194,19 @@ def validate_sequence(
             add(layout.FRAMES, f"rows with has_pose hold positions beyond {MAX_POSITION_M:g} m")
         if info.counts.frames != n:
             add(layout.FRAMES, f"{n} rows but sequence.json counts {info.counts.frames} frames")
+        span = info.time_span
+        if n and (span.start_ns, span.end_ns) != (int(fr["t_ns"][0]), int(fr["t_ns"][-1])):
+            add(
+                layout.SEQUENCE_JSON,
+                f"time_span {span.start_ns}..{span.end_ns} ns is not the frames' "
+                f"{int(fr['t_ns'][0])}..{int(fr['t_ns'][-1])}",
+            )
+        if abs(span.duration_s - (span.end_ns - span.start_ns) / 1e9) > 1e-6:
+            add(
+                layout.SEQUENCE_JSON,
+                f"time_span.duration_s {span.duration_s:g} is not end_ns - start_ns "
+                f"({(span.end_ns - span.start_ns) / 1e9:g} s)",
+            )
     except ZjhvoError as err:
         add(layout.FRAMES, err.problem)
     except Exception as err:

@@ -84,6 +84,9 @@ class Faults:
     loc_shuffle: int = 0  # adjacent localisation messages swapped (header stamps out of order)
     nan_pose: tuple[int, ...] = ()  # localisation sample indices with a NaN x
     zero_quat: tuple[int, ...] = ()  # localisation sample indices with q = 0
+    # localisation samples written a second time right after, with the same header stamp and a
+    # pose 1 m to the side (a converter keeps the first of a stamp)
+    loc_repeat: tuple[int, ...] = ()
     loc_type: str = (
         "PoseStamped"  # PoseStamped | PoseWithCovarianceStamped | Odometry | tf | tf_odom
     )
@@ -286,14 +289,10 @@ def _events(
                 xyz[0] = np.nan
             if i in faults.zero_quat:
                 q = np.zeros(4)
-            ev.append(
-                (
-                    logs[w],
-                    "/tf" if faults.loc_type.startswith("tf") else "/localization",
-                    "loc",
-                    (int(loc_t[i]), xyz, q),
-                )
-            )
+            topic = "/tf" if faults.loc_type.startswith("tf") else "/localization"
+            ev.append((logs[w], topic, "loc", (int(loc_t[i]), xyz, q)))
+            if i in faults.loc_repeat:
+                ev.append((logs[w] + 1, topic, "loc", (int(loc_t[i]), xyz + [0.0, 1.0, 0.0], q)))
         truth.loc_t_ns = loc_t[loc_idx]
     ev.sort(key=lambda e: e[0])
     truth.frame_t_ns = cam_t[kept]
