@@ -334,6 +334,8 @@ def test_a_crafted_root_is_a_finding_and_an_error_within_bounds(name, outcomes):
     assert "crash" not in out, out
     assert out["seconds"] < LIMIT_S and out["maxrss_bytes"] < GIB, out
     assert out["api"] != "ok" or name in VALIDATE_ONLY, out  # a ZjhvoError (else a crash)
+    if name.startswith("fifo") and name not in VALIDATE_ONLY:  # the API says why, too
+        assert "FIFO" in out["api"] or "not a regular file" in out["api"], out
     if name == "fifo-manifest":  # not a root: validate's error for a folder that is none
         assert "zjhvo.json" in out["validate_error"] and text in out["validate_error"], out
         assert out["exit"] == 2, out
