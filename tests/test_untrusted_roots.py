@@ -29,8 +29,10 @@ N = 30  # frames of the root below
 LIMIT_S = 20
 GIB = 1 << 30
 
+# Runs in a child: ``sys.argv[1]`` is {case: argument}, ``sys.argv[2]`` the limit in seconds,
+# ``sys.argv[3]`` the check each case runs (below). One grandchild per case.
 HARNESS = r"""
-import json, os, resource, signal, sys, time
+import json, os, signal, sys, time
 from pathlib import Path
 
 import h5py, numpy, pyarrow, pyarrow.parquet  # noqa: E401,F401 what the cases use, loaded once
@@ -40,9 +42,8 @@ from click.testing import CliRunner
 from zjhvo.cli import main
 from zjhvo.errors import ZjhvoError
 from zjhvo.layout.root import Root
+import zjhvo.evaluation.run  # noqa: F401
 from zjhvo.validation import validate
-
-LIMIT = int(sys.argv[2])
 
 
 def api(root, seq):
@@ -55,30 +56,37 @@ def api(root, seq):
         s.encoded(c, len(s) - 1)
 
 
-def case(root, seq):
+def root_case(root):
+    root = Path(root)
     try:
         out = {"validate": [str(f) for f in validate(root)]}
     except ZjhvoError as err:  # not a root at all: an error, as for any folder
         out = {"validate": [], "validate_error": str(err)}
     out["exit"] = CliRunner().invoke(main, ["validate", str(root)]).exit_code
     try:
-        api(root, seq)
+        api(root, "rec")
         out["api"] = "ok"
     except ZjhvoError as err:
         out["api"] = f"{type(err).__name__}: {err}"
     return out
 
 
+def eval_case(args):
+    res = CliRunner().invoke(main, ["eval", *args, "--preset", "short"])
+    return {"exit": res.exit_code, "output": res.output[-2000:]}
+
+
+check = {"root": root_case, "eval": eval_case}[sys.argv[3]]
 results = {}
-for name, root in json.loads(sys.argv[1]).items():
+for name, arg in json.loads(sys.argv[1]).items():
     r, w = os.pipe()
     t0 = time.monotonic()
     pid = os.fork()
     if pid == 0:
         os.close(r)
-        signal.alarm(LIMIT)
+        signal.alarm(int(sys.argv[2]))
         try:
-            res = case(Path(root), "rec")
+            res = check(arg)
         except BaseException as err:  # an escape is what the test reports
             res = {"crash": f"{type(err).__name__}: {err}"}
         os.write(w, json.dumps(res).encode())
@@ -93,6 +101,18 @@ for name, root in json.loads(sys.argv[1]).items():
     results[name] = res
 print(json.dumps(results))
 """
+
+
+def run_cases(cases: dict[str, object], check: str) -> dict[str, dict]:
+    """Each case's outcome, from ``HARNESS`` in a child process (``check``: root or eval)."""
+    run = subprocess.run(
+        [sys.executable, "-c", HARNESS, json.dumps(cases), str(LIMIT_S), check],
+        capture_output=True,
+        text=True,
+        timeout=LIMIT_S * len(cases) + 60,
+    )
+    assert run.returncode == 0, run.stderr[-3000:]
+    return json.loads(run.stdout)
 
 
 # ------------------------------------------------------------------------------------ damages
@@ -317,14 +337,7 @@ def outcomes(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict]:
         if not name.startswith(("fifo", "checksums")) and name not in MANIFEST_CASES:
             _resum(seq)  # the damage's own finding, not a checksum mismatch
         roots[name] = str(root)
-    run = subprocess.run(
-        [sys.executable, "-c", HARNESS, json.dumps(roots), str(LIMIT_S)],
-        capture_output=True,
-        text=True,
-        timeout=LIMIT_S * len(CASES) + 60,
-    )
-    assert run.returncode == 0, run.stderr[-3000:]
-    return {**json.loads(run.stdout), "__base__": str(base)}
+    return {**run_cases(roots, "root"), "__base__": str(base)}
 
 
 @pytest.mark.parametrize("name", list(CASES))
@@ -346,40 +359,6 @@ def test_a_crafted_root_is_a_finding_and_an_error_within_bounds(name, outcomes):
 
 
 # ------------------------------------------------------------------------- pose files for eval
-EVAL_HARNESS = r"""
-import json, os, resource, signal, sys, time
-
-import numpy, pyarrow as pa  # noqa: E401,F401
-pa.array([0])
-from click.testing import CliRunner
-
-from zjhvo.cli import main
-import zjhvo.evaluation.run  # noqa: F401
-
-results = {}
-for name, args in json.loads(sys.argv[1]).items():
-    r, w = os.pipe()
-    t0 = time.monotonic()
-    pid = os.fork()
-    if pid == 0:
-        os.close(r)
-        signal.alarm(int(sys.argv[2]))
-        res = CliRunner().invoke(main, ["eval", *args, "--preset", "short"])
-        out = {"exit": res.exit_code, "output": res.output[-2000:]}
-        os.write(w, json.dumps(out).encode())
-        os._exit(0)
-    os.close(w)
-    with os.fdopen(r, "rb") as f:
-        data = f.read()
-    _, status, usage = os.wait4(pid, 0)
-    res = json.loads(data) if data else {"exit": None, "output": f"killed ({status}): a hang"}
-    res["seconds"] = time.monotonic() - t0
-    res["maxrss_bytes"] = usage.ru_maxrss * 1024
-    results[name] = res
-print(json.dumps(results))
-"""
-
-
 def _tum(path: Path, rows: list[str]) -> Path:
     path.write_text("".join(f"{k * 0.1:.1f} {r} 0 0 0 1\n" for k, r in enumerate(rows)))
     return path
@@ -407,14 +386,7 @@ def eval_outcomes(tmp_path_factory: pytest.TempPathFactory, outcomes) -> dict[st
         "a-fifo-prediction": [str(gt), str(fifo)],
         "root-position-1e300": [f"{root}/frames-position-1e300::{SEQ}", str(gt)],
     }
-    run = subprocess.run(
-        [sys.executable, "-c", EVAL_HARNESS, json.dumps(cases), str(LIMIT_S)],
-        capture_output=True,
-        text=True,
-        timeout=LIMIT_S * len(cases) + 60,
-    )
-    assert run.returncode == 0, run.stderr[-3000:]
-    return json.loads(run.stdout)
+    return run_cases(cases, "eval")
 
 
 EVAL_EXPECT = {
@@ -430,6 +402,7 @@ EVAL_EXPECT = {
 def test_crafted_pose_inputs_are_refused_with_the_line_within_bounds(name, eval_outcomes):
     out = eval_outcomes[name]
     file, text = EVAL_EXPECT[name]
+    assert "crash" not in out, out
     assert out["seconds"] < LIMIT_S and out["maxrss_bytes"] < GIB, out
     assert out["exit"] == 2, out
     assert file in out["output"] and text in out["output"], out
