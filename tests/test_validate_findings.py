@@ -589,7 +589,7 @@ CASES: dict[str, Case] = {
         images(_stamps_as_soft_link), IMG, f"{CAM}: /cam_left/t_ns is a SoftLink"
     ),
     "images-camera-an-external-link": Case(
-        images(_camera_as_external_link), IMG, f"{CAM}: /cam_left is a ExternalLink"
+        images(_camera_as_external_link), IMG, f"{CAM}: /cam_left is an ExternalLink"
     ),
     "images-stamps-not-a-dataset": Case(
         images(_stamps_as_group), IMG, f"{CAM}: /cam_left/t_ns is not a dataset"

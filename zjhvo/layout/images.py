@@ -51,7 +51,8 @@ def local_dataset(f: h5py.File | h5py.Group, name: str, path: Path) -> h5py.Data
             raise LayoutError(f"no {here} in images.h5", path=path, hint="re-convert the sequence")
         if not isinstance(link, h5py.HardLink):
             raise LayoutError(
-                f"{here} is a {type(link).__name__} (a link to data outside the file is refused)",
+                f"{here} is {'an' if type(link).__name__[0] in 'AEIOU' else 'a'} "
+                f"{type(link).__name__} (a link to data outside the file is refused)",
                 path=path,
                 hint="re-convert the sequence; never link data into a root",
             )
