@@ -81,6 +81,27 @@ def test_identity_is_zero_flow_and_regions_are_crops():
         flow_numpy(np.eye(3), grid)
 
 
+@pytest.mark.parametrize("origin", [None, (16.0, 60.0)])
+@pytest.mark.parametrize("convention", ["paper", "top-view"])
+def test_a_resized_grid_covers_the_same_ground(origin, convention):
+    """Resized from 64 to 16 cells, a grid covers the same ground (DESIGN: x = (o_y - v) r,
+    y = sign (u - o_x) r over cells 0..size), whatever its origin: a centred grid stays centred,
+    an ego near the bottom edge stays there; small cell (u, v) is the ground point of big cell
+    (4u, 4v)."""
+    from zjhvo.flow import ground_points
+
+    def box(g: BevGrid) -> np.ndarray:
+        ys = sorted(g.sign * (u - g.o_x) * g.resolution_m for u in (0, g.size))
+        return np.array([(g.o_y - g.size) * g.resolution_m, g.o_y * g.resolution_m, *ys])
+
+    big = BevGrid(64, 0.25, origin, convention)
+    small = big.resized(16)
+    assert small.resolution_m == pytest.approx(1.0)
+    np.testing.assert_allclose(box(small), box(big))
+    pb, ps = ground_points(big).numpy(), ground_points(small).numpy()
+    np.testing.assert_allclose(ps, pb[::4, ::4], atol=1e-12)
+
+
 def test_forward_motion_moves_cells_down():
     # robot drives 1 m forward: a ground point ahead comes 1 m closer, i.e. down the grid
     grid = BevGrid(32, 0.5)

@@ -102,8 +102,13 @@ class BevGrid:
         return self.size * self.resolution_m
 
     def resized(self, size: int) -> BevGrid:
-        """The same metric extent with ``size`` cells (metres per cell change accordingly)."""
-        return replace(self, size=size, resolution_m=self.extent_m / size, origin=None)
+        """The same metric extent with ``size`` cells (metres per cell change accordingly); the
+        origin scales with it, so every ground point keeps its place relative to the grid (a
+        centred grid stays centred, an ego at the bottom edge stays there)."""
+        k = size / self.size
+        return replace(
+            self, size=size, resolution_m=self.extent_m / size, origin=(self.o_x * k, self.o_y * k)
+        )
 
     def region(self, name: str | Region) -> Region:
         if isinstance(name, Region):
