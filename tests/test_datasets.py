@@ -238,6 +238,14 @@ def test_photometric_augment_keeps_geometry(root):
     assert out.shape == b["images"].shape and out.dtype == torch.float32
     assert float(out.min()) >= 0 and float(out.max()) <= 1
     assert not torch.allclose(out, b["images"].float() / 255)
+    # float images in [0, 1] are jittered as they are, not divided by 255 again: the same draw
+    # gives the same output as from the uint8 images
+    torch.manual_seed(3)
+    from_uint8 = aug(b["images"])
+    torch.manual_seed(3)
+    from_float = aug(b["images"].float() / 255)
+    torch.testing.assert_close(from_float, from_uint8)
+    assert abs(float(from_float.mean()) - float(b["images"].float().mean() / 255)) < 0.1
 
 
 def test_item_flow_equals_the_batched_renderer(root):

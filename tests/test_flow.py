@@ -197,6 +197,21 @@ def test_verdict_says_when_zero_flow_wins():
     assert not PhotometricCheck(float("nan"), 1.0, 1.0, 1.0, 0).verdict()[0]
 
 
+def test_render_flow_picks_its_pairs_by_seed(converted, tmp_path):
+    """--pairs N draws N of the sequence's pairs with --seed: the same seed, the same pairs (a
+    re-run is reproducible), another seed, another draw; always in sequence/anchor order."""
+
+    def picked(seed: int, name: str) -> list[tuple[int, int]]:
+        opt = FlowExportOptions(BevGrid(8, 1.0), pairs=6, seed=seed)
+        render_flow(converted, tmp_path / name, opt, png=0, progress=False)
+        with h5py.File(tmp_path / name) as h:
+            return list(zip(h["i"][:].tolist(), h["j"][:].tolist(), strict=True))
+
+    a, b, c = picked(0, "a.h5"), picked(0, "b.h5"), picked(1, "c.h5")
+    assert a == b and a != c
+    assert a == sorted(a) and c == sorted(c)
+
+
 def test_render_flow_export(converted, tmp_path):
     opt = FlowExportOptions(BevGrid(32, 0.2), "front", pairs=40, camera="cam_front_left")
     res = render_flow(converted, tmp_path / "flow.h5", opt, png=1, progress=False)
