@@ -459,6 +459,31 @@ def test_the_average_is_over_one_set_of_sequences_for_every_column(cases, tmp_pa
     assert f"not {n.seq})" in md and f"{n.seq}: not in the Average: a row lacks a figure" in md
 
 
+def test_a_sequence_that_fails_its_coverage_stays_out_of_mean_pooled_and_average(
+    cases, tmp_path: Path
+) -> None:
+    """nclt's prediction covers a third of its frames: its figures are shown (daggered in the
+    table) but the report's mean and pooled, and the table's Average, are kitti_09's alone."""
+    k, n = cases["kitti"], cases["nclt"]
+    opt = EvalOptions(lengths_m=(5.0,))
+    third = len(n.T) // 3
+    preds = [
+        _tum(tmp_path / "k.tum", k.t_ns, _drifted(k.T, 1.02)),
+        _tum(tmp_path / "n.tum", n.t_ns[:third], _drifted(n.T[:third], 1.3)),
+    ]
+    rep = evaluate([(k.gt, preds[0]), (n.gt, preds[1])], opt)
+    alone = evaluate([(k.gt, preds[0])], opt)
+    assert n.seq in rep["failed"] and rep["sequences"][n.seq]["rte_pct"] is not None
+    for key in ("rte_pct", "rre_deg_per_100m", "ate_m"):
+        assert rep["mean"][key] == alone["mean"][key], key
+        assert rep["pooled"][key] == alone["pooled"][key], key
+    assert rep["mean"]["sequences"] == 1
+    md = paper_table([("ours", rep)])
+    row = [x.strip() for x in md.splitlines()[2].split("|")[1:-1]]
+    assert row[-3:] == row[1:4]  # the Average is kitti_09's
+    assert row[4].endswith("†")  # nclt's figure shown, marked as failed
+
+
 def test_align_sets_the_reported_ate_and_few_segments_warn(cases, tmp_path: Path) -> None:
     c = cases["nclt"]
     pred = _tum(tmp_path / "scaled.tum", c.t_ns, _drifted(c.T, 1.2, 0.0))
