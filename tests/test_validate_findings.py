@@ -553,6 +553,11 @@ CASES: dict[str, Case] = {
         FR,
         "rows with has_pose hold non-unit quaternions",
     ),
+    "frames-quaternion-off-by-a-thousandth": Case(  # the tolerance is 1e-6, not a percent
+        table("frames", set_values("qw", {4: lambda v: v[4] * 1.001})),
+        FR,
+        "rows with has_pose hold non-unit quaternions",
+    ),
     "frames-count-differs": Case(
         sequence_json(lambda d: d["counts"].__setitem__("frames", 999)),
         FR,
