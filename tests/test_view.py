@@ -111,6 +111,26 @@ def test_frame_range_every_and_cameras(root: Path, tmp_path: Path) -> None:
         view(root, "rec", ViewOptions(save=out, cameras=("cam_nowhere",)))
 
 
+def test_the_default_flow_pair_is_the_first_anchors_first_high_partner(
+    root: Path, tmp_path: Path
+) -> None:
+    """Without --flow the viewer shows the first anchor shown that has a partner, with its first
+    high-rotation partner (else its first standard one), read here from pairs.parquet itself."""
+    import pyarrow.parquet as pq
+
+    t = pq.read_table(root / "rec" / "pairs.parquet").to_pylist()
+    for start in (0, 20):
+        shown = [r for r in t if r["i"] >= start]
+        a = min(r["i"] for r in shown)
+        high = [r["j"] for r in shown if r["i"] == a and r["kind"] == "high"]
+        standard = [r["j"] for r in shown if r["i"] == a and r["kind"] == "standard"]
+        want = (a, (high or standard)[0])
+        s = view(root, "rec", ViewOptions(save=tmp_path / "f.rrd", start=start))
+        assert s.flow is not None and (s.flow["i"], s.flow["j"]) == want, (start, want)
+    # the anchors shown first have partners of both kinds: the order high, standard matters
+    assert {r["kind"] for r in t if r["i"] == min(r["i"] for r in t)} == {"high", "standard"}
+
+
 def test_flow_follows_the_chosen_convention(root: Path, tmp_path: Path) -> None:
     seq = Root(root)["rec"]
     pair = (0, 20)
