@@ -135,6 +135,21 @@ def root_template(tmp_path_factory):
     return d / "out"
 
 
+def test_a_rebuild_without_plots_leaves_no_stale_picture_or_checksum(root):
+    """pairs_stats.png describes the pairs it was drawn from: a rebuild with other options and
+    no plots removes it, and checksums.sha256 forgets it (validate stays clean)."""
+    from zjhvo.validation import validate
+
+    build_pairs(root, progress=False, plots=True)
+    seq = next(p for p in root.iterdir() if p.is_dir())
+    assert (seq / "pairs_stats.png").is_file()
+    assert "pairs_stats.png" in (seq / "checksums.sha256").read_text()
+    build_pairs(root, options=PairOptions(stride=4), overwrite=True, progress=False, plots=False)
+    assert not (seq / "pairs_stats.png").exists()
+    assert "pairs_stats.png" not in (seq / "checksums.sha256").read_text()
+    assert validate(root) == []
+
+
 def test_build_pairs_is_idempotent_and_guards_parameters(root):
     s1 = build_pairs(root, progress=False)
     assert s1[0].status == "built" and s1[0].pairs_high > 0 and s1[0].pairs_standard > 0
