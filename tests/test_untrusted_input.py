@@ -422,3 +422,18 @@ def test_yaml_documents_read_as_before_without_aliases(root):
     texts.append("a: [1, 1.5e-3, .inf, null, true, '007', 2026-12-18]\nb: {c: [[0.1, -2]]}\n")
     for text in texts:
         assert safe_load(text) == yaml.safe_load(text)
+
+
+def test_yaml_python_tags_are_refused_and_nothing_runs(tmp_path):
+    """A profile or split carrying ``!!python/object/apply`` is an error; the call never runs."""
+    from zjhvo.errors import ZjhvoError
+    from zjhvo.pairs.splits import load_split
+    from zjhvo.profiles import load_profile
+
+    marker = tmp_path / "ran"
+    bad = tmp_path / "evil.yaml"
+    bad.write_text(f'train: !!python/object/apply:os.system ["touch {marker}"]\n')
+    for load in (load_profile, load_split):
+        with pytest.raises(ZjhvoError, match="evil.yaml"):
+            load(bad)
+    assert not marker.exists()
