@@ -717,7 +717,7 @@ MUTANTS = [
     Mutant(
         "pose numbers unbounded",
         "zjhvo/evaluation/trajectory.py",
-        "    huge = np.isfinite(out) & (np.abs(out) > MAX_ABS_VALUE)",
+        "    huge = np.isfinite(out) & (np.abs(out) > MAX_POSE_VALUE)",
         "    huge = np.zeros(out.shape, bool)",
         "tests/test_untrusted_roots.py",
     ),

@@ -16,6 +16,11 @@ import numpy as np
 
 from .errors import ShapeError
 
+#: The largest magnitude any number of a pose may have (a position in metres, a rotation entry):
+#: the Earth's circumference is 4e7 m, and past this an alignment's sums of squares lose every
+#: digit (1e308 overflows them to inf). Pose files and converted frames beyond it are refused.
+MAX_POSE_VALUE = 1e9
+
 
 def quat_to_rotmat(q_xyzw: np.ndarray) -> np.ndarray:
     """Unit quaternions ``(..., 4)`` xyzw -> rotation matrices ``(..., 3, 3)``."""

@@ -13,16 +13,13 @@ import yaml
 from . import layout
 from .calibration import RigCalibration
 from .errors import ZjhvoError
+from .geometry import MAX_POSE_VALUE
 from .layout.documents import SequenceInfo
 from .layout.outdated import outdated_calibration, reconvert_hint
 from .layout.schema import READABLE as READS
 from .layout.schema import SCHEMA_VERSION, check_table
 from .layout.tables import read_schema, read_table
 from .read.codecs import has_codec
-
-#: Positions further from the map origin are damage (the Earth's circumference is 4e7 m), and
-#: the evaluation's sums of squares would lose them.
-MAX_POSITION_M = 1e9
 
 
 @dataclass(frozen=True, slots=True)
@@ -167,7 +164,7 @@ def validate_sequence(
             add(layout.CALIBRATION, f"cameras {list(rig.names)} differ from sequence.json {cams}")
     except (ZjhvoError, yaml.YAMLError) as err:
         add(layout.CALIBRATION, str(err))
-    except Exception as err:  # not text, or a value of the wrong kind (a list for 'cameras')
+    except Exception as err:  # damage the loader does not name yet: reported, never raised
         add(layout.CALIBRATION, f"unreadable: {err}")
     outdated = outdated_calibration(info, rig.source) if rig is not None else None
     if outdated is not None:
@@ -190,8 +187,8 @@ def validate_sequence(
             add(layout.FRAMES, "rows with has_pose hold NaN")
         elif q.size and np.max(np.abs(np.linalg.norm(q, axis=1) - 1)) > 1e-6:
             add(layout.FRAMES, "rows with has_pose hold non-unit quaternions")
-        elif xyz.size and np.max(np.abs(xyz)) > MAX_POSITION_M:
-            add(layout.FRAMES, f"rows with has_pose hold positions beyond {MAX_POSITION_M:g} m")
+        elif xyz.size and np.max(np.abs(xyz)) > MAX_POSE_VALUE:
+            add(layout.FRAMES, f"rows with has_pose hold positions beyond {MAX_POSE_VALUE:g} m")
         if info.counts.frames != n:
             add(layout.FRAMES, f"{n} rows but sequence.json counts {info.counts.frames} frames")
         span = info.time_span

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import SourceError, ZjhvoError
-from ..geometry import make_T, planar_T, rotmat_to_quat, se3_inverse
+from ..geometry import MAX_POSE_VALUE, make_T, planar_T, rotmat_to_quat, se3_inverse
 from ..layout import atomic_write_text
 from ..read.release import parse_stamp_ns
 
@@ -121,9 +121,6 @@ def project_so3(R: np.ndarray) -> np.ndarray:
 
 #: The longest line a pose file may have: a KITTI line of 12 numbers at full precision is ~300.
 MAX_LINE_CHARS = 4096
-#: The largest magnitude of a number in a pose file (metres, or rotation entries): beyond it the
-#: alignment's sums of squares lose every digit (1e308 overflows them to inf).
-MAX_ABS_VALUE = 1e9
 
 
 def _lines(path: Path) -> Iterator[str]:
@@ -180,11 +177,11 @@ def _numbers(rows: list[tuple[int, list[str]]], first: int, path: Path) -> np.nd
         except ValueError:
             bad = next(x for x in r[first:] if not _is_float(x))
             raise SourceError(f"line {ln}: {bad!r} is not a number", path=path) from None
-    huge = np.isfinite(out) & (np.abs(out) > MAX_ABS_VALUE)
+    huge = np.isfinite(out) & (np.abs(out) > MAX_POSE_VALUE)
     if np.any(huge):
         k = int(np.nonzero(huge.any(1))[0][0])
         raise SourceError(
-            f"line {rows[k][0]}: {out[k][huge[k]][0]:g} is beyond {MAX_ABS_VALUE:g} in magnitude "
+            f"line {rows[k][0]}: {out[k][huge[k]][0]:g} is beyond {MAX_POSE_VALUE:g} in magnitude "
             "(no pose file holds such numbers; the alignment's arithmetic would lose them)",
             path=path,
         )
@@ -353,14 +350,14 @@ def read_trajectory(
 
 def sequence_trajectory(seq: Any) -> Trajectory:
     """The frames with a pose of a converted ``Sequence``, in its ego frame (a SourceError naming
-    the first frame whose pose is not finite or beyond ``MAX_ABS_VALUE``: never aligned)."""
+    the first frame whose pose is not finite or beyond ``MAX_POSE_VALUE``: never aligned)."""
     ok = np.asarray(seq.has_pose, bool)
     T = seq.T_map_ego[ok]
-    bad = ~(np.isfinite(T) & (np.abs(T) <= MAX_ABS_VALUE)).all((1, 2))
+    bad = ~(np.isfinite(T) & (np.abs(T) <= MAX_POSE_VALUE)).all((1, 2))
     if np.any(bad):
         k = int(np.nonzero(ok)[0][np.argmax(bad)])
         raise SourceError(
-            f"frame {k}'s pose is not finite or beyond {MAX_ABS_VALUE:g} m",
+            f"frame {k}'s pose is not finite or beyond {MAX_POSE_VALUE:g} m",
             path=seq.dir / "frames.parquet",
             hint=f"run zjhvo validate {seq.dir.parent}",
         )

@@ -71,11 +71,10 @@ def read_checksums(seq_dir: Path) -> dict[str, str]:
     line for anything but a 64-digit hex digest and a plain file name of the folder (a name
     with a path would make the checker open files elsewhere)."""
     path = seq_dir / CHECKSUMS
-    if not path.is_file():
-        what = "checksums.sha256 is not a regular file (a FIFO or device)"
-        raise LayoutError(what if path.exists() else "no checksums.sha256", path=seq_dir)
     try:
-        text = read_text(path, 16 << 20)
+        text = read_text(path, 16 << 20)  # a FIFO, device or folder: refused there
+    except FileNotFoundError:
+        raise LayoutError("no checksums.sha256", path=seq_dir) from None
     except (OSError, UnicodeDecodeError) as err:
         raise LayoutError(f"cannot read checksums.sha256: {err}", path=path) from err
     out = {}

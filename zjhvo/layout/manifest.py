@@ -21,13 +21,7 @@ def read_manifest(root: Path, versions: tuple[int, ...] | None = None) -> Manife
     """``zjhvo.json`` checked against its schema; ``versions``: schema versions accepted besides
     this zjhvo's (an older one is otherwise refused with the migration to run)."""
     path = root / MANIFEST
-    if path.exists() and not path.is_file():
-        raise LayoutError(
-            "zjhvo.json is not a regular file (a folder, FIFO or device)",
-            path=path,
-            hint="a root's zjhvo.json is a JSON file; this folder is not a zjhvo root",
-        )
-    if not path.is_file():
+    if not path.exists():  # one that is no regular file: refused by load_json below
         raise LayoutError(
             "not a zjhvo dataset (no zjhvo.json)",
             path=root,

@@ -34,7 +34,7 @@ class Sequence:
     def __init__(self, path: str | Path) -> None:
         self.dir = Path(path)
         meta_path = self.dir / SEQUENCE_JSON
-        if not meta_path.is_file() and not meta_path.exists():
+        if not meta_path.exists():  # one that is no regular file: SequenceInfo.load says so
             raise LayoutError(
                 "not a complete sequence (no sequence.json)",
                 path=self.dir,
