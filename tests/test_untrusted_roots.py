@@ -2,9 +2,8 @@
 peak memory under 1 GiB, as a ``validate`` finding naming the file (exit 1) and, read through the
 Python API, as a ``ZjhvoError`` (never a hang, a traceback, exit 3 or "ok").
 
-The cases run in one child process that imports zjhvo once and forks a grandchild per case, so
-each case's peak memory (``wait4``'s ``ru_maxrss``) and time are its own; a case still running
-after ``LIMIT_S`` is killed and reported as a hang.
+Each case runs in its own forked process (``forkcases``): its peak memory and time are its own,
+and a case still running after ``LIMIT_S`` is killed and reported as a hang.
 """
 
 from __future__ import annotations
@@ -12,107 +11,62 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import subprocess
-import sys
 from collections.abc import Callable
 from pathlib import Path
 
+import forkcases
 import h5py
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
+from click.testing import CliRunner
 from conftest import converted_recording
+
+import zjhvo.evaluation.run  # noqa: F401 - loaded once, before the cases fork
+from zjhvo.cli import main
+from zjhvo.errors import ZjhvoError
+from zjhvo.layout.root import Root
+from zjhvo.validation import validate
 
 SEQ = "rec"
 N = 30  # frames of the root below
 LIMIT_S = 20
-GIB = 1 << 30
-
-# Runs in a child: ``sys.argv[1]`` is {case: argument}, ``sys.argv[2]`` the limit in seconds,
-# ``sys.argv[3]`` the check each case runs (below). One grandchild per case.
-HARNESS = r"""
-import json, os, signal, sys, time
-from pathlib import Path
-
-import h5py, numpy, pyarrow, pyarrow.parquet  # noqa: E401,F401 what the cases use, loaded once
-import pyarrow as pa; pa.array([0])  # noqa: E702 (its first array imports pandas)
-from click.testing import CliRunner
-
-from zjhvo.cli import main
-from zjhvo.errors import ZjhvoError
-from zjhvo.layout.root import Root
-import zjhvo.evaluation.run  # noqa: F401
-from zjhvo.validation import validate
+GIB = forkcases.GIB
 
 
-def api(root, seq):
-    # what a user's loader does: open, calibration, poses, every camera's last image
+# the checks each case runs in its own forked process (forkcases.run_cases)
+def _api(root: Path, seq: str) -> None:
+    """What a user's loader does: open, calibration, poses, every camera's last image."""
     s = Root(root)[seq]
-    s.calibration
-    s.T_map_ego
-    s.poses
+    s.calibration  # noqa: B018
+    s.T_map_ego  # noqa: B018
+    s.poses  # noqa: B018
     for c in s.cameras:
         s.encoded(c, len(s) - 1)
 
 
-def root_case(root):
-    root = Path(root)
+def check_root(root: str) -> dict:
     try:
-        out = {"validate": [str(f) for f in validate(root)]}
+        out: dict = {"validate": [str(f) for f in validate(Path(root))]}
     except ZjhvoError as err:  # not a root at all: an error, as for any folder
         out = {"validate": [], "validate_error": str(err)}
-    out["exit"] = CliRunner().invoke(main, ["validate", str(root)]).exit_code
+    out["exit"] = CliRunner().invoke(main, ["validate", root]).exit_code
     try:
-        api(root, "rec")
+        _api(Path(root), SEQ)
         out["api"] = "ok"
     except ZjhvoError as err:
         out["api"] = f"{type(err).__name__}: {err}"
     return out
 
 
-def eval_case(args):
+def check_eval(args: list[str]) -> dict:
     res = CliRunner().invoke(main, ["eval", *args, "--preset", "short"])
     return {"exit": res.exit_code, "output": res.output[-2000:]}
 
 
-check = {"root": root_case, "eval": eval_case}[sys.argv[3]]
-results = {}
-for name, arg in json.loads(sys.argv[1]).items():
-    r, w = os.pipe()
-    t0 = time.monotonic()
-    pid = os.fork()
-    if pid == 0:
-        os.close(r)
-        signal.alarm(int(sys.argv[2]))
-        try:
-            res = check(arg)
-        except BaseException as err:  # an escape is what the test reports
-            res = {"crash": f"{type(err).__name__}: {err}"}
-        os.write(w, json.dumps(res).encode())
-        os._exit(0)
-    os.close(w)
-    with os.fdopen(r, "rb") as f:
-        data = f.read()
-    _, status, usage = os.wait4(pid, 0)
-    res = json.loads(data) if data else {"crash": f"killed (status {status}): a hang"}
-    res["seconds"] = time.monotonic() - t0
-    res["maxrss_bytes"] = usage.ru_maxrss * 1024
-    results[name] = res
-print(json.dumps(results))
-"""
-
-
 def run_cases(cases: dict[str, object], check: str) -> dict[str, dict]:
-    """Each case's outcome, from ``HARNESS`` in a child process (``check``: root or eval)."""
-    run = subprocess.run(
-        [sys.executable, "-c", HARNESS, json.dumps(cases), str(LIMIT_S), check],
-        capture_output=True,
-        text=True,
-        timeout=LIMIT_S * len(cases) + 60,
-    )
-    assert run.returncode == 0, run.stderr[-3000:]
-    return json.loads(run.stdout)
+    return forkcases.run_cases(cases, f"test_untrusted_roots:check_{check}", LIMIT_S)
 
 
 # ------------------------------------------------------------------------------------ damages
