@@ -24,6 +24,7 @@ import yaml
 from .errors import CalibrationError
 from .geometry import is_rotation, make_T, rotmat_to_quat
 from .layout.inputs import read_text
+from .layout.names import CAMERA_NAME_RULE, is_camera_name, shown
 from .layout.schema import SCHEMA_VERSION, check_version
 from .yamlio import safe_load
 
@@ -192,6 +193,11 @@ class RigCalibration:
 
     def __post_init__(self) -> None:
         names = [c.name for c in self.cameras]
+        bad = [n for n in names if not is_camera_name(n)]
+        if bad:
+            raise CalibrationError(
+                f"camera name {shown(bad[0])} is not allowed (camera names are {CAMERA_NAME_RULE})"
+            )
         if len(set(names)) != len(names):
             raise CalibrationError(f"camera names repeat: {names}")
 
@@ -235,9 +241,9 @@ class RigCalibration:
             raise CalibrationError(f"unknown top-level keys {sorted(unknown)}", path=path)
         try:
             cams = tuple(CameraCalibration.from_dict(n, d) for n, d in doc["cameras"].items())
+            return cls(cams, source=str(doc.get("source", "")))
         except CalibrationError as err:
             raise CalibrationError(err.problem, path=path, where=err.where) from err
-        return cls(cams, source=str(doc.get("source", "")))
 
     def allclose(self, other: RigCalibration, atol: float = 1e-9) -> bool:
         return self.names == other.names and all(
@@ -417,7 +423,7 @@ def read_release_calibration(
             alias = _alias(name, root)
             if alias is None:
                 raise CalibrationError(
-                    f"no entry for camera {name!r} (found {sorted(root)})",
+                    f"no entry for camera {name!r} (found {shown(sorted(map(str, root)), 200)})",
                     path=path,
                     hint="rename the entry or the profile's camera",
                 )

@@ -13,6 +13,7 @@ import yaml
 
 from .errors import ProfileError
 from .layout.inputs import read_text
+from .layout.names import CAMERA_NAME_RULE, is_camera_name, is_relative_inside, shown
 from .resources import data_dir
 from .yamlio import safe_load
 
@@ -58,6 +59,17 @@ class CameraSource:
     quality: int = 95
 
     def __post_init__(self) -> None:
+        if not is_camera_name(self.name):
+            raise ProfileError(
+                f"camera name {shown(self.name)} is not allowed",
+                hint=f"camera names are {CAMERA_NAME_RULE}; rename the camera in the profile "
+                "(its folder or topic is set by image_dir or image_topic)",
+            )
+        if self.image_dir is not None and not is_relative_inside(self.image_dir):
+            raise ProfileError(
+                f"camera {self.name}: image_dir {shown(self.image_dir)} leaves the tree",
+                hint="name a folder inside the tree (relative, without ..), e.g. image_2",
+            )
         if self.codec not in CODECS:
             raise ProfileError(f"camera {self.name}: codec {self.codec!r} is not one of {CODECS}")
         if not 1 <= int(self.quality) <= 100:
@@ -118,6 +130,11 @@ class LocalisationSource:
             )
         if self.stamp not in ("header", "log"):
             raise ProfileError(f"localisation stamp must be 'header' or 'log', got {self.stamp!r}")
+        if self.file is not None and not is_relative_inside(self.file):
+            raise ProfileError(
+                f"localisation file {shown(self.file)} leaves the trajectory folder",
+                hint="name a file inside it (relative, without ..), e.g. tum_gt.txt",
+            )
         if not self.max_gap_s > 0:
             raise ProfileError(f"max_gap_s must be positive, got {self.max_gap_s}")
 
@@ -133,6 +150,11 @@ class CalibrationSource:
         if self.source not in ("camera_info", "file"):
             raise ProfileError(
                 f"calibration source must be camera_info or file, got {self.source!r}"
+            )
+        if self.file is not None and not is_relative_inside(self.file):
+            raise ProfileError(
+                f"calibration file {shown(self.file)} leaves the tree",
+                hint="name a file of the tree (relative, without ..); or pass --calibration FILE",
             )
 
 

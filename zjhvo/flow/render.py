@@ -52,7 +52,7 @@ def affine_coefficients(T: np.ndarray | torch.Tensor, grid: BevGrid):
     if _is_tensor(T):
         import torch
 
-        return torch.stack([torch.stack(cu, -1), torch.stack(cv, -1)], -2)  # type: ignore[arg-type]
+        return torch.stack([torch.stack(cu, -1), torch.stack(cv, -1)], -2)
     return np.stack([np.stack(cu, -1), np.stack(cv, -1)], -2)
 
 

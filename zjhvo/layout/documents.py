@@ -18,6 +18,7 @@ import numpy as np
 from ..errors import LayoutError
 from .files import atomic_write_text
 from .inputs import DocumentError, load_json
+from .names import CAMERA_NAME_RULE, is_camera_name, shown
 from .schema import check_document, check_version
 
 
@@ -164,8 +165,11 @@ class SequenceInfo:
             check_version(v, path)
         problems = check_document("sequence", d)
         cams = d.get("cameras", [])
-        if not all(isinstance(c, str) for c in cams if isinstance(cams, list)):
-            problems.append("key 'cameras' should list camera names")
+        if isinstance(cams, list) and not all(is_camera_name(c) for c in cams):
+            bad = next(c for c in cams if not is_camera_name(c))
+            problems.append(
+                f"key 'cameras' should list camera names ({CAMERA_NAME_RULE}), not {shown(bad)}"
+            )
         try:
             counts = Counts.from_dict(d["counts"]) if not problems else None
             span = TimeSpan.from_dict(d["time_span"]) if not problems else None

@@ -54,6 +54,35 @@ def check_sequence_name(root: Path, name: object, where: Path) -> str:
     return name
 
 
+#: Camera names become HDF5 groups, viewer entity paths and file names: letters, digits and
+#: ``_ . -``, starting with a letter, digit or ``_``, at most 64 of them.
+_CAMERA_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}")
+CAMERA_NAME_RULE = "letters, digits and _ . - (at most 64, not starting with . or -)"
+
+
+def is_camera_name(name: object) -> bool:
+    """Whether ``name`` is a camera name a root may hold (see ``CAMERA_NAME_RULE``)."""
+    return isinstance(name, str) and _CAMERA_NAME.fullmatch(name) is not None
+
+
+def shown(name: object, limit: int = 60) -> str:
+    """``repr(name)`` for a message, cut to about ``limit`` characters (names from files can be
+    megabytes long; control characters show as escapes, never reach the terminal)."""
+    text = repr(name)
+    return text if len(text) <= limit else f"{text[:limit]}... ({len(str(name))} characters)"
+
+
+def is_relative_inside(path: object) -> bool:
+    """Whether ``path`` (a folder or file name from a profile) stays inside the folder it is
+    taken relative to: relative, no ``..`` or empty parts, no control characters."""
+    if not isinstance(path, str) or not path or path.startswith(("/", "\\")):
+        return False
+    parts = path.replace("\\", "/").split("/")
+    return all(p not in ("", ".", "..") for p in parts) and all(
+        ord(c) >= 32 and c != "\x7f" for c in path
+    )
+
+
 def _safe(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", name).strip("._-")[:120]
 
