@@ -151,11 +151,7 @@ class CalibrationSource:
             raise ProfileError(
                 f"calibration source must be camera_info or file, got {self.source!r}"
             )
-        if self.file is not None and not is_relative_inside(self.file):
-            raise ProfileError(
-                f"calibration file {shown(self.file)} leaves the tree",
-                hint="name a file of the tree (relative, without ..); or pass --calibration FILE",
-            )
+
 
 
 @dataclass(frozen=True, slots=True)

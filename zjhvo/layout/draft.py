@@ -12,6 +12,7 @@ from ..errors import OutputError
 from .checksums import write_checksums
 from .documents import SequenceInfo
 from .files import remove_partial_files
+from .manifest import root_lock
 from .names import MANIFEST, OLD_PREFIX, SEQUENCE_JSON, TMP_PREFIX, host_id
 
 log = logging.getLogger(__name__)
@@ -34,18 +35,29 @@ class SequenceDraft:
         info.save(self.dir / SEQUENCE_JSON)
 
     def publish(self, overwrite: bool) -> Path:
-        """Checksum everything, then swap the draft into place (old copy removed only after)."""
+        """Checksum everything, then swap the draft into place (old copy removed only after).
+
+        The swap holds the root lock: another writer (here or on another machine) never sees
+        the moment between the two renames, when the previous copy is set aside, and so never
+        takes it for what a killed run left (``heal_root``); two writers of one name publish
+        one after the other (the second fails unless ``overwrite``)."""
         write_checksums(self.dir)
         final = self.root / self.name
-        old = None
-        if final.exists():
-            if not overwrite:
-                raise OutputError(
-                    "sequence exists already", path=final, hint="pass --overwrite to replace it"
-                )
-            old = self.root / f"{OLD_PREFIX}{self.name}-{uuid.uuid4().hex[:6]}"
-            os.rename(final, old)
-        os.rename(self.dir, final)
+        with root_lock(self.root):
+            old = None
+            if final.exists() or final.is_symlink():
+                if not overwrite:
+                    raise OutputError(
+                        "sequence exists already", path=final, hint="pass --overwrite to replace it"
+                    )
+                old = self.root / f"{OLD_PREFIX}{self.name}-{uuid.uuid4().hex[:6]}"
+                _rename(final, old)
+            try:
+                _rename(self.dir, final)
+            except OutputError:
+                if old is not None:
+                    os.rename(old, final)  # the previous copy back in place
+                raise
         if old is not None:
             shutil.rmtree(old, ignore_errors=True)
         return final
@@ -54,14 +66,25 @@ class SequenceDraft:
         shutil.rmtree(self.dir, ignore_errors=True)
 
 
+def _rename(src: Path, dst: Path) -> None:
+    try:
+        os.rename(src, dst)
+    except OSError as err:
+        raise OutputError(
+            f"cannot move {src.name} to {dst.name}: {err.strerror}", path=dst
+        ) from err
+
+
 def heal_root(root: Path) -> None:
     """Undo what killed writers left in ``root``: partial manifests, drafts of dead processes on
-    this host (``remove_stale``) and copies moved aside (``restore_or_remove_old``)."""
-    remove_partial_files(root, [MANIFEST])
-    for stale in root.glob(f"{TMP_PREFIX}*"):
-        remove_stale(stale)
-    for old in root.glob(f"{OLD_PREFIX}*"):
-        restore_or_remove_old(root, old)
+    this host (``remove_stale``) and copies moved aside (``restore_or_remove_old``). Under the
+    root lock, so what a live writer holds in the middle of a step is never taken for debris."""
+    with root_lock(root):
+        remove_partial_files(root, [MANIFEST])
+        for stale in root.glob(f"{TMP_PREFIX}*"):
+            remove_stale(stale)
+        for old in root.glob(f"{OLD_PREFIX}*"):
+            restore_or_remove_old(root, old)
 
 
 def restore_or_remove_old(root: Path, old: Path) -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import threading
 from collections.abc import Iterator
 from datetime import datetime, timezone
 from pathlib import Path
@@ -47,13 +48,27 @@ def read_manifest(root: Path, versions: tuple[int, ...] | None = None) -> Manife
 
 LOCK = ".zjhvo.lock"
 
+_held = threading.local()  # per thread: the roots whose lock it holds, with a depth each
+
 
 @contextlib.contextmanager
 def root_lock(root: Path) -> Iterator[None]:
-    """An exclusive lock on the root (``fcntl.flock`` on ``<root>/.zjhvo.lock``): writers of the
-    root manifest hold it, so concurrent converts into one root keep every sequence."""
+    """An exclusive lock on the root (``fcntl.flock`` on ``<root>/.zjhvo.lock``), held by every
+    step that changes what the root lists: publishing a sequence, healing what a killed writer
+    left, writing the manifest. Writers in other processes, and on other machines where the
+    file system supports locks (NFSv4, Lustre, CephFS), wait for it. A thread that holds the
+    lock may take it again (``migrate`` publishes under its own hold)."""
     import fcntl
 
+    key = str(Path(root).resolve())
+    depth: dict[str, int] = _held.__dict__.setdefault("depth", {})
+    if depth.get(key):
+        depth[key] += 1
+        try:
+            yield
+        finally:
+            depth[key] -= 1
+        return
     try:
         fd = os.open(root / LOCK, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o666)
     except OSError as err:
@@ -63,8 +78,21 @@ def root_lock(root: Path) -> Iterator[None]:
             hint="it must be a plain file the writer can open (not a link); remove it if unsure",
         ) from err
     try:
-        fcntl.flock(fd, fcntl.LOCK_EX)
-        yield
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX)
+        except OSError as err:
+            raise OutputError(
+                f"cannot lock the root: {err.strerror}",
+                path=root / LOCK,
+                hint="its file system does not support file locks (NFS without a lock "
+                "service?): writers could lose each other's sequences there; convert into a "
+                "local folder and copy the sequences over, or mount it with locking",
+            ) from err
+        depth[key] = 1
+        try:
+            yield
+        finally:
+            depth.pop(key, None)
     finally:
         os.close(fd)  # releases the lock
 
