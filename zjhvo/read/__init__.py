@@ -52,15 +52,41 @@ def split_parts(folder: Path) -> list[Path] | None:
     return [f for _, f in order]
 
 
-def _index_problem(err: SourceError) -> bool:
-    """Whether rosbags refused a ROS1 bag for its index (cut off or never written)."""
+def _index_problem(err: SourceError, path: Path) -> bool:
+    """Whether rosbags refused a ROS1 bag for its index (cut off, never written, or damaged in a
+    way rosbags' parser trips on: a record past the end, a name that is not UTF-8)."""
+    import struct
+
     from rosbags.rosbag1 import ReaderError
 
+    from .ros1_scan import MAGIC
+
     cause = err.__cause__
+    if isinstance(cause, (struct.error, AssertionError, UnicodeDecodeError, IndexError, KeyError)):
+        with path.open("rb") as f:
+            return f.read(len(MAGIC)) == MAGIC
     if not isinstance(cause, ReaderError):
         return False
     m = str(cause).lower()
     return "magic" not in m and "empty" not in m and "version" not in m
+
+
+def _regular_files_only(folder: Path) -> None:
+    """A ``SourceError`` naming the first entry of a ROS2 bag folder that is neither a regular
+    file nor a folder: rosbags would open a FIFO storage file and wait on it forever."""
+    import os
+    import stat
+
+    from ..layout.inputs import kind_of
+
+    for p in sorted(folder.iterdir()):
+        mode = os.stat(p).st_mode if p.exists() else os.lstat(p).st_mode
+        if not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)):
+            raise SourceError(
+                f"is {kind_of(mode)}, not a regular file",
+                path=p,
+                hint="a bag folder holds its metadata.yaml and storage files themselves",
+            )
 
 
 def open_recording(
@@ -83,15 +109,16 @@ def open_recording(
         try:
             return RosbagsReader(path, max_chunk_bytes)
         except SourceError as err:
-            if not _index_problem(err):
+            if not _index_problem(err, path):
                 raise
             try:  # rosbags needs the index: scan the chunks instead, as rosbag reindex does
-                return Ros1ScanReader(path, max_chunk_bytes)
+                return Ros1ScanReader(path, max_chunk_bytes, reason=err.problem)
             except SourceError:
                 raise err from None
     if path.is_file() and path.suffix == ".db3":
         return RosbagsReader(path, max_chunk_bytes)
     if path.is_dir() and (path / "metadata.yaml").is_file():
+        _regular_files_only(path)
         return RosbagsReader(path, max_chunk_bytes)
     parts = split_parts(path) if path.is_dir() else None
     if parts:

@@ -55,6 +55,28 @@ class RecordingReader(Protocol):
         """After ``messages`` is exhausted: what was lost in a damaged file, else ``None``."""
 
 
+MAX_NAME = 1000  # characters of a topic or type name shown as they are
+
+
+def clean_name(name: str | bytes) -> str:
+    """A topic or type name from a recording, safe to print and to match: bytes that are not
+    UTF-8 and characters that are not printable (newlines, terminal escapes) are written as
+    backslash escapes, and a name over ``MAX_NAME`` characters is cut, with its length and hash.
+    A sound name is returned as it is."""
+    if isinstance(name, (bytes, bytearray, memoryview)):
+        name = bytes(name).decode("utf-8", "backslashreplace")
+    if len(name) <= MAX_NAME and name.isprintable():
+        return name
+    if not name.isprintable():
+        name = "".join(c if c.isprintable() else c.encode("unicode_escape").decode() for c in name)
+    if len(name) > MAX_NAME:
+        import hashlib
+
+        digest = hashlib.sha256(name.encode("utf-8", "surrogatepass")).hexdigest()[:16]
+        name = f"{name[:200]}...[{len(name)} characters, sha256 {digest}]"
+    return name
+
+
 def normalise_msgtype(name: str) -> str:
     """``sensor_msgs/CompressedImage`` -> ``sensor_msgs/msg/CompressedImage``."""
     parts = name.split("/")

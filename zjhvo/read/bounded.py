@@ -6,6 +6,12 @@ decompressor here produces at most ``limit`` bytes (streaming, with ``max_length
 reader) and raises ``DecompressionLimitError`` past it. ``rosbags_limits`` puts the same ceiling
 on the decompressors that ``rosbags`` uses for ROS1 chunks (bz2, lz4), ROS2 MCAP-storage chunks
 (lz4, zstd) and ROS2 per-message zstd, for as long as zjhvo reads a bag.
+
+A ROS2 bag compressed as whole files (``compression_mode: file``) is decompressed by rosbags to a
+temporary file; ``BoundedFile`` stops that copy at the size the storage file declares (an SQLite
+database's header gives its page size and count) and never past ``FILE_RATIO`` times the
+compressed file (or the limit, if larger), and refuses a stream that is neither an SQLite
+database nor an MCAP file at its first bytes. rosbags removes the temporary folder on the error.
 """
 
 from __future__ import annotations
@@ -13,6 +19,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import io
+import os
 import threading
 from collections.abc import Callable, Iterator
 from typing import Any
@@ -37,12 +44,30 @@ class DecompressionLimitError(ValueError):
 
 
 _PIECE = 1 << 20  # output is produced 1 MiB at a time, so nothing is allocated ahead of need
+# a whole compressed storage file expands at most this many times (real bags: 1-10 times; a
+# decompression bomb: thousands)
+FILE_RATIO = 64
+
+
+def _zstd_declared(data: bytes | memoryview) -> int | None:
+    """The content size a zstd frame header declares, or ``None`` when it declares none."""
+    import zstandard
+
+    try:
+        n = zstandard.frame_content_size(bytes(data[:18]))
+    except zstandard.ZstdError:
+        return None
+    return None if n < 0 else int(n)
 
 
 def zstd(data: bytes | memoryview, limit: int, declared: int | None = None) -> bytes:
     """At most ``limit`` bytes of a zstd stream; a truncated stream yields what it holds."""
     import zstandard
 
+    if declared is None:
+        declared = _zstd_declared(data)
+        if declared is not None and declared <= limit:
+            declared = None  # a frame may lie small: only the limit binds its output then
     bound = _bound(limit, declared)
     out = bytearray()
     with zstandard.ZstdDecompressor().stream_reader(
@@ -89,6 +114,7 @@ def _bound(limit: int, declared: int | None) -> int:
 
 def _over(out: bytearray, bound: int, limit: int, declared: int | None) -> None:
     if len(out) > bound:
+        out.clear()  # the error's traceback keeps this frame (a failed summary keeps the error)
         raise DecompressionLimitError(
             limit, declared, past_declared=declared is not None and bound == declared
         )
@@ -175,6 +201,100 @@ class _BoundedZstdModule:
 
     def decompress(self, data: bytes, *args: Any, **kwargs: Any) -> bytes:
         return zstd(data, self._limit)
+
+    def open(self, file: Any, mode: str = "rb", *args: Any, **kwargs: Any) -> Any:
+        real = self._real.open(file, mode, *args, **kwargs)
+        if "r" not in mode:
+            return real
+        try:
+            compressed = os.fstat(file.fileno()).st_size if hasattr(file, "fileno") else None
+        except (OSError, ValueError):
+            compressed = None
+        if compressed is None:
+            compressed = os.stat(file).st_size
+        return BoundedFile(real, self._limit, compressed)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._real, name)
+
+
+class StorageFileError(ValueError):
+    """A whole compressed storage file that is no storage file, or expands past its bound."""
+
+
+_SQLITE = b"SQLite format 3\x00"
+_MCAP = b"\x89MCAP0\r\n"
+_HEAD = 100  # an SQLite header is 100 bytes
+
+
+def sqlite_declared_size(head: bytes) -> int | None:
+    """The size an SQLite database header declares (page size x page count), ``None`` where the
+    header's page count is not valid (written by an SQLite before 3.7.0, or zero)."""
+    if len(head) < _HEAD or not head.startswith(_SQLITE):
+        return None
+    page = int.from_bytes(head[16:18], "big")
+    page = 65536 if page == 1 else page
+    count = int.from_bytes(head[28:32], "big")
+    if count == 0 or head[24:28] != head[92:96]:
+        return None
+    return page * count
+
+
+class BoundedFile:
+    """A decompressing file (``zstd.open``) read to at most its bound (see the module text)."""
+
+    def __init__(self, real: Any, limit: int, compressed: int) -> None:
+        self._real = real
+        self.bound = max(int(limit), FILE_RATIO * int(compressed))
+        self.declared: int | None = None
+        self._head = b""
+        self._count = 0
+
+    def read(self, size: int = -1) -> bytes:
+        want = _PIECE if size is None or size < 0 else min(size, _PIECE)
+        data = self._real.read(want)
+        if len(self._head) < _HEAD:
+            self._head += data[: _HEAD - len(self._head)]
+            if len(self._head) >= _HEAD or not data:
+                self._check_head()
+        self._count += len(data)
+        if self._count > self.bound:
+            if self.declared is not None:
+                raise StorageFileError(
+                    f"the compressed storage file expands past the {self.declared} bytes its "
+                    "SQLite header declares"
+                )
+            raise StorageFileError(
+                f"the compressed storage file expands past {self.bound} bytes ({FILE_RATIO} times "
+                "its compressed size, or the memory limit if larger)"
+            )
+        return data
+
+    def _check_head(self) -> None:
+        head = self._head
+        if head.startswith(_MCAP):
+            return
+        if not head.startswith(_SQLITE):
+            raise StorageFileError(
+                "the compressed storage file decompresses to neither an SQLite database nor an "
+                "MCAP file"
+            )
+        declared = sqlite_declared_size(head)
+        if declared is None:
+            return
+        if declared > self.bound:
+            raise StorageFileError(
+                f"the compressed storage file declares {declared} bytes (its SQLite header), more "
+                f"than {FILE_RATIO} times its compressed size or the memory limit ({self.bound} "
+                "bytes)"
+            )
+        self.declared = self.bound = declared
+
+    def __enter__(self) -> BoundedFile:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._real.close()
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._real, name)

@@ -20,7 +20,7 @@ from mcap.records import Channel, Chunk, Message, ReadDataStream, Schema
 
 from ..errors import SourceError
 from . import bounded
-from .base import RawMessage, normalise_msgtype
+from .base import RawMessage, clean_name, normalise_msgtype
 from .bounded import DEFAULT_MAX_CHUNK_BYTES
 from .types import Definition
 
@@ -70,7 +70,11 @@ class McapFileReader:
         if summary is None or summary.statistics is None or not summary.channels:
             return None
         counts = summary.statistics.channel_message_counts
-        return sum(counts.get(cid, 0) for cid, ch in summary.channels.items() if ch.topic in topics)
+        return sum(
+            counts.get(cid, 0)
+            for cid, ch in summary.channels.items()
+            if clean_name(ch.topic) in topics
+        )
 
     def topics(self) -> dict[str, str] | None:
         summary = self._summary()
@@ -79,7 +83,7 @@ class McapFileReader:
         out = {}
         for ch in summary.channels.values():
             sch = summary.schemas.get(ch.schema_id)
-            out[ch.topic] = normalise_msgtype(sch.name) if sch else ""
+            out[clean_name(ch.topic)] = normalise_msgtype(clean_name(sch.name)) if sch else ""
         return out
 
     def source_files(self) -> list[Path]:
@@ -93,7 +97,7 @@ class McapFileReader:
         for ch in summary.channels.values():
             d = schema_definition(summary.schemas.get(ch.schema_id))
             if d is not None:
-                out[ch.topic] = d
+                out[clean_name(ch.topic)] = d
         return out
 
     def time_ranges(self) -> dict[str, tuple[int, int]] | None:
@@ -152,14 +156,16 @@ class McapFileReader:
                     f.seek(pos + 9 + length)
                     continue
                 body = f.read(length)
+                inner: list[str] = []  # records of a sound chunk that do not parse
                 try:
                     if op == OP_CHUNK:
-                        records = _chunk_records(body, self.max_chunk_bytes)
+                        records = _chunk_records(body, self.max_chunk_bytes, inner)
                     else:
                         records = _parse_record(op, body)
                 except Exception as err:  # a corrupt or undecodable record: skip it, count it
                     bad.append({"at_byte": pos, "error": f"{type(err).__name__}: {err}"})
                     continue
+                bad += [{"at_byte": pos, "error": f"a record in the chunk: {e}"} for e in inner]
                 yield from walk.consume(records)
         if not clean or bad:
             self._recovery = {
@@ -229,7 +235,7 @@ class _Walk:
                 enc = "ros1" if ch.message_encoding == "ros1" else "cdr"
                 yield RawMessage(
                     ch.topic,
-                    normalise_msgtype(sch.name) if sch else "",
+                    normalise_msgtype(sch.name) if sch else "",  # names cleaned when parsed
                     t,
                     r.data,
                     enc,
@@ -237,19 +243,52 @@ class _Walk:
                 )
 
 
+class _Fields:
+    """The fields of one record body, each checked against what the body holds (a length that
+    runs past the record is an error, never a short read)."""
+
+    def __init__(self, body: bytes) -> None:
+        self.body, self.i = body, 0
+
+    def take(self, n: int) -> bytes:
+        if n > len(self.body) - self.i:
+            raise ValueError(
+                f"a field of {n} bytes runs past the record ({len(self.body) - self.i} left)"
+            )
+        out = self.body[self.i : self.i + n]
+        self.i += n
+        return out
+
+    def u16(self) -> int:
+        return int.from_bytes(self.take(2), "little")
+
+    def u32(self) -> int:
+        return int.from_bytes(self.take(4), "little")
+
+    def name(self) -> str:
+        """A length-prefixed string, made safe to print (``clean_name``)."""
+        return clean_name(self.take(self.u32()))
+
+
 def _parse_record(op: int, body: bytes) -> list[Any]:
     if op == OP_SCHEMA:
-        return [Schema.read(ReadDataStream(io.BytesIO(body)))]
+        r = _Fields(body)
+        sid, name, encoding = r.u16(), r.name(), r.name()
+        return [Schema(id=sid, name=name, encoding=encoding, data=r.take(r.u32()))]
     if op == OP_CHANNEL:
-        return [Channel.read(ReadDataStream(io.BytesIO(body)))]
+        r = _Fields(body)
+        cid, sid, topic, encoding = r.u16(), r.u16(), r.name(), r.name()
+        r.take(r.u32())  # the metadata map: not used
+        return [Channel(id=cid, topic=topic, message_encoding=encoding, metadata={}, schema_id=sid)]
     if op == OP_MESSAGE:
         return [Message.read(ReadDataStream(io.BytesIO(body)), len(body))]
     return []
 
 
-def _chunk_records(body: bytes, limit: int) -> list[Any]:
+def _chunk_records(body: bytes, limit: int, bad: list[str] | None = None) -> list[Any]:
     """The records of a complete chunk record, decompressed within ``limit`` bytes (the declared
-    uncompressed size counts against the limit too) and checked against its CRC."""
+    uncompressed size counts against the limit too) and checked against its CRC; a record of a
+    sound chunk that does not parse is skipped and described in ``bad``."""
     import zlib
 
     chunk = Chunk.read(ReadDataStream(io.BytesIO(body)))
@@ -259,7 +298,7 @@ def _chunk_records(body: bytes, limit: int) -> list[Any]:
         raise ValueError(f"chunk holds {len(raw)} bytes, its header says {declared}")
     if chunk.uncompressed_crc and zlib.crc32(raw) != chunk.uncompressed_crc:
         raise ValueError("chunk CRC mismatch")
-    return _split_records(raw, strict=True)
+    return _split_records(raw, strict=True, bad=bad)
 
 
 def _decompress(compression: str, data: bytes, limit: int, declared: int | None = None) -> bytes:
@@ -273,9 +312,10 @@ def _decompress(compression: str, data: bytes, limit: int, declared: int | None 
     raise ValueError(f"unsupported chunk compression {compression!r}")
 
 
-def _split_records(raw: bytes, strict: bool = False) -> list[Any]:
+def _split_records(raw: bytes, strict: bool = False, bad: list[str] | None = None) -> list[Any]:
     """Schemas, channels and messages of a record stream (``strict``: a malformed stream raises;
-    else the complete records before the damage)."""
+    else the complete records before the damage). With ``bad``, a record whose framing is sound
+    but whose body does not parse is skipped and described there."""
     out: list[Any] = []
     i = 0
     while i + 9 <= len(raw):
@@ -287,10 +327,13 @@ def _split_records(raw: bytes, strict: bool = False) -> list[Any]:
             break
         try:
             out += _parse_record(op, raw[i + 9 : i + 9 + n])
-        except Exception:
-            if strict:
+        except Exception as err:
+            if bad is not None:
+                bad.append(f"op {op:#04x} at {i}: {type(err).__name__}: {err}")
+            elif strict:
                 raise
-            break
+            else:
+                break
         i += 9 + n
     if strict and i != len(raw):
         raise ValueError("trailing bytes in chunk")
@@ -329,4 +372,4 @@ def schema_definition(schema: Schema | None) -> Definition | None:
         text = bytes(schema.data).decode()
     except UnicodeDecodeError:
         return None
-    return Definition(normalise_msgtype(schema.name), fmt, text)
+    return Definition(normalise_msgtype(clean_name(schema.name)), fmt, text)

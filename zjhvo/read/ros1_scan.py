@@ -19,7 +19,7 @@ from typing import Any, BinaryIO
 
 from ..errors import SourceError
 from . import bounded
-from .base import RawMessage, normalise_msgtype
+from .base import RawMessage, clean_name, normalise_msgtype
 from .bounded import DEFAULT_MAX_CHUNK_BYTES
 from .types import Definition
 
@@ -64,9 +64,16 @@ def _time_ns(b: bytes) -> int:
 class Ros1ScanReader:
     """A ROS1 bag read front to back by its chunk records (see the module docstring)."""
 
-    def __init__(self, path: Path, max_chunk_bytes: int = DEFAULT_MAX_CHUNK_BYTES) -> None:
+    def __init__(
+        self,
+        path: Path,
+        max_chunk_bytes: int = DEFAULT_MAX_CHUNK_BYTES,
+        reason: str | None = None,
+    ) -> None:
+        """``reason``: why the bag's index was not used (what rosbags said), for the report."""
         self.path = Path(path)
         self.kind = "ros1-bag"
+        self.reason = reason
         self.max_chunk_bytes = int(max_chunk_bytes)
         with self.path.open("rb") as f:
             if f.read(len(MAGIC)) != MAGIC:
@@ -153,6 +160,7 @@ class Ros1ScanReader:
             "recovered_log_range_ns": list(span),
             "chunks_recovered": chunks,
             "method": "chunk scan, as rosbag reindex (the bag's index is missing or cut off)",
+            **({"reason": self.reason} if self.reason else {}),
         }
 
     def _decompress(self, hdr: dict[str, bytes], data: bytes) -> bytes:
@@ -182,8 +190,8 @@ class Ros1ScanReader:
         if cid in self.conns:
             return
         ch = fields(data)
-        topic = (ch.get("topic") or hdr.get("topic", b"")).decode("utf-8", "replace")
-        msgtype = normalise_msgtype(ch.get("type", b"").decode("utf-8", "replace"))
+        topic = clean_name(ch.get("topic") or hdr.get("topic", b""))
+        msgtype = normalise_msgtype(clean_name(ch.get("type", b"")))
         text = ch.get("message_definition", b"").decode("utf-8", "replace")
         d = Definition(msgtype, "msg", text) if text.strip() else None
         self.conns[cid] = (topic, msgtype, d)

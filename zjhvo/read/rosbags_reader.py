@@ -4,7 +4,9 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+import contextlib
+import functools
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -14,8 +16,14 @@ from rosbags.rosbag2 import Reader as Reader2
 from rosbags.rosbag2 import ReaderError as ReaderError2
 
 from ..errors import SourceError
-from .base import RawMessage
-from .bounded import DEFAULT_MAX_CHUNK_BYTES, DecompressionLimitError, rosbags_limits
+from . import bounded
+from .base import RawMessage, clean_name
+from .bounded import (
+    DEFAULT_MAX_CHUNK_BYTES,
+    DecompressionLimitError,
+    StorageFileError,
+    rosbags_limits,
+)
 from .types import Definition
 
 _LIMIT_HINT = (
@@ -68,9 +76,44 @@ class RosbagsReader:
             with rosbags_limits(self.max_chunk_bytes):
                 self._reader = Reader1(self.path) if self._is1 else Reader2(self.path)
                 self._reader.open()
-        except DecompressionLimitError as err:
+                if self._is1:
+                    self._bound_chunks()
+        except SourceError:
+            self._close_quietly()
+            raise
+        except (DecompressionLimitError, StorageFileError) as err:
+            self._close_quietly()
             raise SourceError(
                 f"damaged or hostile bag: {err}", path=self.path, hint=_LIMIT_HINT
+            ) from err
+        except RecursionError as err:
+            self._close_quietly()
+            raise SourceError(
+                "damaged or hostile bag: its metadata (QoS profiles, message definitions) nests "
+                "too deeply to read",
+                path=self.path,
+                hint="the file is damaged or crafted: re-copy it from the recorder",
+            ) from err
+        except UnicodeDecodeError as err:
+            self._close_quietly()
+            if not self._is1:
+                raise SourceError(
+                    f"text in the bag (a topic or type name, or its metadata) is not UTF-8 ({err})",
+                    path=self.path,
+                    hint="the file is damaged or crafted: re-copy it from the recorder",
+                ) from err
+            with self.path.open("rb") as f:
+                magic = f.read(13) == b"#ROSBAG V2.0\n"
+            if magic:
+                raise SourceError(
+                    f"a name or field in the bag's records is not UTF-8 text ({err})",
+                    path=self.path,
+                    hint="the file is damaged or crafted: re-copy it from the recorder",
+                ) from err
+            raise SourceError(
+                "not a ROS bag (its header is not text a bag starts with)",
+                path=self.path,
+                hint=_open_hint("File magic is invalid", self._is1),
             ) from err
         except (ReaderError1, ReaderError2) as err:
             raise SourceError(
@@ -78,28 +121,58 @@ class RosbagsReader:
                 path=self.path,
                 hint=_open_hint(str(err), self._is1),
             ) from err
-        except UnicodeDecodeError as err:
-            raise SourceError(
-                "not a ROS bag (its header is not text a bag starts with)",
-                path=self.path,
-                hint=_open_hint("File magic is invalid", self._is1),
-            ) from err
         except Exception as err:  # sqlite3 / yaml / zstd errors surface here for damaged bags
+            self._close_quietly()
             raise SourceError(
                 f"cannot open the bag ({type(err).__name__}: {err})",
                 path=self.path,
                 hint="check that the file is a complete ROS bag",
             ) from err
 
+    def _close_quietly(self) -> None:
+        if self._reader is not None and getattr(self._reader, "bio", True) is not None:
+            with contextlib.suppress(Exception):  # rosbags closes itself on its own errors
+                self._reader.close()
+        self._reader = None
+
+    def _bound_chunks(self) -> None:
+        """Each ROS1 chunk decompressed within the size its record header declares (and the
+        limit; one declaring more fails when read): rosbags itself ignores the declared size."""
+        from .ros1_scan import fields
+
+        chunks = getattr(self._reader, "chunks", None)
+        bio = getattr(self._reader, "bio", None)
+        if not isinstance(chunks, dict) or bio is None:
+            return
+        for pos, chunk in list(chunks.items()):
+            bio.seek(pos)
+            hl = int.from_bytes(bio.read(4), "little")
+            if hl > 1 << 20:
+                raise SourceError(
+                    f"a chunk record at byte {pos} has a header of {hl} bytes",
+                    path=self.path,
+                    hint="the bag is damaged or crafted: re-copy it",
+                )
+            hdr = fields(bio.read(hl))
+            comp = hdr.get("compression", b"none").decode("latin-1")
+            size = hdr.get("size")
+            declared = int.from_bytes(size[:4], "little") if size else None
+            fn = {"bz2": bounded.bz2, "lz4": bounded.lz4}.get(comp)
+            if fn is not None and hasattr(chunk, "_replace"):
+                d = functools.partial(_bounded_chunk, fn, self.max_chunk_bytes, declared)
+                chunks[pos] = chunk._replace(decompressor=d)
+
     def message_count(self, topics: set[str]) -> int | None:
         """Messages on ``topics`` by the bag's index / metadata."""
         try:
-            return sum(int(c.msgcount) for c in self._reader.connections if c.topic in topics)
+            return sum(
+                int(c.msgcount) for c in self._reader.connections if clean_name(c.topic) in topics
+            )
         except (AttributeError, TypeError, ValueError):
             return None
 
     def topics(self) -> dict[str, str]:
-        return {c.topic: c.msgtype for c in self._reader.connections}
+        return {clean_name(c.topic): clean_name(c.msgtype) for c in self._reader.connections}
 
     def log_span(self) -> tuple[int, int] | None:
         """(first, last) log time of the whole recording, from its index / metadata."""
@@ -114,7 +187,7 @@ class RosbagsReader:
         for c in self._reader.connections:
             d = _definition(c)
             if d is not None:
-                out[c.topic] = d
+                out[clean_name(c.topic)] = d
         return out
 
     def time_ranges(self) -> dict[str, tuple[int, int]] | None:
@@ -127,26 +200,41 @@ class RosbagsReader:
             entries = idx.get(c.id) or []
             if entries:
                 a, b = int(entries[0].time), int(entries[-1].time)
-                if c.topic in out:
-                    a, b = min(a, out[c.topic][0]), max(b, out[c.topic][1])
-                out[c.topic] = (a, b)
+                t = clean_name(c.topic)
+                if t in out:
+                    a, b = min(a, out[t][0]), max(b, out[t][1])
+                out[clean_name(c.topic)] = (a, b)
         return out
 
     def messages(self, topics: set[str]) -> Iterator[RawMessage]:
-        conns = [c for c in self._reader.connections if c.topic in topics]
+        conns = [c for c in self._reader.connections if clean_name(c.topic) in topics]
         if not conns:
             return
         enc = "ros1" if self._is1 else "cdr"
         defs = {c.id: _definition(c) for c in conns}
+        names = {c.id: (clean_name(c.topic), clean_name(c.msgtype)) for c in conns}
+        limit = self.max_chunk_bytes
         try:
-            with rosbags_limits(self.max_chunk_bytes):
+            with rosbags_limits(limit):
                 for conn, log_ns, data in self._reader.messages(connections=conns):
-                    yield RawMessage(
-                        conn.topic, conn.msgtype, int(log_ns), data, enc, defs[conn.id]
-                    )
+                    topic, msgtype = names[conn.id]
+                    if len(data) > limit:
+                        raise SourceError(
+                            f"damaged or hostile bag: a message of {len(data)} bytes on topic "
+                            f"{topic} is over the limit of {limit} bytes (max_chunk_bytes)",
+                            path=self.path,
+                            hint=_LIMIT_HINT,
+                        )
+                    yield RawMessage(topic, msgtype, int(log_ns), data, enc, defs[conn.id])
         except DecompressionLimitError as err:
             raise SourceError(
                 f"damaged or hostile bag: {err}", path=self.path, hint=_LIMIT_HINT
+            ) from err
+        except RecursionError as err:
+            raise SourceError(
+                "damaged or hostile bag: its records nest too deeply to read",
+                path=self.path,
+                hint="the file is damaged or crafted: re-copy it from the recorder",
             ) from err
         except (ReaderError1, ReaderError2) as err:
             raise SourceError(
@@ -184,4 +272,10 @@ def _definition(conn: Any) -> Definition | None:
     fmt = getattr(getattr(md, "format", None), "name", "NONE")
     if md is None or fmt == "NONE" or not getattr(md, "data", ""):
         return None
-    return Definition(conn.msgtype, fmt.lower(), str(md.data))
+    return Definition(clean_name(conn.msgtype), fmt.lower(), str(md.data))
+
+
+def _bounded_chunk(
+    fn: Callable[..., bytes], limit: int, declared: int | None, data: bytes
+) -> bytes:
+    return fn(data, limit, declared)

@@ -14,6 +14,7 @@ that when the recording does not define it.
 from __future__ import annotations
 
 import logging
+from collections.abc import Iterator
 from dataclasses import dataclass
 from functools import cache
 from typing import Any
@@ -24,6 +25,7 @@ from ..errors import SourceError
 
 log = logging.getLogger(__name__)
 
+MAX_NESTING = 64  # types within types: real messages nest a handful deep
 TF_TYPE = "tf2_msgs/msg/TFMessage"
 ALIASES = {"tf/msg/tfMessage": TF_TYPE}  # same wire format, read as the standard type
 
@@ -70,11 +72,15 @@ class TypeRegistry:
             return
         try:
             if definition.format == "msg":
-                self._own.register(get_types_from_msg(definition.text, name))
+                types = get_types_from_msg(definition.text, name)
             else:
-                self._own.register(_idl_types(definition.text))
+                types = _idl_types(definition.text)
+            why = nesting_problem(types, self._own.fielddefs)
+            if why is not None:
+                raise ValueError(why)
+            self._own.register(types)
             self._origin[name] = "recording"
-        except Exception as err:  # a definition rosbags cannot parse or that clashes
+        except Exception as err:  # unparsable, clashing, recursive (RecursionError), too deep
             self._origin[name] = "built-in"
             self.problems[name] = f"{type(err).__name__}: {err}"
             log.debug("definition of %s not used: %s", name, err)
@@ -107,6 +113,13 @@ class TypeRegistry:
     def deserialize(self, data: bytes | memoryview, msgtype: str, topic: str = "") -> Any:
         found = self._store_for(msgtype)
         if found is None:
+            if msgtype in self.problems:
+                raise SourceError(
+                    f"the recording's definition of message type {msgtype!r} cannot be used "
+                    f"({self.problems[msgtype]})",
+                    where=f"topic {topic}",
+                    hint="it is not a standard ROS type either: the file is damaged or crafted",
+                )
             raise SourceError(
                 f"no definition of message type {msgtype!r}",
                 where=f"topic {topic}",
@@ -118,12 +131,60 @@ class TypeRegistry:
             if self.encoding == "ros1":
                 return ts.deserialize_ros1(data, name)
             return ts.deserialize_cdr(data, name)
+        except RecursionError as err:
+            raise SourceError(
+                f"the definition of {msgtype} nests too deeply to decode a message",
+                where=f"topic {topic}",
+                hint="the recording's definitions are damaged or crafted",
+            ) from err
         except Exception as err:
             raise SourceError(
                 f"cannot deserialise a {msgtype} message ({type(err).__name__}: {err})",
                 where=f"topic {topic}",
                 hint="the message bytes are damaged or do not match the type's definition",
             ) from err
+
+
+def _refs(fields: Any) -> Iterator[str]:
+    """The names of the message types the fields of one type hold (through arrays too)."""
+    for _, desc in fields:
+        node, args = desc
+        while int(node) in (3, 4):  # Nodetype.ARRAY, Nodetype.SEQUENCE: ((node, args), size)
+            node, args = args[0]
+        if int(node) == 2:  # Nodetype.NAME
+            yield str(args)
+
+
+def nesting_problem(types: dict[str, Any], known: dict[str, Any] | None = None) -> str | None:
+    """Why the types of a definition cannot be used (a type that holds itself, or types nested
+    past ``MAX_NESTING``), else ``None``; walked without recursion. ``known``: types already
+    registered, which the new ones may hold."""
+    every = {**(known or {}), **types}
+    kids = {n: [k for k in _refs(d[1]) if k in every] for n, d in every.items()}
+    depth: dict[str, int] = {}
+    for root in types:
+        if root in depth:
+            continue
+        stack, on_path = [(root, 0)], {root}
+        while stack:
+            node, i = stack[-1]
+            if i < len(kids[node]):
+                stack[-1] = (node, i + 1)
+                k = kids[node][i]
+                if k in on_path:
+                    return f"type {k} holds itself (through {node})"
+                if k not in depth:
+                    if len(stack) >= MAX_NESTING:
+                        return f"types nest more than {MAX_NESTING} deep (from {root})"
+                    stack.append((k, 0))
+                    on_path.add(k)
+            else:
+                depth[node] = 1 + max((depth[k] for k in kids[node]), default=0)
+                if depth[node] > MAX_NESTING:
+                    return f"types nest more than {MAX_NESTING} deep (from {node})"
+                on_path.discard(node)
+                stack.pop()
+    return None
 
 
 _IDL_SEP = "=" * 80 + "\n"

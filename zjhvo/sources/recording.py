@@ -322,9 +322,19 @@ class RecordingSource(ClosingSource):
         missing = [(t, c.name) for t, c in self.img_topic.items() if t not in self.seen_types]
         if missing:
             topics = self.reader.topics()
-            raise missing_cameras(
+            err = missing_cameras(
                 missing, self.path, sorted(self.seen_types) if topics is None else sorted(topics)
             )
+            bad = (self.reader.recovery or {}).get("corrupt_records") or []
+            if bad:  # say that the recording is damaged, as that may be why
+                err = TopicError(
+                    f"{err.problem}; the recording is damaged: {len(bad)} corrupt records "
+                    f"skipped (the first at byte {bad[0].get('at_byte')}: {bad[0].get('error')})",
+                    path=self.path,
+                    where=err.where,
+                    hint=err.hint,
+                )
+            raise err
 
     # ------------------------------------------------------------------------ results
     def localisation(self) -> PoseStream:
@@ -402,8 +412,13 @@ class RecordingSource(ClosingSource):
         rec = self.reader.recovery
         warnings = list(self.warnings)
         if rec and rec.get("complete"):
+            why = (
+                f"whose index could not be read ({rec['reason']})"
+                if rec.get("reason")
+                else "without an index"
+            )
             warnings.append(
-                f"{_KIND_NAMES.get(self.kind, self.kind)} without an index: read by scanning "
+                f"{_KIND_NAMES.get(self.kind, self.kind)} {why}: read by scanning "
                 f"its {rec.get('chunks_recovered')} chunks; nothing was lost"
             )
         elif rec:
@@ -421,6 +436,12 @@ class RecordingSource(ClosingSource):
         origins = {
             t: self._registry(self.seen_enc[t]).origin(mt) for t, mt in self.seen_types.items()
         }
+        for enc, reg in sorted(self._registries.items()):
+            for name, why in sorted(reg.problems.items()):
+                warnings.append(
+                    f"the recording's definition of {name} was not used ({why}); its messages "
+                    f"were decoded with the built-in {enc} definition"
+                )
         cal_file = self.calib_file is not None
         return SourceReport(
             kind=self.kind,
