@@ -10,6 +10,7 @@ existing ``except OSError`` turn them into their own error naming the file.
 
 from __future__ import annotations
 
+import io
 import json
 import math
 import os
@@ -42,7 +43,8 @@ class UnreadableInput(OSError):
         return str(self.args[0])
 
 
-def _kind(mode: int) -> str:
+def kind_of(mode: int) -> str:
+    """What a file of ``st_mode`` ``mode`` is, in words ("a FIFO (named pipe)", "a folder")."""
     return next((what for test, what in _KINDS if test(mode)), "not a regular file")
 
 
@@ -51,27 +53,35 @@ def require_regular(path: Path) -> None:
     For readers that open the path themselves (pyarrow, h5py)."""
     mode = os.stat(path).st_mode
     if not stat.S_ISREG(mode):
-        raise UnreadableInput(f"{_kind(mode)}, not a regular file")
+        raise UnreadableInput(f"{kind_of(mode)}, not a regular file")
 
 
-def read_bytes(path: Path, max_bytes: int = MAX_DOCUMENT_BYTES) -> bytes:
-    """The bytes of the regular file ``path``, at most ``max_bytes`` of them."""
+def open_regular(path: Path, max_bytes: int) -> io.BufferedReader:
+    """The regular file ``path`` opened for reading in binary, ``UnreadableInput`` when it is none
+    or holds more than ``max_bytes``. Opened non-blocking and checked with ``fstat``, so a FIFO
+    never blocks and nothing can be swapped in between the check and the read."""
     fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
     try:
         st = os.fstat(fd)
         if not stat.S_ISREG(st.st_mode):
-            raise UnreadableInput(f"{_kind(st.st_mode)}, not a regular file")
+            raise UnreadableInput(f"{kind_of(st.st_mode)}, not a regular file")
         if st.st_size > max_bytes:
             raise UnreadableInput(
                 f"{st.st_size} bytes, more than the {max_bytes} such a file may have"
             )
-        with os.fdopen(fd, "rb", closefd=False) as f:
-            data = f.read(max_bytes + 1)
-        if len(data) > max_bytes:  # grew while read
-            raise UnreadableInput(f"more than the {max_bytes} bytes such a file may have")
-        return data
-    finally:
+        return os.fdopen(fd, "rb")
+    except BaseException:
         os.close(fd)
+        raise
+
+
+def read_bytes(path: Path, max_bytes: int = MAX_DOCUMENT_BYTES) -> bytes:
+    """The bytes of the regular file ``path``, at most ``max_bytes`` of them."""
+    with open_regular(path, max_bytes) as f:
+        data = f.read(max_bytes + 1)
+    if len(data) > max_bytes:  # grew while read
+        raise UnreadableInput(f"more than the {max_bytes} bytes such a file may have")
+    return data
 
 
 def read_text(path: Path, max_bytes: int = MAX_DOCUMENT_BYTES) -> str:

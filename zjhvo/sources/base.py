@@ -140,3 +140,26 @@ class OpenOptions:
     calibration: str | None = None  # a calibration file that overrides the profile's
     max_chunk_bytes: int = 256 << 20
     tree_root: Path | None = None  # the folder a tree source was found under (for calibration)
+
+
+def check_source_path(path: Path) -> None:
+    """A ``SourceError`` unless ``path`` is a file or folder that may hold sources (a FIFO, a
+    device or a socket named as a source would block or mean nothing)."""
+    import os
+    import stat
+
+    from ..errors import SourceError
+    from ..layout.inputs import kind_of
+
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        raise SourceError("no such file or folder", path=path) from None
+    except OSError as err:
+        raise SourceError(f"cannot read: {err.strerror}", path=path) from err
+    if not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)):
+        raise SourceError(
+            f"is {kind_of(mode)}, not a recording or a folder",
+            path=path,
+            hint="give the recording file itself (.bag, .db3, .mcap) or its folder",
+        )

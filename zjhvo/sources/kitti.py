@@ -18,6 +18,8 @@ png``), or JPEG at the profile's quality on request (``--topic image_2.codec=jpe
 
 from __future__ import annotations
 
+import array
+import os
 import re
 from pathlib import Path
 
@@ -28,7 +30,7 @@ from ..conversion.poses import PoseStream
 from ..errors import CalibrationError, SourceError
 from ..geometry import se3_inverse
 from ..profiles import Profile
-from ..read.release import parse_stamp_ns
+from ..read.release import MAX_POSE_FILE_BYTES, MAX_STAMPS_BYTES, increasing, stamp_ns
 from .base import OpenOptions
 from .published import (
     ImageFile,
@@ -38,7 +40,7 @@ from .published import (
     camera_dir,
     find_folders,
     numbers,
-    read_text,
+    read_lines,
     relpath,
     search_up,
 )
@@ -49,8 +51,8 @@ _FRAME_RE = re.compile(r"^(\d{6})\.png$")
 def is_sequence(path: Path, profile: Profile) -> bool:
     return (
         path.is_dir()
-        and (path / "calib.txt").is_file()
-        and (path / "times.txt").is_file()
+        and os.path.lexists(path / "calib.txt")  # a FIFO too: the reader refuses it, naming it
+        and os.path.lexists(path / "times.txt")
         and any((path / camera_dir(c)).is_dir() for c in profile.cameras)
     )
 
@@ -72,9 +74,7 @@ def open_source(path: Path, profile: Profile, options: OpenOptions) -> KittiSour
 def read_calib(path: Path) -> dict[str, np.ndarray]:
     """``calib.txt`` -> name -> ``(3, 4)``."""
     out: dict[str, np.ndarray] = {}
-    for k, line in enumerate(read_text(path).splitlines(), 1):
-        if not line.strip():
-            continue
+    for k, line in read_lines(path, what="calibration file"):
         key, sep, rest = line.partition(":")
         if not sep:
             raise SourceError(f"line {k} is not 'NAME: 12 numbers'", path=path)
@@ -82,16 +82,30 @@ def read_calib(path: Path) -> dict[str, np.ndarray]:
     return out
 
 
+def read_times(path: Path) -> np.ndarray:
+    """``times.txt`` -> int64 ns, one stamp a line, increasing."""
+    stamps, lines = [], []
+    for k, line in read_lines(path, MAX_STAMPS_BYTES, "times file"):
+        tokens = line.split()
+        if len(tokens) != 1:
+            raise SourceError(f"line {k} has {len(tokens)} fields, expected one stamp", path=path)
+        stamps.append(stamp_ns(tokens[0], path, k))
+        lines.append(k)
+    for j in range(1, len(stamps)):
+        if stamps[j] <= stamps[j - 1]:
+            increasing([stamps[j - 1], stamps[j]], path, "the stamp", lines[j] - 1)
+    return np.array(stamps, dtype=np.int64)
+
+
 def read_matrices(path: Path) -> np.ndarray:
     """A KITTI pose file -> ``(N, 4, 4)``."""
-    rows = [
-        numbers(path, line, k, 12)
-        for k, line in enumerate(read_text(path).splitlines(), 1)
-        if line.strip()
-    ]
-    T = np.tile(np.eye(4), (len(rows), 1, 1))
-    if rows:
-        T[:, :3, :] = np.array(rows).reshape(-1, 3, 4)
+    vals = array.array("d")
+    for k, line in read_lines(path, MAX_POSE_FILE_BYTES, "pose file"):
+        vals.extend(numbers(path, line, k, 12))
+    n = len(vals) // 12
+    T = np.tile(np.eye(4), (n, 1, 1))
+    if n:
+        T[:, :3, :] = np.frombuffer(vals, dtype=np.float64).reshape(-1, 3, 4)
     return T
 
 
@@ -113,17 +127,10 @@ class KittiSource(PublishedSource):
     def __init__(self, path: Path, profile: Profile, options: OpenOptions) -> None:
         super().__init__(path, profile, options)
         self.seq = self.path.name
-        self.calib_file = self.path / "calib.txt"
+        self.calib_file = self.add_file(self.path / "calib.txt", what="calibration file")
         self.calib = read_calib(self.calib_file)
-        times = self.path / "times.txt"
-        lines = [s for s in read_text(times).split() if s]
-        try:
-            self.t_ns = np.array([parse_stamp_ns(s) for s in lines], dtype=np.int64)
-        except ValueError:
-            raise SourceError(
-                "times.txt holds something that is not a number", path=times
-            ) from None
-        self.extra_files += [self.calib_file, times]
+        times = self.add_file(self.path / "times.txt", what="times file")
+        self.t_ns = read_times(times)
         for cam in profile.cameras:
             d = self.camera_folder(cam)
             items = []
@@ -145,7 +152,7 @@ class KittiSource(PublishedSource):
         stop = options.tree_root or self.path
         self.pose_file = search_up(self.path.parent, stop, [f"poses/{self.seq}.txt"])
         if self.pose_file is not None:
-            self.extra_files.append(self.pose_file)
+            self.add_file(self.pose_file, MAX_POSE_FILE_BYTES, "pose file")
         self.topics = {
             "localisation": {
                 "file": relpath(self.pose_file, self.path) if self.pose_file else None,

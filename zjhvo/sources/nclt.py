@@ -28,7 +28,9 @@ needs its own calibration (``--calibration``).
 
 from __future__ import annotations
 
+import os
 import re
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -37,8 +39,16 @@ import numpy as np
 from ..calibration import CameraCalibration, RigCalibration, read_release_calibration
 from ..conversion.poses import PoseStream
 from ..errors import CalibrationError, SourceError
+from ..geometry import MAX_POSE_VALUE
 from ..profiles import Profile
 from ..read.codecs import image_size
+from ..read.release import (
+    INT64_MAX,
+    MAX_IMAGE_PIXELS,
+    MAX_POSE_FILE_BYTES,
+    inside_tree,
+    text_lines,
+)
 from .base import OpenOptions
 from .published import (
     FLIP_X,
@@ -52,7 +62,7 @@ from .published import (
     camera_dir,
     find_folders,
     numbers,
-    read_text,
+    read_lines,
     relpath,
     se3_xyzrpy,
     search_up,
@@ -88,7 +98,7 @@ def ground_truth_file(path: Path) -> Path | None:
         path / "ground_truth" / f"groundtruth_{path.name}.csv",
         path / f"groundtruth_{path.name}.csv",
     ):
-        if p.is_file():
+        if os.path.lexists(p):  # a FIFO or folder too: refused when read, naming it
             return p
     return None
 
@@ -121,24 +131,42 @@ def u2d_size(head: str, path: Path) -> tuple[int, int]:
     """``(width, height)`` from the header line of an NCLT undistortion map."""
     size = re.sub(r"[^0-9,]", "", head).split(",")
     try:
-        return int(size[0]), int(size[1])
+        w, h = int(size[0]), int(size[1])
     except (ValueError, IndexError):
         raise SourceError(f"{_U2D_FORMAT}; the header is {head[:40]!r}", path=path) from None
+    if not (w > 0 and h > 0 and w * h <= MAX_IMAGE_PIXELS):
+        raise SourceError(f"the header gives a map of {w}x{h} pixels", path=path)
+    return w, h
+
+
+#: An undistortion map's line ``row col v u``: ~40 characters; more a pixel is no such map.
+_U2D_BYTES_PER_PIXEL = 96
 
 
 def read_u2d(path: Path) -> tuple[np.ndarray, np.ndarray]:
     """An NCLT undistortion map -> ``(map_x, map_y)`` float32 ``(H, W)`` for ``cv2.remap``."""
-    head, _, body = read_text(path).partition("\n")
+    lines = text_lines(path, MAX_IMAGE_PIXELS * _U2D_BYTES_PER_PIXEL, "undistortion map")
+    head = next(lines, (1, ""))[1]
     w, h = u2d_size(head, path)
+    if path.stat().st_size > len(head) + 1 + w * h * _U2D_BYTES_PER_PIXEL:
+        raise SourceError(f"the file is too large for a map of {w}x{h} pixels", path=path)
     try:
-        vals = np.array(body.split(), dtype=np.float64)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            rows = np.loadtxt(
+                (ln for _, ln in lines), dtype=np.float64, ndmin=2, max_rows=w * h + 1
+            )
     except ValueError:
         raise SourceError(f"{_U2D_FORMAT}: a line is not numbers", path=path) from None
-    if vals.size != 4 * w * h:
+    if rows.shape != (w * h, 4):
         raise SourceError(
-            f"the map holds {vals.size // 4} pixels, its header says {w}x{h}", path=path
+            f"the map holds {rows.shape[0]} lines of {rows.shape[1]} numbers, its header says "
+            f"{w}x{h} pixels of 4",
+            path=path,
         )
-    rows = vals.reshape(-1, 4)
+    if not np.isfinite(rows).all():
+        k = int(np.nonzero(~np.isfinite(rows).all(1))[0][0])
+        raise SourceError(f"line {k + 2} holds a number that is not finite", path=path)
     r, c = rows[:, 0].astype(np.int64), rows[:, 1].astype(np.int64)
     if r.min() < 0 or c.min() < 0 or r.max() >= h or c.max() >= w:
         raise SourceError(f"the map names pixels outside {w}x{h}", path=path)
@@ -147,6 +175,49 @@ def read_u2d(path: Path) -> tuple[np.ndarray, np.ndarray]:
     mx[r, c] = rows[:, 3]
     my[r, c] = rows[:, 2]
     return mx, my
+
+
+def read_ground_truth(path: Path) -> tuple[np.ndarray, np.ndarray, int]:
+    """NCLT's ground truth ``utime, x, y, z, roll, pitch, yaw`` -> ``(utime int64 (M,),
+    values (M, 6), rows of NaN skipped)``. NCLT's files start with a row of NaN (no solution):
+    rows that are NaN throughout are skipped and counted; any other NaN, an infinity, a number
+    beyond ``MAX_POSE_VALUE`` or a utime that is no integer is refused naming its line."""
+    lineno: list[int] = []
+
+    def lines():
+        for k, ln in text_lines(path, MAX_POSE_FILE_BYTES, "ground-truth file"):
+            if ln.strip():
+                lineno.append(k)
+                yield ln
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            rows = np.loadtxt(lines(), delimiter=",", ndmin=2, dtype=np.float64)
+    except ValueError as err:
+        raise SourceError(f"not an NCLT ground-truth CSV: {err}", path=path) from err
+    if rows.size and rows.shape[1] != 7:
+        raise SourceError(
+            f"ground-truth rows have {rows.shape[1]} columns, expected 7 (utime, x, y, z, "
+            "roll, pitch, yaw)",
+            path=path,
+        )
+    rows = rows.reshape(-1, 7)
+    empty = np.isnan(rows).all(axis=1)
+    good = np.isfinite(rows).all(axis=1)
+    bad = ~good & ~empty
+    t = rows[:, 0]
+    bad |= good & ((t < 0) | (t != np.floor(t)) | (t * 1000 > INT64_MAX))
+    bad |= good & (np.abs(rows[:, 1:]) > MAX_POSE_VALUE).any(axis=1)
+    if bad.any():
+        k = int(np.nonzero(bad)[0][0])
+        raise SourceError(
+            f"line {lineno[k]}: {', '.join(f'{v:.17g}' for v in rows[k])} is not a ground-truth "
+            f"row (a utime that is no integer, NaN among numbers, an infinity or a number "
+            f"beyond {MAX_POSE_VALUE:g})",
+            path=path,
+        )
+    return rows[good, 0].astype(np.int64), rows[good, 1:], int(empty.sum())
 
 
 class NcltSource(PublishedSource):
@@ -162,11 +233,12 @@ class NcltSource(PublishedSource):
                 f"no groundtruth_{self.path.name}.csv in the session (or its ground_truth/)",
                 path=self.path,
             )
-        self.gt_file = gt
-        self.extra_files.append(gt)
+        self.gt_file = self.add_file(gt, MAX_POSE_FILE_BYTES, "ground-truth file")
         stop = options.tree_root or self.path
         params = search_up(self.path, stop, ["cam_params"])
         self.params = params if params is not None and params.is_dir() else None
+        if self.params is not None:
+            inside_tree(self.params, self.tree, "cam_params folder")
         self.cams: dict[str, Lb3Camera] = {}
         for cam in profile.cameras:
             d = self.camera_folder(cam)
@@ -201,15 +273,14 @@ class NcltSource(PublishedSource):
 
     def _param(self, name: str) -> Path:
         p = self.params / name if self.params else None
-        if p is None or not p.is_file():
+        if p is None or not os.path.lexists(p):
             raise CalibrationError(
                 f"NCLT camera parameter file {name} not found (looked for cam_params/ in the "
                 "session folder and above it)",
                 path=self.path,
                 hint="unpack NCLT's cam_params beside the sessions, or pass --calibration FILE",
             )
-        self.extra_files.append(p)
-        return p
+        return self.add_file(p, what="camera parameter file")
 
     def _camera(self, cam: str, n: int, raw: bool, first: Path) -> Lb3Camera:
         if self.options.calibration:
@@ -233,12 +304,17 @@ class NcltSource(PublishedSource):
                     path=self.path,
                     hint="unpack NCLT's cam_params, or convert lb3_u_s_384 instead (profile nclt)",
                 )
-            self.extra_files.append(u2d)
+            self.add_file(u2d, what="undistortion map")
             remap = read_u2d(u2d)
             h, w = remap[0].shape
             return Lb3Camera(n, k_file, x_file, (w, h), 1.0, remap)
-        full = u2d_size(read_text(u2d).split("\n", 1)[0], u2d) if u2d else LB3_SIZE
-        size = image_size(first.read_bytes(), SOURCE_CODECS.get(first.suffix.lower(), ""))
+        if u2d is not None:
+            self.add_file(u2d, what="undistortion map")
+            head = next(text_lines(u2d, _U2D_BYTES_PER_PIXEL << 25, "undistortion map"), (1, ""))
+            full = u2d_size(head[1], u2d)
+        else:
+            full = LB3_SIZE
+        size = image_size(self.image(first), SOURCE_CODECS.get(first.suffix.lower(), ""))
         if isinstance(size, str):
             raise SourceError(f"cannot read the image's size: {size}", path=first)
         s = size[0] / full[0]
@@ -253,23 +329,12 @@ class NcltSource(PublishedSource):
 
     def localisation(self) -> PoseStream:
         stream = PoseStream(source=self.gt_file.name)
-        try:
-            rows = np.loadtxt(self.gt_file, delimiter=",", ndmin=2)
-        except ValueError as err:
-            raise SourceError(f"not an NCLT ground-truth CSV: {err}", path=self.gt_file) from err
-        if rows.size and rows.shape[1] < 7:
-            raise SourceError(
-                f"ground-truth rows have {rows.shape[1]} columns, expected 7 (utime, x, y, z, "
-                "roll, pitch, yaw)",
-                path=self.gt_file,
-            )
-        ok = np.isfinite(rows[:, 0]) if rows.size else np.zeros(0, bool)
-        stream.rejected["nan"] += int((~ok).sum())
-        rows = rows[ok]
-        W = se3_xyzrpy(rows[:, 1:4], rows[:, 4:7])  # world (z down) <- body (z down)
+        utime, vals, empty = read_ground_truth(self.gt_file)
+        stream.rejected["nan"] += empty
+        W = se3_xyzrpy(vals[:, 0:3], vals[:, 3:6])  # world (z down) <- body (z down)
         T_map_ego = FLIP_X @ W @ FLIP_X
-        self.counts["ground_truth_rows"] = int(ok.sum())
-        return add_poses(stream, rows[:, 0].astype(np.int64) * 1000, T_map_ego)
+        self.counts["ground_truth_rows"] = int(utime.size)
+        return add_poses(stream, utime * 1000, T_map_ego)
 
     def calibration(self, sizes: dict[str, tuple[int, int]] | None = None) -> RigCalibration:
         if self.options.calibration:
@@ -284,17 +349,15 @@ class NcltSource(PublishedSource):
             K = np.array(
                 [
                     numbers(kfile, ln, k, 3)
-                    for k, ln in enumerate(read_text(kfile).splitlines(), 1)
-                    if ln.strip()
+                    for k, ln in read_lines(kfile, what="camera parameter file")
                 ]
             )
             if K.shape != (3, 3):
                 raise CalibrationError(f"K is {K.shape}, expected 3x3", path=kfile)
             x = [
                 v
-                for ln in read_text(xfile).splitlines()
-                if ln.strip()
-                for v in numbers(xfile, ln, 1)
+                for k, ln in read_lines(xfile, what="camera parameter file")
+                for v in numbers(xfile, ln, k)
             ]
             if len(x) != 6:
                 raise CalibrationError(

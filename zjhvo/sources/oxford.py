@@ -38,6 +38,8 @@ it); images demosaiced and undistorted with the LUT (distortion *applied*), stor
 
 from __future__ import annotations
 
+import array
+import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -55,6 +57,16 @@ from ..layout.outdated import (
 )
 from ..profiles import Profile
 from ..read.codecs import image_size
+from ..read.release import (
+    MAX_IMAGE_PIXELS,
+    MAX_POSE_FILE_BYTES,
+    MAX_STAMPS_BYTES,
+    file_bytes,
+    finite_numbers,
+    increasing,
+    integer_stamp,
+    text_lines,
+)
 from .base import OpenOptions
 from .published import (
     FLIP_X,
@@ -65,7 +77,7 @@ from .published import (
     camera_dir,
     find_folders,
     numbers,
-    read_text,
+    read_lines,
     relpath,
     se3_xyzrpy,
     search_up,
@@ -78,7 +90,7 @@ _US_RE = re.compile(r"^(\d+)$")
 def is_run(path: Path, profile: Profile) -> bool:
     return (
         path.is_dir()
-        and (path / "gps" / "ins.csv").is_file()
+        and os.path.lexists(path / "gps" / "ins.csv")  # a FIFO too: refused when read
         and all((path / camera_dir(c)).is_dir() for c in profile.cameras)
     )
 
@@ -134,10 +146,10 @@ def read_extrinsics(path: Path) -> np.ndarray:
     """``x y z roll pitch yaw`` -> ``(4, 4)`` (``build_se3_transform``), the matrix as the file
     gives it: ``T_vehicle_sensor`` for the INS and the lasers, ``G_camera_vehicle`` for a camera
     (``read_T_vehicle_camera``)."""
-    lines = [ln for ln in read_text(path).splitlines() if ln.strip()]
+    lines = read_lines(path, what="extrinsics file")
     if not lines:
         raise CalibrationError("empty extrinsics file", path=path)
-    v = numbers(path, lines[0], 1, 6)
+    v = numbers(path, lines[0][1], lines[0][0], 6)
     return se3_xyzrpy(v[:3], v[3:])
 
 
@@ -155,8 +167,9 @@ class OxfordSource(PublishedSource):
 
     def __init__(self, path: Path, profile: Profile, options: OpenOptions) -> None:
         super().__init__(path, profile, options)
-        self.ins_file = self.path / "gps" / "ins.csv"
-        self.extra_files.append(self.ins_file)
+        self.ins_file = self.add_file(
+            self.path / "gps" / "ins.csv", MAX_POSE_FILE_BYTES, "INS file"
+        )
         stop = options.tree_root or self.path
         self.models = search_up(self.path, stop, ["models", "robotcar-dataset-sdk/models"])
         self.extrinsics = search_up(
@@ -170,12 +183,15 @@ class OxfordSource(PublishedSource):
             d = self.camera_folder(cam)
             sensor = sensor_of(folder)
             ts = self.path / f"{sensor.timestamps}.timestamps"
-            if ts.is_file():
-                self.extra_files.append(ts)
-                stamps = []
-                for k, line in enumerate(read_text(ts).splitlines(), 1):
-                    if line.strip():
-                        stamps.append(int(numbers(ts, line, k)[0]))
+            if os.path.lexists(ts):
+                self.add_file(ts, MAX_STAMPS_BYTES, "timestamps file")
+                stamps, lines = [], []
+                for k, line in read_lines(ts, MAX_STAMPS_BYTES, "timestamps file"):
+                    stamps.append(integer_stamp(line.split()[0], ts, k, "the stamp"))
+                    lines.append(k)
+                for j in range(1, len(stamps)):
+                    if stamps[j] <= stamps[j - 1]:
+                        increasing([stamps[j - 1], stamps[j]], ts, "the stamp", lines[j] - 1)
                 have = {p.stem for p in d.iterdir() if p.suffix.lower() == ".png"}
                 items = [
                     ImageFile(cam.name, t * 1000, d / f"{t}.png") for t in stamps if str(t) in have
@@ -221,7 +237,7 @@ class OxfordSource(PublishedSource):
     # ------------------------------------------------------------------ SDK files
     def _sdk(self, folder: Path | None, name: str, what: str) -> Path:
         p = folder / name if folder is not None else None
-        if p is None or not p.is_file():
+        if p is None or not os.path.lexists(p):
             raise CalibrationError(
                 f"the RobotCar SDK's {what} {name} was not found (looked for models/ and "
                 "extrinsics/ in the run folder and above it)",
@@ -229,15 +245,15 @@ class OxfordSource(PublishedSource):
                 hint="put the SDK's models/ and extrinsics/ folders beside the runs, or pass "
                 "--calibration FILE",
             )
-        if p not in self.extra_files:
-            self.extra_files.append(p)
-        return p
+        return self.add_file(p, None if name.endswith(".bin") else 1 << 20, what)
 
     def _intrinsics(self, sensor: Sensor) -> tuple[np.ndarray, np.ndarray, str]:
         p = self._sdk(self.models, f"{sensor.model}.txt", "camera model")
-        lines = [ln for ln in read_text(p).splitlines() if ln.strip()]
-        fx, fy, cx, cy = numbers(p, lines[0], 1, 4)
-        G = np.array([numbers(p, ln, k, 4) for k, ln in enumerate(lines[1:5], 2)])
+        lines = read_lines(p, what="camera model")
+        if not lines:
+            raise CalibrationError("empty camera model file", path=p)
+        fx, fy, cx, cy = numbers(p, lines[0][1], lines[0][0], 4)
+        G = np.array([numbers(p, ln, k, 4) for k, ln in lines[1:5]])
         if G.shape != (4, 4):
             raise CalibrationError("expected fx fy cx cy, then 4 rows of G_camera_image", path=p)
         K = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
@@ -247,45 +263,53 @@ class OxfordSource(PublishedSource):
     def _lut(self, sensor: Sensor, first: Path) -> tuple[np.ndarray, np.ndarray]:
         """The undistortion maps ``(x, y)`` ``(H, W)`` of the images (the size of the first)."""
         p = self._sdk(self.models, f"{sensor.model}_distortion_lut.bin", "distortion LUT")
-        size = image_size(first.read_bytes(), "png")
+        size = image_size(self.image(first), "png")
         if isinstance(size, str):
             raise SourceError(f"not a sound PNG: {size}", path=first)
         w, h = size
-        lut = np.fromfile(p, dtype=np.float64)
-        if lut.size != 2 * w * h:
+        n = p.stat().st_size // 16
+        if p.stat().st_size != 16 * w * h or w * h > MAX_IMAGE_PIXELS:
             raise CalibrationError(
-                f"the LUT holds {lut.size // 2} pixels, the images are {w}x{h}",
+                f"the LUT holds {n} pixels, the images are {w}x{h}",
                 path=p,
                 hint="use the models/ of the RobotCar SDK that belongs to this camera",
+            )
+        lut = np.frombuffer(file_bytes(p, 16 * w * h, "distortion LUT"), dtype=np.float64)
+        if lut.size != 2 * w * h or not np.isfinite(lut).all():
+            raise CalibrationError(
+                "the LUT changed while read or holds numbers that are not finite", path=p
             )
         maps = lut.reshape(2, h, w).astype(np.float32)
         return maps[0], maps[1]
 
     def localisation(self) -> PoseStream:
         stream = PoseStream(source="gps/ins.csv")
-        text = read_text(self.ins_file)
-        head, _, body = text.partition("\n")
+        lines = text_lines(self.ins_file, MAX_POSE_FILE_BYTES, "INS file")
+        head = next(lines, (1, ""))[1]
         cols = [c.strip() for c in head.split(",")]
         try:
             idx = [cols.index(c) for c in INS_COLUMNS]
         except ValueError:
             raise SourceError(
-                f"ins.csv lacks some of the columns {list(INS_COLUMNS)} (header: {cols})",
+                f"ins.csv lacks some of the columns {list(INS_COLUMNS)} (header: {cols[:20]})",
                 path=self.ins_file,
             ) from None
-        t_list, vals = [], []
-        for line in body.splitlines():
+        t_list: list[int] = []
+        vals = array.array("d")
+        for k, line in lines:
             f = line.split(",")
             if len(f) != len(cols):
                 if line.strip():
                     stream.rejected["malformed_row"] += 1
                 continue
             try:
-                t_list.append(int(f[idx[0]]))
-                vals.append([float(f[i]) for i in idx[1:]])
+                row = finite_numbers(self.ins_file, k, [f[i] for i in idx[1:]])
             except ValueError:
                 stream.rejected["malformed_row"] += 1
-        a = np.array(vals, dtype=np.float64).reshape(-1, 6)
+                continue
+            t_list.append(integer_stamp(f[idx[0]], self.ins_file, k, "the timestamp"))
+            vals.extend(row)
+        a = np.frombuffer(vals, dtype=np.float64).reshape(-1, 6)
         T_ned_ins = se3_xyzrpy(a[:, 0:3], a[:, 3:6])
         T_vehicle_ins = read_extrinsics(self.ins_extrinsics)
         self.frames["T_ego_gt"] = (FLIP_X @ T_vehicle_ins).tolist()

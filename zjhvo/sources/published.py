@@ -28,9 +28,18 @@ import numpy as np
 
 from ..conversion.poses import PoseStream
 from ..errors import SourceError
-from ..geometry import rotmat_to_quat
+from ..geometry import MAX_POSE_VALUE, rotmat_to_quat
 from ..profiles import CameraSource, Profile
 from ..read import pixels
+from ..read.release import (
+    MAX_CALIBRATION_BYTES,
+    MAX_IMAGE_BYTES,
+    check_regular,
+    finite_numbers,
+    image_bytes,
+    inside_tree,
+    text_lines,
+)
 from .base import CameraImage, ClosingSource, OpenOptions, SourceReport
 
 #: x forward, y right, z down (NCLT's and RobotCar's body frames, NED) <-> REP-103 (x forward,
@@ -115,36 +124,45 @@ def relpath(f: Path, base: Path) -> str:
 
 
 def search_up(start: Path, stop: Path | None, names: Iterable[str]) -> Path | None:
-    """The first of ``names`` in ``start`` or the nearest folder above it, up to ``stop``."""
+    """The first of ``names`` in ``start`` or the nearest folder above it, up to ``stop`` (a
+    FIFO or folder of the name too: the reader refuses it, naming it)."""
     names = tuple(names)
     cur = start
     while True:
         for n in names:
-            if (cur / n).exists():
+            if os.path.lexists(cur / n):
                 return cur / n
         if cur == stop or cur.parent == cur or stop is None:
             return None
         cur = cur.parent
 
 
-def read_text(path: Path) -> str:
-    try:
-        return path.read_text()
-    except (OSError, UnicodeDecodeError) as err:
-        raise SourceError(f"cannot read: {err}", path=path) from err
+def read_lines(
+    path: Path, max_bytes: int = MAX_CALIBRATION_BYTES, what: str = "file"
+) -> list[tuple[int, str]]:
+    """``(line number, line)`` of the non-empty lines of a small text file (``text_lines``: a
+    regular file of at most ``max_bytes``, lines of at most 4096 characters)."""
+    return [(k, ln) for k, ln in text_lines(path, max_bytes, what) if ln.strip()]
 
 
-def numbers(path: Path, line: str, lineno: int, count: int | None = None) -> list[float]:
-    """The numbers of one line (spaces or commas), ``count`` of them when given."""
+def numbers(
+    path: Path,
+    line: str,
+    lineno: int,
+    count: int | None = None,
+    limit: float | None = MAX_POSE_VALUE,
+) -> list[float]:
+    """The numbers of one line (spaces or commas), ``count`` of them when given; NaN,
+    infinities and (with ``limit``) magnitudes beyond it are refused naming the line."""
+    tokens = line.replace(",", " ").split()
+    if count is not None and len(tokens) != count:
+        raise SourceError(f"line {lineno} has {len(tokens)} numbers, expected {count}", path=path)
     try:
-        vals = [float(v) for v in line.replace(",", " ").split()]
+        return finite_numbers(path, lineno, tokens, limit)
     except ValueError:
         raise SourceError(
             f"line {lineno} is not numbers: {line.strip()[:80]!r}", path=path
         ) from None
-    if count is not None and len(vals) != count:
-        raise SourceError(f"line {lineno} has {len(vals)} numbers, expected {count}", path=path)
-    return vals
 
 
 @dataclass(frozen=True, slots=True)
@@ -251,34 +269,54 @@ class PublishedSource(ClosingSource):
                 path=self.path,
                 hint=f"name the folder in the profile: cameras: {cam.name}: {{image_dir: ...}}",
             )
+        inside_tree(d, self.path, "camera folder")
         return d
+
+    @property
+    def tree(self) -> Path:
+        """The folder the source was found under (files searched above the dataset folder, such
+        as KITTI's poses or the SDK's models, must lie in it)."""
+        return self.options.tree_root or self.path
 
     def inside(self, p: Path) -> Path:
         """``p`` itself, refused when it is a link that leads out of the dataset folder."""
         if p.is_symlink():
-            try:
-                p.resolve(strict=True).relative_to(self.path.resolve())
-            except (OSError, ValueError):
-                raise SourceError(
-                    "the file is a link that leads out of the dataset folder",
-                    path=p,
-                    hint="copy the file into the folder instead of linking it",
-                ) from None
+            inside_tree(p, self.path, "image")
         return p
+
+    def add_file(self, p: Path, max_bytes: int | None = None, what: str = "file") -> Path:
+        """``p`` checked (inside the tree, links resolved; a regular file of at most
+        ``max_bytes``) and listed among the files read."""
+        inside_tree(p, self.tree, what)
+        check_regular(p, max_bytes, what)
+        if p not in self.extra_files:
+            self.extra_files.append(p)
+        return p
+
+    def image(self, p: Path) -> bytes:
+        """An image file's bytes (``image_bytes``: regular, bounded, its header sound and of a
+        sane size), refused when it links out of the dataset folder."""
+        return image_bytes(self.inside(p), SOURCE_CODECS.get(p.suffix.lower()))
 
     # ------------------------------------------------------------------ Source protocol
     def files(self) -> list[Path]:
-        return sorted({im.path for v in self.lists.values() for im in v} | set(self.extra_files))
+        """Every file read; each checked first (a link out of the tree, a FIFO or an oversized
+        image is refused here, before anything hashes or reads it)."""
+        images = {im.path for v in self.lists.values() for im in v}
+        for f in sorted(images):
+            self.inside(f)
+            check_regular(f, MAX_IMAGE_BYTES, "image")
+        for f in self.extra_files:
+            inside_tree(f, self.tree)
+            check_regular(f)
+        return sorted(images | set(self.extra_files))
 
     def progress_total(self) -> int | None:
         return sum(len(v) for v in self.lists.values())
 
     def images(self) -> Iterator[CameraImage]:
         for im in heapq.merge(*self.lists.values(), key=lambda r: r.stamp_ns):
-            try:
-                data = self.inside(im.path).read_bytes()
-            except OSError as err:
-                raise SourceError(f"cannot read image: {err}", path=im.path) from err
+            data = self.image(im.path)
             self.digests[relpath(im.path, self.path)] = hashlib.sha256(data).hexdigest()
             yield self.plans[im.cam].stored(im, data)
 

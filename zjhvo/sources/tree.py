@@ -22,8 +22,10 @@ from ..read.release import (
     CALIBRATION_FILES,
     POSE_FILES,
     ReleaseTrajectory,
+    check_regular,
     find_calibration,
     find_release_trajectories,
+    inside_tree,
     read_tum,
 )
 from .base import CameraImage, ClosingSource, OpenOptions, SourceReport
@@ -54,6 +56,14 @@ def open_source(path: Path, profile: Profile, options: OpenOptions) -> TreeSourc
     return TreeSource(path, profile, options)
 
 
+def _within(p: Path, tree: Path) -> bool:
+    try:
+        p.resolve(strict=True).relative_to(tree)
+        return True
+    except (OSError, RuntimeError, ValueError):
+        return False
+
+
 class TreeSource(ClosingSource):
     """One trajectory folder opened for conversion with ``profile``."""
 
@@ -76,10 +86,16 @@ class TreeSource(ClosingSource):
                 hint="pass --calibration FILE, or name it in the profile (calibration: {file: NAME})",
             )
         self.calib_file = Path(calib)
+        if not options.calibration:  # found in the tree (a file given by the user is trusted)
+            inside_tree(self.calib_file, stop, "calibration file")
+            check_regular(self.calib_file, None, "calibration file")
         self._malformed = 0
 
     def files(self) -> list[Path]:
-        return sorted(x for x in self.path.rglob("*") if x.is_file())
+        """The tree's regular files, less links that lead out of it (never read)."""
+        return sorted(
+            x for x in self.path.rglob("*") if x.is_file() and _within(x, self.path.resolve())
+        )
 
     def progress_total(self) -> int | None:
         return self.traj.n_images
