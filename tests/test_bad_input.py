@@ -113,6 +113,22 @@ def test_corrupt_jpeg_drops_its_frame(tmp_path, make_recording):
     assert np.array_equal(fr["t_ns"], truth.frame_t_ns)
 
 
+@pytest.mark.parametrize("fmt", ["mcap-ros2", "release"])
+def test_a_jpeg_padded_past_any_image_of_its_size_drops_its_frame(
+    tmp_path, make_recording, make_release, fmt
+):
+    faults = Faults(padded_jpeg=(4,))
+    if fmt == "release":
+        make_release({"Floor_00/traj_1": {"duration_s": 2.0}}, faults)
+        src = tmp_path / "ZJH-VO"
+    else:
+        truth = make_recording(fmt, faults, duration_s=2.0)
+        src = truth.path
+    res = convert([src], tmp_path / "out", OPT)
+    assert res[0].status == "converted" and res[0].dropped == {"oversized": 1}, res[0]
+    assert validate(tmp_path / "out") == []  # what was kept is what validate accepts
+
+
 def test_no_localisation_topic(root_with_good, make_recording):
     truth = make_recording("ros2-db3", Faults(no_localisation=True))
     failed(

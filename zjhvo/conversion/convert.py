@@ -37,12 +37,12 @@ from ..errors import (
 )
 from ..layout.documents import SequenceInfo
 from ..layout.draft import SequenceDraft, heal_root
-from ..layout.images import ImageWriter
+from ..layout.images import ImageWriter, max_image_bytes
 from ..layout.schema import SCHEMA_VERSION
 from ..layout.tables import write_table
 from ..profiles import Profile, load_profile
 from ..read.codecs import image_size
-from ..sources.base import CameraImage, OpenOptions, SourceKind
+from ..sources.base import CameraImage, OpenOptions, SourceKind, check_source_path
 from ..sources.published import relpath
 from .poses import PoseStream, frame_poses
 from .sync import CameraMsg, Frame, FrameSynchronizer
@@ -188,8 +188,7 @@ def plan(paths: Sequence[str | Path], opt: ConvertOptions) -> list[Job]:
     profiles = {k.name: _resolve_profile(opt, k) for k in sources.KINDS}  # read once, not per path
     for src in paths:
         p = Path(src).expanduser()
-        if not p.exists():
-            raise SourceError("no such file or folder", path=p)
+        check_source_path(p)
         found = _find(p, profiles, p)
         if not found and p.is_dir():
             for child in sorted(p.iterdir()):
@@ -296,7 +295,8 @@ class _FrameSink:
 
     A camera's codec is that of its first image; an image of another codec, an unknown codec, a
     structurally broken image or one of another size than the camera's first is kept out of
-    frames (its frame is dropped, counted by reason)."""
+    frames (its frame is dropped, counted by reason), as is one of more bytes than any image of
+    its size holds (``max_image_bytes``: validate would refuse the store)."""
 
     def __init__(self, profile: Profile, store: ImageWriter) -> None:
         self.cams = profile.camera_names
@@ -323,6 +323,8 @@ class _FrameSink:
                 bad = f"corrupt_{im.codec}"
             elif size != self.first_size.setdefault(im.cam, size):
                 bad = "size_mismatch"
+            elif len(im.data) > max_image_bytes(*size):
+                bad = "oversized"  # padded past what any image of its size holds
         for fr in self.sync.push(CameraMsg(im.cam, im.stamp_ns, im.log_ns, im.data, bad)):
             self._emit(fr)
 

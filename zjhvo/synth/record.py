@@ -77,6 +77,8 @@ class Faults:
     """Damage to inject. Frame indices refer to the camera frame grid (0..)."""
 
     corrupt_jpeg: tuple[int, ...] = ()  # frames whose cam_left JPEG is cut in half
+    # frames whose cam_left JPEG is followed by more zero bytes than any image of its size holds
+    padded_jpeg: tuple[int, ...] = ()
     duplicate_frames: tuple[int, ...] = ()  # frames whose cam_front_left message is written twice
     missing_camera: str | None = None  # a camera whose topic is never written
     no_localisation: bool = False
@@ -96,6 +98,14 @@ class Faults:
     drop_frames: tuple[int, ...] = ()  # frames whose cam_right message is missing (incomplete)
     no_camera_info: bool = False  # no CameraInfo topics at all
     no_tf_static: bool = False  # no /tf_static
+
+
+def _damaged(jpeg: bytes, k: int, faults: Faults, cam: Any) -> bytes:
+    """Frame ``k``'s JPEG as ``faults`` damage it: padded past ``8 w h + 1 MiB`` bytes (a sound
+    header, more bytes than any image of its size), else cut in half."""
+    if k in faults.padded_jpeg:
+        return jpeg + bytes(8 * cam.width * cam.height + (2 << 20))
+    return jpeg[: len(jpeg) // 2]
 
 
 @dataclass
@@ -242,7 +252,7 @@ def _events(
                 0 if ci == 0 else int(rng.integers(-opts.camera_skew_ns, opts.camera_skew_ns + 1))
             )
             log = stamp + 20_000_000 + int(rng.integers(0, 15_000_000))
-            corrupt = name == "cam_left" and k in faults.corrupt_jpeg
+            corrupt = name == "cam_left" and (k in faults.corrupt_jpeg or k in faults.padded_jpeg)
             if corrupt:
                 skip_frame = True
             ev.append(
@@ -365,7 +375,7 @@ def synthesize(
             cam = rig.cameras[ci]
             data = _encode(tex, cam, T, masks[cam.name], opts.jpeg_quality)
             if corrupt:
-                data = data[: len(data) // 2]
+                data = _damaged(data, k, faults, cam)
             elif k in kept and (k, ci) not in written_first:
                 written_first.add((k, ci))
                 truth.jpeg_sha256[cam.name].append(hashlib.sha256(data).hexdigest())
@@ -537,8 +547,8 @@ def synthesize_release(
             mask = ground_mask(cam)
             for k in range(n):
                 data = _encode(tex, cam, T[k], mask, opts.jpeg_quality)
-                if cam.name == "cam_left" and k in faults.corrupt_jpeg:
-                    data = data[: len(data) // 2]
+                if cam.name == "cam_left" and (k in faults.corrupt_jpeg or k in faults.padded_jpeg):
+                    data = _damaged(data, k, faults, cam)
                     keep[k] = False
                 sec, usec = divmod(int(cam_t[k]) // 1000, 1_000_000)
                 (tdir / cam.name / f"{sec}.{usec:06d}.jpg").write_bytes(data)
