@@ -21,6 +21,7 @@ from ..errors import SourceError
 from ..profiles import Profile
 from ..sources import find_published
 from ..sources import recording as recording_source
+from ..sources.base import check_source_path
 from .model import Inspection, TopicInfo
 from .propose import ANY_BAG, propose
 from .published import inspect_published
@@ -34,8 +35,7 @@ def inspect(paths: Iterable[str | Path], max_chunk_mb: int = 256) -> list[Inspec
     out = []
     for src in paths:
         p = Path(src).expanduser()
-        if not p.exists():
-            raise SourceError("no such file or folder", path=p)
+        check_source_path(p)
         found = _sources(p)
         if not found:
             raise SourceError(

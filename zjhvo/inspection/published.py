@@ -16,6 +16,7 @@ from .. import sources
 from ..errors import ZjhvoError
 from ..profiles import Profile
 from ..read.codecs import image_size
+from ..read.release import image_bytes
 from ..sources.base import OpenOptions
 from ..sources.published import SOURCE_CODECS, PublishedSource, relpath
 from .model import Inspection, TopicInfo
@@ -78,7 +79,7 @@ def inspect_published(profile: Profile, path: Path, root: Path) -> Inspection:
 
 def _file_size(path: Path, codec: str) -> tuple[int, int] | None:
     """``(width, height)`` of an image file: from the header for PNG and JPEG, else decoded."""
-    data = path.read_bytes()
+    data = image_bytes(path, codec)
     if codec in ("png", "jpeg"):
         wh = image_size(data, codec)
         return wh if isinstance(wh, tuple) else None

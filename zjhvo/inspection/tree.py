@@ -3,16 +3,17 @@ the calibration file, and the release-kind profile that converts them."""
 
 from __future__ import annotations
 
+import os
 import re
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 from ..calibration import release_camera_entry, release_camera_names
-from ..errors import CalibrationError
+from ..errors import CalibrationError, SourceError
 from ..profiles import CalibrationSource, CameraSource, LocalisationSource, Profile
 from ..read.codecs import image_size
-from ..read.release import IMAGE_SUFFIXES
+from ..read.release import IMAGE_SUFFIXES, MAX_POSE_FILE_BYTES, image_bytes, text_lines
 from .model import Inspection, TopicInfo
 
 
@@ -50,24 +51,26 @@ def _stamped_image(f: Path) -> bool:
 
 
 def _pose_file(d: Path) -> Path | None:
-    """The TUM pose file of a trajectory folder: a known name, else the one ``*.txt`` whose
-    first data line has eight numbers."""
+    """The TUM pose file of a trajectory folder: a known name (whatever it is: conversion says
+    what is wrong with a FIFO or folder of that name), else the one ``*.txt`` whose first data
+    line has eight numbers (read as conversion reads it: regular files, bounded lines)."""
     for name in ("tum_gt.txt", "poses.txt"):
-        if (d / name).is_file():
+        if os.path.lexists(d / name):
             return d / name
     for f in sorted(d.glob("*.txt")):
         if f.name.startswith("calibration"):
             continue
         try:
-            with f.open() as fh:
-                for line in _first(iter(fh), 50):  # type: ignore[arg-type]
-                    s = str(line).strip()
-                    if s and not s.startswith("#"):
-                        parts = s.replace(",", " ").split()
-                        if len(parts) == 8 and all(_float(p) for p in parts):
-                            return f
-                        break
-        except (OSError, UnicodeDecodeError):
+            for k, line in text_lines(f, MAX_POSE_FILE_BYTES, "pose file"):
+                s = line.strip()
+                if s and not s.startswith("#"):
+                    parts = s.replace(",", " ").split()
+                    if len(parts) == 8 and all(_float(p) for p in parts):
+                        return f
+                    break
+                if k >= 50:
+                    break
+        except SourceError:
             continue
     return None
 
@@ -96,8 +99,12 @@ def inspect_tree(traj: Path, root: Path) -> Inspection:
         files = sorted(f for f in c.iterdir() if _stamped_image(f))
         stamps = sorted(tree_stamp(f) for f in files)
         codec = IMAGE_SUFFIXES[files[0].suffix.lower()]
-        size = image_size(files[0].read_bytes(), codec)
         sample: dict[str, Any] = {"kind": "image", "codec": codec}
+        try:
+            size = image_size(image_bytes(files[0], codec), codec)
+        except SourceError as err:
+            size = str(err)
+            notes.append(f"conversion would fail: {err}")
         if not isinstance(size, str):
             sample.update(width=size[0], height=size[1])
         infos.append(
@@ -127,7 +134,12 @@ def inspect_tree(traj: Path, root: Path) -> Inspection:
             notes.append("no calibration file found: pass --calibration FILE")
     else:
         cal_name = calib.name
-    infos.append(TopicInfo(pose.name, "tum", sum(1 for _ in pose.open()), "file"))
+    try:
+        poses = sum(1 for _ in text_lines(pose, MAX_POSE_FILE_BYTES, "pose file"))
+    except SourceError as err:
+        poses = 0
+        notes.append(f"conversion would fail: {err}")
+    infos.append(TopicInfo(pose.name, "tum", poses, "file"))
     prof = Profile(
         f"inspected-{re.sub(r'[^A-Za-z0-9_.-]', '_', traj.name)}",
         "release",

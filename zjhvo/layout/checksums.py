@@ -3,17 +3,20 @@
 from __future__ import annotations
 
 import hashlib
+import sys
 from pathlib import Path
 
 from ..errors import LayoutError
 from .files import atomic_write_text
-from .inputs import read_text
+from .inputs import open_regular, read_text
 from .names import CHECKSUMS
 
 
 def sha256_file(path: Path, bufsize: int = 1 << 22) -> str:
+    """The SHA-256 of the regular file ``path`` (``UnreadableInput``, an ``OSError``, for a FIFO,
+    device or folder: never blocks on one)."""
     h = hashlib.sha256()
-    with path.open("rb") as f:
+    with open_regular(path, sys.maxsize) as f:
         while chunk := f.read(bufsize):
             h.update(chunk)
     return h.hexdigest()
