@@ -153,7 +153,6 @@ class CalibrationSource:
             )
 
 
-
 @dataclass(frozen=True, slots=True)
 class SyncOptions:
     stamp: str = "header"
