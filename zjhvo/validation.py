@@ -16,6 +16,7 @@ from .errors import ZjhvoError
 from .geometry import MAX_POSE_VALUE
 from .layout.documents import SequenceInfo
 from .layout.outdated import outdated_calibration, reconvert_hint
+from .layout.pairs_table import count_pairs
 from .layout.schema import READABLE as READS
 from .layout.schema import SCHEMA_VERSION, check_table
 from .layout.tables import read_schema, read_table
@@ -232,6 +233,12 @@ def validate_sequence(
         try:
             for problem in check_table("pairs", read_schema(seq / layout.PAIRS), version):
                 add(layout.PAIRS, problem)
+            rows = count_pairs(seq / layout.PAIRS)  # from the footer
+            if n is not None and rows > n * (n - 1):
+                add(
+                    layout.PAIRS,
+                    f"declares {rows} pairs, more than the {n * (n - 1)} that {n} frames can make",
+                )
         except Exception as err:
             add(layout.PAIRS, f"unreadable: {err}")
     # decode only a store whose structure checked out, with a calibration of its cameras (the

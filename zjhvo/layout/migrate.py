@@ -8,8 +8,10 @@ column, the documents apart from their version), then swapped in by ``SequenceDr
 (the old copy is moved aside and removed only after). The manifest says version 2 once every
 sequence does. A run killed at any moment leaves drafts and moved-aside copies that the next run
 (or a convert) clears or restores before it starts, so running it again finishes the job.
-A sequence whose files do not match its ``checksums.sha256`` is not migrated (that would bake
-the damage in under fresh checksums): the error names the file.
+A sequence that does not validate (files that do not match its ``checksums.sha256``, shapes
+or sizes that do not fit its ``sequence.json``, links, FIFOs) is not migrated: that would bake
+the damage in under fresh checksums, or read what a crafted file declares. The error names the
+file.
 """
 
 from __future__ import annotations
@@ -28,10 +30,11 @@ import pyarrow.parquet as pq
 from ..calibration import RigCalibration
 from ..errors import LayoutError
 from ..yamlio import safe_load
-from .checksums import read_checksums, sha256_file
+from .checksums import sha256_file
 from .documents import SequenceInfo
 from .draft import SequenceDraft, heal_root
 from .files import is_partial_file
+from .inputs import kind_of
 from .manifest import read_manifest, root_lock, write_manifest
 from .names import CALIBRATION, CHECKSUMS, IMAGES, OLD_PREFIX, PAIRS, SEQUENCE_JSON, TMP_PREFIX
 from .pairs_table import (
@@ -90,7 +93,14 @@ def migrate(
 
         for name in tqdm(names, desc="migrate", unit="seq", disable=not progress):
             seq = root / name
-            if not (seq / SEQUENCE_JSON).is_file():
+            doc = seq / SEQUENCE_JSON
+            if doc.exists() and not doc.is_file():
+                raise LayoutError(
+                    f"is {kind_of(doc.stat().st_mode)}, not a regular file: not migrated",
+                    path=doc,
+                    hint="restore the sequence's own sequence.json, then migrate again",
+                )
+            if not doc.is_file():
                 raise LayoutError(
                     "listed in zjhvo.json but missing (or without sequence.json)",
                     path=seq,
@@ -151,15 +161,21 @@ def _migrate_sequence(root: Path, name: str) -> SequenceMigration:
 
 
 def _check_intact(seq: Path) -> None:
-    sums = read_checksums(seq)
-    for fname, digest in sums.items():
-        p = seq / fname
-        if not p.is_file() or sha256_file(p) != digest:
-            raise LayoutError(
-                "does not match checksums.sha256 (missing, changed or damaged): not migrated",
-                path=p,
-                hint="restore the file or re-convert the sequence, then migrate again",
-            )
+    """A ``LayoutError`` naming the file of the first ``validate`` finding of the version-1
+    sequence ``seq``: a damaged or crafted sequence is never rewritten (its shapes, sizes and
+    checksums are checked before any array is read)."""
+    from ..validation import validate_sequence  # the checks of `zjhvo validate`, nothing else
+
+    found = validate_sequence(seq, root_version=1)
+    if found:
+        first = found[0]
+        more = f" (and {len(found) - 1} more findings)" if len(found) > 1 else ""
+        raise LayoutError(
+            f"{first.problem}{more}: not migrated",
+            path=seq / first.file if first.file else seq,
+            hint=f"zjhvo validate {seq.parent} lists what is wrong; restore the files or "
+            "re-convert the sequence, then migrate again",
+        )
 
 
 def _images_v1_to_v2(src: Path, dst: Path, cameras: tuple[str, ...]) -> tuple[int, int]:
