@@ -157,3 +157,27 @@ def test_recording_file_names_become_safe_sequence_names(stem, expected, recordi
     convert([src], out, ConvertOptions(progress=False))
     assert Root(out).names == [expected]
     assert validate(out) == []
+
+
+def test_inspect_reports_escape_what_the_recording_names():
+    from zjhvo.inspection.model import Inspection, TopicInfo
+    from zjhvo.inspection.report import format_text
+
+    evil = "base\x1b[2J\nnote: fake line\x07"
+    topic = TopicInfo("/cam", "sensor_msgs/msg/Image", 3, "built-in", sample={"frame": evil})
+    insp = Inspection(
+        "rec.mcap",
+        "bag",
+        10,
+        None,
+        (topic,),
+        ((evil, "cam" * 100_000),),
+        (),
+        (),
+        load_profile("zjhvo-robot"),
+    )
+    text = format_text(insp)
+    assert "\x1b" not in text and "\x07" not in text
+    assert not any(line.startswith("note: fake") for line in text.splitlines())
+    assert "\\x1b[2J\\nnote: fake line" in text  # shown, escaped
+    assert max(map(len, text.splitlines())) < 2000  # a 300,000-character name is cut

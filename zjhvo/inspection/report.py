@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from ..read.base import clean_name
 from .model import Inspection
 
 
@@ -44,7 +45,9 @@ def format_text(insp: Inspection) -> str:
     lines.append("proposed profile:")
     text = yaml.safe_dump(insp.profile.to_dict(), sort_keys=False)
     lines += ["  " + ln for ln in text.splitlines()]
-    return "\n".join(lines)
+    # names and samples come from the recording (frame ids, topics, tf names): escaped, so no
+    # newline or terminal escape in them reaches the terminal, and megabyte names are cut
+    return "\n".join(clean_name(ln) for ln in lines)
 
 
 def _sample_text(s: dict[str, Any]) -> str:
