@@ -292,17 +292,15 @@ def read_tum(path: Path) -> TumPoses:
 
 def inside_tree(p: Path, tree: Path, what: str = "file") -> Path:
     """``p``, refused (``SourceError``) when it, its links resolved, lies outside ``tree``."""
-    try:
-        p.resolve(strict=True).relative_to(tree.resolve())
-    except (OSError, RuntimeError, ValueError):
-        if not p.is_symlink() and not p.exists():
-            raise SourceError(f"the {what} is missing", path=p) from None
-        raise SourceError(
-            f"the {what} is a link that leads out of the dataset folder {tree}",
-            path=p,
-            hint="copy the file (or folder) into the tree instead of linking it",
-        ) from None
-    return p
+    if _inside(p, tree):
+        return p
+    if not p.is_symlink() and not p.exists():
+        raise SourceError(f"the {what} is missing", path=p)
+    raise SourceError(
+        f"the {what} is a link that leads out of the dataset folder {tree}",
+        path=p,
+        hint="copy the file (or folder) into the tree instead of linking it",
+    )
 
 
 @dataclass
@@ -314,11 +312,11 @@ class ReleaseImage:
 
 
 def _inside(p: Path, tree: Path) -> bool:
-    """Whether ``p``, links resolved, lies inside ``tree``."""
+    """Whether ``p``, links resolved, lies inside ``tree`` (a link loop: no)."""
     try:
         p.resolve(strict=True).relative_to(tree.resolve())
         return True
-    except (OSError, ValueError):
+    except (OSError, RuntimeError, ValueError):
         return False
 
 
