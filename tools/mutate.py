@@ -879,7 +879,7 @@ MUTANTS = [
     Mutant(
         "inspect prints raw names",
         "zjhvo/inspection/report.py",
-        '    return "\\n".join(clean_name(ln) for ln in lines)',
+        '    return "\\n".join(clean_name(ln, MAX_LINE) for ln in lines)',
         '    return "\\n".join(lines)',
         "tests/test_untrusted_names.py tests/test_untrusted_recordings.py",
     ),

@@ -8,6 +8,8 @@ from typing import Any
 from ..read.base import clean_name
 from .model import Inspection
 
+MAX_LINE = 4000  # characters of one report line; two cut names and a sample fit
+
 
 def format_text(insp: Inspection) -> str:
     """A human-readable report, ``rosbag info`` style, ending with the proposed profile."""
@@ -46,8 +48,9 @@ def format_text(insp: Inspection) -> str:
     text = yaml.safe_dump(insp.profile.to_dict(), sort_keys=False)
     lines += ["  " + ln for ln in text.splitlines()]
     # names and samples come from the recording (frame ids, topics, tf names): escaped, so no
-    # newline or terminal escape in them reaches the terminal, and megabyte names are cut
-    return "\n".join(clean_name(ln) for ln in lines)
+    # newline or terminal escape in them reaches the terminal, and megabyte names are cut (the
+    # topic table's lines, of names cut at the source, stay whole)
+    return "\n".join(clean_name(ln, MAX_LINE) for ln in lines)
 
 
 def _sample_text(s: dict[str, Any]) -> str:

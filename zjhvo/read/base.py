@@ -58,18 +58,18 @@ class RecordingReader(Protocol):
 MAX_NAME = 1000  # characters of a topic or type name shown as they are
 
 
-def clean_name(name: str | bytes) -> str:
+def clean_name(name: str | bytes, max_chars: int = MAX_NAME) -> str:
     """A topic or type name from a recording, safe to print and to match: bytes that are not
     UTF-8 and characters that are not printable (newlines, terminal escapes) are written as
-    backslash escapes, and a name over ``MAX_NAME`` characters is cut, with its length and hash.
-    A sound name is returned as it is."""
+    backslash escapes, and a name over ``max_chars`` characters is cut, with its length and
+    hash. A sound name is returned as it is."""
     if isinstance(name, (bytes, bytearray, memoryview)):
         name = bytes(name).decode("utf-8", "backslashreplace")
-    if len(name) <= MAX_NAME and name.isprintable():
+    if len(name) <= max_chars and name.isprintable():
         return name
     if not name.isprintable():
         name = "".join(c if c.isprintable() else c.encode("unicode_escape").decode() for c in name)
-    if len(name) > MAX_NAME:
+    if len(name) > max_chars:
         import hashlib
 
         digest = hashlib.sha256(name.encode("utf-8", "surrogatepass")).hexdigest()[:16]
