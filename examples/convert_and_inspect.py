@@ -56,7 +56,7 @@ def main() -> None:
         f"frame {k}: t_ns={seq.t_ns[k]}, has_pose={seq.has_pose[k]}, position {seq.T_map_ego[k][:3, 3].round(3)}"
     )
     print(
-        f"JPEG of {cam.name} at frame {k}: {len(seq.jpeg(cam.name, k))} bytes, decoded {seq.image(cam.name, k).shape}"
+        f"{seq.codec(cam.name).upper()} of {cam.name} at frame {k}: {seq.encoded(cam.name, k).size} bytes, decoded {seq.image(cam.name, k).shape}"
     )
     print(
         f"source sha256 {seq.info.source['sha256'][:16]}..., counts {dict(seq.info.counts.dropped_frames)}"

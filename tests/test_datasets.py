@@ -101,7 +101,7 @@ def test_items_match_independent_values(root):
 
 
 def load_partners(ds, name, i, kind):
-    return ds.index[name].partners(i, kind).tolist()
+    return ds._index[name].partners(i, kind).tolist()
 
 
 def _ids(loader):
@@ -114,7 +114,7 @@ def _ids(loader):
 
 def test_same_items_with_0_and_2_workers(root):
     ds = make(root)
-    ds.ds["s0"].jpeg("cam_left", 0)  # the parent has the HDF5 file open before the fork
+    ds.root["s0"].jpeg("cam_left", 0)  # the parent has the HDF5 file open before the fork
     a = _ids(DataLoader(ds, batch_size=5, collate_fn=collate, num_workers=0))
     b = _ids(DataLoader(ds, batch_size=5, collate_fn=collate, num_workers=2))
     assert a == b and len(a) == len(ds)
@@ -143,7 +143,7 @@ def test_distributed_sampler_and_epochs(root):
         ds.set_epoch(1)
         shards += _ids(DataLoader(ds, batch_size=3, sampler=s, collate_fn=collate))
     ds.set_epoch(1)
-    whole = {(ds.names[int(k)], int(i)) for k, i in ds.anchors}
+    whole = {(ds.names[int(k)], int(i)) for k, i in ds._anchors}
     assert {(s, i) for s, i, _ in shards} == whole
     ds.set_epoch(1)
     e1 = [ds.partner(k) for k in range(len(ds))]
@@ -155,7 +155,7 @@ def test_distributed_sampler_and_epochs(root):
 
 def test_partner_draw_is_70_30(root):
     ds = make(root)
-    both = np.nonzero((ds.n_high > 0) & (ds.n_std > 0))[0]
+    both = np.nonzero((ds._n_high > 0) & (ds._n_std > 0))[0]
     kinds = [ds.partner(int(k), epoch=e)[3] for e in range(300) for k in both]
     assert abs(np.mean([k == "high" for k in kinds]) - 0.7) < 0.01
 

@@ -440,9 +440,9 @@ def test_pairs_and_datasets_never_use_a_frame_without_pose(gap_seq) -> None:
         for i in {i for i, _ in want}
         for kind in ("high", "standard")
     }
-    assert sorted(ds.anchors[:, 1].tolist()) == sorted({i for i, _ in want})
+    assert sorted(ds._anchors[:, 1].tolist()) == sorted({i for i, _ in want})
     for (i, kind), js in partners.items():
-        assert sorted(ds.index[seq.name].partners(i, kind).tolist()) == js
+        assert sorted(ds._index[seq.name].partners(i, kind).tolist()) == js
     for epoch in range(3):
         for idx in range(len(ds)):
             _, i, j, kind = ds.partner(idx, epoch)
@@ -461,8 +461,8 @@ def test_pairs_and_datasets_never_use_a_frame_without_pose(gap_seq) -> None:
         )  # fmt: skip
         f = np.arange(start, has.size - stride, stride)
         f = f[has[f] & has[f + stride]]
-        np.testing.assert_array_equal(fd.items[:, 1], f)
-        spans = [k for k, a in enumerate(fd.items[:, 1]) if a < gap[0] and a + stride > gap[-1]]
+        np.testing.assert_array_equal(fd._items[:, 1], f)
+        spans = [k for k, a in enumerate(fd._items[:, 1]) if a < gap[0] and a + stride > gap[-1]]
         assert len(spans) == (stride > 1)
         for k in spans:
             it = fd[k]

@@ -1,4 +1,5 @@
-"""schema/ and converters/ must work from an installed wheel, not only from a checkout."""
+"""schema/ and converters/ must work from an installed wheel, not only from a checkout; the wheel
+marks the package as typed (``py.typed``)."""
 
 from __future__ import annotations
 
@@ -38,6 +39,7 @@ def test_wheel_ships_schema_and_profiles(tmp_path):
         z.extractall(site)
     assert "zjhvo/_data/schema/frames.json" in names
     assert "zjhvo/_data/converters/zjhvo-robot.yaml" in names
+    assert "zjhvo/py.typed" in names  # PEP 561: type checkers use zjhvo's own hints
     code = (
         "import zjhvo.resources as r, zjhvo.profiles as p, zjhvo.layout.schema as s;"
         "print(r.data_dir('schema'));print(p.load_profile('zjhvo-release').name);print(s.load('frames')['name'])"

@@ -57,6 +57,27 @@ def camera_names(cameras: str | tuple[str, ...] | list[str] | None) -> tuple[str
     return names
 
 
+def image_size(size: object) -> tuple[int, int] | None:
+    """``size`` as ``(height, width)``: one int is a square, ``None`` the stored size; anything
+    else (a float, a bool, three numbers, a non-positive side) is a ``ProfileError``."""
+    if size is None:
+        return None
+    if isinstance(size, bool) or not isinstance(size, (int, tuple, list)):
+        raise ProfileError(
+            f"size must be (height, width) or one int for a square, got {size!r}",
+            hint="e.g. size=(224, 384) or size=224",
+        )
+    hw = (size, size) if isinstance(size, int) else tuple(size)
+    if len(hw) != 2 or not all(isinstance(x, int) and not isinstance(x, bool) for x in hw):
+        raise ProfileError(
+            f"size must be (height, width) or one int for a square, got {size!r}",
+            hint="e.g. size=(224, 384) or size=224",
+        )
+    if min(hw) < 1:
+        raise ProfileError(f"size must be (height, width) with both >= 1, got {size!r}")
+    return (int(hw[0]), int(hw[1]))
+
+
 class CameraSet:
     """The chosen cameras of one sequence, resized (and optionally cropped) to the output size."""
 
@@ -64,7 +85,7 @@ class CameraSet:
         self,
         seq: Sequence,
         cameras: str | tuple[str, ...] | None,
-        size: tuple[int, int] | None,
+        size: int | tuple[int, int] | None,
         crop: tuple[int, int, int, int] | None = None,
     ) -> None:
         rig = seq.calibration
@@ -76,8 +97,7 @@ class CameraSet:
                 path=seq.dir,
                 hint=f"cameras here: {list(rig.names)}",
             )
-        if size is not None and (len(size) != 2 or any(int(x) < 1 for x in size)):
-            raise ProfileError(f"size must be (height, width) with both >= 1, got {size!r}")
+        size = image_size(size)
         self.src = [rig[c] for c in self.names]
         self.size = size
         self.crop = crop

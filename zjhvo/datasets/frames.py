@@ -33,7 +33,7 @@ class FrameDataset(TorchDataset):
         split: str | None = None,
         split_file: str | Path | None = None,
         cameras: str | tuple[str, ...] | None = None,
-        size: tuple[int, int] | None = None,
+        size: int | tuple[int, int] | None = None,
         image_dtype: str = "uint8",
         mode: str = "frames",
         stride: int = 1,
@@ -46,13 +46,13 @@ class FrameDataset(TorchDataset):
         if image_dtype not in ("uint8", "float32"):
             raise ProfileError("image_dtype must be 'uint8' or 'float32'")
         set_opencv_threads(opencv_threads)
-        self.ds = Root(root)
-        self.names = select_sequences(self.ds, split, split_file, sequences)
+        self.root = Root(root)
+        self.names = select_sequences(self.root, split, split_file, sequences)
         self.mode, self.stride, self.image_dtype = mode, int(stride), image_dtype
-        self.cams = {n: CameraSet(self.ds[n], cameras, size) for n in self.names}
+        self._cams = {n: CameraSet(self.root[n], cameras, size) for n in self.names}
         rows = []
         for k, n in enumerate(self.names):
-            seq = self.ds[n]
+            seq = self.root[n]
             if mode == "frames":
                 f = np.arange(start, len(seq), self.stride)
             else:
@@ -60,16 +60,26 @@ class FrameDataset(TorchDataset):
                 if require_pose:
                     f = f[seq.has_pose[f] & seq.has_pose[f + self.stride]]
             rows.append(np.stack([np.full(f.size, k), f], 1))
-        self.items = np.concatenate(rows) if rows else np.zeros((0, 2), int)
+        self._items = np.concatenate(rows) if rows else np.zeros((0, 2), int)
 
     def __len__(self) -> int:
-        return len(self.items)
+        return len(self._items)
+
+    def __repr__(self) -> str:
+        first = self._cams[self.names[0]] if self.names else None
+        cams = tuple(first.names) if first else ()
+        size = first.out_hw if first else None
+        how = "frames" if self.mode == "frames" else f"consecutive pairs (i, i + {self.stride})"
+        return (
+            f"FrameDataset({str(self.root.root)!r}, sequences={len(self.names)}, "
+            f"items={len(self)} {how}, cameras={cams}, size={size})"
+        )
 
     def __getitem__(self, idx: int) -> dict[str, Any]:
-        k, f = (int(x) for x in self.items[idx])
+        k, f = (int(x) for x in self._items[idx])
         name = self.names[k]
-        seq = self.ds[name]
-        cams = self.cams[name]
+        seq = self.root[name]
+        cams = self._cams[name]
         out: dict[str, Any] = {"K": cams.K, "T_ego_cam": cams.T_ego_cam, "sequence": name}
         if self.mode == "frames":
             out.update(

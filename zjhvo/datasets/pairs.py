@@ -55,7 +55,7 @@ class PairDataset(TorchDataset):
         split_file: str | Path | None = None,
         sequences: list[str] | None = None,
         cameras: str | tuple[str, ...] = ("cam_front_left",),
-        size: tuple[int, int] | None = (224, 384),
+        size: int | tuple[int, int] | None = (224, 384),
         stride: int = 8,
         p_high: float = 0.7,
         grid: BevGrid | None = None,
@@ -75,59 +75,100 @@ class PairDataset(TorchDataset):
         if int(stride) != stride or stride < 1:
             raise ProfileError(f"stride must be a whole number >= 1, got {stride!r}")
         set_opencv_threads(opencv_threads)
-        self.ds = Root(root)
-        self.names = select_sequences(self.ds, split, split_file, sequences)
+        self.root = Root(root)
+        self.names = select_sequences(self.root, split, split_file, sequences)
         grid = grid or BevGrid()
         self.grid, self.region = grid, grid.region(region)
         self.p_high, self.seed = float(p_high), int(seed)
-        self.epoch_cell = SharedEpoch()
+        self._epoch_cell = SharedEpoch()
         self.image_dtype, self.reverse_prob = image_dtype, float(reverse_prob)
         self.flow_camera = flow_camera
-        self.cams = {n: CameraSet(self.ds[n], cameras, size) for n in self.names}
-        self.index = {}
+        self._cams = {n: CameraSet(self.root[n], cameras, size) for n in self.names}
+        self._index = {}
         anchors, keys, n_high, n_std = [], [], [], []
         for k, n in enumerate(self.names):
-            idx = load_pair_index(self.ds[n])
+            idx = load_pair_index(self.root[n])
             if idx.params.get("stride") != stride:
                 raise PairsError(
                     f"pairs of {n} were built with stride {idx.params.get('stride')}, not {stride}",
-                    path=self.ds[n].dir,
+                    path=self.root[n].dir,
                     hint=f"zjhvo build-pairs --stride {stride} --overwrite, or pass stride=",
                 )
-            self.index[n] = idx
+            self._index[n] = idx
             a = idx.anchors()
             anchors.append(np.stack([np.full(a.size, k), a], 1))
             keys.append(stable_key(n, a))
             n_high.append(idx.counts("high")[a])
             n_std.append(idx.counts("standard")[a])
-        self.anchors = np.concatenate(anchors) if anchors else np.zeros((0, 2), np.int64)
-        self.keys = np.concatenate(keys) if keys else np.zeros(0, np.uint64)
-        self.n_high = np.concatenate(n_high) if n_high else np.zeros(0, np.int64)
-        self.n_std = np.concatenate(n_std) if n_std else np.zeros(0, np.int64)
+        self._anchors = np.concatenate(anchors) if anchors else np.zeros((0, 2), np.int64)
+        self._keys = np.concatenate(keys) if keys else np.zeros(0, np.uint64)
+        self._n_high = np.concatenate(n_high) if n_high else np.zeros(0, np.int64)
+        self._n_std = np.concatenate(n_std) if n_std else np.zeros(0, np.int64)
+        self._warn_unmet_p_high()
+
+    @property
+    def high_share(self) -> float:
+        """The expected share of high-rotation pairs among the items: ``p_high`` where an anchor
+        has both kinds of partners, 1 or 0 where it has only one kind."""
+        if not len(self._anchors):
+            return 0.0
+        both = (self._n_high > 0) & (self._n_std > 0)
+        only_high = (self._n_high > 0) & (self._n_std == 0)
+        return float((both * self.p_high + only_high).mean())
+
+    def _warn_unmet_p_high(self) -> None:
+        share = self.high_share
+        if self.p_high > 0 and share < self.p_high - 0.05:
+            lacking = [
+                n
+                for k, n in enumerate(self.names)
+                if not (self._n_high[self._anchors[:, 0] == k] > 0).any()
+            ]
+            log.warning(
+                "p_high=%.2f cannot be met: %.0f %% of the anchors have no high-rotation partner, "
+                "so about %.0f %% of the items are high-rotation pairs%s",
+                self.p_high,
+                100 * float((self._n_high == 0).mean()),
+                100 * share,
+                f" (no high-rotation pairs at all in {lacking})" if lacking else "",
+            )
+
+    def __repr__(self) -> str:
+        return (
+            f"PairDataset({str(self.root.root)!r}, sequences={len(self.names)}, items={len(self)}, "
+            f"cameras={self._camera_names()}, size={self._out_size()}, "
+            f"high_share={self.high_share:.2f} (p_high={self.p_high}), epoch={self.epoch})"
+        )
+
+    def _camera_names(self) -> tuple[str, ...]:
+        return tuple(self._cams[self.names[0]].names) if self.names else ()
+
+    def _out_size(self) -> tuple[int, int] | None:
+        return self._cams[self.names[0]].out_hw if self.names else None
 
     def __len__(self) -> int:
-        return len(self.anchors)
+        return len(self._anchors)
 
     @property
     def epoch(self) -> int:
         """The epoch of items asked for by plain index (shared with workers and ``PairSampler``)."""
-        return self.epoch_cell.value
+        return self._epoch_cell.value
 
     def set_epoch(self, epoch: int) -> None:
         """Call before each epoch's ``iter(loader)``; reaches persistent workers."""
-        self.epoch_cell.set(epoch)
+        self._epoch_cell.set(epoch)
 
     def _draws(self, epoch: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The whole epoch's draw, vectorised once and cached (it is a pure function of the epoch)."""
         cache = self.__dict__.setdefault("_draw_cache", {})
         if epoch not in cache:
             use_high, pick = draw_partners(
-                self.n_high, self.n_std, self.keys, self.seed, epoch, self.p_high
+                self._n_high, self._n_std, self._keys, self.seed, epoch, self.p_high
             )
             rev = (
-                uniform(self.seed, epoch, self.keys, 2) < self.reverse_prob
+                uniform(self.seed, epoch, self._keys, 2) < self.reverse_prob
                 if self.reverse_prob > 0
-                else np.zeros(len(self.keys), bool)
+                else np.zeros(len(self._keys), bool)
             )
             if len(cache) >= 2:
                 cache.pop(next(iter(cache)))
@@ -137,17 +178,17 @@ class PairDataset(TorchDataset):
     def partner(self, index: int, epoch: int | None = None) -> tuple[str, int, int, str]:
         """``(sequence, i, j, kind)`` for anchor ``index`` at ``epoch`` (a pure function)."""
         e = self.epoch if epoch is None else epoch
-        k, i = (int(x) for x in self.anchors[index])
+        k, i = (int(x) for x in self._anchors[index])
         use_high, pick, _ = self._draws(e)
         kind = "high" if use_high[index] else "standard"
         name = self.names[k]
-        j = int(self.index[name].partners(i, kind)[int(pick[index])])
+        j = int(self._index[name].partners(i, kind)[int(pick[index])])
         return name, i, j, kind
 
     def _resolve(self, key: int | tuple[int, int]) -> tuple[str, int, int, str, bool]:
         index, epoch = key if isinstance(key, tuple) else (key, None)
         index = int(index)
-        if epoch is not None and self.epoch_cell.was_set and epoch != self.epoch:
+        if epoch is not None and self._epoch_cell.was_set and epoch != self.epoch:
             self._warn_epoch_mismatch(int(epoch))
         e = self.epoch if epoch is None else epoch
         name, i, j, kind = self.partner(index, e)
@@ -176,10 +217,10 @@ class PairDataset(TorchDataset):
         carries the stacked batch."""
         picks = [self._resolve(k) for k in keys]
         b = len(picks)
-        cams0 = self.cams[picks[0][0]]
+        cams0 = self._cams[picks[0][0]]
         shape = (b, 2, len(cams0.src), 3, *cams0.out_hw)
         if any(
-            self.cams[p[0]].out_hw != cams0.out_hw or len(self.cams[p[0]].src) != len(cams0.src)
+            self._cams[p[0]].out_hw != cams0.out_hw or len(self._cams[p[0]].src) != len(cams0.src)
             for p in picks
         ):
             raise PairsError(
@@ -193,8 +234,8 @@ class PairDataset(TorchDataset):
         valid = _new_tensor((b, reg.height, reg.width), torch.bool)
         fl, va = flow.numpy(), valid.numpy()
         for k, (name, i, j, _, _) in enumerate(picks):
-            seq = self.ds[name]
-            cams = self.cams[name]
+            seq = self.root[name]
+            cams = self._cams[name]
             T_rel[k] = relative_pose(seq.T_map_ego[i], seq.T_map_ego[j])
             fl[k], va[k] = self._flow(name, T_rel[k])
             cams.images(seq, i, ims[k, 0])
@@ -205,8 +246,8 @@ class PairDataset(TorchDataset):
             "pose3": torch.from_numpy(pose3_of(T_rel).astype(np.float32)),
             "flow": flow,
             "flow_valid": valid,
-            "K": torch.stack([self.cams[p[0]].K for p in picks]),
-            "T_ego_cam": torch.stack([self.cams[p[0]].T_ego_cam for p in picks]),
+            "K": torch.stack([self._cams[p[0]].K for p in picks]),
+            "T_ego_cam": torch.stack([self._cams[p[0]].T_ego_cam for p in picks]),
             "kind": [p[3] for p in picks],
             "reversed": torch.tensor([p[4] for p in picks], dtype=torch.bool),
             "sequence": [p[0] for p in picks],
@@ -223,7 +264,7 @@ class PairDataset(TorchDataset):
         if self.flow_camera:
             fp = self.__dict__.setdefault("_footprint", {})
             if name not in fp:  # ground points and what the camera sees of them in frame i
-                cam = self.ds[name].calibration[self.flow_camera]
+                cam = self.root[name].calibration[self.flow_camera]
                 pts = ground_points(self.grid, self.region).numpy()
                 fp[name] = (pts, camera_footprint_np(pts, cam), cam)
             pts, in_i, cam = fp[name]

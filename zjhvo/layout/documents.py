@@ -200,6 +200,19 @@ class SequenceInfo:
             extra=_frozen({k: x for k, x in d.items() if k not in known}),
         )
 
+    def __repr__(self) -> str:
+        c, span = self.counts, self.time_span
+        return (
+            f"SequenceInfo(name={self.name!r}, frames={c.frames}, "
+            f"frames_with_pose={c.frames_with_pose}, cameras={self.cameras}, "
+            f"duration_s={span.duration_s:.3f}, path_length_m={self.path_length_m:.2f}, "
+            f"schema_version={self.schema_version})"
+        )
+
+    def __str__(self) -> str:
+        """The whole document, as ``sequence.json`` holds it (indented JSON)."""
+        return json.dumps(self.to_dict(), indent=2, default=str)
+
     def to_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {
             "schema_version": self.schema_version,

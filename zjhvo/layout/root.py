@@ -116,11 +116,12 @@ class Sequence:
 
     def encoded(self, cam: str, frame: int) -> np.ndarray:
         """The stored (encoded) bytes of ``cam`` at ``frame`` as a uint8 array; ``codec(cam)``
-        says whether they are a JPEG or a PNG."""
+        says whether they are a JPEG or a PNG. ``frame`` counts from the end when negative, as
+        Python's indexing does (``-1``: the last frame)."""
         r = self._images()
         if not r.is_open(cam):  # first read of this camera in this process
             self._check_camera(cam)
-        return r.read(cam, frame)
+        return r.read(cam, frame + len(self) if -len(self) <= frame < 0 else frame)
 
     #: the name before PNG storage existed
     jpeg_array = encoded
@@ -141,7 +142,7 @@ class Sequence:
         return self.encoded(cam, frame).tobytes()
 
     def image(self, cam: str, frame: int) -> np.ndarray:
-        """Decoded ``(H, W, 3)`` uint8 RGB image."""
+        """Decoded ``(H, W, 3)`` uint8 RGB image (``frame`` as in ``encoded``: -1 is the last)."""
         buf = self.encoded(cam, frame)
         codec = self.codec(cam)
         if not has_codec(buf, codec):

@@ -117,7 +117,7 @@ class PairSampler:
         rank: int | None = None,
         drop_last: bool = False,
     ) -> None:
-        shared = getattr(data, "epoch_cell", None)
+        shared = getattr(data, "_epoch_cell", None)  # a PairDataset shares its epoch
         n = len(data) if shared is not None else int(data)  # type: ignore[arg-type]
         self._epoch = shared if isinstance(shared, SharedEpoch) else SharedEpoch()
         if num_replicas is None or rank is None:

@@ -41,8 +41,17 @@ def load_split(name_or_path: str | Path = "paper") -> dict[str, Any]:
 def split_sequences(split: dict[str, Any], available: list[str], which: str) -> list[str]:
     """The available sequence names in part ``which`` of ``split`` (patterns allowed)."""
     if which not in split:
+        parts = [k for k in ("train", "val", "test") if k in split]
+        where = Path(str(split.get("_path", "")))
+        shipped = where.parent == SPLITS_DIR
         raise ProfileError(
-            f"split {split.get('name')!r} has no part {which!r}", path=split.get("_path")
+            f"split {which!r} is not a part of the {where.stem!r} split file (its parts: "
+            f"{', '.join(parts)})",
+            path=None if shipped else where,
+            hint=f"pass split={parts[0]!r}"
+            + (f" or {parts[1]!r}" if len(parts) > 1 else "")
+            + f", or split_file=YOUR.yaml with a {which!r} list; shipped split files: "
+            f"{sorted(x.stem for x in SPLITS_DIR.glob('*.yaml'))}",
         )
     pats = [str(x) for x in split[which] or []]
     return [n for n in available if any(fnmatch.fnmatchcase(n, p) for p in pats)]
