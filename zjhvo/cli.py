@@ -18,6 +18,8 @@ from ._version import __version__
 from .errors import ZjhvoError
 
 EXIT_FINDINGS, EXIT_ERROR, EXIT_INTERNAL, EXIT_INTERRUPTED = 1, 2, 3, 130
+#: names with these suffixes are files (``--plots plot.png`` is refused: it takes a folder)
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".pdf", ".svg", ".eps", ".tif", ".tiff")
 REPORT_URL = "the zjhvo issue tracker"
 
 
@@ -58,8 +60,49 @@ def _debug(ctx: click.Context) -> bool:
     return bool(root.params.get("debug")) or os.environ.get("ZJHVO_DEBUG", "") not in ("", "0")
 
 
+def _set_verbosity(ctx: click.Context, param: click.Parameter, value: Any) -> None:
+    """``-v`` / ``-q`` given after the command name: the same as before it (both add up)."""
+    if param.name is None or ctx.resilient_parsing:
+        return
+    ctx.meta[f"zjhvo.{param.name}"] = value
+    root = ctx.find_root().params
+    verbose = int(root.get("verbose") or 0) + int(ctx.meta.get("zjhvo.verbose") or 0)
+    quiet = bool(root.get("quiet")) or bool(ctx.meta.get("zjhvo.quiet"))
+    configure_logging(verbose, quiet)
+
+
+class _Command(click.Command):
+    """A command that also takes ``-v`` / ``-q`` after its name (``zjhvo convert -q ...``)."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.params += [
+            click.Option(
+                ["-v", "--verbose"],
+                count=True,
+                expose_value=False,
+                callback=_set_verbosity,
+                help="More messages (-vv: debug); also before the command.",
+            ),
+            click.Option(
+                ["-q", "--quiet"],
+                is_flag=True,
+                expose_value=False,
+                callback=_set_verbosity,
+                help="Errors only: no progress bars, no summary; also before the command.",
+            ),
+        ]
+
+
+def _quiet(ctx: click.Context) -> bool:
+    """``-q`` before or after the command name."""
+    return bool(ctx.find_root().params.get("quiet")) or bool(ctx.meta.get("zjhvo.quiet"))
+
+
 class _Group(click.Group):
     """One handler for every command: see the module text for the exit codes."""
+
+    command_class = _Command
 
     def invoke(self, ctx: click.Context) -> Any:
         try:
@@ -94,7 +137,7 @@ class _Group(click.Group):
 
 
 def _progress(ctx: click.Context, flag_off: bool = False) -> bool:
-    return not flag_off and not ctx.find_root().params.get("quiet")
+    return not flag_off and not _quiet(ctx)
 
 
 def _echo_json(obj: Any) -> None:
@@ -231,6 +274,35 @@ def main(verbose: int, quiet: bool, debug: bool) -> None:
     type=click.IntRange(min=1),
     help="Memory ceiling of one record or decompressed chunk; larger ones count as damage.",
 )
+@click.option(
+    "--start",
+    "start_s",
+    type=click.FloatRange(min=0),
+    default=None,
+    metavar="SECONDS",
+    help="Keep frames from SECONDS after the recording's start (its first message's log time).",
+)
+@click.option(
+    "--end",
+    "end_s",
+    type=click.FloatRange(min=0),
+    default=None,
+    metavar="SECONDS",
+    help="Keep frames up to SECONDS after the recording's start (inclusive).",
+)
+@click.option(
+    "--exclude-topic",
+    "exclude_topics",
+    multiple=True,
+    metavar="TOPIC",
+    help="Never read this topic of a recording (repeatable), as rosbags-convert's option: "
+    "e.g. a broken /tf, so the localisation comes from its topic.",
+)
+@click.option(
+    "--dry-run",
+    is_flag=True,
+    help="Say what would be converted, from which topics, into which sequences; write nothing.",
+)
 @click.option("--no-progress", is_flag=True, help="No progress bars.")
 @click.option("--json", "as_json", is_flag=True, help="Print the summaries as JSON.")
 @click.pass_context
@@ -244,6 +316,10 @@ def convert(
     jobs: int,
     overwrite: bool,
     max_chunk_mb: int,
+    start_s: float | None,
+    end_s: float | None,
+    exclude_topics: tuple[str, ...],
+    dry_run: bool,
     no_progress: bool,
     as_json: bool,
 ) -> None:
@@ -260,6 +336,7 @@ def convert(
       zjhvo convert nclt/ -o nclt/ --profile nclt-lb3
       zjhvo convert lab.bag -o data/ --topic cam_left.image_topic=/left/compressed \\
                                      --topic localisation.topic=/amcl_pose
+      zjhvo convert lab.bag -o data/ --start 30 --end 90 --exclude-topic /tf --dry-run
     Re-running skips sequences whose source is unchanged; --overwrite replaces them.
     """
     overrides = []
@@ -268,24 +345,35 @@ def convert(
         if not sep or not k.strip():
             raise click.BadParameter(f"{t!r} must look like KEY=VALUE", param_hint="--topic")
         overrides.append((k.strip(), v.strip()))
+    if start_s is not None and end_s is not None and end_s <= start_s:
+        raise click.BadParameter(
+            f"--end {end_s:g} is not after --start {start_s:g}: give --end after --start",
+            param_hint="--end",
+        )
     from .conversion.convert import ConvertOptions
     from .conversion.convert import convert as run
     from .overview import format_table
 
     opt = ConvertOptions(
-        profile,
-        str(calibration) if calibration else None,
-        tuple(overrides),
-        overwrite,
-        jobs,
-        _progress(ctx, no_progress or as_json),
-        max_chunk_mb,
+        profile=profile,
+        calibration=str(calibration) if calibration else None,
+        overrides=tuple(overrides),
+        overwrite=overwrite,
+        jobs=jobs,
+        progress=_progress(ctx, no_progress or as_json),
+        max_chunk_mb=max_chunk_mb,
+        start_s=start_s,
+        end_s=end_s,
+        exclude_topics=tuple(exclude_topics),
     )
+    if dry_run:
+        _convert_dry_run(sources, root, opt, as_json)
+        return
     results = run(sources, root, opt)
     failed = [r for r in results if r.status == "failed"]
     if as_json:
         _echo_json({"root": str(root), "sequences": [r.to_dict() for r in results]})
-    else:
+    elif not _quiet(ctx):
         rows = [
             {
                 "sequence": r.name,
@@ -307,6 +395,48 @@ def convert(
         click.secho(f"error: {r.error}", fg="red", err=True)
     if failed:
         ctx.exit(EXIT_FINDINGS)
+
+
+def _convert_dry_run(sources: tuple[Path, ...], root: Path, opt: Any, as_json: bool) -> None:
+    """``convert --dry-run``: the plan, printed; nothing written."""
+    from .conversion.convert import dry_run
+    from .overview import format_table
+
+    planned = dry_run(sources, root, opt)
+    if as_json:
+        _echo_json(
+            {"root": str(root), "dry_run": True, "sequences": [p.to_dict() for p in planned]}
+        )
+        return
+    rows = [
+        {
+            "sequence": p.name,
+            "source": p.source,
+            "kind": p.kind,
+            "profile": p.profile,
+            "in root": "exists" if p.exists else "new",
+        }
+        for p in planned
+    ]
+    click.echo(format_table(rows, list(rows[0]) if rows else ["sequence"]))
+    for p in planned:
+        click.echo(f"{p.name}:")
+        for cam, where in p.cameras.items():
+            info = p.camera_info.get(cam)
+            click.echo(f"  {cam}: {where}" + (f" (camera info {info})" if info else ""))
+        click.echo(f"  localisation: {p.localisation}")
+        if p.tf_static:
+            click.echo(f"  tf_static: {p.tf_static}")
+        if p.excluded_topics:
+            click.echo(f"  excluded: {', '.join(p.excluded_topics)}")
+        if p.start_s is not None or p.end_s is not None:
+            a = "start" if p.start_s is None else f"{p.start_s:g} s"
+            b = "end" if p.end_s is None else f"{p.end_s:g} s"
+            click.echo(f"  window: {a} .. {b} after the recording's start")
+    n = len(planned)
+    click.echo(
+        f"dry run: {n} sequence{'s' * (n != 1)} would be written to {root}; nothing was written"
+    )
 
 
 @main.command("inspect")
@@ -381,6 +511,16 @@ def info(root: Path, as_json: bool) -> None:
         _echo_json(res)
         return
     click.echo(f"{res['root']}  (schema {res['schema_version']}, written by {res['writer']})")
+    seqs = res["sequences"]
+    pairs = _pair_counts(Path(res["root"]), [s["name"] for s in seqs])
+    rows = [
+        {
+            **s,
+            "images": _images_text(s["codecs"]),
+            "pairs": "-" if pairs[s["name"]] is None else pairs[s["name"]],
+        }
+        for s in seqs
+    ]
     cols = [
         "name",
         "source_kind",
@@ -389,24 +529,43 @@ def info(root: Path, as_json: bool) -> None:
         "dropped_frames",
         "duration_s",
         "path_length_m",
+        "images",
         "size_mb",
         "pairs",
         "warnings",
     ]
-    click.echo(format_table(res["sequences"], cols))
-    coded = {
-        (s["name"], c, v)
-        for s in res["sequences"]
-        for c, v in s["codecs"].items()
-        if v != "jpeg (source)"
-    }
-    for name, cam, how in sorted(coded):
-        click.echo(f"{name}/{cam}: images stored as {how}")
-    tot = res["sequences"]
+    click.echo(format_table(rows, cols))
+    n = len(seqs)
     click.echo(
-        f"{len(tot)} sequences, {sum(s['frames'] for s in tot)} frames, "
-        f"{sum(s['path_length_m'] for s in tot):.1f} m"
+        f"{n} sequence{'s' * (n != 1)}, {sum(s['frames'] for s in seqs)} frames, "
+        f"{sum(s['path_length_m'] for s in seqs):.1f} m"
     )
+
+
+def _images_text(codecs: dict[str, str]) -> str:
+    """How a sequence's images are stored: ``jpeg (source)`` when every camera's are stored
+    alike, else ``cam: how`` for each camera."""
+    kinds = set(codecs.values())
+    if len(kinds) == 1:
+        return kinds.pop()
+    return ", ".join(f"{c}: {how}" for c, how in codecs.items()) or "-"
+
+
+def _pair_counts(root: Path, names: list[str]) -> dict[str, int | None]:
+    """The pairs in each sequence's pairs.parquet (from its footer), ``None`` where none are
+    built or the file cannot be read (``zjhvo validate`` says why)."""
+    import pyarrow.parquet as pq
+
+    from .layout import PAIRS
+
+    out: dict[str, int | None] = {}
+    for name in names:
+        path = root / name / PAIRS
+        try:
+            out[name] = pq.ParquetFile(path).metadata.num_rows if path.is_file() else None
+        except Exception:  # a damaged file: info shows what it can, validate reports it
+            out[name] = None
+    return out
 
 
 @main.command()
@@ -433,6 +592,7 @@ def validate(ctx: click.Context, root: Path, decode: bool, jobs: int | None, as_
     """
     from .validation import validate as run
 
+    _refuse_foreign_root(root)
     findings = run(root, decode=decode, jobs=jobs, progress=_progress(ctx, as_json))
     if as_json:
         _echo_json(
@@ -447,6 +607,30 @@ def validate(ctx: click.Context, root: Path, decode: bool, jobs: int | None, as_
             click.secho("ok: no findings", fg="green")
     if findings:
         ctx.exit(EXIT_FINDINGS)
+
+
+def _refuse_foreign_root(root: Path) -> None:
+    """What ``info`` refuses, ``validate`` refuses too (exit 2, not findings): a folder whose
+    zjhvo.json is another program's (no ``"format": "zjhvo"``) is not a dataset. A zjhvo.json
+    that cannot be read as JSON is damage of a dataset: ``validate`` reports it as a finding."""
+    from .layout import MANIFEST
+    from .layout.inputs import DocumentError, load_json
+
+    path = root / MANIFEST
+    if not path.is_file() or path.is_symlink():
+        return  # missing (validate says so) or not a plain file (a finding)
+    try:
+        doc = load_json(path)
+    except (OSError, DocumentError):
+        return
+    if not isinstance(doc, dict) or doc.get("format") != "zjhvo":
+        from .errors import LayoutError
+
+        raise LayoutError(
+            "not a zjhvo dataset: its zjhvo.json does not say format 'zjhvo'",
+            path=path,
+            hint="give the folder that zjhvo convert wrote (zjhvo convert SRC -o ROOT)",
+        )
 
 
 @main.command()
@@ -470,6 +654,8 @@ def migrate(ctx: click.Context, root: Path, dry_run: bool, as_json: bool) -> Non
     res = run(root, dry_run=dry_run, progress=_progress(ctx, as_json))
     if as_json:
         _echo_json({"root": str(root), "dry_run": dry_run, "sequences": [r.to_dict() for r in res]})
+        return
+    if _quiet(ctx) and not dry_run:
         return
     if res:
         rows = [r.to_dict() for r in res]
@@ -569,6 +755,8 @@ def build_pairs_cmd(
             {"root": str(root), "options": opt.to_dict(), "sequences": [asdict(r) for r in res]}
         )
         return
+    if _quiet(ctx):
+        return
     rows = [
         {
             "sequence": r.sequence,
@@ -646,7 +834,9 @@ def build_pairs_cmd(
     type=click.IntRange(min=0),
     help="Write this many preview PNGs (with the photometric PASS/FAIL) next to the output.",
 )
-@click.option("--seed", default=0, show_default=True, type=int)
+@click.option(
+    "--seed", default=0, show_default=True, type=int, help="Seed of the random choice of --pairs."
+)
 @click.option(
     "--yes", "-y", is_flag=True, help="Write even when the output is larger than --max-size."
 )
@@ -692,7 +882,8 @@ def render_flow_cmd(
     )
     est = estimate_flow_export(root, opt, list(sequences) or None)
     msg = f"{est['pairs']} pairs, {_fmt_bytes(est['bytes'])} of flow and masks before compression -> {output}"
-    if not as_json:
+    quiet = as_json or _quiet(ctx)
+    if not quiet:
         click.echo(f"will write {msg}")
     if est["bytes"] > limit and not yes:
         raise click.UsageError(
@@ -704,6 +895,8 @@ def render_flow_cmd(
     )
     if as_json:
         _echo_json(res)
+        return
+    if quiet:
         return
     click.echo(f"wrote {res['pairs']} pairs to {res['output']} ({_fmt_bytes(res['bytes'])})")
     for c in res["checks"]:
@@ -731,7 +924,7 @@ def render_flow_cmd(
     "--plots",
     type=click.Path(path_type=Path, file_okay=False),
     default=None,
-    help="Folder for PNG plots.",
+    help="Folder for the PNG plots (two per sequence; created with its parents).",
 )
 @click.option(
     "--preset",
@@ -884,6 +1077,12 @@ def eval_cmd(
 
     for t in tables:
         _check_table_file(t, "--table")
+    if plots is not None and plots.suffix.lower() in IMAGE_SUFFIXES:
+        raise click.BadParameter(
+            f"{plots} names a file, but eval writes two plots per sequence into a folder: "
+            f"give a folder, e.g. --plots {plots.with_suffix('')}/",
+            param_hint="--plots",
+        )
 
     if len(specs) % 2:
         raise click.BadParameter(
@@ -985,8 +1184,16 @@ def table_cmd(reports: tuple[Path, ...], names: tuple[str, ...], output: Path | 
     help="Write a Rerun recording (.rrd) instead of opening a viewer (headless machines).",
 )
 @click.option("--serve", is_flag=True, help="Serve the web viewer (until Ctrl-C).")
-@click.option("--every", default=1, show_default=True, type=click.IntRange(min=1))
-@click.option("--start", default=0, show_default=True, type=click.IntRange(min=0))
+@click.option(
+    "--every",
+    default=1,
+    show_default=True,
+    type=click.IntRange(min=1),
+    help="Show every N-th frame (4: frames 0, 4, 8, ...).",
+)
+@click.option(
+    "--start", default=0, show_default=True, type=click.IntRange(min=0), help="First frame shown."
+)
 @click.option("--stop", default=None, type=click.IntRange(min=1), help="First frame not shown.")
 @click.option("--no-pairs", is_flag=True, help="Do not draw the partner lines.")
 @click.option(
@@ -998,15 +1205,33 @@ def table_cmd(reports: tuple[Path, ...], names: tuple[str, ...], output: Path | 
     metavar="I J",
     help="Frames whose BEV flow is shown (default: the first anchor and a partner).",
 )
-@click.option("--size", default=128, show_default=True, type=click.IntRange(min=2))
 @click.option(
-    "--resolution-m", default=0.8, show_default=True, type=click.FloatRange(min=0, min_open=True)
+    "--size",
+    default=128,
+    show_default=True,
+    type=click.IntRange(min=2),
+    help="BEV flow grid cells per side.",
 )
 @click.option(
-    "--convention", default="paper", show_default=True, type=click.Choice(["paper", "top-view"])
+    "--resolution-m",
+    default=0.8,
+    show_default=True,
+    type=click.FloatRange(min=0, min_open=True),
+    help="Metres per BEV grid cell.",
 )
 @click.option(
-    "--region", default="full", show_default=True, type=click.Choice(["full", "front", "rear"])
+    "--convention",
+    default="paper",
+    show_default=True,
+    type=click.Choice(["paper", "top-view"]),
+    help="Grid axes: paper (DESIGN's formula, the ground seen from below) or top-view.",
+)
+@click.option(
+    "--region",
+    default="full",
+    show_default=True,
+    type=click.Choice(["full", "front", "rear"]),
+    help="Named BEV region of the flow shown.",
 )
 @click.option(
     "--pred",
@@ -1025,6 +1250,7 @@ def table_cmd(reports: tuple[Path, ...], names: tuple[str, ...], output: Path | 
     default="se3",
     show_default=True,
     type=click.Choice(["se3", "sim3", "se2", "none"]),
+    help="Alignment of --pred to the ground truth, as zjhvo eval --align.",
 )
 @click.option("--camera", "cameras", multiple=True, help="Only these cameras (repeatable).")
 @click.option("--json", "as_json", is_flag=True, help="Print what was sent as JSON.")
@@ -1150,6 +1376,8 @@ def export_tum(root: Path, sequence: str, output: Path | None) -> None:
     default="mcap-ros2",
     show_default=True,
     type=click.Choice(["ros1", "ros2-db3", "ros2-mcap", "mcap-ros2", "mcap-ros1"]),
+    help="Format of the synthetic recording: a ROS1 .bag, a ROS2 bag folder (.db3 or .mcap) "
+    "or a single .mcap file of ROS2 or ROS1 messages.",
 )
 @click.option(
     "--view",

@@ -12,11 +12,12 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import logging
+import math
 import multiprocessing as mp
 import threading
 import time
 from collections import Counter
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -30,6 +31,7 @@ from ..calibration import RigCalibration
 from ..errors import (
     CalibrationError,
     LayoutError,
+    OutputError,
     ProfileError,
     SchemaVersionError,
     SourceError,
@@ -44,6 +46,7 @@ from ..profiles import Profile, load_profile
 from ..read.codecs import image_size
 from ..sources.base import CameraImage, OpenOptions, SourceKind, check_source_path
 from ..sources.published import relpath
+from .paths import Sources, source_paths
 from .poses import PoseStream, frame_poses
 from .sync import CameraMsg, Frame, FrameSynchronizer
 
@@ -65,12 +68,36 @@ class ConvertOptions:
     progress: bool = True
     max_chunk_mb: int = 256  # memory ceiling of one record / decompressed chunk (untrusted files)
     strict: bool = False
+    start_s: float | None = None  # keep images from this many seconds after the recording's start
+    end_s: float | None = None  # ... up to this many seconds after it (inclusive)
+    exclude_topics: tuple[str, ...] = ()  # topics of a recording never read
 
     def __post_init__(self) -> None:
         if int(self.jobs) < 1:
             raise ProfileError(f"jobs must be >= 1, got {self.jobs}")
         if int(self.max_chunk_mb) < 1:
             raise ProfileError(f"max_chunk_mb must be >= 1, got {self.max_chunk_mb}")
+        for name, v in (("start_s", self.start_s), ("end_s", self.end_s)):
+            if v is not None and not (math.isfinite(v) and v >= 0):
+                raise ProfileError(
+                    f"{name} must be a number of seconds >= 0, got {v}",
+                    hint="--start and --end count seconds from the recording's start",
+                )
+        if self.start_s is not None and self.end_s is not None and self.end_s <= self.start_s:
+            raise ProfileError(
+                f"end_s ({self.end_s:g}) must be after start_s ({self.start_s:g})",
+                hint="give --start S --end E with E > S (seconds from the recording's start)",
+            )
+        if isinstance(self.exclude_topics, str):
+            raise ProfileError(
+                "exclude_topics must be a tuple of topics, not one string",
+                hint=f"exclude_topics=({self.exclude_topics!r},)",
+            )
+
+    @property
+    def crops(self) -> bool:
+        """Whether a time window is set (``start_s`` or ``end_s``)."""
+        return self.start_s is not None or self.end_s is not None
 
 
 @dataclass(frozen=True, slots=True)
@@ -182,11 +209,12 @@ def _suggest_profile(p: Path, opt: ConvertOptions) -> None:
         )
 
 
-def plan(paths: Sequence[str | Path], opt: ConvertOptions) -> list[Job]:
-    """Expand paths (recordings, bag folders, trees, folders of recordings) into jobs."""
+def plan(paths: Sources, opt: ConvertOptions) -> list[Job]:
+    """Expand paths (recordings, bag folders, trees, folders of recordings) into jobs; a single
+    path (``str`` or ``Path``) is one source."""
     jobs: list[Job] = []
     profiles = {k.name: _resolve_profile(opt, k) for k in sources.KINDS}  # read once, not per path
-    for src in paths:
+    for src in source_paths(paths):
         p = Path(src).expanduser()
         check_source_path(p)
         found = _find(p, profiles, p)
@@ -219,7 +247,110 @@ def plan(paths: Sequence[str | Path], opt: ConvertOptions) -> list[Job]:
             f"several sources map to the same sequence name {clash}: {srcs}",
             hint="rename the files or convert them into separate roots",
         )
+    if opt.exclude_topics:
+        _check_exclusions(jobs, opt)
     return jobs
+
+
+def _check_exclusions(jobs: list[Job], opt: ConvertOptions) -> None:
+    """``--exclude-topic`` is for recordings, and never for a topic a camera is read from."""
+    for j in jobs:
+        if sources.kind_named(j.kind).profile_kind != "bag":
+            raise ProfileError(
+                f"--exclude-topic is for recordings (.bag, .db3, .mcap); {j.path} is a "
+                f"{j.kind} folder, which has no topics",
+                hint="leave out --exclude-topic, or convert the recordings separately",
+            )
+        cams = {str(c.get("image_topic")): n for n, c in j.profile["cameras"].items()}
+        for t in opt.exclude_topics:
+            if t in cams:
+                raise ProfileError(
+                    f"--exclude-topic {t}: camera {cams[t]} is read from this topic",
+                    path=j.path,
+                    hint=f"keep the topic, or read the camera from another one (--topic "
+                    f"{cams[t]}.image_topic=/other/topic) or a profile without it",
+                )
+
+
+@dataclass(frozen=True, slots=True)
+class PlannedSequence:
+    """What ``convert`` would do with one source (``dry_run``): the sequence ``name`` it would
+    write from ``source`` (of ``kind``, read with ``profile``), the topics or files of each role
+    (``cameras``: camera -> image topic or folder; ``camera_info``; ``localisation``;
+    ``tf_static``), and ``exists``: a sequence of that name is in the root already (skipped if
+    its source is unchanged, else refused without ``--overwrite``)."""
+
+    name: str
+    source: str
+    kind: str
+    profile: str
+    cameras: dict[str, str]
+    camera_info: dict[str, str]
+    localisation: str
+    tf_static: str | None
+    excluded_topics: tuple[str, ...]
+    start_s: float | None
+    end_s: float | None
+    exists: bool
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["excluded_topics"] = list(self.excluded_topics)
+        return d
+
+
+def dry_run(
+    sources_: Sources,
+    root: str | Path,
+    options: ConvertOptions | None = None,
+) -> list[PlannedSequence]:
+    """What ``convert(sources_, root, options)`` would convert, from which topics (or folders)
+    into which sequence names; reads the sources' names only and writes nothing (not even
+    ``root``). Raises what ``convert`` would raise for a bad argument."""
+    opt = options or ConvertOptions()
+    root = Path(root).expanduser()
+    if root.exists() and not root.is_dir():
+        raise OutputError(
+            "output path exists and is not a folder", path=root, hint="choose a folder (-o DIR)"
+        )
+    if opt.calibration and not Path(opt.calibration).is_file():
+        raise CalibrationError("calibration file not found", path=opt.calibration)
+    out = []
+    for j in plan(sources_, opt):
+        p = Profile.from_dict(j.profile)
+        bag = sources.kind_named(j.kind).profile_kind == "bag"
+        loc = p.localisation
+        cal_file = bool(opt.calibration) or p.calibration.source == "file"
+        if bag:
+            cams = {c.name: str(c.image_topic) for c in p.cameras}
+            infos = {} if cal_file else {c.name: str(c.info_topic) for c in p.cameras}
+            where = loc.tf_topic if loc.type == "tf" else str(loc.topic)
+            how = f"tf {loc.tf_parent} -> {loc.tf_child}" if loc.type == "tf" else loc.type
+            if loc.type == "auto":
+                how = f"auto, else tf {loc.tf_parent} -> {loc.tf_child} on {loc.tf_topic}"
+            localisation = f"{where} ({how})"
+            tf_static = None if cal_file else p.calibration.tf_static_topic
+        else:
+            cams = {c.name: f"{c.image_dir or c.name}/" for c in p.cameras}
+            infos, tf_static = {}, None
+            localisation = loc.file or f"the {j.kind} pose file"
+        out.append(
+            PlannedSequence(
+                j.name,
+                j.path,
+                j.kind,
+                p.name,
+                cams,
+                infos,
+                localisation,
+                tf_static,
+                tuple(opt.exclude_topics),
+                opt.start_s,
+                opt.end_s,
+                (root / j.name / layout.SEQUENCE_JSON).is_file(),
+            )
+        )
+    return out
 
 
 # ----------------------------------------------------------------------------- fingerprints
@@ -298,7 +429,10 @@ class _FrameSink:
     frames (its frame is dropped, counted by reason), as is one of more bytes than any image of
     its size holds (``max_image_bytes``: validate would refuse the store)."""
 
-    def __init__(self, profile: Profile, store: ImageWriter) -> None:
+    def __init__(
+        self, profile: Profile, store: ImageWriter, keep: Callable[[int], bool] | None = None
+    ) -> None:
+        self.keep = keep  # of a frame's log time: whether it is in the time window
         self.cams = profile.camera_names
         self.sync = FrameSynchronizer(
             self.cams, profile.sync.tolerance_ns, profile.sync.reorder_window_ns
@@ -337,6 +471,8 @@ class _FrameSink:
         self.store.close()
 
     def _emit(self, fr: Frame) -> None:
+        if self.keep is not None and not self.keep(fr.log_ns):
+            return
         self.store.append(
             {c: fr.msgs[c].data for c in self.cams}, {c: fr.msgs[c].stamp_ns for c in self.cams}
         )
@@ -365,20 +501,48 @@ def _open_options(job: Job, opt: ConvertOptions) -> OpenOptions:
         calibration=opt.calibration,
         max_chunk_bytes=opt.max_chunk_mb << 20,
         tree_root=Path(job.tree_root) if job.tree_root else None,
+        exclude_topics=frozenset(opt.exclude_topics),
     )
 
 
-def convert_job(job: Job, root: str | Path, opt: ConvertOptions) -> SequenceSummary:
-    """Convert one planned source into ``root/<job.name>``. Raises ``ZjhvoError`` on failure."""
+def _open(kind: SourceKind, job: Job, profile: Profile, opt: ConvertOptions) -> sources.Source:
+    """Open the job's source; a recording with ``opt.exclude_topics`` never lists or reads them."""
+    src = Path(job.path)
+    if opt.exclude_topics and kind.profile_kind != "bag":
+        raise ProfileError(
+            f"--exclude-topic: the source kind {kind.name!r} cannot leave topics out",
+            path=src,
+            hint="leave out --exclude-topic for it",
+        )
+    return kind.open(src, profile, _open_options(job, opt))
+
+
+def convert_job(
+    job: Job, root: str | Path, opt: ConvertOptions, label: str | None = None
+) -> SequenceSummary:
+    """Convert one planned source into ``root/<job.name>``. Raises ``ZjhvoError`` on failure.
+    ``label``: its progress bar's text (default: the sequence name)."""
     t_start = time.perf_counter()
     root = Path(root)
     src = Path(job.path)
     profile = Profile.from_dict(job.profile)
     kind = sources.kind_named(job.kind)
-    with kind.open(src, profile, _open_options(job, opt)) as source:
+    with _open(kind, job, profile, opt) as source:
         files = source.files()
         skip, prev = (False, None) if opt.overwrite else _already_done(root, job.name, files, src)
         if prev is not None:
+            was = {k: prev.source.get("window", {}).get(k) for k in ("start_s", "end_s")}
+            if skip and (
+                was != _window_of(opt)
+                or list(prev.source.get("excluded_topics", [])) != list(opt.exclude_topics)
+            ):
+                raise ZjhvoError(
+                    "a sequence of this name exists, converted from this source with another "
+                    f"time window or excluded topics (then: {was}, excluded "
+                    f"{prev.source.get('excluded_topics', [])})",
+                    path=root / job.name,
+                    hint="pass --overwrite to replace it, or convert into another root",
+                )
             if skip:
                 return SequenceSummary(
                     job.name,
@@ -400,7 +564,7 @@ def convert_job(job: Job, root: str | Path, opt: ConvertOptions) -> SequenceSumm
         try:
             if hasher:
                 hasher.start()
-            doc = _convert_source(source, job, profile, opt, draft, files)
+            doc = _convert_source(source, job, profile, opt, draft, files, label=label)
             if hasher:
                 hasher.join()
                 if hasher.error:
@@ -437,28 +601,46 @@ def _convert_source(
     opt: ConvertOptions,
     draft: SequenceDraft,
     files: list[Path],
+    label: str | None = None,
 ) -> dict[str, Any]:
-    """Stream the source's images into frames, then write its poses and calibration."""
+    """Stream the source's images into frames (those in the time window of ``opt``), then
+    write its poses and calibration."""
     src = Path(job.path)
     store = ImageWriter(draft.dir / layout.IMAGES, profile.camera_names)
-    sink = _FrameSink(profile, store)
+    window = _Window(opt, _recording_start_ns(source)) if opt.crops else None
+    sink = _FrameSink(profile, store, None if window is None else window.keeps)
     bar = tqdm(
-        desc=job.name,
+        desc=label or job.name,
         total=source.progress_total(),
         unit="msg",
         disable=not opt.progress,
-        leave=False,
+        leave=True,
         mininterval=0.5,
     )
     try:
         for im in source.images():
             bar.update()
+            if window is not None and window.base_ns is None:
+                window.base_ns = im.log_ns
             sink.push(im)
         sink.finish()
+        if bar.total is not None and bar.n < bar.total:
+            # the total counts every message read (poses, tf, camera info), the bar the images:
+            # the stream is read to its end, so the bar ends at 100 %
+            bar.update(bar.total - bar.n)
     finally:
         bar.close()
         store.abandon()  # a no-op after finish; failed mid-stream: the draft is discarded
+    if window is not None and not sink.t_ns and window.dropped:
+        raise SourceError(
+            f"no frame in the time window {_window_text(opt)} (its {window.dropped} frames lie "
+            f"{window.first_s:.3f} s to {window.last_s:.3f} s after the recording's start)",
+            path=src,
+            hint="choose --start and --end inside that span",
+        )
     poses = source.localisation()
+    if window is not None:
+        poses = window.poses(poses, sink)
     rig = source.calibration(dict(sink.first_size))
     rep = source.report()
     doc = _base_doc(job, profile, rep.kind)
@@ -472,9 +654,80 @@ def _convert_source(
                 digests[rel] = layout.sha256_file(f)
         doc["source"]["sha256"] = _tree_digest(digests)
     doc["source"].update(extra)
+    if window is not None:
+        doc["source"]["window"] = {
+            **_window_of(opt),
+            "start_ns": window.base_ns,
+            "frames_outside": window.dropped,
+        }
+    if opt.exclude_topics:
+        doc["source"]["excluded_topics"] = list(opt.exclude_topics)
     doc["topics"] = rep.topics
     doc["recovery"] = rep.recovery
     return _finish(doc, draft, sink, poses, rig, profile, src, rep.counts, rep.warnings)
+
+
+def _window_text(opt: ConvertOptions) -> str:
+    a = "the start" if opt.start_s is None else f"{opt.start_s:g} s"
+    b = "the end" if opt.end_s is None else f"{opt.end_s:g} s"
+    return f"{a} .. {b}"
+
+
+def _window_of(opt: ConvertOptions) -> dict[str, float | None]:
+    return {"start_s": opt.start_s, "end_s": opt.end_s}
+
+
+def _recording_start_ns(source: sources.Source) -> int | None:
+    """The first log time of a recording, from its index or summary (``None``: not known
+    before reading; the first image's log time is used)."""
+    reader = getattr(source, "reader", None)
+    span = getattr(reader, "log_span", None)
+    if span is None:
+        return None
+    got = span()
+    return None if got is None else int(got[0])
+
+
+class _Window:
+    """The time window of ``--start`` / ``--end``: seconds after the recording's start (its
+    first log time, else its first image's), on the frames' log (receive) times, as ``ros2 bag``
+    and ``mcap`` tools count them. Frames are cut after synchronisation, so a window's edge
+    never leaves an incomplete frame."""
+
+    def __init__(self, opt: ConvertOptions, start_ns: int | None) -> None:
+        self.opt = opt
+        self.base_ns = start_ns
+        self.dropped = 0
+        self.first_s = math.inf  # the span of the frames seen, seconds after the start
+        self.last_s = -math.inf
+
+    def keeps(self, log_ns: int) -> bool:
+        """Whether a frame of this log time is in the window (``dropped`` counts those not)."""
+        t_s = (log_ns - (self.base_ns if self.base_ns is not None else log_ns)) / 1e9
+        self.first_s, self.last_s = min(self.first_s, t_s), max(self.last_s, t_s)
+        keep = (self.opt.start_s is None or t_s >= self.opt.start_s) and (
+            self.opt.end_s is None or t_s <= self.opt.end_s
+        )
+        self.dropped += not keep
+        return keep
+
+    def poses(self, stream: PoseStream, sink: _FrameSink) -> PoseStream:
+        """The samples that reach the kept frames: those inside their span, and one either
+        side (so every kept frame interpolates as it would in the whole recording)."""
+        if not sink.t_ns or not stream.t_ns:
+            return stream
+        t = np.asarray(stream.t_ns, np.int64)
+        order = np.argsort(t, kind="stable")
+        ts = t[order]
+        lo = max(int(np.searchsorted(ts, min(sink.t_ns), "left")) - 1, 0)
+        hi = min(int(np.searchsorted(ts, max(sink.t_ns), "right")) + 1, ts.size)
+        keep = sorted(order[lo:hi].tolist())
+        return replace(
+            stream,
+            t_ns=[stream.t_ns[k] for k in keep],
+            xyz=[stream.xyz[k] for k in keep],
+            q=[stream.q[k] for k in keep],
+        )
 
 
 def _base_doc(job: Job, profile: Profile, kind: str) -> dict[str, Any]:
@@ -583,10 +836,13 @@ def _finish(
 
 
 # ------------------------------------------------------------------------------ all sources
-def _run_job(args: tuple[Job, str, ConvertOptions]) -> SequenceSummary:
-    job, root, opt = args
+def _run_job(
+    args: tuple[Job, str, ConvertOptions] | tuple[Job, str, ConvertOptions, str | None],
+) -> SequenceSummary:
+    job, root, opt = args[:3]
+    label = args[3] if len(args) > 3 else None
     try:
-        return convert_job(job, root, opt)
+        return convert_job(job, root, opt, label)
     except ZjhvoError as err:
         return SequenceSummary(job.name, job.path, "failed", error=str(err), exception=err)
     except Exception as err:  # one bad recording never stops the others
@@ -602,20 +858,23 @@ def _run_job(args: tuple[Job, str, ConvertOptions]) -> SequenceSummary:
 
 
 def convert(
-    sources: Iterable[str | Path],
+    sources: Sources,
     root: str | Path,
     options: ConvertOptions | None = None,
     on_done: Callable[[SequenceSummary], None] | None = None,
 ) -> list[SequenceSummary]:
-    """Convert every source into ``root``; returns one summary per sequence (failures included,
-    each with its ``exception``; ``options.strict`` raises the first instead).
+    """Convert every source into ``root`` (one path, ``str`` or ``Path``, is one source);
+    returns one summary per sequence (failures included, each with its ``exception``;
+    ``options.strict`` raises the first instead).
 
     The root manifest lists every complete sequence and is rewritten atomically after each one,
     under a lock on the root, so concurrent converts into one root keep each other's sequences.
+    With ``options.progress``, a bar per file (``file k/N name``, ending at 100 %) and, for
+    several files, one over the files.
     """
     opt = options or ConvertOptions()
     root = Path(root).expanduser()
-    jobs = plan(list(sources), opt)
+    jobs = plan(sources, opt)
     existed = root.exists()
     had_manifest = (root / layout.MANIFEST).exists() or (
         existed and root.is_dir() and bool(layout.sequence_dirs(root))
@@ -636,10 +895,19 @@ def convert(
         if opt.strict and s.exception is not None:
             raise s.exception
 
+    n = len(jobs)
     try:
-        if opt.jobs <= 1 or len(jobs) <= 1:
-            for j in jobs:
-                done(_run_job((j, str(root), opt)))
+        if opt.jobs <= 1 or n <= 1:
+            files = tqdm(
+                total=n, desc="files", unit="file", disable=not opt.progress or n < 2, leave=True
+            )
+            try:
+                for k, j in enumerate(jobs, 1):
+                    files.set_postfix_str(j.name, refresh=False)
+                    done(_run_job((j, str(root), opt, f"file {k}/{n} {j.name}")))
+                    files.update()
+            finally:
+                files.close()
         else:
             _run_parallel(jobs, root, opt, done)
     finally:
@@ -660,7 +928,11 @@ def _run_parallel(
         futs = {ex.submit(_run_job, (j, str(root), sub)): j for j in jobs}
         try:
             for f in tqdm(
-                as_completed(futs), total=len(futs), desc="sequences", disable=not opt.progress
+                as_completed(futs),
+                total=len(futs),
+                desc="files",
+                unit="file",
+                disable=not opt.progress,
             ):
                 try:
                     s = f.result()

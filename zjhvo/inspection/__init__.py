@@ -14,9 +14,9 @@ sampled), so inspecting an indexed recording of any size reads its index and a f
 
 from __future__ import annotations
 
-from collections.abc import Iterable
 from pathlib import Path
 
+from ..conversion.paths import Sources, source_paths
 from ..errors import SourceError
 from ..profiles import Profile
 from ..sources import find_published
@@ -30,10 +30,11 @@ from .report import format_text, write_profile
 from .tree import find_image_trees, inspect_tree
 
 
-def inspect(paths: Iterable[str | Path], max_chunk_mb: int = 256) -> list[Inspection]:
-    """Inspect every source under ``paths`` (recordings, bag folders, trees, folders of them)."""
+def inspect(paths: Sources, max_chunk_mb: int = 256) -> list[Inspection]:
+    """Inspect every source under ``paths`` (recordings, bag folders, trees, folders of them);
+    one path (``str`` or ``Path``) is one source."""
     out = []
-    for src in paths:
+    for src in source_paths(paths):
         p = Path(src).expanduser()
         check_source_path(p)
         found = _sources(p)

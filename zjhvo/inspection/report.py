@@ -6,7 +6,7 @@ from pathlib import Path
 from typing import Any
 
 from ..read.base import clean_name
-from .model import Inspection
+from .model import Inspection, iso_utc
 
 MAX_LINE = 4000  # characters of one report line; two cut names and a sample fit
 
@@ -22,7 +22,17 @@ def format_text(insp: Inspection) -> str:
     ]
     if insp.span_ns:
         a, b = insp.span_ns
-        lines.append(f"duration:  {(b - a) / 1e9:.3f} s  ({a} .. {b} ns)")
+        lines.append(f"duration:  {(b - a) / 1e9:.3f} s")
+        lines.append(f"start:     {_when(a)}")
+        lines.append(f"end:       {_when(b)}")
+    n_msgs = insp.messages
+    files = bool(insp.topics) and all(t.definition == "file" for t in insp.topics)
+    what = "images" if files else "messages"
+    known = sum(t.count or 0 for t in insp.topics)
+    total = str(n_msgs) if n_msgs is not None else f">= {known} (some topics are not counted)"
+    k = len(insp.topics)
+    unit = ("folder" if files else "topic") + "s" * (k != 1)
+    lines.append(f"{what + ':':<10} {total}  ({k} {unit})")
     lines.append("topics:")
     w = max((len(t.topic) for t in insp.topics), default=5)
     tw = max((len(t.msgtype) for t in insp.topics), default=4)
@@ -45,7 +55,7 @@ def format_text(insp: Inspection) -> str:
     for n in insp.notes:
         lines.append(f"note: {n}")
     lines.append("proposed profile:")
-    text = yaml.safe_dump(insp.profile.to_dict(), sort_keys=False)
+    text = yaml.safe_dump(insp.profile_dict(), sort_keys=False)
     lines += ["  " + ln for ln in text.splitlines()]
     # names and samples come from the recording (frame ids, topics, tf names): escaped, so no
     # newline or terminal escape in them reaches the terminal, and megabyte names are cut (the
@@ -68,6 +78,16 @@ def _sample_text(s: dict[str, Any]) -> str:
     return ""
 
 
+def _when(t_ns: int) -> str:
+    """``2023-11-14T22:13:20.000000000Z  (1700000000.000000000)``, as ``mcap info`` shows a
+    stamp; a relative stamp (before 2000, e.g. KITTI's times.txt) as seconds."""
+    sec, ns = divmod(int(t_ns), 10**9)
+    date = iso_utc(t_ns)
+    if date is None:
+        return f"{sec}.{ns:09d} s (relative stamps, not a date)"
+    return f"{date}  ({sec}.{ns:09d})"
+
+
 def _mb(n: int) -> str:
     return f"{n / 1e6:.1f} MB"
 
@@ -81,5 +101,5 @@ def write_profile(insp: Inspection, path: str | Path) -> Path:
     p = Path(path)
     head = f"# proposed by zjhvo inspect from {insp.path}\n"
     head += "".join(f"# note: {n}\n" for n in insp.notes)
-    atomic_write_text(p, head + yaml.safe_dump(insp.profile.to_dict(), sort_keys=False))
+    atomic_write_text(p, head + yaml.safe_dump(insp.profile_dict(), sort_keys=False), mkdir=True)
     return p

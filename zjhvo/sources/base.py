@@ -140,6 +140,8 @@ class OpenOptions:
     calibration: str | None = None  # a calibration file that overrides the profile's
     max_chunk_bytes: int = 256 << 20
     tree_root: Path | None = None  # the folder a tree source was found under (for calibration)
+    #: topics of a recording that are neither listed nor read (``--exclude-topic``)
+    exclude_topics: frozenset[str] = frozenset()
 
 
 def check_source_path(path: Path) -> None:

@@ -151,6 +151,7 @@ class KittiSource(PublishedSource):
             self.plans[cam.name] = ImagePlan(cam)
         stop = options.tree_root or self.path
         self.pose_file = search_up(self.path.parent, stop, [f"poses/{self.seq}.txt"])
+        self.widen_tree([self.pose_file])  # dataset/poses/ beside a sequence given itself
         if self.pose_file is not None:
             self.add_file(self.pose_file, MAX_POSE_FILE_BYTES, "pose file")
         self.topics = {

@@ -170,11 +170,15 @@ class OxfordSource(PublishedSource):
         self.ins_file = self.add_file(
             self.path / "gps" / "ins.csv", MAX_POSE_FILE_BYTES, "INS file"
         )
-        stop = options.tree_root or self.path
-        self.models = search_up(self.path, stop, ["models", "robotcar-dataset-sdk/models"])
-        self.extrinsics = search_up(
-            self.path, stop, ["extrinsics", "robotcar-dataset-sdk/extrinsics"]
-        )
+        # the SDK's folders: in the run folder or above it, up to the folder the run was found
+        # in; a run given itself (``zjhvo convert oxford/<run>``) has them beside it, in its
+        # parent or above (as KITTI's poses/ are searched)
+        given = self.given_itself
+        start = self.path.absolute() if given else self.path
+        stop = Path(start.anchor) if given else options.tree_root
+        self.models = search_up(start, stop, ["models", "robotcar-dataset-sdk/models"])
+        self.extrinsics = search_up(start, stop, ["extrinsics", "robotcar-dataset-sdk/extrinsics"])
+        self.widen_tree([self.models, self.extrinsics])  # the SDK beside a run given itself
         self.ins_extrinsics = self._sdk(self.extrinsics, "ins.txt", "extrinsics")
         self.model: dict[str, tuple[np.ndarray, np.ndarray, str]] = {}
         missing = 0
@@ -240,7 +244,7 @@ class OxfordSource(PublishedSource):
         if p is None or not os.path.lexists(p):
             raise CalibrationError(
                 f"the RobotCar SDK's {what} {name} was not found (looked for models/ and "
-                "extrinsics/ in the run folder and above it)",
+                "extrinsics/ in the run folder and the folders above it)",
                 path=self.path,
                 hint="put the SDK's models/ and extrinsics/ folders beside the runs, or pass "
                 "--calibration FILE",

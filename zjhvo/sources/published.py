@@ -275,8 +275,21 @@ class PublishedSource(ClosingSource):
     @property
     def tree(self) -> Path:
         """The folder the source was found under (files searched above the dataset folder, such
-        as KITTI's poses or the SDK's models, must lie in it)."""
-        return self.options.tree_root or self.path
+        as KITTI's poses or the SDK's models, must lie in it); for a dataset folder given itself,
+        the folder that holds it and the files found above it (``widen_tree``)."""
+        return getattr(self, "_wide_tree", None) or self.options.tree_root or self.path
+
+    @property
+    def given_itself(self) -> bool:
+        """Whether the dataset folder was named itself, not found under a folder named."""
+        return self.options.tree_root is None or Path(self.options.tree_root) == self.path
+
+    def widen_tree(self, found: Iterable[Path | None]) -> None:
+        """For a dataset folder given itself: the files ``found`` above it (searched in its
+        parents) belong to the tree read, which becomes the folder holding them and it."""
+        near = [Path(f).absolute() for f in found if f is not None]
+        if self.given_itself and near:
+            self._wide_tree = Path(os.path.commonpath([self.path.absolute(), *near]))
 
     def inside(self, p: Path) -> Path:
         """``p`` itself, refused when it is a link that leads out of the dataset folder."""

@@ -143,7 +143,10 @@ class RecordingSource(ClosingSource):
                 f"sequence: {names}"
             )
             log.warning("%s: %s", self.path, self.warnings[-1])
-        self._check_topics(self.reader.topics())
+        topics = self.reader.topics()
+        if topics is not None and options.exclude_topics:
+            topics = {t: v for t, v in topics.items() if t not in options.exclude_topics}
+        self._check_topics(topics)
 
     def close(self) -> None:
         if hasattr(self.reader, "close"):
@@ -189,7 +192,7 @@ class RecordingSource(ClosingSource):
             want.add(self.profile.localisation.tf_topic)
         if self.calib_file is None:
             want |= set(self.info_topic)
-        return want
+        return want - self.options.exclude_topics
 
     def _registry(self, encoding: str) -> TypeRegistry:
         reg = self._registries.get(encoding)
@@ -204,8 +207,9 @@ class RecordingSource(ClosingSource):
 
     # -------------------------------------------------------------------------- stream
     def progress_total(self) -> int | None:
-        """How many items ``images`` will read, when the recording says (for progress bars)."""
-        return self.reader.message_count(self._wanted())
+        """How many items ``images`` will yield (the image messages), when the recording says
+        (for progress bars)."""
+        return self.reader.message_count(set(self.img_topic))
 
     def images(self) -> Iterator[CameraImage]:
         try:
