@@ -115,6 +115,22 @@ def test_start_end_crop_the_frames(recs, tmp_path) -> None:
     assert r.exit_code == 2 and "--end" in r.stderr and not (tmp_path / "o3").exists()
 
 
+def test_a_window_on_a_recording_without_an_index_counts_from_its_first_frame(tmp_path) -> None:
+    """A cut ROS1 bag is read by scanning: no log span is known up front."""
+    import dataclasses
+
+    src = synthesize(
+        tmp_path / "cut.bag", "ros1", dataclasses.replace(RIG, duration_s=2.0, chunk_kb=64)
+    ).path
+    data = src.read_bytes()
+    src.write_bytes(data[: len(data) * 9 // 10])  # cut off: its index is gone, the chunks scanned
+    whole = json.loads(run("convert", src, "-o", tmp_path / "a", "--json").stdout)
+    r = run("convert", src, "-o", tmp_path / "b", "--start", "0.3", "--json")
+    assert r.exit_code == 0, r.output
+    n, cut = whole["sequences"][0]["frames"], json.loads(r.stdout)["sequences"][0]["frames"]
+    assert 0 < cut < n  # the frames of the first 0.3 s left out, the rest kept
+
+
 def test_exclude_topic_is_never_read(recs, tmp_path) -> None:
     r = run("convert", recs[0], "-o", tmp_path / "a", "--exclude-topic", "/localization")
     assert r.exit_code == 1 and "localisation topic is missing" in r.stderr

@@ -625,8 +625,8 @@ def _convert_source(
             sink.push(im)
         sink.finish()
         if bar.total is not None and bar.n < bar.total:
-            # the total counts every message read (poses, tf, camera info), the bar the images:
-            # the stream is read to its end, so the bar ends at 100 %
+            # the recording's count of image messages can exceed what is read (corrupt or
+            # skipped records): the stream is read to its end, so the bar ends at 100 %
             bar.update(bar.total - bar.n)
     finally:
         bar.close()
