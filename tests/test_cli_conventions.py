@@ -56,6 +56,8 @@ def test_convert_shows_file_k_of_n_and_each_bar_ends_at_100(recs, tmp_path) -> N
         lines = [ln for ln in re.split(r"[\r\n]", err) if f"file {k}/2 {name}" in ln]
         assert lines, err
         assert "100%" in lines[-1], lines[-1]  # the file's bar's last state: complete
+        # counted in images from the start (1 s at 15 Hz, 4 cameras): no jump at the end
+        assert "0/60 " in lines[0] and "60/60 " in lines[-1], (lines[0], lines[-1])
 
 
 @pytest.mark.parametrize("where", ["before", "after"])
@@ -147,6 +149,9 @@ def test_exclude_topic_is_never_read(recs, tmp_path) -> None:
         "/cam_left/image_raw/compressed",
     )
     assert r.exit_code == 2 and "camera cam_left is read from this topic" in r.stderr
+    # an excluded topic is not read even where the profile reads it: no camera info for cam_left
+    r = run("convert", recs[0], "-o", tmp_path / "d", "--exclude-topic", "/cam_left/camera_info")
+    assert r.exit_code == 1 and "no CameraInfo message for camera cam_left" in r.stderr
     write_kitti(tmp_path / "k", n=5)
     r = run("convert", tmp_path / "k" / "dataset", "-o", tmp_path / "d", "--exclude-topic", "/tf")
     assert r.exit_code == 2 and "--exclude-topic is for recordings" in r.stderr

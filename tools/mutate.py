@@ -883,6 +883,63 @@ MUTANTS = [
         '    return "\\n".join(lines)',
         "tests/test_untrusted_names.py tests/test_untrusted_recordings.py",
     ),
+    # issue 23: the newcomer list
+    Mutant(
+        "one int size is not square",
+        "zjhvo/datasets/common.py",
+        "    hw = (size, size) if isinstance(size, int) else tuple(size)",
+        "    hw = (size, 2 * size) if isinstance(size, int) else tuple(size)",
+        "tests/test_api_traps.py",
+    ),
+    Mutant(
+        "unmet p_high silent",
+        "zjhvo/datasets/pairs.py",
+        "        if self.p_high > 0 and share < self.p_high - 0.05:",
+        "        if False:",
+        "tests/test_api_traps.py",
+    ),
+    Mutant(
+        "negative frames not from the end",
+        "zjhvo/layout/root.py",
+        "        return r.read(cam, frame + len(self) if -len(self) <= frame < 0 else frame)",
+        "        return r.read(cam, frame)",
+        "tests/test_api_traps.py",
+    ),
+    Mutant(
+        "window end exclusive of its last frame",
+        "zjhvo/conversion/convert.py",
+        "            self.opt.end_s is None or t_s <= self.opt.end_s",
+        "            self.opt.end_s is None or t_s < self.opt.end_s - 0.5",
+        "tests/test_cli_conventions.py",
+    ),
+    Mutant(
+        "excluded topics still read",
+        "zjhvo/sources/recording.py",
+        "        return want - self.options.exclude_topics",
+        "        return want",
+        "tests/test_cli_conventions.py",
+    ),
+    Mutant(
+        "a path is its characters",
+        "zjhvo/conversion/paths.py",
+        "        return [Path(paths)]",
+        "        return [Path(c) for c in str(paths)]",
+        "tests/test_cli_conventions.py",
+    ),
+    Mutant(
+        "a sequence given itself keeps a narrow tree",
+        "zjhvo/sources/published.py",
+        "        if self.given_itself and near:",
+        "        if False:",
+        "tests/test_cli_conventions.py",
+    ),
+    Mutant(
+        "progress counts every topic",
+        "zjhvo/sources/recording.py",
+        "        return self.reader.message_count(set(self.img_topic))",
+        "        return self.reader.message_count(self._wanted())",
+        "tests/test_cli_conventions.py",
+    ),
 ]
 
 
