@@ -940,6 +940,28 @@ MUTANTS = [
         "        return self.reader.message_count(self._wanted())",
         "tests/test_cli_conventions.py",
     ),
+    # issue 23: pictures
+    Mutant(
+        "wrong poses pass the preview",
+        "zjhvo/flow/verdict.py",
+        "    if nudge is not None and nudge.ratio >= NUDGE_RATIO:",
+        "    if nudge is not None and nudge.ratio >= 10 * NUDGE_RATIO:",
+        "tests/test_pictures.py",
+    ),
+    Mutant(
+        "unresolved cells scored",
+        "zjhvo/flow/ipm.py",
+        "    resolved = pixels_per_cell(cam, grid, region) >= MIN_PIXELS_PER_CELL",
+        "    resolved = pixels_per_cell(cam, grid, region) >= 0.0",
+        "tests/test_pictures.py",
+    ),
+    Mutant(
+        "stale previews kept",
+        "zjhvo/flow/export.py",
+        "        if m and int(m.group(1)) >= keep and (p.is_file() or p.is_symlink()):",
+        "        if False:",
+        "tests/test_pictures.py",
+    ),
 ]
 
 

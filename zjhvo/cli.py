@@ -900,9 +900,8 @@ def render_flow_cmd(
         return
     click.echo(f"wrote {res['pairs']} pairs to {res['output']} ({_fmt_bytes(res['bytes'])})")
     for c in res["checks"]:
-        click.secho(
-            f"preview: {c['preview']}: {c['verdict']}", fg=None if c["passed"] else "yellow"
-        )
+        colour = {"pass": None, "coarse": "cyan"}.get(c.get("status", ""), "yellow")
+        click.secho(f"preview: {c['preview']}: {c['verdict']}", fg=colour)
 
 
 @main.command("eval")

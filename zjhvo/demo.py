@@ -7,12 +7,15 @@ import shutil
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from .errors import OutputError
 from .layout import save_figure
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 _SUFFIX = {
     "ros1": ".bag",
@@ -111,7 +114,7 @@ def _later_steps(root: Path, echo: Callable[[str], Any]) -> dict[str, Any]:
     except ImportError:
         return out
     echo("[4/6] building pairs (stride 8, +-60 s, 4 m, high 15-45 deg)")
-    summ = build_pairs(root, options=PairOptions(), progress=False, plots=False)
+    summ = build_pairs(root, options=PairOptions(), progress=False)  # with pairs_stats.png
     for s in summ:
         echo(
             f"      {s.sequence}: {s.anchors} anchors, {s.pairs_high} high + {s.pairs_standard} standard pairs"
@@ -125,13 +128,14 @@ def _later_steps(root: Path, echo: Callable[[str], Any]) -> dict[str, Any]:
     echo("[5/6] one training batch from PairDataset (flow rendered on the fly)")
     import torch
 
+    grid, region = BevGrid(size=64, resolution_m=0.1), "front"
     ds = PairDataset(
         root,
         split=None,
         cameras=("cam_front_left",),
         size=(180, 288),
-        grid=BevGrid(size=64, resolution_m=0.1),
-        region="front",
+        grid=grid,
+        region=region,
         flow_camera="cam_front_left",
         seed=0,
     )
@@ -142,11 +146,19 @@ def _later_steps(root: Path, echo: Callable[[str], Any]) -> dict[str, Any]:
     for k, v in batch.items():
         if hasattr(v, "shape"):
             echo(f"      {k:10s} {tuple(v.shape)} {str(v.dtype).replace('torch.', '')}")
-    out["batch"] = batch
+    out.update(batch=batch, grid=grid, region=region)
     return out
 
 
 def _picture(root: Path, png: Path, extra: dict[str, Any]) -> None:
+    """``demo_figure`` saved to ``png``."""
+    save_figure(demo_figure(root, extra), png, dpi=90)
+
+
+def demo_figure(root: Path, extra: dict[str, Any]) -> Figure:
+    """The figure of ``demo.png`` (not saved): the four cameras at frame N/3, the path in the map
+    (metres, equal axes), and with a batch in ``extra`` (``batch``, ``grid``, ``region``) the BEV
+    flow of its first pair (axes in metres, ego marker, colour-wheel legend) and its image."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -155,8 +167,7 @@ def _picture(root: Path, png: Path, extra: dict[str, Any]) -> None:
     from .layout.root import Root
 
     seq = next(iter(Root(root)))
-    n = len(seq)
-    k = n // 3
+    k = len(seq) // 3
     batch = extra.get("batch")
     ncols = 4 if batch is not None else 3
     fig = plt.figure(figsize=(4.2 * ncols, 6.4))
@@ -165,7 +176,20 @@ def _picture(root: Path, png: Path, extra: dict[str, Any]) -> None:
         ax.imshow(seq.image(cam, k))
         ax.set_title(f"{cam}, frame {k}", fontsize=9)
         ax.axis("off")
-    ax = fig.add_subplot(1, ncols, 3)
+    _path_panel(fig.add_subplot(1, ncols, 3), seq, k)
+    if batch is not None:
+        _flow_panel(fig.add_subplot(2, ncols, ncols), batch, extra["grid"], extra["region"])
+        ax = fig.add_subplot(2, ncols, 2 * ncols)
+        img = batch["images"][0, 0, 0].permute(1, 2, 0).numpy()
+        ax.imshow(img if img.dtype == np.uint8 else np.clip(img, 0, 1))
+        ax.set_title("batch: frame i, cam_front_left (resized)", fontsize=9)
+        ax.axis("off")
+    fig.tight_layout()
+    return fig
+
+
+def _path_panel(ax: Any, seq: Any, k: int) -> None:
+    """The path in the map (metres, equal axes) with frame ``k`` and its heading in red."""
     f = seq.frames
     ax.plot(f["x"], f["y"], "-", lw=1.2, color="tab:blue")
     ax.plot(f["x"][k], f["y"][k], "o", color="tab:red")
@@ -183,23 +207,20 @@ def _picture(root: Path, png: Path, extra: dict[str, Any]) -> None:
     ax.set_title(f"{seq.name}: path in map ({seq.info.path_length_m:.1f} m)", fontsize=9)
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    if batch is not None:
-        from .flow.viz import flow_to_rgb
 
-        ax = fig.add_subplot(2, ncols, ncols)
-        fl = batch["flow"][0].numpy()
-        ax.imshow(flow_to_rgb(fl, batch["flow_valid"][0].numpy()))
-        p3 = batch["pose3"][0].numpy()
-        ax.set_title(
-            f"BEV flow of pair ({int(batch['i'][0])}, {int(batch['j'][0])})\n"
-            f"tx={p3[0]:.2f} m ty={p3[1]:.2f} m yaw={np.degrees(p3[2]):.1f} deg",
-            fontsize=9,
-        )
-        ax.axis("off")
-        ax = fig.add_subplot(2, ncols, 2 * ncols)
-        img = batch["images"][0, 0, 0].permute(1, 2, 0).numpy()
-        ax.imshow(img if img.dtype == np.uint8 else np.clip(img, 0, 1))
-        ax.set_title("batch: frame i, cam_front_left (resized)", fontsize=9)
-        ax.axis("off")
-    fig.tight_layout()
-    save_figure(fig, png, dpi=90)
+
+def _flow_panel(ax: Any, batch: dict[str, Any], grid: Any, region: str) -> None:
+    """The batch's first BEV flow ``(2, h, w)`` on ``grid``/``region``: colour wheel with its
+    legend, axes in metres, the ego marker."""
+    from .flow.viz import draw_flow
+
+    draw_flow(
+        ax, batch["flow"][0].numpy(), batch["flow_valid"][0].numpy(), grid, region, fontsize=7
+    )
+    p3 = batch["pose3"][0].numpy()
+    ax.set_title(
+        f"BEV flow of pair ({int(batch['i'][0])}, {int(batch['j'][0])}), "
+        f"{grid.resolution_m:g} m cells\n"
+        f"tx={p3[0]:.2f} m ty={p3[1]:.2f} m yaw={np.degrees(p3[2]):.1f} deg; black: invalid",
+        fontsize=8,
+    )

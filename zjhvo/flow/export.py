@@ -3,7 +3,9 @@ plus PNG previews that show the photometric proof."""
 
 from __future__ import annotations
 
+import glob
 import logging
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -18,7 +20,9 @@ from ..pairs.index import load_pair_index
 from .grid import BevGrid
 
 if TYPE_CHECKING:
-    from .ipm import PhotometricCheck
+    from matplotlib.figure import Figure
+
+    from .verdict import FlowVerdict
 
 log = logging.getLogger(__name__)
 
@@ -131,7 +135,7 @@ def render_flow(
     reg = options.grid.region(options.region)
     if out.parent.is_dir():  # what a killed run of this command left
         remove_partial_files(
-            out.parent, [out.name, *(f"{out.stem}_preview_{k:03d}.png" for k in range(png))]
+            out.parent, [out.name, *(preview_name(out, k).name for k in range(png))]
         )
     with atomic_output(out, mkdir=True) as tmp, h5py.File(tmp, "w") as h:
         h.attrs.update(
@@ -178,19 +182,14 @@ def render_flow(
                 va[a:b] = v.numpy()
                 bar.update(b - a)
         bar.close()
+    remove_stale_previews(out, min(png, P))
     previews, checks = [], []
     for k in range(min(png, P)):
-        p, chk = preview_png(
-            ds,
-            seq_names[k],
-            int(ii[k]),
-            int(jj[k]),
-            options,
-            out.with_name(f"{out.stem}_preview_{k:03d}.png"),
+        p, verdict = preview_png(
+            ds, seq_names[k], int(ii[k]), int(jj[k]), options, preview_name(out, k)
         )
-        ok, why = chk.verdict()
-        if not ok:
-            log.info("%s: %s", p.name, why)
+        if not verdict.passed:
+            log.info("%s: %s", p.name, verdict.message)
         previews.append(str(p))
         checks.append(
             {
@@ -198,10 +197,12 @@ def render_flow(
                 "sequence": seq_names[k],
                 "i": int(ii[k]),
                 "j": int(jj[k]),
-                "passed": ok,
-                "verdict": why,
-                "ratios": chk.ratios(),
-                "cells": chk.cells,
+                "passed": verdict.passed,
+                "status": verdict.status,
+                "verdict": verdict.message,
+                "suggested_resolution_m": verdict.suggested_resolution_m,
+                "ratios": verdict.check.ratios(),
+                "cells": verdict.check.cells,
             }
         )
     return {
@@ -213,6 +214,101 @@ def render_flow(
     }
 
 
+def preview_figure(
+    ds: Root,
+    sequence: str,
+    i: int,
+    j: int,
+    options: FlowExportOptions,
+    camera: str | None = None,
+) -> tuple[Figure, FlowVerdict]:
+    """The preview of pair (i, j) of ``sequence``, not yet saved: both camera images, both BEV
+    warps (sky and cells behind the camera masked), the flow (colour wheel with its legend, axes
+    in metres, the ego marker) and |BEV_i - warp(BEV_j)| on the cells scored (with its colour
+    bar), the verdict (PASS, PASS at a finer grid, or FAIL: ``zjhvo.flow.verdict``) in the titles."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ..geometry import relative_pose
+    from .verdict import judge_flow
+    from .viz import draw_flow, label_bev_axes, region_extent_m, zoom_to
+
+    seq = ds[sequence]
+    cam = seq.calibration[camera or options.camera or seq.cameras[0]]
+    T = relative_pose(seq.T_map_ego[i], seq.T_map_ego[j])
+    if not np.all(np.isfinite(T)):
+        raise ZjhvoError(f"frame {i} or {j} has no pose", path=seq.dir)
+    img_i, img_j = seq.image(cam.name, i), seq.image(cam.name, j)
+    verdict, t = judge_flow(img_i, img_j, T, cam, options.grid, options.region)
+    grid, chk = options.grid, verdict.check
+    ext = region_extent_m(grid, options.region)
+    colour = {"pass": "green", "coarse": "darkorange"}.get(verdict.status, "red")
+    label = verdict.status.upper()
+    if verdict.status == "coarse":
+        label = f"PASS at {verdict.suggested_resolution_m:g} m (too coarse here)"
+    fig, ax = plt.subplots(2, 3, figsize=(14, 8.5))
+    for a, img, title in (
+        (ax[0, 0], img_i, f"{cam.name} frame i={i}"),
+        (ax[0, 1], img_j, f"frame j={j}"),
+    ):
+        a.imshow(img)
+        a.set_title(title)
+        a.axis("off")
+    yaw = np.degrees(np.arctan2(T[1, 0], T[0, 0]))
+    from .render import flow_mask
+
+    shown = (flow_mask(t["flow"], grid, options.region) & t["seen"]).numpy()
+    scored = t["valid"].numpy()
+    draw_flow(ax[0, 2], t["flow"].numpy(), shown, grid, options.region)
+    ax[0, 2].set_title(
+        f"BEV flow (tx={T[0, 3]:.2f} ty={T[1, 3]:.2f} m, yaw={yaw:.1f} deg), {grid.resolution_m:g} m cells\n"
+        "colour: direction on the wheel (+u right, +v down); black: not seen",
+        fontsize=9,
+    )
+    for a, key, title in (
+        (ax[1, 0], "bev_i", "BEV of frame i (IPM); yellow: cells scored"),
+        (ax[1, 1], "bev_j", "BEV of frame j (IPM)"),
+    ):
+        a.imshow(t[key].permute(1, 2, 0).numpy().astype(np.uint8), extent=ext, origin="upper")
+        a.set_title(title, fontsize=9)
+        label_bev_axes(a, grid)
+        if scored.any():  # the cells the verdict scores
+            a.contour(scored, [0.5], colors="yellow", linewidths=0.8, extent=ext, origin="upper")
+    im = ax[1, 2].imshow(
+        t["diff"].numpy(), cmap="magma", vmin=0, vmax=60, extent=ext, origin="upper"
+    )
+    label_bev_axes(ax[1, 2], grid)
+    zoom_to(ax[1, 2], scored, grid, options.region)
+    fig.colorbar(
+        im,
+        ax=ax[1, 2],
+        fraction=0.046,
+        pad=0.04,
+        label="|BEV_i - BEV_j(flow)| (0-255)",
+        extend="max",
+    )
+    rr = chk.ratios()
+    ax[1, 2].set_title(
+        f"{label}  residual {chk.true:.1f} on {chk.cells} cells\n"
+        f"zero x{rr['zero']:.1f}, inverted x{rr['inverted']:.1f}, swapped x{rr['swapped']:.1f}, "
+        f"mirrored x{rr['mirrored']:.1f}",
+        fontsize=9,
+        color=colour,
+    )
+    fig.suptitle(_wrap(verdict.message), fontsize=10, color=colour)
+    fig.tight_layout()
+    return fig, verdict
+
+
+def _wrap(text: str, width: int = 150) -> str:
+    """``text`` broken into lines of at most ``width`` characters (for a figure title)."""
+    import textwrap
+
+    return "\n".join(textwrap.wrap(text, width))
+
+
 def preview_png(
     ds: Root,
     sequence: str,
@@ -221,78 +317,28 @@ def preview_png(
     options: FlowExportOptions,
     path: Path,
     camera: str | None = None,
-) -> tuple[Path, PhotometricCheck]:
-    """Both camera images, both BEV warps (sky and cells behind the camera masked), the flow
-    (colour wheel with its legend, axes in metres, the ego marker) and |BEV_i - warp(BEV_j)|
-    with the photometric verdict (PASS or FAIL) in the title. Returns the path and the check."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from ..geometry import relative_pose
-    from .ipm import photometric_check
-    from .viz import flow_legend, flow_to_rgb
-
-    seq = ds[sequence]
-    cam = seq.calibration[camera or options.camera or seq.cameras[0]]
-    T = relative_pose(seq.T_map_ego[i], seq.T_map_ego[j])
-    if not np.all(np.isfinite(T)):
-        raise ZjhvoError(f"frame {i} or {j} has no pose", path=seq.dir)
-    chk, t = photometric_check(
-        seq.image(cam.name, i), seq.image(cam.name, j), T, cam, options.grid, options.region
-    )
-    ok, why = chk.verdict()
-    grid, reg = options.grid, options.grid.region(options.region)
-    r = grid.resolution_m
-    # region cell (a, b) -> metres: forward x = (o_y - v0 - b) r, lateral u axis in metres from the origin
-    ext = [
-        (reg.u0 - 0.5 - grid.o_x) * r,
-        (reg.u0 + reg.width - 0.5 - grid.o_x) * r,
-        (grid.o_y - reg.v0 - reg.height + 0.5) * r,
-        (grid.o_y - reg.v0 + 0.5) * r,
-    ]
-    side = "left" if grid.convention == "paper" else "right"
-    fig, ax = plt.subplots(2, 3, figsize=(14, 8.5))
-    ax[0, 0].imshow(seq.image(cam.name, i))
-    ax[0, 0].set_title(f"{cam.name} frame i={i}")
-    ax[0, 1].imshow(seq.image(cam.name, j))
-    ax[0, 1].set_title(f"frame j={j}")
-    yaw = np.degrees(np.arctan2(T[1, 0], T[0, 0]))
-    bev_panels = [
-        (
-            ax[0, 2],
-            flow_to_rgb(t["flow"].numpy(), t["valid"].numpy()),
-            f"BEV flow (tx={T[0, 3]:.2f} ty={T[1, 3]:.2f} m, yaw={yaw:.1f} deg)\n"
-            "colour: direction on the wheel (+u right, +v down), black: invalid",
-        ),
-        (ax[1, 0], t["bev_i"].permute(1, 2, 0).numpy().astype(np.uint8), "BEV of frame i (IPM)"),
-        (ax[1, 1], t["bev_j"].permute(1, 2, 0).numpy().astype(np.uint8), "BEV of frame j (IPM)"),
-    ]
-    for a, img, title in bev_panels:
-        a.imshow(img, extent=ext, origin="upper")
-        a.set_title(title, fontsize=9)
-        a.set_xlabel(f"metres, +u = robot's {side} ({grid.convention} grid)", fontsize=8)
-        a.set_ylabel("metres forward", fontsize=8)
-        a.plot(
-            [0], [0], marker="^", color="red", markersize=9, markeredgecolor="white"
-        )  # the ego origin
-    ins = ax[0, 2].inset_axes([0.78, 0.78, 0.2, 0.2])
-    ins.imshow(flow_legend(64))
-    ins.set_xticks([])
-    ins.set_yticks([])
-    ax[1, 2].imshow(t["diff"].numpy(), cmap="magma", vmin=0, vmax=60, extent=ext)
-    rr = chk.ratios()
-    ax[1, 2].set_title(
-        f"{'PASS' if ok else 'FAIL'}  |BEV_i - BEV_j(flow)| = {chk.true:.1f}\n"
-        f"zero x{rr['zero']:.1f}, inverted x{rr['inverted']:.1f}, swapped x{rr['swapped']:.1f}, "
-        f"mirrored x{rr['mirrored']:.1f}",
-        fontsize=9,
-        color="green" if ok else "red",
-    )
-    for a in (ax[0, 0], ax[0, 1]):
-        a.axis("off")
-    fig.suptitle(why, fontsize=10, color="green" if ok else "red")
-    fig.tight_layout()
+) -> tuple[Path, FlowVerdict]:
+    """``preview_figure`` saved to ``path`` (PNG); returns the path and the verdict."""
+    fig, verdict = preview_figure(ds, sequence, i, j, options, camera)
     save_figure(fig, path, dpi=80)
-    return path, chk
+    return path, verdict
+
+
+def preview_name(out: Path, k: int) -> Path:
+    """The ``k``-th preview beside the flow file ``out``: ``<stem>_preview_<kkk>.png``."""
+    return out.with_name(f"{out.stem}_preview_{k:03d}.png")
+
+
+def remove_stale_previews(out: Path, keep: int) -> list[Path]:
+    """Remove the previews of an earlier run beside ``out`` numbered ``keep`` and above (those
+    below are rewritten): a preview must describe the flow file beside it. Returns them."""
+    pattern = re.compile(re.escape(out.stem) + r"_preview_(\d{3,})\.png")
+    gone = []
+    for p in out.parent.glob(f"{glob.escape(out.stem)}_preview_*.png"):
+        m = pattern.fullmatch(p.name)
+        if m and int(m.group(1)) >= keep and (p.is_file() or p.is_symlink()):
+            p.unlink(missing_ok=True)
+            gone.append(p)
+    if gone:
+        log.info("removed %d preview(s) of an earlier run beside %s", len(gone), out.name)
+    return sorted(gone)

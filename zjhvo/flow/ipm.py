@@ -115,8 +115,10 @@ class PhotometricCheck:
         return {k: getattr(self, k) / max(self.true, 1e-9) for k in self.ALTERNATIVES}
 
     def verdict(self) -> tuple[bool, str]:
-        """``(passed, one line)``: PASS when the ground truth explains the images clearly better
-        than every alternative (finite ratios >= ``PASS_RATIO``); else FAIL, saying which wins."""
+        """``(passed, one line)`` of this one resolution: PASS when the ground truth explains the
+        images clearly better than every alternative (finite ratios >= ``PASS_RATIO``); else FAIL,
+        saying which wins. The previews' verdict is ``zjhvo.flow.verdict.judge_flow``, which also
+        tries finer grids and nearby poses before it calls a flow wrong."""
         if not self.cells or self.true != self.true:
             return (
                 False,
@@ -143,6 +145,72 @@ class PhotometricCheck:
         )
 
 
+def pixels_per_cell(
+    cam: CameraCalibration, grid: BevGrid, region: str | Region = "full"
+) -> torch.Tensor:
+    """``(h, w)`` float64: how many pixels of ``cam`` one cell spans in its shortest direction
+    (the smaller singular value of the Jacobian of ``H_img_bev`` at the cell; 0 where the cell is
+    behind the camera). Below ~0.5 one pixel covers several cells: the warp there only smears
+    the pixel along its ray (the far field, the horizon, the sky), so it says nothing at the
+    grid's scale about where the ground went."""
+    reg = grid.region(region)
+    H = bev_homography(cam, grid, reg)
+    b, a = np.mgrid[0 : reg.height, 0 : reg.width].astype(np.float64)
+    w = H[2, 0] * a + H[2, 1] * b + H[2, 2]
+    x = (H[0, 0] * a + H[0, 1] * b + H[0, 2]) / np.where(w == 0, 1.0, w)
+    y = (H[1, 0] * a + H[1, 1] * b + H[1, 2]) / np.where(w == 0, 1.0, w)
+    J = (
+        np.stack(
+            [
+                np.stack([H[0, 0] - x * H[2, 0], H[0, 1] - x * H[2, 1]], -1),
+                np.stack([H[1, 0] - y * H[2, 0], H[1, 1] - y * H[2, 1]], -1),
+            ],
+            -2,
+        )
+        / np.where(w == 0, 1.0, w)[..., None, None]
+    )
+    sv = np.linalg.svd(J, compute_uv=False)[..., -1]
+    return torch.as_tensor(np.where(w > 0, sv, 0.0))
+
+
+# cells where one pixel covers more than this many cells are not scored (see pixels_per_cell)
+MIN_PIXELS_PER_CELL = 0.5
+
+
+def bevs_to_score(
+    img_i: np.ndarray,
+    img_j: np.ndarray,
+    cam: CameraCalibration,
+    grid: BevGrid,
+    region: str | Region,
+    supersample: int,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """``(bev (2, 3, h, w) float, seen (h, w) bool, scored (h, w) bool)``: both images warped to
+    the BEV (0-255), the cells in the camera's view, and the cells fit to score: seen, their
+    whole supersampled footprint inside both images, and resolved (``MIN_PIXELS_PER_CELL``)."""
+    ims = torch.stack([torch.as_tensor(img_i), torch.as_tensor(img_j)]).permute(0, 3, 1, 2).float()
+    bev = warp_to_bev(ims, bev_homography(cam, grid, region), grid, region, supersample)
+    seen = camera_footprint(ground_points(grid, region), cam)
+    inside = F.avg_pool2d(bev.amax(1, keepdim=True).gt(0).float(), 3, 1, 1)[:, 0] > 0.999
+    resolved = pixels_per_cell(cam, grid, region) >= MIN_PIXELS_PER_CELL
+    return bev, seen, seen & inside[0] & inside[1] & resolved
+
+
+def flow_error(
+    bev_i: torch.Tensor, bev_j: torch.Tensor, scored: torch.Tensor, fl: torch.Tensor, grid, region
+) -> tuple[float, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Mean |BEV_i - BEV_j(flow)| over the scored cells whose target is scored too:
+    ``(error, valid (h, w), diff (h, w), warped (3, h, w))``; NaN error when no cell qualifies.
+    ``bev_*``: ``(1, 3, h, w)``; ``fl``: ``(1, 2, h, w)`` cells."""
+    scored_f = scored.to(torch.float32)[None, None]
+    seen_j = sample_at_flow(scored_f, fl)[0, 0] > 0.999
+    valid = flow_mask(fl, grid, region)[0] & scored & seen_j
+    warped = sample_at_flow(bev_j, fl)[0]
+    diff = (warped - bev_i[0]).abs().mean(0)
+    err = float(diff[valid].mean()) if valid.any() else float("nan")
+    return err, valid, diff, warped
+
+
 def photometric_check(
     img_i: np.ndarray,
     img_j: np.ndarray,
@@ -155,24 +223,16 @@ def photometric_check(
     """Warp both images to BEV, then compare BEV_i with BEV_j sampled at each convention's flow.
 
     ``img_*``: ``(H, W, 3)`` uint8. Returns the errors and the tensors used (for previews).
-    Each convention is scored on the cells seen by ``cam`` whose target, under that convention,
-    is inside the region and seen by ``cam`` too.
+    Each hypothesis is scored on the cells seen by ``cam`` and resolved by it (one pixel covers
+    at most ``1 / MIN_PIXELS_PER_CELL`` cells: the far field, the horizon and the sky are left
+    out) whose target, under that hypothesis, is inside the region and scored too.
     """
-    ims = torch.stack([torch.as_tensor(img_i), torch.as_tensor(img_j)]).permute(0, 3, 1, 2).float()
-    bev = warp_to_bev(ims, bev_homography(cam, grid, region), grid, region, supersample)
+    bev, seen, scored = bevs_to_score(img_i, img_j, cam, grid, region, supersample)
     bev_i, bev_j = bev[:1], bev[1:]
-    foot = camera_footprint(ground_points(grid, region), cam)
-    # cells whose whole supersampled footprint is seen (avoid half-black border cells)
-    foot = (
-        foot
-        & (F.avg_pool2d(bev.amax(1, keepdim=True).gt(0).float(), 3, 1, 1)[0, 0] > 0.999)
-        & (F.avg_pool2d(bev[1:].amax(1, keepdim=True).gt(0).float(), 3, 1, 1)[0, 0] > 0.999)
-    )
-    foot_f = foot.to(torch.float32)[None, None]
     T = torch.as_tensor(T_rel, dtype=torch.float64)[None]
     flows = {
         "true": flow_torch(T, grid, region),
-        "zero": torch.zeros(1, 2, *foot.shape),
+        "zero": torch.zeros(1, 2, *scored.shape),
         "inverted": flow_torch(torch.linalg.inv(T), grid, region),
     }
     flows["swapped"] = flows["true"][:, [1, 0]]
@@ -181,18 +241,15 @@ def photometric_check(
     errs: dict[str, float] = {}
     cells = 0
     # the IPM images show ground the camera sees: sky and cells behind it are masked out
-    seen = camera_footprint(ground_points(grid, region), cam).to(bev.dtype)
+    seen_f = seen.to(bev.dtype)
     out: dict[str, torch.Tensor] = {
-        "bev_i": bev_i[0] * seen,
-        "bev_j": bev_j[0] * seen,
-        "footprint": foot,
+        "bev_i": bev_i[0] * seen_f,
+        "bev_j": bev_j[0] * seen_f,
+        "footprint": scored,
+        "seen": seen,
     }
     for name, fl in flows.items():
-        seen_j = sample_at_flow(foot_f, fl)[0, 0] > 0.999
-        valid = flow_mask(fl, grid, region)[0] & foot & seen_j
-        warped = sample_at_flow(bev_j, fl)[0]
-        diff = (warped - bev_i[0]).abs().mean(0)
-        errs[name] = float(diff[valid].mean()) if valid.any() else float("nan")
+        errs[name], valid, diff, warped = flow_error(bev_i, bev_j, scored, fl, grid, region)
         if name == "true":
             cells = int(valid.sum())
             out.update({"flow": fl[0], "valid": valid, "warped": warped, "diff": diff * valid})
