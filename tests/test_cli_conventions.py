@@ -226,6 +226,13 @@ def test_info_and_validate_agree_on_a_foreign_folder(tmp_path, what) -> None:
             (d / "zjhvo.json").write_text('{"format": "something-else"}')
     codes = {cmd: run(cmd, d).exit_code for cmd in ("info", "validate")}
     assert codes == {"info": 2, "validate": 2}, codes
+    from zjhvo import Root
+    from zjhvo.errors import ZjhvoError
+    from zjhvo.validation import validate
+
+    for api in (Root, validate):  # and in Python, the same error
+        with pytest.raises(ZjhvoError):
+            api(d)
 
 
 # ----------------------------------------------------------------------- 7. -v / -q after

@@ -285,12 +285,7 @@ CASES: dict[str, Case] = {
     "manifest-not-json": Case(
         _root_file("zjhvo.json", b"{"), "zjhvo.json", "is not valid JSON", ""
     ),
-    "manifest-not-zjhvo": Case(
-        manifest(lambda d: d.__setitem__("format", "other")),
-        "zjhvo.json",
-        "does not say format 'zjhvo'",
-        "",
-    ),
+    # ("format" of another program: not a dataset, an error: test_cli_conventions.py)
     "manifest-newer-version": Case(
         manifest(lambda d: d.__setitem__("schema_version", 3)),
         "zjhvo.json",

@@ -512,12 +512,11 @@ def info(root: Path, as_json: bool) -> None:
         return
     click.echo(f"{res['root']}  (schema {res['schema_version']}, written by {res['writer']})")
     seqs = res["sequences"]
-    pairs = _pair_counts(Path(res["root"]), [s["name"] for s in seqs])
     rows = [
         {
             **s,
             "images": _images_text(s["codecs"]),
-            "pairs": "-" if pairs[s["name"]] is None else pairs[s["name"]],
+            "pairs": "-" if s["pairs"] is None else s["pairs"],
         }
         for s in seqs
     ]
@@ -551,23 +550,6 @@ def _images_text(codecs: dict[str, str]) -> str:
     return ", ".join(f"{c}: {how}" for c, how in codecs.items()) or "-"
 
 
-def _pair_counts(root: Path, names: list[str]) -> dict[str, int | None]:
-    """The pairs in each sequence's pairs.parquet (from its footer), ``None`` where none are
-    built or the file cannot be read (``zjhvo validate`` says why)."""
-    import pyarrow.parquet as pq
-
-    from .layout import PAIRS
-
-    out: dict[str, int | None] = {}
-    for name in names:
-        path = root / name / PAIRS
-        try:
-            out[name] = pq.ParquetFile(path).metadata.num_rows if path.is_file() else None
-        except Exception:  # a damaged file: info shows what it can, validate reports it
-            out[name] = None
-    return out
-
-
 @main.command()
 @click.argument("root", type=click.Path(path_type=Path))
 @click.option(
@@ -592,7 +574,6 @@ def validate(ctx: click.Context, root: Path, decode: bool, jobs: int | None, as_
     """
     from .validation import validate as run
 
-    _refuse_foreign_root(root)
     findings = run(root, decode=decode, jobs=jobs, progress=_progress(ctx, as_json))
     if as_json:
         _echo_json(
@@ -607,30 +588,6 @@ def validate(ctx: click.Context, root: Path, decode: bool, jobs: int | None, as_
             click.secho("ok: no findings", fg="green")
     if findings:
         ctx.exit(EXIT_FINDINGS)
-
-
-def _refuse_foreign_root(root: Path) -> None:
-    """What ``info`` refuses, ``validate`` refuses too (exit 2, not findings): a folder whose
-    zjhvo.json is another program's (no ``"format": "zjhvo"``) is not a dataset. A zjhvo.json
-    that cannot be read as JSON is damage of a dataset: ``validate`` reports it as a finding."""
-    from .layout import MANIFEST
-    from .layout.inputs import DocumentError, load_json
-
-    path = root / MANIFEST
-    if not path.is_file() or path.is_symlink():
-        return  # missing (validate says so) or not a plain file (a finding)
-    try:
-        doc = load_json(path)
-    except (OSError, DocumentError):
-        return
-    if not isinstance(doc, dict) or doc.get("format") != "zjhvo":
-        from .errors import LayoutError
-
-        raise LayoutError(
-            "not a zjhvo dataset: its zjhvo.json does not say format 'zjhvo'",
-            path=path,
-            hint="give the folder that zjhvo convert wrote (zjhvo convert SRC -o ROOT)",
-        )
 
 
 @main.command()

@@ -28,8 +28,22 @@ def codecs(seq: Any) -> dict[str, str]:
     return out
 
 
+def _pair_count(path: Path) -> int | None:
+    """The pairs of a pairs.parquet (from its footer), ``None`` where none are built or the file
+    cannot be read (``zjhvo validate`` says why)."""
+    if not path.is_file():
+        return None
+    try:
+        import pyarrow.parquet as pq
+
+        return int(pq.ParquetFile(path).metadata.num_rows)
+    except Exception:  # damaged: info shows what it can, validate reports it
+        return None
+
+
 def info(root: str | Path) -> dict[str, Any]:
-    """A summary of every sequence in ``root`` (plain data, for printing or JSON)."""
+    """A summary of every sequence in ``root`` (plain data, for printing or JSON); ``pairs``:
+    how many pairs its pairs.parquet holds, ``None`` when none are built."""
     ds = Root(root)
     seqs = []
     for s in ds:
@@ -46,7 +60,7 @@ def info(root: str | Path) -> dict[str, Any]:
                 "cameras": len(m.cameras),
                 "codecs": codecs(s),
                 "size_mb": round(_du(s.dir) / 1e6, 1),
-                "pairs": (s.dir / layout.PAIRS).is_file(),
+                "pairs": _pair_count(s.dir / layout.PAIRS),
                 "warnings": len(m.warnings),
             }
         )

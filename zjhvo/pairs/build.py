@@ -498,7 +498,7 @@ def _import_pyplot() -> None:
 
 def build_pairs(
     root: str | Path,
-    sequences: list[str] | None = None,
+    sequences: list[str] | str | None = None,
     options: PairOptions | None = None,
     overwrite: bool = False,
     progress: bool = True,
