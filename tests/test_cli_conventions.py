@@ -337,3 +337,23 @@ def test_one_path_is_one_source(recs, tmp_path, as_str) -> None:
     assert [p.name for p in cv.dry_run(src, tmp_path / "x", opt)] == ["rec_a"]
     with pytest.raises(zjhvo.ZjhvoError, match="not a path"):
         cv.plan([1], opt)  # type: ignore[list-item]
+
+
+# ------------------------------------------------------------- what a newcomer mistypes
+def test_a_path_that_is_no_root_says_what_it_is(root, recs, tmp_path) -> None:
+    r = run("info", tmp_path / "nodata")
+    assert r.exit_code == 2 and "no such folder" in r.stderr, r.output
+    r = run("validate", recs[0])
+    assert r.exit_code == 2 and "is a file, not a dataset root" in r.stderr, r.output
+    assert "zjhvo inspect" in r.stderr
+    r = run("build-pairs", root.parent)  # the folder above the root, as zjhvo demo leaves it
+    assert r.exit_code == 2 and f"the dataset is in {root}" in r.stderr, r.output
+    r = run("convert", root, "-o", tmp_path / "again")
+    assert r.exit_code == 2 and "is a zjhvo dataset root (converted already)" in r.stderr
+    assert not (tmp_path / "again").exists()
+
+
+def test_quiet_demo_prints_nothing(tmp_path) -> None:
+    r = run("demo", tmp_path / "d", "--seconds", "5", "-q")
+    assert r.exit_code == 0, r.output
+    assert r.stdout == "" and (tmp_path / "d" / "demo.png").is_file()

@@ -161,7 +161,7 @@ def test_an_empty_root_is_handled_everywhere(tmp_path):
     for cls in (PairDataset, FrameDataset):
         with pytest.raises(LayoutError, match="holds no sequences"):
             cls(tmp_path / "r", split=None)
-    one_line_error(run("info", tmp_path / "nothing"), "not a zjhvo dataset")
+    one_line_error(run("info", tmp_path / "nothing"), "no such folder")
 
 
 def test_unsupported_ros2_serialization_gets_its_own_hint(tmp_path, make_recording):

@@ -1341,7 +1341,8 @@ def export_tum(root: Path, sequence: str, output: Path | None) -> None:
     is_flag=True,
     help='Also write demo.rrd for the Rerun viewer (needs pip install "zjhvo[view]").',
 )
-def demo(directory: Path, seconds: float, fmt: str, with_view: bool) -> None:
+@click.pass_context
+def demo(ctx: click.Context, directory: Path, seconds: float, fmt: str, with_view: bool) -> None:
     """Synthesise a small recording and run the whole chain on it, ending with a picture.
 
     \b
@@ -1352,7 +1353,8 @@ def demo(directory: Path, seconds: float, fmt: str, with_view: bool) -> None:
     """
     from .demo import run_demo
 
-    run_demo(directory, seconds=seconds, fmt=fmt, echo=click.echo, view=with_view)
+    echo = (lambda text: None) if _quiet(ctx) else click.echo  # -q: errors only
+    run_demo(directory, seconds=seconds, fmt=fmt, echo=echo, view=with_view)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -224,13 +224,21 @@ def plan(paths: Sources, opt: ConvertOptions) -> list[Job]:
                     continue
                 found += _find(child, profiles, child)
             if not found:
+                if (p / layout.MANIFEST).is_file():
+                    raise SourceError(
+                        "is a zjhvo dataset root (converted already), not a source",
+                        path=p,
+                        hint="give the recordings or trees it was converted from; to read it: "
+                        "zjhvo info, zjhvo validate, or zjhvo.Root in Python",
+                    )
                 _suggest_profile(p, opt)
                 raise SourceError(
                     "folder holds no recordings and no trajectory folders",
                     path=p,
-                    hint="give .bag/.db3/.mcap files, ROS2 bag folders, or a release root "
-                    "(Floor_XX/traj_N with tum_gt.txt and camera folders); with renamed folders "
-                    "or files, name them in a profile (`zjhvo inspect` proposes one)",
+                    hint="give .bag/.db3/.mcap files, ROS2 bag folders, a release root "
+                    "(Floor_XX/traj_N with tum_gt.txt and camera folders) or a KITTI, NCLT or "
+                    "Oxford RobotCar tree as published; with renamed folders or files, name "
+                    "them in a profile (`zjhvo inspect` proposes one)",
                 )
         if not found:
             raise SourceError(

@@ -23,11 +23,7 @@ def read_manifest(root: Path, versions: tuple[int, ...] | None = None) -> Manife
     this zjhvo's (an older one is otherwise refused with the migration to run)."""
     path = root / MANIFEST
     if not path.exists():  # one that is no regular file: refused by load_json below
-        raise LayoutError(
-            "not a zjhvo dataset (no zjhvo.json)",
-            path=root,
-            hint="convert recordings into it first: zjhvo convert SRC -o ROOT",
-        )
+        raise not_a_root(root)
     try:
         doc = load_json(path)
     except OSError as err:
@@ -44,6 +40,41 @@ def read_manifest(root: Path, versions: tuple[int, ...] | None = None) -> Manife
     for name in doc["sequences"]:
         check_sequence_name(root, name, path)
     return Manifest.from_dict(doc)
+
+
+def not_a_root(root: Path) -> LayoutError:
+    """The error for a path without a zjhvo.json, with the likely fix: a typo, a recording given
+    where a root is wanted, the folder above a root (as ``zjhvo demo`` leaves it), or a folder
+    still to convert into."""
+    root = Path(root)
+    if not root.exists() and not root.is_symlink():
+        return LayoutError(
+            "no such folder",
+            path=root,
+            hint="check the path: a dataset root is the folder zjhvo convert -o wrote",
+        )
+    if not root.is_dir():
+        return LayoutError(
+            "is a file, not a dataset root",
+            path=root,
+            hint="for a recording: zjhvo inspect it, or zjhvo convert it -o ROOT",
+        )
+    try:
+        below = sorted(p for p in root.iterdir() if (p / MANIFEST).is_file())[:3]
+    except OSError:
+        below = []
+    if below:
+        return LayoutError(
+            "not a zjhvo dataset (no zjhvo.json)",
+            path=root,
+            hint=f"the dataset is in {below[0]}"
+            + (f" (also {', '.join(str(b) for b in below[1:])})" if len(below) > 1 else ""),
+        )
+    return LayoutError(
+        "not a zjhvo dataset (no zjhvo.json)",
+        path=root,
+        hint="convert recordings into it first: zjhvo convert SRC -o ROOT",
+    )
 
 
 LOCK = ".zjhvo.lock"
