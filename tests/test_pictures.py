@@ -205,3 +205,14 @@ def test_the_demo_flow_panel_has_metre_axes_and_the_wheel_legend(demo):
         assert any(ln.get_marker() == "^" for ln in ax.lines)  # the ego marker
     finally:
         plt.close(fig)
+
+
+def test_previews_show_the_pairs_that_turn_most_first_then_spread():
+    from zjhvo.flow.export import preview_pairs
+
+    yaw = np.array([0.0, 0.0, 0.1, 0.4, 0.0, 0.2, 0.3, 0.0, 0.05, 0.0])
+    picks = preview_pairs(yaw, 3)
+    assert picks[0] == 3  # the largest turn, where the wrong convention's flow shows
+    assert len(set(picks)) == 3 and all(yaw[k] > 0 for k in picks)  # the turning half
+    assert preview_pairs(yaw, 0) == [] and preview_pairs(np.zeros(0), 2) == []
+    assert sorted(preview_pairs(yaw[:2], 2)) == [0, 1]

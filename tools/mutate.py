@@ -962,6 +962,13 @@ MUTANTS = [
         "        if False:",
         "tests/test_pictures.py",
     ),
+    Mutant(
+        "previews of the first pairs only",
+        "zjhvo/flow/export.py",
+        '    order = np.argsort(-yaw_abs, kind="stable")',
+        "    order = np.arange(yaw_abs.size)",
+        "tests/test_pictures.py",
+    ),
 ]
 
 

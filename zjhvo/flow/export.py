@@ -169,6 +169,7 @@ def render_flow(
         h.create_dataset("sequence", data=np.array(seq_names, dtype=h5py.string_dtype()))
         h.create_dataset("i", data=ii)
         h.create_dataset("j", data=jj)
+        yaw_abs = np.zeros(P)  # |yaw| of each pair, to choose the previews
         bar = tqdm(total=P, unit="pair", desc="flow", disable=not progress)
         change = [k for k in range(1, P) if seq_names[k] != seq_names[k - 1]]
         for s0, s1 in zip([0, *change], [*change, P], strict=True):  # one sequence at a time
@@ -177,6 +178,7 @@ def render_flow(
             for a in range(s0, s1, options.batch):
                 b = min(s1, a + options.batch)
                 T = relative_pose(seq.T_map_ego[ii[a:b]], seq.T_map_ego[jj[a:b]])
+                yaw_abs[a:b] = np.abs(np.arctan2(T[:, 1, 0], T[:, 0, 0]))
                 f, v = flow_and_mask(torch.as_tensor(T), options.grid, reg, cam)
                 fl[a:b] = f.numpy()
                 va[a:b] = v.numpy()
@@ -184,9 +186,9 @@ def render_flow(
         bar.close()
     remove_stale_previews(out, min(png, P))
     previews, checks = [], []
-    for k in range(min(png, P)):
+    for k, q in enumerate(preview_pairs(yaw_abs, min(png, P))):
         p, verdict = preview_png(
-            ds, seq_names[k], int(ii[k]), int(jj[k]), options, preview_name(out, k)
+            ds, seq_names[q], int(ii[q]), int(jj[q]), options, preview_name(out, k)
         )
         if not verdict.passed:
             log.info("%s: %s", p.name, verdict.message)
@@ -194,9 +196,9 @@ def render_flow(
         checks.append(
             {
                 "preview": str(p),
-                "sequence": seq_names[k],
-                "i": int(ii[k]),
-                "j": int(jj[k]),
+                "sequence": seq_names[q],
+                "i": int(ii[q]),
+                "j": int(jj[q]),
                 "passed": verdict.passed,
                 "status": verdict.status,
                 "verdict": verdict.message,
@@ -307,6 +309,18 @@ def _wrap(text: str, width: int = 150) -> str:
     import textwrap
 
     return "\n".join(textwrap.wrap(text, width))
+
+
+def preview_pairs(yaw_abs: np.ndarray, n: int) -> list[int]:
+    """Which of the pairs (``yaw_abs`` ``(P,)``, radians) ``n`` previews show: the pair that
+    turns most first (where flow of the wrong convention shows), then pairs spread over the
+    turning half of them, so previews are not all one anchor's neighbours on a straight."""
+    if n <= 0 or yaw_abs.size == 0:
+        return []
+    order = np.argsort(-yaw_abs, kind="stable")
+    top = max((yaw_abs.size - 1) // 2, n - 1, 0)
+    picks = np.unique(np.linspace(0, min(top, yaw_abs.size - 1), n).round().astype(int))
+    return [int(order[k]) for k in picks]
 
 
 def preview_png(

@@ -198,11 +198,12 @@ def _decide(first: Level, levels: tuple[Level, ...], nudge: Nudge | None) -> Flo
         worst = min(chk.JUDGED, key=lambda k: rr[k] if rr[k] == rr[k] else np.inf)
         return FlowVerdict(
             "pass",
-            f"PASS: the flow explains the images best ({worst} x{rr[worst]:.1f} worse"
+            f"PASS at {r:g} m cells: the flow explains the images best ({worst} x"
+            f"{rr[worst]:.1f} worse)"
             + (
-                f"; no nearby pose fits them better at {nudge.resolution_m:g} m cells)"
+                f"; no nearby pose fits them better (checked at {nudge.resolution_m:g} m cells)"
                 if nudge
-                else ")"
+                else ""
             ),
             chk,
             levels,
