@@ -609,7 +609,7 @@ WRITER = textwrap.dedent(
         def slow_write(r, names):
             (flags / "a_listed").write_text("")
             deadline = time.time() + 30
-            while not (flags / "b_refreshing").exists() and time.time() < deadline:
+            while not (flags / "b_started").exists() and time.time() < deadline:
                 time.sleep(0.02)
             time.sleep(1.0)  # B, unless it waits for the lock, writes its manifest meanwhile
             manifest.write_manifest = real_write
@@ -621,6 +621,7 @@ WRITER = textwrap.dedent(
             (flags / "b_refreshing").write_text("")
             real_refresh(r)
         layout.refresh_manifest = signalled
+        (flags / "b_started").write_text("")  # (it waits for A's lock from its first step)
     convert([src], root, ConvertOptions(progress=False))
     """
 )
