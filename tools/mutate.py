@@ -397,7 +397,7 @@ MUTANTS = [
     Mutant(
         "the recording's definitions ignored",
         "zjhvo/read/types.py",
-        "            self._own.register(get_types_from_msg(definition.text, name))",
+        "            self._own.register(types)",
         '            raise ValueError("ignored")',
         "tests/test_sources.py -k other_rigs",
     ),
@@ -795,7 +795,7 @@ MUTANTS = [
     Mutant(
         "recording names shown raw",
         "zjhvo/read/base.py",
-        "    if len(name) <= MAX_NAME and name.isprintable():",
+        "    if len(name) <= max_chars and name.isprintable():",
         "    if True:",
         "tests/test_untrusted_recordings.py",
     ),
