@@ -357,3 +357,13 @@ def test_quiet_demo_prints_nothing(tmp_path) -> None:
     r = run("demo", tmp_path / "d", "--seconds", "5", "-q")
     assert r.exit_code == 0, r.output
     assert r.stdout == "" and (tmp_path / "d" / "demo.png").is_file()
+
+
+def test_table_of_a_report_that_is_not_there_says_how_to_make_one(tmp_path) -> None:
+    import os
+
+    r = run("table", tmp_path / "nope.json")
+    assert r.exit_code == 2 and "no such report -> write one with zjhvo eval" in r.stderr
+    os.mkfifo(tmp_path / "pipe.json")
+    r = run("table", tmp_path / "pipe.json")  # refused, never waited on
+    assert r.exit_code == 2 and "a FIFO (named pipe), not a regular file" in r.stderr

@@ -249,13 +249,19 @@ def write_paper_table(rows: Sequence[tuple[str, dict[str, Any]]], path: str | Pa
 
 def read_report(path: str | Path) -> dict[str, Any]:
     """An eval report written by ``zjhvo eval -o`` (checked for its per-sequence and mean parts)."""
-    import json
+    from ..layout.inputs import DocumentError, load_json
 
     p = Path(path)
+    if not p.exists():
+        raise ZjhvoError(
+            "no such report", path=p, hint="write one with zjhvo eval GT PRED -o report.json"
+        )
     try:
-        doc = json.loads(p.read_text())
-    except (OSError, UnicodeDecodeError, ValueError) as err:
-        raise ZjhvoError(f"cannot read the report: {err}", path=p) from err
+        doc = load_json(p)  # a regular file, bounded, strict JSON
+    except OSError as err:
+        raise ZjhvoError(f"cannot read the report: {err.strerror or err}", path=p) from err
+    except DocumentError as err:
+        raise ZjhvoError(f"the report {err}", path=p) from err
     if not isinstance(doc, dict) or not isinstance(doc.get("sequences"), dict) or "mean" not in doc:
         raise ZjhvoError(
             "not a zjhvo eval report (no 'sequences' and 'mean')",
