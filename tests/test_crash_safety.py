@@ -36,7 +36,7 @@ from zjhvo.validation import validate
 import cv2, h5py, torch  # noqa: E401,F401
 import matplotlib; matplotlib.use("Agg"); import matplotlib.pyplot  # noqa: E401,E702,F401
 import zjhvo.conversion.convert, zjhvo.evaluation.run, zjhvo.flow.export  # noqa: E401,F401
-import zjhvo.layout.migrate, zjhvo.pairs.build, zjhvo.sources  # noqa: E401,F401
+import zjhvo.migration, zjhvo.pairs.build, zjhvo.sources  # noqa: E401,F401
 import zjhvo.read.mcap_reader, zjhvo.read.rosbags_reader, zjhvo.read.ros1_scan  # noqa: E401,F401
 import pyarrow as pa; pa.array([0])  # noqa: E401,E702 (pyarrow imports pandas on its first array)
 

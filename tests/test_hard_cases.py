@@ -521,7 +521,7 @@ def test_stray_sub_folders_in_a_schema_1_sequence(v1_with_strays) -> None:
     checksum entries, no findings), the migrated layout files are those of the clean copy's
     migration, and ``previews/`` comes through whole."""
     from zjhvo import Root
-    from zjhvo.layout.migrate import migrate
+    from zjhvo.migration import migrate
 
     clean, dirty = v1_with_strays
     previews = _tree(dirty / "rec_a" / "previews")
@@ -558,7 +558,7 @@ def test_stray_sub_folders_in_a_schema_1_sequence(v1_with_strays) -> None:
 def test_migrate_keeps_a_hidden_folder_of_the_user(v1_with_strays) -> None:
     """A user's hidden folder (``.ipynb_checkpoints``) moves with the sequence; only zjhvo's own
     temporaries (``.NAME.<random>.tmp`` of a killed writer) stay behind."""
-    from zjhvo.layout.migrate import migrate
+    from zjhvo.migration import migrate
 
     _, dirty = v1_with_strays
     before = _tree(dirty / "rec_a" / ".ipynb_checkpoints")

@@ -19,7 +19,7 @@ from zjhvo import Root
 from zjhvo.errors import LayoutError, SchemaVersionError
 from zjhvo.layout.documents import SequenceInfo
 from zjhvo.layout.images import ImageReader, ImageWriter
-from zjhvo.layout.migrate import migrate
+from zjhvo.migration import migrate
 from zjhvo.validation import validate
 
 V1 = Path(__file__).parent / "data" / "v1_root"

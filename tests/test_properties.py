@@ -435,7 +435,7 @@ def _write_v1(p: Path, cams, n, images, stamps) -> None:
 @IO
 @given(image_store())
 def test_schema_1_store_reads_and_migrates_to_the_same_bytes(store):
-    from zjhvo.layout.migrate import _images_v1_to_v2
+    from zjhvo.migration import _images_v1_to_v2
 
     cams, n, images, stamps, _, _ = store
     with tempfile.TemporaryDirectory() as d:

@@ -481,7 +481,7 @@ def test_oxford_roots_with_their_own_calibration_file_are_kept(tmp_path: Path) -
 
 
 def test_pose_stream_extend_is_add_for_many() -> None:
-    from zjhvo.conversion.poses import PoseStream
+    from zjhvo.poses import PoseStream
 
     rng = np.random.default_rng(0)
     n = 200

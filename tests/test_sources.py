@@ -700,7 +700,7 @@ class ToySource:
                 yield sources.CameraImage(cam, f["t_ns"], f["t_ns"], data)
 
     def localisation(self):
-        from zjhvo.conversion.poses import PoseStream
+        from zjhvo.poses import PoseStream
 
         p = PoseStream("frames.json")
         for f in self.doc["frames"]:

@@ -5,6 +5,7 @@ stops the others."""
 from __future__ import annotations
 
 import json
+import os
 import struct
 import subprocess
 import sys
@@ -437,3 +438,19 @@ def test_yaml_python_tags_are_refused_and_nothing_runs(tmp_path):
         with pytest.raises(ZjhvoError, match="evil.yaml"):
             load(bad)
     assert not marker.exists()
+
+
+def test_hashing_refuses_a_fifo_instead_of_waiting_on_it(tmp_path):
+    """The last guard under every reader's own check: sha256_file never blocks on a FIFO."""
+    os.mkfifo(tmp_path / "pipe")
+    code = (
+        "import sys; from pathlib import Path; from zjhvo.layout.checksums import sha256_file\n"
+        "try:\n    sha256_file(Path(sys.argv[1]))\nexcept OSError as err:\n    print(err)\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code, str(tmp_path / "pipe")],
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
+    assert "a FIFO (named pipe), not a regular file" in out.stdout, out

@@ -20,10 +20,10 @@ import pyarrow.parquet as pq
 import pytest
 from click.testing import CliRunner
 
-import zjhvo.layout.migrate  # noqa: F401 - loaded once, before the cases fork
+import zjhvo.migration  # noqa: F401 - loaded once, before the cases fork
 from zjhvo.cli import main
 from zjhvo.errors import ZjhvoError
-from zjhvo.layout.migrate import migrate
+from zjhvo.migration import migrate
 
 V1 = Path(__file__).parent / "data" / "v1_root"
 SEQ = "rec_a"

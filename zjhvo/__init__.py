@@ -30,7 +30,7 @@ _LAZY = {
     "info": "zjhvo.overview",
     "inspect": "zjhvo.inspection",
     "export_tum": "zjhvo.export",
-    "migrate": "zjhvo.layout.migrate",
+    "migrate": "zjhvo.migration",
     "SequenceInfo": "zjhvo.layout.documents",
 }
 _load = lazy_getattr(__name__, _LAZY, globals())

@@ -23,7 +23,7 @@ import yaml
 
 from .errors import CalibrationError
 from .geometry import is_rotation, make_T, rotmat_to_quat
-from .layout.inputs import read_text
+from .inputs import read_text
 from .layout.names import CAMERA_NAME_RULE, is_camera_name, shown
 from .layout.schema import SCHEMA_VERSION, check_version
 from .yamlio import safe_load

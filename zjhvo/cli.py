@@ -604,8 +604,8 @@ def migrate(ctx: click.Context, root: Path, dry_run: bool, as_json: bool) -> Non
       zjhvo migrate data/ --dry-run
       zjhvo migrate data/
     """
-    from .layout.migrate import migrate as run
     from .layout.schema import SCHEMA_VERSION
+    from .migration import migrate as run
     from .overview import format_table
 
     res = run(root, dry_run=dry_run, progress=_progress(ctx, as_json))

@@ -12,7 +12,7 @@ from typing import Any
 import yaml
 
 from .errors import ProfileError
-from .layout.inputs import read_text
+from .inputs import read_text
 from .layout.names import CAMERA_NAME_RULE, is_camera_name, is_relative_inside, shown
 from .resources import data_dir
 from .yamlio import safe_load

@@ -104,7 +104,7 @@ def _refuse_foreign(root: Path) -> None:
     """A folder whose zjhvo.json is another program's (no ``"format": "zjhvo"``) is not a
     dataset: the ``LayoutError`` ``info`` and ``Root`` raise too (not a finding). A zjhvo.json
     that cannot be read as JSON is damage of a dataset: a finding, below."""
-    from .layout.inputs import DocumentError, load_json
+    from .inputs import DocumentError, load_json
 
     path = root / layout.MANIFEST
     if path.is_symlink():

@@ -42,12 +42,12 @@ from ..layout.draft import SequenceDraft, heal_root
 from ..layout.images import ImageWriter, max_image_bytes
 from ..layout.schema import SCHEMA_VERSION
 from ..layout.tables import write_table
+from ..poses import PoseStream, frame_poses
 from ..profiles import Profile, load_profile
 from ..read.codecs import image_size
 from ..sources.base import CameraImage, OpenOptions, SourceKind, check_source_path
 from ..sources.published import relpath
 from .paths import Sources, source_paths
-from .poses import PoseStream, frame_poses
 from .sync import CameraMsg, Frame, FrameSynchronizer
 
 log = logging.getLogger(__name__)

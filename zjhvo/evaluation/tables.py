@@ -249,7 +249,7 @@ def write_paper_table(rows: Sequence[tuple[str, dict[str, Any]]], path: str | Pa
 
 def read_report(path: str | Path) -> dict[str, Any]:
     """An eval report written by ``zjhvo eval -o`` (checked for its per-sequence and mean parts)."""
-    from ..layout.inputs import DocumentError, load_json
+    from ..inputs import DocumentError, load_json
 
     p = Path(path)
     if not p.exists():

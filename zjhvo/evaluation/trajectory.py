@@ -126,7 +126,7 @@ MAX_LINE_CHARS = 4096
 def _lines(path: Path) -> Iterator[str]:
     """The lines of the regular file ``path`` (a FIFO or device is refused, not waited on), each
     at most ``MAX_LINE_CHARS`` long: a SourceError names the first longer one."""
-    from ..layout.inputs import require_regular
+    from ..inputs import require_regular
 
     require_regular(path)
     with path.open(encoding="utf-8", newline=None) as f:

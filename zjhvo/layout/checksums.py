@@ -7,8 +7,8 @@ import sys
 from pathlib import Path
 
 from ..errors import LayoutError
+from ..inputs import open_regular, read_text
 from .files import atomic_write_text
-from .inputs import open_regular, read_text
 from .names import CHECKSUMS
 
 

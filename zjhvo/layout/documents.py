@@ -16,8 +16,8 @@ from typing import Any
 import numpy as np
 
 from ..errors import LayoutError
+from ..inputs import DocumentError, load_json
 from .files import atomic_write_text
-from .inputs import DocumentError, load_json
 from .names import CAMERA_NAME_RULE, is_camera_name, shown
 from .schema import check_document, check_version
 

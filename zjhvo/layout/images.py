@@ -32,7 +32,7 @@ import h5py
 import numpy as np
 
 from ..errors import LayoutError, ZjhvoError
-from .inputs import require_regular
+from ..inputs import require_regular
 from .schema import SCHEMA_VERSION
 
 CODECS = ("jpeg", "png")

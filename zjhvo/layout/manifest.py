@@ -11,9 +11,9 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 from ..errors import LayoutError, OutputError
+from ..inputs import DocumentError, load_json
 from .documents import Manifest
 from .files import atomic_write_text
-from .inputs import DocumentError, load_json
 from .names import MANIFEST, SEQUENCE_JSON, check_sequence_name, writer_id
 from .schema import SCHEMA_VERSION, check_document, check_version
 

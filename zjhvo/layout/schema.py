@@ -27,7 +27,7 @@ SCHEMA_VERSION = 2
 #: the versions validate and migrate read (the current one and those a migration brings to it)
 READABLE = (1, SCHEMA_VERSION)
 
-#: from-version -> what its migration (``zjhvo migrate``, ``zjhvo.layout.migrate``) changes
+#: from-version -> what its migration (``zjhvo migrate``, ``zjhvo.migration``) changes
 MIGRATIONS: dict[int, str] = {
     1: "images.h5 vlen -> bytes + offsets; pairs.parquet kind as dictionary, derived floats float32",
 }

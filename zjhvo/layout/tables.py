@@ -10,8 +10,8 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from ..errors import LayoutError
+from ..inputs import require_regular
 from .files import atomic_output
-from .inputs import require_regular
 from .schema import table_columns
 
 _ARROW = {

@@ -9,7 +9,7 @@ from typing import Any
 import yaml
 
 from ..errors import ProfileError
-from ..layout.inputs import read_text
+from ..inputs import read_text
 from ..yamlio import safe_load
 
 SPLITS_DIR = Path(__file__).resolve().parent / "splits"

@@ -77,7 +77,7 @@ def _regular_files_only(folder: Path) -> None:
     import os
     import stat
 
-    from ..layout.inputs import kind_of
+    from ..inputs import kind_of
 
     for p in sorted(folder.iterdir()):
         mode = os.stat(p).st_mode if p.exists() else os.lstat(p).st_mode

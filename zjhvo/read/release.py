@@ -18,7 +18,7 @@ from pathlib import Path
 
 from ..errors import SourceError
 from ..geometry import MAX_POSE_VALUE
-from ..layout.inputs import UnreadableInput, kind_of, open_regular, read_bytes
+from ..inputs import UnreadableInput, kind_of, open_regular, read_bytes
 from .codecs import image_size
 
 POSE_FILES = ("tum_gt.txt", "poses.txt")

@@ -19,7 +19,7 @@ from types import TracebackType
 from typing import Any, Protocol, TypeVar
 
 from ..calibration import RigCalibration
-from ..conversion.poses import PoseStream
+from ..poses import PoseStream
 from ..profiles import Profile
 
 _S = TypeVar("_S", bound="ClosingSource")
@@ -151,7 +151,7 @@ def check_source_path(path: Path) -> None:
     import stat
 
     from ..errors import SourceError
-    from ..layout.inputs import kind_of
+    from ..inputs import kind_of
 
     try:
         mode = os.stat(path).st_mode

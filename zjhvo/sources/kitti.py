@@ -26,9 +26,9 @@ from pathlib import Path
 import numpy as np
 
 from ..calibration import CameraCalibration, RigCalibration
-from ..conversion.poses import PoseStream
 from ..errors import CalibrationError, SourceError
 from ..geometry import se3_inverse
+from ..poses import PoseStream
 from ..profiles import Profile
 from ..read.release import MAX_POSE_FILE_BYTES, MAX_STAMPS_BYTES, increasing, stamp_ns
 from .base import OpenOptions

@@ -37,9 +37,9 @@ from pathlib import Path
 import numpy as np
 
 from ..calibration import CameraCalibration, RigCalibration, read_release_calibration
-from ..conversion.poses import PoseStream
 from ..errors import CalibrationError, SourceError
 from ..geometry import MAX_POSE_VALUE
+from ..poses import PoseStream
 from ..profiles import Profile
 from ..read.codecs import image_size
 from ..read.release import (

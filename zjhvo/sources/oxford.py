@@ -47,7 +47,6 @@ from pathlib import Path
 import numpy as np
 
 from ..calibration import CameraCalibration, RigCalibration, read_release_calibration
-from ..conversion.poses import PoseStream
 from ..errors import CalibrationError, SourceError
 from ..geometry import se3_inverse
 from ..layout.outdated import (
@@ -55,6 +54,7 @@ from ..layout.outdated import (
     OXFORD_CAMERA_EXTRINSICS_KEY,
     OXFORD_SDK_CALIBRATION,
 )
+from ..poses import PoseStream
 from ..profiles import Profile
 from ..read.codecs import image_size
 from ..read.release import (

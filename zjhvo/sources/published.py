@@ -26,9 +26,9 @@ from typing import Any
 import cv2
 import numpy as np
 
-from ..conversion.poses import PoseStream
 from ..errors import SourceError
 from ..geometry import MAX_POSE_VALUE, rotmat_to_quat
+from ..poses import PoseStream
 from ..profiles import CameraSource, Profile
 from ..read import pixels
 from ..read.release import (

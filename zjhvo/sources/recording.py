@@ -18,9 +18,9 @@ from typing import Any
 import numpy as np
 
 from ..calibration import CameraCalibration, RigCalibration, read_release_calibration
-from ..conversion.poses import PoseStream, TfChain
 from ..errors import CalibrationError, ProfileError, SourceError, TopicError
 from ..geometry import make_T
+from ..poses import PoseStream, TfChain
 from ..profiles import Profile
 from ..read import decode, open_recording, pixels, split_parts
 from ..read.base import RawMessage

@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from ..calibration import RigCalibration, read_release_calibration
-from ..conversion.poses import PoseStream
 from ..errors import CalibrationError
+from ..poses import PoseStream
 from ..profiles import Profile
 from ..read.release import (
     CALIBRATION_FILES,

@@ -27,17 +27,24 @@ from typing import Any
 import numpy as np
 import pyarrow.parquet as pq
 
-from ..calibration import RigCalibration
-from ..errors import LayoutError
-from ..yamlio import safe_load
-from .checksums import sha256_file
-from .documents import SequenceInfo
-from .draft import SequenceDraft, heal_root
-from .files import is_partial_file
+from .calibration import RigCalibration
+from .errors import LayoutError
 from .inputs import kind_of
-from .manifest import read_manifest, root_lock, write_manifest
-from .names import CALIBRATION, CHECKSUMS, IMAGES, OLD_PREFIX, PAIRS, SEQUENCE_JSON, TMP_PREFIX
-from .pairs_table import (
+from .layout.checksums import sha256_file
+from .layout.documents import SequenceInfo
+from .layout.draft import SequenceDraft, heal_root
+from .layout.files import is_partial_file
+from .layout.manifest import read_manifest, root_lock, write_manifest
+from .layout.names import (
+    CALIBRATION,
+    CHECKSUMS,
+    IMAGES,
+    OLD_PREFIX,
+    PAIRS,
+    SEQUENCE_JSON,
+    TMP_PREFIX,
+)
+from .layout.pairs_table import (
     FLOAT32,
     PairsWriter,
     count_pairs,
@@ -45,7 +52,8 @@ from .pairs_table import (
     kind_is_high,
     read_pairs_meta,
 )
-from .schema import READABLE, SCHEMA_VERSION
+from .layout.schema import READABLE, SCHEMA_VERSION
+from .yamlio import safe_load
 
 log = logging.getLogger(__name__)
 
@@ -164,7 +172,7 @@ def _check_intact(seq: Path) -> None:
     """A ``LayoutError`` naming the file of the first ``validate`` finding of the version-1
     sequence ``seq``: a damaged or crafted sequence is never rewritten (its shapes, sizes and
     checksums are checked before any array is read)."""
-    from ..validation import validate_sequence  # the checks of `zjhvo validate`, nothing else
+    from .validation import validate_sequence  # the checks of `zjhvo validate`, nothing else
 
     found = validate_sequence(seq, root_version=1)
     if found:
@@ -183,7 +191,7 @@ def _images_v1_to_v2(src: Path, dst: Path, cameras: tuple[str, ...]) -> tuple[in
     total = 0
     import h5py  # h5py on first use: `zjhvo migrate` of a wrong path answers at once
 
-    from .images import ImageWriter, camera_attrs, file_version, local_dataset, v1_images
+    from .layout.images import ImageWriter, camera_attrs, file_version, local_dataset, v1_images
 
     with h5py.File(src, "r") as f:
         if file_version(f) != 1:
@@ -244,7 +252,7 @@ def verify_migrated(old: Path, new: Path) -> None:
 
     import h5py
 
-    from .images import ImageReader, camera_attrs, local_dataset, v1_images
+    from .layout.images import ImageReader, camera_attrs, local_dataset, v1_images
 
     with h5py.File(old / IMAGES, "r") as f:
         r = ImageReader(new / IMAGES)

@@ -1,4 +1,7 @@
-"""The localisation stream: collect, reject bad samples (counted), sort, interpolate at frames."""
+"""The localisation stream: collect, reject bad samples (counted), sort, interpolate at frames.
+
+Below both ``sources`` (which fill a ``PoseStream`` or a ``TfChain``) and ``conversion`` (which
+interpolates the frames' poses): it imports only ``geometry``."""
 
 from __future__ import annotations
 
@@ -8,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..geometry import interpolate_poses, make_T, rotmat_to_quat, se3_inverse, yaw_from_quat
+from .geometry import interpolate_poses, make_T, rotmat_to_quat, se3_inverse, yaw_from_quat
 
 #: Quaternion norms below this are no rotation; further than this from 1, a broken sample.
 ZERO_QUATERNION = 1e-6
