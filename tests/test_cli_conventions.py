@@ -367,3 +367,18 @@ def test_table_of_a_report_that_is_not_there_says_how_to_make_one(tmp_path) -> N
     os.mkfifo(tmp_path / "pipe.json")
     r = run("table", tmp_path / "pipe.json")  # refused, never waited on
     assert r.exit_code == 2 and "a FIFO (named pipe), not a regular file" in r.stderr
+
+
+def test_the_cli_grid_defaults_are_bevgrids() -> None:
+    from zjhvo import cli
+    from zjhvo.flow import BevGrid
+
+    g = BevGrid()
+    assert (
+        g.size,
+        g.resolution_m,
+        g.convention,
+    ) == (cli.GRID_SIZE, cli.GRID_RESOLUTION_M, cli.GRID_CONVENTION)
+    for cmd in ("render-flow", "view"):
+        params = {p.name: p for p in cli.main.commands[cmd].params}
+        assert params["size"].default == g.size and params["resolution_m"].default == 0.8

@@ -194,6 +194,42 @@ def _parse_size(text: str) -> int:
         raise click.BadParameter(f"{text!r} is not a size like 2GB or 500MB") from None
 
 
+#: the BEV grid's defaults, as ``zjhvo.flow.BevGrid`` states them (a test keeps them equal;
+#: the CLI does not import the flow package before a command runs)
+GRID_SIZE, GRID_RESOLUTION_M, GRID_CONVENTION = 128, 0.8, "paper"
+
+
+def _bev_grid_options(f: Any) -> Any:
+    """``--size``, ``--resolution-m`` and ``--convention`` of a BEV grid (render-flow, view)."""
+    for option in reversed(
+        [
+            click.option(
+                "--size",
+                default=GRID_SIZE,
+                show_default=True,
+                type=click.IntRange(min=2),
+                help="BEV grid cells per side.",
+            ),
+            click.option(
+                "--resolution-m",
+                default=GRID_RESOLUTION_M,
+                show_default=True,
+                type=click.FloatRange(min=0, min_open=True),
+                help="Metres per BEV grid cell.",
+            ),
+            click.option(
+                "--convention",
+                default=GRID_CONVENTION,
+                show_default=True,
+                type=click.Choice(["paper", "top-view"]),
+                help="Grid axes: paper (DESIGN's formula, the ground seen from below) or top-view.",
+            ),
+        ]
+    ):
+        f = option(f)
+    return f
+
+
 def _fmt_bytes(n: float) -> str:
     for unit in ("B", "kB", "MB", "GB", "TB"):
         if n < 1000 or unit == "TB":
@@ -760,27 +796,7 @@ def build_pairs_cmd(
     type=click.Choice(["full", "front", "rear"]),
     help="Named BEV region.",
 )
-@click.option(
-    "--size",
-    default=128,
-    show_default=True,
-    type=click.IntRange(min=2),
-    help="Grid cells per side.",
-)
-@click.option(
-    "--resolution-m",
-    default=0.8,
-    show_default=True,
-    type=click.FloatRange(min=0, min_open=True),
-    help="Metres per cell.",
-)
-@click.option(
-    "--convention",
-    default="paper",
-    show_default=True,
-    type=click.Choice(["paper", "top-view"]),
-    help="Grid axes: paper (DESIGN's formula, the ground seen from below) or top-view.",
-)
+@_bev_grid_options
 @click.option(
     "--camera", default=None, help="Also mask cells not seen by this camera in both frames."
 )
@@ -1161,27 +1177,7 @@ def table_cmd(reports: tuple[Path, ...], names: tuple[str, ...], output: Path | 
     metavar="I J",
     help="Frames whose BEV flow is shown (default: the first anchor and a partner).",
 )
-@click.option(
-    "--size",
-    default=128,
-    show_default=True,
-    type=click.IntRange(min=2),
-    help="BEV flow grid cells per side.",
-)
-@click.option(
-    "--resolution-m",
-    default=0.8,
-    show_default=True,
-    type=click.FloatRange(min=0, min_open=True),
-    help="Metres per BEV grid cell.",
-)
-@click.option(
-    "--convention",
-    default="paper",
-    show_default=True,
-    type=click.Choice(["paper", "top-view"]),
-    help="Grid axes: paper (DESIGN's formula, the ground seen from below) or top-view.",
-)
+@_bev_grid_options
 @click.option(
     "--region",
     default="full",
