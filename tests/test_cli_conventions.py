@@ -382,3 +382,17 @@ def test_the_cli_grid_defaults_are_bevgrids() -> None:
     for cmd in ("render-flow", "view"):
         params = {p.name: p for p in cli.main.commands[cmd].params}
         assert params["size"].default == g.size and params["resolution_m"].default == 0.8
+
+
+def test_build_pairs_defaults_are_pair_options() -> None:
+    from zjhvo import cli
+    from zjhvo.pairs.build import PairOptions
+
+    o = PairOptions()
+    params = {p.name: p.default for p in cli.main.commands["build-pairs"].params}
+    assert (params["stride"], params["window_s"], params["max_dist_m"]) == (
+        o.stride,
+        o.window_s,
+        o.max_dist_m,
+    )
+    assert tuple(params["high_deg"]) == o.high_deg
