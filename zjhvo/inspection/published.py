@@ -33,7 +33,8 @@ def inspect_published(profile: Profile, path: Path, root: Path) -> Inspection:
     except ZjhvoError as err:
         notes.append(f"conversion would fail: {err}")
         return Inspection(str(path), profile.kind, 0, None, (), (), (), (), profile, tuple(notes))
-    assert isinstance(src, PublishedSource)
+    if not isinstance(src, PublishedSource):  # every published kind opens one
+        raise TypeError(f"{profile.kind} opened a {type(src).__name__}, not a PublishedSource")
     with src:
         files = src.files()
         size = sum(f.stat().st_size for f in files)

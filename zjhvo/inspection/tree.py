@@ -123,7 +123,8 @@ def inspect_tree(traj: Path, root: Path) -> Inspection:
             "{image_dir: FOLDER})"
         )
     pose = _pose_file(traj)
-    assert pose is not None
+    if pose is None:  # find_image_trees found it by its pose file
+        raise RuntimeError(f"{traj}: a trajectory folder without its pose file")
     cal_name = None
     if calib is None:
         others = sorted(f.name for d in (traj, root) for f in d.glob("*calib*") if f.is_file())

@@ -182,7 +182,8 @@ class SequenceInfo:
                 hint="re-convert the sequence; run zjhvo validate",
             )
         known = set(cls.__dataclass_fields__) - {"extra"}
-        assert counts is not None and span is not None
+        if counts is None or span is None:  # set whenever there are no problems
+            raise RuntimeError("sequence.json was checked but its counts were not read")
         return cls(
             schema_version=int(d["schema_version"]),
             name=str(d["name"]),

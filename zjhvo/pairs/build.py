@@ -397,7 +397,8 @@ def _write_pairs_streaming(
     except BaseException:
         writer.abort()
         raise
-    assert writer.sha256 is not None
+    if writer.sha256 is None:  # finish() sets it
+        raise RuntimeError("pairs.parquet was finished without its digest")
     return stats, writer.sha256
 
 
@@ -450,7 +451,8 @@ def build_sequence_pairs(
     )
 
     def columns(raw: tuple[np.ndarray, np.ndarray, np.ndarray]) -> dict[str, np.ndarray]:
-        assert sel is not None
+        if sel is None:  # no chunks are made without a selection
+            raise RuntimeError("pair columns asked for without a selection")
         return _pair_columns(sel, options, *raw)
 
     summ = PairSummary(

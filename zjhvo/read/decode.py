@@ -179,7 +179,8 @@ def pose(msg: Any, spec: PoseFields) -> PoseSample:
         o = field(msg, spec.orientation) if spec.orientation else None
         q = (o.x, o.y, o.z, o.w) if o is not None else (0.0, 0.0, 0.0, 1.0)
         return PoseSample(t, (float(p.x), float(p.y), float(p.z)), tuple(map(float, q)))  # type: ignore[arg-type]
-    assert spec.x and spec.y and spec.yaw
+    if not (spec.x and spec.y and spec.yaw):  # PoseFields refuses any other set
+        raise RuntimeError(f"pose fields without position or x, y, yaw: {spec}")
     yaw = float(field(msg, spec.yaw))
     z = float(field(msg, spec.z)) if spec.z else 0.0
     xyz = (float(field(msg, spec.x)), float(field(msg, spec.y)), z)

@@ -345,7 +345,8 @@ class NcltSource(PublishedSource):
         for cam in self.profile.camera_names:
             info = self.cams[cam]
             kfile, xfile = info.k_file, info.x_file
-            assert kfile is not None and xfile is not None  # read with cam_params
+            if kfile is None or xfile is None:  # found with cam_params when opened
+                raise RuntimeError(f"camera {cam}: its K and x files were not found on open")
             K = np.array(
                 [
                     numbers(kfile, ln, k, 3)

@@ -305,7 +305,8 @@ class RecordingSource(ClosingSource):
             for parent, child, stamp, xyz, q in decode.transforms(self._decode(m)):
                 self.tf.add(parent, child, m.log_ns if log_stamp else stamp, xyz, q)
             return
-        assert loc.fields is not None
+        if loc.fields is None:  # settle() gives every pose kind its fields
+            raise RuntimeError(f"localisation {loc.kind!r} on {loc.topic} has no fields")
         try:
             s = decode.pose(self._decode(m), loc.fields)
         except SourceError as err:

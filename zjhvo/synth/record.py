@@ -579,7 +579,8 @@ def synthesize_release(
         truth.loc_t_ns = loc_t
         truth.n_camera_frames = n
         out[rel.replace("/", "_")] = truth
-    assert rig is not None
+    if rig is None:  # set by the first trajectory; a release has at least one
+        raise ValueError("synthesize_release needs at least one trajectory")
     cal: dict[str, Any] = {"image_size": [rig.cameras[0].width, rig.cameras[0].height]}
     for c in rig.cameras:
         q = rotmat_to_quat(c.T_ego_cam[:3, :3])
