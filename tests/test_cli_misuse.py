@@ -314,3 +314,18 @@ def test_convert_twice_and_library_calls_twice(tmp_path, make_recording):
     assert strict(r.stdout)["sequences"][0]["status"] == "skipped"
     name = seq_name(truth.path)
     assert (Path(tmp_path) / "out" / name).is_dir()
+
+
+def test_errors_carry_the_topic_as_a_field_and_keep_it_across_processes():
+    import pickle
+
+    from zjhvo.errors import SourceError, TopicError
+
+    err = TopicError("no such topic", topic="/cam/image", path="rec.mcap", hint="look")
+    assert (
+        err.topic == "/cam/image"
+        and str(err) == "rec.mcap [topic /cam/image]: no such topic -> look"
+    )
+    back = pickle.loads(pickle.dumps(err))  # convert --jobs sends errors between processes
+    assert type(back) is TopicError and back.topic == "/cam/image" and str(back) == str(err)
+    assert SourceError("x", where="record 3").topic is None

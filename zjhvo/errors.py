@@ -31,16 +31,21 @@ class ZjhvoError(Exception):
         path: str | Path | None = None,
         where: str | None = None,
         hint: str | None = None,
+        topic: str | None = None,
     ) -> None:
         self.problem = problem
         self.path = None if path is None else str(path)
-        self.where = where
+        self.topic = topic  # the recording's topic it concerns, if any (``where`` says it)
+        self.where = f"topic {topic}" if where is None and topic is not None else where
         self.hint = hint
         super().__init__(self._message())
 
     def __reduce__(self) -> tuple:
         """Pickle with every field (errors cross process boundaries in ``convert --jobs``)."""
-        return (_rebuild, (type(self), self.problem, self.path, self.where, self.hint))
+        return (
+            _rebuild,
+            (type(self), self.problem, self.path, self.where, self.hint, self.topic),
+        )
 
     def _message(self) -> str:
         parts = []
@@ -56,9 +61,14 @@ class ZjhvoError(Exception):
 
 
 def _rebuild(
-    cls: type[ZjhvoError], problem: str, path: str | None, where: str | None, hint: str | None
+    cls: type[ZjhvoError],
+    problem: str,
+    path: str | None,
+    where: str | None,
+    hint: str | None,
+    topic: str | None = None,
 ) -> ZjhvoError:
-    return cls(problem, path=path, where=where, hint=hint)
+    return cls(problem, path=path, where=where, hint=hint, topic=topic)
 
 
 class SourceError(ZjhvoError):

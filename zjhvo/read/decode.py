@@ -207,6 +207,6 @@ def require_type(
         raise TopicError(
             f"{role} topic carries {msgtype or 'an unknown type'}, expected one of {sorted(allowed)}",
             path=path,
-            where=f"topic {topic}",
+            topic=topic,
             hint=hint,
         )

@@ -47,7 +47,7 @@ def to_array(msg: Any, topic: str = "") -> np.ndarray:
     if enc not in _CHANNELS:
         raise SourceError(
             f"raw image encoding {enc!r} is not read",
-            where=f"topic {topic}",
+            topic=topic,
             hint=f"supported: {list(RAW_ENCODINGS)}",
         )
     h, w, step = int(msg.height), int(msg.width), int(msg.step)
@@ -57,7 +57,7 @@ def to_array(msg: Any, topic: str = "") -> np.ndarray:
     if h <= 0 or w <= 0 or step < w * ch * depth or data.size < step * h:
         raise SourceError(
             f"raw image of {w}x{h} ({enc}, step {step}) holds {data.size} bytes",
-            where=f"topic {topic}",
+            topic=topic,
             hint="the message is damaged",
         )
     rows = data[: step * h].reshape(h, step)[:, : w * ch * depth]

@@ -117,12 +117,12 @@ class TypeRegistry:
                 raise SourceError(
                     f"the recording's definition of message type {msgtype!r} cannot be used "
                     f"({self.problems[msgtype]})",
-                    where=f"topic {topic}",
+                    topic=topic,
                     hint="it is not a standard ROS type either: the file is damaged or crafted",
                 )
             raise SourceError(
                 f"no definition of message type {msgtype!r}",
-                where=f"topic {topic}",
+                topic=topic,
                 hint="the recording stores no definition of it and it is not a standard ROS type; "
                 "record with a recorder that stores definitions (rosbag, ros2 bag >= Iron, mcap)",
             )
@@ -134,13 +134,13 @@ class TypeRegistry:
         except RecursionError as err:
             raise SourceError(
                 f"the definition of {msgtype} nests too deeply to decode a message",
-                where=f"topic {topic}",
+                topic=topic,
                 hint="the recording's definitions are damaged or crafted",
             ) from err
         except Exception as err:
             raise SourceError(
                 f"cannot deserialise a {msgtype} message ({type(err).__name__}: {err})",
-                where=f"topic {topic}",
+                topic=topic,
                 hint="the message bytes are damaged or do not match the type's definition",
             ) from err
 

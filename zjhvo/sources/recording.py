@@ -96,7 +96,7 @@ class _Localisation:
                 f"localisation topic carries {msgtype or 'an unknown type'}, which is not a pose "
                 f"type zjhvo knows ({sorted(POSE_PRESETS)} or tf)",
                 path=path,
-                where=f"topic {self.topic}",
+                topic=self.topic,
                 hint="point the profile at the pose topic (--topic localisation.topic=/your/topic) "
                 "or name its fields (localisation.fields: {x: x, y: y, yaw: theta, stamp: "
                 "header.stamp}); `zjhvo inspect FILE --write-profile P.yaml` proposes them",
@@ -180,7 +180,7 @@ class RecordingSource(ClosingSource):
             raise TopicError(
                 f"localisation topic is missing (topics: {avail})",
                 path=self.path,
-                where=f"topic {loc.topic}",
+                topic=loc.topic,
                 hint="override it: --topic localisation.topic=/your/topic; `zjhvo inspect` "
                 "lists localisation candidates",
             )
@@ -217,7 +217,9 @@ class RecordingSource(ClosingSource):
         except SourceError as err:  # name the recording in errors raised below it
             if err.path is not None:
                 raise
-            raise type(err)(err.problem, path=self.path, where=err.where, hint=err.hint) from err
+            raise type(err)(
+                err.problem, path=self.path, where=err.where, hint=err.hint, topic=err.topic
+            ) from err
 
     def _stream(self) -> Iterator[CameraImage]:
         tf_topic = self.profile.localisation.tf_topic
@@ -310,14 +312,12 @@ class RecordingSource(ClosingSource):
         try:
             s = decode.pose(self._decode(m), loc.fields)
         except SourceError as err:
-            raise SourceError(
-                err.problem, path=self.path, where=f"topic {m.topic}", hint=err.hint
-            ) from err
+            raise SourceError(err.problem, path=self.path, topic=m.topic, hint=err.hint) from err
         except (TypeError, ValueError, AttributeError) as err:
             raise SourceError(
                 f"localisation field is not a number or a time ({err})",
                 path=self.path,
-                where=f"topic {m.topic}",
+                topic=m.topic,
                 hint="fix localisation.fields in the profile",
             ) from err
         t = m.log_ns if log_stamp or s.stamp_ns is None else s.stamp_ns
@@ -338,6 +338,7 @@ class RecordingSource(ClosingSource):
                     path=self.path,
                     where=err.where,
                     hint=err.hint,
+                    topic=err.topic,
                 )
             raise err
 
@@ -354,7 +355,7 @@ class RecordingSource(ClosingSource):
                     f"no transform {lp.tf_parent} -> {lp.tf_child} in the tf tree "
                     f"(tf edges: {sorted(self.tf.edges)}, static: {sorted(self.tf.static)})",
                     path=self.path,
-                    where=f"topic {lp.tf_topic}",
+                    topic=lp.tf_topic,
                     hint="set --topic localisation.tf_parent=... --topic localisation.tf_child=...",
                 )
             return poses
@@ -362,7 +363,7 @@ class RecordingSource(ClosingSource):
             raise TopicError(
                 "no localisation messages",
                 path=self.path,
-                where=f"topic {loc.topic}",
+                topic=loc.topic,
                 hint="override it: --topic localisation.topic=/your/topic (or .type=tf)",
             )
         return self.poses
@@ -378,7 +379,7 @@ class RecordingSource(ClosingSource):
                 raise CalibrationError(
                     f"no CameraInfo message for camera {cs.name}",
                     path=self.path,
-                    where=f"topic {cs.info_topic}",
+                    topic=cs.info_topic,
                     hint=f"override the topic (--topic {cs.name}.info_topic=/your/camera_info) "
                     "or pass --calibration FILE",
                 )
@@ -390,7 +391,7 @@ class RecordingSource(ClosingSource):
                     f"no static transform from {self.profile.calibration.ego_frame!r} to camera "
                     f"frame {frame!r}",
                     path=self.path,
-                    where=f"topic {self.tf_static_topic}",
+                    topic=self.tf_static_topic,
                     hint=f"frames in tf_static: {frames}; or pass --calibration FILE",
                 )
             try:
@@ -406,9 +407,7 @@ class RecordingSource(ClosingSource):
                     )
                 )
             except CalibrationError as err:
-                raise CalibrationError(
-                    err.problem, path=self.path, where=f"topic {cs.info_topic}"
-                ) from err
+                raise CalibrationError(err.problem, path=self.path, topic=cs.info_topic) from err
         return RigCalibration(
             tuple(cams), source=f"{self.path.name}: CameraInfo + {self.tf_static_topic}"
         )
