@@ -639,3 +639,18 @@ def test_the_readme_paper_table_recipe_runs(tmp_path: Path, monkeypatch) -> None
     ours = json.loads(Path("reports/ours.json").read_text())["sequences"]["recording"]
     assert f"ours & {ours['rte_pct']:.2f} & " in tex and "oracle & 0.00 & 0.00 & 0.00" in tex
     assert ours["stride"] == 8 and ours["coverage"] == 1.0
+
+
+def test_spec_pairs_is_the_cli_pairing_in_python(tmp_path: Path) -> None:
+    from zjhvo.errors import ProfileError
+    from zjhvo.evaluation.run import spec_pairs
+
+    gt = tmp_path / "gt.tum"
+    gt.write_text("0 0 0 0 0 0 0 1\n")
+    assert spec_pairs([str(gt), "p.txt", "Floor_00_traj_3", "q.txt"], root="data") == [
+        (str(gt), "p.txt"),  # a file stays a file
+        ("data::Floor_00_traj_3", "q.txt"),  # a name is a sequence of the root
+    ]
+    assert spec_pairs(["a", "b"]) == [("a", "b")]
+    with pytest.raises(ProfileError, match="GT PRED pairs"):
+        spec_pairs(["a", "b", "c"])

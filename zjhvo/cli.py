@@ -1043,7 +1043,8 @@ def eval_cmd(
     against a converted sequence is mapped through the sequence's T_ego_gt; without --times it is
     paired by index when it has one pose per frame. Exit 1 when a sequence fails its coverage.
     """
-    from .evaluation.run import EvalOptions, evaluate, markdown_table
+    from .errors import ProfileError
+    from .evaluation.run import EvalOptions, evaluate, markdown_table, spec_pairs
     from .evaluation.summary import failures, notes, warnings
     from .evaluation.tables import write_paper_table
 
@@ -1056,15 +1057,10 @@ def eval_cmd(
             param_hint="--plots",
         )
 
-    if len(specs) % 2:
-        raise click.BadParameter(
-            "give GT PRED pairs (an even number of arguments)", param_hint="SPECS"
-        )
-    pairs: list[tuple[str, str]] = []
-    for g, p in zip(specs[::2], specs[1::2], strict=True):
-        if root is not None and not Path(g).exists():
-            g = f"{root}::{g}"
-        pairs.append((g, p))
+    try:
+        pairs = spec_pairs(specs, root)
+    except ProfileError as err:
+        raise click.BadParameter(err.problem, param_hint="SPECS") from err
     if times and len(times) not in (1, len(pairs)):
         raise click.BadParameter(
             f"{len(times)} files for {len(pairs)} pairs: give one for all, or one per pair",

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from .._version import __version__
-from ..errors import ZjhvoError
+from ..errors import ProfileError, ZjhvoError
 from ..geometry import se3_inverse
 from .frames import (
     Placement,
@@ -528,6 +528,25 @@ def _check_names(names: list[str], n: int) -> None:
             f"names {dup} are given to more than one pair: rows would merge",
             hint="give every pair its own name",
         )
+
+
+def spec_pairs(
+    specs: list[str] | tuple[str, ...], root: str | Path | None = None
+) -> list[tuple[str, str]]:
+    """``GT PRED [GT PRED ...]`` (as ``zjhvo eval`` takes them) as ``(gt, pred)`` pairs; with
+    ``root``, a ground truth that is no file names a sequence of it (``ROOT::NAME``). An odd
+    count is a ``ProfileError``."""
+    if len(specs) % 2:
+        raise ProfileError(
+            "give GT PRED pairs (an even number of arguments)",
+            hint="each prediction follows its ground truth: GT1 PRED1 GT2 PRED2 ...",
+        )
+    pairs = []
+    for g, p in zip(specs[::2], specs[1::2], strict=True):
+        if root is not None and not Path(g).exists():
+            g = f"{root}::{g}"
+        pairs.append((g, p))
+    return pairs
 
 
 def evaluate(
