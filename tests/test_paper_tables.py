@@ -137,7 +137,7 @@ def test_cli_writes_the_tables_and_combines_reports(tmp_path: Path) -> None:
 
 
 def test_the_cli_offers_every_preset() -> None:
-    from zjhvo.cli import eval_cmd
+    from zjhvo.cli.evaluate import eval_cmd
     from zjhvo.evaluation.run import PRESET_CHOICES
 
     opt = next(p for p in eval_cmd.params if p.name == "preset")

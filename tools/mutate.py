@@ -97,7 +97,7 @@ MUTANTS = [
     ),
     Mutant(
         "build-pairs CLI swaps window and distance",
-        "zjhvo/cli.py",
+        "zjhvo/cli/pairs.py",
         "PairOptions(stride, window_s, max_dist_m, (lo, hi))",
         "PairOptions(stride, max_dist_m, window_s, (lo, hi))",
         "tests/test_exact.py tests/test_cli_misuse.py tests/test_pairs.py tests/test_cli_and_layout.py",

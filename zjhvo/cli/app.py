@@ -1,0 +1,261 @@
+"""The ``zjhvo`` group, its options and what the commands share: exit codes, logging to the
+terminal, quiet and progress, JSON output, option types."""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+from typing import Any
+
+import click
+
+from .._version import __version__
+from ..errors import ZjhvoError
+
+EXIT_FINDINGS, EXIT_ERROR, EXIT_INTERNAL, EXIT_INTERRUPTED = 1, 2, 3, 130
+#: names with these suffixes are files (``--plots plot.png`` is refused: it takes a folder)
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".pdf", ".svg", ".eps", ".tif", ".tiff")
+REPORT_URL = "the zjhvo issue tracker"
+
+
+class _ClickHandler(logging.Handler):
+    """Library log records to stderr as ``warning: ...`` (through click, so tests capture it)."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            msg = self.format(record)
+        except Exception:  # pragma: no cover - logging must never raise
+            msg = record.getMessage()
+        color = {"WARNING": "yellow", "ERROR": "red", "CRITICAL": "red"}.get(record.levelname)
+        click.secho(f"{record.levelname.lower()}: {msg}", fg=color, err=True)
+
+
+def configure_logging(verbose: int = 0, quiet: bool = False) -> None:
+    """The CLI's logging: warnings by default, ``-v`` info, ``-vv`` debug, ``-q`` errors only."""
+    logger = logging.getLogger("zjhvo")
+    for h in list(logger.handlers):
+        if isinstance(h, _ClickHandler):
+            logger.removeHandler(h)
+    logger.addHandler(_ClickHandler())
+    logger.setLevel(
+        logging.ERROR
+        if quiet
+        else logging.DEBUG
+        if verbose > 1
+        else logging.INFO
+        if verbose == 1
+        else logging.WARNING
+    )
+
+
+def _debug(ctx: click.Context) -> bool:
+    import os
+
+    root = ctx.find_root()
+    return bool(root.params.get("debug")) or os.environ.get("ZJHVO_DEBUG", "") not in ("", "0")
+
+
+def _set_verbosity(ctx: click.Context, param: click.Parameter, value: Any) -> None:
+    """``-v`` / ``-q`` given after the command name: the same as before it (both add up)."""
+    if param.name is None or ctx.resilient_parsing:
+        return
+    ctx.meta[f"zjhvo.{param.name}"] = value
+    root = ctx.find_root().params
+    verbose = int(root.get("verbose") or 0) + int(ctx.meta.get("zjhvo.verbose") or 0)
+    quiet = bool(root.get("quiet")) or bool(ctx.meta.get("zjhvo.quiet"))
+    configure_logging(verbose, quiet)
+
+
+class _Command(click.Command):
+    """A command that also takes ``-v`` / ``-q`` after its name (``zjhvo convert -q ...``)."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.params += [
+            click.Option(
+                ["-v", "--verbose"],
+                count=True,
+                expose_value=False,
+                callback=_set_verbosity,
+                help="More messages (-vv: debug); also before the command.",
+            ),
+            click.Option(
+                ["-q", "--quiet"],
+                is_flag=True,
+                expose_value=False,
+                callback=_set_verbosity,
+                help="Errors only: no progress bars, no summary; also before the command.",
+            ),
+        ]
+
+
+def _quiet(ctx: click.Context) -> bool:
+    """``-q`` before or after the command name."""
+    return bool(ctx.find_root().params.get("quiet")) or bool(ctx.meta.get("zjhvo.quiet"))
+
+
+class _Group(click.Group):
+    """One handler for every command: see the module text for the exit codes."""
+
+    command_class = _Command
+
+    def invoke(self, ctx: click.Context) -> Any:
+        try:
+            return super().invoke(ctx)
+        except (click.exceptions.ClickException, click.exceptions.Exit, click.exceptions.Abort):
+            raise
+        except ZjhvoError as err:
+            if _debug(ctx):
+                raise
+            click.secho(f"error: {err}", fg="red", err=True)
+            ctx.exit(EXIT_ERROR)
+        except KeyboardInterrupt:
+            click.secho("interrupted", fg="red", err=True)
+            ctx.exit(EXIT_INTERRUPTED)
+        except BrokenPipeError:  # the reader of our output went away (| head): stop quietly
+            import os
+            import sys
+
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+            ctx.exit(0)
+        except Exception as err:
+            if _debug(ctx):
+                raise
+            click.secho(
+                f"internal error: {type(err).__name__}: {err}. This is a bug in zjhvo {__version__}: "
+                f"please report it to {REPORT_URL} with the output of the same command run with --debug",
+                fg="red",
+                err=True,
+            )
+            ctx.exit(EXIT_INTERNAL)
+
+
+def _progress(ctx: click.Context, flag_off: bool = False) -> bool:
+    return not flag_off and not _quiet(ctx)
+
+
+def _echo_json(obj: Any) -> None:
+    from ..evaluation.run import strict_json
+
+    click.echo(json.dumps(strict_json(obj), indent=2, allow_nan=False))
+
+
+def _check_table_file(path: Path, option: str) -> None:
+    """A table file the CLI writes: Markdown (``.md``) or LaTeX (``.tex``), nothing else."""
+    if path.suffix not in (".md", ".tex"):
+        raise click.BadParameter(f"{path}: give a .md or .tex file", param_hint=option)
+
+
+class _PairsCount(click.ParamType):
+    """``all`` or a whole number >= 1."""
+
+    name = "N|all"
+
+    def convert(
+        self, value: Any, param: click.Parameter | None, ctx: click.Context | None
+    ) -> int | None:
+        if value is None or (isinstance(value, str) and value.strip().lower() == "all"):
+            return None
+        try:
+            n = int(str(value).strip())
+        except ValueError:
+            self.fail(
+                f"{value!r} is not a number of pairs; give a whole number >= 1 or 'all'", param, ctx
+            )
+        if n < 1:
+            self.fail(f"{n} pairs: give a whole number >= 1 or 'all'", param, ctx)
+        return n
+
+
+def _parse_size(text: str) -> int:
+    units = {
+        "": 1,
+        "b": 1,
+        "k": 1e3,
+        "kb": 1e3,
+        "m": 1e6,
+        "mb": 1e6,
+        "g": 1e9,
+        "gb": 1e9,
+        "t": 1e12,
+        "tb": 1e12,
+    }
+    s = text.strip().lower()
+    num = s.rstrip("kmgtb")
+    try:
+        return int(float(num) * units[s[len(num) :]])
+    except (ValueError, KeyError):
+        raise click.BadParameter(f"{text!r} is not a size like 2GB or 500MB") from None
+
+
+#: the BEV grid's defaults, as ``zjhvo.flow.BevGrid`` states them (a test keeps them equal;
+#: the CLI does not import the flow package before a command runs)
+GRID_SIZE, GRID_RESOLUTION_M, GRID_CONVENTION = 128, 0.8, "paper"
+
+
+def _bev_grid_options(f: Any) -> Any:
+    """``--size``, ``--resolution-m`` and ``--convention`` of a BEV grid (render-flow, view)."""
+    for option in reversed(
+        [
+            click.option(
+                "--size",
+                default=GRID_SIZE,
+                show_default=True,
+                type=click.IntRange(min=2),
+                help="BEV grid cells per side.",
+            ),
+            click.option(
+                "--resolution-m",
+                default=GRID_RESOLUTION_M,
+                show_default=True,
+                type=click.FloatRange(min=0, min_open=True),
+                help="Metres per BEV grid cell.",
+            ),
+            click.option(
+                "--convention",
+                default=GRID_CONVENTION,
+                show_default=True,
+                type=click.Choice(["paper", "top-view"]),
+                help="Grid axes: paper (DESIGN's formula, the ground seen from below) or top-view.",
+            ),
+        ]
+    ):
+        f = option(f)
+    return f
+
+
+def _fmt_bytes(n: float) -> str:
+    for unit in ("B", "kB", "MB", "GB", "TB"):
+        if n < 1000 or unit == "TB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1000
+    return f"{n:.1f} TB"  # pragma: no cover
+
+
+EPILOG = """\b
+Exit codes: 0 done, 1 findings or failed sequences, 2 bad input or usage, 3 a bug, 130 interrupted.
+Shell completion (bash): eval "$(_ZJHVO_COMPLETE=bash_source zjhvo)"  (zsh: zsh_source, fish: fish_source)
+"""
+
+
+@click.group(
+    cls=_Group,
+    context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 110},
+    epilog=EPILOG,
+)
+@click.version_option(__version__, prog_name="zjhvo")
+@click.option("-v", "--verbose", count=True, help="More messages (-vv: debug).")
+@click.option("-q", "--quiet", is_flag=True, help="Errors only; no progress bars.")
+@click.option("--debug", is_flag=True, help="Show tracebacks instead of one-line errors.")
+def main(verbose: int, quiet: bool, debug: bool) -> None:
+    """zjhvo: the ZJH-VO dataset toolkit (convert, pairs, BEV flow, datasets, evaluation).
+
+    \b
+    A first run:
+      zjhvo demo                                  # the whole chain on a synthetic recording
+      zjhvo convert run1.bag run2.mcap -o data/   # recordings -> a dataset root
+      zjhvo build-pairs data/ && zjhvo validate data/
+    """
+    configure_logging(verbose, quiet)

@@ -1,0 +1,280 @@
+"""``eval`` and ``table``: predictions scored, the paper's table."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import click
+
+from .app import (
+    EXIT_FINDINGS,
+    IMAGE_SUFFIXES,
+    _check_table_file,
+    main,
+)
+
+
+@main.command("eval")
+@click.argument("specs", nargs=-1, required=True)
+@click.option(
+    "--root",
+    type=click.Path(path_type=Path, file_okay=False),
+    default=None,
+    help="Converted root: a GT given as a sequence name is read from it.",
+)
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(path_type=Path, dir_okay=False),
+    default=None,
+    help="JSON report to write (its folder is created).",
+)
+@click.option(
+    "--plots",
+    type=click.Path(path_type=Path, file_okay=False),
+    default=None,
+    help="Folder for the PNG plots (two per sequence; created with its parents).",
+)
+@click.option(
+    "--preset",
+    type=click.Choice(["auto", "kitti", "oxford", "nclt", "zjhvo", "short"]),
+    default="auto",
+    show_default=True,
+    help="Segment lengths and dead-reckoning ceiling of a dataset (kitti, oxford, nclt: "
+    "100..800 m; zjhvo, short: 10..80 m); auto picks kitti or short by path length.",
+)
+@click.option(
+    "--table",
+    "tables",
+    multiple=True,
+    type=click.Path(path_type=Path, dir_okay=False),
+    help="Write the paper's table (RTE, RRE, ATE per sequence and Average): .md or .tex.",
+)
+@click.option(
+    "--method",
+    default="method",
+    show_default=True,
+    help="The row name of this prediction in --table.",
+)
+@click.option(
+    "--times",
+    "times",
+    multiple=True,
+    type=click.Path(path_type=Path, exists=True, dir_okay=False),
+    help="KITTI times.txt for 12-column (KITTI) files: once for all pairs, or once per pair.",
+)
+@click.option(
+    "--rpe-delta",
+    type=click.FloatRange(min=0, min_open=True),
+    default=1.0,
+    show_default=True,
+    help="RPE step (see --rpe-unit).",
+)
+@click.option(
+    "--rpe-unit",
+    type=click.Choice(["m", "frames"]),
+    default="m",
+    show_default=True,
+    help="RPE step in metres of path or in frames (as evo's --delta_unit).",
+)
+@click.option(
+    "--frame",
+    type=click.Choice(["auto", "ego", "camera", "gt", "rep103"]),
+    default="auto",
+    show_default=True,
+    help="Frame of the prediction files: auto tells it from the motion; ego (x forward, z up); "
+    "camera (y down, z forward: KITTI's poses/NN.txt); gt (the dataset's ground-truth body of a "
+    "converted sequence). With a ground-truth file, the frame of both files. rep103 = ego.",
+)
+@click.option(
+    "--score-frame",
+    type=click.Choice(["ego", "gt"]),
+    default="ego",
+    show_default=True,
+    help="Against a converted sequence: score RTE, RRE, ATE and RPE in its ego frame, or in the "
+    "body its dataset publishes its ground truth in (gt: KITTI's camera 0, so the figures are "
+    "the devkit's on poses/NN.txt; NCLT's body; Oxford's INS).",
+)
+@click.option(
+    "--min-coverage",
+    type=click.FloatRange(0, 1),
+    default=0.95,
+    show_default=True,
+    help="A sequence whose prediction covers less of its ground truth (at the prediction's "
+    "stride) fails: exit 1, left out of the mean.",
+)
+@click.option(
+    "--kitti-arithmetic",
+    type=click.Choice(["devkit", "float64"]),
+    default="devkit",
+    show_default=True,
+    help="RTE/RRE with the devkit's float32 steps (as published) or in float64.",
+)
+@click.option(
+    "--scale-first-m",
+    type=click.FloatRange(min=0, min_open=True),
+    default=None,
+    help="Monocular: scale the prediction on the first N m of GT.",
+)
+@click.option(
+    "--max-dt-ms",
+    type=click.FloatRange(min=0),
+    default=10.0,
+    show_default=True,
+    help="Stamp association tolerance.",
+)
+@click.option(
+    "--align",
+    "align_",
+    type=click.Choice(["se3", "sim3", "se2", "none"]),
+    default="se3",
+    show_default=True,
+    help="Alignment of the reported ATE (ate_m, the table's ATE) and of the plots; ate_se3_m, "
+    "ate_sim3_m and ate_se2_m are always in the report.",
+)
+@click.option(
+    "--rpe-pairs",
+    type=click.Choice(["estimate", "reference"]),
+    default="estimate",
+    show_default=True,
+    help="Take the RPE pairs on the estimate's path (evo's default) or on the reference's "
+    "(evo's --pairs_from_reference).",
+)
+@click.option(
+    "--json", "as_json", is_flag=True, help="Print the whole report as JSON (instead of the table)."
+)
+@click.pass_context
+def eval_cmd(
+    ctx: click.Context,
+    specs: tuple[str, ...],
+    root: Path | None,
+    output: Path | None,
+    plots: Path | None,
+    preset: str,
+    tables: tuple[Path, ...],
+    method: str,
+    times: tuple[Path, ...],
+    rpe_delta: float,
+    rpe_unit: str,
+    frame: str,
+    score_frame: str,
+    min_coverage: float,
+    kitti_arithmetic: str,
+    scale_first_m: float | None,
+    max_dt_ms: float,
+    align_: str,
+    rpe_pairs: str,
+    as_json: bool,
+) -> None:
+    """Evaluate predictions: GT PRED [GT PRED ...] (TUM, KITTI, relative 3-DoF, or a sequence name).
+
+    \b
+    Examples:
+      zjhvo eval gt.tum pred.tum
+      zjhvo eval poses/09.txt res/09.txt poses/10.txt res/10.txt --preset kitti -o report.json
+      zjhvo eval Floor_00_traj_3 pred.txt --root data/ --plots plots/
+      zjhvo eval gt.txt pred.txt --times times.txt --rpe-delta 10 --rpe-unit frames --json
+      zjhvo eval kitti_09 p/09.txt kitti_10 p/10.txt --root kitti/ --preset kitti \\
+          --table table.md --table table.tex --method ours
+    Rows are the ground truths' sequences. A KITTI file (camera or ego frame, told from its motion)
+    against a converted sequence is mapped through the sequence's T_ego_gt; without --times it is
+    paired by index when it has one pose per frame. Exit 1 when a sequence fails its coverage.
+    """
+    from ..errors import ProfileError
+    from ..evaluation.run import EvalOptions, evaluate, markdown_table, spec_pairs
+    from ..evaluation.summary import failures, notes, warnings
+    from ..evaluation.tables import write_paper_table
+
+    for t in tables:
+        _check_table_file(t, "--table")
+    if plots is not None and plots.suffix.lower() in IMAGE_SUFFIXES:
+        raise click.BadParameter(
+            f"{plots} names a file, but eval writes two plots per sequence into a folder: "
+            f"give a folder, e.g. --plots {plots.with_suffix('')}/",
+            param_hint="--plots",
+        )
+
+    try:
+        pairs = spec_pairs(specs, root)
+    except ProfileError as err:
+        raise click.BadParameter(err.problem, param_hint="SPECS") from err
+    if times and len(times) not in (1, len(pairs)):
+        raise click.BadParameter(
+            f"{len(times)} files for {len(pairs)} pairs: give one for all, or one per pair",
+            param_hint="--times",
+        )
+    opt = EvalOptions(
+        preset=preset,
+        scale_first_m=scale_first_m,
+        max_dt_ms=max_dt_ms,
+        align=align_,
+        rpe_delta=rpe_delta,
+        rpe_unit=rpe_unit,
+        rpe_pairs=rpe_pairs,
+        frame=frame,
+        score_frame=score_frame,
+        min_coverage=min_coverage,
+        kitti_arithmetic=kitti_arithmetic,
+    )
+    rep = evaluate(
+        pairs,
+        opt,
+        output=output,
+        plots=plots,
+        times=[str(t) for t in times] if times else None,
+    )
+    for t in tables:
+        write_paper_table([(method, rep)], t)
+    if as_json:
+        click.echo(json.dumps(rep, indent=2, allow_nan=False))
+    else:
+        click.echo(markdown_table(rep))
+        for line in notes(rep):
+            click.echo(f"note: {line}")
+    for w in warnings(rep):
+        click.secho(f"warning: {w}", fg="yellow", err=True)
+    for f in failures(rep):
+        click.secho(f"failed: {f} (see --min-coverage)", fg="red", err=True)
+    if not as_json:
+        if output:
+            click.echo(f"report: {output}")
+        for t in tables:
+            click.echo(f"table: {t}")
+        for p in rep.get("plots", []):
+            click.echo(f"plot: {p}")
+    if rep["failed"]:
+        ctx.exit(EXIT_FINDINGS)
+
+
+@main.command("table")
+@click.argument("reports", nargs=-1, required=True, type=click.Path(path_type=Path, dir_okay=False))
+@click.option("--name", "names", multiple=True, help="Row name per report (default: file stem).")
+@click.option(
+    "-o",
+    "--output",
+    type=click.Path(path_type=Path, dir_okay=False),
+    default=None,
+    help="A .md or .tex file (default: Markdown on stdout).",
+)
+def table_cmd(reports: tuple[Path, ...], names: tuple[str, ...], output: Path | None) -> None:
+    """The paper's table from several eval reports (JSON, from zjhvo eval -o), one row each.
+
+    \b
+    Examples:
+      zjhvo table bevodom2.json ours.json --name BEV-ODOM2 --name ours -o kitti.tex
+    """
+    from ..evaluation.tables import paper_table, read_report, write_paper_table
+
+    if names and len(names) != len(reports):
+        raise click.BadParameter(
+            f"{len(names)} names for {len(reports)} reports", param_hint="--name"
+        )
+    if output is not None:
+        _check_table_file(output, "--output")
+    rows = [(names[k] if names else r.stem, read_report(r)) for k, r in enumerate(reports)]
+    if output is None:
+        click.echo(paper_table(rows, "markdown"), nl=False)
+    else:
+        write_paper_table(rows, output)
+        click.echo(f"table: {output}")
