@@ -90,7 +90,7 @@ class _Command(click.Command):
         ]
 
 
-def _quiet(ctx: click.Context) -> bool:
+def is_quiet(ctx: click.Context) -> bool:
     """``-q`` before or after the command name."""
     return bool(ctx.find_root().params.get("quiet")) or bool(ctx.meta.get("zjhvo.quiet"))
 
@@ -132,23 +132,23 @@ class _Group(click.Group):
             ctx.exit(EXIT_INTERNAL)
 
 
-def _progress(ctx: click.Context, flag_off: bool = False) -> bool:
-    return not flag_off and not _quiet(ctx)
+def show_progress(ctx: click.Context, flag_off: bool = False) -> bool:
+    return not flag_off and not is_quiet(ctx)
 
 
-def _echo_json(obj: Any) -> None:
+def echo_json(obj: Any) -> None:
     from ..evaluation.run import strict_json
 
     click.echo(json.dumps(strict_json(obj), indent=2, allow_nan=False))
 
 
-def _check_table_file(path: Path, option: str) -> None:
+def check_table_file(path: Path, option: str) -> None:
     """A table file the CLI writes: Markdown (``.md``) or LaTeX (``.tex``), nothing else."""
     if path.suffix not in (".md", ".tex"):
         raise click.BadParameter(f"{path}: give a .md or .tex file", param_hint=option)
 
 
-class _PairsCount(click.ParamType):
+class PairsCount(click.ParamType):
     """``all`` or a whole number >= 1."""
 
     name = "N|all"
@@ -169,7 +169,7 @@ class _PairsCount(click.ParamType):
         return n
 
 
-def _parse_size(text: str) -> int:
+def parse_size(text: str) -> int:
     units = {
         "": 1,
         "b": 1,
@@ -195,7 +195,7 @@ def _parse_size(text: str) -> int:
 GRID_SIZE, GRID_RESOLUTION_M, GRID_CONVENTION = 128, 0.8, "paper"
 
 
-def _bev_grid_options(f: Any) -> Any:
+def bev_grid_options(f: Any) -> Any:
     """``--size``, ``--resolution-m`` and ``--convention`` of a BEV grid (render-flow, view)."""
     for option in reversed(
         [
@@ -226,7 +226,7 @@ def _bev_grid_options(f: Any) -> Any:
     return f
 
 
-def _fmt_bytes(n: float) -> str:
+def fmt_bytes(n: float) -> str:
     for unit in ("B", "kB", "MB", "GB", "TB"):
         if n < 1000 or unit == "TB":
             return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"

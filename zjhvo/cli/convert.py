@@ -9,10 +9,10 @@ import click
 
 from .app import (
     EXIT_FINDINGS,
-    _echo_json,
-    _progress,
-    _quiet,
+    echo_json,
+    is_quiet,
     main,
+    show_progress,
 )
 
 
@@ -147,7 +147,7 @@ def convert(
         overrides=tuple(overrides),
         overwrite=overwrite,
         jobs=jobs,
-        progress=_progress(ctx, no_progress or as_json),
+        progress=show_progress(ctx, no_progress or as_json),
         max_chunk_mb=max_chunk_mb,
         start_s=start_s,
         end_s=end_s,
@@ -159,8 +159,8 @@ def convert(
     results = run(sources, root, opt)
     failed = [r for r in results if r.status == "failed"]
     if as_json:
-        _echo_json({"root": str(root), "sequences": [r.to_dict() for r in results]})
-    elif not _quiet(ctx):
+        echo_json({"root": str(root), "sequences": [r.to_dict() for r in results]})
+    elif not is_quiet(ctx):
         rows = [
             {
                 "sequence": r.name,
@@ -191,9 +191,7 @@ def _convert_dry_run(sources: tuple[Path, ...], root: Path, opt: Any, as_json: b
 
     planned = dry_run(sources, root, opt)
     if as_json:
-        _echo_json(
-            {"root": str(root), "dry_run": True, "sequences": [p.to_dict() for p in planned]}
-        )
+        echo_json({"root": str(root), "dry_run": True, "sequences": [p.to_dict() for p in planned]})
         return
     rows = [
         {
@@ -262,7 +260,7 @@ def inspect_cmd(
 
     reports = run(sources, max_chunk_mb)
     if as_json:
-        _echo_json({"sources": [r.to_dict() for r in reports]})
+        echo_json({"sources": [r.to_dict() for r in reports]})
     else:
         click.echo("\n\n".join(format_text(r) for r in reports))
     if write_profile is not None:

@@ -7,7 +7,7 @@ from pathlib import Path
 import click
 
 from .app import (
-    _quiet,
+    is_quiet,
     main,
 )
 
@@ -53,5 +53,5 @@ def demo(ctx: click.Context, directory: Path, seconds: float, fmt: str, with_vie
     """
     from ..demo import run_demo
 
-    echo = (lambda text: None) if _quiet(ctx) else click.echo  # -q: errors only
+    echo = (lambda text: None) if is_quiet(ctx) else click.echo  # -q: errors only
     run_demo(directory, seconds=seconds, fmt=fmt, echo=echo, view=with_view)

@@ -10,7 +10,7 @@ import click
 from .app import (
     EXIT_FINDINGS,
     IMAGE_SUFFIXES,
-    _check_table_file,
+    check_table_file,
     main,
 )
 
@@ -187,7 +187,7 @@ def eval_cmd(
     from ..evaluation.tables import write_paper_table
 
     for t in tables:
-        _check_table_file(t, "--table")
+        check_table_file(t, "--table")
     if plots is not None and plots.suffix.lower() in IMAGE_SUFFIXES:
         raise click.BadParameter(
             f"{plots} names a file, but eval writes two plots per sequence into a folder: "
@@ -271,7 +271,7 @@ def table_cmd(reports: tuple[Path, ...], names: tuple[str, ...], output: Path | 
             f"{len(names)} names for {len(reports)} reports", param_hint="--name"
         )
     if output is not None:
-        _check_table_file(output, "--output")
+        check_table_file(output, "--output")
     rows = [(names[k] if names else r.stem, read_report(r)) for k, r in enumerate(reports)]
     if output is None:
         click.echo(paper_table(rows, "markdown"), nl=False)

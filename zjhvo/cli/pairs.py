@@ -7,14 +7,14 @@ from pathlib import Path
 import click
 
 from .app import (
-    _bev_grid_options,
-    _echo_json,
-    _fmt_bytes,
-    _PairsCount,
-    _parse_size,
-    _progress,
-    _quiet,
+    PairsCount,
+    bev_grid_options,
+    echo_json,
+    fmt_bytes,
+    is_quiet,
     main,
+    parse_size,
+    show_progress,
 )
 
 
@@ -93,14 +93,14 @@ def build_pairs_cmd(
         opt,
         overwrite=overwrite,
         plots=not no_plots,
-        progress=_progress(ctx, as_json),
+        progress=show_progress(ctx, as_json),
     )
     if as_json:
-        _echo_json(
+        echo_json(
             {"root": str(root), "options": opt.to_dict(), "sequences": [asdict(r) for r in res]}
         )
         return
-    if _quiet(ctx):
+    if is_quiet(ctx):
         return
     rows = [
         {
@@ -138,7 +138,7 @@ def build_pairs_cmd(
     "n_pairs",
     default="all",
     show_default=True,
-    type=_PairsCount(),
+    type=PairsCount(),
     help="How many pairs (a seeded random choice), or 'all'.",
 )
 @click.option(
@@ -148,7 +148,7 @@ def build_pairs_cmd(
     type=click.Choice(["full", "front", "rear"]),
     help="Named BEV region.",
 )
-@_bev_grid_options
+@bev_grid_options
 @click.option(
     "--camera", default=None, help="Also mask cells not seen by this camera in both frames."
 )
@@ -201,29 +201,29 @@ def render_flow_cmd(
     from ..flow.export import FlowExportOptions, estimate_flow_export, render_flow
     from ..flow.grid import BevGrid
 
-    limit = _parse_size(max_size)
+    limit = parse_size(max_size)
     opt = FlowExportOptions(
         BevGrid(size, resolution_m, convention=convention), region, n_pairs, camera, seed
     )
     est = estimate_flow_export(root, opt, list(sequences) or None)
-    msg = f"{est['pairs']} pairs, {_fmt_bytes(est['bytes'])} of flow and masks before compression -> {output}"
-    quiet = as_json or _quiet(ctx)
+    msg = f"{est['pairs']} pairs, {fmt_bytes(est['bytes'])} of flow and masks before compression -> {output}"
+    quiet = as_json or is_quiet(ctx)
     if not quiet:
         click.echo(f"will write {msg}")
     if est["bytes"] > limit and not yes:
         raise click.UsageError(
-            f"the output would be {_fmt_bytes(est['bytes'])} (over --max-size {max_size}): "
+            f"the output would be {fmt_bytes(est['bytes'])} (over --max-size {max_size}): "
             "pass --yes to write it, or fewer --pairs"
         )
     res = render_flow(
-        root, output, opt, list(sequences) or None, png=png, progress=_progress(ctx, as_json)
+        root, output, opt, list(sequences) or None, png=png, progress=show_progress(ctx, as_json)
     )
     if as_json:
-        _echo_json(res)
+        echo_json(res)
         return
     if quiet:
         return
-    click.echo(f"wrote {res['pairs']} pairs to {res['output']} ({_fmt_bytes(res['bytes'])})")
+    click.echo(f"wrote {res['pairs']} pairs to {res['output']} ({fmt_bytes(res['bytes'])})")
     for c in res["checks"]:
         colour = {"pass": None, "coarse": "cyan"}.get(c.get("status", ""), "yellow")
         click.secho(f"preview: {c['preview']}: {c['verdict']}", fg=colour)

@@ -8,10 +8,10 @@ import click
 
 from .app import (
     EXIT_FINDINGS,
-    _echo_json,
-    _progress,
-    _quiet,
+    echo_json,
+    is_quiet,
     main,
+    show_progress,
 )
 
 
@@ -31,7 +31,7 @@ def info(root: Path, as_json: bool) -> None:
 
     res = run(root)
     if as_json:
-        _echo_json(res)
+        echo_json(res)
         return
     click.echo(f"{res['root']}  (schema {res['schema_version']}, written by {res['writer']})")
     seqs = res["sequences"]
@@ -97,9 +97,9 @@ def validate(ctx: click.Context, root: Path, decode: bool, jobs: int | None, as_
     """
     from ..validation import validate as run
 
-    findings = run(root, decode=decode, jobs=jobs, progress=_progress(ctx, as_json))
+    findings = run(root, decode=decode, jobs=jobs, progress=show_progress(ctx, as_json))
     if as_json:
-        _echo_json(
+        echo_json(
             {"root": str(root), "ok": not findings, "findings": [f.to_dict() for f in findings]}
         )
     else:
@@ -131,11 +131,11 @@ def migrate(ctx: click.Context, root: Path, dry_run: bool, as_json: bool) -> Non
     from ..migration import migrate as run
     from ..overview import format_table
 
-    res = run(root, dry_run=dry_run, progress=_progress(ctx, as_json))
+    res = run(root, dry_run=dry_run, progress=show_progress(ctx, as_json))
     if as_json:
-        _echo_json({"root": str(root), "dry_run": dry_run, "sequences": [r.to_dict() for r in res]})
+        echo_json({"root": str(root), "dry_run": dry_run, "sequences": [r.to_dict() for r in res]})
         return
-    if _quiet(ctx) and not dry_run:
+    if is_quiet(ctx) and not dry_run:
         return
     if res:
         rows = [r.to_dict() for r in res]

@@ -7,8 +7,8 @@ from pathlib import Path
 import click
 
 from .app import (
-    _bev_grid_options,
-    _echo_json,
+    bev_grid_options,
+    echo_json,
     main,
 )
 
@@ -44,7 +44,7 @@ from .app import (
     metavar="I J",
     help="Frames whose BEV flow is shown (default: the first anchor and a partner).",
 )
-@_bev_grid_options
+@bev_grid_options
 @click.option(
     "--region",
     default="full",
@@ -126,7 +126,7 @@ def view_cmd(
     if as_json:
         from dataclasses import asdict
 
-        _echo_json(asdict(s))
+        echo_json(asdict(s))
     else:
         imgs = ", ".join(f"{c} {k}" for c, k in s.images.items())
         click.echo(
