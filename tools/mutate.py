@@ -724,8 +724,8 @@ MUTANTS = [
     Mutant(
         "duration_s not checked against the span",
         "zjhvo/validation.py",
-        "        if abs(span.duration_s - (span.end_ns - span.start_ns) / 1e9) > 1e-6:",
-        "        if False:",
+        "    if abs(span.duration_s - (span.end_ns - span.start_ns) / 1e9) > 1e-6:",
+        "    if False:",
         "tests/test_validate_findings.py",
     ),
     Mutant(
@@ -858,8 +858,8 @@ MUTANTS = [
     Mutant(
         "pairs rows unbounded",
         "zjhvo/validation.py",
-        "            if n is not None and rows > n * (n - 1):",
-        "            if False:",
+        "        if n is not None and rows > n * (n - 1):",
+        "        if False:",
         "tests/test_untrusted_migrate.py tests/test_validate_findings.py",
     ),
     Mutant(

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -128,7 +129,9 @@ def validate_sequence(
     progress: bool = False,
     root_version: int = SCHEMA_VERSION,
 ) -> list[Finding]:
-    """Every finding for one sequence folder (schema version 1 or 2)."""
+    """Every finding for one sequence folder (schema version 1 or 2): links, checksums (first:
+    a damaged file explains everything after it), the documents, the tables, the image store,
+    the pairs; with ``decode``, every image decoded."""
     from .layout.images import check_store  # h5py: only once there is a sequence to read
 
     name = seq.name
@@ -137,36 +140,8 @@ def validate_sequence(
     def add(file: str, problem: str) -> None:
         f.append(Finding(name, file, problem))
 
-    for p in sorted(seq.rglob("*")):  # links inside a root: data from, or writes to, elsewhere
-        if p.is_symlink():
-            add(
-                str(p.relative_to(seq)),
-                f"is a symbolic link (to {os.readlink(p)}): roots hold real files",
-            )
-    # checksums first: a damaged file explains everything after it
-    try:
-        sums = layout.read_checksums(seq)
-        for fname, digest in sums.items():
-            p = seq / fname
-            if p.is_symlink():
-                continue  # reported above; never followed
-            if p.exists() and not p.is_file():
-                add(fname, "not a regular file (a folder, FIFO or device): roots hold files")
-            elif not p.is_file():
-                add(fname, "listed in checksums.sha256 but missing")
-            elif layout.sha256_file(p) != digest:
-                add(fname, "sha256 does not match checksums.sha256 (file changed or damaged)")
-        for p in seq.iterdir():
-            if p.name in sums or p.name == layout.CHECKSUMS or p.name.startswith("."):
-                continue
-            if p.is_symlink():
-                continue  # reported above
-            if p.is_file():
-                add(p.name, "not covered by checksums.sha256")
-            elif not p.is_dir():
-                add(p.name, "not a regular file (a FIFO or device): roots hold files")
-    except ZjhvoError as err:
-        add(layout.CHECKSUMS, str(err))
+    _check_links(seq, add)
+    _check_checksums(seq, add)
     try:
         info = SequenceInfo.load(seq / layout.SEQUENCE_JSON, versions=READS)
     except ZjhvoError as err:
@@ -180,6 +155,65 @@ def validate_sequence(
             f"migration: run zjhvo migrate {seq.parent})",
         )
     cams = list(info.cameras)
+    rig = _check_calibration(seq, info, add)
+    n = _check_frames(seq, info, add)
+    _check_poses(seq, info, add)
+    sizes = {c.name: (c.width, c.height) for c in rig.cameras} if rig is not None else None
+    store = check_store(seq / layout.IMAGES, cams, n, version, sizes)
+    for problem in store:
+        add(layout.IMAGES, problem)
+    _check_pairs(seq, n, version, add)
+    # decode only a store whose structure checked out, with a calibration of its cameras (the
+    # findings above say what is wrong with the others; reading them would raise)
+    if decode and rig is not None and n and not store and list(rig.names) == cams:
+        f += _decode_all(seq, rig, n, jobs, progress, version)
+    return f
+
+
+#: ``add(file, problem)``: how the checks below report a finding
+Add = Callable[[str, str], None]
+
+
+def _check_links(seq: Path, add: Add) -> None:
+    """Links inside a root: data from, or writes to, elsewhere."""
+    for p in sorted(seq.rglob("*")):
+        if p.is_symlink():
+            add(
+                str(p.relative_to(seq)),
+                f"is a symbolic link (to {os.readlink(p)}): roots hold real files",
+            )
+
+
+def _check_checksums(seq: Path, add: Add) -> None:
+    """Every file listed is there and matches; every file there is listed."""
+    try:
+        sums = layout.read_checksums(seq)
+        for fname, digest in sums.items():
+            p = seq / fname
+            if p.is_symlink():
+                continue  # reported by _check_links; never followed
+            if p.exists() and not p.is_file():
+                add(fname, "not a regular file (a folder, FIFO or device): roots hold files")
+            elif not p.is_file():
+                add(fname, "listed in checksums.sha256 but missing")
+            elif layout.sha256_file(p) != digest:
+                add(fname, "sha256 does not match checksums.sha256 (file changed or damaged)")
+        for p in seq.iterdir():
+            if p.name in sums or p.name == layout.CHECKSUMS or p.name.startswith("."):
+                continue
+            if p.is_symlink():
+                continue  # reported by _check_links
+            if p.is_file():
+                add(p.name, "not covered by checksums.sha256")
+            elif not p.is_dir():
+                add(p.name, "not a regular file (a FIFO or device): roots hold files")
+    except ZjhvoError as err:
+        add(layout.CHECKSUMS, str(err))
+
+
+def _check_calibration(seq: Path, info: SequenceInfo, add: Add) -> RigCalibration | None:
+    """``calibration.yaml``: readable, of the sequence's cameras, not outdated; the rig or None."""
+    cams = list(info.cameras)
     rig = None
     try:
         rig = RigCalibration.load(seq / layout.CALIBRATION, versions=READS)
@@ -192,10 +226,15 @@ def validate_sequence(
     outdated = outdated_calibration(info, rig.source) if rig is not None else None
     if outdated is not None:
         add(layout.CALIBRATION, f"{outdated} -> {reconvert_hint(info, seq)}")
+    return rig
+
+
+def _check_frames(seq: Path, info: SequenceInfo, add: Add) -> int | None:
+    """``frames.parquet`` against its schema and ``sequence.json``; its row count, or None."""
     n = None
     try:
         t = read_table(seq / layout.FRAMES, max_rows=info.counts.frames)
-        for problem in check_table("frames", t.schema, version):
+        for problem in check_table("frames", t.schema, info.schema_version):
             add(layout.FRAMES, problem)
         n = t.num_rows
         fr = {c: t.column(c).to_numpy(zero_copy_only=False) for c in t.column_names}
@@ -203,37 +242,52 @@ def validate_sequence(
             add(layout.FRAMES, "column 'frame' is not 0..N-1")
         if n > 1 and not np.all(np.diff(fr["t_ns"]) > 0):
             add(layout.FRAMES, "t_ns is not strictly increasing")
-        hp = fr["has_pose"].astype(bool)
-        q = np.stack([fr[k] for k in ("qx", "qy", "qz", "qw")], 1)[hp]
-        xyz = np.stack([fr[k] for k in ("x", "y", "z")], 1)[hp]
-        if not np.all(np.isfinite(q)) or not np.all(np.isfinite(xyz)):
-            add(layout.FRAMES, "rows with has_pose hold NaN")
-        elif q.size and np.max(np.abs(np.linalg.norm(q, axis=1) - 1)) > 1e-6:
-            add(layout.FRAMES, "rows with has_pose hold non-unit quaternions")
-        elif xyz.size and np.max(np.abs(xyz)) > MAX_POSE_VALUE:
-            add(layout.FRAMES, f"rows with has_pose hold positions beyond {MAX_POSE_VALUE:g} m")
+        _check_frame_poses(fr, add)
         if info.counts.frames != n:
             add(layout.FRAMES, f"{n} rows but sequence.json counts {info.counts.frames} frames")
-        span = info.time_span
-        if n and (span.start_ns, span.end_ns) != (int(fr["t_ns"][0]), int(fr["t_ns"][-1])):
-            add(
-                layout.SEQUENCE_JSON,
-                f"time_span {span.start_ns}..{span.end_ns} ns is not the frames' "
-                f"{int(fr['t_ns'][0])}..{int(fr['t_ns'][-1])}",
-            )
-        if abs(span.duration_s - (span.end_ns - span.start_ns) / 1e9) > 1e-6:
-            add(
-                layout.SEQUENCE_JSON,
-                f"time_span.duration_s {span.duration_s:g} is not end_ns - start_ns "
-                f"({(span.end_ns - span.start_ns) / 1e9:g} s)",
-            )
+        _check_time_span(info, fr["t_ns"], add)
     except ZjhvoError as err:
         add(layout.FRAMES, err.problem)
     except Exception as err:
         add(layout.FRAMES, f"unreadable: {err}")
+    return n
+
+
+def _check_frame_poses(fr: dict[str, np.ndarray], add: Add) -> None:
+    """The poses of the rows with ``has_pose``: finite, unit quaternions, sane positions."""
+    hp = fr["has_pose"].astype(bool)
+    q = np.stack([fr[k] for k in ("qx", "qy", "qz", "qw")], 1)[hp]
+    xyz = np.stack([fr[k] for k in ("x", "y", "z")], 1)[hp]
+    if not np.all(np.isfinite(q)) or not np.all(np.isfinite(xyz)):
+        add(layout.FRAMES, "rows with has_pose hold NaN")
+    elif q.size and np.max(np.abs(np.linalg.norm(q, axis=1) - 1)) > 1e-6:
+        add(layout.FRAMES, "rows with has_pose hold non-unit quaternions")
+    elif xyz.size and np.max(np.abs(xyz)) > MAX_POSE_VALUE:
+        add(layout.FRAMES, f"rows with has_pose hold positions beyond {MAX_POSE_VALUE:g} m")
+
+
+def _check_time_span(info: SequenceInfo, t_ns: np.ndarray, add: Add) -> None:
+    """``sequence.json``'s time span: the frames' first and last stamps, and its duration."""
+    span = info.time_span
+    if t_ns.size and (span.start_ns, span.end_ns) != (int(t_ns[0]), int(t_ns[-1])):
+        add(
+            layout.SEQUENCE_JSON,
+            f"time_span {span.start_ns}..{span.end_ns} ns is not the frames' "
+            f"{int(t_ns[0])}..{int(t_ns[-1])}",
+        )
+    if abs(span.duration_s - (span.end_ns - span.start_ns) / 1e9) > 1e-6:
+        add(
+            layout.SEQUENCE_JSON,
+            f"time_span.duration_s {span.duration_s:g} is not end_ns - start_ns "
+            f"({(span.end_ns - span.start_ns) / 1e9:g} s)",
+        )
+
+
+def _check_poses(seq: Path, info: SequenceInfo, add: Add) -> None:
+    """``poses.parquet`` against its schema and ``sequence.json``."""
     try:
         t = read_table(seq / layout.POSES, max_rows=info.counts.poses)
-        for problem in check_table("poses", t.schema, version):
+        for problem in check_table("poses", t.schema, info.schema_version):
             add(layout.POSES, problem)
         pt = t.column("t_ns").to_numpy()
         if pt.size > 1 and not np.all(np.diff(pt) > 0):
@@ -247,27 +301,23 @@ def validate_sequence(
         add(layout.POSES, err.problem)
     except Exception as err:
         add(layout.POSES, f"unreadable: {err}")
-    sizes = {c.name: (c.width, c.height) for c in rig.cameras} if rig is not None else None
-    store = check_store(seq / layout.IMAGES, cams, n, version, sizes)
-    for problem in store:
-        add(layout.IMAGES, problem)
-    if (seq / layout.PAIRS).is_file():
-        try:
-            for problem in check_table("pairs", read_schema(seq / layout.PAIRS), version):
-                add(layout.PAIRS, problem)
-            rows = count_pairs(seq / layout.PAIRS)  # from the footer
-            if n is not None and rows > n * (n - 1):
-                add(
-                    layout.PAIRS,
-                    f"declares {rows} pairs, more than the {n * (n - 1)} that {n} frames can make",
-                )
-        except Exception as err:
-            add(layout.PAIRS, f"unreadable: {err}")
-    # decode only a store whose structure checked out, with a calibration of its cameras (the
-    # findings above say what is wrong with the others; reading them would raise)
-    if decode and rig is not None and n and not store and list(rig.names) == cams:
-        f += _decode_all(seq, rig, n, jobs, progress, version)
-    return f
+
+
+def _check_pairs(seq: Path, n: int | None, version: int, add: Add) -> None:
+    """``pairs.parquet``, when built: its schema, and no more pairs than ``n`` frames make."""
+    if not (seq / layout.PAIRS).is_file():
+        return
+    try:
+        for problem in check_table("pairs", read_schema(seq / layout.PAIRS), version):
+            add(layout.PAIRS, problem)
+        rows = count_pairs(seq / layout.PAIRS)  # from the footer
+        if n is not None and rows > n * (n - 1):
+            add(
+                layout.PAIRS,
+                f"declares {rows} pairs, more than the {n * (n - 1)} that {n} frames can make",
+            )
+    except Exception as err:
+        add(layout.PAIRS, f"unreadable: {err}")
 
 
 def _decode_range(
