@@ -242,14 +242,29 @@ def verify_migrated(old: Path, new: Path) -> None:
     sequence ``old`` holds: every image byte, stamp and camera attribute; every table column
     (pairs: the derived floats as their float32 values); the documents apart from the version;
     the other files byte for byte."""
+    _same_images(old, new)
+    _same_pairs(old, new)
+    for doc, load in ((SEQUENCE_JSON, json.loads), (CALIBRATION, safe_load)):
+        x, y = load((old / doc).read_text()), load((new / doc).read_text())
+        if {**x, "schema_version": 0} != {**y, "schema_version": 0}:
+            raise _differ(new, doc)
+    for p in old.iterdir():
+        if p.is_file() and p.name not in _REWRITTEN and not is_partial_file(p):
+            q = new / p.name
+            if not q.is_file() or sha256_file(p) != sha256_file(q):
+                raise _differ(new, p.name)
 
-    def differ(what: str) -> LayoutError:
-        return LayoutError(
-            f"the migrated copy differs from the original: {what}",
-            path=new,
-            hint="nothing was replaced; please report this with the sequence",
-        )
 
+def _differ(new: Path, what: str) -> LayoutError:
+    return LayoutError(
+        f"the migrated copy differs from the original: {what}",
+        path=new,
+        hint="nothing was replaced; please report this with the sequence",
+    )
+
+
+def _same_images(old: Path, new: Path) -> None:
+    """Every camera's images, stamps and attributes of ``old``'s store in ``new``'s."""
     import h5py
 
     from .layout.images import ImageReader, camera_attrs, local_dataset, v1_images
@@ -260,45 +275,41 @@ def verify_migrated(old: Path, new: Path) -> None:
             for c in json.loads(f.attrs["cameras"]):
                 ds = v1_images(f, c, old / IMAGES)
                 if r.count(c) != ds.shape[0]:
-                    raise differ(f"camera {c} has {r.count(c)} images, not {ds.shape[0]}")
+                    raise _differ(new, f"camera {c} has {r.count(c)} images, not {ds.shape[0]}")
                 if not np.array_equal(r.t_ns(c), local_dataset(f, f"{c}/t_ns", old / IMAGES)[:]):
-                    raise differ(f"camera {c} stamps")
+                    raise _differ(new, f"camera {c} stamps")
                 want = {"codec": "jpeg", "encoded_by": "source", **camera_attrs(f[c])}
                 if r.attrs(c) != want:
-                    raise differ(f"camera {c} attributes {r.attrs(c)} != {want}")
+                    raise _differ(new, f"camera {c} attributes {r.attrs(c)} != {want}")
                 for a0 in range(0, ds.shape[0], 256):
                     block = ds[a0 : a0 + 256]
                     for k, img in enumerate(block):
                         if r.read(c, a0 + k).tobytes() != img.tobytes():
-                            raise differ(f"camera {c} image {a0 + k}")
+                            raise _differ(new, f"camera {c} image {a0 + k}")
         finally:
             r.close()
+
+
+def _same_pairs(old: Path, new: Path) -> None:
+    """``pairs.parquet`` in both copies or neither; its columns and metadata the same."""
     if (old / PAIRS).is_file() != (new / PAIRS).is_file():
-        raise differ("pairs.parquet present in one copy only")
-    if (old / PAIRS).is_file():
-        a, b = pq.ParquetFile(old / PAIRS), pq.ParquetFile(new / PAIRS)
-        if a.metadata.num_rows != b.metadata.num_rows:
-            raise differ("pairs.parquet row count")
-        for n in a.schema_arrow.names:
-            x = a.read(columns=[n]).column(0)
-            y = b.read(columns=[n]).column(0)
-            if n == "kind":
-                same = np.array_equal(kind_is_high(x), kind_is_high(y))
-            elif n in FLOAT32:
-                same = np.array_equal(x.to_numpy().astype(np.float32), y.to_numpy())
-            else:
-                same = n in _PAIR_EXACT and np.array_equal(x.to_numpy(), y.to_numpy())
-            if not same:
-                raise differ(f"pairs.parquet column {n}")
-        ma, mb = read_pairs_meta(old / PAIRS), read_pairs_meta(new / PAIRS)
-        if {**ma, "schema_version": 0} != {**mb, "schema_version": 0}:
-            raise differ("pairs.parquet metadata")
-    for doc, load in ((SEQUENCE_JSON, json.loads), (CALIBRATION, safe_load)):
-        x, y = load((old / doc).read_text()), load((new / doc).read_text())
-        if {**x, "schema_version": 0} != {**y, "schema_version": 0}:
-            raise differ(doc)
-    for p in old.iterdir():
-        if p.is_file() and p.name not in _REWRITTEN and not is_partial_file(p):
-            q = new / p.name
-            if not q.is_file() or sha256_file(p) != sha256_file(q):
-                raise differ(p.name)
+        raise _differ(new, "pairs.parquet present in one copy only")
+    if not (old / PAIRS).is_file():
+        return
+    a, b = pq.ParquetFile(old / PAIRS), pq.ParquetFile(new / PAIRS)
+    if a.metadata.num_rows != b.metadata.num_rows:
+        raise _differ(new, "pairs.parquet row count")
+    for n in a.schema_arrow.names:
+        x = a.read(columns=[n]).column(0)
+        y = b.read(columns=[n]).column(0)
+        if n == "kind":
+            same = np.array_equal(kind_is_high(x), kind_is_high(y))
+        elif n in FLOAT32:
+            same = np.array_equal(x.to_numpy().astype(np.float32), y.to_numpy())
+        else:
+            same = n in _PAIR_EXACT and np.array_equal(x.to_numpy(), y.to_numpy())
+        if not same:
+            raise _differ(new, f"pairs.parquet column {n}")
+    ma, mb = read_pairs_meta(old / PAIRS), read_pairs_meta(new / PAIRS)
+    if {**ma, "schema_version": 0} != {**mb, "schema_version": 0}:
+        raise _differ(new, "pairs.parquet metadata")

@@ -17,6 +17,10 @@ RPE_UNITS = ("m", "frames")
 MIN_SEGMENTS = 10  # fewer RTE/RRE segments than this give a warning
 
 
+def _bad(what: str, hint: str) -> None:
+    raise ProfileError(f"eval option {what}", hint=hint)
+
+
 @dataclass(frozen=True, slots=True)
 class EvalOptions:
     """Options of ``evaluate`` (checked on construction).
@@ -56,54 +60,49 @@ class EvalOptions:
     kitti_arithmetic: str = "devkit"  # devkit | float64
 
     def __post_init__(self) -> None:
-        def bad(what: str, hint: str) -> None:
-            raise ProfileError(f"eval option {what}", hint=hint)
+        for name, allowed in (
+            ("preset", PRESET_CHOICES),
+            ("align", ALIGNS),
+            ("rpe_unit", RPE_UNITS),
+            ("rpe_pairs", RPE_PAIRINGS),
+            ("frame", FRAMES),
+            ("score_frame", SCORE_FRAMES),
+            ("kitti_arithmetic", ARITHMETICS),
+        ):
+            value = getattr(self, name)
+            if value not in allowed:
+                _bad(f"{name} {value!r} is unknown", f"use one of {allowed}")
+        self._check_numbers()
 
-        if self.preset not in PRESET_CHOICES:
-            bad(f"preset {self.preset!r} is unknown", f"use one of {PRESET_CHOICES}")
+    def _check_numbers(self) -> None:
         if self.lengths_m is not None and (
             not self.lengths_m or any(not (x > 0) for x in self.lengths_m)
         ):
-            bad(
+            _bad(
                 f"lengths_m {self.lengths_m} must be positive numbers",
                 "e.g. lengths_m=(10, 20, 40)",
             )
         if self.step < 1:
-            bad(
+            _bad(
                 f"step {self.step} must be >= 1", "the devkit uses 10 (one start a second at 10 Hz)"
             )
-        if self.align not in ALIGNS:
-            bad(f"align {self.align!r} is unknown", f"use one of {ALIGNS}")
         if self.scale_first_m is not None and not self.scale_first_m > 0:
-            bad(f"scale_first_m {self.scale_first_m} must be > 0", "e.g. 10 (metres)")
+            _bad(f"scale_first_m {self.scale_first_m} must be > 0", "e.g. 10 (metres)")
         if not self.max_dt_ms >= 0:
-            bad(f"max_dt_ms {self.max_dt_ms} must be >= 0", "e.g. 10")
-        if self.rpe_unit not in RPE_UNITS:
-            bad(f"rpe_unit {self.rpe_unit!r} is unknown", f"use one of {RPE_UNITS}")
+            _bad(f"max_dt_ms {self.max_dt_ms} must be >= 0", "e.g. 10")
         if not self.rpe_delta > 0 or (
             self.rpe_unit == "frames" and self.rpe_delta != int(self.rpe_delta)
         ):
-            bad(
+            _bad(
                 f"rpe_delta {self.rpe_delta} must be > 0 (whole frames for unit 'frames')",
                 "e.g. 1 (m) or 10 (frames)",
             )
-        if self.rpe_pairs not in RPE_PAIRINGS:
-            bad(f"rpe_pairs {self.rpe_pairs!r} is unknown", f"use one of {RPE_PAIRINGS}")
-        if self.frame not in FRAMES:
-            bad(f"frame {self.frame!r} is unknown", f"use one of {FRAMES}")
-        if self.score_frame not in SCORE_FRAMES:
-            bad(f"score_frame {self.score_frame!r} is unknown", f"use one of {SCORE_FRAMES}")
         if not 0 <= self.min_coverage <= 1:
-            bad(f"min_coverage {self.min_coverage} must be within 0..1", "e.g. 0.95")
-        if self.kitti_arithmetic not in ARITHMETICS:
-            bad(
-                f"kitti_arithmetic {self.kitti_arithmetic!r} is unknown",
-                f"use one of {ARITHMETICS}",
-            )
+            _bad(f"min_coverage {self.min_coverage} must be within 0..1", "e.g. 0.95")
         if self.dr_starts < 1 or any(not h > 0 for h in (self.dr_horizon_s, *self.dr_horizons_s)):
-            bad("dead-reckoning horizons must be > 0 s and dr_starts >= 1", "e.g. dr_horizon_s=10")
+            _bad("dead-reckoning horizons must be > 0 s and dr_starts >= 1", "e.g. dr_horizon_s=10")
         if not self.drift_window_m > 0:
-            bad(f"drift_window_m {self.drift_window_m} must be > 0", "e.g. 10")
+            _bad(f"drift_window_m {self.drift_window_m} must be > 0", "e.g. 10")
 
     @property
     def lengths(self) -> tuple[float, ...]:
