@@ -8,6 +8,7 @@ message from them, so a user always learns *where* the problem is and *what to t
     │   └── TopicError     a topic that is missing or has an unexpected message type
     ├── CalibrationError   calibration that is missing, malformed or physically implausible
     ├── LayoutError        a converted dataset that is damaged, incomplete or of another version
+    │   ├── NotARootError  a path that is no dataset root at all (no zjhvo.json, or another's)
     │   ├── SchemaVersionError
     │   └── OutdatedSequenceError  converted with a reading since found wrong: re-convert it
     ├── OutputError        an output location that cannot be written
@@ -85,6 +86,12 @@ class CalibrationError(ZjhvoError):
 
 class LayoutError(ZjhvoError):
     """A converted dataset (or one of its files) is damaged or incomplete."""
+
+
+class NotARootError(LayoutError):
+    """A path that is no zjhvo dataset root at all: missing, a file, a folder without
+    ``zjhvo.json``, or one whose ``zjhvo.json`` is another program's (an error, never a finding
+    of ``validate``)."""
 
 
 class SchemaVersionError(LayoutError):

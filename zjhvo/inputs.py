@@ -48,12 +48,13 @@ def kind_of(mode: int) -> str:
     return next((what for test, what in _KINDS if test(mode)), "not a regular file")
 
 
-def require_regular(path: Path) -> None:
-    """``UnreadableInput`` unless ``path`` is a regular file (a missing file: ``FileNotFoundError``).
-    For readers that open the path themselves (pyarrow, h5py)."""
-    mode = os.stat(path).st_mode
-    if not stat.S_ISREG(mode):
-        raise UnreadableInput(f"{kind_of(mode)}, not a regular file")
+def require_regular(path: Path) -> os.stat_result:
+    """``path``'s stat, ``UnreadableInput`` unless it is a regular file (a missing file:
+    ``FileNotFoundError``). For readers that open the path themselves (pyarrow, h5py)."""
+    st = os.stat(path)
+    if not stat.S_ISREG(st.st_mode):
+        raise UnreadableInput(f"{kind_of(st.st_mode)}, not a regular file")
+    return st
 
 
 def open_regular(path: Path, max_bytes: int) -> io.BufferedReader:

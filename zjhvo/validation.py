@@ -13,7 +13,7 @@ import yaml
 
 from . import layout
 from .calibration import RigCalibration
-from .errors import LayoutError, ZjhvoError
+from .errors import NotARootError, ZjhvoError
 from .geometry import MAX_POSE_VALUE
 from .layout.documents import SequenceInfo
 from .layout.outdated import outdated_calibration, reconvert_hint
@@ -51,10 +51,13 @@ def validate(
     out: list[Finding] = []
     if not (root / layout.MANIFEST).is_file():
         layout.read_manifest(root)  # not a dataset at all: the LayoutError that says so
-    _refuse_foreign(root)
     try:
         manifest = layout.read_manifest(root, versions=READS)
     except ZjhvoError as err:
+        # another program's zjhvo.json is no dataset: an error, as info and Root say (through
+        # a link, a finding of the root, as before)
+        if isinstance(err, NotARootError) and not (root / layout.MANIFEST).is_symlink():
+            raise
         return [Finding("", layout.MANIFEST, str(err))]
     root_version = manifest.schema_version
     listed = list(manifest.sequences)
@@ -99,27 +102,6 @@ def validate(
             root / name, decode=decode, jobs=jobs, progress=progress, root_version=root_version
         )
     return out
-
-
-def _refuse_foreign(root: Path) -> None:
-    """A folder whose zjhvo.json is another program's (no ``"format": "zjhvo"``) is not a
-    dataset: the ``LayoutError`` ``info`` and ``Root`` raise too (not a finding). A zjhvo.json
-    that cannot be read as JSON is damage of a dataset: a finding, below."""
-    from .inputs import DocumentError, load_json
-
-    path = root / layout.MANIFEST
-    if path.is_symlink():
-        return  # a finding of its own
-    try:
-        doc = load_json(path)
-    except (OSError, DocumentError):
-        return
-    if not isinstance(doc, dict) or doc.get("format") != "zjhvo":
-        raise LayoutError(
-            "not a zjhvo dataset: its zjhvo.json does not say format 'zjhvo'",
-            path=path,
-            hint="give the folder that zjhvo convert wrote (zjhvo convert SRC -o ROOT)",
-        )
 
 
 def validate_sequence(

@@ -10,7 +10,7 @@ from collections.abc import Iterator
 from datetime import datetime, timezone
 from pathlib import Path
 
-from ..errors import LayoutError, OutputError
+from ..errors import LayoutError, NotARootError, OutputError
 from ..inputs import DocumentError, load_json
 from .documents import Manifest
 from .files import atomic_write_text
@@ -31,7 +31,11 @@ def read_manifest(root: Path, versions: tuple[int, ...] | None = None) -> Manife
     except DocumentError as err:
         raise LayoutError(f"zjhvo.json {err}", path=path) from err
     if not isinstance(doc, dict) or doc.get("format") != "zjhvo":
-        raise LayoutError("zjhvo.json does not say format 'zjhvo'", path=path)
+        raise NotARootError(
+            "not a zjhvo dataset: its zjhvo.json does not say format 'zjhvo'",
+            path=path,
+            hint="give the folder that zjhvo convert wrote (zjhvo convert SRC -o ROOT)",
+        )
     if versions is None or doc.get("schema_version") not in versions:
         check_version(doc.get("schema_version"), path)
     findings = check_document("zjhvo", doc)
@@ -42,19 +46,19 @@ def read_manifest(root: Path, versions: tuple[int, ...] | None = None) -> Manife
     return Manifest.from_dict(doc)
 
 
-def not_a_root(root: Path) -> LayoutError:
+def not_a_root(root: Path) -> NotARootError:
     """The error for a path without a zjhvo.json, with the likely fix: a typo, a recording given
     where a root is wanted, the folder above a root (as ``zjhvo demo`` leaves it), or a folder
     still to convert into."""
     root = Path(root)
     if not root.exists() and not root.is_symlink():
-        return LayoutError(
+        return NotARootError(
             "no such folder",
             path=root,
             hint="check the path: a dataset root is the folder zjhvo convert -o wrote",
         )
     if not root.is_dir():
-        return LayoutError(
+        return NotARootError(
             "is a file, not a dataset root",
             path=root,
             hint="for a recording: zjhvo inspect it, or zjhvo convert it -o ROOT",
@@ -64,13 +68,13 @@ def not_a_root(root: Path) -> LayoutError:
     except OSError:
         below = []
     if below:
-        return LayoutError(
+        return NotARootError(
             "not a zjhvo dataset (no zjhvo.json)",
             path=root,
             hint=f"the dataset is in {below[0]}"
             + (f" (also {', '.join(str(b) for b in below[1:])})" if len(below) > 1 else ""),
         )
-    return LayoutError(
+    return NotARootError(
         "not a zjhvo dataset (no zjhvo.json)",
         path=root,
         hint="convert recordings into it first: zjhvo convert SRC -o ROOT",

@@ -10,7 +10,6 @@ import heapq
 import math
 import os
 import re
-import stat
 from collections import Counter
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -18,7 +17,7 @@ from pathlib import Path
 
 from ..errors import SourceError
 from ..geometry import MAX_POSE_VALUE
-from ..inputs import UnreadableInput, kind_of, open_regular, read_bytes
+from ..inputs import UnreadableInput, open_regular, read_bytes, require_regular
 from .codecs import image_size
 
 POSE_FILES = ("tum_gt.txt", "poses.txt")
@@ -71,15 +70,13 @@ def file_bytes(path: Path, max_bytes: int, what: str = "file") -> bytes:
 def check_regular(path: Path, max_bytes: int | None = None, what: str = "file") -> None:
     """A ``SourceError`` unless ``path`` is a regular file (of at most ``max_bytes``)."""
     try:
-        st = os.stat(path)
+        st = require_regular(path)
+    except UnreadableInput as err:
+        raise SourceError(
+            f"the {what} is {err}", path=path, hint="replace it with the file itself"
+        ) from err
     except OSError as err:
         raise SourceError(f"cannot read the {what}: {_os_reason(err)}", path=path) from err
-    if not stat.S_ISREG(st.st_mode):
-        raise SourceError(
-            f"the {what} is {kind_of(st.st_mode)}, not a regular file",
-            path=path,
-            hint="replace it with the file itself",
-        )
     if max_bytes is not None and st.st_size > max_bytes:
         raise SourceError(
             f"the {what} has {st.st_size} bytes, more than the {max_bytes} such a file may have",
