@@ -362,7 +362,7 @@ LAUGHS = 'a: &a ["lol","lol","lol","lol","lol","lol","lol","lol","lol"]\n' + "".
 )  # 9^9 = 387 million leaves from 700 bytes
 
 _READERS = """
-import resource, sys, json
+import sys, json
 from pathlib import Path
 from zjhvo.errors import ZjhvoError
 from zjhvo.calibration import RigCalibration, read_release_calibration
@@ -383,7 +383,9 @@ for name, call in [
     except ZjhvoError as err:
         out[name] = str(err)
 out["validate"] = [str(f) for f in validate(seq.parent)]
-out["maxrss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+# VmHWM: this image's own peak (ru_maxrss carries the pytest worker's across fork + exec)
+hwm = next(int(x.split()[1]) for x in open("/proc/self/status") if x.startswith("VmHWM:"))
+out["maxrss_mib"] = hwm / 1024
 print(json.dumps(out))
 """
 
