@@ -174,8 +174,8 @@ def snapshot(root: Path, base: Path, report: dict[str, Any] | None = None) -> di
     for seq in sorted(p for p in root.iterdir() if p.is_dir()):
         entry: dict[str, Any] = {}
         for f in sorted(seq.iterdir()):
-            if f.name == "sequence.json":
-                entry[f.name] = sequence_doc(f, base)
+            if f.name == "sequence.json":  # as written: its keys in their order
+                entry[f.name] = json.dumps(sequence_doc(f, base), indent=1).splitlines()
             elif f.suffix == ".parquet":
                 entry[f.name] = table_digest(f)
             elif f.suffix == ".h5":
@@ -196,6 +196,5 @@ def snapshot(root: Path, base: Path, report: dict[str, Any] | None = None) -> di
         r["inputs"] = [
             {k: _without_paths(v) for k, v in inp.items()} for inp in r.get("inputs", [])
         ]
-        r = json.loads(json.dumps(r).replace(str(base), "$BASE"))
-        snap["eval"] = r
+        snap["eval"] = json.dumps(r, indent=1).replace(str(base), "$BASE").splitlines()
     return snap
