@@ -7,7 +7,7 @@ in ``extra`` (written back as they were), so a document survives a round trip un
 from __future__ import annotations
 
 import json
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
@@ -128,27 +128,278 @@ class Counts:
         return out
 
 
+class _JsonView(Mapping[str, Any]):
+    """A typed document that reads as its JSON object too (``doc["key"]``, ``doc.get``, ``in``,
+    ``dict(doc)``), as the plain mappings it replaces did."""
+
+    __slots__ = ()
+
+    def to_dict(self) -> dict[str, Any]:
+        raise NotImplementedError
+
+    def __getitem__(self, key: str) -> Any:
+        return self.to_dict()[key]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.to_dict())
+
+    def __len__(self) -> int:
+        return len(self.to_dict())
+
+
+@dataclass(frozen=True, slots=True)
+class FileEntry:
+    """One file a sequence was made from: its path relative to the source, size and mtime."""
+
+    path: str
+    size: int
+    mtime_ns: int
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> FileEntry:
+        return cls(str(d["path"]), int(d["size"]), int(d["mtime_ns"]))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"path": self.path, "size": self.size, "mtime_ns": self.mtime_ns}
+
+
+@dataclass(frozen=True, slots=True)
+class TimeWindow:
+    """``--start`` / ``--end`` as given (seconds after the recording's start), the start
+    (``start_ns``, a log time) they count from, and the frames left outside."""
+
+    start_s: float | None
+    end_s: float | None
+    start_ns: int | None = None
+    frames_outside: int = 0
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> TimeWindow:
+        return cls(
+            d.get("start_s"), d.get("end_s"), d.get("start_ns"), int(d.get("frames_outside", 0))
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "start_s": self.start_s,
+            "end_s": self.end_s,
+            "start_ns": self.start_ns,
+            "frames_outside": self.frames_outside,
+        }
+
+
+_SOURCE_KEYS = (
+    "kind",
+    "path",
+    "sha256",
+    "calibration_file",
+    "frames",
+    "window",
+    "excluded_topics",
+    "files",
+    "size",
+)
+
+
+@dataclass(frozen=True, slots=True)
+class SourceInfo(_JsonView):
+    """``sequence.json``'s ``source``: the kind of source and its path (absolute); ``sha256``
+    over its files (one file: that file's digest; several: of the sorted ``<sha256>  <path>``
+    lines), the files with ``size`` their total; the calibration file read, if a file was;
+    ``frames``: how a published dataset's frames map into REP-103 (``T_ego_gt``, ...);
+    ``window``: the time window converted; ``excluded_topics``: the topics never read. Keys
+    this version does not know are kept in ``extra``. Reads as its JSON object too."""
+
+    kind: str
+    path: str
+    sha256: str | None = None
+    files: tuple[FileEntry, ...] = ()
+    size: int | None = None
+    calibration_file: str | None = None
+    frames: Mapping[str, Any] | None = None
+    window: TimeWindow | None = None
+    excluded_topics: tuple[str, ...] = ()
+    extra: Mapping[str, Any] = field(default_factory=lambda: _frozen({}))
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> SourceInfo:
+        if isinstance(d, SourceInfo):
+            return d
+        w = d.get("window")
+        return cls(
+            kind=str(d.get("kind", "")),
+            path=str(d.get("path", "")),
+            sha256=d.get("sha256"),
+            files=tuple(FileEntry.from_dict(f) for f in d.get("files", ())),
+            size=None if d.get("size") is None else int(d["size"]),
+            calibration_file=d.get("calibration_file"),
+            frames=None if d.get("frames") is None else _frozen(d["frames"]),
+            window=None if w is None else TimeWindow.from_dict(w),
+            excluded_topics=tuple(d.get("excluded_topics", ())),
+            extra=_frozen({k: v for k, v in d.items() if k not in _SOURCE_KEYS}),
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"kind": self.kind, "path": self.path}
+        if self.sha256 is not None:
+            out["sha256"] = self.sha256
+        if self.calibration_file is not None:
+            out["calibration_file"] = self.calibration_file
+        if self.frames is not None:
+            out["frames"] = _thaw(self.frames)
+        if self.window is not None:
+            out["window"] = self.window.to_dict()
+        if self.excluded_topics:
+            out["excluded_topics"] = list(self.excluded_topics)
+        if self.files:
+            out["files"] = [f.to_dict() for f in self.files]
+        if self.size is not None:
+            out["size"] = self.size
+        out.update(_thaw(self.extra))
+        return out
+
+
+_TOPIC_KEYS = ("cameras", "camera_info", "tf_static", "localisation", "types", "definitions")
+
+
+@dataclass(frozen=True, slots=True)
+class Topics(_JsonView):
+    """``sequence.json``'s ``topics``: where each role was read from. ``cameras``: camera ->
+    its image topic (recordings), its folder (trees) or ``{folder, files, processing}``
+    (published datasets); ``camera_info``: camera -> its CameraInfo topic (none when a
+    calibration file was read); ``tf_static``: the static tf topic; ``localisation``:
+    ``{topic, type}`` or ``{file, type}``; ``types``: topic -> message type as read;
+    ``definitions``: topic -> where its type's definition came from (``recording`` or
+    ``builtin``). A source's own roles are kept in ``extra``. Reads as its JSON object too."""
+
+    cameras: Mapping[str, Any] | None = None
+    localisation: Mapping[str, Any] | None = None
+    camera_info: Mapping[str, str | None] | None = None
+    tf_static: str | None = None
+    types: Mapping[str, str] | None = None
+    definitions: Mapping[str, str] | None = None
+    extra: Mapping[str, Any] = field(default_factory=lambda: _frozen({}))
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> Topics:
+        if isinstance(d, Topics):
+            return d
+
+        def part(key: str) -> Any:
+            v = d.get(key)
+            return _frozen(v) if isinstance(v, Mapping) else v
+
+        return cls(
+            cameras=part("cameras"),
+            localisation=part("localisation"),
+            camera_info=part("camera_info"),
+            tf_static=d.get("tf_static"),
+            types=part("types"),
+            definitions=part("definitions"),
+            extra=_frozen({k: v for k, v in d.items() if k not in _TOPIC_KEYS}),
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for key in _TOPIC_KEYS:
+            v = getattr(self, key)
+            if v is not None:
+                out[key] = _thaw(v)
+        out.update(_thaw(self.extra))
+        return out
+
+
+_RECOVERY_KEYS = (
+    "complete",
+    "file_size",
+    "truncated",
+    "corrupt_records",
+    "recovered_log_range_ns",
+    "chunks_recovered",
+    "method",
+    "reason",
+    "parts",
+)
+
+
+@dataclass(frozen=True, slots=True)
+class Recovery(_JsonView):
+    """``sequence.json``'s ``recovery``: what a damaged or unindexed recording gave. ``complete``:
+    nothing was lost; ``file_size`` in bytes; ``truncated``: where the file was cut
+    (``at_byte``, ``bytes_lost``, the cut part's times) or ``None``; ``corrupt_records``:
+    ``{at_byte, error}`` of each record skipped; ``recovered_log_range_ns``: the first and
+    last log time read; ``chunks_recovered``, ``method`` and ``reason``: a ROS1 bag read by
+    scanning its chunks, and why; ``parts``: for a split bag, each damaged part's own recovery
+    (then the only key). Reads as its JSON object too."""
+
+    complete: bool | None = None
+    file_size: int | None = None
+    truncated: Mapping[str, Any] | None = None
+    corrupt_records: tuple[Mapping[str, Any], ...] | None = None
+    recovered_log_range_ns: tuple[int | None, int | None] | None = None
+    chunks_recovered: int | None = None
+    method: str | None = None
+    reason: str | None = None
+    parts: Mapping[str, Recovery] | None = None
+    extra: Mapping[str, Any] = field(default_factory=lambda: _frozen({}))
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> Recovery:
+        if isinstance(d, Recovery):
+            return d
+        span = d.get("recovered_log_range_ns")
+        bad = d.get("corrupt_records")
+        parts = d.get("parts")
+        return cls(
+            complete=d.get("complete"),
+            file_size=d.get("file_size"),
+            truncated=None if d.get("truncated") is None else _frozen(d["truncated"]),
+            corrupt_records=None if bad is None else tuple(_frozen(b) for b in bad),
+            recovered_log_range_ns=None if span is None else (span[0], span[1]),
+            chunks_recovered=d.get("chunks_recovered"),
+            method=d.get("method"),
+            reason=d.get("reason"),
+            parts=None
+            if parts is None
+            else _frozen({k: Recovery.from_dict(v) for k, v in parts.items()}),
+            extra=_frozen({k: v for k, v in d.items() if k not in _RECOVERY_KEYS}),
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for key in _RECOVERY_KEYS:
+            v = getattr(self, key)
+            if key == "parts" and v is not None:
+                out[key] = {k: r.to_dict() for k, r in v.items()}
+            elif v is not None or key in ("truncated",) and self.complete is not None:
+                out[key] = _thaw(v)
+        out.update(_thaw(self.extra))
+        return out
+
+
 @dataclass(frozen=True, slots=True)
 class SequenceInfo:
     """One sequence's ``sequence.json``: what it was made from and what conversion did.
 
-    ``source`` (kind, path, files, size, sha256, ...), ``profile`` (the profile used, as a
-    mapping) and ``topics`` stay mappings: their keys depend on the kind of source.
+    ``source`` (``SourceInfo``), ``topics`` (``Topics``) and ``recovery`` (``Recovery``) are
+    typed documents that also read as the JSON objects they are; ``profile`` is the profile
+    used, as ``Profile.to_dict`` wrote it (a mapping, so that a document whose profile an older
+    or newer zjhvo wrote still reads).
     """
 
     schema_version: int
     name: str
     writer: str
-    source: Mapping[str, Any]
+    source: SourceInfo
     profile: Mapping[str, Any]
-    topics: Mapping[str, Any]
+    topics: Topics
     stamp: str
     cameras: tuple[str, ...]
     counts: Counts
     time_span: TimeSpan
     path_length_m: float
     warnings: tuple[str, ...] = ()
-    recovery: Mapping[str, Any] | None = None
+    recovery: Recovery | None = None
     extra: Mapping[str, Any] = field(default_factory=lambda: _frozen({}))
 
     @classmethod
@@ -188,16 +439,16 @@ class SequenceInfo:
             schema_version=int(d["schema_version"]),
             name=str(d["name"]),
             writer=str(d["writer"]),
-            source=_frozen(d["source"]),
+            source=SourceInfo.from_dict(d["source"]),
             profile=_frozen(d["profile"]),
-            topics=_frozen(d["topics"]),
+            topics=Topics.from_dict(d["topics"]),
             stamp=str(d["stamp"]),
             cameras=tuple(d["cameras"]),
             counts=counts,
             time_span=span,
             path_length_m=float(d["path_length_m"]),
             warnings=tuple(str(w) for w in d["warnings"]),
-            recovery=None if d.get("recovery") is None else _frozen(d["recovery"]),
+            recovery=None if d.get("recovery") is None else Recovery.from_dict(d["recovery"]),
             extra=_frozen({k: x for k, x in d.items() if k not in known}),
         )
 
@@ -219,9 +470,9 @@ class SequenceInfo:
             "schema_version": self.schema_version,
             "name": self.name,
             "writer": self.writer,
-            "source": _thaw(self.source),
+            "source": self.source.to_dict(),
             "profile": _thaw(self.profile),
-            "topics": _thaw(self.topics),
+            "topics": self.topics.to_dict(),
             "stamp": self.stamp,
             "cameras": list(self.cameras),
             "counts": self.counts.to_dict(),
@@ -229,7 +480,7 @@ class SequenceInfo:
             "path_length_m": self.path_length_m,
             "warnings": list(self.warnings),
         }
-        out["recovery"] = None if self.recovery is None else _thaw(self.recovery)
+        out["recovery"] = None if self.recovery is None else self.recovery.to_dict()
         out.update(_thaw(self.extra))
         return out
 
