@@ -675,6 +675,7 @@ class ToySource:
     ``img/<k>.jpg`` per camera; written only to show that a new format is one module."""
 
     kind = "toy"
+    hashes_files = False
 
     def __init__(self, path, profile, options):
         self.path = Path(path)
@@ -699,19 +700,22 @@ class ToySource:
                 data = (self.path / cam / f"{f['k']}.jpg").read_bytes()
                 yield sources.CameraImage(cam, f["t_ns"], f["t_ns"], data)
 
-    def localisation(self):
+    def log_start_ns(self):
+        return None
+
+    def finish(self, sizes):
+        from zjhvo.layout.documents import Topics
         from zjhvo.poses import PoseStream
 
         p = PoseStream("frames.json")
         for f in self.doc["frames"]:
             p.add(f["t_ns"], tuple(f["xyz"]), tuple(f["q"]))
-        return p
-
-    def calibration(self, sizes=None):
-        return RigCalibration.load(self.path / "calibration.yaml")
-
-    def report(self):
-        return sources.SourceReport(kind="toy", topics={"frames": "frames.json"})
+        return sources.SourceResult(
+            kind="toy",
+            poses=p,
+            calibration=RigCalibration.load(self.path / "calibration.yaml"),
+            topics=Topics(extra={"frames": "frames.json"}),
+        )
 
 
 def test_a_new_format_is_one_source_and_one_registry_line(tmp_path, make_recording):

@@ -340,14 +340,14 @@ def test_one_bad_recording_never_stops_the_others(tmp_path, make_recording, monk
 
     good = make_recording("ros1", duration_s=1.0, stem="good")
     bad = make_recording("ros1", duration_s=1.0, stem="bad")
-    real = cv._convert_source
+    real = cv._stream
 
     def flaky(source, job, *a, **kw):
         if "bad" in job.name:
             raise ValueError("a parser deep inside choked")  # not a ZjhvoError: unexpected
         return real(source, job, *a, **kw)
 
-    monkeypatch.setattr(cv, "_convert_source", flaky)
+    monkeypatch.setattr(cv, "_stream", flaky)
     res = convert([bad.path, good.path], tmp_path / "out", OPT)
     assert [r.status for r in res] == ["failed", "converted"]
     assert (

@@ -347,7 +347,7 @@ MUTANTS = [
     Mutant(
         "skip by size and mtime only",
         "zjhvo/conversion/convert.py",
-        '    if same_files and not src.get("sha256"):',
+        "    if same_files and not src.sha256:",
         "    if same_files:",
         "tests/test_untrusted_input.py tests/test_convert.py",
     ),
@@ -368,8 +368,8 @@ MUTANTS = [
     Mutant(
         "first missing camera only",
         "zjhvo/sources/recording.py",
-        "        missing = [(t, c.name) for t, c in self.img_topic.items() if t not in topics]",
-        "        missing = [(t, c.name) for t, c in self.img_topic.items() if t not in topics][:1]",
+        "        missing = [(t, c.name) for t, c in self.cameras.by_topic.items() if t not in topics]",
+        "        missing = [(t, c.name) for t, c in self.cameras.by_topic.items() if t not in topics][:1]",
         "tests/test_cli_misuse.py tests/test_bad_input.py",
     ),
     # issue 11: sources
@@ -936,7 +936,7 @@ MUTANTS = [
     Mutant(
         "progress counts every topic",
         "zjhvo/sources/recording.py",
-        "        return self.reader.message_count(set(self.img_topic))",
+        "        return self.reader.message_count(set(self.cameras.by_topic))",
         "        return self.reader.message_count(self._wanted())",
         "tests/test_cli_conventions.py",
     ),

@@ -37,7 +37,7 @@ from ..errors import (
     SourceError,
     ZjhvoError,
 )
-from ..layout.documents import SequenceInfo
+from ..layout.documents import Counts, FileEntry, SequenceInfo, SourceInfo, TimeSpan, TimeWindow
 from ..layout.draft import SequenceDraft, heal_root
 from ..layout.images import ImageWriter, max_image_bytes
 from ..layout.schema import SCHEMA_VERSION
@@ -47,6 +47,7 @@ from ..profiles import Profile, load_profile
 from ..read.codecs import image_size
 from ..sources.base import CameraImage, OpenOptions, SourceKind, check_source_path
 from ..sources.published import relpath
+from ..sources.result import SourceResult
 from .paths import Sources, source_paths
 from .sync import CameraMsg, Frame, FrameSynchronizer
 
@@ -362,18 +363,12 @@ def dry_run(
 
 
 # ----------------------------------------------------------------------------- fingerprints
-def _fingerprint(files: list[Path], base: Path) -> list[dict[str, Any]]:
+def _fingerprint(files: list[Path], base: Path) -> tuple[FileEntry, ...]:
     out = []
     for f in files:
         st = f.stat()
-        out.append(
-            {
-                "path": relpath(f, base),
-                "size": st.st_size,
-                "mtime_ns": st.st_mtime_ns,
-            }
-        )
-    return out
+        out.append(FileEntry(relpath(f, base), st.st_size, st.st_mtime_ns))
+    return tuple(out)
 
 
 def _sha256_files(files: list[Path], base: Path) -> str:
@@ -421,11 +416,11 @@ def _already_done(
     except LayoutError:
         return False, None  # unreadable: converted again (the old copy is replaced)
     src = prev.source
-    same_files = src.get("files") == _fingerprint(files, base)
-    if same_files and not src.get("sha256"):
+    same_files = src.files == _fingerprint(files, base)
+    if same_files and not src.sha256:
         return True, prev
     # size and mtime can be kept by a change (copies with -p, clock skew): the digest decides
-    return _sha256_files(files, base) == src.get("sha256"), prev
+    return _sha256_files(files, base) == src.sha256, prev
 
 
 # ----------------------------------------------------------------------------------- frames
@@ -529,7 +524,10 @@ def convert_job(
     job: Job, root: str | Path, opt: ConvertOptions, label: str | None = None
 ) -> SequenceSummary:
     """Convert one planned source into ``root/<job.name>``. Raises ``ZjhvoError`` on failure.
-    ``label``: its progress bar's text (default: the sequence name)."""
+    ``label``: its progress bar's text (default: the sequence name).
+
+    plan (done) -> stream the frames -> ``finish()`` -> the frame table -> ``SequenceInfo``
+    from the typed parts -> write and publish."""
     t_start = time.perf_counter()
     root = Path(root)
     src = Path(job.path)
@@ -539,83 +537,123 @@ def convert_job(
         files = source.files()
         skip, prev = (False, None) if opt.overwrite else _already_done(root, job.name, files, src)
         if prev is not None:
-            was = {k: prev.source.get("window", {}).get(k) for k in ("start_s", "end_s")}
-            if skip and (
-                was != _window_of(opt)
-                or list(prev.source.get("excluded_topics", [])) != list(opt.exclude_topics)
-            ):
-                raise ZjhvoError(
-                    "a sequence of this name exists, converted from this source with another "
-                    f"time window or excluded topics (then: {was}, excluded "
-                    f"{prev.source.get('excluded_topics', [])})",
-                    path=root / job.name,
-                    hint="pass --overwrite to replace it, or convert into another root",
-                )
-            if skip:
-                return SequenceSummary(
-                    job.name,
-                    job.path,
-                    "skipped",
-                    frames=prev.counts.frames,
-                    frames_with_pose=prev.counts.frames_with_pose,
-                    duration_s=prev.time_span.duration_s,
-                    path_length_m=prev.path_length_m,
-                )
-            raise ZjhvoError(
-                "a sequence of this name exists, converted from a different source",
-                path=root / job.name,
-                hint="pass --overwrite to replace it",
-            )
+            return _existing(prev, skip, job, root, opt)
         draft = SequenceDraft(root, job.name)
-        # optional for plug-in sources (ClosingSource declares it False)
-        hasher = None if getattr(source, "hashes_files", False) else _Hasher(files, src)
+        hasher = None if source.hashes_files else _Hasher(files, src)
         try:
             if hasher:
                 hasher.start()
-            doc = _convert_source(source, job, profile, opt, draft, files, label=label)
+            sink, window, result = _stream(source, job, profile, opt, draft, label)
             if hasher:
                 hasher.join()
                 if hasher.error:
                     raise SourceError(f"cannot hash the source: {hasher.error}", path=src)
-                doc["source"]["sha256"] = hasher.digest
-            doc["source"]["files"] = _fingerprint(files, src)
-            doc["source"]["size"] = sum(f["size"] for f in doc["source"]["files"])
-            draft.write_info(SequenceInfo.from_dict(doc, draft.dir / layout.SEQUENCE_JSON))
+            digest = hasher.digest if hasher else _digest_of(result, files, src)
+            written = _write_sequence(draft, sink, result, profile, src)
+            source_info = SourceInfo(
+                kind=result.kind,
+                path=str(src.resolve()),
+                sha256=digest,
+                files=(fp := _fingerprint(files, src)),
+                size=sum(f.size for f in fp),
+                calibration_file=_path_or_none(result.provenance.calibration_file),
+                frames=result.provenance.frames,
+                window=None if window is None else window.document(),
+                excluded_topics=tuple(opt.exclude_topics),
+            )
+            info = _sequence_info(job, profile, source_info, sink, result, written)
+            draft.write_info(info)
             draft.publish(overwrite=opt.overwrite)
         except BaseException:
             if hasher and hasher.is_alive():
                 hasher.join()
             draft.discard()
             raise
-    c = doc["counts"]
+    c = info.counts
     return SequenceSummary(
         job.name,
         job.path,
         "converted",
-        frames=c["frames"],
-        frames_with_pose=c["frames_with_pose"],
-        dropped=c["dropped_frames"],
-        duration_s=doc["time_span"]["duration_s"],
-        path_length_m=doc["path_length_m"],
+        frames=c.frames,
+        frames_with_pose=c.frames_with_pose,
+        dropped=dict(c.dropped_frames),
+        duration_s=info.time_span.duration_s,
+        path_length_m=info.path_length_m,
         seconds=time.perf_counter() - t_start,
-        warnings=doc["warnings"],
+        warnings=list(info.warnings),
     )
 
 
-def _convert_source(
+def _path_or_none(p: Path | None) -> str | None:
+    return None if p is None else str(p)
+
+
+def _existing(
+    prev: SequenceInfo, skip: bool, job: Job, root: Path, opt: ConvertOptions
+) -> SequenceSummary:
+    """A sequence of the job's name is in the root: skipped when converted from this source
+    with these options, else an error."""
+    w = prev.source.window
+    was = (
+        {"start_s": None, "end_s": None} if w is None else {"start_s": w.start_s, "end_s": w.end_s}
+    )
+    if skip and (
+        was != _window_of(opt) or prev.source.excluded_topics != tuple(opt.exclude_topics)
+    ):
+        raise ZjhvoError(
+            "a sequence of this name exists, converted from this source with another "
+            f"time window or excluded topics (then: {was}, excluded "
+            f"{list(prev.source.excluded_topics)})",
+            path=root / job.name,
+            hint="pass --overwrite to replace it, or convert into another root",
+        )
+    if skip:
+        return SequenceSummary(
+            job.name,
+            job.path,
+            "skipped",
+            frames=prev.counts.frames,
+            frames_with_pose=prev.counts.frames_with_pose,
+            duration_s=prev.time_span.duration_s,
+            path_length_m=prev.path_length_m,
+        )
+    raise ZjhvoError(
+        "a sequence of this name exists, converted from a different source",
+        path=root / job.name,
+        hint="pass --overwrite to replace it",
+    )
+
+
+def _digest_of(result: SourceResult, files: list[Path], src: Path) -> str:
+    """The source's sha256 from the digests it took while reading, the rest hashed here."""
+    taken = result.provenance.file_digests
+    if taken is None:
+        raise SourceError(
+            f"the {result.kind} source says it hashes its files but gave no digests",
+            path=src,
+            hint="a bug in the source's finish(): report it",
+        )
+    digests = dict(taken)
+    for f in files:
+        rel = relpath(f, src)
+        if rel not in digests:
+            digests[rel] = layout.sha256_file(f)
+    return _tree_digest(digests)
+
+
+def _stream(
     source: sources.Source,
     job: Job,
     profile: Profile,
     opt: ConvertOptions,
     draft: SequenceDraft,
-    files: list[Path],
     label: str | None = None,
-) -> dict[str, Any]:
-    """Stream the source's images into frames (those in the time window of ``opt``), then
-    write its poses and calibration."""
+) -> tuple[_FrameSink, _Window | None, SourceResult]:
+    """Stream the source's images into frames (those in the time window of ``opt``) stored in
+    the draft, then ``finish`` the source."""
     src = Path(job.path)
     store = ImageWriter(draft.dir / layout.IMAGES, profile.camera_names)
-    window = _Window(opt, _recording_start_ns(source)) if opt.crops else None
+    window = _Window(opt, source.log_start_ns()) if opt.crops else None
     sink = _FrameSink(profile, store, None if window is None else window.keeps)
     bar = tqdm(
         desc=label or job.name,
@@ -646,33 +684,10 @@ def _convert_source(
             path=src,
             hint="choose --start and --end inside that span",
         )
-    poses = source.localisation()
+    result = source.finish(dict(sink.first_size))
     if window is not None:
-        poses = window.poses(poses, sink)
-    rig = source.calibration(dict(sink.first_size))
-    rep = source.report()
-    doc = _base_doc(job, profile, rep.kind)
-    extra = dict(rep.extra)
-    digests = extra.pop("file_digests", None)
-    if digests is not None:  # a tree hashed its images while reading them: hash the rest
-        digests = dict(digests)
-        for f in files:
-            rel = relpath(f, src)
-            if rel not in digests:
-                digests[rel] = layout.sha256_file(f)
-        doc["source"]["sha256"] = _tree_digest(digests)
-    doc["source"].update(extra)
-    if window is not None:
-        doc["source"]["window"] = {
-            **_window_of(opt),
-            "start_ns": window.base_ns,
-            "frames_outside": window.dropped,
-        }
-    if opt.exclude_topics:
-        doc["source"]["excluded_topics"] = list(opt.exclude_topics)
-    doc["topics"] = rep.topics
-    doc["recovery"] = rep.recovery
-    return _finish(doc, draft, sink, poses, rig, profile, src, rep.counts, rep.warnings)
+        result = replace(result, poses=window.poses(result.poses, sink))
+    return sink, window, result
 
 
 def _window_text(opt: ConvertOptions) -> str:
@@ -683,17 +698,6 @@ def _window_text(opt: ConvertOptions) -> str:
 
 def _window_of(opt: ConvertOptions) -> dict[str, float | None]:
     return {"start_s": opt.start_s, "end_s": opt.end_s}
-
-
-def _recording_start_ns(source: sources.Source) -> int | None:
-    """The first log time of a recording, from its index or summary (``None``: not known
-    before reading; the first image's log time is used)."""
-    reader = getattr(source, "reader", None)
-    span = getattr(reader, "log_span", None)
-    if span is None:
-        return None
-    got = span()
-    return None if got is None else int(got[0])
 
 
 class _Window:
@@ -719,6 +723,10 @@ class _Window:
         self.dropped += not keep
         return keep
 
+    def document(self) -> TimeWindow:
+        """The window as ``sequence.json`` records it."""
+        return TimeWindow(self.opt.start_s, self.opt.end_s, self.base_ns, self.dropped)
+
     def poses(self, stream: PoseStream, sink: _FrameSink) -> PoseStream:
         """The samples that reach the kept frames: those inside their span, and one either
         side (so every kept frame interpolates as it would in the whole recording)."""
@@ -738,29 +746,53 @@ class _Window:
         )
 
 
-def _base_doc(job: Job, profile: Profile, kind: str) -> dict[str, Any]:
+@dataclass(frozen=True, slots=True)
+class _Written:
+    """What ``_write_sequence`` wrote: the frame table's columns, the cleaned localisation
+    samples' count and the warnings it adds."""
+
+    frames: dict[str, np.ndarray]
+    poses: int
+    warnings: tuple[str, ...]
+
+
+def frame_table(
+    t_src: np.ndarray,
+    xyz: np.ndarray,
+    q: np.ndarray,
+    sink: _FrameSink,
+    max_gap_s: float,
+) -> dict[str, np.ndarray]:
+    """The ``frames.parquet`` columns: each kept frame's index, stamp, interpolated pose
+    (``frame_poses``: ``has_pose`` false beyond ``max_gap_s``), log time and camera skew.
+    ``t_src (M,)``, ``xyz (M, 3)``, ``q (M, 4)``: the cleaned localisation samples."""
+    t_frames = np.asarray(sink.t_ns, dtype=np.int64)
+    cols = frame_poses(t_src, xyz, q, t_frames, max_gap_s)
     return {
-        "schema_version": SCHEMA_VERSION,
-        "name": job.name,
-        "writer": layout.writer_id(),
-        "source": {"kind": kind, "path": str(Path(job.path).resolve())},
-        "profile": profile.to_dict(),
-        "stamp": profile.sync.stamp,
-        "cameras": list(profile.camera_names),
+        "frame": np.arange(t_frames.size, dtype=np.int32),
+        "t_ns": t_frames,
+        **cols,
+        "log_t_ns": np.asarray(sink.log_ns, np.int64),
+        "cam_skew_ns": np.asarray(sink.skew_ns, np.int64),
     }
 
 
-def _finish(
-    doc: dict[str, Any],
-    draft: SequenceDraft,
-    sink: _FrameSink,
-    poses: PoseStream,
-    rig: RigCalibration,
-    profile: Profile,
-    src: Path,
-    extra_counts: dict[str, Any],
-    warnings: list[str],
-) -> dict[str, Any]:
+def path_length_m(frames: dict[str, np.ndarray]) -> float:
+    """The length of the frames' path: the steps between consecutive frames that both have
+    a pose, summed (metres)."""
+    has = frames["has_pose"]
+    if has.size < 2:
+        return 0.0
+    p = np.stack([frames["x"], frames["y"], frames["z"]], 1)
+    both = has[1:] & has[:-1]
+    return float(np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1)[both]))
+
+
+def _write_sequence(
+    draft: SequenceDraft, sink: _FrameSink, result: SourceResult, profile: Profile, src: Path
+) -> _Written:
+    """Check that frames were formed and fit the calibration, clean the localisation, and
+    write the frame table, the pose table and the calibration into the draft."""
     if not sink.t_ns:
         raise SourceError(
             f"no complete {len(sink.cams)}-camera frame could be formed (dropped: "
@@ -770,8 +802,10 @@ def _finish(
             hint="check the camera topics, the sync tolerance (--topic sync.tolerance_ms=...) "
             "and the image data",
         )
-    _check_sizes(rig, sink, src)
+    _check_sizes(result.calibration, sink, src)
+    poses = result.poses
     t_src, xyz, q = poses.finish()
+    warnings = []
     if t_src.size == 0 and poses.absent:
         warnings.append(f"no localisation: {poses.absent}; every frame has has_pose = false")
     elif t_src.size == 0:
@@ -780,16 +814,7 @@ def _finish(
             path=src,
             where=f"localisation {poses.source}",
         )
-    t_frames = np.asarray(sink.t_ns, dtype=np.int64)
-    cols = frame_poses(t_src, xyz, q, t_frames, profile.localisation.max_gap_s)
-    n = t_frames.size
-    frames = {
-        "frame": np.arange(n, dtype=np.int32),
-        "t_ns": t_frames,
-        **cols,
-        "log_t_ns": np.asarray(sink.log_ns, np.int64),
-        "cam_skew_ns": np.asarray(sink.skew_ns, np.int64),
-    }
+    frames = frame_table(t_src, xyz, q, sink, profile.localisation.max_gap_s)
     write_table(draft.dir / layout.FRAMES, "frames", frames)
     write_table(
         draft.dir / layout.POSES,
@@ -806,41 +831,60 @@ def _finish(
             "source": [poses.source] * t_src.size,
         },
     )
-    rig.save(draft.dir / layout.CALIBRATION)
-    has = cols["has_pose"]
-    p = np.stack([cols["x"], cols["y"], cols["z"]], 1)
-    both = has[1:] & has[:-1]
-    length = float(np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1)[both])) if n > 1 else 0.0
+    result.calibration.save(draft.dir / layout.CALIBRATION)
+    has = frames["has_pose"]
     if (~has).any() and t_src.size:
         warnings.append(
-            f"{int((~has).sum())} of {n} frames have no pose (localisation gap > "
+            f"{int((~has).sum())} of {has.size} frames have no pose (localisation gap > "
             f"{profile.localisation.max_gap_s} s or outside the localisation stream)"
         )
-    doc.update(
-        {
-            "counts": {
-                "frames": n,
-                "frames_with_pose": int(has.sum()),
-                "frames_without_pose": int((~has).sum()),
-                "poses": int(t_src.size),
-                "dropped_frames": sink.drop_counts(),
-                "message_events": dict(sorted(sink.sync.messages.items())),
-                "missing_by_camera": dict(sink.sync.missing_by_camera),
-                "poses_rejected": dict(sorted(poses.rejected.items())),
-                "poses_out_of_order": poses.out_of_order,
-                **extra_counts,
-            },
-            "time_span": {
-                "start_ns": int(t_frames[0]),
-                "end_ns": int(t_frames[-1]),
-                "duration_s": float((t_frames[-1] - t_frames[0]) / 1e9),
-            },
-            "cam_skew_ns": {"max": int(max(sink.skew_ns)), "mean": float(np.mean(sink.skew_ns))},
-            "path_length_m": length,
-            "warnings": warnings + list(rig.warnings),
-        }
+    return _Written(frames, int(t_src.size), tuple(warnings))
+
+
+def _sequence_info(
+    job: Job,
+    profile: Profile,
+    source: SourceInfo,
+    sink: _FrameSink,
+    result: SourceResult,
+    written: _Written,
+) -> SequenceInfo:
+    """``sequence.json`` from the typed parts."""
+    frames = written.frames
+    t, has = frames["t_ns"], frames["has_pose"]
+    poses = result.poses
+    counts = Counts(
+        frames=int(t.size),
+        frames_with_pose=int(has.sum()),
+        poses=written.poses,
+        dropped_frames=sink.drop_counts(),
+        other={
+            "frames_without_pose": int((~has).sum()),
+            "message_events": dict(sorted(sink.sync.messages.items())),
+            "missing_by_camera": dict(sink.sync.missing_by_camera),
+            "poses_rejected": dict(sorted(poses.rejected.items())),
+            "poses_out_of_order": poses.out_of_order,
+            **result.counts,
+        },
     )
-    return doc
+    return SequenceInfo(
+        schema_version=SCHEMA_VERSION,
+        name=job.name,
+        writer=layout.writer_id(),
+        source=source,
+        profile=profile.to_dict(),
+        topics=result.topics,
+        stamp=profile.sync.stamp,
+        cameras=tuple(profile.camera_names),
+        counts=counts,
+        time_span=TimeSpan(int(t[0]), int(t[-1]), float((t[-1] - t[0]) / 1e9)),
+        path_length_m=path_length_m(frames),
+        warnings=(*result.warnings, *written.warnings, *result.calibration.warnings),
+        recovery=result.recovery,
+        extra={
+            "cam_skew_ns": {"max": int(max(sink.skew_ns)), "mean": float(np.mean(sink.skew_ns))}
+        },
+    )
 
 
 # ------------------------------------------------------------------------------ all sources

@@ -54,6 +54,9 @@ class RecordingReader(Protocol):
     def recovery(self) -> dict[str, Any] | None:
         """After ``messages`` is exhausted: what was lost in a damaged file, else ``None``."""
 
+    def close(self) -> None:
+        """Release the files it holds open (reading again afterwards is an error)."""
+
 
 MAX_NAME = 1000  # characters of a topic or type name shown as they are
 

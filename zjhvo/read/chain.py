@@ -54,7 +54,7 @@ class ChainReader:
         return None
 
     def log_span(self) -> tuple[int, int] | None:
-        spans = [getattr(r, "log_span", lambda: None)() for r in self.parts]
+        spans = [r.log_span() for r in self.parts]
         if any(s is None for s in spans):
             return None
         return min(s[0] for s in spans if s), max(s[1] for s in spans if s)
@@ -65,5 +65,4 @@ class ChainReader:
 
     def close(self) -> None:
         for r in self.parts:
-            if hasattr(r, "close"):
-                r.close()
+            r.close()

@@ -11,7 +11,8 @@ from pathlib import Path
 
 from ..profiles import Profile, available_profiles, load_profile
 from . import kitti, nclt, oxford, recording, tree
-from .base import CameraImage, OpenOptions, Source, SourceKind, SourceReport
+from .base import CameraImage, OpenOptions, Source, SourceKind
+from .result import Provenance, SourceResult
 
 KINDS: list[SourceKind] = [
     SourceKind(
@@ -94,9 +95,10 @@ __all__ = [
     "KINDS",
     "CameraImage",
     "OpenOptions",
+    "Provenance",
     "Source",
     "SourceKind",
-    "SourceReport",
+    "SourceResult",
     "find_published",
     "kind_named",
     "register",

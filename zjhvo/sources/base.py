@@ -1,9 +1,9 @@
 """What a source is: anything that can be probed, listed, streamed and calibrated.
 
 A ``Source`` is one recording or one trajectory tree, opened as a context manager. Conversion
-streams its camera images (``CameraImage``, in roughly stamp order), then asks for what the
-stream carried: the localisation (``PoseStream``), the calibration, the recovery report and a
-description of where everything came from (``describe``, written into ``sequence.json``).
+streams its camera images (``CameraImage``, in roughly stamp order), then calls ``finish`` once
+for what the stream carried: a ``SourceResult`` (``sources.result``) with the localisation,
+the calibration, the topics, counts, warnings, recovery and provenance.
 
 A ``SourceKind`` says how to find sources of one kind under a path and how to open one; the
 registry (``zjhvo.sources.KINDS``) is tried in order. A new format is one module with one
@@ -12,15 +12,14 @@ registry (``zjhvo.sources.KINDS``) is tried in order. A new format is one module
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
 from typing import Any, Protocol, TypeVar
 
-from ..calibration import RigCalibration
-from ..poses import PoseStream
 from ..profiles import Profile
+from .result import SourceResult
 
 _S = TypeVar("_S", bound="ClosingSource")
 
@@ -41,23 +40,14 @@ class CameraImage:
     extra: tuple[tuple[str, Any], ...] = ()  # attributes of the camera's group (quality, ...)
 
 
-@dataclass
-class SourceReport:
-    """What a source tells about itself once streamed."""
-
-    kind: str
-    topics: dict[str, Any] = field(default_factory=dict)  # roles -> topics / files, types
-    counts: dict[str, Any] = field(default_factory=dict)
-    warnings: list[str] = field(default_factory=list)
-    recovery: dict[str, Any] | None = None
-    extra: dict[str, Any] = field(default_factory=dict)  # more sequence.json "source" entries
-
-
 class Source(Protocol):
     """One recording or trajectory tree, opened for conversion with a profile."""
 
     path: Path
     kind: str
+    #: whether it hashes its files as ``images`` reads them (``finish`` then gives their
+    #: digests, ``Provenance.file_digests``), so that conversion does not read them twice
+    hashes_files: bool
 
     def files(self) -> list[Path]:
         """The files it consists of (for size, fingerprint and sha256)."""
@@ -65,19 +55,18 @@ class Source(Protocol):
     def progress_total(self) -> int | None:
         """How many messages or files ``images`` will read, when known (for progress bars)."""
 
+    def log_start_ns(self) -> int | None:
+        """The first log time of a recording, from its index or summary, before reading
+        (``None``: not known, or not a recording; a time window then counts from the first
+        image's log time)."""
+
     def images(self) -> Iterator[CameraImage]:
         """Every camera image of the profile's cameras, streamed with bounded memory; poses,
-        camera models and transforms met on the way are kept for the calls below."""
+        camera models and transforms met on the way are kept for ``finish``."""
 
-    def localisation(self) -> PoseStream:
-        """After ``images``: the localisation samples (``T_map_ego``)."""
-
-    def calibration(self, sizes: dict[str, tuple[int, int]] | None = None) -> RigCalibration:
-        """After ``images``: the rig calibration (``sizes``: each camera's image size as seen,
-        for calibration files that give none)."""
-
-    def report(self) -> SourceReport:
-        """After ``images``: topics used, counts, warnings, recovery."""
+    def finish(self, sizes: Mapping[str, tuple[int, int]]) -> SourceResult:
+        """After ``images``: what the stream carried (``sizes``: each camera's image size as
+        seen, for calibration files that give none)."""
 
     def __enter__(self) -> Source: ...
 
@@ -91,8 +80,8 @@ class Source(Protocol):
 
 class ClosingSource:
     """The context-manager half of ``Source``: ``with`` closes it (``close`` does nothing unless
-    a source holds something open). ``hashes_files``: the source hashes its files as it reads
-    them (``file_digests`` in its report), so conversion does not hash them a second time."""
+    a source holds something open), and a source that is no recording knows no log start;
+    it hashes no files unless it says so."""
 
     hashes_files: bool = False
 
@@ -109,6 +98,9 @@ class ClosingSource:
 
     def close(self) -> None:
         pass
+
+    def log_start_ns(self) -> int | None:
+        return None
 
 
 @dataclass(frozen=True, slots=True)

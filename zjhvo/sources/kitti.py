@@ -21,6 +21,7 @@ from __future__ import annotations
 import array
 import os
 import re
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
@@ -201,7 +202,7 @@ class KittiSource(PublishedSource):
         self.counts["ground_truth_poses"] = len(T)
         return add_poses(stream, self.t_ns, T_map_ego)
 
-    def calibration(self, sizes: dict[str, tuple[int, int]] | None = None) -> RigCalibration:
+    def calibration(self, sizes: Mapping[str, tuple[int, int]] | None = None) -> RigCalibration:
         calib = self.calib
         T_ego_cam0 = se3_inverse(self._tr(calib))
         cams = []

@@ -31,6 +31,7 @@ from __future__ import annotations
 import os
 import re
 import warnings
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -336,7 +337,7 @@ class NcltSource(PublishedSource):
         self.counts["ground_truth_rows"] = int(utime.size)
         return add_poses(stream, utime * 1000, T_map_ego)
 
-    def calibration(self, sizes: dict[str, tuple[int, int]] | None = None) -> RigCalibration:
+    def calibration(self, sizes: Mapping[str, tuple[int, int]] | None = None) -> RigCalibration:
         if self.options.calibration:
             return read_release_calibration(
                 Path(self.options.calibration), self.profile.camera_names, sizes or (0, 0)

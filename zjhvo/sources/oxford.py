@@ -41,6 +41,7 @@ from __future__ import annotations
 import array
 import os
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -321,7 +322,7 @@ class OxfordSource(PublishedSource):
         self.counts["ins_rows"] = len(t_list)
         return add_poses(stream, np.array(t_list, np.int64) * 1000, T_map_ego)
 
-    def calibration(self, sizes: dict[str, tuple[int, int]] | None = None) -> RigCalibration:
+    def calibration(self, sizes: Mapping[str, tuple[int, int]] | None = None) -> RigCalibration:
         if self.options.calibration:
             return read_release_calibration(
                 Path(self.options.calibration), self.profile.camera_names, sizes or (0, 0)

@@ -18,7 +18,7 @@ from __future__ import annotations
 import hashlib
 import heapq
 import os
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -26,8 +26,10 @@ from typing import Any
 import cv2
 import numpy as np
 
+from ..calibration import RigCalibration
 from ..errors import SourceError
 from ..geometry import MAX_POSE_VALUE, rotmat_to_quat
+from ..layout.documents import Topics
 from ..poses import PoseStream
 from ..profiles import CameraSource, Profile
 from ..read import pixels
@@ -40,7 +42,8 @@ from ..read.release import (
     inside_tree,
     text_lines,
 )
-from .base import CameraImage, ClosingSource, OpenOptions, SourceReport
+from .base import CameraImage, ClosingSource, OpenOptions
+from .result import Provenance, SourceResult
 
 #: x forward, y right, z down (NCLT's and RobotCar's body frames, NED) <-> REP-103 (x forward,
 #: y left, z up): a half turn about x, its own inverse.
@@ -242,7 +245,7 @@ class PublishedSource(ClosingSource):
     and ``calibration``."""
 
     kind = "published"
-    hashes_files = True  # file digests are taken while reading (no second pass over the images)
+    hashes_files = True  # images are hashed as they are read (Provenance.file_digests)
 
     def __init__(self, path: Path, profile: Profile, options: OpenOptions) -> None:
         self.path = Path(path)
@@ -334,9 +337,16 @@ class PublishedSource(ClosingSource):
             yield self.plans[im.cam].stored(im, data)
 
     def localisation(self) -> PoseStream:
+        """After ``images``: the dataset's ground truth as ``T_map_ego`` samples."""
         raise NotImplementedError
 
-    def report(self) -> SourceReport:
+    def calibration(self, sizes: Mapping[str, tuple[int, int]]) -> RigCalibration:
+        """The rig, from the dataset's own files (``sizes``: each camera's stored size)."""
+        raise NotImplementedError
+
+    def finish(self, sizes: Mapping[str, tuple[int, int]]) -> SourceResult:
+        poses = self.localisation()
+        rig = self.calibration(sizes)
         cams = {
             c: {
                 "folder": relpath(v[0].path.parent, self.path) if v else None,
@@ -345,10 +355,12 @@ class PublishedSource(ClosingSource):
             }
             for c, v in self.lists.items()
         }
-        return SourceReport(
+        return SourceResult(
             kind=self.kind,
-            topics={"cameras": cams, **self.topics},
-            counts={"camera_messages": self.progress_total(), **self.counts},
-            warnings=list(self.warnings),
-            extra={"file_digests": dict(self.digests), "frames": dict(self.frames)},
+            poses=poses,
+            calibration=rig,
+            topics=Topics.from_dict({"cameras": cams, **self.topics}),
+            counts={"camera_messages": self.progress_total() or 0, **self.counts},
+            warnings=tuple(self.warnings),
+            provenance=Provenance(file_digests=dict(self.digests), frames=dict(self.frames)),
         )

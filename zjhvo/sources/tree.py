@@ -9,13 +9,14 @@ profile's ``image_dir``, default the camera's name), a TUM pose file (the profil
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 
 import numpy as np
 
-from ..calibration import RigCalibration, read_release_calibration
+from ..calibration import read_release_calibration
 from ..errors import CalibrationError
+from ..layout.documents import Topics
 from ..poses import PoseStream
 from ..profiles import Profile
 from ..read.release import (
@@ -28,7 +29,8 @@ from ..read.release import (
     inside_tree,
     read_tum,
 )
-from .base import CameraImage, ClosingSource, OpenOptions, SourceReport
+from .base import CameraImage, ClosingSource, OpenOptions
+from .result import Provenance, SourceResult
 
 
 def image_dirs(profile: Profile) -> dict[str, str]:
@@ -68,7 +70,7 @@ class TreeSource(ClosingSource):
     """One trajectory folder opened for conversion with ``profile``."""
 
     kind = "release"
-    hashes_files = True  # images are hashed as they are read (file_digests)
+    hashes_files = True  # images are hashed as they are read (Provenance.file_digests)
 
     def __init__(self, path: Path, profile: Profile, options: OpenOptions) -> None:
         self.path = Path(path)
@@ -89,7 +91,6 @@ class TreeSource(ClosingSource):
         if not options.calibration:  # found in the tree (a file given by the user is trusted)
             inside_tree(self.calib_file, stop, "calibration file")
             check_regular(self.calib_file, None, "calibration file")
-        self._malformed = 0
 
     def files(self) -> list[Path]:
         """The tree's regular files, less links that lead out of it (never read)."""
@@ -104,42 +105,38 @@ class TreeSource(ClosingSource):
         for rec, data in self.traj.images():
             yield CameraImage(rec.cam, rec.stamp_ns, rec.stamp_ns, data, rec.codec)
 
-    def localisation(self) -> PoseStream:
+    def finish(self, sizes: Mapping[str, tuple[int, int]]) -> SourceResult:
         tum = read_tum(self.traj.pose_file)
         poses = PoseStream(source=self.traj.pose_file.name)
         rows = np.asarray(tum.rows, dtype=np.float64).reshape(-1, 7)
         poses.extend(np.asarray(tum.t_ns, dtype=np.int64), rows[:, :3], rows[:, 3:])
-        self._malformed = tum.malformed
-        return poses
-
-    def calibration(self, sizes: dict[str, tuple[int, int]] | None = None) -> RigCalibration:
-        return read_release_calibration(
-            self.calib_file, self.profile.camera_names, sizes or (1152, 720)
+        rig = read_release_calibration(
+            self.calib_file, self.profile.camera_names, dict(sizes) or (1152, 720)
         )
-
-    def report(self) -> SourceReport:
         warnings = []
-        if self._malformed:
+        if tum.malformed:
             warnings.append(
-                f"{self._malformed} malformed lines in {self.traj.pose_file.name} skipped"
+                f"{tum.malformed} malformed lines in {self.traj.pose_file.name} skipped"
             )
         if self.traj.bad_names:
             warnings.append(
                 f"images with names that are not <sec>.<usec>.jpg skipped: {dict(self.traj.bad_names)}"
             )
-        return SourceReport(
+        return SourceResult(
             kind="release",
-            topics={
-                "cameras": image_dirs(self.profile),
-                "localisation": {"file": self.traj.pose_file.name, "type": "tum"},
-            },
+            poses=poses,
+            calibration=rig,
+            topics=Topics(
+                cameras=image_dirs(self.profile),
+                localisation={"file": self.traj.pose_file.name, "type": "tum"},
+            ),
             counts={
                 "camera_messages": self.traj.n_images,
-                "malformed_pose_lines": self._malformed,
+                "malformed_pose_lines": tum.malformed,
             },
-            warnings=warnings,
-            extra={
-                "calibration_file": str(self.calib_file.resolve()),
-                "file_digests": dict(self.traj.file_digests),
-            },
+            warnings=tuple(warnings),
+            provenance=Provenance(
+                file_digests=dict(self.traj.file_digests),
+                calibration_file=self.calib_file.resolve(),
+            ),
         )
