@@ -455,87 +455,12 @@ def _camera(
     step: dict[str, str],
 ) -> CameraCalibration:
     """One camera entry of a release calibration (``step["key"]``: the key being read)."""
-    kk, kv = _first(c, _K_KEYS)
-    step["key"] = kk or "K"
-    if kk is None:
-        raise CalibrationError(
-            f"no intrinsics (looked for {list(_K_KEYS)})", path=path, where=where
-        )
-    try:
-        k = _intrinsics(kv, where)
-    except ValueError as err:
-        raise CalibrationError(
-            f"intrinsics {kk!r} malformed: {err}", path=path, where=where
-        ) from err
-    dk, dv = _first(c, _D_KEYS)
-    step["key"] = dk or "D"
-    if dk is None:
-        warnings.append(f"{name}: no distortion key (looked for {list(_D_KEYS)}); assuming zero")
-        dv = [0.0] * 5
-    dv = _matrix(dv)
-    mk, model = _first(c, _MODEL_KEYS)
-    step["key"] = mk or "distortion_model"
-    if mk is None:
-        model = "plumb_bob"
-        warnings.append(f"{name}: no distortion model key; assuming 'plumb_bob'")
-    csk, csize = _first(c, _SIZE_KEYS)
-    step["key"] = csk or "width/height"
-    w = c.get("width", c.get("image_width"))
-    h = c.get("height", c.get("image_height"))
-    if w is None or h is None:
-        s = csize if csk is not None else size
-        if s is not None:
-            w, h = (s["width"], s["height"]) if isinstance(s, Mapping) else (s[0], s[1])
-        else:
-            w, h = default_size[name] if isinstance(default_size, Mapping) else default_size
-            warnings.append(f"{name}: no image size key; assuming {w}x{h}")
-    tk, tv = _first(c, _T_KEYS)
-    step["key"] = tk or "T_ego_cam"
-    inverted = False
-    if tk is None:
-        tk, tv = _first(c, _T_INV_KEYS)
-        inverted = tk is not None
-    qk, qv = _first(c, _Q_KEYS)
-    trk, trv = _first(c, _TR_KEYS)
-    t_mat = None
-    if tk is not None:
-        try:
-            t_mat = np.asarray(_matrix(tv), dtype=np.float64).reshape(4, 4)
-        except ValueError as err:
-            raise CalibrationError(f"extrinsics {tk!r} is not 4x4", path=path, where=where) from err
-        if inverted:
-            from .geometry import se3_inverse
-
-            t_mat = se3_inverse(t_mat)
-            warnings.append(f"{name}: {tk!r} read as ego-to-camera and inverted to T_ego_cam")
-    if qk is not None and trk is not None:
-        step["key"] = f"{qk} + {trk}"
-        q, ambiguous = _quaternion(qv, where)
-        xyz = np.asarray(_matrix(trv), dtype=np.float64).reshape(3)
-        t_q = make_T(xyz, q)
-        if t_mat is not None:
-            if not np.allclose(t_q, t_mat, atol=1e-6):
-                alt = make_T(xyz, np.roll(q, -1)) if ambiguous else None  # wxyz -> xyzw
-                if alt is not None and np.allclose(alt, t_mat, atol=1e-6):
-                    warnings.append(f"{name}: quaternion {qk!r} is in w,x,y,z order")
-                else:
-                    raise CalibrationError(
-                        f"quaternion {qk!r} + {trk!r} disagree with 4x4 {tk!r}",
-                        path=path,
-                        where=where,
-                    )
-        else:
-            if ambiguous:
-                warnings.append(f"{name}: quaternion {qk!r} read as x,y,z,w (ROS order)")
-            t_mat = t_q
-    elif t_mat is not None:
-        warnings.append(f"{name}: no quaternion/translation keys; using the 4x4 {tk!r} alone")
-    if t_mat is None:
-        raise CalibrationError(
-            f"no extrinsics (looked for a 4x4 in {list(_T_KEYS)} or quaternion+translation)",
-            path=path,
-            where=where,
-        )
+    e = _Entry(name, c, where, path, warnings, step)
+    k = _entry_intrinsics(e)
+    dv = _entry_distortion(e)
+    model = _entry_model(e)
+    w, h = _entry_size(e, size, default_size)
+    t_mat = _entry_extrinsics(e)
     r = np.asarray(t_mat)[:3, :3]
     ortho = float(np.abs(r @ r.T - np.eye(3)).max())
     if ortho > 1e-9:
@@ -548,3 +473,144 @@ def _camera(
         return CameraCalibration(name, w_i, h_i, k, dv, str(model), t_mat)
     except CalibrationError as err:
         raise CalibrationError(err.problem, path=path, where=where) from err
+
+
+@dataclass(frozen=True, slots=True)
+class _Entry:
+    """One camera entry being read by ``_camera``, with where its warnings and key go."""
+
+    name: str
+    c: Mapping[str, Any]
+    where: str
+    path: Path
+    warnings: list[str]
+    step: dict[str, str]
+
+
+def _entry_intrinsics(e: _Entry) -> np.ndarray:
+    """The entry's ``K`` (3, 3)."""
+    kk, kv = _first(e.c, _K_KEYS)
+    e.step["key"] = kk or "K"
+    if kk is None:
+        raise CalibrationError(
+            f"no intrinsics (looked for {list(_K_KEYS)})", path=e.path, where=e.where
+        )
+    try:
+        return _intrinsics(kv, e.where)
+    except ValueError as err:
+        raise CalibrationError(
+            f"intrinsics {kk!r} malformed: {err}", path=e.path, where=e.where
+        ) from err
+
+
+def _entry_distortion(e: _Entry) -> Any:
+    """The entry's distortion coefficients (zero, with a warning, where it has none)."""
+    dk, dv = _first(e.c, _D_KEYS)
+    e.step["key"] = dk or "D"
+    if dk is None:
+        e.warnings.append(
+            f"{e.name}: no distortion key (looked for {list(_D_KEYS)}); assuming zero"
+        )
+        dv = [0.0] * 5
+    return _matrix(dv)
+
+
+def _entry_model(e: _Entry) -> Any:
+    """The entry's distortion model (``plumb_bob``, with a warning, where it has none)."""
+    mk, model = _first(e.c, _MODEL_KEYS)
+    e.step["key"] = mk or "distortion_model"
+    if mk is None:
+        model = "plumb_bob"
+        e.warnings.append(f"{e.name}: no distortion model key; assuming 'plumb_bob'")
+    return model
+
+
+def _entry_size(
+    e: _Entry, size: Any, default_size: tuple[int, int] | Mapping[str, tuple[int, int]]
+) -> tuple[Any, Any]:
+    """The entry's image ``(width, height)``: its own, else the file's ``size``, else the default
+    (with a warning)."""
+    csk, csize = _first(e.c, _SIZE_KEYS)
+    e.step["key"] = csk or "width/height"
+    w = e.c.get("width", e.c.get("image_width"))
+    h = e.c.get("height", e.c.get("image_height"))
+    if w is None or h is None:
+        s = csize if csk is not None else size
+        if s is not None:
+            w, h = (s["width"], s["height"]) if isinstance(s, Mapping) else (s[0], s[1])
+        else:
+            w, h = default_size[e.name] if isinstance(default_size, Mapping) else default_size
+            e.warnings.append(f"{e.name}: no image size key; assuming {w}x{h}")
+    return w, h
+
+
+def _entry_extrinsics(e: _Entry) -> np.ndarray:
+    """The entry's ``T_ego_cam`` (4, 4), from a 4x4 and/or a quaternion + translation."""
+    tk, tv = _first(e.c, _T_KEYS)
+    e.step["key"] = tk or "T_ego_cam"
+    inverted = False
+    if tk is None:
+        tk, tv = _first(e.c, _T_INV_KEYS)
+        inverted = tk is not None
+    qk, qv = _first(e.c, _Q_KEYS)
+    trk, trv = _first(e.c, _TR_KEYS)
+    t_mat = None
+    if tk is not None:
+        t_mat = _entry_matrix(e, tk, tv, inverted)
+    if qk is not None and trk is not None:
+        e.step["key"] = f"{qk} + {trk}"
+        t_mat = _entry_quaternion(e, (qk, qv), (trk, trv), tk, t_mat)
+    elif t_mat is not None:
+        e.warnings.append(f"{e.name}: no quaternion/translation keys; using the 4x4 {tk!r} alone")
+    if t_mat is None:
+        raise CalibrationError(
+            f"no extrinsics (looked for a 4x4 in {list(_T_KEYS)} or quaternion+translation)",
+            path=e.path,
+            where=e.where,
+        )
+    return t_mat
+
+
+def _entry_matrix(e: _Entry, tk: str, tv: Any, inverted: bool) -> np.ndarray:
+    """The entry's 4x4 extrinsics under key ``tk`` as ``T_ego_cam`` (inverted, with a warning,
+    when the key names the ego-to-camera transform)."""
+    try:
+        t_mat = np.asarray(_matrix(tv), dtype=np.float64).reshape(4, 4)
+    except ValueError as err:
+        raise CalibrationError(f"extrinsics {tk!r} is not 4x4", path=e.path, where=e.where) from err
+    if inverted:
+        from .geometry import se3_inverse
+
+        t_mat = se3_inverse(t_mat)
+        e.warnings.append(f"{e.name}: {tk!r} read as ego-to-camera and inverted to T_ego_cam")
+    return t_mat
+
+
+def _entry_quaternion(
+    e: _Entry,
+    q_item: tuple[str, Any],
+    tr_item: tuple[str, Any],
+    tk: str | None,
+    t_mat: np.ndarray | None,
+) -> np.ndarray:
+    """``T_ego_cam`` from the quaternion + translation items (key, value): ``t_mat`` if given and
+    they agree with it (else ``CalibrationError``), else theirs."""
+    (qk, qv), (trk, trv) = q_item, tr_item
+    q, ambiguous = _quaternion(qv, e.where)
+    xyz = np.asarray(_matrix(trv), dtype=np.float64).reshape(3)
+    t_q = make_T(xyz, q)
+    if t_mat is None:
+        if ambiguous:
+            e.warnings.append(f"{e.name}: quaternion {qk!r} read as x,y,z,w (ROS order)")
+        return t_q
+    if not np.allclose(t_q, t_mat, atol=1e-6):
+        alt = make_T(xyz, np.roll(q, -1)) if ambiguous else None  # wxyz -> xyzw
+        if alt is not None and np.allclose(alt, t_mat, atol=1e-6):
+            e.warnings.append(f"{e.name}: quaternion {qk!r} is in w,x,y,z order")
+        else:
+            raise CalibrationError(
+                f"quaternion {qk!r} + {trk!r} disagree with 4x4 {tk!r}",
+                path=e.path,
+                where=e.where,
+            )
+    return t_mat

@@ -3,7 +3,7 @@ topic has been sampled), what each sample shows, and where a message keeps a pos
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -28,108 +28,154 @@ def inspect_recording(path: Path, max_chunk_bytes: int) -> Inspection:
             reader.close()
 
 
+@dataclass(frozen=True, slots=True)
+class _Walk:
+    """What the walk over a recording's first messages gathers, by topic (``static``, ``dynamic``:
+    by tf edge)."""
+
+    seen_types: dict[str, str]
+    counts: dict[str, int]
+    regs: dict[str, TypeRegistry] = field(default_factory=dict)
+    samples: dict[str, dict[str, Any]] = field(default_factory=dict)
+    first: dict[str, int] = field(default_factory=dict)
+    last: dict[str, int] = field(default_factory=dict)
+    static: dict[tuple[str, str], tuple] = field(default_factory=dict)
+    dynamic: dict[tuple[str, str], int] = field(default_factory=dict)
+    enc_of: dict[str, str] = field(default_factory=dict)
+
+
 def _inspect_reader(path: Path, reader: Any) -> Inspection:
     topics = reader.topics()
-    indexed = topics is not None
     defs = reader.definitions()
-    regs: dict[str, TypeRegistry] = {}
-    samples: dict[str, dict[str, Any]] = {}
-    counts: dict[str, int] = {}
-    first: dict[str, int] = {}
-    last: dict[str, int] = {}
-    static: dict[tuple[str, str], tuple] = {}
-    dynamic: dict[tuple[str, str], int] = {}
-    seen_types: dict[str, str] = dict(topics or {})
-    enc_of: dict[str, str] = {}
-    if indexed:
-        known = {t: reader.message_count({t}) for t in topics}
-        indexed = all(c is not None for c in known.values())
-        if indexed:
-            counts = {t: int(c or 0) for t, c in known.items()}
-    want = {t for t in topics if counts.get(t, 1) != 0} if indexed and topics else None
-    tf_left = _TF_SAMPLES
-    stream = reader.messages(want if want is not None else _AllTopics())
-    try:
-        for m in stream:
-            seen_types.setdefault(m.topic, m.msgtype)
-            enc_of.setdefault(m.topic, m.encoding)
-            if not indexed:  # unindexed: the walk is the only count there is
-                counts[m.topic] = counts.get(m.topic, 0) + 1
-                first.setdefault(m.topic, m.log_ns)
-                last[m.topic] = m.log_ns
-            reg = regs.get(m.encoding)
-            if reg is None:
-                reg = regs[m.encoding] = TypeRegistry(m.encoding)
-            reg.learn(m.definition or defs.get(m.topic))
-            is_tf = m.msgtype in TF_TYPES
-            if m.topic in samples and not is_tf:
-                if indexed and _done(samples, want, tf_left):
-                    break
-                continue
-            try:
-                msg = reg.deserialize(m.data, m.msgtype, m.topic)
-            except SourceError as err:
-                samples[m.topic] = {"error": err.problem}
-                continue
-            if is_tf:
-                for parent, child, _, xyz, q in decode.transforms(msg):
-                    if "static" in m.topic:
-                        static[(parent, child)] = (xyz, q)
-                    else:
-                        dynamic[(parent, child)] = dynamic.get((parent, child), 0) + 1
-                if "static" not in m.topic:
-                    tf_left -= 1
-                samples.setdefault(m.topic, {"kind": "tf"})
-            else:
-                samples[m.topic] = _sample(msg, m.msgtype)
-            if indexed and _done(samples, want, tf_left):
-                break
-    finally:
-        close = getattr(stream, "close", None)
-        if close:
-            close()
+    counts = _indexed_counts(reader, topics)
+    indexed = counts is not None
+    walk = _Walk(dict(topics or {}), counts if counts is not None else {})
+    want = {t for t in topics if walk.counts.get(t, 1) != 0} if indexed and topics else None
+    _walk(reader, walk, defs, indexed, want)
     ranges = reader.time_ranges() or {}
-    span = getattr(reader, "log_span", lambda: None)()
-    if not indexed and first:
-        span = (min(first.values()), max(last.values()))
-    infos = []
-    for t in sorted(seen_types):
-        mt = seen_types[t]
-        reg = regs.get(enc_of.get(t, "cdr")) or TypeRegistry("cdr")
-        if t in defs:
-            reg.learn(defs[t])
-        a, b = ranges.get(t, (first.get(t), last.get(t)))
-        exact = a is not None
-        if a is None and span:
-            a, b = span
-        infos.append(
-            TopicInfo(t, mt, counts.get(t), reg.origin(mt), a, b, samples.get(t, {}), exact)
-        )
+    span = reader.log_span()
+    if not indexed and walk.first:
+        span = (min(walk.first.values()), max(walk.last.values()))
+    infos = _topic_infos(walk, defs, ranges, span)
     size = sum(f.stat().st_size for f in reader.source_files())
     insp = Inspection(
         str(path),
         reader.kind,
         size,
         span,
-        tuple(infos),
-        tuple(sorted(static)),
-        tuple(sorted(dynamic)),
+        infos,
+        tuple(sorted(walk.static)),
+        tuple(sorted(walk.dynamic)),
         (),
         Profile("probe", "bag", (PLACEHOLDER,)),
     )
-    out = propose(insp, dict(static))
-    rec = reader.recovery
-    if rec:
-        lost = rec.get("truncated") or {}
-        what = (
-            f"damaged: {lost.get('bytes_lost')} bytes lost from byte {lost.get('at_byte')}"
-            if not rec.get("complete")
-            else "no index"
+    return _with_recovery_note(propose(insp, dict(walk.static)), reader.recovery)
+
+
+def _indexed_counts(reader: Any, topics: dict[str, str] | None) -> dict[str, int] | None:
+    """Every topic's message count from the index; ``None`` where the index lacks any."""
+    if topics is None:
+        return None
+    known = {t: reader.message_count({t}) for t in topics}
+    if not all(c is not None for c in known.values()):
+        return None
+    return {t: int(c or 0) for t, c in known.items()}
+
+
+def _walk(
+    reader: Any, walk: _Walk, defs: dict[str, Any], indexed: bool, want: set[str] | None
+) -> None:
+    """Walk the messages into ``walk``; returns once ``want`` is sampled (indexed) or at the end."""
+    tf_left = _TF_SAMPLES
+    stream = reader.messages(want if want is not None else _AllTopics())
+    try:
+        for m in stream:
+            reg = _note(walk, m, defs, indexed)
+            is_tf = m.msgtype in TF_TYPES
+            if m.topic in walk.samples and not is_tf:
+                if indexed and _done(walk.samples, want, tf_left):
+                    break
+                continue
+            try:
+                msg = reg.deserialize(m.data, m.msgtype, m.topic)
+            except SourceError as err:
+                walk.samples[m.topic] = {"error": err.problem}
+                continue
+            if is_tf:
+                tf_left -= _take_tf(walk, m.topic, msg)
+            else:
+                walk.samples[m.topic] = _sample(msg, m.msgtype)
+            if indexed and _done(walk.samples, want, tf_left):
+                break
+    finally:
+        close = getattr(stream, "close", None)
+        if close:
+            close()
+
+
+def _note(walk: _Walk, m: Any, defs: dict[str, Any], indexed: bool) -> TypeRegistry:
+    """The registry of ``m``'s encoding, having noted ``m`` (counted too, when unindexed)."""
+    walk.seen_types.setdefault(m.topic, m.msgtype)
+    walk.enc_of.setdefault(m.topic, m.encoding)
+    if not indexed:  # unindexed: the walk is the only count there is
+        walk.counts[m.topic] = walk.counts.get(m.topic, 0) + 1
+        walk.first.setdefault(m.topic, m.log_ns)
+        walk.last[m.topic] = m.log_ns
+    reg = walk.regs.get(m.encoding)
+    if reg is None:
+        reg = walk.regs[m.encoding] = TypeRegistry(m.encoding)
+    reg.learn(m.definition or defs.get(m.topic))
+    return reg
+
+
+def _take_tf(walk: _Walk, topic: str, msg: Any) -> int:
+    """Note a tf message's edges; returns 1 for a dynamic one (of ``_TF_SAMPLES``), else 0."""
+    for parent, child, _, xyz, q in decode.transforms(msg):
+        if "static" in topic:
+            walk.static[(parent, child)] = (xyz, q)
+        else:
+            walk.dynamic[(parent, child)] = walk.dynamic.get((parent, child), 0) + 1
+    walk.samples.setdefault(topic, {"kind": "tf"})
+    return 0 if "static" in topic else 1
+
+
+def _topic_infos(
+    walk: _Walk,
+    defs: dict[str, Any],
+    ranges: dict[str, tuple[int, int]],
+    span: tuple[int, int] | None,
+) -> tuple[TopicInfo, ...]:
+    """What the walk learnt of every topic seen, by topic name."""
+    infos = []
+    for t in sorted(walk.seen_types):
+        mt = walk.seen_types[t]
+        reg = walk.regs.get(walk.enc_of.get(t, "cdr")) or TypeRegistry("cdr")
+        if t in defs:
+            reg.learn(defs[t])
+        a, b = ranges.get(t, (walk.first.get(t), walk.last.get(t)))
+        exact = a is not None
+        if a is None and span:
+            a, b = span
+        infos.append(
+            TopicInfo(
+                t, mt, walk.counts.get(t), reg.origin(mt), a, b, walk.samples.get(t, {}), exact
+            )
         )
-        out = replace(
-            out, notes=(*out.notes, f"{what}; read by scanning, convert recovers the rest")
-        )
-    return out
+    return tuple(infos)
+
+
+def _with_recovery_note(out: Inspection, rec: dict[str, Any] | None) -> Inspection:
+    """``out``, with a note saying how a damaged or unindexed file was read (``rec``: the reader's
+    recovery)."""
+    if not rec:
+        return out
+    lost = rec.get("truncated") or {}
+    what = (
+        f"damaged: {lost.get('bytes_lost')} bytes lost from byte {lost.get('at_byte')}"
+        if not rec.get("complete")
+        else "no index"
+    )
+    return replace(out, notes=(*out.notes, f"{what}; read by scanning, convert recovers the rest"))
 
 
 class _AllTopics(set):

@@ -20,11 +20,19 @@ from typing import Any
 import cv2
 import numpy as np
 
-from ..calibration import RigCalibration
+from ..calibration import CameraCalibration, RigCalibration
 from ..errors import OutputError
 from ..geometry import make_T, rotmat_to_quat, se3_inverse
 from .record import _WRITERS, T_MAP_ODOM, RigOptions, SyntheticTruth
-from .rig import default_rig_calibration, ground_mask, ground_texture, make_trajectory, render_view
+from .rig import (
+    GroundTexture,
+    Trajectory,
+    default_rig_calibration,
+    ground_mask,
+    ground_texture,
+    make_trajectory,
+    render_view,
+)
 
 POSE2D_DEF = "std_msgs/Header header\nfloat64 x\nfloat64 y\nfloat64 theta\n"
 POSE2D_BARE_DEF = "float64 x\nfloat64 y\nfloat64 theta\n"  # no header: stamped by log time
@@ -88,11 +96,7 @@ def synthesize_other_rig(path: str | Path, fmt: str, rig: OtherRig | None = None
         raise OutputError("exists already; choose a new path", path=path)
     ros1 = fmt in ("ros1", "mcap-ros1")
     ts = _typestore(ros1, rig)
-    base = default_rig_calibration(320, 200)
-    cams = []
-    for k, oc in enumerate(rig.cameras):
-        src = base[rig.source_rig[k % len(rig.source_rig)]].resized(oc.width, oc.height)
-        cams.append(replace(src, name=oc.name))
+    cams = _other_cameras(rig)
     calib = RigCalibration(tuple(cams), source="synthetic other rig")
     traj = make_trajectory(rig.duration_s + 1.0, seed=rig.seed, radius_m=8.0)
     tex = ground_texture(22.0, 0.02, rig.seed)
@@ -105,11 +109,10 @@ def synthesize_other_rig(path: str | Path, fmt: str, rig: OtherRig | None = None
     truth.jpeg_sha256 = {c.name: [] for c in cams}
     truth.raw = {c.name: [] for c in cams}  # type: ignore[attr-defined]
     truth.n_camera_frames = n
-    T = ts.types
     tf_type = (
         "tf/msg/tfMessage" if ros1 and rig.localisation == "tfmessage" else "tf2_msgs/msg/TFMessage"
     )
-    if ros1 and "tf2_msgs/msg/TFMessage" not in T:
+    if ros1 and "tf2_msgs/msg/TFMessage" not in ts.types:
         from rosbags.typesys import get_types_from_msg
 
         ts.register(
@@ -117,25 +120,50 @@ def synthesize_other_rig(path: str | Path, fmt: str, rig: OtherRig | None = None
                 "geometry_msgs/TransformStamped[] transforms", "tf2_msgs/msg/TFMessage"
             )
         )
-        T = ts.types
+    lp = round(1e9 / rig.loc_hz)
+    msgs = _OtherMessages(ts.types, ros1, rig, truth, tf_type, lp)
+    loc_topic = "/tf" if rig.localisation == "tfmessage" else rig.loc_topic
+    topics = _other_topics(rig, tf_type, loc_topic)
+    events: list[tuple[int, str, Any]] = [
+        (traj.t0_ns, "/tf_static", _static_tf(msgs, rig, cams, traj.t0_ns))
+    ]
+    events += _other_camera_events(rig, cams, tex, cam_t, T_true)
+    loc_t = traj.t0_ns + np.arange(int(rig.duration_s * rig.loc_hz) + 1, dtype=np.int64) * lp
+    events += _other_loc_events(rig, traj, loc_t, loc_topic)
+    for t in rig.extra_topics:
+        events.append((traj.t0_ns, t, ts.types["std_msgs/msg/String"](data=rig.extra_topics[t])))
+    events.sort(key=lambda e: e[0])
+    truth.loc_t_ns = loc_t
 
-    def header(t_ns: int, frame: str) -> Any:
-        stamp = T["builtin_interfaces/msg/Time"](sec=t_ns // 10**9, nanosec=t_ns % 10**9)
-        if ros1:
-            return T["std_msgs/msg/Header"](seq=0, stamp=stamp, frame_id=frame)
-        return T["std_msgs/msg/Header"](stamp=stamp, frame_id=frame)
+    def ser(topic: str, obj: Any) -> bytes:
+        mt = topics[topic]
+        return bytes(ts.serialize_ros1(obj, mt) if ros1 else ts.serialize_cdr(obj, mt))
 
-    def transform(t_ns: int, parent: str, child: str, M: np.ndarray) -> Any:
-        q = rotmat_to_quat(M[:3, :3])
-        return T["geometry_msgs/msg/TransformStamped"](
-            header=header(t_ns, parent),
-            child_frame_id=child,
-            transform=T["geometry_msgs/msg/Transform"](
-                translation=T["geometry_msgs/msg/Vector3"](x=M[0, 3], y=M[1, 3], z=M[2, 3]),
-                rotation=T["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3]),
-            ),
-        )
+    # the writers of ``record`` (rosbags for bags, mcap for .mcap), one event (log, topic, -, p) each
+    written = RigOptions(compression="zstd" if fmt.startswith("mcap") else "none")
+    _WRITERS[fmt](
+        path,
+        written,
+        topics,
+        [(log, t, None, p) for log, t, p in events],
+        lambda t, _kind, p: ser(t, msgs.build(p)),
+        ts,
+    )
+    return truth
 
+
+def _other_cameras(rig: OtherRig) -> list[CameraCalibration]:
+    """The rig's cameras: ZJH-VO's, resized and renamed, in turn."""
+    base = default_rig_calibration(320, 200)
+    cams = []
+    for k, oc in enumerate(rig.cameras):
+        src = base[rig.source_rig[k % len(rig.source_rig)]].resized(oc.width, oc.height)
+        cams.append(replace(src, name=oc.name))
+    return cams
+
+
+def _other_topics(rig: OtherRig, tf_type: str, loc_topic: str) -> dict[str, str]:
+    """The message type of every topic written, by topic, in the order of their connections."""
     topics: dict[str, str] = {"/tf_static": "tf2_msgs/msg/TFMessage"}
     for oc in rig.cameras:
         topics[oc.topic] = (
@@ -151,18 +179,34 @@ def synthesize_other_rig(path: str | Path, fmt: str, rig: OtherRig | None = None
         "Odometry": "nav_msgs/msg/Odometry",
         "TransformStamped": "geometry_msgs/msg/TransformStamped",
     }
-    loc_topic = "/tf" if rig.localisation == "tfmessage" else rig.loc_topic
     topics[loc_topic] = loc_types[rig.localisation]
     for t in rig.extra_topics:
         topics[t] = "std_msgs/msg/String"
-    events: list[tuple[int, str, Any]] = []
-    statics = [transform(traj.t0_ns, "base_link", rig.mount_frame, T_BASE_MOUNT)]
+    return topics
+
+
+def _static_tf(
+    msgs: _OtherMessages, rig: OtherRig, cams: list[CameraCalibration], t0_ns: int
+) -> Any:
+    """The /tf_static message: ``base_link -> <mount>`` and ``<mount> -> <cam>_optical``."""
+    statics = [msgs.transform(t0_ns, "base_link", rig.mount_frame, T_BASE_MOUNT)]
     for c in cams:
         T_mount_cam = se3_inverse(T_BASE_MOUNT) @ c.T_ego_cam
-        statics.append(transform(traj.t0_ns, rig.mount_frame, f"{c.name}_optical", T_mount_cam))
-    events.append((traj.t0_ns, "/tf_static", T["tf2_msgs/msg/TFMessage"](transforms=statics)))
+        statics.append(msgs.transform(t0_ns, rig.mount_frame, f"{c.name}_optical", T_mount_cam))
+    return msgs.T["tf2_msgs/msg/TFMessage"](transforms=statics)
+
+
+def _other_camera_events(
+    rig: OtherRig,
+    cams: list[CameraCalibration],
+    tex: GroundTexture,
+    cam_t: np.ndarray,
+    T_true: np.ndarray,
+) -> list[tuple[int, str, Any]]:
+    """The (log_ns, topic, payload) of every image (rendered now) and every fifth CameraInfo."""
+    events: list[tuple[int, str, Any]] = []
     masks = {c.name: ground_mask(c) for c in cams}
-    for k in range(n):
+    for k in range(len(cam_t)):
         for oc, c in zip(rig.cameras, cams, strict=True):
             stamp = int(cam_t[k])
             log = stamp + 15_000_000
@@ -170,82 +214,141 @@ def synthesize_other_rig(path: str | Path, fmt: str, rig: OtherRig | None = None
             events.append((log, oc.topic, (k, oc, c, stamp, bgr)))
             if k % 5 == 0:
                 events.append((log, oc.info_topic, ("info", c, stamp)))
-    lp = round(1e9 / rig.loc_hz)
-    loc_t = traj.t0_ns + np.arange(int(rig.duration_s * rig.loc_hz) + 1, dtype=np.int64) * lp
+    return events
+
+
+def _other_loc_events(
+    rig: OtherRig, traj: Trajectory, loc_t: np.ndarray, loc_topic: str
+) -> list[tuple[int, str, Any]]:
+    """The (log_ns, topic, payload) of every localisation sample at ``loc_t``."""
     x, y, yaw = traj.planar_at(loc_t)
     delay = 5_000_000 if rig.pose2d_header or rig.localisation != "pose2d" else 0
-    for tl, xi, yi, th in zip(loc_t, x, y, yaw, strict=True):
-        events.append((int(tl) + delay, loc_topic, ("loc", int(tl), xi, yi, th)))
-    for t in rig.extra_topics:
-        events.append((traj.t0_ns, t, T["std_msgs/msg/String"](data=rig.extra_topics[t])))
-    events.sort(key=lambda e: e[0])
-    truth.loc_t_ns = loc_t
+    return [
+        (int(tl) + delay, loc_topic, ("loc", int(tl), xi, yi, th))
+        for tl, xi, yi, th in zip(loc_t, x, y, yaw, strict=True)
+    ]
 
-    def build(topic: str, p: Any) -> Any:
+
+@dataclass(frozen=True, slots=True)
+class _OtherMessages:
+    """Builds the recording's messages from the payloads of its events (``T``: the store's types;
+    images are encoded here, and noted in ``truth``)."""
+
+    T: Any
+    ros1: bool
+    rig: OtherRig
+    truth: SyntheticTruth
+    tf_type: str
+    lp: int  # the localisation period, ns
+
+    def header(self, t_ns: int, frame: str) -> Any:
+        """A ``std_msgs/Header`` at ``t_ns`` in ``frame``."""
+        T = self.T
+        stamp = T["builtin_interfaces/msg/Time"](sec=t_ns // 10**9, nanosec=t_ns % 10**9)
+        if self.ros1:
+            return T["std_msgs/msg/Header"](seq=0, stamp=stamp, frame_id=frame)
+        return T["std_msgs/msg/Header"](stamp=stamp, frame_id=frame)
+
+    def transform(self, t_ns: int, parent: str, child: str, M: np.ndarray) -> Any:
+        """A ``TransformStamped`` of ``child`` in ``parent`` (``M``: 4x4)."""
+        T = self.T
+        q = rotmat_to_quat(M[:3, :3])
+        return T["geometry_msgs/msg/TransformStamped"](
+            header=self.header(t_ns, parent),
+            child_frame_id=child,
+            transform=T["geometry_msgs/msg/Transform"](
+                translation=T["geometry_msgs/msg/Vector3"](x=M[0, 3], y=M[1, 3], z=M[2, 3]),
+                rotation=T["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3]),
+            ),
+        )
+
+    def build(self, p: Any) -> Any:
+        """The message of one event's payload (a message already built is returned as is)."""
         if not isinstance(p, tuple):
             return p
         if p[0] == "info":
-            _, c, stamp = p
-            P = np.zeros((3, 4))
-            P[:, :3] = c.K
-            kw = dict(
-                header=header(stamp, f"{c.name}_optical"),
-                height=c.height,
-                width=c.width,
-                distortion_model=c.distortion_model,
-                binning_x=0,
-                binning_y=0,
-                roi=T["sensor_msgs/msg/RegionOfInterest"](
-                    x_offset=0, y_offset=0, height=0, width=0, do_rectify=False
-                ),
-            )
-            arrs = {
-                "D": np.array(c.D, float),
-                "K": c.K.reshape(-1).copy(),
-                "R": np.eye(3).reshape(-1),
-                "P": P.reshape(-1),
-            }
-            kw.update({(a if ros1 else a.lower()): v for a, v in arrs.items()})
-            return T["sensor_msgs/msg/CameraInfo"](**kw)
+            return self.camera_info(*p[1:])
         if p[0] == "loc":
-            _, t, xi, yi, th = p
-            if rig.localisation == "pose2d" and not rig.pose2d_header:
-                return T[rig.pose2d_type](x=xi, y=yi, theta=th)
-            if rig.localisation == "pose2d":
-                return T[rig.pose2d_type](header=header(t, "map"), x=xi, y=yi, theta=th)
-            q = np.array([0.0, 0.0, np.sin(th / 2), np.cos(th / 2)])
-            M = make_T(np.array([xi, yi, 0.0]), q)
-            if rig.localisation == "tfmessage":
-                trs = [transform(t, "odom", "base_link", se3_inverse(T_MAP_ODOM) @ M)]
-                if (t // lp) % 4 == 0:
-                    trs.append(transform(t, "map", "odom", T_MAP_ODOM))
-                return T[tf_type](transforms=trs)
-            if rig.localisation == "TransformStamped":
-                return transform(t, "map", "base_link", M)
-            pose = T["geometry_msgs/msg/Pose"](
-                position=T["geometry_msgs/msg/Point"](x=xi, y=yi, z=0.0),
-                orientation=T["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3]),
-            )
-            if rig.localisation == "PoseStamped":
-                return T["geometry_msgs/msg/PoseStamped"](header=header(t, "map"), pose=pose)
-            cov = T["geometry_msgs/msg/PoseWithCovariance"](pose=pose, covariance=np.zeros(36))
-            tw = T["geometry_msgs/msg/TwistWithCovariance"](
-                twist=T["geometry_msgs/msg/Twist"](
-                    linear=T["geometry_msgs/msg/Vector3"](x=0, y=0, z=0),
-                    angular=T["geometry_msgs/msg/Vector3"](x=0, y=0, z=0),
-                ),
-                covariance=np.zeros(36),
-            )
-            return T["nav_msgs/msg/Odometry"](
-                header=header(t, "map"), child_frame_id="base_link", pose=cov, twist=tw
-            )
-        k, oc, c, stamp, bgr = p
-        hdr = header(stamp, f"{c.name}_optical")
+            return self.localisation(*p[1:])
+        return self.image(*p)
+
+    def camera_info(self, c: CameraCalibration, stamp: int) -> Any:
+        """Camera ``c``'s ``CameraInfo`` at ``stamp``."""
+        T = self.T
+        P = np.zeros((3, 4))
+        P[:, :3] = c.K
+        kw = dict(
+            header=self.header(stamp, f"{c.name}_optical"),
+            height=c.height,
+            width=c.width,
+            distortion_model=c.distortion_model,
+            binning_x=0,
+            binning_y=0,
+            roi=T["sensor_msgs/msg/RegionOfInterest"](
+                x_offset=0, y_offset=0, height=0, width=0, do_rectify=False
+            ),
+        )
+        arrs = {
+            "D": np.array(c.D, float),
+            "K": c.K.reshape(-1).copy(),
+            "R": np.eye(3).reshape(-1),
+            "P": P.reshape(-1),
+        }
+        kw.update({(a if self.ros1 else a.lower()): v for a, v in arrs.items()})
+        return T["sensor_msgs/msg/CameraInfo"](**kw)
+
+    def localisation(self, t: int, xi: float, yi: float, th: float) -> Any:
+        """The localisation message of the planar pose ``xi, yi, th`` at ``t`` (the rig's type)."""
+        T, rig = self.T, self.rig
+        if rig.localisation == "pose2d" and not rig.pose2d_header:
+            return T[rig.pose2d_type](x=xi, y=yi, theta=th)
+        if rig.localisation == "pose2d":
+            return T[rig.pose2d_type](header=self.header(t, "map"), x=xi, y=yi, theta=th)
+        q = np.array([0.0, 0.0, np.sin(th / 2), np.cos(th / 2)])
+        M = make_T(np.array([xi, yi, 0.0]), q)
+        if rig.localisation == "tfmessage":
+            trs = [self.transform(t, "odom", "base_link", se3_inverse(T_MAP_ODOM) @ M)]
+            if (t // self.lp) % 4 == 0:
+                trs.append(self.transform(t, "map", "odom", T_MAP_ODOM))
+            return T[self.tf_type](transforms=trs)
+        if rig.localisation == "TransformStamped":
+            return self.transform(t, "map", "base_link", M)
+        return self.pose(t, xi, yi, q)
+
+    def pose(self, t: int, xi: float, yi: float, q: np.ndarray) -> Any:
+        """A ``PoseStamped`` or ``Odometry`` (the rig's localisation) in ``map`` at ``t``."""
+        T = self.T
+        pose = T["geometry_msgs/msg/Pose"](
+            position=T["geometry_msgs/msg/Point"](x=xi, y=yi, z=0.0),
+            orientation=T["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3]),
+        )
+        if self.rig.localisation == "PoseStamped":
+            return T["geometry_msgs/msg/PoseStamped"](header=self.header(t, "map"), pose=pose)
+        cov = T["geometry_msgs/msg/PoseWithCovariance"](pose=pose, covariance=np.zeros(36))
+        tw = T["geometry_msgs/msg/TwistWithCovariance"](
+            twist=T["geometry_msgs/msg/Twist"](
+                linear=T["geometry_msgs/msg/Vector3"](x=0, y=0, z=0),
+                angular=T["geometry_msgs/msg/Vector3"](x=0, y=0, z=0),
+            ),
+            covariance=np.zeros(36),
+        )
+        return T["nav_msgs/msg/Odometry"](
+            header=self.header(t, "map"), child_frame_id="base_link", pose=cov, twist=tw
+        )
+
+    def image(
+        self, k: int, oc: OtherCamera, c: CameraCalibration, stamp: int, bgr: np.ndarray
+    ) -> Any:
+        """Frame ``k``'s image of camera ``oc``: JPEG or PNG compressed, else raw pixels."""
+        T, truth = self.T, self.truth
+        hdr = self.header(stamp, f"{c.name}_optical")
         if oc.encoding in (None, "png"):
             if oc.encoding == "png":
                 ok, buf = cv2.imencode(".png", bgr)
             else:
-                ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, rig.jpeg_quality])
+                ok, buf = cv2.imencode(
+                    ".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, self.rig.jpeg_quality]
+                )
             data = buf.tobytes()
             truth.jpegs[c.name].append(data)
             truth.jpeg_sha256[c.name].append(hashlib.sha256(data).hexdigest())
@@ -265,22 +368,6 @@ def synthesize_other_rig(path: str | Path, fmt: str, rig: OtherRig | None = None
             step=step,
             data=px,
         )
-
-    def ser(topic: str, obj: Any) -> bytes:
-        mt = topics[topic]
-        return bytes(ts.serialize_ros1(obj, mt) if ros1 else ts.serialize_cdr(obj, mt))
-
-    # the writers of ``record`` (rosbags for bags, mcap for .mcap), one event (log, topic, -, p) each
-    written = RigOptions(compression="zstd" if fmt.startswith("mcap") else "none")
-    _WRITERS[fmt](
-        path,
-        written,
-        topics,
-        [(log, t, None, p) for log, t, p in events],
-        lambda t, _kind, p: ser(t, build(t, p)),
-        ts,
-    )
-    return truth
 
 
 def _raw_pixels(bgr: np.ndarray, encoding: str) -> tuple[np.ndarray, int]:

@@ -229,23 +229,45 @@ def _events(
 
     Images are rendered lazily at write time (payload is a callable), so memory stays small.
     """
-    rng = np.random.default_rng(opts.seed + 7)
     period = round(1e9 / opts.camera_hz)
     n = int(opts.duration_s * opts.camera_hz)
     t0 = traj.t0_ns
     masks = {c.name: ground_mask(c) for c in rig.cameras}
     cam_t = t0 + np.arange(n, dtype=np.int64) * period + 1_000_000  # start 1 ms after the path
-    ev: list[tuple[int, str, str, Any]] = []
     T_true = traj.T_map_ego(cam_t)
+    ev, kept = _camera_events(opts, faults, rig, cam_t, T_true)
+    # tf_static once, at the start
+    ev.append((t0, "/tf_static", "tf_static", None))
+    # localisation
+    loc_ev, loc_t_ns = _localisation_events(opts, faults, traj)
+    ev += loc_ev
+    if loc_t_ns is not None:
+        truth.loc_t_ns = loc_t_ns
+    ev.sort(key=lambda e: e[0])
+    truth.frame_t_ns = cam_t[kept]
+    truth.T_map_ego = T_true[kept]
+    truth.n_camera_frames = n
+    truth._kept = set(kept)  # type: ignore[attr-defined]
+    truth._masks = masks  # type: ignore[attr-defined]
+    return ev
+
+
+def _camera_events(
+    opts: RigOptions,
+    faults: Faults,
+    rig: RigCalibration,
+    cam_t: np.ndarray,
+    T_true: np.ndarray,
+) -> tuple[list[tuple[int, str, str, Any]], list[int]]:
+    """The image and CameraInfo events of every frame, and the frames a converter must keep."""
+    rng = np.random.default_rng(opts.seed + 7)
+    ev: list[tuple[int, str, str, Any]] = []
     kept = []
-    for k in range(n):
+    for k in range(len(cam_t)):
         skip_frame = False
         for ci, cam in enumerate(rig.cameras):
             name = cam.name
-            if faults.missing_camera == name:
-                skip_frame = True
-                continue
-            if name == "cam_right" and k in faults.drop_frames:
+            if faults.missing_camera == name or (name == "cam_right" and k in faults.drop_frames):
                 skip_frame = True
                 continue
             stamp = int(cam_t[k]) + (
@@ -255,25 +277,39 @@ def _events(
             corrupt = name == "cam_left" and (k in faults.corrupt_jpeg or k in faults.padded_jpeg)
             if corrupt:
                 skip_frame = True
-            ev.append(
-                (log, f"/{name}/image_raw/compressed", "image", (k, ci, stamp, corrupt, T_true[k]))
-            )
-            if name == "cam_front_left" and k in faults.duplicate_frames:
-                ev.append(
-                    (
-                        log + 1000,
-                        f"/{name}/image_raw/compressed",
-                        "image",
-                        (k, ci, stamp, False, T_true[k]),
-                    )
-                )
-            if k % max(1, round(opts.camera_hz)) == 0:
-                ev.append((log, f"/{name}/camera_info", "info", (stamp, ci)))
+            ev += _frame_events(opts, faults, name, (k, ci, stamp, corrupt, T_true[k]), log)
         if not skip_frame:
             kept.append(k)
-    # tf_static once, at the start
-    ev.append((t0, "/tf_static", "tf_static", None))
-    # localisation
+    return ev, kept
+
+
+def _frame_events(
+    opts: RigOptions, faults: Faults, name: str, image: tuple, log: int
+) -> list[tuple[int, str, str, Any]]:
+    """One camera's events of one frame: its image (twice if duplicated), maybe its CameraInfo."""
+    k, ci, stamp, _, T = image
+    ev: list[tuple[int, str, str, Any]] = [(log, f"/{name}/image_raw/compressed", "image", image)]
+    if name == "cam_front_left" and k in faults.duplicate_frames:
+        ev.append(
+            (
+                log + 1000,
+                f"/{name}/image_raw/compressed",
+                "image",
+                (k, ci, stamp, False, T),
+            )
+        )
+    if k % max(1, round(opts.camera_hz)) == 0:
+        ev.append((log, f"/{name}/camera_info", "info", (stamp, ci)))
+    return ev
+
+
+def _localisation_events(
+    opts: RigOptions, faults: Faults, traj: Trajectory
+) -> tuple[list[tuple[int, str, str, Any]], np.ndarray | None]:
+    """The localisation events and the stamps of the samples written (``None``: none written)."""
+    if faults.no_localisation:
+        return [], None
+    t0 = traj.t0_ns
     lp = round(1e9 / opts.loc_hz)
     m = int(opts.duration_s * opts.loc_hz) + 1
     loc_t = t0 + np.arange(m, dtype=np.int64) * lp
@@ -283,34 +319,27 @@ def _events(
         rel = (loc_t - t0) / 1e9
         keep &= ~((rel >= a) & (rel < a + b))
     loc_idx = np.nonzero(keep)[0]
-    if not faults.no_localisation:
-        x, y, yaw = traj.planar_at(loc_t)
-        order = list(loc_idx)
-        stamps = [int(loc_t[i]) for i in order]
-        logs = [s + 30_000_000 for s in stamps]
-        for s in range(faults.loc_shuffle):  # swap header stamps' write order of adjacent samples
-            p = 5 + 7 * s
-            if p + 1 < len(order):
-                order[p], order[p + 1] = order[p + 1], order[p]
-        for w, i in enumerate(order):
-            xyz = np.array([x[i], y[i], 0.0])
-            q = np.array([0.0, 0.0, np.sin(yaw[i] / 2), np.cos(yaw[i] / 2)])
-            if i in faults.nan_pose:
-                xyz[0] = np.nan
-            if i in faults.zero_quat:
-                q = np.zeros(4)
-            topic = "/tf" if faults.loc_type.startswith("tf") else "/localization"
-            ev.append((logs[w], topic, "loc", (int(loc_t[i]), xyz, q)))
-            if i in faults.loc_repeat:
-                ev.append((logs[w] + 1, topic, "loc", (int(loc_t[i]), xyz + [0.0, 1.0, 0.0], q)))
-        truth.loc_t_ns = loc_t[loc_idx]
-    ev.sort(key=lambda e: e[0])
-    truth.frame_t_ns = cam_t[kept]
-    truth.T_map_ego = T_true[kept]
-    truth.n_camera_frames = n
-    truth._kept = set(kept)  # type: ignore[attr-defined]
-    truth._masks = masks  # type: ignore[attr-defined]
-    return ev
+    x, y, yaw = traj.planar_at(loc_t)
+    order = list(loc_idx)
+    stamps = [int(loc_t[i]) for i in order]
+    logs = [s + 30_000_000 for s in stamps]
+    for s in range(faults.loc_shuffle):  # swap header stamps' write order of adjacent samples
+        p = 5 + 7 * s
+        if p + 1 < len(order):
+            order[p], order[p + 1] = order[p + 1], order[p]
+    ev: list[tuple[int, str, str, Any]] = []
+    for w, i in enumerate(order):
+        xyz = np.array([x[i], y[i], 0.0])
+        q = np.array([0.0, 0.0, np.sin(yaw[i] / 2), np.cos(yaw[i] / 2)])
+        if i in faults.nan_pose:
+            xyz[0] = np.nan
+        if i in faults.zero_quat:
+            q = np.zeros(4)
+        topic = "/tf" if faults.loc_type.startswith("tf") else "/localization"
+        ev.append((logs[w], topic, "loc", (int(loc_t[i]), xyz, q)))
+        if i in faults.loc_repeat:
+            ev.append((logs[w] + 1, topic, "loc", (int(loc_t[i]), xyz + [0.0, 1.0, 0.0], q)))
+    return ev, loc_t[loc_idx]
 
 
 def _encode(tex: GroundTexture, cam: Any, T: np.ndarray, mask: np.ndarray, quality: int) -> bytes:
@@ -350,7 +379,17 @@ def synthesize(
     ros1 = fmt in ("ros1", "mcap-ros1")
     ts1, ts2 = _stores()
     fac = _MsgFactory(ts1 if ros1 else ts2, ros1)
-    ts = fac.ts
+    topics = _topics(rig, faults)
+    kept = truth._kept  # type: ignore[attr-defined]
+    masks = truth._masks  # type: ignore[attr-defined]
+    payload = _Payloads(opts, faults, rig, traj, tex, truth, fac, kept, masks)
+    writer = _WRITERS[fmt]
+    writer(path, opts, topics, events, payload, fac.ts)
+    return truth
+
+
+def _topics(rig: RigCalibration, faults: Faults) -> dict[str, str]:
+    """The message type of every topic written, by topic, in the order of their connections."""
     loc_type = LOC_TYPES[faults.loc_type]
     loc_topic = "/tf" if faults.loc_type.startswith("tf") else "/localization"
     topics: dict[str, str] = {} if faults.no_tf_static else {"/tf_static": TF_T}
@@ -361,41 +400,76 @@ def synthesize(
                 topics[f"/{cam}/camera_info"] = INFO_T
     if not faults.no_localisation:
         topics[loc_topic] = faults.loc_msgtype_override or loc_type
+    return topics
 
-    def serialize(obj: Any, msgtype: str) -> bytes:
-        return bytes(ts.serialize_ros1(obj, msgtype) if ros1 else ts.serialize_cdr(obj, msgtype))
 
-    kept = truth._kept  # type: ignore[attr-defined]
-    masks = truth._masks  # type: ignore[attr-defined]
-    written_first: set[tuple[int, int]] = set()
+@dataclass(frozen=True, slots=True)
+class _Payloads:
+    """Serializes the events of ``_events``, noting the kept frames' JPEGs in ``truth``."""
 
-    def payload(topic: str, kind: str, p: Any) -> bytes:
+    opts: RigOptions
+    faults: Faults
+    rig: RigCalibration
+    traj: Trajectory
+    tex: GroundTexture
+    truth: SyntheticTruth
+    fac: _MsgFactory
+    kept: set[int]
+    masks: dict[str, np.ndarray]
+    written_first: set[tuple[int, int]] = field(default_factory=set)
+
+    def __call__(self, topic: str, kind: str, p: Any) -> bytes:
+        """The serialized message of one event."""
         if kind == "image":
-            k, ci, stamp, corrupt, T = p
-            cam = rig.cameras[ci]
-            data = _encode(tex, cam, T, masks[cam.name], opts.jpeg_quality)
-            if corrupt:
-                data = _damaged(data, k, faults, cam)
-            elif k in kept and (k, ci) not in written_first:
-                written_first.add((k, ci))
-                truth.jpeg_sha256[cam.name].append(hashlib.sha256(data).hexdigest())
-                if opts.keep_images:
-                    truth.jpegs[cam.name].append(data)
-            truth.bytes_written += len(data)
-            return serialize(fac.image(stamp, f"{cam.name}_optical_frame", data), IMAGE_T)
+            return self._image(*p)
         if kind == "info":
-            stamp, ci = p
-            cam = rig.cameras[ci]
-            return serialize(fac.camera_info(stamp, f"{cam.name}_optical_frame", cam), INFO_T)
+            return self._info(*p)
         if kind == "tf_static":
-            trs = [
-                fac.transform(traj.t0_ns, "base_link", f"{c.name}_optical_frame", c.T_ego_cam)
-                for c in rig.cameras
-            ]
-            return serialize(fac.tf(trs), TF_T)
-        stamp, xyz, q = p
+            return self._tf_static()
+        return self._localisation(*p)
+
+    def _serialize(self, obj: Any, msgtype: str) -> bytes:
+        """``obj`` serialized for the recording's ROS version."""
+        ts = self.fac.ts
+        return bytes(
+            ts.serialize_ros1(obj, msgtype) if self.fac.ros1 else ts.serialize_cdr(obj, msgtype)
+        )
+
+    def _image(self, k: int, ci: int, stamp: int, corrupt: bool, T: np.ndarray) -> bytes:
+        """Frame ``k``'s CompressedImage of camera ``ci`` (damaged if ``corrupt``)."""
+        opts, truth = self.opts, self.truth
+        cam = self.rig.cameras[ci]
+        data = _encode(self.tex, cam, T, self.masks[cam.name], opts.jpeg_quality)
+        if corrupt:
+            data = _damaged(data, k, self.faults, cam)
+        elif k in self.kept and (k, ci) not in self.written_first:
+            self.written_first.add((k, ci))
+            truth.jpeg_sha256[cam.name].append(hashlib.sha256(data).hexdigest())
+            if opts.keep_images:
+                truth.jpegs[cam.name].append(data)
+        truth.bytes_written += len(data)
+        return self._serialize(self.fac.image(stamp, f"{cam.name}_optical_frame", data), IMAGE_T)
+
+    def _info(self, stamp: int, ci: int) -> bytes:
+        """Camera ``ci``'s CameraInfo."""
+        cam = self.rig.cameras[ci]
+        return self._serialize(
+            self.fac.camera_info(stamp, f"{cam.name}_optical_frame", cam), INFO_T
+        )
+
+    def _tf_static(self) -> bytes:
+        """The /tf_static message: ``base_link`` to every camera's optical frame."""
+        trs = [
+            self.fac.transform(self.traj.t0_ns, "base_link", f"{c.name}_optical_frame", c.T_ego_cam)
+            for c in self.rig.cameras
+        ]
+        return self._serialize(self.fac.tf(trs), TF_T)
+
+    def _localisation(self, stamp: int, xyz: np.ndarray, q: np.ndarray) -> bytes:
+        """One localisation sample in the message type that ``faults`` asks for."""
+        faults, fac = self.faults, self.fac
         if faults.loc_msgtype_override:
-            return serialize(fac.string("not a pose"), faults.loc_msgtype_override)
+            return self._serialize(fac.string("not a pose"), faults.loc_msgtype_override)
         if faults.loc_type == "tf_odom":
             from ..geometry import make_T, se3_inverse
 
@@ -403,18 +477,14 @@ def synthesize(
             trs = [fac.transform(stamp, "odom", "base_link", T_ob)]
             if (stamp // 50_000_000) % 10 == 0:
                 trs.append(fac.transform(stamp, "map", "odom", T_MAP_ODOM))
-            return serialize(fac.tf(trs), TF_T)
+            return self._serialize(fac.tf(trs), TF_T)
         if faults.loc_type == "tf":
             tr = fac.transform(stamp, "map", "base_link", np.eye(4))
             tv, rv = tr.transform.translation, tr.transform.rotation
             tv.x, tv.y, tv.z = (float(v) for v in xyz)
             rv.x, rv.y, rv.z, rv.w = (float(v) for v in q)  # written as given, zero or not
-            return serialize(fac.tf([tr]), TF_T)
-        return serialize(fac.pose(faults.loc_type, stamp, xyz, q), loc_type)
-
-    writer = _WRITERS[fmt]
-    writer(path, opts, topics, events, payload, ts)
-    return truth
+            return self._serialize(fac.tf([tr]), TF_T)
+        return self._serialize(fac.pose(faults.loc_type, stamp, xyz, q), LOC_TYPES[faults.loc_type])
 
 
 def _write_ros1(
