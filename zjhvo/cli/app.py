@@ -3,6 +3,8 @@ terminal, quiet and progress, JSON output, option types."""
 
 from __future__ import annotations
 
+import dataclasses
+import inspect
 import json
 import logging
 from pathlib import Path
@@ -12,6 +14,7 @@ import click
 
 from .._version import __version__
 from ..errors import ZjhvoError
+from ..flow.grid import BevGrid
 
 EXIT_FINDINGS, EXIT_ERROR, EXIT_INTERNAL, EXIT_INTERRUPTED = 1, 2, 3, 130
 #: names with these suffixes are files (``--plots plot.png`` is refused: it takes a folder)
@@ -153,6 +156,11 @@ class PairsCount(click.ParamType):
 
     name = "N|all"
 
+    @staticmethod
+    def shown(n: int | None) -> int | str:
+        """How a number of pairs is written on the command line (``None``: ``all``)."""
+        return "all" if n is None else n
+
     def convert(
         self, value: Any, param: click.Parameter | None, ctx: click.Context | None
     ) -> int | None:
@@ -190,9 +198,33 @@ def parse_size(text: str) -> int:
         raise click.BadParameter(f"{text!r} is not a size like 2GB or 500MB") from None
 
 
-#: the BEV grid's defaults, as ``zjhvo.flow.BevGrid`` states them (a test keeps them equal;
-#: the CLI does not import the flow package before a command runs)
-GRID_SIZE, GRID_RESOLUTION_M, GRID_CONVENTION = 128, 0.8, "paper"
+def default_of(owner: Any, name: str) -> Any:
+    """The default of field ``name`` of the dataclass ``owner`` (from ``dataclasses.fields``: no
+    instance is made; a ``default_factory`` is called), or of parameter ``name`` of the function
+    ``owner`` (``inspect.signature``). An option whose value goes to the library takes its default
+    from here, so it is stated once, where the library states it (``tests/test_cli_defaults.py``).
+    ``owner`` must live in a module that imports nothing heavy: these run when the CLI starts."""
+    what = getattr(owner, "__qualname__", repr(owner))
+    if dataclasses.is_dataclass(owner):
+        for f in dataclasses.fields(owner):
+            if f.name == name:
+                if f.default is not dataclasses.MISSING:
+                    return f.default
+                if f.default_factory is not dataclasses.MISSING:
+                    return f.default_factory()
+                break
+        raise TypeError(f"{what}.{name} has no default")
+    default = inspect.signature(owner).parameters[name].default
+    if default is inspect.Parameter.empty:
+        raise TypeError(f"{what}({name}=...) has no default")
+    return default
+
+
+#: the BEV grid's defaults, as ``zjhvo.flow.BevGrid`` states them (``zjhvo.flow.grid`` imports
+#: nothing heavy)
+GRID_SIZE = default_of(BevGrid, "size")
+GRID_RESOLUTION_M = default_of(BevGrid, "resolution_m")
+GRID_CONVENTION = default_of(BevGrid, "convention")
 
 
 def bev_grid_options(f: Any) -> Any:

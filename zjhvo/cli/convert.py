@@ -7,8 +7,10 @@ from typing import Any
 
 import click
 
+from ..conversion.options import ConvertOptions
 from .app import (
     EXIT_FINDINGS,
+    default_of,
     echo_json,
     is_quiet,
     main,
@@ -28,14 +30,14 @@ from .app import (
 )
 @click.option(
     "--profile",
-    default=None,
+    default=default_of(ConvertOptions, "profile"),
     metavar="NAME|FILE",
     help="Profile name (zjhvo-robot, zjhvo-release) or YAML path. Default: by source.",
 )
 @click.option(
     "--calibration",
     type=click.Path(path_type=Path, exists=True, dir_okay=False),
-    default=None,
+    default=default_of(ConvertOptions, "calibration"),
     help="Calibration YAML to use instead of the recording's.",
 )
 @click.option(
@@ -48,7 +50,7 @@ from .app import (
 @click.option(
     "--jobs",
     "-j",
-    default=1,
+    default=default_of(ConvertOptions, "jobs"),
     show_default=True,
     type=click.IntRange(min=1),
     help="Recordings converted in parallel processes.",
@@ -56,7 +58,7 @@ from .app import (
 @click.option("--overwrite", is_flag=True, help="Replace sequences that exist already.")
 @click.option(
     "--max-chunk-mb",
-    default=256,
+    default=default_of(ConvertOptions, "max_chunk_mb"),
     show_default=True,
     type=click.IntRange(min=1),
     help="Memory ceiling of one record or decompressed chunk; larger ones count as damage.",
@@ -65,7 +67,7 @@ from .app import (
     "--start",
     "start_s",
     type=click.FloatRange(min=0),
-    default=None,
+    default=default_of(ConvertOptions, "start_s"),
     metavar="SECONDS",
     help="Keep frames from SECONDS after the recording's start (its first message's log time).",
 )
@@ -73,7 +75,7 @@ from .app import (
     "--end",
     "end_s",
     type=click.FloatRange(min=0),
-    default=None,
+    default=default_of(ConvertOptions, "end_s"),
     metavar="SECONDS",
     help="Keep frames up to SECONDS after the recording's start (inclusive).",
 )
@@ -137,7 +139,6 @@ def convert(
             f"--end {end_s:g} is not after --start {start_s:g}: give --end after --start",
             param_hint="--end",
         )
-    from ..conversion.convert import ConvertOptions
     from ..conversion.convert import convert as run
     from ..overview import format_table
 
@@ -234,7 +235,9 @@ def _convert_dry_run(sources: tuple[Path, ...], root: Path, opt: Any, as_json: b
 )
 @click.option(
     "--max-chunk-mb",
-    default=256,
+    # the same ceiling as convert's, and inspect()'s default (zjhvo.inspection loads OpenCV, so
+    # its signature is not read here; the test keeps the two equal)
+    default=default_of(ConvertOptions, "max_chunk_mb"),
     show_default=True,
     type=click.IntRange(min=1),
     help="Memory ceiling of one record or decompressed chunk.",

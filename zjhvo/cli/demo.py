@@ -12,6 +12,8 @@ from .app import (
 )
 
 
+# DIRECTORY, --seconds and --format restate run_demo()'s defaults (zjhvo.demo loads numpy, so
+# its signature is not read when the CLI starts; tests/test_cli_defaults.py keeps them equal)
 @main.command()
 @click.argument(
     "directory",

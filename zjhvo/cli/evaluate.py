@@ -7,10 +7,12 @@ from pathlib import Path
 
 import click
 
+from ..evaluation.options import EvalOptions
 from .app import (
     EXIT_FINDINGS,
     IMAGE_SUFFIXES,
     check_table_file,
+    default_of,
     main,
 )
 
@@ -39,7 +41,7 @@ from .app import (
 @click.option(
     "--preset",
     type=click.Choice(["auto", "kitti", "oxford", "nclt", "zjhvo", "short"]),
-    default="auto",
+    default=default_of(EvalOptions, "preset"),
     show_default=True,
     help="Segment lengths and dead-reckoning ceiling of a dataset (kitti, oxford, nclt: "
     "100..800 m; zjhvo, short: 10..80 m); auto picks kitti or short by path length.",
@@ -67,21 +69,21 @@ from .app import (
 @click.option(
     "--rpe-delta",
     type=click.FloatRange(min=0, min_open=True),
-    default=1.0,
+    default=default_of(EvalOptions, "rpe_delta"),
     show_default=True,
     help="RPE step (see --rpe-unit).",
 )
 @click.option(
     "--rpe-unit",
     type=click.Choice(["m", "frames"]),
-    default="m",
+    default=default_of(EvalOptions, "rpe_unit"),
     show_default=True,
     help="RPE step in metres of path or in frames (as evo's --delta_unit).",
 )
 @click.option(
     "--frame",
     type=click.Choice(["auto", "ego", "camera", "gt", "rep103"]),
-    default="auto",
+    default=default_of(EvalOptions, "frame"),
     show_default=True,
     help="Frame of the prediction files: auto tells it from the motion; ego (x forward, z up); "
     "camera (y down, z forward: KITTI's poses/NN.txt); gt (the dataset's ground-truth body of a "
@@ -90,7 +92,7 @@ from .app import (
 @click.option(
     "--score-frame",
     type=click.Choice(["ego", "gt"]),
-    default="ego",
+    default=default_of(EvalOptions, "score_frame"),
     show_default=True,
     help="Against a converted sequence: score RTE, RRE, ATE and RPE in its ego frame, or in the "
     "body its dataset publishes its ground truth in (gt: KITTI's camera 0, so the figures are "
@@ -99,7 +101,7 @@ from .app import (
 @click.option(
     "--min-coverage",
     type=click.FloatRange(0, 1),
-    default=0.95,
+    default=default_of(EvalOptions, "min_coverage"),
     show_default=True,
     help="A sequence whose prediction covers less of its ground truth (at the prediction's "
     "stride) fails: exit 1, left out of the mean.",
@@ -107,20 +109,20 @@ from .app import (
 @click.option(
     "--kitti-arithmetic",
     type=click.Choice(["devkit", "float64"]),
-    default="devkit",
+    default=default_of(EvalOptions, "kitti_arithmetic"),
     show_default=True,
     help="RTE/RRE with the devkit's float32 steps (as published) or in float64.",
 )
 @click.option(
     "--scale-first-m",
     type=click.FloatRange(min=0, min_open=True),
-    default=None,
+    default=default_of(EvalOptions, "scale_first_m"),
     help="Monocular: scale the prediction on the first N m of GT.",
 )
 @click.option(
     "--max-dt-ms",
     type=click.FloatRange(min=0),
-    default=10.0,
+    default=default_of(EvalOptions, "max_dt_ms"),
     show_default=True,
     help="Stamp association tolerance.",
 )
@@ -128,7 +130,7 @@ from .app import (
     "--align",
     "align_",
     type=click.Choice(["se3", "sim3", "se2", "none"]),
-    default="se3",
+    default=default_of(EvalOptions, "align"),
     show_default=True,
     help="Alignment of the reported ATE (ate_m, the table's ATE) and of the plots; ate_se3_m, "
     "ate_sim3_m and ate_se2_m are always in the report.",
@@ -136,7 +138,7 @@ from .app import (
 @click.option(
     "--rpe-pairs",
     type=click.Choice(["estimate", "reference"]),
-    default="estimate",
+    default=default_of(EvalOptions, "rpe_pairs"),
     show_default=True,
     help="Take the RPE pairs on the estimate's path (evo's default) or on the reference's "
     "(evo's --pairs_from_reference).",
@@ -182,7 +184,7 @@ def eval_cmd(
     paired by index when it has one pose per frame. Exit 1 when a sequence fails its coverage.
     """
     from ..errors import ProfileError
-    from ..evaluation.run import EvalOptions, evaluate, markdown_table, spec_pairs
+    from ..evaluation.run import evaluate, markdown_table, spec_pairs
     from ..evaluation.summary import failures, notes, warnings
     from ..evaluation.tables import write_paper_table
 

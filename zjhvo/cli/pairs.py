@@ -6,9 +6,12 @@ from pathlib import Path
 
 import click
 
+from ..flow.options import FlowExportOptions
+from ..pairs.options import PairOptions
 from .app import (
     PairsCount,
     bev_grid_options,
+    default_of,
     echo_json,
     fmt_bytes,
     is_quiet,
@@ -23,21 +26,21 @@ from .app import (
 @click.argument("sequences", nargs=-1)
 @click.option(
     "--stride",
-    default=8,
+    default=default_of(PairOptions, "stride"),
     show_default=True,
     type=click.IntRange(min=1),
     help="Use frames with frame % stride == 0.",
 )
 @click.option(
     "--window-s",
-    default=60.0,
+    default=default_of(PairOptions, "window_s"),
     show_default=True,
     type=click.FloatRange(min=0),
     help="Largest |t_j - t_i| (inclusive).",
 )
 @click.option(
     "--max-dist-m",
-    default=4.0,
+    default=default_of(PairOptions, "max_dist_m"),
     show_default=True,
     type=click.FloatRange(min=0),
     help="Largest ||p_i - p_j|| (inclusive).",
@@ -46,7 +49,7 @@ from .app import (
     "--high-deg",
     nargs=2,
     type=click.FloatRange(0, 180),
-    default=(15.0, 45.0),
+    default=default_of(PairOptions, "high_deg"),
     show_default=True,
     help="|yaw| range of high-rotation pairs; above it pairs are dropped.",
 )
@@ -79,7 +82,7 @@ def build_pairs_cmd(
     from dataclasses import asdict
 
     from ..overview import format_table
-    from ..pairs.build import PairOptions, build_pairs
+    from ..pairs.build import build_pairs
 
     lo, hi = high_deg
     if lo > hi:
@@ -136,31 +139,39 @@ def build_pairs_cmd(
 @click.option(
     "--pairs",
     "n_pairs",
-    default="all",
+    default=PairsCount.shown(default_of(FlowExportOptions, "pairs")),
     show_default=True,
     type=PairsCount(),
     help="How many pairs (a seeded random choice), or 'all'.",
 )
 @click.option(
     "--region",
-    default="full",
+    default=default_of(FlowExportOptions, "region"),
     show_default=True,
     type=click.Choice(["full", "front", "rear"]),
     help="Named BEV region.",
 )
 @bev_grid_options
 @click.option(
-    "--camera", default=None, help="Also mask cells not seen by this camera in both frames."
+    "--camera",
+    default=default_of(FlowExportOptions, "camera"),
+    help="Also mask cells not seen by this camera in both frames.",
 )
 @click.option(
     "--png",
+    # render_flow()'s own default (zjhvo.flow.export loads pyarrow: not read here; the test
+    # keeps the two equal)
     default=0,
     show_default=True,
     type=click.IntRange(min=0),
     help="Write this many preview PNGs (with the photometric PASS/FAIL) next to the output.",
 )
 @click.option(
-    "--seed", default=0, show_default=True, type=int, help="Seed of the random choice of --pairs."
+    "--seed",
+    default=default_of(FlowExportOptions, "seed"),
+    show_default=True,
+    type=int,
+    help="Seed of the random choice of --pairs.",
 )
 @click.option(
     "--yes", "-y", is_flag=True, help="Write even when the output is larger than --max-size."
@@ -198,7 +209,7 @@ def render_flow_cmd(
       zjhvo render-flow data/ --region front --size 64 --resolution-m 0.1 --camera cam_front_left
     The expected size is printed first; --pairs all on a whole dataset is tens of GB.
     """
-    from ..flow.export import FlowExportOptions, estimate_flow_export, render_flow
+    from ..flow.export import estimate_flow_export, render_flow
     from ..flow.grid import BevGrid
 
     limit = parse_size(max_size)

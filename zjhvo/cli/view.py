@@ -6,8 +6,10 @@ from pathlib import Path
 
 import click
 
+from ..view.options import ViewOptions
 from .app import (
     bev_grid_options,
+    default_of,
     echo_json,
     main,
 )
@@ -19,35 +21,44 @@ from .app import (
 @click.option(
     "--save",
     type=click.Path(path_type=Path, dir_okay=False),
-    default=None,
+    default=default_of(ViewOptions, "save"),
     help="Write a Rerun recording (.rrd) instead of opening a viewer (headless machines).",
 )
 @click.option("--serve", is_flag=True, help="Serve the web viewer (until Ctrl-C).")
 @click.option(
     "--every",
-    default=1,
+    default=default_of(ViewOptions, "every"),
     show_default=True,
     type=click.IntRange(min=1),
     help="Show every N-th frame (4: frames 0, 4, 8, ...).",
 )
 @click.option(
-    "--start", default=0, show_default=True, type=click.IntRange(min=0), help="First frame shown."
+    "--start",
+    default=default_of(ViewOptions, "start"),
+    show_default=True,
+    type=click.IntRange(min=0),
+    help="First frame shown.",
 )
-@click.option("--stop", default=None, type=click.IntRange(min=1), help="First frame not shown.")
+@click.option(
+    "--stop",
+    default=default_of(ViewOptions, "stop"),
+    type=click.IntRange(min=1),
+    help="First frame not shown.",
+)
 @click.option("--no-pairs", is_flag=True, help="Do not draw the partner lines.")
 @click.option(
     "--flow",
     "flow_pair",
     nargs=2,
     type=int,
-    default=None,
+    default=default_of(ViewOptions, "flow"),
     metavar="I J",
     help="Frames whose BEV flow is shown (default: the first anchor and a partner).",
 )
 @bev_grid_options
 @click.option(
     "--region",
-    default="full",
+    default=default_of(ViewOptions, "region"),
     show_default=True,
     type=click.Choice(["full", "front", "rear"]),
     help="Named BEV region of the flow shown.",
@@ -55,18 +66,18 @@ from .app import (
 @click.option(
     "--pred",
     type=click.Path(path_type=Path, exists=True, dir_okay=False),
-    default=None,
+    default=default_of(ViewOptions, "pred"),
     help="A predicted trajectory (any format zjhvo eval reads), aligned as eval aligns it.",
 )
 @click.option(
     "--times",
     type=click.Path(path_type=Path, exists=True, dir_okay=False),
-    default=None,
+    default=default_of(ViewOptions, "times"),
     help="KITTI times.txt for a 12-column --pred file.",
 )
 @click.option(
     "--align",
-    default="se3",
+    default=default_of(ViewOptions, "align"),
     show_default=True,
     type=click.Choice(["se3", "sim3", "se2", "none"]),
     help="Alignment of --pred to the ground truth, as zjhvo eval --align.",
@@ -105,7 +116,7 @@ def view_cmd(
       zjhvo view data/ seq --pred pred.txt --flow 100 140 --convention top-view
     """
     from ..flow.grid import BevGrid
-    from ..view import ViewOptions, view
+    from ..view import view
 
     opt = ViewOptions(
         save=save,

@@ -1,20 +1,34 @@
-"""``EvalOptions``: every option of ``zjhvo eval``, checked on construction."""
+"""``EvalOptions``: every option of ``zjhvo eval``, checked on construction.
+
+This module imports nothing heavy (the command line reads ``EvalOptions``' defaults before any
+command runs): the choices that live in ``frames``, ``metrics`` and ``presets``, which load
+numpy, are read from them when an ``EvalOptions`` is checked, and ``PRESET_CHOICES`` on first use.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 from ..errors import ProfileError
-from .frames import FRAMES, SCORE_FRAMES
-from .metrics import ARITHMETICS, KITTI_LENGTHS_M, RPE_PAIRINGS
-from .presets import PRESETS
 
-PRESET_CHOICES = ("auto", *PRESETS)
 ALIGNS = ("se3", "sim3", "se2", "none")
 #: how the plots and tables name an alignment (``none``: unaligned)
 ALIGN_LABELS = {"se3": "SE(3)", "sim3": "Sim(3)", "se2": "SE(2)"}
 RPE_UNITS = ("m", "frames")
 MIN_SEGMENTS = 10  # fewer RTE/RRE segments than this give a warning
+
+
+def _preset_choices() -> tuple[str, ...]:
+    from .presets import PRESETS
+
+    return ("auto", *PRESETS)
+
+
+def __getattr__(name: str) -> tuple[str, ...]:
+    """``PRESET_CHOICES``: ``auto`` and the presets' names (``presets`` loaded on first use)."""
+    if name == "PRESET_CHOICES":
+        return _preset_choices()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def _bad(what: str, hint: str) -> None:
@@ -60,8 +74,11 @@ class EvalOptions:
     kitti_arithmetic: str = "devkit"  # devkit | float64
 
     def __post_init__(self) -> None:
+        from .frames import FRAMES, SCORE_FRAMES
+        from .metrics import ARITHMETICS, RPE_PAIRINGS
+
         for name, allowed in (
-            ("preset", PRESET_CHOICES),
+            ("preset", _preset_choices()),
             ("align", ALIGNS),
             ("rpe_unit", RPE_UNITS),
             ("rpe_pairs", RPE_PAIRINGS),
@@ -111,6 +128,8 @@ class EvalOptions:
 
     def lengths_for(self, shortest_path_m: float) -> tuple[tuple[float, ...], str, str]:
         """``(lengths, preset used, why)`` for ground truths whose shortest path is given."""
+        from .presets import PRESETS
+
         if self.lengths_m:
             return tuple(float(x) for x in self.lengths_m), "custom", "lengths_m given"
         if self.preset != "auto":
@@ -130,6 +149,8 @@ class EvalOptions:
 
     def resolved_preset(self, shortest_path_m: float) -> str:
         """The preset ``auto`` stands for, given the shortest ground truth."""
+        from .metrics import KITTI_LENGTHS_M
+
         if self.preset != "auto":
             return self.preset
         return "kitti" if shortest_path_m > KITTI_LENGTHS_M[0] else "short"

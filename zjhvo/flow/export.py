@@ -6,18 +6,17 @@ from __future__ import annotations
 import glob
 import logging
 import re
-from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..errors import LayoutError, OutputError, PairsError, ProfileError, ZjhvoError
+from ..errors import LayoutError, OutputError, PairsError, ZjhvoError
 from ..layout import atomic_output, remove_partial_files, save_figure
 from ..layout.root import Root
 from ..layout.schema import SCHEMA_VERSION
 from ..pairs.index import load_pair_index
-from .grid import BevGrid
+from .options import FlowExportOptions
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -25,26 +24,6 @@ if TYPE_CHECKING:
     from .verdict import FlowVerdict
 
 log = logging.getLogger(__name__)
-
-
-@dataclass(frozen=True, slots=True)
-class FlowExportOptions:
-    grid: BevGrid = BevGrid()
-    region: str = "full"
-    pairs: int | None = None  # None = all
-    camera: str | None = None  # footprint mask camera (None: grid mask only)
-    seed: int = 0
-    batch: int = 256
-
-    def __post_init__(self) -> None:
-        if self.pairs is not None and (not isinstance(self.pairs, int) or self.pairs < 1):
-            raise ProfileError(
-                f"pairs must be a whole number >= 1 or None (all), got {self.pairs!r}",
-                hint="e.g. --pairs 100, or --pairs all",
-            )
-        if self.batch < 1:
-            raise ProfileError(f"batch must be >= 1, got {self.batch}")
-        self.grid.region(self.region)  # an unknown region is an error now, not after the work
 
 
 def estimate_flow_export(
@@ -111,7 +90,7 @@ def _chosen_pairs(ds: Root, sequences: list[str], n: int | None, seed: int):
 def render_flow(
     root: str | Path,
     output: str | Path,
-    options: FlowExportOptions = FlowExportOptions(),
+    options: FlowExportOptions = FlowExportOptions(),  # noqa: B008 - frozen (flow.options)
     sequences: list[str] | None = None,
     png: int = 0,
     progress: bool = True,

@@ -6,7 +6,8 @@ the builder's progress bars or the sampler."""
 from .._lazy import lazy_getattr
 
 _MODULES = {
-    **dict.fromkeys(("PairOptions", "PairSummary", "build_pairs", "compute_pairs"), ".build"),
+    "PairOptions": ".options",
+    **dict.fromkeys(("PairSummary", "build_pairs", "compute_pairs"), ".build"),
     **dict.fromkeys(("PairIndex", "load_pair_index", "load_pair_indices"), ".index"),
     **dict.fromkeys(("PairSampler", "draw_partners"), ".sampler"),
     **dict.fromkeys(("load_split", "split_sequences"), ".splits"),

@@ -27,48 +27,16 @@ import numpy as np
 import pyarrow as pa
 
 from .. import layout
-from ..errors import PairsError, ProfileError
+from ..errors import PairsError
 from ..geometry import quat_to_rotmat
 from ..layout.pairs_table import PairsWriter, read_pairs_meta
 from ..layout.root import Root, Sequence
 from ..layout.schema import SCHEMA_VERSION
+from .options import PairOptions
 
 BOUND_TOL = 1e-9
 #: candidate comparisons per step of the pair search (a cache-sized working set)
 CHUNK_CANDIDATES = 1 << 15
-
-
-@dataclass(frozen=True, slots=True)
-class PairOptions:
-    """Pair rules; defaults are the BEV-ODOM2 paper's."""
-
-    stride: int = 8
-    window_s: float = 60.0
-    max_dist_m: float = 4.0
-    high_deg: tuple[float, float] = (15.0, 45.0)
-
-    def __post_init__(self) -> None:
-        lo, hi = self.high_deg
-        import math
-
-        finite = all(math.isfinite(x) for x in (self.window_s, self.max_dist_m, lo, hi))
-        if (
-            not finite
-            or self.stride < 1
-            or self.window_s < 0
-            or self.max_dist_m < 0
-            or not 0 <= lo <= hi <= 180
-        ):
-            raise ProfileError(
-                f"invalid pair options {self}",
-                hint="stride >= 1, window/dist >= 0, 0 <= lo <= hi <= 180",
-            )
-        object.__setattr__(self, "high_deg", (float(lo), float(hi)))
-
-    def to_dict(self) -> dict[str, Any]:
-        d = asdict(self)
-        d["high_deg"] = list(self.high_deg)
-        return d
 
 
 @dataclass
@@ -98,7 +66,7 @@ def compute_pairs(
     xyz: np.ndarray,
     q_xyzw: np.ndarray,
     has_pose: np.ndarray,
-    options: PairOptions = PairOptions(),
+    options: PairOptions = PairOptions(),  # noqa: B008 - frozen (zjhvo.pairs.options)
     chunk_candidates: int = CHUNK_CANDIDATES,
     block: int | None = None,
 ) -> dict[str, np.ndarray]:
@@ -188,7 +156,7 @@ def iter_pair_chunks(
     xyz: np.ndarray,
     q_xyzw: np.ndarray,
     has_pose: np.ndarray,
-    options: PairOptions = PairOptions(),
+    options: PairOptions = PairOptions(),  # noqa: B008 - frozen (zjhvo.pairs.options)
     chunk_candidates: int = CHUNK_CANDIDATES,
     block: int | None = None,
 ):

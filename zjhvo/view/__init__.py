@@ -15,12 +15,13 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from ..errors import OutputError, PairsError, ZjhvoError
 from .options import ViewOptions
+
+if TYPE_CHECKING:  # numpy loads when a view is sent: the CLI reads ViewOptions before that
+    import numpy as np
 
 log = logging.getLogger(__name__)
 
@@ -69,6 +70,8 @@ def view(
     root: str | Path, sequence: str | None = None, options: ViewOptions | None = None
 ) -> ViewSummary:
     """Send ``sequence`` of ``root`` (default: its only or first sequence) to Rerun."""
+    import numpy as np
+
     from ..layout.root import Root
 
     opt = options or ViewOptions()
@@ -203,6 +206,8 @@ def _check_pair(seq: Any, pair: tuple[int, int]) -> None:
 def _aligned_prediction(seq: Any, opt: ViewOptions) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The prediction paired with the sequence, placed onto its frame and aligned as ``zjhvo
     eval`` does: ``(t_ns, T_aligned (M, 4, 4), position error (M,))``."""
+    import numpy as np
+
     from ..evaluation.ground_truth import sequence_gt
     from ..evaluation.run import EvalOptions, evaluate_one
     from ..evaluation.trajectory import read_trajectory
