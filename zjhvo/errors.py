@@ -1,11 +1,14 @@
 """The one exception hierarchy of zjhvo.
 
 Every error carries structured fields (the file, the record, what to do) and builds its own
-message from them, so a user always learns *where* the problem is and *what to try*.
+message from them, so a user always learns *where* the problem is and *what to try*; a caller
+reads the fields (``err.path``, ``err.topic``; ``MissingTopicsError.missing``,
+``SchemaVersionError.found``) instead of parsing the text.
 
     ZjhvoError
     ├── SourceError        a recording or release folder that cannot be read
     │   └── TopicError     a topic that is missing or has an unexpected message type
+    │       └── MissingTopicsError  cameras whose image topics a recording lacks
     ├── CalibrationError   calibration that is missing, malformed or physically implausible
     ├── LayoutError        a converted dataset that is damaged, incomplete or of another version
     │   ├── NotARootError  a path that is no dataset root at all (no zjhvo.json, or another's)
@@ -19,7 +22,10 @@ message from them, so a user always learns *where* the problem is and *what to t
 
 from __future__ import annotations
 
+import copy
+from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 
 class ZjhvoError(Exception):
@@ -42,11 +48,23 @@ class ZjhvoError(Exception):
         super().__init__(self._message())
 
     def __reduce__(self) -> tuple:
-        """Pickle with every field (errors cross process boundaries in ``convert --jobs``)."""
-        return (
-            _rebuild,
-            (type(self), self.problem, self.path, self.where, self.hint, self.topic),
-        )
+        """Pickle with every field, a subclass's own included (errors cross process boundaries
+        in ``convert --jobs``), without calling ``__init__`` again."""
+        return (_restore, (type(self), dict(self.__dict__), self.args))
+
+    def with_context(
+        self, *, path: str | Path | None = None, problem: str | None = None
+    ) -> ZjhvoError:
+        """A copy of this error (same class, same typed fields) naming ``path`` and/or saying
+        ``problem`` instead (for a caller that knows the file or the item an error below it
+        concerns)."""
+        new = copy.copy(self)
+        if path is not None:
+            new.path = str(path)
+        if problem is not None:
+            new.problem = problem
+        new.args = (new._message(),)
+        return new
 
     def _message(self) -> str:
         parts = []
@@ -61,15 +79,11 @@ class ZjhvoError(Exception):
         return msg
 
 
-def _rebuild(
-    cls: type[ZjhvoError],
-    problem: str,
-    path: str | None,
-    where: str | None,
-    hint: str | None,
-    topic: str | None = None,
-) -> ZjhvoError:
-    return cls(problem, path=path, where=where, hint=hint, topic=topic)
+def _restore(cls: type[ZjhvoError], fields: dict[str, Any], args: tuple) -> ZjhvoError:
+    err = cls.__new__(cls)
+    err.__dict__.update(fields)
+    err.args = args
+    return err
 
 
 class SourceError(ZjhvoError):
@@ -78,6 +92,38 @@ class SourceError(ZjhvoError):
 
 class TopicError(SourceError):
     """A topic is missing from a recording or carries an unexpected message type."""
+
+
+class MissingTopicsError(TopicError):
+    """Cameras whose image topics a recording lacks. ``missing``: ``(topic, camera)`` of each;
+    ``available``: the recording's topics; ``damaged``: why the recording may have lost them
+    (its corrupt records), if it is damaged."""
+
+    def __init__(
+        self,
+        missing: Sequence[tuple[str, str]],
+        available: Sequence[str],
+        *,
+        path: str | Path | None = None,
+        damaged: str | None = None,
+    ) -> None:
+        self.missing = tuple((str(t), str(c)) for t, c in missing)
+        self.available = tuple(available)
+        self.damaged = damaged
+        cams = ", ".join(f"{cam} ({t})" for t, cam in self.missing)
+        fix = " ".join(f"--topic {cam}.image_topic=/your/topic" for _, cam in self.missing)
+        problem = (
+            f"{len(self.missing)} camera image topic(s) missing: {cams}; topics here: "
+            f"{list(self.available)}"
+        )
+        if damaged:
+            problem += f"; the recording is damaged: {damaged}"
+        super().__init__(
+            problem,
+            path=path,
+            where="topics",
+            hint=f"override them: {fix}; `zjhvo inspect FILE` proposes a profile",
+        )
 
 
 class CalibrationError(ZjhvoError):
@@ -95,7 +141,33 @@ class NotARootError(LayoutError):
 
 
 class SchemaVersionError(LayoutError):
-    """A dataset or document written with a schema version this zjhvo cannot read."""
+    """A dataset or document written with a schema version this zjhvo cannot read. ``found``:
+    the version it says; ``supported``: the one this zjhvo reads; ``migrate_root``: the root
+    ``zjhvo migrate`` brings to ``supported`` (``None``: newer than this zjhvo, or no migration
+    from ``found`` exists). The message and hint follow from these."""
+
+    def __init__(
+        self,
+        found: int,
+        supported: int,
+        *,
+        path: str | Path | None = None,
+        migrate_root: str | Path | None = None,
+        problem: str | None = None,
+        hint: str | None = None,
+    ) -> None:
+        self.found, self.supported = found, supported
+        self.migrate_root = None if migrate_root is None else str(migrate_root)
+        if found > supported:
+            text = f"written with schema version {found}, this zjhvo reads up to {supported}"
+            fix = "upgrade zjhvo (pip install -U zjhvo) to read this dataset"
+        elif self.migrate_root is not None:
+            text = f"written with old schema version {found}"
+            fix = f"run `zjhvo migrate {self.migrate_root}` to bring it to version {supported}"
+        else:
+            text = f"written with old schema version {found}"
+            fix = f"no migration from version {found} exists; re-convert the source with this zjhvo"
+        super().__init__(problem or text, path=path, hint=hint or fix)
 
 
 class OutdatedSequenceError(LayoutError):

@@ -590,9 +590,7 @@ def evaluate(
         try:
             results.append(evaluate_one(gt, pred, opt, name, lengths, ceiling, p, start_from_gt))
         except ZjhvoError as err:
-            raise type(err)(
-                f"{name}: {err.problem}", path=err.path, where=err.where, hint=err.hint
-            ) from err
+            raise err.with_context(problem=f"{name}: {err.problem}") from err
     passed = [r for r in results if r.failed is None]
     report: dict[str, Any] = {
         "zjhvo": __version__,

@@ -52,8 +52,11 @@ def load(name: str) -> dict[str, Any]:
     doc = json.loads(path.read_text())
     if name != "versions" and doc.get("schema_version") != SCHEMA_VERSION:
         raise SchemaVersionError(
-            f"schema file says version {doc.get('schema_version')}, code is {SCHEMA_VERSION}",
+            int(doc.get("schema_version") or 0),
+            SCHEMA_VERSION,
             path=path,
+            problem=f"schema file says version {doc.get('schema_version')}, code is "
+            f"{SCHEMA_VERSION}",
             hint="reinstall zjhvo; the package and its schema/ folder disagree",
         )
     return doc
@@ -64,21 +67,11 @@ def check_version(found: Any, path: str | Path, root: str | Path | None = None) 
     (``zjhvo migrate ROOT``, with ``root`` or else the document's folder's parent)."""
     if not isinstance(found, int):
         raise LayoutError(f"schema_version is {found!r}, expected an integer", path=path)
-    if found > SCHEMA_VERSION:
-        raise SchemaVersionError(
-            f"written with schema version {found}, this zjhvo reads up to {SCHEMA_VERSION}",
-            path=path,
-            hint="upgrade zjhvo (pip install -U zjhvo) to read this dataset",
-        )
-    if found < SCHEMA_VERSION:
-        if all(v in MIGRATIONS for v in range(found, SCHEMA_VERSION)):
-            where = root if root is not None else _root_of(Path(path))
-            hint = f"run `zjhvo migrate {where}` to bring it to version {SCHEMA_VERSION}"
-        else:
-            hint = (
-                f"no migration from version {found} exists; re-convert the source with this zjhvo"
-            )
-        raise SchemaVersionError(f"written with old schema version {found}", path=path, hint=hint)
+    if found == SCHEMA_VERSION:
+        return
+    migrates = found < SCHEMA_VERSION and all(v in MIGRATIONS for v in range(found, SCHEMA_VERSION))
+    where = (root if root is not None else _root_of(Path(path))) if migrates else None
+    raise SchemaVersionError(found, SCHEMA_VERSION, path=path, migrate_root=where)
 
 
 def _root_of(path: Path) -> Path:

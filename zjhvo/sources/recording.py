@@ -19,7 +19,13 @@ from typing import Any
 import numpy as np
 
 from ..calibration import CameraCalibration, RigCalibration, read_release_calibration
-from ..errors import CalibrationError, ProfileError, SourceError, TopicError
+from ..errors import (
+    CalibrationError,
+    MissingTopicsError,
+    ProfileError,
+    SourceError,
+    TopicError,
+)
 from ..geometry import make_T
 from ..layout.documents import Recovery, Topics
 from ..poses import PoseStream, TfChain
@@ -438,9 +444,7 @@ class RecordingSource(ClosingSource):
         except SourceError as err:  # name the recording in errors raised below it
             if err.path is not None:
                 raise
-            raise type(err)(
-                err.problem, path=self.path, where=err.where, hint=err.hint, topic=err.topic
-            ) from err
+            raise err.with_context(path=self.path) from err
 
     def _route(self) -> Iterator[CameraImage]:
         """Each message to its collector; the camera images are yielded."""
@@ -473,20 +477,15 @@ class RecordingSource(ClosingSource):
         missing = [(t, c.name) for t, c in by_topic.items() if t not in self.seen_types]
         if missing:
             topics = self.reader.topics()
-            err = missing_cameras(
-                missing, self.path, sorted(self.seen_types) if topics is None else sorted(topics)
-            )
+            available = sorted(self.seen_types) if topics is None else sorted(topics)
             bad = (self.reader.recovery or {}).get("corrupt_records") or []
+            damaged = None
             if bad:  # say that the recording is damaged, as that may be why
-                err = TopicError(
-                    f"{err.problem}; the recording is damaged: {len(bad)} corrupt records "
-                    f"skipped (the first at byte {bad[0].get('at_byte')}: {bad[0].get('error')})",
-                    path=self.path,
-                    where=err.where,
-                    hint=err.hint,
-                    topic=err.topic,
+                damaged = (
+                    f"{len(bad)} corrupt records skipped (the first at byte "
+                    f"{bad[0].get('at_byte')}: {bad[0].get('error')})"
                 )
-            raise err
+            raise MissingTopicsError(missing, available, path=self.path, damaged=damaged)
 
     # ------------------------------------------------------------------------ results
     def finish(self, sizes: Mapping[str, tuple[int, int]]) -> SourceResult:
@@ -554,13 +553,8 @@ class RecordingSource(ClosingSource):
         ]
 
 
-def missing_cameras(missing: list[tuple[str, str]], src: Path, topics: list[str]) -> TopicError:
+def missing_cameras(
+    missing: list[tuple[str, str]], src: Path, topics: list[str]
+) -> MissingTopicsError:
     """One error for every camera whose image topic the recording lacks."""
-    cams = ", ".join(f"{cam} ({t})" for t, cam in missing)
-    fix = " ".join(f"--topic {cam}.image_topic=/your/topic" for t, cam in missing)
-    return TopicError(
-        f"{len(missing)} camera image topic(s) missing: {cams}; topics here: {topics}",
-        path=src,
-        where="topics",
-        hint=f"override them: {fix}; `zjhvo inspect FILE` proposes a profile",
-    )
+    return MissingTopicsError(missing, topics, path=src)
