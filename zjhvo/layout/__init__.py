@@ -4,7 +4,10 @@
 - ``files``: atomic writes that never follow a link, the umask's file modes, partial-file cleanup;
 - ``schema``: the machine-readable schema (``schema/``), version checks and the migrations;
 - ``manifest``: ``zjhvo.json`` under the root lock; ``checksums``: ``checksums.sha256``;
-- ``documents``: ``SequenceInfo``, the typed ``sequence.json``;
+- ``documents``: ``SequenceInfo``, the typed ``sequence.json`` (with its ``SourceInfo``,
+  ``Topics`` and ``Recovery``), and ``Manifest``;
+- ``calibration``: ``RigCalibration`` and ``CameraCalibration``, ``calibration.yaml`` (other
+  programs' calibration files are read by ``zjhvo.calibration``, above this package);
 - ``tables``: the Parquet tables; ``pairs_table``: ``pairs.parquet`` and its metadata;
 - ``images``: ``images.h5``, writer and reader (public HDF5 calls only);
 - ``draft``: a sequence written under a temporary name and published by one rename;

@@ -14,10 +14,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..calibration import RigCalibration
 from ..errors import LayoutError
 from ..geometry import make_T
 from ..read.codecs import has_codec
+from .calibration import RigCalibration
 from .documents import SequenceInfo
 from .manifest import read_manifest
 from .names import CALIBRATION, FRAMES, IMAGES, POSES, SEQUENCE_JSON
