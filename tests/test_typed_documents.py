@@ -109,6 +109,14 @@ def test_typed_fields_and_the_json_view_agree():
     assert pub.source.frames is not None and pub.source["frames"]["T_ego_gt"][0][2] == 1
 
 
+def test_the_json_view_answers_as_a_mapping_does():
+    src = SourceInfo(kind="mcap", path="/r.mcap")
+    assert "sha256" not in src and src.get("sha256", 1) == 1 and list(src) == ["kind", "path"]
+    with pytest.raises(KeyError):
+        src["sha256"]
+    assert len(Topics()) == 0 and "cameras" not in Topics()
+
+
 def test_keys_a_later_version_adds_survive_and_the_documents_are_frozen():
     src = {**RECORDING_SOURCE, "host": "robot-3"}
     top = {**RECORDING_TOPICS, "imu": "/imu"}
