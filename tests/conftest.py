@@ -19,6 +19,15 @@ SUFFIX = {
 SMALL = {"duration_s": 4.0, "width": 192, "height": 120}
 
 
+@pytest.hookimpl(optionalhook=True)  # only when pytest-xdist runs (-n)
+def pytest_xdist_make_scheduler(config, log):
+    """Tests marked ``xdist_group`` run on one worker (the Ray tests share one cluster); the
+    others are spread one by one, as ``-n auto`` spreads them."""
+    from xdist.scheduler import LoadGroupScheduling
+
+    return LoadGroupScheduling(config, log)
+
+
 def recording_path(base: Path, fmt: str, stem: str = "rec") -> Path:
     return base / f"{stem}_{fmt.replace('-', '_')}{SUFFIX[fmt]}"
 

@@ -57,6 +57,7 @@ MAPPED: dict[tuple[str, str], tuple[Callable[[Any], Any], list[tuple[Any, str]]]
     ("convert", "calibration"): (same, [(ConvertOptions, "calibration")]),
     ("convert", "topics"): (same, [(ConvertOptions, "overrides")]),
     ("convert", "jobs"): (same, [(ConvertOptions, "jobs")]),
+    ("convert", "ray"): (same, [(ConvertOptions, "ray")]),
     ("convert", "overwrite"): (same, [(ConvertOptions, "overwrite")]),
     ("convert", "max_chunk_mb"): (same, [(ConvertOptions, "max_chunk_mb")]),
     ("convert", "start_s"): (same, [(ConvertOptions, "start_s")]),

@@ -55,6 +55,17 @@ from .app import (
     type=click.IntRange(min=1),
     help="Recordings converted in parallel processes.",
 )
+@click.option(
+    "--ray",
+    "ray",
+    is_flag=False,
+    flag_value="auto",
+    default=default_of(ConvertOptions, "ray"),
+    metavar="[ADDRESS]",
+    callback=lambda ctx, param, value: _ray_address(value),
+    help="Convert on a Ray cluster, one task per source, into a ROOT every node sees: --ray "
+    'HEAD:6379, or --ray alone for the cluster this node belongs to (pip install "zjhvo[ray]").',
+)
 @click.option("--overwrite", is_flag=True, help="Replace sequences that exist already.")
 @click.option(
     "--max-chunk-mb",
@@ -103,6 +114,7 @@ def convert(
     calibration: Path | None,
     topics: tuple[str, ...],
     jobs: int,
+    ray: str | None,
     overwrite: bool,
     max_chunk_mb: int,
     start_s: float | None,
@@ -126,6 +138,7 @@ def convert(
       zjhvo convert lab.bag -o data/ --topic cam_left.image_topic=/left/compressed \\
                                      --topic localisation.topic=/amcl_pose
       zjhvo convert lab.bag -o data/ --start 30 --end 90 --exclude-topic /tf --dry-run
+      zjhvo convert /shared/nclt/ -o /shared/roots/nclt --ray head-node:6379
     Re-running skips sequences whose source is unchanged; --overwrite replaces them.
     """
     overrides = []
@@ -148,6 +161,7 @@ def convert(
         overrides=tuple(overrides),
         overwrite=overwrite,
         jobs=jobs,
+        ray=ray,
         progress=show_progress(ctx, no_progress or as_json),
         max_chunk_mb=max_chunk_mb,
         start_s=start_s,
@@ -183,6 +197,18 @@ def convert(
         click.secho(f"error: {r.error}", fg="red", err=True)
     if failed:
         ctx.exit(EXIT_FINDINGS)
+
+
+def _ray_address(value: str | None) -> str | None:
+    """``--ray``'s value, refused when it is a path: ``--ray a.bag b.bag`` took the first
+    source for the address (the value is optional, so click cannot tell)."""
+    if value is not None and Path(value).exists():
+        raise click.BadParameter(
+            f"--ray took {value!r} as the cluster's address, but it is a file or folder: put "
+            "--ray after the sources, or give the address (--ray HEAD:6379, --ray auto)",
+            param_hint="--ray",
+        )
+    return value
 
 
 def _convert_dry_run(sources: tuple[Path, ...], root: Path, opt: Any, as_json: bool) -> None:

@@ -868,6 +868,7 @@ def convert(
     root: str | Path,
     options: ConvertOptions | None = None,
     on_done: Callable[[SequenceSummary], None] | None = None,
+    ray: str | None = None,
 ) -> list[SequenceSummary]:
     """Convert every source into ``root`` (one path, ``str`` or ``Path``, is one source);
     returns one summary per sequence (failures included, each with its ``exception``;
@@ -876,9 +877,16 @@ def convert(
     The root manifest lists every complete sequence and is rewritten atomically after each one,
     under a lock on the root, so concurrent converts into one root keep each other's sequences.
     With ``options.progress``, a bar per file (``file k/N name``, ending at 100 %) and, for
-    several files, one over the files.
+    several files, one over the files. ``ray``: the address of a Ray cluster to convert on, one
+    task per source (``options.ray``; see ``zjhvo.conversion.cluster``).
     """
     opt = options or ConvertOptions()
+    if ray is not None:
+        opt = replace(opt, ray=ray)
+    if opt.ray is not None:  # before any work: a missing Ray is a clear error, nothing written
+        from .cluster import import_ray
+
+        import_ray()
     root = Path(root).expanduser()
     jobs = plan(sources, opt)
     existed = root.exists()
@@ -903,7 +911,11 @@ def convert(
 
     n = len(jobs)
     try:
-        if opt.jobs <= 1 or n <= 1:
+        if opt.ray is not None:
+            from .cluster import run_on_ray
+
+            run_on_ray(jobs, root, opt, done)
+        elif opt.jobs <= 1 or n <= 1:
             files = tqdm(
                 total=n, desc="files", unit="file", disable=not opt.progress or n < 2, leave=True
             )

@@ -15,7 +15,10 @@ class ConvertOptions:
     """Options of ``convert``. ``profile=None`` picks each source kind's default profile
     (``zjhvo-release`` for trees, ``zjhvo-robot`` for recordings). ``overrides`` are
     ``("SECTION.KEY", "VALUE")`` profile overrides. ``strict``: raise the first failure (its own
-    exception) instead of reporting it in the summary and going on."""
+    exception) instead of reporting it in the summary and going on. ``ray``: run each source as
+    a task on the Ray cluster at this address (``auto``: the one this node belongs to;
+    ``local``: a new one on this machine) instead of ``jobs`` processes here; the root must be
+    on storage every node sees."""
 
     profile: str | None = None
     calibration: str | None = None
@@ -28,6 +31,7 @@ class ConvertOptions:
     start_s: float | None = None  # keep images from this many seconds after the recording's start
     end_s: float | None = None  # ... up to this many seconds after it (inclusive)
     exclude_topics: tuple[str, ...] = ()  # topics of a recording never read
+    ray: str | None = None  # a Ray cluster's address (zjhvo.conversion.cluster)
 
     def __post_init__(self) -> None:
         if int(self.jobs) < 1:
@@ -44,6 +48,17 @@ class ConvertOptions:
             raise ProfileError(
                 f"end_s ({self.end_s:g}) must be after start_s ({self.start_s:g})",
                 hint="give --start S --end E with E > S (seconds from the recording's start)",
+            )
+        if self.ray is not None and int(self.jobs) > 1:
+            raise ProfileError(
+                f"jobs={self.jobs} is for one machine; with ray the cluster's CPUs set how many "
+                "sources convert at once",
+                hint="leave out --jobs with --ray",
+            )
+        if self.ray is not None and (not isinstance(self.ray, str) or not self.ray.strip()):
+            raise ProfileError(
+                f"ray must be a cluster address (HOST:PORT, auto or local), got {self.ray!r}",
+                hint="--ray HEAD:6379, or --ray alone for the cluster this node belongs to",
             )
         if isinstance(self.exclude_topics, str):
             raise ProfileError(

@@ -2,15 +2,12 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import torch
 
 from ..calibration import CameraCalibration
 from ..errors import LayoutError, ProfileError
-from ..layout.root import Root, Sequence
-from ..pairs.splits import load_split, split_sequences
+from ..layout.root import Sequence
 from .decode import decode_chw_into, decode_resized
 
 
@@ -23,26 +20,6 @@ def set_opencv_threads(n: int | None) -> None:
             import cv2
 
             cv2.setNumThreads(int(n))
-
-
-def select_sequences(
-    ds: Root,
-    split: str | None,
-    split_file: str | Path | None,
-    sequences: list[str] | tuple[str, ...] | None,
-) -> list[str]:
-    if sequences or not ds.names:
-        return ds.select(sequences)
-    if split is None:
-        return list(ds.names)
-    names = split_sequences(load_split(split_file or "paper"), ds.names, split)
-    if not names:
-        raise LayoutError(
-            f"no sequence of {ds.root} is in split {split!r}",
-            path=split_file or "split 'paper'",
-            hint=f"sequences here: {ds.names}; pass split=None, sequences=[...] or your own split file",
-        )
-    return names
 
 
 def camera_names(cameras: str | tuple[str, ...] | list[str] | None) -> tuple[str, ...]:

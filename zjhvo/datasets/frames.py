@@ -13,7 +13,8 @@ from torch.utils.data import Dataset as TorchDataset
 from ..errors import ProfileError
 from ..geometry import pose3_of, relative_pose
 from ..layout.root import Root
-from .common import CameraSet, select_sequences, set_opencv_threads, to_image_tensor
+from ..pairs.splits import select_sequences
+from .common import CameraSet, set_opencv_threads, to_image_tensor
 
 
 class FrameDataset(TorchDataset):

@@ -26,7 +26,8 @@ from ..geometry import pose3_of, relative_pose
 from ..layout.root import Root
 from ..pairs.index import load_pair_index
 from ..pairs.sampler import SharedEpoch, draw_partners, stable_key, uniform
-from .common import CameraSet, select_sequences, set_opencv_threads
+from ..pairs.splits import select_sequences
+from .common import CameraSet, set_opencv_threads
 
 log = logging.getLogger(__name__)
 

@@ -4,13 +4,16 @@ from __future__ import annotations
 
 import fnmatch
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import yaml
 
-from ..errors import ProfileError
+from ..errors import LayoutError, ProfileError
 from ..inputs import read_text
 from ..yamlio import safe_load
+
+if TYPE_CHECKING:
+    from ..layout.root import Root
 
 SPLITS_DIR = Path(__file__).resolve().parent / "splits"
 
@@ -55,3 +58,25 @@ def split_sequences(split: dict[str, Any], available: list[str], which: str) -> 
         )
     pats = [str(x) for x in split[which] or []]
     return [n for n in available if any(fnmatch.fnmatchcase(n, p) for p in pats)]
+
+
+def select_sequences(
+    ds: Root,
+    split: str | None,
+    split_file: str | Path | None,
+    sequences: list[str] | tuple[str, ...] | None,
+) -> list[str]:
+    """The sequences of ``ds`` a dataset reads: ``sequences`` when given (each checked), else
+    those of part ``split`` of ``split_file`` (default: the paper's), else all."""
+    if sequences or not ds.names:
+        return ds.select(sequences)
+    if split is None:
+        return list(ds.names)
+    names = split_sequences(load_split(split_file or "paper"), ds.names, split)
+    if not names:
+        raise LayoutError(
+            f"no sequence of {ds.root} is in split {split!r}",
+            path=split_file or "split 'paper'",
+            hint=f"sequences here: {ds.names}; pass split=None, sequences=[...] or your own split file",
+        )
+    return names
