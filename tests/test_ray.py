@@ -254,3 +254,28 @@ def test_ray_options_are_checked_before_any_work(tmp_path, recordings, monkeypat
     with pytest.raises(ProfileError, match=r'pip install "zjhvo\[ray\]"'):
         convert(recs[:1], tmp_path / "o", ConvertOptions(progress=False, ray="auto"))
     assert not (tmp_path / "o").exists()
+
+
+def test_the_readme_training_snippet_runs_on_the_cluster(cluster, recordings):
+    from zjhvo.pairs import build_pairs
+
+    base, _ = recordings
+    root = base / "jobs"
+    build_pairs(root, progress=False, plots=False)
+    readme = (Path(__file__).parent.parent / "README.md").read_text()
+    part = readme[readme.index("## On a cluster: Ray") :]
+    code = part[part.index("```python\n") + 10 :]
+    code = code[: code.index("```")]
+    code = (
+        code.replace("HEAD:6379", cluster.address)
+        .replace("/shared/roots/zjhvo", str(root))
+        .replace('split="train"', "split=None")  # the test's sequences are in no split
+        .replace("range(10)", "range(2)")
+    )
+    code += "\nprint('shapes', tuple(batch['image_i_cam_front_left'].shape), tuple(batch['pose3'].shape))\n"
+    run = cluster.python(code)
+    assert run.returncode == 0, run.stderr[-3000:]
+    shapes = run.stdout.strip().splitlines()[-1]
+    assert (
+        shapes.startswith("shapes (") and ", 64, 96, 3), (" in shapes and shapes.endswith(", 3))")
+    )
