@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import re
 import sys
 import time
 from pathlib import Path
@@ -54,6 +55,18 @@ def recordings(tmp_path_factory) -> tuple[Path, list[Path]]:
     return base, recs
 
 
+@pytest.fixture(scope="module")
+def jobs_root(recordings) -> Path:
+    """The recordings converted on this machine with ``--jobs 2`` (the reference), with pairs."""
+    from zjhvo.pairs import build_pairs
+
+    base, recs = recordings
+    res = convert(recs, base / "jobs", ConvertOptions(progress=False, jobs=2))
+    assert [r.status for r in res] == ["converted"] * len(recs), [r.error for r in res]
+    build_pairs(base / "jobs", progress=False, plots=False)
+    return base / "jobs"
+
+
 def _convert_on(cluster: RayCluster, recs: list[Path], root: Path, *more: str):
     return cluster.run(
         [
@@ -70,13 +83,14 @@ def _convert_on(cluster: RayCluster, recs: list[Path], root: Path, *more: str):
     )
 
 
-def test_a_root_converted_on_the_cluster_equals_the_one_jobs_writes(cluster, recordings):
+def test_a_root_converted_on_the_cluster_equals_the_one_jobs_writes(cluster, recordings, jobs_root):
+    from zjhvo.pairs import build_pairs
+
     base, recs = recordings
     run = _convert_on(cluster, recs, base / "on_ray")
     assert run.returncode == 0, run.stderr[-3000:]
-    res = convert(recs, base / "jobs", ConvertOptions(progress=False, jobs=2))
-    assert [r.status for r in res] == ["converted"] * len(recs)
-    a, b = snapshot(base / "on_ray", base), snapshot(base / "jobs", base)
+    build_pairs(base / "on_ray", progress=False, plots=False)
+    a, b = snapshot(base / "on_ray", base), snapshot(jobs_root, base)
     assert sorted(a) == sorted(b) and len(a) == len(recs) + 1
     for key in a:
         assert a[key] == b[key], key
@@ -167,13 +181,10 @@ print(json.dumps({"rows": out}))
 """
 
 
-def test_read_frames_gives_what_root_reads(cluster, recordings):
+def test_read_frames_gives_what_root_reads(cluster, jobs_root):
     from zjhvo import Root
 
-    base, _ = recordings
-    root = base / "jobs"  # converted by the first test of this module
-    if not (root / "zjhvo.json").exists():
-        convert(recordings[1], root, ConvertOptions(progress=False))
+    root = jobs_root
     run = cluster.python(FRAMES, str(root))
     assert run.returncode == 0, run.stderr[-3000:]
     got = json.loads(run.stdout.strip().splitlines()[-1])["rows"]
@@ -209,14 +220,11 @@ print(json.dumps([
 
 
 @pytest.mark.parametrize("epoch", [0, 5])
-def test_read_pairs_draws_what_pair_dataset_draws(cluster, recordings, epoch):
+def test_read_pairs_draws_what_pair_dataset_draws(cluster, jobs_root, epoch):
     from zjhvo import PairDataset, Root
     from zjhvo.geometry import pose3_of, relative_pose
-    from zjhvo.pairs import build_pairs
 
-    base, _ = recordings
-    root = base / "jobs"
-    build_pairs(root, progress=False, plots=False)
+    root = jobs_root
     run = cluster.python(PAIRS, str(root), str(epoch))
     assert run.returncode == 0, run.stderr[-3000:]
     rows = json.loads(run.stdout.strip().splitlines()[-1])
@@ -256,12 +264,8 @@ def test_ray_options_are_checked_before_any_work(tmp_path, recordings, monkeypat
     assert not (tmp_path / "o").exists()
 
 
-def test_the_readme_training_snippet_runs_on_the_cluster(cluster, recordings):
-    from zjhvo.pairs import build_pairs
-
-    base, _ = recordings
-    root = base / "jobs"
-    build_pairs(root, progress=False, plots=False)
+def test_the_readme_training_snippet_runs_on_the_cluster(cluster, jobs_root):
+    root = jobs_root
     readme = (Path(__file__).parent.parent / "README.md").read_text()
     part = readme[readme.index("## On a cluster: Ray") :]
     code = part[part.index("```python\n") + 10 :]
@@ -276,6 +280,4 @@ def test_the_readme_training_snippet_runs_on_the_cluster(cluster, recordings):
     run = cluster.python(code)
     assert run.returncode == 0, run.stderr[-3000:]
     shapes = run.stdout.strip().splitlines()[-1]
-    assert (
-        shapes.startswith("shapes (") and ", 64, 96, 3), (" in shapes and shapes.endswith(", 3))")
-    )
+    assert re.fullmatch(r"shapes \(\d+, 64, 96, 3\) \(\d+, 3\)", shapes), shapes
