@@ -3,11 +3,13 @@ one single-CPU node (goal: >= 1.6x faster), and ``--ray`` on one node against ``
 without Ray (goal: <= 1.2x slower), all in one run, on the same recordings.
 
 The recordings are another rig's raw 640x400 RGB images, which conversion encodes (so each task
-is CPU-bound, as NCLT's and Oxford's undistortion and re-encoding are). The cluster is
+is CPU-bound, as NCLT's and Oxford's undistortion and re-encoding are). Each node is pinned to
+one core (``taskset``; OpenCV's encoder would otherwise use every core of this one machine and
+hide the second node), and ``--jobs 1`` runs on one core too. The cluster is
 ``tests/raycluster.RayCluster``: nodes inside a network namespace that holds only 127.0.0.1;
 every command runs there too. Needs the ``ray`` extra and a machine of two cores or more.
 
-    python benchmarks/bench_ray.py [--seconds 60] [--workdir /tmp/zjhvo-bench-ray]
+    python benchmarks/bench_ray.py [--seconds 180] [--workdir /tmp/zjhvo-bench-ray]
 """
 
 from __future__ import annotations
@@ -64,7 +66,7 @@ def timed(c: RayCluster, args: list[str]) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--seconds", type=float, default=60.0, help="of each recording")
+    ap.add_argument("--seconds", type=float, default=180.0, help="of each recording")
     ap.add_argument("--workdir", default="/tmp/zjhvo-bench-ray")
     a = ap.parse_args()
     why = can_run()
@@ -86,8 +88,8 @@ def main() -> None:
             *more,
         ]
 
-    with RayCluster(workers=0, cpus=1) as c:
-        jobs1 = timed(c, convert("out_jobs1"))
+    with RayCluster(workers=0, cpus=1, pin=True) as c:
+        jobs1 = timed(c, ["taskset", "-c", "0", *convert("out_jobs1")])  # one core, as a node
         one = timed(c, convert("out_ray1", "--ray", c.address))
         c.add_worker()
         two = timed(c, convert("out_ray2", "--ray", c.address))

@@ -44,10 +44,12 @@ def can_run() -> str | None:
 
 
 class RayCluster:
-    """A head and ``workers`` worker nodes, each with ``cpus`` CPUs (see the module text)."""
+    """A head and ``workers`` worker nodes, each with ``cpus`` CPUs (see the module text);
+    ``pin``: node k and every process it starts run on core k only (``taskset``), so that a
+    one-CPU node is one core, as on a cluster of small machines."""
 
-    def __init__(self, workers: int = 1, cpus: int = 1) -> None:
-        self.workers, self.cpus = workers, cpus
+    def __init__(self, workers: int = 1, cpus: int = 1, pin: bool = False) -> None:
+        self.workers, self.cpus, self.pin = workers, cpus, pin
         self.tmp = Path(tempfile.mkdtemp(prefix="zr", dir="/tmp"))  # short: Ray's socket paths
         self.holder: subprocess.Popen | None = None
         self.nodes: list[subprocess.Popen] = []
@@ -102,6 +104,8 @@ class RayCluster:
 
     def _start_node(self, head: bool) -> None:
         base = ["ray", "start", "--block", f"--num-cpus={self.cpus}", "--node-ip-address=127.0.0.1"]
+        if self.pin:
+            base = ["taskset", "-c", str(len(self.nodes) % (os.cpu_count() or 1)), *base]
         if head:
             base += [
                 "--head",

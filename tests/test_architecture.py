@@ -116,3 +116,14 @@ def test_the_layers_of_the_conversion_path_point_one_way():
 def test_the_cycle_finder_finds_a_cycle():
     assert cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
     assert cycles({"a": {"b"}, "b": set()}) == []
+
+
+def test_only_the_ray_modules_import_ray():
+    """Ray is an extra: only ``conversion.cluster`` imports it (``zjhvo.ray`` through its
+    ``import_ray``, which says how to install it)."""
+    users = {
+        _module_of(p)
+        for p in PKG.rglob("*.py")
+        if any(n == "ray" or n.startswith("ray.") for n in _imports(p))
+    }
+    assert users == {"zjhvo.conversion.cluster"}
