@@ -119,11 +119,11 @@ def test_the_cycle_finder_finds_a_cycle():
 
 
 def test_only_the_ray_modules_import_ray():
-    """Ray is an extra: only ``conversion.cluster`` imports it (``zjhvo.ray`` through its
+    """Ray is an extra: only ``zjhvo.cluster`` imports it (the others through its
     ``import_ray``, which says how to install it)."""
     users = {
         _module_of(p)
         for p in PKG.rglob("*.py")
         if any(n == "ray" or n.startswith("ray.") for n in _imports(p))
     }
-    assert users == {"zjhvo.conversion.cluster"}
+    assert users == {"zjhvo.cluster"}

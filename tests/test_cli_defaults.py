@@ -93,6 +93,7 @@ MAPPED: dict[tuple[str, str], tuple[Callable[[Any], Any], list[tuple[Any, str]]]
     ),
     ("render-flow", "camera"): (same, [(FlowExportOptions, "camera")]),
     ("render-flow", "png"): (same, [(render_flow, "png")]),
+    ("render-flow", "ray"): (same, [(render_flow, "ray")]),
     ("render-flow", "seed"): (same, [(FlowExportOptions, "seed")]),
     ("eval", "root"): (same, [(spec_pairs, "root")]),
     ("eval", "output"): (same, [(evaluate, "output")]),

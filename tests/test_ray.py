@@ -281,3 +281,44 @@ def test_the_readme_training_snippet_runs_on_the_cluster(cluster, jobs_root):
     assert run.returncode == 0, run.stderr[-3000:]
     shapes = run.stdout.strip().splitlines()[-1]
     assert re.fullmatch(r"shapes \(\d+, 64, 96, 3\) \(\d+, 3\)", shapes), shapes
+
+
+RENDER = """
+import json, sys
+from zjhvo.flow.export import render_flow
+res = render_flow(sys.argv[1], sys.argv[2], progress=False, ray=sys.argv[3], shard_pairs=7)
+print(json.dumps({k: res[k] for k in ("pairs", "parts", "bytes")}))
+"""
+
+
+def test_render_flow_on_the_cluster_reads_as_the_one_machine_export(cluster, jobs_root, tmp_path):
+    import h5py
+
+    from zjhvo.errors import LayoutError
+    from zjhvo.flow.export import open_flow_export, render_flow
+
+    one = tmp_path / "one.h5"
+    render_flow(jobs_root, one, progress=False)
+    out = tmp_path / "on_ray" / "flow.h5"
+    run = cluster.python(RENDER, str(jobs_root), str(out), cluster.address)
+    assert run.returncode == 0, run.stderr[-3000:]
+    res = json.loads(run.stdout.strip().splitlines()[-1])
+    assert res["parts"] == -(-res["pairs"] // 7) > 1
+    with open_flow_export(one) as a, open_flow_export(out) as b:
+        assert len(a) == len(b) == res["pairs"]
+        assert np.array_equal(a.flow[:], b.flow[:], equal_nan=True)
+        assert np.array_equal(a.valid[:], b.valid[:]) and a.valid[:].any()
+        assert a.sequence == b.sequence and np.array_equal(a.i, b.i) and np.array_equal(a.j, b.j)
+        assert {k: str(v) for k, v in a.attrs.items()} == {k: str(v) for k, v in b.attrs.items()}
+        f, v, s, i, j = b[3]
+        assert np.array_equal(f, a.flow[3], equal_nan=True) and (s, i, j) == a[3][2:]
+    with h5py.File(out) as h:  # any HDF5 reader sees one dataset
+        assert h["flow"].is_virtual and h["flow"].shape[0] == res["pairs"]
+    (part,) = [p for p in out.parent.glob(".flow.h5.parts-*/part-00001.h5")]
+    part.unlink()
+    with pytest.raises(LayoutError, match="part .*part-00001.h5 of the export is missing"):
+        open_flow_export(out)
+    render_flow(jobs_root, out, progress=False)  # on one machine again: the old parts go
+    assert not list(out.parent.glob(".flow.h5.parts-*"))
+    with open_flow_export(out) as c, open_flow_export(one) as a:
+        assert np.array_equal(c.flow[:], a.flow[:], equal_nan=True)

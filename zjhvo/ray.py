@@ -15,8 +15,7 @@ JPEG or PNG). A pair row: ``sequence``, ``i``, ``j`` (frame i, then j), ``kind``
 ``standard``), ``reversed``, ``T_rel`` ``(4, 4)`` (ego i -> ego j), ``pose3`` ``(3,)`` =
 (tx, ty, yaw), and ``image_i_<camera>``, ``image_j_<camera>``.
 
-Needs the ``ray`` extra (``pip install "zjhvo[ray]"``); nothing else in zjhvo imports it but
-``zjhvo.conversion.cluster``.
+Needs the ``ray`` extra (``pip install "zjhvo[ray]"``; ``zjhvo.cluster`` imports it).
 """
 
 from __future__ import annotations
@@ -27,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from .conversion.cluster import import_ray
+from .cluster import import_ray
 from .errors import LayoutError, ProfileError
 from .geometry import pose3_of, relative_pose
 from .layout.root import Root

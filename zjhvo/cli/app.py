@@ -291,3 +291,15 @@ def main(verbose: int, quiet: bool, debug: bool) -> None:
       zjhvo build-pairs data/ && zjhvo validate data/
     """
     configure_logging(verbose, quiet)
+
+
+def ray_address(value: str | None) -> str | None:
+    """``--ray``'s value, refused when it is a path: ``--ray a.bag b.bag`` took the first
+    argument for the address (the value is optional, so click cannot tell)."""
+    if value is not None and Path(value).exists():
+        raise click.BadParameter(
+            f"--ray took {value!r} as the cluster's address, but it is a file or folder: put "
+            "--ray after the paths, or give the address (--ray HEAD:6379, --ray auto)",
+            param_hint="--ray",
+        )
+    return value

@@ -14,6 +14,7 @@ from .app import (
     echo_json,
     is_quiet,
     main,
+    ray_address,
     show_progress,
 )
 
@@ -62,7 +63,7 @@ from .app import (
     flag_value="auto",
     default=default_of(ConvertOptions, "ray"),
     metavar="[ADDRESS]",
-    callback=lambda ctx, param, value: _ray_address(value),
+    callback=lambda ctx, param, value: ray_address(value),
     help="Convert on a Ray cluster, one task per source, into a ROOT every node sees: --ray "
     'HEAD:6379, or --ray alone for the cluster this node belongs to (pip install "zjhvo[ray]").',
 )
@@ -197,18 +198,6 @@ def convert(
         click.secho(f"error: {r.error}", fg="red", err=True)
     if failed:
         ctx.exit(EXIT_FINDINGS)
-
-
-def _ray_address(value: str | None) -> str | None:
-    """``--ray``'s value, refused when it is a path: ``--ray a.bag b.bag`` took the first
-    source for the address (the value is optional, so click cannot tell)."""
-    if value is not None and Path(value).exists():
-        raise click.BadParameter(
-            f"--ray took {value!r} as the cluster's address, but it is a file or folder: put "
-            "--ray after the sources, or give the address (--ray HEAD:6379, --ray auto)",
-            param_hint="--ray",
-        )
-    return value
 
 
 def _convert_dry_run(sources: tuple[Path, ...], root: Path, opt: Any, as_json: bool) -> None:

@@ -17,6 +17,7 @@ from .app import (
     is_quiet,
     main,
     parse_size,
+    ray_address,
     show_progress,
 )
 
@@ -174,6 +175,18 @@ def build_pairs_cmd(
     help="Seed of the random choice of --pairs.",
 )
 @click.option(
+    "--ray",
+    "ray",
+    is_flag=False,
+    flag_value="auto",
+    # render_flow()'s own default (see --png)
+    default=None,
+    metavar="[ADDRESS]",
+    callback=lambda ctx, param, value: ray_address(value),
+    help="Render on a Ray cluster, a part file per task beside the output (read as one): "
+    '--ray HEAD:6379, or --ray alone for the cluster this node belongs to (pip install "zjhvo[ray]").',
+)
+@click.option(
     "--yes", "-y", is_flag=True, help="Write even when the output is larger than --max-size."
 )
 @click.option(
@@ -197,6 +210,7 @@ def render_flow_cmd(
     camera: str | None,
     png: int,
     seed: int,
+    ray: str | None,
     yes: bool,
     max_size: str,
     as_json: bool,
@@ -207,6 +221,7 @@ def render_flow_cmd(
     Examples:
       zjhvo render-flow data/ --pairs 200 --png 3 -o out/flow.h5
       zjhvo render-flow data/ --region front --size 64 --resolution-m 0.1 --camera cam_front_left
+      zjhvo render-flow /shared/root --pairs all -o /shared/flow.h5 --ray head-node:6379
     The expected size is printed first; --pairs all on a whole dataset is tens of GB.
     """
     from ..flow.export import estimate_flow_export, render_flow
@@ -227,7 +242,13 @@ def render_flow_cmd(
             "pass --yes to write it, or fewer --pairs"
         )
     res = render_flow(
-        root, output, opt, list(sequences) or None, png=png, progress=show_progress(ctx, as_json)
+        root,
+        output,
+        opt,
+        list(sequences) or None,
+        png=png,
+        progress=show_progress(ctx, as_json),
+        ray=ray,
     )
     if as_json:
         echo_json(res)

@@ -884,7 +884,7 @@ def convert(
     if ray is not None:
         opt = replace(opt, ray=ray)
     if opt.ray is not None:  # before any work: a missing Ray is a clear error, nothing written
-        from .cluster import import_ray
+        from ..cluster import import_ray
 
         import_ray()
     root = Path(root).expanduser()

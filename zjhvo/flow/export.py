@@ -6,8 +6,9 @@ from __future__ import annotations
 import glob
 import logging
 import re
+import shutil
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -87,6 +88,150 @@ def _chosen_pairs(ds: Root, sequences: list[str], n: int | None, seed: int):
     return [names[s] for s in seq], ii.astype(np.int32), jj.astype(np.int32)
 
 
+def _flow_datasets(h: Any, P: int, reg: Any) -> tuple[Any, Any]:
+    """The ``flow`` ``(P, 2, h, w)`` and ``valid`` ``(P, h, w)`` datasets, chunked a pair each."""
+    fl = h.create_dataset(
+        "flow",
+        (P, 2, reg.height, reg.width),
+        np.float32,
+        chunks=(1, 2, reg.height, reg.width),
+        compression="gzip",
+        compression_opts=4,
+        shuffle=True,
+    )
+    va = h.create_dataset(
+        "valid",
+        (P, reg.height, reg.width),
+        bool,
+        chunks=(1, reg.height, reg.width),
+        compression="gzip",
+    )
+    return fl, va
+
+
+def _render_into(
+    ds: Root,
+    seq_names: list[str],
+    ii: np.ndarray,
+    jj: np.ndarray,
+    options: FlowExportOptions,
+    fl: Any,
+    va: Any,
+    bar: Any = None,
+) -> np.ndarray:
+    """Flow and masks of the pairs into ``fl`` and ``va`` (row k: pair k), one sequence at a
+    time in batches; returns each pair's |yaw| (to choose the previews)."""
+    import torch
+
+    from ..geometry import relative_pose
+    from .render import flow_and_mask
+
+    P = len(seq_names)
+    reg = options.grid.region(options.region)
+    yaw_abs = np.zeros(P)
+    change = [k for k in range(1, P) if seq_names[k] != seq_names[k - 1]]
+    for s0, s1 in zip([0, *change], [*change, P], strict=True):
+        seq = ds[seq_names[s0]]
+        cam = seq.calibration[options.camera] if options.camera else None
+        for a in range(s0, s1, options.batch):
+            b = min(s1, a + options.batch)
+            T = relative_pose(seq.T_map_ego[ii[a:b]], seq.T_map_ego[jj[a:b]])
+            yaw_abs[a:b] = np.abs(np.arctan2(T[:, 1, 0], T[:, 0, 0]))
+            f, v = flow_and_mask(torch.as_tensor(T), options.grid, reg, cam)
+            fl[a:b] = f.numpy()
+            va[a:b] = v.numpy()
+            if bar is not None:
+                bar.update(b - a)
+    return yaw_abs
+
+
+def render_part(
+    root: str,
+    part: str,
+    seq_names: list[str],
+    ii: np.ndarray,
+    jj: np.ndarray,
+    options: FlowExportOptions,
+) -> np.ndarray:
+    """One task of ``render-flow --ray``: the flow of these pairs into the file ``part``
+    (datasets ``flow`` and ``valid`` only), written whole or not at all; their |yaw|."""
+    import h5py
+
+    reg = options.grid.region(options.region)
+    with atomic_output(Path(part), mkdir=True) as tmp, h5py.File(tmp, "w") as h:
+        fl, va = _flow_datasets(h, len(seq_names), reg)
+        return _render_into(Root(root), seq_names, ii, jj, options, fl, va)
+
+
+#: pairs per task of ``render-flow --ray``
+SHARD_PAIRS = 2048
+
+
+def _render_on_ray(
+    address: str,
+    root: Path,
+    out: Path,
+    seq_names: list[str],
+    ii: np.ndarray,
+    jj: np.ndarray,
+    options: FlowExportOptions,
+    shard_pairs: int,
+    progress: bool,
+) -> tuple[Path, list[tuple[str, int, int]], np.ndarray]:
+    """The pairs rendered by Ray tasks, ``shard_pairs`` each, into part files in a new folder
+    beside ``out``: ``(folder, [(part name, first pair, end)], |yaw| of each pair)``."""
+    import uuid
+
+    from tqdm import tqdm
+
+    from ..cluster import each, session
+
+    P = len(seq_names)
+    folder = out.parent / f".{out.name}.parts-{uuid.uuid4().hex[:8]}"
+    shards = [(a, min(a + shard_pairs, P)) for a in range(0, P, shard_pairs)]
+    parts = [(f"part-{k:05d}.h5", a, b) for k, (a, b) in enumerate(shards)]
+    args = [
+        (str(root), str(folder / name), seq_names[a:b], ii[a:b], jj[a:b], options)
+        for name, a, b in parts
+    ]
+    yaw_abs = np.zeros(P)
+    bar = tqdm(total=P, unit="pair", desc="flow", disable=not progress)
+    try:
+        with session(address) as ray:
+            for k, yaw, node, err in each(ray, render_part, args):
+                name, a, b = parts[k]
+                if err is not None:
+                    raise OutputError(
+                        f"the Ray task rendering pairs {a}..{b - 1} failed"
+                        f"{f' on node {node}' if node else ''}: {type(err).__name__}: {err}",
+                        path=out,
+                        hint="run the same command again",
+                    ) from err
+                yaw_abs[a:b] = yaw
+                bar.update(b - a)
+    except BaseException:
+        shutil.rmtree(folder, ignore_errors=True)
+        raise
+    finally:
+        bar.close()
+    return folder, parts, yaw_abs
+
+
+def _virtual(h: Any, folder: str, parts: list[tuple[str, int, int]], P: int, reg: Any) -> None:
+    """``flow`` and ``valid`` of the master file as HDF5 virtual datasets over the parts
+    (paths relative to the master's folder, so the export moves as one folder)."""
+    import h5py
+
+    for name, shape, dtype, fill in (
+        ("flow", (2, reg.height, reg.width), np.float32, np.nan),
+        ("valid", (reg.height, reg.width), bool, False),
+    ):
+        lay = h5py.VirtualLayout(shape=(P, *shape), dtype=dtype)
+        for part, a, b in parts:
+            lay[a:b] = h5py.VirtualSource(f"{folder}/{part}", name, shape=(b - a, *shape))
+        h.create_virtual_dataset(name, lay, fillvalue=fill)
+
+
 def render_flow(
     root: str | Path,
     output: str | Path,
@@ -94,15 +239,25 @@ def render_flow(
     sequences: list[str] | None = None,
     png: int = 0,
     progress: bool = True,
+    ray: str | None = None,
+    shard_pairs: int = SHARD_PAIRS,
 ) -> dict:
-    """Write flow for the chosen pairs to ``output`` (HDF5); ``png`` previews next to it."""
+    """Write flow for the chosen pairs to ``output`` (HDF5); ``png`` previews next to it.
+
+    ``ray``: render on the Ray cluster at this address, ``shard_pairs`` pairs a task, each task
+    writing its own part file into a folder beside ``output``
+    (``.<name>.parts-<id>/part-K.h5``); ``output`` then holds the same attributes, ids and
+    values, its ``flow`` and ``valid`` as HDF5 virtual datasets over the parts (read as one by
+    h5py, or by ``open_flow_export``, which also checks that every part is there)."""
     import h5py
-    import torch
     from tqdm import tqdm
 
-    from ..geometry import relative_pose
-    from .render import flow_and_mask
+    if ray is not None and (int(shard_pairs) != shard_pairs or shard_pairs < 1):
+        raise OutputError(f"shard_pairs must be a whole number >= 1, got {shard_pairs!r}")
+    if ray is not None:
+        from ..cluster import import_ray
 
+        import_ray()  # before any work
     ds = Root(root)
     names = ds.select(sequences)
     _check_camera(ds, names, options.camera)
@@ -116,53 +271,42 @@ def render_flow(
         remove_partial_files(
             out.parent, [out.name, *(preview_name(out, k).name for k in range(png))]
         )
-    with atomic_output(out, mkdir=True) as tmp, h5py.File(tmp, "w") as h:
-        h.attrs.update(
-            {
-                "schema_version": SCHEMA_VERSION,
-                "size": options.grid.size,
-                "resolution_m": options.grid.resolution_m,
-                "origin": [options.grid.o_x, options.grid.o_y],
-                "region": reg.name,
-                "region_u0_v0_w_h": [reg.u0, reg.v0, reg.width, reg.height],
-                "camera_mask": options.camera or "",
-                "convention": options.grid.convention,
-            }
+    parts: list[tuple[str, int, int]] = []
+    if ray is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        folder, parts, yaw_abs = _render_on_ray(
+            ray, ds.root, out, seq_names, ii, jj, options, int(shard_pairs), progress
         )
-        fl = h.create_dataset(
-            "flow",
-            (P, 2, reg.height, reg.width),
-            np.float32,
-            chunks=(1, 2, reg.height, reg.width),
-            compression="gzip",
-            compression_opts=4,
-            shuffle=True,
-        )
-        va = h.create_dataset(
-            "valid",
-            (P, reg.height, reg.width),
-            bool,
-            chunks=(1, reg.height, reg.width),
-            compression="gzip",
-        )
-        h.create_dataset("sequence", data=np.array(seq_names, dtype=h5py.string_dtype()))
-        h.create_dataset("i", data=ii)
-        h.create_dataset("j", data=jj)
-        yaw_abs = np.zeros(P)  # |yaw| of each pair, to choose the previews
-        bar = tqdm(total=P, unit="pair", desc="flow", disable=not progress)
-        change = [k for k in range(1, P) if seq_names[k] != seq_names[k - 1]]
-        for s0, s1 in zip([0, *change], [*change, P], strict=True):  # one sequence at a time
-            seq = ds[seq_names[s0]]
-            cam = seq.calibration[options.camera] if options.camera else None
-            for a in range(s0, s1, options.batch):
-                b = min(s1, a + options.batch)
-                T = relative_pose(seq.T_map_ego[ii[a:b]], seq.T_map_ego[jj[a:b]])
-                yaw_abs[a:b] = np.abs(np.arctan2(T[:, 1, 0], T[:, 0, 0]))
-                f, v = flow_and_mask(torch.as_tensor(T), options.grid, reg, cam)
-                fl[a:b] = f.numpy()
-                va[a:b] = v.numpy()
-                bar.update(b - a)
-        bar.close()
+    try:
+        with atomic_output(out, mkdir=True) as tmp, h5py.File(tmp, "w") as h:
+            h.attrs.update(
+                {
+                    "schema_version": SCHEMA_VERSION,
+                    "size": options.grid.size,
+                    "resolution_m": options.grid.resolution_m,
+                    "origin": [options.grid.o_x, options.grid.o_y],
+                    "region": reg.name,
+                    "region_u0_v0_w_h": [reg.u0, reg.v0, reg.width, reg.height],
+                    "camera_mask": options.camera or "",
+                    "convention": options.grid.convention,
+                }
+            )
+            if ray is None:
+                fl, va = _flow_datasets(h, P, reg)
+            else:
+                _virtual(h, folder.name, parts, P, reg)
+            h.create_dataset("sequence", data=np.array(seq_names, dtype=h5py.string_dtype()))
+            h.create_dataset("i", data=ii)
+            h.create_dataset("j", data=jj)
+            if ray is None:
+                bar = tqdm(total=P, unit="pair", desc="flow", disable=not progress)
+                yaw_abs = _render_into(ds, seq_names, ii, jj, options, fl, va, bar)
+                bar.close()
+    except BaseException:
+        if ray is not None:
+            shutil.rmtree(folder, ignore_errors=True)
+        raise
+    _remove_other_parts(out, folder.name if ray is not None else None)
     remove_stale_previews(out, min(png, P))
     previews, checks = [], []
     for k, q in enumerate(preview_pairs(yaw_abs, min(png, P))):
@@ -189,10 +333,85 @@ def render_flow(
     return {
         "output": str(out),
         "pairs": P,
-        "bytes": out.stat().st_size,
+        "bytes": out.stat().st_size + sum(f.stat().st_size for f in _part_files(out)),
+        "parts": len(parts),
         "previews": previews,
         "checks": checks,
     }
+
+
+def _part_files(out: Path) -> list[Path]:
+    return sorted(p for d in out.parent.glob(f".{out.name}.parts-*") for p in d.glob("*.h5"))
+
+
+def _remove_other_parts(out: Path, keep: str | None) -> None:
+    """The part folders of earlier runs, once ``out`` no longer refers to them."""
+    for d in out.parent.glob(f".{out.name}.parts-*"):
+        if d.name != keep and d.is_dir() and not d.is_symlink():
+            shutil.rmtree(d, ignore_errors=True)
+
+
+class FlowExport:
+    """A ``render-flow`` export opened for reading, one file or a ``--ray`` master over its
+    parts alike: ``flow`` ``(P, 2, h, w)`` and ``valid`` ``(P, h, w)`` (h5py datasets, read
+    as one), ``sequence``, ``i``, ``j`` (the pairs' ids) and ``attrs`` (grid, region, ...).
+    ``export[k]`` is ``(flow (2, h, w), valid (h, w), sequence, i, j)`` of pair k."""
+
+    def __init__(self, path: str | Path) -> None:
+        import h5py
+
+        self.path = Path(path)
+        try:
+            self._h = h5py.File(self.path, "r")
+        except OSError as err:
+            raise LayoutError(f"cannot open the flow export: {err}", path=self.path) from err
+        try:
+            self._check()
+        except BaseException:
+            self._h.close()
+            raise
+        self.flow, self.valid = self._h["flow"], self._h["valid"]
+        self.sequence = [
+            s.decode() if isinstance(s, bytes) else str(s) for s in self._h["sequence"][:]
+        ]
+        self.i, self.j = self._h["i"][:], self._h["j"][:]
+        self.attrs = dict(self._h.attrs)
+
+    def _check(self) -> None:
+        h = self._h
+        missing = [k for k in ("flow", "valid", "sequence", "i", "j") if k not in h]
+        if missing:
+            raise LayoutError(f"not a flow export (no {missing})", path=self.path)
+        for name in ("flow", "valid"):
+            if h[name].is_virtual:
+                for src in h[name].virtual_sources():
+                    part = self.path.parent / src.file_name
+                    if not part.is_file():
+                        raise LayoutError(
+                            f"part {src.file_name} of the export is missing",
+                            path=self.path,
+                            hint="run the same render-flow command again",
+                        )
+
+    def __len__(self) -> int:
+        return len(self.sequence)
+
+    def __getitem__(self, k: int) -> tuple[np.ndarray, np.ndarray, str, int, int]:
+        return self.flow[k], self.valid[k], self.sequence[k], int(self.i[k]), int(self.j[k])
+
+    def close(self) -> None:
+        self._h.close()
+
+    def __enter__(self) -> FlowExport:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def open_flow_export(path: str | Path) -> FlowExport:
+    """Open a ``render-flow`` export (see ``FlowExport``)."""
+    return FlowExport(path)
 
 
 def preview_figure(
