@@ -962,6 +962,35 @@ MUTANTS = [
         "        if False:",
         "tests/test_pictures.py",
     ),
+    # issue 25: Ray
+    Mutant(
+        "a failure on the cluster names no node",
+        "zjhvo/conversion/cluster.py",
+        '                    s = replace(s, error=f"on node {node}: {s.error}")',
+        "                    pass",
+        "tests/test_ray.py",
+    ),
+    Mutant(
+        "a part mapped one pair late",
+        "zjhvo/flow/export.py",
+        "            lay[a:b] = h5py.VirtualSource(",
+        "            lay[a + (a > 0) : b + (a > 0)] = h5py.VirtualSource(",
+        "tests/test_ray.py",
+    ),
+    Mutant(
+        "a missing part read as NaN",
+        "zjhvo/flow/export.py",
+        "                    if not part.is_file():",
+        "                    if False:",
+        "tests/test_ray.py",
+    ),
+    Mutant(
+        "read_pairs never swaps a reversed pair",
+        "zjhvo/ray.py",
+        '            "i": np.where(rev, j, i),',
+        '            "i": np.where(rev, i, i),',
+        "tests/test_ray.py",
+    ),
     Mutant(
         "previews of the first pairs only",
         "zjhvo/flow/export.py",
