@@ -19,6 +19,20 @@ SUFFIX = {
 SMALL = {"duration_s": 4.0, "width": 192, "height": 120}
 
 
+@pytest.fixture(autouse=True)
+def _zjhvo_logger_as_it_was():
+    """A CLI run in the test process (``CliRunner``) sets the ``zjhvo`` logger's level (``-q``:
+    errors only) and handler; each test starts from the logger as it was, so a warning one
+    test expects is never hidden by another test's ``-q`` on the same worker."""
+    import logging
+
+    logger = logging.getLogger("zjhvo")
+    level, handlers = logger.level, list(logger.handlers)
+    yield
+    logger.setLevel(level)
+    logger.handlers[:] = handlers
+
+
 @pytest.hookimpl(optionalhook=True)  # only when pytest-xdist runs (-n)
 def pytest_xdist_make_scheduler(config, log):
     """Tests marked ``xdist_group`` run on one worker (the Ray tests share one cluster); the

@@ -26,9 +26,9 @@ NS_HOLDER = "ip link set lo up && exec sleep 86400"
 
 def can_run() -> str | None:
     """Why a cluster cannot run here (``None``: it can)."""
-    try:
-        import ray  # noqa: F401
-    except ImportError:
+    import importlib.util
+
+    if importlib.util.find_spec("ray") is None:  # not imported here: drivers run in the cluster
         return 'Ray is not installed (pip install -e ".[ray]")'
     for tool in ("unshare", "nsenter", "ip"):
         if shutil.which(tool) is None:
