@@ -30,8 +30,8 @@ from .cluster import import_ray
 from .errors import LayoutError, ProfileError
 from .geometry import pose3_of, relative_pose
 from .layout.root import Root
-from .pairs.index import load_pair_index
-from .pairs.sampler import draw_partners, stable_key, uniform
+from .pairs.index import check_stride, load_pair_index
+from .pairs.sampler import draw_epoch, stable_key
 from .pairs.splits import select_sequences
 
 FRAME_COLUMNS = ("frame", "t_ns", "x", "y", "z", "qx", "qy", "qz", "qw", "yaw", "has_pose")
@@ -172,21 +172,16 @@ def draw_pairs(
     out = {}
     for n in names:
         idx = load_pair_index(root[n])
-        if idx.params.get("stride") != stride:
-            raise ProfileError(
-                f"pairs of {n} were built with stride {idx.params.get('stride')}, not {stride}",
-                path=root[n].dir,
-                hint=f"zjhvo build-pairs --stride {stride} --overwrite, or pass stride=",
-            )
+        check_stride(idx, root[n], stride)
         a = idx.anchors()
-        key = stable_key(n, a)
-        use_high, pick = draw_partners(
-            idx.counts("high")[a], idx.counts("standard")[a], key, seed, epoch, p_high
-        )
-        rev = (
-            uniform(seed, epoch, key, 2) < reverse_prob
-            if reverse_prob > 0
-            else np.zeros(a.size, bool)
+        use_high, pick, rev = draw_epoch(
+            idx.counts("high")[a],
+            idx.counts("standard")[a],
+            stable_key(n, a),
+            seed,
+            epoch,
+            p_high,
+            reverse_prob,
         )
         kind = np.where(use_high, "high", "standard")
         j = np.array(

@@ -24,8 +24,8 @@ from ..flow.grid import BevGrid, Region
 from ..flow.render import camera_footprint_np, flow_mask, flow_numpy, ground_points
 from ..geometry import pose3_of, relative_pose
 from ..layout.root import Root
-from ..pairs.index import load_pair_index
-from ..pairs.sampler import SharedEpoch, draw_partners, stable_key, uniform
+from ..pairs.index import check_stride, load_pair_index
+from ..pairs.sampler import SharedEpoch, draw_epoch, stable_key
 from ..pairs.splits import select_sequences
 from .common import CameraSet, set_opencv_threads
 
@@ -89,12 +89,7 @@ class PairDataset(TorchDataset):
         anchors, keys, n_high, n_std = [], [], [], []
         for k, n in enumerate(self.names):
             idx = load_pair_index(self.root[n])
-            if idx.params.get("stride") != stride:
-                raise PairsError(
-                    f"pairs of {n} were built with stride {idx.params.get('stride')}, not {stride}",
-                    path=self.root[n].dir,
-                    hint=f"zjhvo build-pairs --stride {stride} --overwrite, or pass stride=",
-                )
+            check_stride(idx, self.root[n], stride)
             self._index[n] = idx
             a = idx.anchors()
             anchors.append(np.stack([np.full(a.size, k), a], 1))
@@ -163,13 +158,14 @@ class PairDataset(TorchDataset):
         """The whole epoch's draw, vectorised once and cached (it is a pure function of the epoch)."""
         cache = self.__dict__.setdefault("_draw_cache", {})
         if epoch not in cache:
-            use_high, pick = draw_partners(
-                self._n_high, self._n_std, self._keys, self.seed, epoch, self.p_high
-            )
-            rev = (
-                uniform(self.seed, epoch, self._keys, 2) < self.reverse_prob
-                if self.reverse_prob > 0
-                else np.zeros(len(self._keys), bool)
+            use_high, pick, rev = draw_epoch(
+                self._n_high,
+                self._n_std,
+                self._keys,
+                self.seed,
+                epoch,
+                self.p_high,
+                self.reverse_prob,
             )
             if len(cache) >= 2:
                 cache.pop(next(iter(cache)))

@@ -130,3 +130,13 @@ def load_pair_indices(
             )
         out[n] = idx
     return out
+
+
+def check_stride(idx: PairIndex, seq: Sequence, stride: int) -> None:
+    """A ``PairsError`` unless ``seq``'s pairs were built with ``stride``."""
+    if idx.params.get("stride") != stride:
+        raise PairsError(
+            f"pairs of {seq.dir.name} were built with stride {idx.params.get('stride')}, not {stride}",
+            path=seq.dir,
+            hint=f"zjhvo build-pairs --stride {stride} --overwrite, or pass stride=",
+        )

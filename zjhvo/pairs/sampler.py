@@ -68,6 +68,28 @@ def draw_partners(
     return use_high, pick
 
 
+def draw_epoch(
+    n_high: np.ndarray,
+    n_standard: np.ndarray,
+    key: np.ndarray,
+    seed: int,
+    epoch: int,
+    p_high: float = 0.7,
+    reverse_prob: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One epoch's draw for anchors with ``n_high`` / ``n_standard`` partners and stable keys
+    ``key``: ``draw_partners``'s ``(use_high, pick)`` and ``reversed (A,) bool``, true with
+    probability ``reverse_prob`` (the pair presented as (j, i)). What ``PairDataset`` and
+    ``zjhvo.ray.read_pairs`` both draw."""
+    use_high, pick = draw_partners(n_high, n_standard, key, seed, epoch, p_high)
+    rev = (
+        uniform(seed, epoch, key, 2) < reverse_prob
+        if reverse_prob > 0
+        else np.zeros(len(key), bool)
+    )
+    return use_high, pick, rev
+
+
 class SharedEpoch:
     """An epoch number held in shared memory, so that ``set_epoch`` in the main process reaches
     DataLoader workers that already run (``persistent_workers=True``), forked or spawned.
