@@ -293,6 +293,23 @@ def main(verbose: int, quiet: bool, debug: bool) -> None:
     configure_logging(verbose, quiet)
 
 
+def ray_option(does: str, default: str | None = None) -> Any:
+    """``--ray [ADDRESS]`` (``--ray`` alone: ``auto``), its value checked by ``ray_address``;
+    ``does``: what the command does on the cluster, the start of its help; ``default``: the
+    library's (``None``: on this machine)."""
+    return click.option(
+        "--ray",
+        "ray",
+        is_flag=False,
+        flag_value="auto",
+        default=default,
+        metavar="[ADDRESS]",
+        callback=lambda ctx, param, value: ray_address(value),
+        help=f"{does}: --ray HEAD:6379, or --ray alone for the cluster this node belongs to "
+        '(pip install "zjhvo[ray]").',
+    )
+
+
 def ray_address(value: str | None) -> str | None:
     """``--ray``'s value, refused when it is a path: ``--ray a.bag b.bag`` took the first
     argument for the address (the value is optional, so click cannot tell)."""

@@ -14,7 +14,7 @@ from .app import (
     echo_json,
     is_quiet,
     main,
-    ray_address,
+    ray_option,
     show_progress,
 )
 
@@ -56,16 +56,9 @@ from .app import (
     type=click.IntRange(min=1),
     help="Recordings converted in parallel processes.",
 )
-@click.option(
-    "--ray",
-    "ray",
-    is_flag=False,
-    flag_value="auto",
-    default=default_of(ConvertOptions, "ray"),
-    metavar="[ADDRESS]",
-    callback=lambda ctx, param, value: ray_address(value),
-    help="Convert on a Ray cluster, one task per source, into a ROOT every node sees: --ray "
-    'HEAD:6379, or --ray alone for the cluster this node belongs to (pip install "zjhvo[ray]").',
+@ray_option(
+    "Convert on a Ray cluster, one task per source, into a ROOT every node sees",
+    default_of(ConvertOptions, "ray"),
 )
 @click.option("--overwrite", is_flag=True, help="Replace sequences that exist already.")
 @click.option(

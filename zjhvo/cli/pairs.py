@@ -17,7 +17,7 @@ from .app import (
     is_quiet,
     main,
     parse_size,
-    ray_address,
+    ray_option,
     show_progress,
 )
 
@@ -174,18 +174,8 @@ def build_pairs_cmd(
     type=int,
     help="Seed of the random choice of --pairs.",
 )
-@click.option(
-    "--ray",
-    "ray",
-    is_flag=False,
-    flag_value="auto",
-    # render_flow()'s own default (see --png)
-    default=None,
-    metavar="[ADDRESS]",
-    callback=lambda ctx, param, value: ray_address(value),
-    help="Render on a Ray cluster, a part file per task beside the output (read as one): "
-    '--ray HEAD:6379, or --ray alone for the cluster this node belongs to (pip install "zjhvo[ray]").',
-)
+# render_flow()'s own default, None (see --png)
+@ray_option("Render on a Ray cluster, a part file per task beside the output (read as one)")
 @click.option(
     "--yes", "-y", is_flag=True, help="Write even when the output is larger than --max-size."
 )
