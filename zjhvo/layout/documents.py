@@ -371,8 +371,8 @@ class Recovery(_JsonView):
             v = getattr(self, key)
             if key == "parts" and v is not None:
                 out[key] = {k: r.to_dict() for k, r in v.items()}
-            elif v is not None or key in ("truncated",) and self.complete is not None:
-                out[key] = _thaw(v)
+            elif v is not None or (key == "truncated" and self.complete is not None):
+                out[key] = _thaw(v)  # a reader's recovery says "truncated": null when none was
         out.update(_thaw(self.extra))
         return out
 
