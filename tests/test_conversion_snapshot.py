@@ -1,19 +1,23 @@
 """Conversion, pairs and evaluation write what they wrote before: a root converted from one
 source of each kind, its pairs and an evaluation report are compared, document by document and
-table by table, with ``tests/data/conversion_snapshot.json`` (see ``conversion_snapshot``).
+table by table, with ``tests/data/conversion_snapshot.json`` (see ``conversion_snapshot``), as
+the same results: integers, strings, bytes, keys and their order exact, computed floats within
+the tolerance of their kind, so that the test passes on any CPU and fails on any real change.
 A change of the output that is meant is recorded by ``ZJHVO_UPDATE_SNAPSHOT=1 pytest
 tests/test_conversion_snapshot.py`` and reviewed as a diff of that file."""
 
 from __future__ import annotations
 
+import copy
 import json
 import os
+import re
 from pathlib import Path
 
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
-from conversion_snapshot import snapshot, write_sources
+from conversion_snapshot import differences, snapshot, write_sources
 
 from zjhvo.conversion.convert import ConvertOptions, convert
 from zjhvo.evaluation.options import EvalOptions
@@ -22,6 +26,11 @@ from zjhvo.inspection import inspect, write_profile
 from zjhvo.pairs import build_pairs
 
 SNAPSHOT = Path(__file__).parent / "data" / "conversion_snapshot.json"
+
+
+def kept_files(base: Path) -> dict[str, Path]:
+    """The other files the snapshot keeps: the drifted ground truth the evaluation scored."""
+    return {"pred.tum": base / "pred.tum"}
 
 
 def _drifted_tum(seq: Path, out: Path) -> Path:
@@ -73,13 +82,65 @@ def converted(tmp_path_factory) -> tuple[Path, dict]:
 
 def test_conversion_pairs_and_eval_write_what_they_wrote_before(converted):
     base, report = converted
-    got = json.loads(json.dumps(snapshot(base / "root", base, report)))
+    got = json.loads(json.dumps(snapshot(base / "root", base, report, kept_files(base))))
     if os.environ.get("ZJHVO_UPDATE_SNAPSHOT") == "1":
-        SNAPSHOT.write_text(json.dumps(got, indent=1, sort_keys=True) + "\n")
+        SNAPSHOT.write_text(json.dumps(got, indent=1) + "\n")
     want = json.loads(SNAPSHOT.read_text())
-    assert sorted(got) == sorted(want)
-    for key in want:
-        if isinstance(want[key], dict) and isinstance(got[key], dict):
-            for part in sorted(set(want[key]) | set(got[key])):
-                assert got[key].get(part) == want[key].get(part), (key, part)
-        assert got[key] == want[key], key
+    diff = differences(got, want)
+    assert not diff, "\n".join(diff[:40])
+
+
+def _values(snap: dict, seq: str, table: str, column: str) -> list:
+    return snap[seq][table]["columns"][column]["values"]
+
+
+def test_the_comparison_takes_the_last_bits_and_nothing_more():
+    """The stored snapshot against copies of itself: a float one or two ulps away (what another
+    CPU does) is the same; a pose off by 1e-6 m, a yaw off by 1e-9 rad, a metric off by 1e-7 of
+    itself, a dropped row, a number in a text, a key order or a digest are not."""
+    want = json.loads(SNAPSHOT.read_text())
+    seq = "oxford_2019-01-11-12-26-55"  # positions in a map frame of millions of metres
+
+    def changed(edit) -> list[str]:
+        got = copy.deepcopy(want)
+        edit(got)
+        return differences(got, want)
+
+    def nudge(values: list, ulps: int) -> None:
+        for k, v in enumerate(values):
+            values[k] = float(np.nextafter(v, np.inf) if ulps == 1 else v + ulps * np.spacing(v))
+
+    assert differences(want, want) == []
+    assert changed(lambda s: nudge(_values(s, seq, "frames.parquet", "x"), 1)) == []
+    assert changed(lambda s: nudge(_values(s, seq, "frames.parquet", "yaw"), 2)) == []
+    assert changed(lambda s: nudge(_values(s, seq, "pairs.parquet", "dist_m"), 1)) == []
+    assert max(abs(v) for v in _values(want, seq, "poses.parquet", "x")) > 1e5
+
+    def moved(s):
+        _values(s, seq, "poses.parquet", "x")[3] += 1e-6
+
+    def turned(s):
+        _values(s, "rec_ros1", "frames.parquet", "yaw")[5] += 1e-9
+
+    def metric(s):
+        s["eval"]["sequences"]["Floor_01_traj_2"]["ate_se3_m"] *= 1 + 1e-7
+
+    def dropped(s):
+        del _values(s, seq, "frames.parquet", "x")[-1]
+
+    def calib(s):
+        lines = s["kitti_05"]["calibration.yaml"]
+        k = next(n for n, line in enumerate(lines) if re.search(r"\d\.\d{6}", line))
+        lines[k] = re.sub(r"(\d\.\d{5})(\d)", lambda m: m[1] + str((int(m[2]) + 1) % 10), lines[k])
+
+    def reordered(s):
+        doc = s["rec_ros1"]["sequence.json"]
+        first = next(iter(doc))
+        doc[first] = doc.pop(first)
+
+    def image(s):
+        e = s["rec_ros1"]["images.h5"]["cam_left/bytes"]
+        e["sha256"] = "0" + e["sha256"][1:]
+
+    for edit in (moved, turned, metric, dropped, calib, reordered, image):
+        assert changed(edit), edit.__name__

@@ -44,6 +44,7 @@ EJ = f"{E} tests/test_eval_journeys.py"
 CONV = "tests/test_exact.py tests/test_convert.py tests/test_bad_input.py"
 PUB = "tests/test_published.py"
 VIEW = "tests/test_view.py"
+SNAP = "tests/test_conversion_snapshot.py"
 MUTANTS = [
     # the list of issue 10
     Mutant(
@@ -997,6 +998,37 @@ MUTANTS = [
         '    order = np.argsort(-yaw_abs, kind="stable")',
         "    order = np.arange(yaw_abs.size)",
         "tests/test_pictures.py",
+    ),
+    # issue 30: the snapshot compares computed floats within tolerances; it still sees each of
+    # these (tests/test_conversion_snapshot.py alone)
+    Mutant(
+        "snapshot: a pose off by 1e-6 m",
+        "zjhvo/conversion/convert.py",
+        '        "t_ns": t_frames,\n        **cols,\n',
+        '        "t_ns": t_frames,\n        **cols,\n        "x": cols["x"] + 1e-6,\n',
+        SNAP,
+    ),
+    Mutant(
+        "snapshot: a published tree's last frame dropped",
+        "zjhvo/sources/published.py",
+        "        for im in heapq.merge(*self.lists.values(), key=lambda r: r.stamp_ns):",
+        "        for im in heapq.merge(*(v[:-1] for v in self.lists.values()), key=lambda r: r.stamp_ns):",
+        SNAP,
+    ),
+    Mutant(
+        "snapshot: sequence.json's keys in another order",
+        "zjhvo/layout/documents.py",
+        '            "topics": self.topics.to_dict(),\n            "stamp": self.stamp,\n',
+        '            "stamp": self.stamp,\n            "topics": self.topics.to_dict(),\n',
+        SNAP,
+    ),
+    Mutant(
+        "snapshot: one image byte changed",
+        "zjhvo/layout/images.py",
+        '            data = np.frombuffer(b"".join(parts), np.uint8)\n',
+        '            data = np.frombuffer(b"".join(parts), np.uint8).copy()\n'
+        "            data[data.size // 2 : data.size // 2 + 1] ^= 1\n",
+        SNAP,
     ),
 ]
 
