@@ -22,7 +22,7 @@ import pyarrow.parquet as pq
 
 from ..errors import PairsError
 from .files import create_temporary
-from .tables import arrow_schema, column_numpy
+from .tables import arrow_schema, column_numpy, numpy_dtype
 
 META_KEY = b"zjhvo"
 KIND_NAMES = ("standard", "high")
@@ -118,7 +118,7 @@ class PairsWriter:
                     )
                 )
             else:
-                arrays.append(pa.array(np.asarray(c[f.name], f.type.to_pandas_dtype())))
+                arrays.append(pa.array(np.asarray(c[f.name], numpy_dtype(f.type))))
         self._writer.write_table(pa.Table.from_arrays(arrays, schema=self.schema))
 
     def drain(self) -> None:

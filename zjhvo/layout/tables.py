@@ -100,6 +100,13 @@ def read_columns(
     return {n: column_numpy(t.column(n)) for n in t.column_names}
 
 
+def numpy_dtype(t: pa.DataType) -> np.dtype:
+    """The numpy dtype of a fixed-width Arrow type, without pandas: ``DataType.to_pandas_dtype``
+    imports pandas (no dependency of zjhvo), and fails where it is not installed, in pyarrow 20
+    and earlier."""
+    return pa.array([], type=t).to_numpy(zero_copy_only=False).dtype
+
+
 def column_numpy(col: pa.ChunkedArray) -> np.ndarray:
     """A column as numpy. Fixed-width numbers and bools without nulls are read from the Arrow
     buffers directly: pyarrow's ``to_numpy`` imports pandas (about a second at start-up)."""
@@ -107,7 +114,7 @@ def column_numpy(col: pa.ChunkedArray) -> np.ndarray:
     for a in col.chunks:
         t = a.type
         if a.null_count == 0 and (pa.types.is_integer(t) or pa.types.is_floating(t)):
-            dt = np.dtype(t.to_pandas_dtype())
+            dt = numpy_dtype(t)
             buf = a.buffers()[1]
             parts.append(np.frombuffer(buf, dt, count=len(a), offset=a.offset * dt.itemsize))
         elif a.null_count == 0 and pa.types.is_boolean(t):
