@@ -6,8 +6,10 @@ The recordings are another rig's raw 640x400 RGB images, which conversion encode
 is CPU-bound, as NCLT's and Oxford's undistortion and re-encoding are). Each node is pinned to
 one core (``taskset``; OpenCV's encoder would otherwise use every core of this one machine and
 hide the second node), and ``--jobs 1`` runs on one core too. The cluster is
-``tests/raycluster.RayCluster``: nodes inside a network namespace that holds only 127.0.0.1;
-every command runs there too. Needs the ``ray`` extra and a machine of two cores or more.
+``tests/raycluster.RayCluster``: nodes inside a network namespace that holds only 127.0.0.1,
+with a HOME, an auth mode and a token of their own (so it comes up where an earlier Ray left
+``~/.ray/auth_token``, and never reads it); every command runs there too. Needs the ``ray``
+extra and a machine of two cores or more.
 
     python benchmarks/bench_ray.py [--seconds 180] [--workdir /tmp/zjhvo-bench-ray]
 """

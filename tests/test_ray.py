@@ -1,20 +1,28 @@
 """Conversion on a real Ray cluster and a root as Ray Datasets.
 
-One cluster for the module (``raycluster.RayCluster``: a head and a worker node of one CPU
-each, inside a network namespace that holds only 127.0.0.1; its tests run on one xdist worker).
+One cluster for the module (``raycluster.RayCluster``: nodes of one CPU each, inside a network
+namespace that holds only 127.0.0.1; its tests run on one xdist worker), started from a HOME
+where an earlier Ray left ``~/.ray/auth_token``: a head node alone, and a worker node joins it
+for the one check that needs two nodes (stopping one midway), which runs last. The Ray Data
+and ``render-flow`` checks share one driver (one job: its worker processes start once).
 Checked against independent computations: the root converted with ``--ray`` equals, table by
 table and document by document, the root ``--jobs`` writes on one machine; a worker node
 stopped midway leaves a root that validates, and the same command finishes it; the frames and
 pairs a Ray Dataset gives are the bytes and poses ``Root`` reads and the pairs ``PairDataset``
-draws.
+draws. A driver without the cluster's token is told which token it lacks, and a ``--ray local``
+cluster (in a namespace of its own, under ``strace``) connects to nothing but 127.0.0.1.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import os
 import re
+import shutil
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -33,10 +41,21 @@ WHY_NOT = can_run()
 
 
 @pytest.fixture(scope="module")
-def cluster():
+def ray_was_here(tmp_path_factory) -> Path:
+    """A HOME where an earlier ``ray.init`` left its token (``~/.ray/auth_token``): with it,
+    ``ray start --head`` turns token authentication on by itself."""
+    home = tmp_path_factory.mktemp("home")
+    (home / ".ray").mkdir(mode=0o700)
+    (home / ".ray" / "auth_token").write_text("f" * 64)
+    return home
+
+
+@pytest.fixture(scope="module")
+def cluster(ray_was_here):
+    """A head node (one CPU), started from the HOME ``ray_was_here``."""
     if WHY_NOT:
         pytest.skip(WHY_NOT)
-    with RayCluster(workers=1) as c:
+    with RayCluster(workers=0, environ={**os.environ, "HOME": str(ray_was_here)}) as c:
         yield c
 
 
@@ -119,49 +138,47 @@ def _published(root: Path) -> list[str]:
         return []
 
 
-def test_a_node_stopped_midway_leaves_a_root_that_validates_and_a_rerun_finishes(
-    cluster, recordings, tmp_path
-):
-    base, recs = recordings
-    big = [
-        synthesize(
-            tmp_path / f"big{k}.bag",
-            "ros1",
-            RigOptions(duration_s=12.0, width=320, height=200, seed=k),
-        ).path
-        for k in range(4)
-    ]
-    root = tmp_path / "root"
-    proc = cluster.popen(
-        [sys.executable, "-m", "zjhvo", "convert", *map(str, big), "-o", str(root)]
-        + ["--no-progress", "--ray", cluster.address]
-    )
-    deadline = time.monotonic() + 240
-    while not _published(root) and proc.poll() is None and time.monotonic() < deadline:
-        time.sleep(0.05)  # polling the manifest: the first sequence published
-    assert _published(root), proc.communicate()[1][-3000:]
-    cluster.stop_node(1)
+DRIVER = """
+import contextlib, io, json, sys, traceback
+out = {}
+for name, code, args in json.loads(sys.argv[1]):  # one after another, in this one job
+    sys.argv, said = [name, *args], io.StringIO()
     try:
-        _, err = proc.communicate(timeout=300)
-        assert proc.returncode in (0, 1), err[-3000:]
-        assert validate(root) == []  # what was published is whole; drafts are not sequences
-        cluster.add_worker()
-        rerun = cluster.run(
-            [sys.executable, "-m", "zjhvo", "convert", *map(str, big), "-o", str(root)]
-            + ["--no-progress", "--ray", cluster.address]
-        )
-        assert rerun.returncode == 0, rerun.stderr[-3000:]
-    finally:
-        if cluster.alive() < 2:
-            cluster.add_worker()
-    assert sorted(_published(root)) == sorted(p.stem for p in big)
-    assert not list(root.glob(".tmp-*")) and validate(root) == []
-    ref = tmp_path / "ref"
-    convert(big, ref, ConvertOptions(progress=False))
-    a, b = snapshot(root, tmp_path), snapshot(ref, tmp_path)
-    for key in a:
-        if key != "manifest":
-            assert a[key] == b[key], key
+        with contextlib.redirect_stdout(said):
+            exec(compile(code, name, "exec"), {"__name__": "__main__"})
+        out[name] = {"stdout": said.getvalue()}
+    except BaseException:
+        out[name] = {"stdout": said.getvalue(), "error": traceback.format_exc()}
+print(json.dumps(out))
+"""
+
+
+@pytest.fixture(scope="module")
+def one_driver(cluster, jobs_root, tmp_path_factory) -> dict[str, dict[str, str]]:
+    """The drivers of the Ray Data and ``render-flow`` checks below run as one, each its
+    script as it is, in this order: one job, whose worker processes serve every part (a driver
+    each would start a job and its workers each time). ``{part: {"stdout": what it printed,
+    "error": its traceback, if it failed}}``; ``["render"]["output"]``: its export."""
+    out = tmp_path_factory.mktemp("render") / "on_ray" / "flow.h5"
+    parts = [
+        ("readme", _readme_snippet(cluster, jobs_root), []),  # first: it calls ray.init
+        ("frames", FRAMES, [str(jobs_root)]),
+        ("pairs0", PAIRS, [str(jobs_root), "0"]),
+        ("pairs5", PAIRS, [str(jobs_root), "5"]),
+        ("render", RENDER, [str(jobs_root), str(out), cluster.address]),
+    ]
+    run = cluster.python(DRIVER, json.dumps(parts))
+    assert run.returncode == 0, run.stderr[-3000:]
+    got = json.loads(run.stdout.strip().splitlines()[-1])
+    got["render"]["output"] = str(out)
+    return got
+
+
+def _printed(one_driver: dict[str, dict[str, str]], part: str) -> str:
+    """The last line part ``part`` of ``one_driver`` printed (it failed: its traceback)."""
+    got = one_driver[part]
+    assert "error" not in got, got["error"][-3000:]
+    return got["stdout"].strip().splitlines()[-1]
 
 
 FRAMES = """
@@ -181,13 +198,11 @@ print(json.dumps({"rows": out}))
 """
 
 
-def test_read_frames_gives_what_root_reads(cluster, jobs_root):
+def test_read_frames_gives_what_root_reads(one_driver, jobs_root):
     from zjhvo import Root
 
     root = jobs_root
-    run = cluster.python(FRAMES, str(root))
-    assert run.returncode == 0, run.stderr[-3000:]
-    got = json.loads(run.stdout.strip().splitlines()[-1])["rows"]
+    got = json.loads(_printed(one_driver, "frames"))["rows"]
     r = Root(root)
     want = {}
     for name in r.names:
@@ -220,14 +235,12 @@ print(json.dumps([
 
 
 @pytest.mark.parametrize("epoch", [0, 5])
-def test_read_pairs_draws_what_pair_dataset_draws(cluster, jobs_root, epoch):
+def test_read_pairs_draws_what_pair_dataset_draws(one_driver, jobs_root, epoch):
     from zjhvo import PairDataset, Root
     from zjhvo.geometry import pose3_of, relative_pose
 
     root = jobs_root
-    run = cluster.python(PAIRS, str(root), str(epoch))
-    assert run.returncode == 0, run.stderr[-3000:]
-    rows = json.loads(run.stdout.strip().splitlines()[-1])
+    rows = json.loads(_printed(one_driver, f"pairs{epoch}"))
     ds = PairDataset(
         root, split=None, cameras="cam_front_left", size=None, seed=3, reverse_prob=0.3
     )
@@ -264,8 +277,9 @@ def test_ray_options_are_checked_before_any_work(tmp_path, recordings, monkeypat
     assert not (tmp_path / "o").exists()
 
 
-def test_the_readme_training_snippet_runs_on_the_cluster(cluster, jobs_root):
-    root = jobs_root
+def _readme_snippet(cluster: RayCluster, root: Path) -> str:
+    """The README's training snippet, on ``cluster`` and ``root``, printing its last batch's
+    shapes."""
     readme = (Path(__file__).parent.parent / "README.md").read_text()
     part = readme[readme.index("## On a cluster: Ray") :]
     code = part[part.index("```python\n") + 10 :]
@@ -277,9 +291,11 @@ def test_the_readme_training_snippet_runs_on_the_cluster(cluster, jobs_root):
         .replace("range(10)", "range(2)")
     )
     code += "\nprint('shapes', tuple(batch['image_i_cam_front_left'].shape), tuple(batch['pose3'].shape))\n"
-    run = cluster.python(code)
-    assert run.returncode == 0, run.stderr[-3000:]
-    shapes = run.stdout.strip().splitlines()[-1]
+    return code
+
+
+def test_the_readme_training_snippet_runs_on_the_cluster(one_driver):
+    shapes = _printed(one_driver, "readme")
     assert re.fullmatch(r"shapes \(\d+, 64, 96, 3\) \(\d+, 3\)", shapes), shapes
 
 
@@ -291,7 +307,9 @@ print(json.dumps({k: res[k] for k in ("pairs", "parts", "bytes")}))
 """
 
 
-def test_render_flow_on_the_cluster_reads_as_the_one_machine_export(cluster, jobs_root, tmp_path):
+def test_render_flow_on_the_cluster_reads_as_the_one_machine_export(
+    one_driver, jobs_root, tmp_path
+):
     import h5py
 
     from zjhvo.errors import LayoutError
@@ -299,10 +317,8 @@ def test_render_flow_on_the_cluster_reads_as_the_one_machine_export(cluster, job
 
     one = tmp_path / "one.h5"
     render_flow(jobs_root, one, progress=False)
-    out = tmp_path / "on_ray" / "flow.h5"
-    run = cluster.python(RENDER, str(jobs_root), str(out), cluster.address)
-    assert run.returncode == 0, run.stderr[-3000:]
-    res = json.loads(run.stdout.strip().splitlines()[-1])
+    out = Path(one_driver["render"]["output"])
+    res = json.loads(_printed(one_driver, "render"))
     assert res["parts"] == -(-res["pairs"] // 7) > 1
     with open_flow_export(one) as a, open_flow_export(out) as b:
         assert len(a) == len(b) == res["pairs"]
@@ -322,3 +338,166 @@ def test_render_flow_on_the_cluster_reads_as_the_one_machine_export(cluster, job
     assert not list(out.parent.glob(".flow.h5.parts-*"))
     with open_flow_export(out) as c, open_flow_export(one) as a:
         assert np.array_equal(c.flow[:], a.flow[:], equal_nan=True)
+
+
+def test_a_cluster_starts_where_ray_left_a_token_and_a_driver_without_its_token_is_told(
+    cluster, ray_was_here, recordings, tmp_path
+):
+    """The cluster came up although the HOME it was started from holds another token (an
+    earlier Ray's; before the cluster had an auth mode and token of its own, ``ray start
+    --head`` took that one and no driver could join: "did not reach 1 nodes"); a driver
+    without the cluster's token is told which token it lacks, before any work."""
+    planted = ray_was_here / ".ray" / "auth_token"
+    assert planted.read_text() == "f" * 64  # still there, untouched
+    assert cluster.env["HOME"] != str(ray_was_here)
+    assert cluster.token.read_text() != planted.read_text()
+    _, recs = recordings
+    once = {"RAY_NUM_REDIS_GET_RETRIES": "1"}  # Ray tries a refused driver 20 times, 1 s apart
+    cases = {
+        # no auth mode: Ray sends no token to an address it is given
+        "unset": (
+            {"RAY_AUTH_MODE": None, "RAY_AUTH_TOKEN_PATH": None, **once},
+            "it wants a token, and this driver sent none (RAY_AUTH_MODE is 'disabled'",
+        ),
+        "missing": (
+            {"RAY_AUTH_TOKEN_PATH": str(tmp_path / "no_token")},
+            f"there is no token file {tmp_path / 'no_token'}",
+        ),
+        "wrong": (
+            {"RAY_AUTH_TOKEN_PATH": str(planted), **once},
+            f"it refused the token read from {planted} (RAY_AUTH_TOKEN_PATH)",
+        ),
+    }
+    for name, (env, said) in cases.items():
+        out = tmp_path / name
+        run = cluster.run(
+            [sys.executable, "-m", "zjhvo", "convert", str(recs[0]), "-o", str(out)]
+            + ["--no-progress", "--ray", cluster.address],
+            env=env,
+        )
+        assert run.returncode == 2 and said in run.stderr, (name, run.stderr[-3000:])
+        assert "RAY_AUTH_MODE=token" in run.stderr and not out.exists(), name
+
+
+LOCAL = """
+import json, os, sys, time
+from pathlib import Path
+from zjhvo.cluster import session
+
+with session("local") as ray:
+    import ray._private.worker as w
+
+    log = Path(w._global_node.get_session_dir_path()) / "logs" / "dashboard.log"
+    deadline = time.monotonic() + 120
+    while not (log.exists() and "Usage reporting is" in log.read_text()):
+        # its usage-stats module says this right after it has looked for the cloud it runs in
+        if time.monotonic() > deadline:
+            sys.exit(f"the dashboard never said whether it reports usage: {log}")
+        time.sleep(0.05)
+    home = ray.get(ray.remote(lambda: os.environ["HOME"]).remote())
+print(json.dumps({"worker_home": home, "home": os.environ["HOME"]}))
+"""
+
+
+def _strace_why_not() -> tuple[list[str], str | None]:
+    """The ``strace`` command that sees every ``connect`` of a process and all it starts,
+    or why there is none here."""
+    if shutil.which("strace") is None:
+        return [], "strace is not on PATH (apt-get install strace)"
+    for cmd in (["strace", "-f", "--seccomp-bpf"], ["strace", "-f"]):
+        probe = subprocess.run(
+            [*cmd, "-e", "trace=connect", "-o", "/dev/null", "true"], capture_output=True
+        )
+        if probe.returncode == 0:
+            return cmd, None
+    return [], f"strace cannot trace here: {probe.stderr.decode(errors='replace').strip()}"
+
+
+LOOPBACK = re.compile(r'inet_addr\("127\.0\.0\.1"\)|"::1"|"::ffff:127\.0\.0\.1"')
+
+
+def test_a_local_cluster_connects_to_nothing_but_this_machine(tmp_path):
+    """``--ray local`` (``session("local")``) in a namespace of its own, every process it
+    starts traced: no ``connect`` leaves 127.0.0.1. Without the cluster's own HOME (its
+    ``ray_bootstrap_config.yaml``), Ray's dashboard asks 169.254.169.254:80 (Azure, AWS) and
+    the DNS server (``metadata.google.internal``) which cloud it runs in; the trace shows the
+    dashboard was traced up to that point. The user's HOME is left as it was: no token."""
+    if WHY_NOT:
+        pytest.skip(WHY_NOT)
+    strace, why = _strace_why_not()
+    if why:
+        pytest.skip(why)
+    home = tmp_path / "home"
+    home.mkdir()
+    trace, script = tmp_path / "connect.trace", tmp_path / "local.py"
+    script.write_text(LOCAL)
+    ray_tmp = tempfile.mkdtemp(prefix="zr", dir="/tmp")  # short: Ray's socket paths
+    env = {**os.environ, "HOME": str(home), "RAY_TMPDIR": ray_tmp}
+    for k in ("RAY_ADDRESS", "RAY_AUTH_MODE", "RAY_AUTH_TOKEN", "RAY_AUTH_TOKEN_PATH"):
+        env.pop(k, None)
+    try:
+        run = subprocess.run(
+            ["unshare", "--net", "--fork", "sh", "-c", 'ip link set lo up && exec "$@"', "sh"]
+            + [*strace, "-e", "trace=connect,execve", "-s", "200", "-o", str(trace)]
+            + [sys.executable, str(script)],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+    finally:
+        shutil.rmtree(ray_tmp, ignore_errors=True)
+    assert run.returncode == 0, run.stderr[-3000:]
+    seen = json.loads(run.stdout.strip().splitlines()[-1])
+    assert seen["home"] == str(home) and seen["worker_home"] != str(home)
+    lines = trace.read_text(errors="replace").splitlines()
+    assert any("ray/dashboard/dashboard.py" in x and "execve(" in x for x in lines)
+    inet = [x for x in lines if "connect(" in x and "sa_family=AF_INET" in x]
+    assert any(LOOPBACK.search(x) for x in inet), "no connect traced at all"
+    away = [x for x in inet if not LOOPBACK.search(x)]
+    assert away == [], away[:5]
+    assert list(home.iterdir()) == []  # no ~/.ray/auth_token written for the user
+
+
+def test_a_node_stopped_midway_leaves_a_root_that_validates_and_a_rerun_finishes(cluster, tmp_path):
+    cluster.ensure_workers(1, wait=False)  # the second node starts while the recordings are made
+    big = [
+        synthesize(
+            tmp_path / f"big{k}.bag",
+            "ros1",
+            RigOptions(duration_s=12.0, width=320, height=200, seed=k),
+        ).path
+        for k in range(4)
+    ]
+    root = tmp_path / "root"
+    cluster.wait_for_nodes()
+    proc = cluster.popen(
+        [sys.executable, "-m", "zjhvo", "convert", *map(str, big), "-o", str(root)]
+        + ["--no-progress", "--ray", cluster.address]
+    )
+    deadline = time.monotonic() + 240
+    while not _published(root) and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)  # polling the manifest: the first sequence published
+    assert _published(root), proc.communicate()[1][-3000:]
+    cluster.stop_node(max(k for k, n in enumerate(cluster.nodes) if k and n.poll() is None))
+    try:
+        _, err = proc.communicate(timeout=300)
+        assert proc.returncode in (0, 1), err[-3000:]
+        assert validate(root) == []  # what was published is whole; drafts are not sequences
+        cluster.add_worker()
+        rerun = cluster.run(
+            [sys.executable, "-m", "zjhvo", "convert", *map(str, big), "-o", str(root)]
+            + ["--no-progress", "--ray", cluster.address]
+        )
+        assert rerun.returncode == 0, rerun.stderr[-3000:]
+    finally:
+        if cluster.alive() < 2:
+            cluster.add_worker()
+    assert sorted(_published(root)) == sorted(p.stem for p in big)
+    assert not list(root.glob(".tmp-*")) and validate(root) == []
+    ref = tmp_path / "ref"
+    convert(big, ref, ConvertOptions(progress=False))
+    a, b = snapshot(root, tmp_path), snapshot(ref, tmp_path)
+    for key in a:
+        if key != "manifest":
+            assert a[key] == b[key], key
