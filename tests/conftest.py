@@ -33,13 +33,45 @@ def _zjhvo_logger_as_it_was():
     logger.handlers[:] = handlers
 
 
-@pytest.hookimpl(optionalhook=True)  # only when pytest-xdist runs (-n)
-def pytest_xdist_make_scheduler(config, log):
-    """Tests marked ``xdist_group`` run on one worker (the Ray tests share one cluster); the
-    others are spread one by one, as ``-n auto`` spreads them."""
-    from xdist.scheduler import LoadGroupScheduling
+# Under xdist (``-n``), each module's tests run on one worker (``--dist loadgroup`` in
+# pyproject's addopts, and every test without an ``xdist_group`` given its module's in
+# ``pytest_collection_modifyitems``), so that a module's shared inputs (its ``scope="module"``
+# fixtures: converted roots, crafted cases measured in forked children, the Ray cluster) are
+# built once, not once per worker; tests marked ``xdist_group`` keep their group.
 
-    return LoadGroupScheduling(config, log)
+
+# Units that take longest, handed out first (the longest-first rule: the last unit to start is
+# a short one, so no worker waits alone on a long one at the end); measured with
+# ``--durations=0``, look again when the suite grows.
+LONGEST_FIRST = (
+    "ray",
+    "test_crash_safety",
+    "test_pictures",
+    "test_untrusted_recordings",
+    "test_eval_reference",
+    "test_flow",
+    "test_sources",
+    "test_untrusted_trees",
+)
+
+
+def pytest_collection_modifyitems(config, items):
+    """On an xdist worker: every test without an ``xdist_group`` gets its module's, and the
+    groups in ``LONGEST_FIRST`` go first (every worker sorts the same way, as xdist requires)."""
+    if not hasattr(config, "workerinput"):
+        return
+
+    def group(item) -> str:
+        mark = item.get_closest_marker("xdist_group")
+        if mark is None:
+            name = item.path.stem
+            item.add_marker(pytest.mark.xdist_group(name))
+            return name
+        return str(mark.args[0] if mark.args else mark.kwargs.get("name"))
+
+    rank = {g: k for k, g in enumerate(LONGEST_FIRST)}
+    keyed = [(rank.get(group(it), len(rank)), n, it) for n, it in enumerate(items)]
+    items[:] = [it for _, _, it in sorted(keyed, key=lambda x: x[:2])]
 
 
 def recording_path(base: Path, fmt: str, stem: str = "rec") -> Path:
