@@ -34,6 +34,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import cv2
 import h5py
 import numpy as np
 import pyarrow as pa
@@ -161,17 +162,49 @@ def _attr(v: Any) -> Any:
     return v
 
 
+def _fingerprint(data: bytes) -> dict[str, Any]:
+    """An image as comparable pixels: its decoded shape and the mean of each channel over a
+    2 x 2 grid of cells (a byte changed in its coded data moves them by many grey levels;
+    another OpenCV's encoder or decoder, by a fraction of one)."""
+    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        return {"decodes": False, "bytes": len(data)}
+    img = img.reshape(img.shape[0], img.shape[1], -1).astype(np.float64)
+    rows = np.array_split(np.arange(img.shape[0]), 2)
+    cols = np.array_split(np.arange(img.shape[1]), 2)
+    cells = [
+        [round(float(v), 3) for v in img[r][:, c].mean(axis=(0, 1))] for r in rows for c in cols
+    ]
+    return {"shape": list(img.shape), "cells": cells}
+
+
+def _images(g: h5py.Group) -> dict[str, Any]:
+    """A camera's images (``bytes`` cut at ``offsets``), each as ``_fingerprint``; whether the
+    offsets start at 0, never decrease and end at the bytes' end. The bytes themselves are
+    OpenCV's encoder's (the synthesised sources', or zjhvo's where it re-encodes), which differ
+    between OpenCV versions as a computed float does between CPUs; that the stored bytes are
+    the source's own is tested where the source's bytes are known (test_published, test_convert)."""
+    data, off = g["bytes"][()], g["offsets"][()]
+    whole = bool(off.size and off[0] == 0 and np.all(np.diff(off) >= 0) and off[-1] == data.size)
+    images = [_fingerprint(data[a:b].tobytes()) for a, b in zip(off[:-1], off[1:], strict=True)]
+    return {"offsets_whole": whole, "images": images if whole else []}
+
+
 def h5_entry(path: Path) -> dict[str, Any]:
     """Every group's and dataset's attributes, and each dataset's dtype, shape and values: a
-    digest for bytes and integers (the images, their offsets and stamps: exact), the values of a
-    float dataset."""
+    digest for integers (stamps: exact), the values of a float dataset, and a camera's images as
+    ``_images`` (its ``bytes`` and ``offsets`` by their dtype and rank)."""
     out: dict[str, Any] = {}
     with h5py.File(path, "r") as h:
         out["/"] = {k: _attr(h.attrs[k]) for k in sorted(h.attrs)}
 
         def visit(name: str, obj: Any) -> None:
             entry: dict[str, Any] = {"attrs": {k: _attr(obj.attrs[k]) for k in sorted(obj.attrs)}}
-            if isinstance(obj, h5py.Dataset):
+            if isinstance(obj, h5py.Group) and "bytes" in obj and "offsets" in obj:
+                entry.update(_images(obj))
+            elif isinstance(obj, h5py.Dataset) and name.rsplit("/", 1)[-1] in ("bytes", "offsets"):
+                entry.update(dtype=str(obj.dtype), rank=len(obj.shape))
+            elif isinstance(obj, h5py.Dataset):
                 data = obj[()]
                 entry.update(dtype=str(obj.dtype), shape=list(obj.shape))
                 if obj.dtype.kind == "f":
@@ -206,6 +239,20 @@ def _source_digest(source: dict[str, Any]) -> str:
     return hashlib.sha256(lines.encode()).hexdigest()
 
 
+def _recovery_sizes(doc: dict[str, Any], top: Path) -> None:
+    """A cut recording's sizes (of bytes an encoder wrote) as whether they add up: the file's
+    size, the bytes lost after the cut chunk's start, and the warning that names them."""
+    rec = doc.get("recovery") or {}
+    size, cut = rec.get("file_size"), rec.get("truncated") or {}
+    if size is None or not top.is_file():
+        return
+    rec["file_size"] = "its size" if size == top.stat().st_size else size
+    lost = cut.get("bytes_lost")
+    if lost is not None and lost == size - cut.get("at_byte", -1):
+        cut["bytes_lost"] = "its size less at_byte"
+        doc["warnings"] = [w.replace(f"lost {lost} bytes", "lost N bytes") for w in doc["warnings"]]
+
+
 def sequence_doc(path: Path, base: Path) -> dict[str, Any]:
     """``sequence.json`` without the writer's version and the sources' modification times; the
     source's digest (of files that hold computed floats) as whether it is its files' digest."""
@@ -217,6 +264,19 @@ def sequence_doc(path: Path, base: Path) -> dict[str, Any]:
     if "sha256" in source:
         ok = source["sha256"] == _source_digest(source)
         source["sha256"] = "the digest of its files" if ok else source["sha256"]
+    # the sizes of files an encoder wrote (the synthesised sources), as whether they are so
+    top = Path(source["path"])
+    for f in source.get("files", []):
+        p = top if top.is_file() else top / f["path"]
+        if "size" in f:
+            f["size"] = "its size" if p.is_file() and p.stat().st_size == f["size"] else f["size"]
+    _recovery_sizes(doc, top)
+    if "size" in source:
+        total = sum(
+            (top if top.is_file() else top / f["path"]).stat().st_size
+            for f in source.get("files", [])
+        )
+        source["size"] = "its files' size" if total == source["size"] else source["size"]
     return _rebased(doc, base)
 
 
@@ -311,6 +371,7 @@ class Tol:
 # names it) gives its tolerance. One ulp of a float64 is 2.2e-16 of it; a float32 column stores
 # a float64 result rounded, and a last-bit change upstream may round it one float32 ulp away.
 TOLERANCES: tuple[tuple[str, Tol], ...] = (
+    ("/cells/", Tol(0.0, 1.0, "an image cell's mean grey level: another OpenCV's codec")),
     ("eval/", Tol(1e-9, 1e-12, "metrics: sums and SVDs over every pose")),
     ("pred.tum", Tol(0.0, 1.01e-6, "written by the test with 6 decimals")),
     (" (float)/", Tol(2.4e-7, 1e-9, "float32: one float32 ulp")),

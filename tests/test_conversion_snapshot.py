@@ -96,8 +96,9 @@ def _values(snap: dict, seq: str, table: str, column: str) -> list:
 
 def test_the_comparison_takes_the_last_bits_and_nothing_more():
     """The stored snapshot against copies of itself: a float one or two ulps away (what another
-    CPU does) is the same; a pose off by 1e-6 m, a yaw off by 1e-9 rad, a metric off by 1e-7 of
-    itself, a dropped row, a number in a text, a key order or a digest are not."""
+    CPU does) is the same, and so is an image cell 0.5 grey levels away (another OpenCV); a pose
+    off by 1e-6 m, a yaw off by 1e-9 rad, a metric off by 1e-7 of itself, a dropped row, a
+    number in a text, a key order, an image cell 2.5 grey levels away are not."""
     want = json.loads(SNAPSHOT.read_text())
     seq = "oxford_2019-01-11-12-26-55"  # positions in a map frame of millions of metres
 
@@ -115,6 +116,12 @@ def test_the_comparison_takes_the_last_bits_and_nothing_more():
     assert changed(lambda s: nudge(_values(s, seq, "frames.parquet", "yaw"), 2)) == []
     assert changed(lambda s: nudge(_values(s, seq, "pairs.parquet", "dist_m"), 1)) == []
     assert max(abs(v) for v in _values(want, seq, "poses.parquet", "x")) > 1e5
+
+    def codec(s):
+        for cell in s["rec_ros1"]["images.h5"]["cam_left"]["images"][7]["cells"]:
+            cell[0] += 0.5
+
+    assert changed(codec) == []
 
     def moved(s):
         _values(s, seq, "poses.parquet", "x")[3] += 1e-6
@@ -139,8 +146,8 @@ def test_the_comparison_takes_the_last_bits_and_nothing_more():
         doc[first] = doc.pop(first)
 
     def image(s):
-        e = s["rec_ros1"]["images.h5"]["cam_left/bytes"]
-        e["sha256"] = "0" + e["sha256"][1:]
+        cells = s["rec_ros1"]["images.h5"]["cam_left"]["images"][7]["cells"]
+        cells[3][1] += 2.5  # a cell 2.5 grey levels brighter
 
     for edit in (moved, turned, metric, dropped, calib, reordered, image):
         assert changed(edit), edit.__name__
