@@ -108,6 +108,7 @@ class Truth:
     T_map_ego: np.ndarray
     has_pose: bool
     cameras: dict[str, CameraTruth]
+    no_solution_rows: int = 0  # ground-truth rows without a solution (NaN poses), written
 
 
 def _png(img: np.ndarray) -> bytes:
@@ -242,15 +243,21 @@ def write_nclt(
     t_ns = t_us * 1000
     sdir = base / date
     (sdir / "ground_truth").mkdir(parents=True)
-    rows = ["nan,nan,nan,nan,nan,nan,nan"]  # NCLT's files start with a row of NaN
-    # ground truth at 20 Hz around the images; the body frame is z down, the world too
-    g_ns, g_T = drive(4 * n + 8, 20.0, t0 * 1000 - 200_000_000, speed=1.2, seed=1)
-    # the drive was generated at 20 Hz from a start 0.2 s earlier: re-sample the truth at the images
+    # NCLT's quirks (README, "Published formats as they are"): the file starts with a row of
+    # NaN, and rows with a utime and six NaN (no solution then) stand among the others, as
+    # published loaders read them (they keep ~isnan(poses).any(axis=1)); here they are extra
+    # rows between two solutions, so the truth is the solutions' drive
+    rows = ["nan,nan,nan,nan,nan,nan,nan"]
+    # ground truth at 100 Hz (as NCLT's) around the images at 5 Hz; body and world z down
+    g_ns, g_T = drive(20 * n + 40, 100.0, t0 * 1000 - 200_000_000, speed=1.2, seed=1)
+    # the drive was generated from a start 0.2 s earlier: re-sample the truth at the images
     T_map_ego = _resample(g_ns, g_T, t_ns)
-    for tt, T in zip(g_ns // 1000, g_T, strict=True):
+    for k, (tt, T) in enumerate(zip(g_ns // 1000, g_T, strict=True)):
         W = FLIP @ T @ FLIP  # world (z down) <- body (z down)
         r, p, y = rpy_of(W[:3, :3])
         rows.append(f"{tt},{W[0, 3]:.9f},{W[1, 3]:.9f},{W[2, 3]:.9f},{r:.12f},{p:.12f},{y:.12f}")
+        if k % 37 == 5:
+            rows.append(f"{tt + 4000},nan,nan,nan,nan,nan,nan")
     (sdir / "ground_truth" / f"groundtruth_{date}.csv").write_text("\n".join(rows) + "\n")
     pdir = base / "cam_params"
     pdir.mkdir(exist_ok=True)
@@ -326,7 +333,10 @@ def write_nclt(
         truth.source_bytes.append(buf.tobytes())
         truth.t_ns.append(int(tt) * 1000)
     kept = n - missing_last
-    return Truth(base, date, f"nclt_{date}", t_ns[:kept], T_map_ego[:kept], True, {cam: truth})
+    nan_rows = sum(row.endswith("nan,nan,nan,nan,nan,nan") for row in rows)
+    return Truth(
+        base, date, f"nclt_{date}", t_ns[:kept], T_map_ego[:kept], True, {cam: truth}, nan_rows
+    )
 
 
 def _resample(g_ns: np.ndarray, g_T: np.ndarray, t_ns: np.ndarray) -> np.ndarray:

@@ -180,6 +180,10 @@ def test_nclt_session(tmp_path: Path, raw: bool, missing_last: int) -> None:
     _check_calibration(seq.dir, truth)
     np.testing.assert_allclose(seq.info.source["frames"]["T_ego_gt"], FLIP)
     np.testing.assert_array_equal(seq.t_ns, truth.t_ns)
+    # the rows without a solution (the first, NaN throughout, and those with a utime) skipped
+    # and counted, the others all read
+    assert truth.no_solution_rows > 2
+    assert seq.info.counts.other["poses_rejected"] == {"nan": truth.no_solution_rows}
     ct = truth.cameras["Cam5"]
     h, w = ct.height, ct.width
     assert seq.image("Cam5", 0).shape == (h, w, 3)  # upright: taller than wide

@@ -1030,6 +1030,28 @@ MUTANTS = [
         "            data[data.size // 2 : data.size // 2 + 1] ^= 1\n",
         SNAP,
     ),
+    # issue 31: published files as they are
+    Mutant(
+        "nclt: rows with a utime and no solution refused again",
+        "zjhvo/sources/nclt.py",
+        "    no_solution = np.isnan(rows[:, 1:]).all(axis=1) & (t_ok | np.isnan(t))\n",
+        "    no_solution = np.isnan(rows).all(axis=1)\n",
+        PUB,
+    ),
+    Mutant(
+        "two files: coverage counted at the ground truth's rate",
+        "zjhvo/evaluation/matching.py",
+        "        min(1.0, a.size / max(len(est), 1)),\n",
+        "        min(1.0, a.size / gt_expected),\n",
+        "tests/test_eval_files.py",
+    ),
+    Mutant(
+        "two files: the frame asked for when it changes no number",
+        "zjhvo/evaluation/frames.py",
+        '    if conv is None and est.kind != "relative":\n',
+        '    if conv is None and est.kind == "no such kind":\n',
+        "tests/test_eval_files.py",
+    ),
 ]
 
 

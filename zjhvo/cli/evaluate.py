@@ -104,7 +104,9 @@ from .app import (
     default=default_of(EvalOptions, "min_coverage"),
     show_default=True,
     help="A sequence whose prediction covers less of its ground truth (at the prediction's "
-    "stride) fails: exit 1, left out of the mean.",
+    "stride) fails: exit 1, left out of the mean. Two trajectory files: the estimate's poses "
+    "that match decide; its share of the ground truth's span warns, and fails when this is "
+    "given.",
 )
 @click.option(
     "--kitti-arithmetic",
@@ -217,6 +219,8 @@ def eval_cmd(
         frame=frame,
         score_frame=score_frame,
         min_coverage=min_coverage,
+        gt_span_fails=ctx.get_parameter_source("min_coverage")
+        is click.core.ParameterSource.COMMANDLINE,
         kitti_arithmetic=kitti_arithmetic,
     )
     rep = evaluate(

@@ -290,6 +290,9 @@ def _camera(
     )
 
 
+AS_READ = "as read"  # two files whose axes are not known: scored as read, no SE(2) or lateral error
+
+
 def files_frame(ref: Trajectory, est: Trajectory, frame: str = "auto") -> tuple[str, Placement]:
     """The common frame (``ego`` or ``camera``) of a ground-truth file and a prediction file,
     which are compared as they are (nothing maps one file's frame onto the other's)."""
@@ -308,6 +311,16 @@ def files_frame(ref: Trajectory, est: Trajectory, frame: str = "auto") -> tuple[
         )
     g = detect_axes(ref)
     conv = g.convention
+    if conv is None and est.kind != "relative":
+        # a hand-held camera, a mocap body: one body in one world frame in both files, scored
+        # as read (as evo and the devkit do); only SE(2) and the lateral error need the axes
+        return AS_READ, Placement(
+            AS_READ,
+            f"both files scored as read, one body in one world frame (the ground truth "
+            f"{g.describe()}); ate_se2_m and the lateral error need the ego axes: pass --frame "
+            "ego or --frame camera for them",
+            "none",
+        )
     if conv is None:
         raise _cannot_place("ground truth", g)
     if est.kind == "relative":
@@ -323,8 +336,12 @@ def files_frame(ref: Trajectory, est: Trajectory, frame: str = "auto") -> tuple[
     if p.path_m < MIN_PATH_M:
         return conv, Placement(conv, f"taken as the ground truth's: {p.describe()}", "none")
     pc = p.convention
-    if pc is None:
-        raise _cannot_place("prediction", p)
+    if pc is None:  # one world frame in both files: the prediction's axes are the ground truth's
+        return conv, Placement(
+            conv,
+            f"taken as the ground truth's ({g.describe()}): the prediction {p.describe()}",
+            "none",
+        )
     if pc != conv:
         raise ZjhvoError(
             f"the ground-truth file is in {conv} axes ({g.describe()}), the prediction in {pc} "

@@ -23,7 +23,14 @@ class Match:
     without gaps); ``expected``: the ground-truth poses at that stride over the whole sequence;
     ``coverage``: matched / expected (1 for a prediction of every frame at its stride);
     ``pred_poses``: the prediction's poses, ``pred_denser``: whether it is sampled more densely
-    than the ground truth (then most of its poses match none, and that is no problem)."""
+    than the ground truth (then most of its poses match none, and that is no problem).
+
+    Two trajectory files paired by stamp (no converted sequence: the ground truth, mocap say,
+    may run before and after the recording the estimate comes from, and the estimate may be
+    key frames at no rate at all): ``coverage`` is the share of the estimate's own poses that
+    match a ground-truth pose (a gap in either shows), ``expected`` the estimate's poses,
+    ``stride`` the ratio of the two rates, and ``gt_span_coverage`` the share of the ground
+    truth's span the estimate covers at its own rate (``gt_span_expected`` poses)."""
 
     ref: Trajectory
     est: Trajectory
@@ -35,6 +42,8 @@ class Match:
     coverage: float
     pred_poses: int = 0
     pred_denser: bool = False
+    gt_span_coverage: float | None = None
+    gt_span_expected: int | None = None
 
     @property
     def matched(self) -> int:
@@ -108,16 +117,14 @@ def match(
         note = f"by stamp, within {max_dt_ns / 1e6:g} ms"
     a, b = match_indices(ref_all, est_all, max_dt_ns)
     check_matches(ref_all, est_all, a.size, max_dt_ns, min_matches)
-    steps = np.diff(a)
-    if steps.size:
-        med = float(np.median(steps))
-        stride = float(np.mean(steps[steps <= 2 * med]))
-    else:
-        stride = 1.0
-    expected = int(np.floor((len(ref_all) - 1) / stride + 1e-9)) + 1
-    coverage = min(1.0, a.size / expected)
     dt_est = np.median(np.diff(est_all.t_ns)) if len(est_all) > 1 else 0
     dt_ref = np.median(np.diff(ref_all.t_ns)) if len(ref_all) > 1 else 0
+    denser = bool(dt_est < 0.9 * dt_ref)
+    if pairing == "stamps" and not gt.is_sequence:
+        return _files_match(ref_all, est_all, a, b, note, denser)
+    stride = _step(np.diff(a))
+    expected = int(np.floor((len(ref_all) - 1) / stride + 1e-9)) + 1
+    coverage = min(1.0, a.size / expected)
     return Match(
         ref_all.subset(a),
         est_all.subset(b),
@@ -128,7 +135,41 @@ def match(
         expected,
         coverage,
         len(est_all),
-        bool(dt_est < 0.9 * dt_ref),
+        denser,
+    )
+
+
+def _step(steps: np.ndarray) -> float:
+    """The typical step: the mean of the steps up to twice the median (longer ones are gaps)."""
+    if not steps.size:
+        return 1.0
+    med = float(np.median(steps))
+    return float(np.mean(steps[steps <= 2 * med]))
+
+
+def _files_match(
+    ref: Trajectory, est: Trajectory, a: np.ndarray, b: np.ndarray, note: str, denser: bool
+) -> Match:
+    """``Match`` of two trajectory files paired by stamp (see ``Match``)."""
+    step_est = _step(np.diff(est.t_ns)) if len(est) > 1 else 0.0
+    step_ref = _step(np.diff(ref.t_ns)) if len(ref) > 1 else 0.0
+    stride = step_est / step_ref if step_ref > 0 and step_est > 0 else 1.0
+    span_ns = float(ref.t_ns[-1] - ref.t_ns[0]) if len(ref) else 0.0
+    gt_expected = int(np.floor(span_ns / step_est + 1e-9)) + 1 if step_est > 0 else len(ref)
+    gt_expected = max(gt_expected, 1)
+    return Match(
+        ref.subset(a),
+        est.subset(b),
+        "stamps",
+        note,
+        len(ref),
+        stride,
+        len(est),
+        min(1.0, a.size / max(len(est), 1)),
+        len(est),
+        denser,
+        min(1.0, a.size / gt_expected),
+        gt_expected,
     )
 
 

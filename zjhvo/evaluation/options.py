@@ -51,7 +51,10 @@ class EvalOptions:
     ``poses/NN.txt``. SE(2) ATE and the lateral error are always in the ego frame (z up).
     ``align``: the alignment of ``ate_m`` (the table's ATE) and of the plots.
     ``rpe_pairs``: whose path the RPE pairs are taken on (``estimate``: evo's default).
-    ``min_coverage``: a sequence whose prediction covers less of its ground truth fails.
+    ``min_coverage``: a sequence whose prediction covers less of its ground truth fails. For two
+    trajectory files (no converted sequence) the estimate's coverage of its own poses decides,
+    and its coverage of the ground truth's span only warns, unless ``gt_span_fails`` (the CLI
+    sets it when ``--min-coverage`` is given).
     ``kitti_arithmetic``: ``devkit`` (float32 steps, as the C++ devkit) or ``float64``.
     """
 
@@ -71,6 +74,7 @@ class EvalOptions:
     frame: str = "auto"  # auto | ego | camera | gt
     score_frame: str = "ego"  # ego | gt
     min_coverage: float = 0.95
+    gt_span_fails: bool = False
     kitti_arithmetic: str = "devkit"  # devkit | float64
 
     def __post_init__(self) -> None:

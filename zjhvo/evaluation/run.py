@@ -26,6 +26,7 @@ from .._version import __version__
 from ..errors import ProfileError, ZjhvoError
 from ..geometry import se3_inverse
 from .frames import (
+    AS_READ,
     Placement,
     conj,
     files_frame,
@@ -73,7 +74,7 @@ CONVENTIONS = {
     "score_frame": "against a converted sequence, rte/rre/ate/rpe in its ego frame, or with score_frame "
     "'gt' in its dataset's ground-truth body (sequence.json source.frames.T_ego_gt: KITTI camera 0, "
     "NCLT's body, Oxford's INS); ate_se2 and the lateral error in the ego frame (z up)",
-    "coverage": "poses matched / ground-truth poses at the prediction's stride over the whole sequence",
+    "coverage": "against a converted sequence: poses matched / ground-truth poses at the prediction's stride over the whole sequence; two trajectory files: the estimate's poses that match a ground-truth pose, with gt_span_coverage the share of the ground truth's span at the estimate's rate (a warning)",
     "mean": "the average over the sequences that passed of each sequence's figure (the paper's Average columns)",
     "pooled": "every segment / pose / start of every sequence that passed together (the KITTI devkit's overall figure)",
 }
@@ -287,6 +288,8 @@ def evaluate_one(
     ref_f, est_f = to_rep103(ref, frame), to_rep103(est, frame)
     ref_s, est_s, scored_in = _score_frames(gt, ref, est, opt)
     m, curves, raw, al = _score(ref_s, est_s, ref_f, est_f, opt, lengths, ceiling_m)
+    if frame == AS_READ:
+        _without_ego_axes(m, raw, opt)
     m["gt"] = gt.name
     m["gt_sha256"] = gt.sha256
     m["poses_matched"] = mt.matched
@@ -298,22 +301,70 @@ def evaluate_one(
     m["frame"] = frame
     m["placement"] = placement.as_dict()
     m["scored_in"] = scored_in
-    m["warnings"] = _warnings(m, lengths, turn_agreement(ref_f, est_f))
+    turns = turn_agreement(ref_f, est_f) if frame != AS_READ else 0.0
+    m["warnings"] = _warnings(m, lengths, turns)
     m["pred_poses"] = mt.pred_poses
+    m["gt_span_coverage"] = mt.gt_span_coverage
     for w in (placement.warning, unmatched_warning(mt, max_dt_ns)):
         if w:
             m["warnings"].append(w)
-    failed = None
-    if mt.coverage < opt.min_coverage:
-        failed = (
-            f"the prediction covers {mt.matched} of {mt.expected} ground-truth poses "
-            f"({100 * mt.coverage:.1f} %"
-            + (f", at stride {mt.stride:g}" if mt.stride > 1.001 else "")
-            + f"), below the minimum coverage of {100 * opt.min_coverage:g} %"
-        )
+    failed = _coverage_failure(mt, opt, m["warnings"])
     m["status"] = "failed" if failed else "ok"
     m["failure"] = failed
     return PairResult(name or gt.name, m, ref_f, est_f, al, curves, raw, failed)
+
+
+def _coverage_failure(mt: Match, opt: EvalOptions, warnings: list[str]) -> str | None:
+    """Why the prediction fails its coverage (``None``: it does not); a warning for two files'
+    estimate that covers less of the ground truth's span, which fails only with
+    ``opt.gt_span_fails``."""
+    floor = f"below the minimum coverage of {100 * opt.min_coverage:g} %"
+    if mt.gt_span_coverage is None:
+        if mt.coverage >= opt.min_coverage:
+            return None
+        return (
+            f"the prediction covers {mt.matched} of {mt.expected} ground-truth poses "
+            f"({100 * mt.coverage:.1f} %"
+            + (f", at stride {mt.stride:g}" if mt.stride > 1.001 else "")
+            + f"), {floor}"
+        )
+    if mt.coverage < opt.min_coverage:
+        return (
+            f"{mt.matched} of the estimate's {mt.expected} poses match a ground-truth pose "
+            f"({100 * mt.coverage:.1f} %), {floor}: a gap in the ground truth, or another clock?"
+        )
+    if mt.gt_span_coverage < opt.min_coverage:
+        said = (
+            f"the estimate covers {100 * mt.gt_span_coverage:.1f} % of the ground truth's span "
+            f"at its own rate ({mt.matched} of {mt.gt_span_expected} poses, stride "
+            f"{mt.stride:.3g}), {floor}"
+        )
+        if opt.gt_span_fails:
+            return said
+        warnings.append(
+            f"{said}: the ground truth may run before and after the recording (pass "
+            "--min-coverage to make this fail)"
+        )
+    return None
+
+
+def _without_ego_axes(m: dict[str, Any], raw: dict[str, Any], opt: EvalOptions) -> None:
+    """Leave out what needs the ego axes (SE(2) ATE, the dead-reckoning lateral error) of two
+    files scored as read."""
+    nan = float("nan")
+    m["ate_se2_m"] = nan
+    if opt.align == "se2":
+        m["ate_m"] = nan
+    m["dr_lateral_median_m"] = nan
+    m["dr_availability"] = dict.fromkeys(m.get("dr_availability", {}), None)
+    for h in m.get("dr_by_horizon", {}).values():
+        h.update(median_m=nan, availability=dict.fromkeys(h["availability"], None), starts=0)
+    m["dr_starts"] = 0
+    m["dr_within_ceiling"] = {}
+    raw["ate_se2"] = np.zeros(0)
+    if opt.align == "se2":
+        raw["ate"] = np.zeros(0)
+    raw["dr"] = {}
 
 
 def evaluate_pair(

@@ -180,9 +180,13 @@ def read_u2d(path: Path) -> tuple[np.ndarray, np.ndarray]:
 
 def read_ground_truth(path: Path) -> tuple[np.ndarray, np.ndarray, int]:
     """NCLT's ground truth ``utime, x, y, z, roll, pitch, yaw`` -> ``(utime int64 (M,),
-    values (M, 6), rows of NaN skipped)``. NCLT's files start with a row of NaN (no solution):
-    rows that are NaN throughout are skipped and counted; any other NaN, an infinity, a number
-    beyond ``MAX_POSE_VALUE`` or a utime that is no integer is refused naming its line."""
+    values (M, 6), rows without a solution skipped)``. NCLT's files hold rows whose six pose
+    values are all NaN (no solution at that time; the first row is one, NaN throughout, and more
+    stand among the others with a valid utime; published loaders keep
+    ``~np.isnan(poses).any(axis=1)``): these are skipped and counted, and the gap guard decides
+    what to interpolate across. Any other NaN (among numbers, or a NaN utime with numbers), an
+    infinity, a number beyond ``MAX_POSE_VALUE`` or a utime that is no integer is refused naming
+    its line."""
     lineno: list[int] = []
 
     def lines():
@@ -204,12 +208,13 @@ def read_ground_truth(path: Path) -> tuple[np.ndarray, np.ndarray, int]:
             path=path,
         )
     rows = rows.reshape(-1, 7)
-    empty = np.isnan(rows).all(axis=1)
-    good = np.isfinite(rows).all(axis=1)
-    bad = ~good & ~empty
     t = rows[:, 0]
-    bad |= good & ((t < 0) | (t != np.floor(t)) | (t * 1000 > INT64_MAX))
-    bad |= good & (np.abs(rows[:, 1:]) > MAX_POSE_VALUE).any(axis=1)
+    with np.errstate(invalid="ignore", over="ignore"):
+        t_ok = np.isfinite(t) & (t >= 0) & (t == np.floor(t)) & (t * 1000 <= INT64_MAX)
+        in_range = (np.abs(rows[:, 1:]) <= MAX_POSE_VALUE).all(axis=1)
+    no_solution = np.isnan(rows[:, 1:]).all(axis=1) & (t_ok | np.isnan(t))
+    good = t_ok & np.isfinite(rows[:, 1:]).all(axis=1) & in_range
+    bad = ~good & ~no_solution
     if bad.any():
         k = int(np.nonzero(bad)[0][0])
         raise SourceError(
@@ -218,7 +223,7 @@ def read_ground_truth(path: Path) -> tuple[np.ndarray, np.ndarray, int]:
             f"beyond {MAX_POSE_VALUE:g})",
             path=path,
         )
-    return rows[good, 0].astype(np.int64), rows[good, 1:], int(empty.sum())
+    return rows[good, 0].astype(np.int64), rows[good, 1:], int(no_solution.sum())
 
 
 class NcltSource(PublishedSource):
