@@ -137,18 +137,19 @@ def _environment(values: dict[str, str | None]) -> Iterator[None]:
     as it was after it."""
     before = {k: os.environ.get(k) for k in values}
     try:
-        for k, v in values.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
+        _set_environment(values)
         yield
     finally:
-        for k, v in before.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
+        _set_environment(before)
+
+
+def _set_environment(values: dict[str, str | None]) -> None:
+    """Set each of ``values`` in this process's environment (``None``: unset it)."""
+    for k, v in values.items():
+        if v is None:
+            os.environ.pop(k, None)
+        else:
+            os.environ[k] = v
 
 
 def _local_environment(home: Path) -> dict[str, str]:
