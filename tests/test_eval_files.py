@@ -188,3 +188,19 @@ def test_the_frame_is_still_needed_for_the_ego_figures(files) -> None:
     )
     m = rep["sequences"]["groundtruth"]
     assert m["frame"] == "camera" and m["ate_m"] is not None and m["ate_se2_m"] is not None
+
+
+def test_tum_rows_separated_by_commas_read_as_by_spaces(files, tmp_path: Path) -> None:
+    """TUM files as some tools write them: the same 8 columns separated by commas (and a
+    ``#`` comment among the rows); the figures are those of the space-separated file."""
+    lines = files["rgbdslam"].read_text().splitlines()
+    rows = [ln for ln in lines if not ln.startswith("#")]
+    commas = [ln.replace(" ", ",") for ln in rows]
+    text = "\n".join([lines[0], *commas[:100], "# a comment between the rows", *commas[100:]])
+    (tmp_path / "commas.txt").write_text(text + "\n")
+    opt = EvalOptions(preset="short")
+    a = evaluate([(files["gt"], files["rgbdslam"])], opt)["sequences"]["groundtruth"]
+    b = evaluate([(files["gt"], tmp_path / "commas.txt")], opt)["sequences"]["groundtruth"]
+    assert b["pred_poses"] == a["pred_poses"] == len(rows)
+    for key in ("ate_se3_m", "ate_sim3_m", "rpe_trans_rmse_m", "coverage", "gt_span_coverage"):
+        assert b[key] == pytest.approx(a[key], rel=1e-12), key
