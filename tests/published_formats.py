@@ -109,6 +109,7 @@ class Truth:
     has_pose: bool
     cameras: dict[str, CameraTruth]
     no_solution_rows: int = 0  # ground-truth rows without a solution (NaN poses), written
+    statuses: dict[str, int] = field(default_factory=dict)  # Oxford's INS rows by ins_status
 
 
 def _png(img: np.ndarray) -> bytes:
@@ -424,14 +425,26 @@ def write_oxford(
         "velocity_north,velocity_east,velocity_down,roll,pitch,yaw"
     )
     rows = [head]
-    for tt, T in zip(g_ns // 1000, g_T_vehicle_rep, strict=True):
+    # Oxford's quirk (README, "Published files as they are"): rows whose ins_status is not
+    # INS_SOLUTION_GOOD stand among the others (the INS aligning at the start, a poor GPS
+    # agreement later), with numbers the RobotCar SDK reads like any other row's
+    statuses: dict[str, int] = {}
+    for k, (tt, T) in enumerate(zip(g_ns // 1000, g_T_vehicle_rep, strict=True)):
+        status = (
+            "INS_ALIGNMENT_COMPLETE"
+            if k < 3
+            else "INS_BAD_GPS_AGREEMENT"
+            if k % 29 == 11
+            else "INS_SOLUTION_GOOD"
+        )
+        statuses[status] = statuses.get(status, 0) + 1
         T_ned_vehicle = FLIP @ T @ FLIP
         T_ned_ins = T_ned_vehicle @ T_v_ins
         T_ned_ins[:3, 3] += (5735400.0, 620000.0, -110.0)  # UTM northing, easting; 110 m up
         r, p, y = rpy_of(T_ned_ins[:3, :3])
         n_, e_, d_ = T_ned_ins[:3, 3]
         rows.append(
-            f"{tt},INS_SOLUTION_GOOD,51.76,-1.26,110.0,{n_:.6f},{e_:.6f},{d_:.6f},30U,"
+            f"{tt},{status},51.76,-1.26,110.0,{n_:.6f},{e_:.6f},{d_:.6f},30U,"
             f"0,0,0,{r:.9f},{p:.9f},{y:.9f}"
         )
     (sdir / "gps" / "ins.csv").write_text("\n".join(rows) + "\n")
@@ -501,4 +514,4 @@ def write_oxford(
             cam.t_ns.append(int(tt) * 1000)
         cams[cam_name] = cam
     kept = min(len(c.images) for c in cams.values())
-    return Truth(base, run, f"oxford_{run}", t_ns[:kept], T_map_ego[:kept], True, cams)
+    return Truth(base, run, f"oxford_{run}", t_ns[:kept], T_map_ego[:kept], True, cams, 0, statuses)

@@ -375,6 +375,11 @@ def test_a_prediction_at_a_stride_covers_its_frames(cases) -> None:
     rep = evaluate([(c.gt, _tum(c.work / "stride2.tum", c.t_ns[k2], c.T[k2]))], OPT)
     assert rep["sequences"][c.seq]["coverage"] == pytest.approx(k2.size / k.size)
     assert rep["failed"]
+    k3 = k[: round(k.size * 0.6)]  # a prediction that stops at 60 % of the sequence
+    rep = evaluate([(c.gt, _tum(c.work / "stride3.tum", c.t_ns[k3], c.T[k3]))], OPT)
+    assert rep["sequences"][c.seq]["coverage"] == pytest.approx(k3.size / k.size)
+    assert rep["sequences"][c.seq]["gt_span_coverage"] is None  # a converted sequence's rule
+    assert rep["failed"]
 
 
 def test_a_file_that_cannot_be_placed_names_frame(cases, tmp_path: Path) -> None:

@@ -249,6 +249,12 @@ def test_oxford_run(tmp_path: Path, rect: bool, stereo: bool) -> None:
     # frames at the image stamps (between INS samples: interpolated with the true fraction)
     np.testing.assert_array_equal(seq.t_ns, truth.t_ns)
     assert (seq.t_ns % 20_000_000 != 0).all()
+    # rows not INS_SOLUTION_GOOD read like the others (the motion above holds through them),
+    # counted by status, and said
+    assert len(truth.statuses) == 3
+    assert seq.info.counts.other["ins_status"] == dict(sorted(truth.statuses.items()))
+    other = sum(n for s, n in truth.statuses.items() if s != "INS_SOLUTION_GOOD")
+    assert any(f"{other} of " in w and "INS_BAD_GPS_AGREEMENT" in w for w in seq.info.warnings)
     ct = truth.cameras[cam]
     for k in (0, 9):
         got = seq.image(cam, k)[..., ::-1]

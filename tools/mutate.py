@@ -1052,6 +1052,15 @@ MUTANTS = [
         '    if conv is None and est.kind == "no such kind":\n',
         "tests/test_eval_files.py",
     ),
+    Mutant(
+        "oxford: rows not INS_SOLUTION_GOOD dropped unsaid",
+        "zjhvo/sources/oxford.py",
+        '            t_list.append(integer_stamp(f[idx[0]], self.ins_file, k, "the timestamp"))\n',
+        '            if status_at is not None and f[status_at].strip() != GOOD_STATUS:\n'
+        "                continue\n"
+        '            t_list.append(integer_stamp(f[idx[0]], self.ins_file, k, "the timestamp"))\n',
+        PUB,
+    ),
 ]
 
 

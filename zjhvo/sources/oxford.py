@@ -41,6 +41,7 @@ from __future__ import annotations
 import array
 import os
 import re
+from collections import Counter
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -84,6 +85,8 @@ from .published import (
     search_up,
 )
 
+GOOD_STATUS = "INS_SOLUTION_GOOD"
+_STATUS = re.compile(r"[A-Z0-9_]{1,40}")  # what a status looks like; other text is counted apart
 INS_COLUMNS = ("timestamp", "northing", "easting", "down", "roll", "pitch", "yaw")
 _US_RE = re.compile(r"^(\d+)$")
 
@@ -301,6 +304,8 @@ class OxfordSource(PublishedSource):
             ) from None
         t_list: list[int] = []
         vals = array.array("d")
+        status_at = cols.index("ins_status") if "ins_status" in cols else None
+        statuses: Counter[str] = Counter()
         for k, line in lines:
             f = line.split(",")
             if len(f) != len(cols):
@@ -314,6 +319,10 @@ class OxfordSource(PublishedSource):
                 continue
             t_list.append(integer_stamp(f[idx[0]], self.ins_file, k, "the timestamp"))
             vals.extend(row)
+            if status_at is not None:
+                status = f[status_at].strip()
+                statuses[status if _STATUS.fullmatch(status) else "(other text)"] += 1
+        self._note_statuses(statuses)
         a = np.frombuffer(vals, dtype=np.float64).reshape(-1, 6)
         T_ned_ins = se3_xyzrpy(a[:, 0:3], a[:, 3:6])
         T_vehicle_ins = read_extrinsics(self.ins_extrinsics)
@@ -321,6 +330,22 @@ class OxfordSource(PublishedSource):
         T_map_ego = FLIP_X @ T_ned_ins @ se3_inverse(T_vehicle_ins) @ FLIP_X
         self.counts["ins_rows"] = len(t_list)
         return add_poses(stream, np.array(t_list, np.int64) * 1000, T_map_ego)
+
+    def _note_statuses(self, statuses: Counter[str]) -> None:
+        """Count the INS rows by ``ins_status``. Rows whose status is not ``INS_SOLUTION_GOOD``
+        (the INS aligning, a poor GPS agreement) are published among the others and read as the
+        RobotCar SDK's ``interpolate_ins_poses`` reads them, like any other row; a warning says
+        how many there were."""
+        if not statuses:
+            return
+        self.counts["ins_status"] = dict(sorted(statuses.items()))
+        other = sum(n for s, n in statuses.items() if s != GOOD_STATUS)
+        if other:
+            kinds = ", ".join(f"{s}: {n}" for s, n in sorted(statuses.items()) if s != GOOD_STATUS)
+            self.warnings.append(
+                f"{other} of {sum(statuses.values())} rows of gps/ins.csv are not "
+                f"{GOOD_STATUS} ({kinds}); read like the others, as the RobotCar SDK reads them"
+            )
 
     def calibration(self, sizes: Mapping[str, tuple[int, int]] | None = None) -> RigCalibration:
         if self.options.calibration:
