@@ -1056,7 +1056,7 @@ MUTANTS = [
         "oxford: rows not INS_SOLUTION_GOOD dropped unsaid",
         "zjhvo/sources/oxford.py",
         '            t_list.append(integer_stamp(f[idx[0]], self.ins_file, k, "the timestamp"))\n',
-        '            if status_at is not None and f[status_at].strip() != GOOD_STATUS:\n'
+        "            if status_at is not None and f[status_at].strip() != GOOD_STATUS:\n"
         "                continue\n"
         '            t_list.append(integer_stamp(f[idx[0]], self.ins_file, k, "the timestamp"))\n',
         PUB,
