@@ -266,16 +266,15 @@ def sequence_doc(path: Path, base: Path) -> dict[str, Any]:
         source["sha256"] = "the digest of its files" if ok else source["sha256"]
     # the sizes of files an encoder wrote (the synthesised sources), as whether they are so
     top = Path(source["path"])
+    sizes = []  # each listed file's size now (stat once)
     for f in source.get("files", []):
         p = top if top.is_file() else top / f["path"]
+        sizes.append(p.stat().st_size if p.is_file() else None)
         if "size" in f:
-            f["size"] = "its size" if p.is_file() and p.stat().st_size == f["size"] else f["size"]
+            f["size"] = "its size" if sizes[-1] == f["size"] else f["size"]
     _recovery_sizes(doc, top)
     if "size" in source:
-        total = sum(
-            (top if top.is_file() else top / f["path"]).stat().st_size
-            for f in source.get("files", [])
-        )
+        total = sum(n or 0 for n in sizes)
         source["size"] = "its files' size" if total == source["size"] else source["size"]
     return _rebased(doc, base)
 
