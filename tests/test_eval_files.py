@@ -161,6 +161,8 @@ def test_the_ground_truths_span_fails_only_when_asked(files) -> None:
     args = ["eval", str(files["gt"]), str(files["rgbdslam"]), "--preset", "short"]
     r = CliRunner().invoke(main, args)
     assert r.exit_code == 0, r.output
+    n = sum(not ln.startswith("#") for ln in files["rgbdslam"].read_text().splitlines())
+    assert f"of the estimate's {n} poses (100.0 % coverage" in r.output  # not the ground truth's
     r = CliRunner().invoke(main, [*args, "--min-coverage", "0.95"])
     assert r.exit_code == 1, r.output
     assert "of the ground truth's span" in r.output

@@ -82,9 +82,12 @@ def notes(report: dict[str, Any]) -> list[str]:
     for name, m in report["sequences"].items():
         pl = m.get("placement", {})
         pairing = m.get("pairing", {})
+        # two trajectory files: coverage counts the estimate's own poses (see matching.Match)
+        n = m.get("expected_poses")
+        of = f"{n} ground-truth" if m.get("gt_span_coverage") is None else f"the estimate's {n}"
         out.append(
             f"{name}: paired {pairing.get('how', '?')}; {m.get('poses_matched')} of "
-            f"{m.get('expected_poses')} ground-truth poses ({_cov(m)} % coverage"
+            f"{of} poses ({_cov(m)} % coverage"
             + (f", at stride {m['stride']:g}" if m.get("stride", 1) > 1.001 else "")
             + ")"
         )
