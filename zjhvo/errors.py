@@ -3,7 +3,9 @@
 Every error carries structured fields (the file, the record, what to do) and builds its own
 message from them, so a user always learns *where* the problem is and *what to try*; a caller
 reads the fields (``err.path``, ``err.topic``; ``MissingTopicsError.missing``,
-``SchemaVersionError.found``) instead of parsing the text.
+``SchemaVersionError.found``) instead of parsing the text. The message is one line, every
+control character in it escaped (``zjhvo.text.escape``): a file name's ESC[2J or newline is
+shown, never obeyed, by a terminal; the fields keep what they were given.
 
     ZjhvoError
     ├── SourceError        a recording or release folder that cannot be read
@@ -26,6 +28,8 @@ import copy
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
+
+from .text import escape
 
 
 class ZjhvoError(Exception):
@@ -76,7 +80,8 @@ class ZjhvoError(Exception):
         msg = f"{head}: {self.problem}" if head else self.problem
         if self.hint:
             msg += f" -> {self.hint}"
-        return msg
+        # names from files (a path, a topic) and what they hold: one line, no control character
+        return escape(msg)
 
 
 def _restore(cls: type[ZjhvoError], fields: dict[str, Any], args: tuple) -> ZjhvoError:

@@ -1,5 +1,6 @@
 """The ``zjhvo`` group, its options and what the commands share: exit codes, logging to the
-terminal, quiet and progress, JSON output, option types."""
+terminal, quiet and progress, the one printer (``echo``: what a file names never reaches the
+terminal raw), JSON output, option types."""
 
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ import click
 from .._version import __version__
 from ..errors import ZjhvoError
 from ..flow.grid import BevGrid
+from ..text import escape
 
 EXIT_FINDINGS, EXIT_ERROR, EXIT_INTERNAL, EXIT_INTERRUPTED = 1, 2, 3, 130
 #: names with these suffixes are files (``--plots plot.png`` is refused: it takes a folder)
@@ -22,16 +24,50 @@ IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".pdf", ".svg", ".eps", ".tif", ".tif
 REPORT_URL = "the zjhvo issue tracker"
 
 
+def echo(
+    message: object = "",
+    *,
+    err: bool = False,
+    nl: bool = True,
+    fg: str | None = None,
+    lines: bool = False,
+) -> None:
+    """The CLI's one printer: ``message`` with every control character escaped
+    (``zjhvo.text.escape``: a file's ESC[2J, OSC, bidi override, newline or undecodable byte
+    shows as ``\\x1b[2J``, ``\\n``, ...), so a message is one line whatever the names it
+    holds. ``lines``: a block of lines the program writes (a table, a report, JSON), whose
+    newlines stay (each of its lines escapes the names it holds). ``fg``: its colour, as
+    ``click.secho``."""
+    text = escape(message, keep_newlines=lines)
+    if fg is None:
+        click.echo(text, err=err, nl=nl)  # the one printer
+    else:
+        click.secho(text, fg=fg, err=err, nl=nl)  # the one printer
+
+
+def _escape_click_error(err: click.exceptions.ClickException) -> None:
+    """A usage error's message escaped in place (it may quote a path or a value), before click
+    prints it."""
+    err.message = escape(err.message)
+    if isinstance(err, click.exceptions.FileError):
+        err.ui_filename = escape(err.ui_filename)
+
+
 class _ClickHandler(logging.Handler):
-    """Library log records to stderr as ``warning: ...`` (through click, so tests capture it)."""
+    """Library log records to stderr as ``warning: ...`` (through ``echo``, so tests capture it):
+    the message one line, escaped; a traceback (``-vv``) below it."""
 
     def emit(self, record: logging.LogRecord) -> None:
         try:
-            msg = self.format(record)
+            msg = escape(record.getMessage())
+            if record.exc_info:
+                msg += "\n" + escape(
+                    logging.Formatter().formatException(record.exc_info), keep_newlines=True
+                )
         except Exception:  # pragma: no cover - logging must never raise
-            msg = record.getMessage()
+            msg = escape(record.msg)
         color = {"WARNING": "yellow", "ERROR": "red", "CRITICAL": "red"}.get(record.levelname)
-        click.secho(f"{record.levelname.lower()}: {msg}", fg=color, err=True)
+        echo(f"{record.levelname.lower()}: {msg}", fg=color, err=True, lines=True)
 
 
 def configure_logging(verbose: int = 0, quiet: bool = False) -> None:
@@ -103,18 +139,34 @@ class _Group(click.Group):
 
     command_class = _Command
 
+    def make_context(
+        self,
+        info_name: str | None,
+        args: list[str],
+        parent: click.Context | None = None,
+        **extra: Any,
+    ) -> click.Context:
+        try:
+            return super().make_context(info_name, args, parent, **extra)
+        except click.exceptions.ClickException as err:
+            _escape_click_error(err)
+            raise
+
     def invoke(self, ctx: click.Context) -> Any:
         try:
             return super().invoke(ctx)
-        except (click.exceptions.ClickException, click.exceptions.Exit, click.exceptions.Abort):
+        except click.exceptions.ClickException as err:
+            _escape_click_error(err)
+            raise
+        except (click.exceptions.Exit, click.exceptions.Abort):
             raise
         except ZjhvoError as err:
             if _debug(ctx):
                 raise
-            click.secho(f"error: {err}", fg="red", err=True)
+            echo(f"error: {err}", fg="red", err=True)
             ctx.exit(EXIT_ERROR)
         except KeyboardInterrupt:
-            click.secho("interrupted", fg="red", err=True)
+            echo("interrupted", fg="red", err=True)
             ctx.exit(EXIT_INTERRUPTED)
         except BrokenPipeError:  # the reader of our output went away (| head): stop quietly
             import os
@@ -126,7 +178,7 @@ class _Group(click.Group):
         except Exception as err:
             if _debug(ctx):
                 raise
-            click.secho(
+            echo(
                 f"internal error: {type(err).__name__}: {err}. This is a bug in zjhvo {__version__}: "
                 f"please report it to {REPORT_URL} with the output of the same command run with --debug",
                 fg="red",
@@ -140,9 +192,10 @@ def show_progress(ctx: click.Context, flag_off: bool = False) -> bool:
 
 
 def echo_json(obj: Any) -> None:
+    """``obj`` as JSON (``json.dumps`` escapes every control character, ``ensure_ascii`` on)."""
     from ..evaluation.run import strict_json
 
-    click.echo(json.dumps(strict_json(obj), indent=2, allow_nan=False))
+    echo(json.dumps(strict_json(obj), indent=2, allow_nan=False), lines=True)
 
 
 def check_table_file(path: Path, option: str) -> None:

@@ -11,6 +11,7 @@ from ..conversion.options import ConvertOptions
 from .app import (
     EXIT_FINDINGS,
     default_of,
+    echo,
     echo_json,
     is_quiet,
     main,
@@ -183,12 +184,12 @@ def convert(
             }
             for r in results
         ]
-        click.echo(format_table(rows, list(rows[0]) if rows else ["sequence"]))
+        echo(format_table(rows, list(rows[0]) if rows else ["sequence"]), lines=True)
         for r in results:
             for w in r.warnings:
-                click.secho(f"warning: {r.name}: {w}", fg="yellow", err=True)
+                echo(f"warning: {r.name}: {w}", fg="yellow", err=True)
     for r in failed:
-        click.secho(f"error: {r.error}", fg="red", err=True)
+        echo(f"error: {r.error}", fg="red", err=True)
     if failed:
         ctx.exit(EXIT_FINDINGS)
 
@@ -212,25 +213,23 @@ def _convert_dry_run(sources: tuple[Path, ...], root: Path, opt: Any, as_json: b
         }
         for p in planned
     ]
-    click.echo(format_table(rows, list(rows[0]) if rows else ["sequence"]))
+    echo(format_table(rows, list(rows[0]) if rows else ["sequence"]), lines=True)
     for p in planned:
-        click.echo(f"{p.name}:")
+        echo(f"{p.name}:")
         for cam, where in p.cameras.items():
             info = p.camera_info.get(cam)
-            click.echo(f"  {cam}: {where}" + (f" (camera info {info})" if info else ""))
-        click.echo(f"  localisation: {p.localisation}")
+            echo(f"  {cam}: {where}" + (f" (camera info {info})" if info else ""))
+        echo(f"  localisation: {p.localisation}")
         if p.tf_static:
-            click.echo(f"  tf_static: {p.tf_static}")
+            echo(f"  tf_static: {p.tf_static}")
         if p.excluded_topics:
-            click.echo(f"  excluded: {', '.join(p.excluded_topics)}")
+            echo(f"  excluded: {', '.join(p.excluded_topics)}")
         if p.start_s is not None or p.end_s is not None:
             a = "start" if p.start_s is None else f"{p.start_s:g} s"
             b = "end" if p.end_s is None else f"{p.end_s:g} s"
-            click.echo(f"  window: {a} .. {b} after the recording's start")
+            echo(f"  window: {a} .. {b} after the recording's start")
     n = len(planned)
-    click.echo(
-        f"dry run: {n} sequence{'s' * (n != 1)} would be written to {root}; nothing was written"
-    )
+    echo(f"dry run: {n} sequence{'s' * (n != 1)} would be written to {root}; nothing was written")
 
 
 @main.command("inspect")
@@ -273,16 +272,16 @@ def inspect_cmd(
     if as_json:
         echo_json({"sources": [r.to_dict() for r in reports]})
     else:
-        click.echo("\n\n".join(format_text(r) for r in reports))
+        echo("\n\n".join(format_text(r) for r in reports), lines=True)
     if write_profile is not None:
         write(reports[0], write_profile)
         kinds = {r.profile.kind for r in reports}
         if len(reports) > 1:
-            click.secho(
+            echo(
                 f"note: the profile proposed for {reports[0].path} was written; it is used for all "
                 f"{len(reports)} sources only where they share its topics"
                 + ("" if len(kinds) == 1 else " (and kind)"),
                 fg="yellow",
                 err=True,
             )
-        click.echo(f"profile written to {write_profile}", err=as_json)
+        echo(f"profile written to {write_profile}", err=as_json)

@@ -7,6 +7,7 @@ from pathlib import Path
 import click
 
 from .app import (
+    echo,
     is_quiet,
     main,
 )
@@ -55,5 +56,8 @@ def demo(ctx: click.Context, directory: Path, seconds: float, fmt: str, with_vie
     """
     from ..demo import run_demo
 
-    echo = (lambda text: None) if is_quiet(ctx) else click.echo  # -q: errors only
-    run_demo(directory, seconds=seconds, fmt=fmt, echo=echo, view=with_view)
+    def say(text: str) -> None:  # the demo's own lines and tables; -q: errors only
+        if not is_quiet(ctx):
+            echo(text, lines=True)
+
+    run_demo(directory, seconds=seconds, fmt=fmt, echo=say, view=with_view)

@@ -13,6 +13,7 @@ from .app import (
     IMAGE_SUFFIXES,
     check_table_file,
     default_of,
+    echo,
     main,
 )
 
@@ -233,22 +234,22 @@ def eval_cmd(
     for t in tables:
         write_paper_table([(method, rep)], t)
     if as_json:
-        click.echo(json.dumps(rep, indent=2, allow_nan=False))
+        echo(json.dumps(rep, indent=2, allow_nan=False), lines=True)
     else:
-        click.echo(markdown_table(rep))
+        echo(markdown_table(rep), lines=True)
         for line in notes(rep):
-            click.echo(f"note: {line}")
+            echo(f"note: {line}")
     for w in warnings(rep):
-        click.secho(f"warning: {w}", fg="yellow", err=True)
+        echo(f"warning: {w}", fg="yellow", err=True)
     for f in failures(rep):
-        click.secho(f"failed: {f} (see --min-coverage)", fg="red", err=True)
+        echo(f"failed: {f} (see --min-coverage)", fg="red", err=True)
     if not as_json:
         if output:
-            click.echo(f"report: {output}")
+            echo(f"report: {output}")
         for t in tables:
-            click.echo(f"table: {t}")
+            echo(f"table: {t}")
         for p in rep.get("plots", []):
-            click.echo(f"plot: {p}")
+            echo(f"plot: {p}")
     if rep["failed"]:
         ctx.exit(EXIT_FINDINGS)
 
@@ -280,7 +281,7 @@ def table_cmd(reports: tuple[Path, ...], names: tuple[str, ...], output: Path | 
         check_table_file(output, "--output")
     rows = [(names[k] if names else r.stem, read_report(r)) for k, r in enumerate(reports)]
     if output is None:
-        click.echo(paper_table(rows, "markdown"), nl=False)
+        echo(paper_table(rows, "markdown"), nl=False, lines=True)
     else:
         write_paper_table(rows, output)
-        click.echo(f"table: {output}")
+        echo(f"table: {output}")

@@ -12,6 +12,7 @@ from .app import (
     PairsCount,
     bev_grid_options,
     default_of,
+    echo,
     echo_json,
     fmt_bytes,
     is_quiet,
@@ -119,8 +120,8 @@ def build_pairs_cmd(
         }
         for r in res
     ]
-    click.echo(format_table(rows, list(rows[0]) if rows else ["sequence"]))
-    click.echo(
+    echo(format_table(rows, list(rows[0]) if rows else ["sequence"]), lines=True)
+    echo(
         f"total: {sum(r.anchors for r in res)} anchors, {sum(r.pairs_high for r in res)} high, "
         f"{sum(r.pairs_standard for r in res)} standard pairs"
     )
@@ -225,7 +226,7 @@ def render_flow_cmd(
     msg = f"{est['pairs']} pairs, {fmt_bytes(est['bytes'])} of flow and masks before compression -> {output}"
     quiet = as_json or is_quiet(ctx)
     if not quiet:
-        click.echo(f"will write {msg}")
+        echo(f"will write {msg}")
     if est["bytes"] > limit and not yes:
         raise click.UsageError(
             f"the output would be {fmt_bytes(est['bytes'])} (over --max-size {max_size}): "
@@ -245,7 +246,7 @@ def render_flow_cmd(
         return
     if quiet:
         return
-    click.echo(f"wrote {res['pairs']} pairs to {res['output']} ({fmt_bytes(res['bytes'])})")
+    echo(f"wrote {res['pairs']} pairs to {res['output']} ({fmt_bytes(res['bytes'])})")
     for c in res["checks"]:
         colour = {"pass": None, "coarse": "cyan"}.get(c.get("status", ""), "yellow")
-        click.secho(f"preview: {c['preview']}: {c['verdict']}", fg=colour)
+        echo(f"preview: {c['preview']}: {c['verdict']}", fg=colour)

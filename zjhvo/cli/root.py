@@ -8,6 +8,7 @@ import click
 
 from .app import (
     EXIT_FINDINGS,
+    echo,
     echo_json,
     is_quiet,
     main,
@@ -33,7 +34,7 @@ def info(root: Path, as_json: bool) -> None:
     if as_json:
         echo_json(res)
         return
-    click.echo(f"{res['root']}  (schema {res['schema_version']}, written by {res['writer']})")
+    echo(f"{res['root']}  (schema {res['schema_version']}, written by {res['writer']})")
     seqs = res["sequences"]
     rows = [
         {
@@ -56,9 +57,9 @@ def info(root: Path, as_json: bool) -> None:
         "pairs",
         "warnings",
     ]
-    click.echo(format_table(rows, cols))
+    echo(format_table(rows, cols), lines=True)
     n = len(seqs)
-    click.echo(
+    echo(
         f"{n} sequence{'s' * (n != 1)}, {sum(s['frames'] for s in seqs)} frames, "
         f"{sum(s['path_length_m'] for s in seqs):.1f} m"
     )
@@ -104,11 +105,11 @@ def validate(ctx: click.Context, root: Path, decode: bool, jobs: int | None, as_
         )
     else:
         for f in findings:
-            click.secho(f"FAIL {f}", fg="red")
+            echo(f"FAIL {f}", fg="red")
         if findings:
-            click.echo(f"{len(findings)} finding{'s' * (len(findings) != 1)}")
+            echo(f"{len(findings)} finding{'s' * (len(findings) != 1)}")
         else:
-            click.secho("ok: no findings", fg="green")
+            echo("ok: no findings", fg="green")
     if findings:
         ctx.exit(EXIT_FINDINGS)
 
@@ -142,15 +143,15 @@ def migrate(ctx: click.Context, root: Path, dry_run: bool, as_json: bool) -> Non
         for r in rows:
             r["image_mb"] = round(r.pop("image_bytes") / 1e6, 1)
         cols = ["sequence", "status", "from_version", "images", "image_mb", "pairs", "seconds"]
-        click.echo(format_table(rows, cols))
+        echo(format_table(rows, cols), lines=True)
     todo = sum(r.status == "would-migrate" for r in res)
     done = sum(r.status == "migrated" for r in res)
     if dry_run:
-        click.echo(f"{todo} of {len(res)} sequences would be migrated to version {SCHEMA_VERSION}")
+        echo(f"{todo} of {len(res)} sequences would be migrated to version {SCHEMA_VERSION}")
     elif done:
-        click.echo(f"migrated {done} sequences; the root is at schema version {SCHEMA_VERSION}")
+        echo(f"migrated {done} sequences; the root is at schema version {SCHEMA_VERSION}")
     else:
-        click.echo(f"nothing to do: the root is at schema version {SCHEMA_VERSION}")
+        echo(f"nothing to do: the root is at schema version {SCHEMA_VERSION}")
 
 
 @main.command("export-tum")
@@ -175,4 +176,4 @@ def export_tum(root: Path, sequence: str, output: Path | None) -> None:
 
     text = run(root, sequence, output)
     if output is None:
-        click.echo(text, nl=False)
+        echo(text, nl=False, lines=True)

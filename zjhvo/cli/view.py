@@ -10,6 +10,7 @@ from ..view.options import ViewOptions
 from .app import (
     bev_grid_options,
     default_of,
+    echo,
     echo_json,
     main,
 )
@@ -140,21 +141,19 @@ def view_cmd(
         echo_json(asdict(s))
     else:
         imgs = ", ".join(f"{c} {k}" for c, k in s.images.items())
-        click.echo(
-            f"{s.sequence}: {s.frames} frames ({imgs} images) -> {s.target} in {s.seconds:.1f} s"
-        )
+        echo(f"{s.sequence}: {s.frames} frames ({imgs} images) -> {s.target} in {s.seconds:.1f} s")
         if s.anchors:
-            click.echo(f"pairs: lines at {s.anchors} anchors")
+            echo(f"pairs: lines at {s.anchors} anchors")
         if s.flow:
-            click.echo(
+            echo(
                 f"flow: frames {s.flow['i']} -> {s.flow['j']} ({s.flow['valid_cells']} valid cells)"
             )
         if s.prediction_poses:
-            click.echo(f"prediction: {s.prediction_poses} poses, aligned ({align})")
+            echo(f"prediction: {s.prediction_poses} poses, aligned ({align})")
         for n in s.notes:
-            click.echo(f"note: {n}")
+            echo(f"note: {n}")
     if serve:
-        click.echo("serving; Ctrl-C to stop", err=True)
+        echo("serving; Ctrl-C to stop", err=True)
         import time
 
         while True:

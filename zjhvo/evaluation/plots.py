@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from ..text import escape
 from .options import ALIGN_LABELS
 
 _AXES = "xyz"
@@ -78,7 +79,8 @@ def _overview(r: Any, plt: Any) -> Any:
     a.set_xlabel(f"{_AXES[i]} (m)")
     a.set_ylabel(f"{_AXES[j]} (m)")
     a.legend(loc="best")
-    a.set_title(f"{r.name}: trajectories (seen along the path's up axis)")
+    # a name is a file's: shown as text, never as mathtext (a "$" in it would be parsed)
+    a.set_title(f"{escape(r.name)}: trajectories (seen along the path's up axis)", parse_math=False)
     d = r.ref.path_lengths()
     path_m = float(d[-1]) if d.size else 0.0
     a = ax[0, 1]
@@ -154,7 +156,7 @@ def _devkit(r: Any, plt: Any) -> Any:
         a.set_xlabel("speed (m/s)")
         a.set_ylabel(what)
         a.set_title(f"{what.split(' (')[0]} vs. speed")
-    fig.suptitle(f"{r.name}: the KITTI devkit's plots")
+    fig.suptitle(f"{escape(r.name)}: the KITTI devkit's plots", parse_math=False)
     fig.tight_layout()
     return fig
 

@@ -1,11 +1,15 @@
 """The human-readable summary of an eval report: one table row per sequence (with its coverage,
 segment count and frame), then notes on how each prediction was paired and placed, warnings and
-failures. ``zjhvo eval`` prints these; nothing here computes a metric."""
+failures. ``zjhvo eval`` prints these (through its printer, which escapes every line); nothing
+here computes a metric. Sequence names come from file names: a table cell escapes them
+(``zjhvo.text.markdown_cell``)."""
 
 from __future__ import annotations
 
 import math
 from typing import Any
+
+from ..text import markdown_cell
 
 ALIGN_NAMES = {"se3": "SE3", "sim3": "Sim3", "se2": "SE2", "none": "unaligned"}
 
@@ -57,9 +61,9 @@ def markdown_table(report: dict[str, Any]) -> str:
         mark = " (failed)" if name in failed else ""
         frame = m.get("placement", {}).get("frame", m.get("frame", "-"))
         rows.append(
-            f"| {name}{mark} | "
+            f"| {markdown_cell(name)}{mark} | "
             + " | ".join(number(metric(m, k)) for k, _ in cols)
-            + f" | {m.get('segments', '-')} | {_cov(m)} | {frame} |"
+            + f" | {markdown_cell(m.get('segments', '-'))} | {_cov(m)} | {markdown_cell(frame)} |"
         )
     for label, key in (("**mean**", "mean"), ("**pooled**", "pooled")):
         m = report[key]

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from ..read.base import clean_name
+from ..text import escape
 from .model import Inspection, iso_utc
 
 MAX_LINE = 4000  # characters of one report line; two cut names and a sample fit
@@ -60,7 +60,7 @@ def format_text(insp: Inspection) -> str:
     # names and samples come from the recording (frame ids, topics, tf names): escaped, so no
     # newline or terminal escape in them reaches the terminal, and megabyte names are cut (the
     # topic table's lines, of names cut at the source, stay whole)
-    return "\n".join(clean_name(ln, MAX_LINE) for ln in lines)
+    return "\n".join(escape(ln, max_chars=MAX_LINE) for ln in lines)
 
 
 def _sample_text(s: dict[str, Any]) -> str:
@@ -99,7 +99,8 @@ def write_profile(insp: Inspection, path: str | Path) -> Path:
     from ..layout import atomic_write_text
 
     p = Path(path)
-    head = f"# proposed by zjhvo inspect from {insp.path}\n"
-    head += "".join(f"# note: {n}\n" for n in insp.notes)
+    # comment lines: a newline in the recording's path or a note would start YAML of its own
+    head = f"# proposed by zjhvo inspect from {escape(insp.path, max_chars=MAX_LINE)}\n"
+    head += "".join(f"# note: {escape(n, max_chars=MAX_LINE)}\n" for n in insp.notes)
     atomic_write_text(p, head + yaml.safe_dump(insp.profile_dict(), sort_keys=False), mkdir=True)
     return p
