@@ -3,10 +3,14 @@ plus PNG previews that show the photometric proof."""
 
 from __future__ import annotations
 
+import bisect
 import glob
 import logging
+import os
 import re
 import shutil
+import stat
+from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -48,6 +52,7 @@ def estimate_flow_export(
         total += count_pairs(path)
     P = total if options.pairs is None else min(options.pairs, total)
     reg = options.grid.region(options.region)
+    check_export_size(P, reg.width, reg.height)
     return {"pairs": P, "bytes": P * reg.height * reg.width * (2 * 4 + 1)}
 
 
@@ -244,8 +249,9 @@ def render_flow(
 ) -> dict:
     """Write flow for the chosen pairs to ``output`` (HDF5); ``png`` previews next to it.
 
-    ``ray``: render on the Ray cluster at this address, ``shard_pairs`` pairs a task, each task
-    writing its own part file into a folder beside ``output``
+    ``ray``: render on the Ray cluster at this address, ``shard_pairs`` pairs a task (more where
+    there would be over ``MAX_EXPORT_PARTS`` tasks), each task writing its own part file into a
+    folder beside ``output``
     (``.<name>.parts-<id>/part-K.h5``); ``output`` then holds the same attributes, ids and
     values, its ``flow`` and ``valid`` as HDF5 virtual datasets over the parts (read as one by
     h5py, or by ``open_flow_export``, which also checks that every part is there)."""
@@ -267,6 +273,9 @@ def render_flow(
     seq_names, ii, jj = _chosen_pairs(ds, names, options.pairs, options.seed)
     P = len(seq_names)
     reg = options.grid.region(options.region)
+    check_export_size(P, reg.width, reg.height)
+    # never more parts than an export may have: more pairs a part for a very large export
+    shard = max(int(shard_pairs), -(-P // MAX_EXPORT_PARTS)) if ray is not None else 0
     if out.parent.is_dir():  # what a killed run of this command left
         remove_partial_files(
             out.parent, [out.name, *(preview_name(out, k).name for k in range(png))]
@@ -275,7 +284,7 @@ def render_flow(
     if ray is not None:
         out.parent.mkdir(parents=True, exist_ok=True)
         folder, parts, yaw_abs = _render_on_ray(
-            ray, ds.root, out, seq_names, ii, jj, options, int(shard_pairs), progress
+            ray, ds.root, out, seq_names, ii, jj, options, shard, progress
         )
     try:
         with atomic_output(out, mkdir=True) as tmp, h5py.File(tmp, "w") as h:
@@ -333,15 +342,11 @@ def render_flow(
     return {
         "output": str(out),
         "pairs": P,
-        "bytes": out.stat().st_size + sum(f.stat().st_size for f in _part_files(out)),
+        "bytes": out.stat().st_size + sum((folder / name).stat().st_size for name, _, _ in parts),
         "parts": len(parts),
         "previews": previews,
         "checks": checks,
     }
-
-
-def _part_files(out: Path) -> list[Path]:
-    return sorted(p for d in out.parent.glob(f".{out.name}.parts-*") for p in d.glob("*.h5"))
 
 
 def _remove_other_parts(out: Path, keep: str | None) -> None:
@@ -351,47 +356,598 @@ def _remove_other_parts(out: Path, keep: str | None) -> None:
             shutil.rmtree(d, ignore_errors=True)
 
 
+# ------------------------------------------------------------------------------- reading
+#
+# An export comes from elsewhere as often as from this machine (a shared folder, a download), so
+# it is read only as render-flow writes it, checked before the first byte of flow is read:
+#
+# - ``sequence``, ``i``, ``j``: 1-D, one entry a pair, stored in the file (hard links, contiguous,
+#   unfiltered: no external link, external raw storage, virtual dataset or filter);
+# - ``flow`` (float32) and ``valid`` (bool): one chunk a pair, shaped as the attributes say
+#   (``region_u0_v0_w_h``), filtered as the writer filters them (shuffle and deflate; deflate),
+#   every chunk written; or, for a ``--ray`` export, virtual datasets whose sources are the
+#   export's own parts: ``.<name>.parts-<id>/part-KKKKK.h5`` in order, covering the pairs once,
+#   each a regular file in a real folder beside the export (``lstat``: no symbolic link), its
+#   ``flow`` and ``valid`` stored as above with the shapes the mapping records;
+# - the attributes of the types render-flow writes.
+#
+# The pairs are then read by zjhvo, not through HDF5's filters or its virtual-dataset lookup:
+# HDF5's deflate filter inflates a chunk for as long as its stream goes on (a 1 MB stream in a
+# 2 KB chunk takes 2 GiB), and it opens a source wherever the mapping says (an absolute path,
+# ``../``, a link, the current folder, ``HDF5_VDS_PREFIX``). Each pair is one chunk, read with
+# ``read_direct_chunk`` from a file checked as above and inflated to exactly its own size.
+
+#: The most pairs an export may hold: ``i``, ``j`` and the sequence names are read whole when it
+#: is opened (4 + 4 bytes a pair for the ids, 8 for the name list: at the limit 270 MiB and
+#: 11-18 s, on a loaded 2-core machine).
+MAX_EXPORT_PAIRS = 1 << 24
+#: The most part files a ``--ray`` export may have: each is checked when the export is opened
+#: (1.5-5 ms a part on a loaded 2-core machine: 3-10 s and 65 MiB at the limit). render-flow
+#: puts more than ``shard_pairs`` pairs in a part where an export would have more parts (over
+#: 4 M pairs at 2,048 a part).
+MAX_EXPORT_PARTS = 2048
+#: The most cells along either side of an exported region: one pair's flow is 8 bytes a cell
+#: (32 MiB at the limit; reading one pair takes 80 MiB and 0.7 s there).
+MAX_EXPORT_SIDE = 2048
+#: Part files kept open at once while the pairs are read (one file descriptor each; a part
+#: opened again is checked again, 1.5-5 ms).
+OPEN_PARTS = 64
+_NAME_BLOCK = 1 << 16  # sequence names read at a time
+_PART = re.compile(r"(\.[^/\\\x00-\x1f\x7f]+\.parts-[0-9a-f]{8})/part-(\d{5})\.h5")
+_SEQUENCE = re.compile(r"[A-Za-z0-9_.-]{1,255}")
+_FLOW, _VALID = "flow", "valid"
+_REDO = "render it again with zjhvo render-flow (an export is read only as render-flow writes it)"
+
+
+def check_export_size(pairs: int, width: int, height: int) -> None:
+    """``OutputError`` for an export that ``open_flow_export`` would refuse for its size (more
+    than ``MAX_EXPORT_PAIRS`` pairs, a side over ``MAX_EXPORT_SIDE`` cells): render-flow refuses
+    it before any work."""
+    if pairs > MAX_EXPORT_PAIRS:
+        raise OutputError(
+            f"{pairs} pairs: an export holds at most {MAX_EXPORT_PAIRS}",
+            hint="choose fewer with --pairs, or export the sequences in groups",
+        )
+    if max(width, height) > MAX_EXPORT_SIDE:
+        raise OutputError(
+            f"a {width} x {height} region: an export holds at most {MAX_EXPORT_SIDE} cells a side",
+            hint="a smaller --size (or --region front/rear)",
+        )
+
+
+def _deflate_bound(n: int) -> int:
+    """The most bytes deflate makes of ``n`` bytes (zlib's ``compressBound``, with room)."""
+    return n + (n >> 12) + (n >> 14) + (n >> 25) + 64
+
+
+class _Refused(Exception):
+    """A check that failed; ``FlowExport`` turns it into a ``LayoutError`` naming the export."""
+
+    def __init__(self, problem: str, hint: str = _REDO) -> None:
+        super().__init__(problem)
+        self.hint = hint
+
+
+def _hard_dataset(h: Any, name: str, where: str) -> Any:
+    """The dataset ``/name`` of ``h``, reached by a hard link and keeping its data in this file
+    (no external raw storage); nothing of it is read."""
+    import h5py
+
+    link = h.get(name, getlink=True)
+    if link is None:
+        raise _Refused(f"{where}has no /{name}")
+    if not isinstance(link, h5py.HardLink):
+        kind = {h5py.SoftLink: "a soft link", h5py.ExternalLink: "an external link"}
+        raise _Refused(
+            f"{where}/{name} is {kind.get(type(link), 'a user-defined link')} (links are "
+            "refused: an export holds its own datasets)"
+        )
+    node = h[name]
+    if not isinstance(node, h5py.Dataset):
+        raise _Refused(f"{where}/{name} is not a dataset")
+    if node.id.get_create_plist().get_external_count():
+        raise _Refused(f"{where}/{name} keeps its data in an external file: refused")
+    return node
+
+
+def _filters(dcpl: Any) -> list[tuple[int, tuple[int, ...]]]:
+    out = []
+    for k in range(dcpl.get_nfilters()):
+        code, _flags, values, _name = dcpl.get_filter(k)
+        out.append((int(code), tuple(int(v) for v in values)))
+    return out
+
+
+def _filter_names(got: list[tuple[int, tuple[int, ...]]]) -> str:
+    names = {1: "deflate", 2: "shuffle", 3: "fletcher32", 4: "szip", 5: "nbit", 6: "scaleoffset"}
+    return ", ".join(names.get(c, f"filter {c}") for c, _ in got) or "none"
+
+
+def _check_pairs_dataset(
+    ds: Any, label: str, tail: tuple[int, ...], dtype: np.dtype, pairs: int | None = None
+) -> int:
+    """The pairs of ``flow`` or ``valid`` (``label``: ``/flow``, ``part ...: /flow``) stored as
+    render-flow stores them: chunked one pair a chunk, ``dtype``, ``(pairs, *tail)``, the
+    writer's filters and nothing else, every chunk written (``pairs`` None: as many as it
+    declares, at most ``MAX_EXPORT_PAIRS``)."""
+    import h5py
+
+    dcpl = ds.id.get_create_plist()
+    if dcpl.get_layout() != h5py.h5d.CHUNKED:  # before .shape (see the notes above)
+        raise _Refused(f"{label} is not stored in chunks as render-flow stores it")
+    got_dtype = ds.dtype
+    if got_dtype != dtype or got_dtype.byteorder == ">":
+        raise _Refused(f"{label} is {got_dtype}, not {dtype}")
+    shape = ds.shape
+    want = ("pairs" if pairs is None else pairs, *tail)
+    if len(shape) != len(want) or shape[1:] != tail or pairs not in (None, shape[0]):
+        raise _Refused(f"{label} is {shape}, not ({', '.join(map(str, want))})")
+    if shape[0] > MAX_EXPORT_PAIRS:
+        raise _Refused(
+            f"{label} declares {shape[0]} pairs, more than the {MAX_EXPORT_PAIRS} an export holds"
+        )
+    chunks = tuple(dcpl.get_chunk())
+    if chunks != (1, *tail):
+        raise _Refused(f"{label} is chunked {chunks}, not one pair a chunk {(1, *tail)}")
+    codes = [2, 1] if dtype.itemsize > 1 else [1]  # shuffle + deflate (flow), deflate (valid)
+    got = _filters(dcpl)
+    if [c for c, _ in got] != codes or (len(codes) == 2 and got[0][1][:1] not in ((), (4,))):
+        raise _Refused(
+            f"{label} is filtered by {_filter_names(got)}, not as render-flow writes it "
+            f"({_filter_names([(c, ()) for c in codes])})"
+        )
+    written = int(ds.id.get_num_chunks())
+    if written != shape[0]:
+        raise _Refused(f"{label}: {shape[0] - written} of its {shape[0]} pairs were never written")
+    return int(shape[0])
+
+
+def _read_pair(ds: Any, r: int, label: str) -> np.ndarray:
+    """Pair ``r`` (one chunk) of a dataset checked by ``_check_pairs_dataset``, inflated to
+    exactly its own size by zjhvo (never by HDF5's filter, which does not stop there)."""
+    import zlib
+
+    shape, dtype = ds.shape[1:], ds.dtype
+    n = int(np.prod(shape)) * dtype.itemsize
+    coord = (r,) + (0,) * len(shape)
+    info = ds.id.get_chunk_info_by_coord(coord)
+    if info.byte_offset is None:
+        raise _Refused(f"{label}: pair {r} was never written")
+    if info.size > _deflate_bound(n):
+        raise _Refused(
+            f"{label}: pair {r} is stored in {info.size} bytes, more than deflate makes of its {n}"
+        )
+    mask, raw = ds.id.read_direct_chunk(coord)
+    shuffled = dtype.itemsize > 1
+    deflated = not mask & (1 << (1 if shuffled else 0))
+    data = raw
+    if deflated:
+        z = zlib.decompressobj()
+        try:
+            data = z.decompress(raw, n)
+        except zlib.error as err:
+            raise _Refused(f"{label}: pair {r} is a damaged deflate stream ({err})") from None
+        if len(data) == n and not z.eof:
+            raise _Refused(
+                f"{label}: pair {r} inflates past the {n} bytes of one pair (a compression bomb)"
+            )
+    if len(data) != n:
+        raise _Refused(f"{label}: pair {r} holds {len(data)} bytes, not the {n} of one pair")
+    u8 = np.frombuffer(data, np.uint8)
+    if not shuffled:
+        if u8.size and u8.max() > 1:
+            raise _Refused(f"{label}: pair {r} holds values other than 0 and 1")
+        return u8.view(np.bool_).reshape(shape).copy()
+    out = np.empty(shape, dtype)
+    grouped = u8.reshape(dtype.itemsize, -1).T if not mask & 1 else u8.reshape(-1, dtype.itemsize)
+    out.reshape(-1).view(np.uint8).reshape(-1, dtype.itemsize)[:] = grouped
+    return out
+
+
+def _mapped_part(
+    dcpl: Any, k: int, name: str, tail: tuple[int, ...], start: int
+) -> tuple[str, int, tuple[int, ...]]:
+    """Mapping ``k`` of the virtual dataset ``/name``, if it maps the whole of part ``k`` (named
+    as render-flow names it, its dataset ``name``) onto pairs ``start`` onward, whole pairs,
+    fixed sizes: ``(its file name, the end of its pairs, the virtual dataset's shape)``."""
+    import h5py
+
+    from ..layout.names import shown
+
+    file = dcpl.get_virtual_filename(k)
+    m = _PART.fullmatch(file)
+    if m is None or int(m.group(2)) != k:
+        raise _Refused(
+            f"/{name}'s source {k} is {shown(file, 200)}, not part-{k:05d}.h5 in the export's "
+            "parts folder (.<export>.parts-<id>/ beside it): refused"
+        )
+    if dcpl.get_virtual_dsetname(k).lstrip("/") != name:
+        raise _Refused(
+            f"/{name}'s source {k} is {shown(dcpl.get_virtual_dsetname(k), 200)} of {file}, not "
+            f"its /{name}"
+        )
+    vs, ss = dcpl.get_virtual_vspace(k), dcpl.get_virtual_srcspace(k)
+    dims, maxdims = tuple(vs.shape), tuple(vs.get_simple_extent_dims(True))
+    if maxdims != dims or dims[1:] != tail:
+        raise _Refused(
+            f"/{name} is {dims} (at most {maxdims}), not (pairs, {', '.join(map(str, tail))})"
+        )
+    bounds = vs.get_select_bounds()
+    b = -1 if bounds is None else int(bounds[1][0]) + 1
+    if (
+        bounds is None
+        or tuple(bounds[0]) != (start,) + (0,) * len(tail)
+        or tuple(bounds[1][1:]) != tuple(t - 1 for t in tail)
+        or vs.get_select_npoints() != (b - start) * int(np.prod(tail))
+        or ss.get_select_type() != h5py.h5s.SEL_ALL  # the whole part (its shape: checked later)
+    ):
+        raise _Refused(
+            f"/{name}'s source {k} ({file}) does not map whole pairs {start} onward of the "
+            "export once, as render-flow maps its parts"
+        )
+    return file, b, dims
+
+
+class ExportArray:
+    """``flow`` ``(P, 2, h, w)`` float32 or ``valid`` ``(P, h, w)`` bool of an export, read pair
+    by pair by zjhvo (see the notes above ``MAX_EXPORT_PAIRS``). Indexed like an h5py dataset:
+    ``a[k]``, ``a[a:b]``, ``a[:]``, ``a[[k, ...]]`` or a boolean mask over the pairs, then any
+    further index as numpy takes it; ``np.asarray(a)`` is every pair. Each index answers a new
+    numpy array."""
+
+    def __init__(self, export: FlowExport, name: str, shape: tuple[int, ...], dtype: Any) -> None:
+        self._export, self.name = export, name
+        self.shape, self.dtype = shape, np.dtype(dtype)
+
+    @property
+    def ndim(self) -> int:
+        return len(self.shape)
+
+    def __len__(self) -> int:
+        return self.shape[0]
+
+    def __repr__(self) -> str:
+        return f"<ExportArray {self.name} {self.shape} {self.dtype} of {self._export.path}>"
+
+    def _pairs(self, ks: np.ndarray) -> np.ndarray:
+        out = np.empty((ks.size, *self.shape[1:]), self.dtype)
+        for n, k in enumerate(ks.tolist()):
+            out[n] = self._export._pair(self.name, k)
+        return out
+
+    def __getitem__(self, key: Any) -> np.ndarray:
+        key = key if isinstance(key, tuple) else (key,)
+        first, rest = (key[0], key[1:]) if key else (slice(None), ())
+        if first is Ellipsis:
+            first, rest = slice(None), key
+        P = self.shape[0]
+        if isinstance(first, (int, np.integer)) and not isinstance(first, bool):
+            k = int(first)
+            if not -P <= k < P:
+                raise IndexError(f"pair {k} is out of range for {P} pairs")
+            return self._export._pair(self.name, k % P)[rest]
+        if isinstance(first, slice):
+            ks = np.arange(P)[first]
+        else:
+            sel = np.asarray(first)
+            if sel.dtype == bool:
+                if sel.shape != (P,):
+                    raise IndexError(f"a mask over the pairs has {P} entries, not {sel.shape}")
+                ks = np.flatnonzero(sel)
+            elif sel.ndim == 1 and sel.dtype.kind in "iu":
+                if sel.size and (sel.min() < -P or sel.max() >= P):
+                    raise IndexError(f"pairs out of range for {P} pairs")
+                ks = sel % P if P else sel
+            else:
+                raise TypeError(f"cannot index the pairs with {first!r}")
+        return self._pairs(ks)[(slice(None),) + tuple(rest)]
+
+    def __iter__(self) -> Iterator[np.ndarray]:
+        for k in range(self.shape[0]):
+            yield self._export._pair(self.name, k)
+
+    def __array__(self, dtype: Any = None, copy: Any = None) -> np.ndarray:
+        a = self[:]
+        return a if dtype is None else a.astype(dtype)
+
+
 class FlowExport:
     """A ``render-flow`` export opened for reading, one file or a ``--ray`` master over its
-    parts alike: ``flow`` ``(P, 2, h, w)`` and ``valid`` ``(P, h, w)`` (h5py datasets, read
-    as one), ``sequence``, ``i``, ``j`` (the pairs' ids) and ``attrs`` (grid, region, ...).
-    ``export[k]`` is ``(flow (2, h, w), valid (h, w), sequence, i, j)`` of pair k."""
+    parts alike: ``flow`` ``(P, 2, h, w)`` and ``valid`` ``(P, h, w)`` (``ExportArray``: read
+    pair by pair, as one), ``sequence``, ``i``, ``j`` (the pairs' ids) and ``attrs`` (the grid,
+    region and mask attributes render-flow writes; others are not read). ``export[k]`` is
+    ``(flow (2, h, w), valid (h, w), sequence, i, j)`` of pair k.
+
+    Everything is checked when it opens (see the notes above ``MAX_EXPORT_PAIRS``); an export
+    that render-flow could not have written is a ``LayoutError`` naming the file and the
+    dataset, and no file outside the export (nor a link, a FIFO) is ever opened."""
 
     def __init__(self, path: str | Path) -> None:
         import h5py
 
+        from ..inputs import require_regular
+
         self.path = Path(path)
+        self._parts: list[tuple[str, int, int]] = []  # (name in the export, first pair, end)
+        self._open: dict[str, tuple[Any, Any, Any]] = {}  # part name: (file, flow, valid)
         try:
+            require_regular(self.path)
             self._h = h5py.File(self.path, "r")
         except OSError as err:
             raise LayoutError(f"cannot open the flow export: {err}", path=self.path) from err
         try:
             self._check()
+        except _Refused as err:
+            self.close()
+            raise LayoutError(str(err), path=self.path, hint=err.hint) from None
+        except OSError as err:  # HDF5 could not read what the checks asked of it
+            self.close()
+            raise LayoutError(f"cannot read the flow export: {err}", path=self.path) from err
         except BaseException:
-            self._h.close()
+            self.close()
             raise
-        self.flow, self.valid = self._h["flow"], self._h["valid"]
-        self.sequence = [
-            s.decode() if isinstance(s, bytes) else str(s) for s in self._h["sequence"][:]
-        ]
-        self.i, self.j = self._h["i"][:], self._h["j"][:]
-        self.attrs = dict(self._h.attrs)
 
+    # ------------------------------------------------------------------------- checks
     def _check(self) -> None:
         h = self._h
-        missing = [k for k in ("flow", "valid", "sequence", "i", "j") if k not in h]
-        if missing:
-            raise LayoutError(f"not a flow export (no {missing})", path=self.path)
-        for name in ("flow", "valid"):
-            if h[name].is_virtual:
-                for src in h[name].virtual_sources():
-                    part = self.path.parent / src.file_name
-                    if not part.is_file():
-                        raise LayoutError(
-                            f"part {src.file_name} of the export is missing",
-                            path=self.path,
-                            hint="run the same render-flow command again",
+        self.attrs = self._attributes()
+        _, _, w, hh = (int(v) for v in self.attrs["region_u0_v0_w_h"])
+        self._hw = (hh, w)
+        fl, va = _hard_dataset(h, _FLOW, ""), _hard_dataset(h, _VALID, "")
+        virtual = [d.is_virtual for d in (fl, va)]
+        if virtual[0] != virtual[1]:
+            raise _Refused("/flow and /valid are not both virtual (parts) or both stored")
+        if virtual[0]:
+            P = self._check_parts(fl, va, hh, w)
+        else:
+            P = _check_pairs_dataset(fl, "/flow", (2, hh, w), np.dtype("<f4"))
+            _check_pairs_dataset(va, "/valid", (hh, w), np.dtype(np.bool_), P)
+            self._stored = {_FLOW: fl, _VALID: va}
+        self.flow = ExportArray(self, _FLOW, (P, 2, hh, w), np.float32)
+        self.valid = ExportArray(self, _VALID, (P, hh, w), np.bool_)
+        self.i, self.j = self._ids("i", P), self._ids("j", P)
+        self.sequence = self._names(P)
+
+    def _contiguous(self, name: str, P: int) -> Any:
+        import h5py
+
+        ds = _hard_dataset(self._h, name, "")
+        dcpl = ds.id.get_create_plist()
+        if dcpl.get_layout() != h5py.h5d.CONTIGUOUS or dcpl.get_nfilters():
+            raise _Refused(
+                f"/{name} is not stored as render-flow stores it (contiguous, unfiltered)"
+            )
+        if ds.shape != (P,):
+            raise _Refused(f"/{name} is {ds.shape}, not one entry for each of the {P} pairs")
+        return ds
+
+    def _ids(self, name: str, P: int) -> np.ndarray:
+        ds = self._contiguous(name, P)
+        if ds.dtype.kind not in "iu" or ds.dtype.itemsize > 8:
+            raise _Refused(f"/{name} is {ds.dtype}, not integers")
+        return ds[:]
+
+    def _names(self, P: int) -> list[str]:
+        import h5py
+
+        from ..layout.names import shown
+
+        ds = self._contiguous("sequence", P)
+        if h5py.check_string_dtype(ds.dtype) is None or ds.dtype.kind != "O":
+            raise _Refused(f"/sequence is {ds.dtype}, not variable-length strings")
+        seen: dict[bytes, str] = {}
+        out: list[str] = []
+        for a in range(0, P, _NAME_BLOCK):
+            for raw in ds[a : a + _NAME_BLOCK]:
+                b = raw if isinstance(raw, bytes) else str(raw).encode()
+                name = seen.get(b)
+                if name is None:
+                    name = b.decode("utf-8", errors="replace")
+                    if _SEQUENCE.fullmatch(name) is None:
+                        raise _Refused(
+                            f"/sequence holds {shown(name)}, not a sequence name (letters, "
+                            "digits and _ . -)"
                         )
+                    seen[b] = name
+                out.append(name)
+        return out
+
+    def _attributes(self) -> dict[str, Any]:
+        """The attributes render-flow writes, each checked for its type and shape before it is
+        read (``convention`` may be absent: early exports are ``paper``); others are not read."""
+        import math
+
+        import h5py
+
+        from ..layout.names import is_camera_name, shown
+        from .grid import CONVENTIONS, REGIONS
+
+        attrs = self._h.attrs
+        spec: dict[str, tuple[str, tuple[int, ...]]] = {
+            "schema_version": ("int", ()),
+            "size": ("int", ()),
+            "resolution_m": ("float", ()),
+            "origin": ("float", (2,)),
+            "region": ("str", ()),
+            "region_u0_v0_w_h": ("int", (4,)),
+            "camera_mask": ("str", ()),
+            "convention": ("str", ()),
+        }
+        out: dict[str, Any] = {}
+        for name, (kind, shape) in spec.items():
+            if name not in attrs:
+                if name == "convention":
+                    continue
+                raise _Refused(f"has no attribute {name!r}")
+            aid = attrs.get_id(name)
+            dt = aid.dtype
+            ok = {
+                "int": dt.kind in "iu",
+                "float": dt.kind in "fiu",
+                "str": h5py.check_string_dtype(dt) is not None or dt.kind == "S",
+            }[kind]
+            if not ok or aid.shape != shape or (dt.kind == "S" and dt.itemsize > 1024):
+                what = {"int": "an integer", "float": "a number", "str": "a string"}[kind]
+                raise _Refused(
+                    f"attribute {name!r} is {dt} of shape {aid.shape}, not {what}"
+                    + (f" array of shape {shape}" if shape else "")
+                )
+            v = attrs[name]
+            if kind == "str":
+                v = v.decode("utf-8", errors="replace") if isinstance(v, bytes) else str(v)
+            if kind == "float" and not np.all(np.isfinite(np.asarray(v, np.float64))):
+                raise _Refused(f"attribute {name!r} is {np.asarray(v).tolist()}, not finite")
+            out[name] = v
+        version = int(out["schema_version"])
+        if not 1 <= version <= SCHEMA_VERSION:
+            raise _Refused(
+                f"attribute 'schema_version' is {version}; this zjhvo reads exports of versions "
+                f"1 to {SCHEMA_VERSION}",
+                hint="upgrade zjhvo" if version > SCHEMA_VERSION else _REDO,
+            )
+        size = int(out["size"])
+        if size < 2:
+            raise _Refused(f"attribute 'size' is {size}, not a grid of 2 cells or more")
+        if not float(out["resolution_m"]) > 0 or not math.isfinite(float(out["resolution_m"])):
+            raise _Refused(f"attribute 'resolution_m' is {out['resolution_m']!r}, not > 0")
+        region = out["region"]
+        if region not in REGIONS:
+            raise _Refused(f"attribute 'region' is {shown(region)}, not one of {sorted(REGIONS)}")
+        reg = REGIONS[region](size)
+        if max(reg.width, reg.height) > MAX_EXPORT_SIDE:
+            raise _Refused(
+                f"the {region} region of a {size}-cell grid is {reg.width} x {reg.height} cells, "
+                f"more than the {MAX_EXPORT_SIDE} a side an export holds"
+            )
+        box, want = (
+            np.asarray(out["region_u0_v0_w_h"]).tolist(),
+            [reg.u0, reg.v0, reg.width, reg.height],
+        )
+        if box != want:
+            raise _Refused(
+                f"attribute 'region_u0_v0_w_h' is {box}, not the {region} region of a "
+                f"{size}-cell grid {want}"
+            )
+        if out["camera_mask"] and not is_camera_name(out["camera_mask"]):
+            raise _Refused(
+                f"attribute 'camera_mask' is {shown(out['camera_mask'])}, not a camera name"
+            )
+        if "convention" in out and out["convention"] not in CONVENTIONS:
+            raise _Refused(
+                f"attribute 'convention' is {shown(out['convention'])}, not one of "
+                f"{list(CONVENTIONS)}"
+            )
+        return out
+
+    def _check_parts(self, fl: Any, va: Any, hh: int, w: int) -> int:
+        """The pairs of a ``--ray`` export: both virtual datasets map, in order and once each,
+        the export's own parts (names as render-flow makes them), fixed shapes only; every part
+        a regular file in a real folder beside the export, stored as a one-file export's pairs.
+        Read from the creation properties alone: nothing opens a source before this passes."""
+        layouts = []
+        for ds, tail in ((fl, (2, hh, w)), (va, (hh, w))):
+            name = ds.name.lstrip("/")
+            dcpl = ds.id.get_create_plist()
+            n = dcpl.get_virtual_count()
+            if n > MAX_EXPORT_PARTS:
+                raise _Refused(
+                    f"/{name} maps {n} parts, more than the {MAX_EXPORT_PARTS} an export has"
+                )
+            parts: list[tuple[str, int, int]] = []
+            P = None if n else int(ds.shape[0])  # no source: .shape opens nothing
+            for k in range(n):
+                file, b, dims = _mapped_part(dcpl, k, name, tail, parts[-1][2] if parts else 0)
+                if parts and file.split("/")[0] != parts[0][0].split("/")[0]:
+                    raise _Refused(f"/{name}'s sources lie in more than one parts folder")
+                if P is not None and dims[0] != P:
+                    raise _Refused(f"/{name}'s sources disagree on its size")
+                P = dims[0]
+                parts.append((file, parts[-1][2] if parts else 0, b))
+            covered = parts[-1][2] if parts else 0
+            if covered != P:
+                raise _Refused(f"/{name}'s parts cover {covered} of its {P} pairs")
+            layouts.append(parts)
+        if layouts[0] != layouts[1]:
+            raise _Refused("/flow and /valid map different parts")
+        # every mapping is of fixed size now: .shape opens no source
+        if fl.shape[1:] != (2, hh, w) or fl.dtype != np.dtype("<f4") or va.dtype != np.bool_:
+            raise _Refused("/flow or /valid is not of render-flow's shape and type")
+        if fl.shape[0] > MAX_EXPORT_PAIRS:
+            raise _Refused(
+                f"/flow declares {fl.shape[0]} pairs, more than the {MAX_EXPORT_PAIRS} an "
+                "export holds"
+            )
+        self._parts = layouts[0]
+        self._starts = [a for _, a, _ in self._parts]
+        for part in self._parts:  # each checked now, opened again when its pairs are read
+            self._part(part)
+        self._close_parts()
+        return int(fl.shape[0])
+
+    def _part(self, part: tuple[str, int, int]) -> tuple[Any, Any, Any]:
+        """``(file, flow, valid)`` of a part, opened (and checked) when not open already."""
+        import h5py
+
+        from ..inputs import kind_of
+
+        got = self._open.pop(part[0], None)
+        if got is None:
+            name, a, b = part
+            folder, file = name.split("/")
+            for p, what in (
+                (self.path.parent / folder, "folder"),
+                (self.path.parent / name, "file"),
+            ):
+                try:
+                    st = os.lstat(p)
+                except FileNotFoundError:
+                    raise _Refused(f"part {name} of the export is missing") from None
+                if stat.S_ISLNK(st.st_mode):
+                    raise _Refused(
+                        f"the parts {what} {folder if what == 'folder' else name} is a symbolic "
+                        "link: parts must lie in the export's own folder"
+                    )
+                if what == "folder" and not stat.S_ISDIR(st.st_mode):
+                    raise _Refused(f"the parts folder {folder} is {kind_of(st.st_mode)}")
+                if what == "file" and not stat.S_ISREG(st.st_mode):
+                    raise _Refused(f"part {name} is {kind_of(st.st_mode)}, not a regular file")
+            try:
+                f = h5py.File(self.path.parent / name, "r")
+            except OSError as err:
+                raise _Refused(f"part {name} is no HDF5 file ({err})") from None
+            try:
+                where = f"part {name}: "
+                fl, va = _hard_dataset(f, _FLOW, where), _hard_dataset(f, _VALID, where)
+                hh, w = self._hw
+                _check_pairs_dataset(fl, f"{where}/flow", (2, hh, w), np.dtype("<f4"), b - a)
+                _check_pairs_dataset(va, f"{where}/valid", (hh, w), np.dtype(np.bool_), b - a)
+            except BaseException:
+                f.close()
+                raise
+            got = (f, fl, va)
+            while len(self._open) >= OPEN_PARTS:
+                self._open.pop(next(iter(self._open)))[0].close()
+        self._open[part[0]] = got
+        return got
+
+    def _pair(self, name: str, k: int) -> np.ndarray:
+        """Pair ``k`` of ``flow`` or ``valid`` (checked, inflated to its own size)."""
+        try:
+            if not self._parts:
+                return _read_pair(self._stored[name], k, f"/{name}")
+            q = bisect.bisect_right(self._starts, k) - 1
+            part = self._parts[q]
+            f = self._part(part)
+            ds = f[1 if name == _FLOW else 2]
+            return _read_pair(ds, k - part[1], f"part {part[0]}: /{name}")
+        except _Refused as err:
+            raise LayoutError(str(err), path=self.path, hint=err.hint) from None
+        except OSError as err:
+            raise LayoutError(f"cannot read pair {k} of /{name}: {err}", path=self.path) from err
+
+    def _close_parts(self) -> None:
+        while self._open:
+            self._open.popitem()[1][0].close()
 
     def __len__(self) -> int:
         return len(self.sequence)
@@ -400,7 +956,10 @@ class FlowExport:
         return self.flow[k], self.valid[k], self.sequence[k], int(self.i[k]), int(self.j[k])
 
     def close(self) -> None:
-        self._h.close()
+        self._close_parts()
+        h = getattr(self, "_h", None)
+        if h is not None and h.id.valid:
+            h.close()
 
     def __enter__(self) -> FlowExport:
         return self
