@@ -85,14 +85,20 @@ def _other_writer(p: Path, imgs: list[bytes], **kw) -> None:
 
 @pytest.mark.parametrize(
     "kw, direct",
-    [({}, True), ({"chunks": (100,), "compression": "gzip"}, False), ({"chunks": (333,)}, True)],
+    [({}, True), ({"chunks": (100,), "compression": "gzip"}, None), ({"chunks": (333,)}, True)],
     ids=["contiguous", "gzip", "chunked"],
 )
 def test_store_written_by_another_writer_reads_right(tmp_path, kw, direct):
+    """Contiguous or chunked, it reads right; filtered (schema 2 says no filters), it is
+    refused before its first read (test_untrusted_h5 has the crafted ones)."""
     imgs = _random_images(40, 3)
     p = tmp_path / "images.h5"
     _other_writer(p, imgs, **kw)
     r = ImageReader(p)
+    if direct is None:
+        with pytest.raises(LayoutError, match="stored through HDF5 filters"):
+            r.read("a", 0)
+        return
     assert r.camera("a").direct is direct
     assert [r.read("a", k).tobytes() for k in range(40)] == imgs
     r.close()

@@ -9,7 +9,8 @@ column, the documents apart from their version), then swapped in by ``SequenceDr
 sequence does. A run killed at any moment leaves drafts and moved-aside copies that the next run
 (or a convert) clears or restores before it starts, so running it again finishes the job.
 A sequence that does not validate (files that do not match its ``checksums.sha256``, shapes
-or sizes that do not fit its ``sequence.json``, links, FIFOs) is not migrated: that would bake
+or sizes that do not fit its ``sequence.json``, links, FIFOs, an ``images.h5`` with HDF5 filters,
+chunks zjhvo never writes or camera attributes of the wrong type) is not migrated: that would bake
 the damage in under fresh checksums, or read what a crafted file declares. The error names the
 file.
 """
@@ -191,25 +192,35 @@ def _images_v1_to_v2(src: Path, dst: Path, cameras: tuple[str, ...]) -> tuple[in
     total = 0
     import h5py  # h5py on first use: `zjhvo migrate` of a wrong path answers at once
 
-    from .layout.images import ImageWriter, camera_attrs, file_version, local_dataset, v1_images
+    from .layout.images import (
+        ImageWriter,
+        camera_attrs,
+        file_version,
+        read_all,
+        stored_dataset,
+        v1_images,
+    )
 
     with h5py.File(src, "r") as f:
         if file_version(f) != 1:
             raise LayoutError(f"images.h5 has schema version {file_version(f)}, not 1", path=src)
+        # every dataset's storage and every camera's attributes checked before the first read
+        # (``_check_intact`` did so already: a store that changed since is refused here)
         ds = {c: v1_images(f, c, src) for c in cameras}
-        stamps = {c: local_dataset(f, f"{c}/t_ns", src)[:] for c in cameras}
+        attrs = {c: camera_attrs(f[c], src) for c in cameras}
+        stamps = {c: read_all(stored_dataset(f, f"{c}/t_ns", src), src) for c in cameras}
         n = ds[cameras[0]].shape[0]
         w = ImageWriter(dst, cameras)
         try:
             for c in cameras:
-                a = camera_attrs(f[c])
+                a = dict(attrs[c])
                 w.describe(
                     c, a.pop("codec", "jpeg"), a.pop("encoded_by", "source"), **a
                 )  # fmt: skip
             step = 256
             for a0 in range(0, n, step):
                 b0 = min(n, a0 + step)
-                block = {c: ds[c][a0:b0] for c in cameras}
+                block = {c: read_all(ds[c], src, slice(a0, b0)) for c in cameras}
                 for k in range(b0 - a0):
                     im = {c: block[c][k].tobytes() for c in cameras}
                     total += sum(len(x) for x in im.values())
@@ -267,22 +278,26 @@ def _same_images(old: Path, new: Path) -> None:
     """Every camera's images, stamps and attributes of ``old``'s store in ``new``'s."""
     import h5py
 
-    from .layout.images import ImageReader, camera_attrs, local_dataset, v1_images
+    from .layout.images import ImageReader, camera_attrs, read_all, stored_dataset, v1_images
 
-    with h5py.File(old / IMAGES, "r") as f:
+    src = old / IMAGES
+    cameras = SequenceInfo.load(old / SEQUENCE_JSON, versions=(1,)).cameras
+    with h5py.File(src, "r") as f:
         r = ImageReader(new / IMAGES)
         try:
-            for c in json.loads(f.attrs["cameras"]):
-                ds = v1_images(f, c, old / IMAGES)
+            for c in cameras:
+                ds = v1_images(f, c, src)
                 if r.count(c) != ds.shape[0]:
                     raise _differ(new, f"camera {c} has {r.count(c)} images, not {ds.shape[0]}")
-                if not np.array_equal(r.t_ns(c), local_dataset(f, f"{c}/t_ns", old / IMAGES)[:]):
+                if not np.array_equal(
+                    r.t_ns(c), read_all(stored_dataset(f, f"{c}/t_ns", src), src)
+                ):
                     raise _differ(new, f"camera {c} stamps")
-                want = {"codec": "jpeg", "encoded_by": "source", **camera_attrs(f[c])}
+                want = {"codec": "jpeg", "encoded_by": "source", **camera_attrs(f[c], src)}
                 if r.attrs(c) != want:
                     raise _differ(new, f"camera {c} attributes {r.attrs(c)} != {want}")
                 for a0 in range(0, ds.shape[0], 256):
-                    block = ds[a0 : a0 + 256]
+                    block = read_all(ds, src, slice(a0, a0 + 256))
                     for k, img in enumerate(block):
                         if r.read(c, a0 + k).tobytes() != img.tobytes():
                             raise _differ(new, f"camera {c} image {a0 + k}")

@@ -14,8 +14,14 @@ Version 1 kept each image as one element of a vlen-uint8 dataset ``/<cam>/jpeg``
 Reads use public HDF5 calls only: the file position of each chunk of ``bytes`` comes from
 ``H5Dget_chunk_info_by_coord`` (h5py ``DatasetID.get_chunk_info_by_coord``; a contiguous dataset:
 ``get_offset``), checked once per process, then image k is one ``os.pread`` per chunk it spans.
-Where the storage does not allow that (filters, unallocated chunks, a check that fails) the read
-is an h5py slice, which is always right, only slower.
+Where a check fails the read is an h5py slice, which is always right, only slower.
+
+A store comes from elsewhere, so its storage is checked before its first read
+(``check_storage``): zjhvo writes no HDF5 filter, so any filter pipeline is refused (a gzip
+chunk can inflate to gigabytes, a filter HDF5 does not know makes it load a plugin); chunks must
+have the lengths zjhvo's writers made (``MIN_CHUNK``, ``MAX_CHUNK_BYTES``; shorter ones only in a
+dataset of at most ``MAX_SMALL_CHUNKS``), and a dataset no more data than the file holds. The
+camera attributes are checked for their types (``camera_attrs``).
 """
 
 from __future__ import annotations
@@ -36,7 +42,32 @@ from ..inputs import require_regular
 from .schema import SCHEMA_VERSION
 
 CODECS = ("jpeg", "png")
+ENCODERS = ("source", "zjhvo")
 CHUNK_BYTES = 1 << 20
+#: The shortest chunks (elements) zjhvo's writers made, per dataset: ``bytes`` by
+#: ``chunk_size_for`` (16 KiB; 1 MiB before it), ``offsets`` and ``t_ns`` 1024 (8192 before);
+#: schema 1: ``jpeg`` 64, ``t_ns`` 4096.
+MIN_CHUNK = {"bytes": 1 << 14, "offsets": 1024, "t_ns": 1024, "jpeg": 64}
+#: The longest chunk (bytes as stored, a vlen element 16) any zjhvo writer made: ``CHUNK_BYTES``.
+MAX_CHUNK_BYTES = CHUNK_BYTES
+#: Shorter chunks than ``MIN_CHUNK`` (a store written with a small ``chunk_bytes``) are read in a
+#: dataset of at most this many: HDF5's chunk lookup costs about 50 ns per chunk of the dataset
+#: (``H5Dget_chunk_info_by_coord``, HDF5 2.0), so a dataset of n tiny chunks costs n**2 to read
+#: (4096: under 1 s a camera; 330,000 4-byte chunks: hours).
+MAX_SMALL_CHUNKS = 4096
+#: A camera group's attributes: at most this many, text of at most this many characters.
+MAX_CAMERA_ATTRS = 64
+MAX_ATTR_CHARS = 256
+#: HDF5's own filters by id (any other id is a plugin's)
+_FILTER_NAMES = {
+    1: "deflate",
+    2: "shuffle",
+    3: "fletcher32",
+    4: "szip",
+    5: "nbit",
+    6: "scaleoffset",
+}
+_REPAIR = "re-convert the sequence; run zjhvo validate"
 
 
 def local_dataset(f: h5py.File | h5py.Group, name: str, path: Path) -> h5py.Dataset:
@@ -67,20 +98,144 @@ def local_dataset(f: h5py.File | h5py.Group, name: str, path: Path) -> h5py.Data
     return node
 
 
-def _attr_str(v: Any) -> str:
-    return v.decode() if isinstance(v, bytes) else str(v)
-
-
-def group_codec(g: h5py.Group, path: Path) -> str:
-    """A camera group's ``codec`` attribute (``jpeg`` where absent, as in early version-1 files)."""
-    c = _attr_str(g.attrs.get("codec", "jpeg"))
-    if c not in CODECS:
+def check_storage(ds: h5py.Dataset, path: Path) -> None:
+    """``LayoutError`` unless the 1-D dataset ``ds`` is stored as zjhvo writes it, checked from
+    its creation properties before any of its data is read: no filter at all; compact,
+    contiguous, or chunks of ``MIN_CHUNK`` to ``MAX_CHUNK_BYTES`` (shorter ones in at most
+    ``MAX_SMALL_CHUNKS`` chunks); and no more storage declared than ``path`` holds."""
+    dcpl = ds.id.get_create_plist()
+    n_filters = dcpl.get_nfilters()
+    if n_filters:
+        ids = [dcpl.get_filter(k)[0] for k in range(min(n_filters, 8))]
+        names = ", ".join(_FILTER_NAMES.get(i, f"filter {i}") for i in ids)
         raise LayoutError(
-            f"camera {g.name.strip('/')} stores images as {c!r}; this zjhvo reads jpeg and png",
+            f"{ds.name} is stored through HDF5 filters ({names}{', ...' * (n_filters > 8)}): "
+            "zjhvo writes none and reads none (a filter can inflate a chunk without bound, or "
+            "make HDF5 load a plugin); refused before reading",
+            path=path,
+            hint=_REPAIR,
+        )
+    item = ds.id.get_type().get_size()  # as stored: a vlen element is 16 bytes
+    length = int(np.prod(ds.shape, dtype=np.int64)) if ds.shape else 0
+    if dcpl.get_layout() == h5py.h5d.CHUNKED:
+        chunk = int(np.prod(ds.chunks, dtype=np.int64))
+        least = MIN_CHUNK.get(ds.name.rsplit("/", 1)[-1], 1)
+        n_chunks = -(-length // chunk)
+        if chunk * item > MAX_CHUNK_BYTES or (chunk < least and n_chunks > MAX_SMALL_CHUNKS):
+            raise LayoutError(
+                f"{ds.name} is chunked by {chunk} elements ({chunk * item} bytes), not as zjhvo "
+                f"writes it ({least} elements and more, up to {MAX_CHUNK_BYTES} bytes; shorter "
+                f"chunks in a dataset of at most {MAX_SMALL_CHUNKS}, not {n_chunks}); refused "
+                "before reading",
+                path=path,
+                hint=_REPAIR,
+            )
+        declared = n_chunks * chunk * item
+    else:
+        start = ds.id.get_offset() if dcpl.get_layout() == h5py.h5d.CONTIGUOUS else None
+        declared = length * item + (int(start) if start is not None else 0)
+    size = os.stat(path).st_size
+    if declared > size:
+        raise LayoutError(
+            f"{ds.name} declares {declared} bytes of storage, more than the file's {size}",
+            path=path,
+            hint=_REPAIR,
+        )
+
+
+def stored_dataset(f: h5py.File | h5py.Group, name: str, path: Path) -> h5py.Dataset:
+    """``local_dataset`` of a 1-D dataset whose storage passed ``check_storage``."""
+    ds = local_dataset(f, name, path)
+    if ds.ndim != 1:
+        raise LayoutError(f"/{name} is {ds.shape}, not 1-D", path=path, hint=_REPAIR)
+    check_storage(ds, path)
+    return ds
+
+
+def read_all(ds: h5py.Dataset, path: Path, sel: Any = ()) -> Any:
+    """``ds[sel]``; a ``LayoutError`` naming the dataset where HDF5 cannot read it (damage)."""
+    try:
+        return ds[sel]
+    except OSError as err:
+        raise LayoutError(
+            f"{ds.name} cannot be read: {err}", path=path, hint="re-convert the sequence"
+        ) from err
+
+
+def _shown(v: object) -> str:
+    """``repr(v)``, at most 60 characters (a value from a file: quoted, control characters
+    escaped)."""
+    r = repr(v)
+    return r if len(r) <= 60 else r[:57] + "..."
+
+
+def _attr_value(g: h5py.Group, key: str, path: Path) -> Any:
+    """One attribute of a camera group as a plain value (str, int, float or bool), its shape
+    and type checked before it is read; ``LayoutError`` for anything else."""
+    what = f"camera {g.name.strip('/')}: attribute {key if key.isidentifier() else _shown(key)}"
+    aid = g.attrs.get_id(key)
+    dt, shape = aid.dtype, aid.shape
+    if shape != ():
+        many = "no value" if shape is None else f"an array of {int(np.prod(shape))} {dt}"
+        raise LayoutError(f"{what} is {many}, not one value", path=path, hint=_REPAIR)
+    text = h5py.check_string_dtype(dt)
+    if text is None and dt.kind not in "biuf":
+        raise LayoutError(f"{what} is of type {dt}, not text or a number", path=path)
+    if text is not None and text.length is not None and text.length > 4 * MAX_ATTR_CHARS:
+        raise LayoutError(f"{what} is {text.length} bytes of text", path=path, hint=_REPAIR)
+    v = g.attrs[key]
+    if isinstance(v, bytes):
+        try:
+            v = v.decode()
+        except UnicodeDecodeError:
+            raise LayoutError(f"{what} is not UTF-8 text", path=path, hint=_REPAIR) from None
+    elif isinstance(v, np.generic):
+        v = v.item()
+    if isinstance(v, str) and len(v) > MAX_ATTR_CHARS:
+        raise LayoutError(f"{what} is {len(v)} characters long", path=path, hint=_REPAIR)
+    if isinstance(v, float) and not np.isfinite(v):
+        raise LayoutError(f"{what} is {v!r}, not a finite number", path=path, hint=_REPAIR)
+    return v
+
+
+def camera_attrs(g: h5py.Group, path: Path | None = None) -> dict[str, Any]:
+    """A camera group's attributes as plain Python values, checked before use (``LayoutError``
+    otherwise): at most ``MAX_CAMERA_ATTRS``, each one text or number (text of at most
+    ``MAX_ATTR_CHARS``); ``codec`` jpeg or png, ``encoded_by`` source or zjhvo, ``quality`` an
+    integer 1..100."""
+    path = Path(g.file.filename) if path is None else path
+    cam = g.name.strip("/")
+    if len(g.attrs) > MAX_CAMERA_ATTRS:
+        raise LayoutError(
+            f"camera {cam} has {len(g.attrs)} attributes, more than {MAX_CAMERA_ATTRS}",
+            path=path,
+            hint=_REPAIR,
+        )
+    out = {k: _attr_value(g, k, path) for k in g.attrs}
+    for key, want, ok in (
+        ("codec", "text (jpeg or png)", lambda v: isinstance(v, str)),
+        ("encoded_by", "source or zjhvo", lambda v: v in ENCODERS),
+        ("quality", "an integer 1..100", lambda v: type(v) is int and 1 <= v <= 100),
+    ):
+        if key in out and not ok(out[key]):
+            raise LayoutError(
+                f"camera {cam}: attribute {key} is {_shown(out[key])}, not {want}",
+                path=path,
+                hint=_REPAIR,
+            )
+    if out.get("codec", "jpeg") not in CODECS:
+        raise LayoutError(
+            f"camera {cam} stores images as {_shown(out['codec'])}; this zjhvo reads jpeg and png",
             path=path,
             hint="upgrade zjhvo",
         )
-    return c
+    return out
+
+
+def group_codec(g: h5py.Group, path: Path) -> str:
+    """A camera group's ``codec`` attribute (``jpeg`` where absent, as in early version-1 files),
+    after ``camera_attrs``' checks."""
+    return str(camera_attrs(g, path).get("codec", "jpeg"))
 
 
 def file_version(f: h5py.File) -> int:
@@ -206,9 +361,17 @@ class ImageWriter:
 
 
 class _Camera:
-    """One camera of an open version-2 file: its offsets and where its chunks lie in the file."""
+    """One camera of an open version-2 file: its offsets and where its chunks lie in the file.
+    ``stamps``: also check the storage of its ``t_ns`` (``check_store`` checks them itself)."""
 
-    def __init__(self, f: h5py.File, cam: str, path: Path, max_images: int | None = None) -> None:
+    def __init__(
+        self,
+        f: h5py.File,
+        cam: str,
+        path: Path,
+        max_images: int | None = None,
+        stamps: bool = True,
+    ) -> None:
         self.name = cam
         self.ds = local_dataset(f, f"{cam}/bytes", path)
         bad = functools.partial(
@@ -224,8 +387,15 @@ class _Camera:
                 f"camera {cam}: offsets declare {off.shape[0] - 1} images, more than the "
                 f"{max_images} frames of the sequence"
             )
-        offsets = off[:].astype(np.int64)
-        self.codec = group_codec(f[cam], path)
+        self.attrs = camera_attrs(f[cam], path)  # their types, before any data
+        self.codec = str(self.attrs.get("codec", "jpeg"))
+        if stamps:
+            ts = local_dataset(f, f"{cam}/t_ns", path)
+            if ts.ndim != 1 or ts.dtype.kind not in "iu":
+                raise bad(f"camera {cam}: t_ns is {ts.shape} {ts.dtype}, not 1-D integers")
+            check_storage(ts, path)
+        check_storage(off, path)
+        offsets = read_all(off, path).astype(np.int64)
         self.n = offsets.size - 1
         if (
             offsets.size < 1
@@ -243,13 +413,14 @@ class _Camera:
                 f"camera {cam}: {unwritten} chunks of its bytes were never written (the offsets "
                 "claim data the file does not hold)"
             )
+        check_storage(self.ds, path)  # no filter: chunk k's bytes lie in the file as written
         # where the chunk data lie: -1 not looked up yet, -2 not readable by offset
         self.chunk = self.ds.chunks[0] if self.ds.chunks else 0
         self.contiguous: int | None = None
-        self.direct = self.ds.compression is None and not self.ds.shuffle and not self.ds.fletcher32
-        if self.direct and not self.chunk:
-            off = self.ds.id.get_offset()
-            self.contiguous = None if off is None else int(off)
+        self.direct = True
+        if not self.chunk:
+            pos = self.ds.id.get_offset()  # None: compact (or empty)
+            self.contiguous = None if pos is None else int(pos)
             self.direct = self.contiguous is not None
         n_chunks = -(-self.ds.shape[0] // self.chunk) if self.chunk else 0
         # Python ints, not numpy scalars: the read path runs once per image
@@ -302,11 +473,14 @@ def _unwritten_chunks(ds: h5py.Dataset) -> int:
     return int(ds.shape[0] > 0 and ds.id.get_storage_size() == 0)
 
 
-def check_camera(f: h5py.File, cam: str, path: Path, max_images: int | None = None) -> np.ndarray:
+def check_camera(
+    f: h5py.File, cam: str, path: Path, max_images: int | None = None, stamps: bool = True
+) -> np.ndarray:
     """The image sizes (bytes) of ``cam`` in a version-2 file, after checking its datasets (inside
-    the file, 1-D, fully written), its codec and that its offsets describe its bytes (at most
-    ``max_images`` of them); ``LayoutError`` otherwise."""
-    return np.diff(np.asarray(_Camera(f, cam, path, max_images).bounds, np.int64))
+    the file, 1-D, stored as zjhvo stores them, fully written; with ``stamps`` its ``t_ns`` too),
+    its attributes and that its offsets describe its bytes (at most ``max_images`` of them);
+    ``LayoutError`` otherwise."""
+    return np.diff(np.asarray(_Camera(f, cam, path, max_images, stamps).bounds, np.int64))
 
 
 class ImageReader:
@@ -317,7 +491,7 @@ class ImageReader:
         self.path = Path(path)
         self.max_images = max_images  # a camera declaring more images is refused
         try:
-            require_regular(self.path)
+            require_regular(self.path, follow=False)  # a file of a root: never a link
             self.f = h5py.File(self.path, "r", rdcc_nbytes=4 << 20)
         except OSError as err:
             raise LayoutError(f"cannot open images.h5: {err}", path=self.path) from err
@@ -347,22 +521,23 @@ class ImageReader:
         for k in {0, c.n - 1} if c.n else set():
             a, b = c.bounds[k], c.bounds[k + 1]
             got = c.read_direct(self.fd, a, b)
-            if got is not None and got != c.ds[a:b].tobytes():
+            if got is not None and got != read_all(c.ds, self.path, slice(a, b)).tobytes():
                 c.direct = False
 
     def codec(self, cam: str) -> str:
         return self.camera(cam).codec
 
     def attrs(self, cam: str) -> dict[str, Any]:
-        """The camera group's attributes (codec, encoded_by, quality, raw_encoding)."""
-        self.camera(cam)
-        return camera_attrs(self.f[cam])
+        """The camera group's attributes (codec, encoded_by, quality, raw_encoding), checked
+        (``camera_attrs``) when the camera was opened."""
+        return dict(self.camera(cam).attrs)
 
     def count(self, cam: str) -> int:
         return self.camera(cam).n
 
     def t_ns(self, cam: str) -> np.ndarray:
-        return local_dataset(self.f, f"{cam}/t_ns", self.path)[:]
+        self.camera(cam)  # its storage checked
+        return read_all(local_dataset(self.f, f"{cam}/t_ns", self.path), self.path)
 
     def read(self, cam: str, k: int) -> np.ndarray:
         """The stored bytes of ``cam``'s image ``k`` as a uint8 array."""
@@ -373,7 +548,7 @@ class ImageReader:
         a, b = c.bounds[k], c.bounds[k + 1]
         raw = c.read_direct(self.fd, a, b)
         if raw is None or len(raw) != b - a:
-            return c.ds[a:b]
+            return read_all(c.ds, self.path, slice(a, b))
         return np.frombuffer(raw, np.uint8)
 
     def is_open(self, cam: str) -> bool:
@@ -387,20 +562,17 @@ class ImageReader:
 
 
 def v1_images(f: h5py.File, cam: str, path: Path) -> h5py.Dataset:
-    """The vlen dataset ``/<cam>/jpeg`` of a version-1 file (``ds[k]`` is image k's bytes)."""
-    return local_dataset(f, f"{cam}/jpeg", path)
-
-
-def camera_attrs(g: h5py.Group) -> dict[str, Any]:
-    """A camera group's attributes as plain Python values."""
-    out: dict[str, Any] = {}
-    for k, v in g.attrs.items():
-        if isinstance(v, bytes):
-            v = v.decode()
-        elif isinstance(v, np.generic):
-            v = v.item()
-        out[k] = v
-    return out
+    """The vlen dataset ``/<cam>/jpeg`` of a version-1 file (``ds[k]`` is image k's bytes), its
+    element type and storage (``check_storage``) checked."""
+    ds = local_dataset(f, f"{cam}/jpeg", path)
+    if ds.ndim != 1 or h5py.check_vlen_dtype(ds.dtype) != np.dtype(np.uint8):
+        raise LayoutError(
+            f"camera {cam}: jpeg is {ds.shape} {ds.dtype}, not 1-D variable-length uint8",
+            path=path,
+            hint=_REPAIR,
+        )
+    check_storage(ds, path)
+    return ds
 
 
 def check_store(
@@ -411,12 +583,14 @@ def check_store(
     image_sizes: Mapping[str, tuple[int, int]] | None = None,
 ) -> list[str]:
     """Findings for ``images.h5`` of schema ``version``: every camera's datasets inside the file,
-    one image and one stamp per frame (shapes checked before anything is read), offsets that
-    describe fully written bytes, stamps increasing; with ``image_sizes`` (camera: width,
+    one image and one stamp per frame (shapes checked before anything is read), stored as zjhvo
+    stores them (``check_storage``: no filter, known chunks, checked before anything is read),
+    camera attributes of the right types, offsets that describe fully written bytes, stamps
+    increasing; with ``image_sizes`` (camera: width,
     height), no image larger than ``max_image_bytes`` of its size."""
     out: list[str] = []
     try:
-        require_regular(path)
+        require_regular(path, follow=False)
         with h5py.File(path, "r") as h:
             if file_version(h) != version:
                 out.append(f"schema version {file_version(h)}, sequence.json says {version}")
@@ -427,19 +601,29 @@ def check_store(
                     if ts.ndim != 1 or ts.dtype.kind not in "iu":
                         out.append(f"camera {c}: t_ns is {ts.shape} {ts.dtype}, not 1-D integers")
                         continue
+                    count: int | None = None
+                    sizes = None
                     if version == 1:
-                        count = v1_images(h, c, path).shape[0]
-                        sizes = None
+                        jpeg = local_dataset(h, f"{c}/jpeg", path)
+                        count = jpeg.shape[0] if jpeg.ndim == 1 else None  # else: v1_images says
                     else:
-                        sizes = check_camera(h, c, path, n)
+                        sizes = check_camera(h, c, path, n, stamps=False)
                         count = sizes.size
+                    if n is not None and count is not None and (count != n or ts.shape[0] != n):
+                        out.append(
+                            f"camera {c}: {count} images, {ts.shape[0]} stamps for {n} frames"
+                        )
+                        continue  # a length that does not fit is not read
+                    if version == 1:
+                        v1_images(h, c, path)
+                        camera_attrs(h[c], path)
+                    check_storage(ts, path)  # before the stamps are read
+                    stamps = read_all(ts, path)
                 except ZjhvoError as err:
-                    out.append(f"camera {c}: {err.problem}")
+                    p = err.problem
+                    named = p.startswith((f"camera {c}:", f"camera {c} "))
+                    out.append(p if named else f"camera {c}: {p}")
                     continue
-                if n is not None and (count != n or ts.shape[0] != n):
-                    out.append(f"camera {c}: {count} images, {ts.shape[0]} stamps for {n} frames")
-                    continue  # a length that does not fit is not read
-                stamps = ts[:]
                 if stamps.size > 1 and not np.all(np.diff(stamps) > 0):
                     out.append(f"camera {c}: t_ns is not strictly increasing")
                 wh = (image_sizes or {}).get(c)
@@ -460,7 +644,8 @@ def camera_images(path: Path, cam: str, version: int) -> Iterator[tuple[Callable
     """(read(k) -> image k's bytes, codec) of one camera of an ``images.h5`` of ``version``."""
     if version == 1:
         with h5py.File(path, "r") as f:
-            yield v1_images(f, cam, path).__getitem__, group_codec(f[cam], path)
+            ds = v1_images(f, cam, path)
+            yield (lambda k: read_all(ds, path, k)), group_codec(f[cam], path)
         return
     r = ImageReader(path)
     try:
