@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Any
 
 from . import layout
+from .errors import ZjhvoError
 from .layout.root import Root
+from .layout.tables import count_rows
+from .text import markdown_cell
 
 
 def _du(path: Path) -> int:
@@ -31,13 +35,11 @@ def codecs(seq: Any) -> dict[str, str]:
 def _pair_count(path: Path) -> int | None:
     """The pairs of a pairs.parquet (from its footer), ``None`` where none are built or the file
     cannot be read (``zjhvo validate`` says why)."""
-    if not path.is_file():
+    if not os.path.lexists(path):
         return None
-    try:
-        import pyarrow.parquet as pq
-
-        return int(pq.ParquetFile(path).metadata.num_rows)
-    except Exception:  # damaged: info shows what it can, validate reports it
+    try:  # a link or another kind of file is refused unopened, as by every reader of a root
+        return count_rows(path)
+    except ZjhvoError:  # damaged: info shows what it can, validate reports it
         return None
 
 
@@ -73,8 +75,9 @@ def info(root: str | Path) -> dict[str, Any]:
 
 
 def format_table(rows: list[dict[str, Any]], columns: list[str]) -> str:
-    """A plain aligned text table (also valid Markdown)."""
-    cells = [[str(r.get(c, "")) for c in columns] for r in rows]
+    """A plain aligned text table (also valid Markdown); each cell escaped (``markdown_cell``:
+    no control character, a ``|`` as ``\\|``), as names from files fill them."""
+    cells = [[markdown_cell(r.get(c, "")) for c in columns] for r in rows]
     widths = [
         max(len(c), *(len(x[i]) for x in cells)) if cells else len(c) for i, c in enumerate(columns)
     ]

@@ -17,10 +17,10 @@ from .errors import NotARootError, ZjhvoError
 from .geometry import MAX_POSE_VALUE
 from .layout.documents import SequenceInfo
 from .layout.outdated import outdated_calibration, reconvert_hint
-from .layout.pairs_table import count_pairs
+from .layout.pairs_table import check_pairs, count_pairs
 from .layout.schema import READABLE as READS
 from .layout.schema import SCHEMA_VERSION, check_table
-from .layout.tables import read_schema, read_table
+from .layout.tables import read_schema, read_table, undeclared_columns
 from .read.codecs import has_codec
 
 
@@ -198,7 +198,7 @@ def _check_calibration(seq: Path, info: SequenceInfo, add: Add) -> RigCalibratio
     cams = list(info.cameras)
     rig = None
     try:
-        rig = RigCalibration.load(seq / layout.CALIBRATION, versions=READS)
+        rig = RigCalibration.load(seq / layout.CALIBRATION, versions=READS, follow=False)
         if list(rig.names) != cams:
             add(layout.CALIBRATION, f"cameras {list(rig.names)} differ from sequence.json {cams}")
     except (ZjhvoError, yaml.YAMLError) as err:
@@ -218,6 +218,8 @@ def _check_frames(seq: Path, info: SequenceInfo, add: Add) -> int | None:
         t = read_table(seq / layout.FRAMES, max_rows=info.counts.frames)
         for problem in check_table("frames", t.schema, info.schema_version):
             add(layout.FRAMES, problem)
+        if extra := undeclared_columns(seq / layout.FRAMES, "frames"):
+            add(layout.FRAMES, extra)
         n = t.num_rows
         fr = {c: t.column(c).to_numpy(zero_copy_only=False) for c in t.column_names}
         if not np.array_equal(fr["frame"], np.arange(n)):
@@ -271,6 +273,8 @@ def _check_poses(seq: Path, info: SequenceInfo, add: Add) -> None:
         t = read_table(seq / layout.POSES, max_rows=info.counts.poses)
         for problem in check_table("poses", t.schema, info.schema_version):
             add(layout.POSES, problem)
+        if extra := undeclared_columns(seq / layout.POSES, "poses"):
+            add(layout.POSES, extra)
         pt = t.column("t_ns").to_numpy()
         if pt.size > 1 and not np.all(np.diff(pt) > 0):
             add(layout.POSES, "t_ns is not strictly increasing")
@@ -292,12 +296,18 @@ def _check_pairs(seq: Path, n: int | None, version: int, add: Add) -> None:
     try:
         for problem in check_table("pairs", read_schema(seq / layout.PAIRS), version):
             add(layout.PAIRS, problem)
+        if extra := undeclared_columns(seq / layout.PAIRS, "pairs"):
+            add(layout.PAIRS, extra)
         rows = count_pairs(seq / layout.PAIRS)  # from the footer
         if n is not None and rows > n * (n - 1):
             add(
                 layout.PAIRS,
                 f"declares {rows} pairs, more than the {n * (n - 1)} that {n} frames can make",
             )
+        elif n is not None:
+            check_pairs(seq / layout.PAIRS, n)  # i and j are frames (a row group at a time)
+    except ZjhvoError as err:
+        add(layout.PAIRS, err.problem)
     except Exception as err:
         add(layout.PAIRS, f"unreadable: {err}")
 

@@ -223,12 +223,15 @@ class RigCalibration:
         atomic_write_text(Path(path), yaml.safe_dump(self.to_dict(), sort_keys=False, width=120))
 
     @classmethod
-    def load(cls, path: str | Path, versions: tuple[int, ...] | None = None) -> RigCalibration:
+    def load(
+        cls, path: str | Path, versions: tuple[int, ...] | None = None, follow: bool = True
+    ) -> RigCalibration:
         """Read a calibration.yaml written by zjhvo (strict; see ``read_release_calibration``);
-        ``versions``: older schema versions accepted too (the document is the same in 1 and 2)."""
+        ``versions``: older schema versions accepted too (the document is the same in 1 and 2);
+        ``follow=False`` (a root's own): a symbolic link is refused, never opened."""
         path = Path(path)
         try:
-            doc = safe_load(read_text(path))
+            doc = safe_load(read_text(path, follow=follow))
         except (OSError, UnicodeDecodeError, yaml.YAMLError) as err:
             raise CalibrationError(f"cannot read calibration: {err}", path=path) from err
         if not isinstance(doc, dict) or not isinstance(doc.get("cameras"), dict):

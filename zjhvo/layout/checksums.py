@@ -75,7 +75,7 @@ def read_checksums(seq_dir: Path) -> dict[str, str]:
     with a path would make the checker open files elsewhere)."""
     path = seq_dir / CHECKSUMS
     try:
-        text = read_text(path, 16 << 20)  # a FIFO, device or folder: refused there
+        text = read_text(path, 16 << 20, follow=False)  # a FIFO, device, folder or link: refused
     except FileNotFoundError:
         raise LayoutError("no checksums.sha256", path=seq_dir) from None
     except (OSError, UnicodeDecodeError) as err:

@@ -493,7 +493,7 @@ class SequenceInfo:
     def load(cls, path: str | Path, versions: tuple[int, ...] | None = None) -> SequenceInfo:
         path = Path(path)
         try:
-            doc = load_json(path)
+            doc = load_json(path, follow=False)  # a file of a root: never through a link
         except OSError as err:
             raise LayoutError(f"cannot read sequence.json: {err.strerror}", path=path) from err
         except DocumentError as err:

@@ -25,7 +25,7 @@ def read_manifest(root: Path, versions: tuple[int, ...] | None = None) -> Manife
     if not path.exists():  # one that is no regular file: refused by load_json below
         raise not_a_root(root)
     try:
-        doc = load_json(path)
+        doc = load_json(path, follow=False)  # a file of the root: never through a link
     except OSError as err:
         raise LayoutError(f"cannot read zjhvo.json: {err.strerror}", path=path) from err
     except DocumentError as err:

@@ -20,9 +20,10 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from ..errors import PairsError
+from ..errors import LayoutError, PairsError
 from .files import create_temporary
-from .tables import arrow_schema, column_numpy, numpy_dtype
+from .names import FRAMES, SEQUENCE_JSON
+from .tables import TableFile, arrow_schema, column_numpy, count_rows, numpy_dtype, open_table
 
 META_KEY = b"zjhvo"
 KIND_NAMES = ("standard", "high")
@@ -152,39 +153,133 @@ class PairsWriter:
             self._tmp.unlink(missing_ok=True)
 
 
+def _pairs_error(err: LayoutError) -> PairsError:
+    """A table error of ``pairs.parquet`` as the ``PairsError`` its readers expect (a pairs file
+    that cannot be read is rebuilt by build-pairs)."""
+    return PairsError(
+        err.problem, path=err.path, hint=err.hint or "rebuild: zjhvo build-pairs --overwrite"
+    )
+
+
+@contextlib.contextmanager
+def _open(path: Path) -> Iterator[TableFile]:
+    """``pairs.parquet`` open within the bounds of ``layout.tables`` (no link, footer checked);
+    its errors are ``PairsError``s."""
+    try:
+        with open_table(path) as f:
+            yield f
+    except LayoutError as err:
+        raise _pairs_error(err) from err
+
+
 def read_pairs_meta(path: Path) -> dict[str, Any]:
     """The build's metadata (params, frames digest, summary) from the footer of ``path``."""
-    md = pq.read_metadata(path).metadata or {}
+    with _open(path) as f:
+        md = f.metadata.metadata or {}
     if META_KEY not in md:
         raise PairsError(
             "pairs.parquet has no zjhvo metadata",
             path=path,
             hint="rebuild: zjhvo build-pairs --overwrite",
         )
-    return json.loads(md[META_KEY])
+    try:
+        meta = json.loads(md[META_KEY], parse_constant=_no_constant)
+    except (ValueError, RecursionError) as err:
+        meta = err
+    if not isinstance(meta, dict):
+        raise PairsError(
+            "pairs.parquet's zjhvo metadata is not a JSON object",
+            path=path,
+            hint="rebuild: zjhvo build-pairs --overwrite",
+        )
+    return meta
 
 
-def read_pairs(path: Path, columns: list[str] | None = None) -> dict[str, np.ndarray]:
-    """Columns of ``pairs.parquet`` (either version) as numpy; ``kind`` becomes a bool ``high``."""
-    with pq.ParquetFile(path) as f:
-        t = f.read(columns=columns)
+def _no_constant(name: str) -> Any:
+    raise ValueError(f"holds {name}")
+
+
+def frame_count_beside(path: Path) -> int | None:
+    """The frames of the sequence ``pairs.parquet`` belongs to: the rows of the
+    ``frames.parquet`` beside it (``None`` for a file outside a sequence folder, one without
+    ``sequence.json``)."""
+    frames = path.parent / FRAMES
+    if not os.path.lexists(path.parent / SEQUENCE_JSON):
+        return None
+    try:
+        return count_rows(frames)
+    except LayoutError as err:
+        raise _pairs_error(err).with_context(
+            problem=f"cannot check pairs.parquet against {FRAMES}: {err.problem}"
+        ) from err
+
+
+def check_pair_frames(
+    path: Path, i: np.ndarray, j: np.ndarray, n_frames: int, first: int = 0
+) -> None:
+    """A ``PairsError`` naming the first pair whose ``i`` or ``j`` is not a frame
+    ``0..n_frames - 1`` (``first``: the number of the first pair given)."""
+    for name, x in (("i", np.asarray(i)), ("j", np.asarray(j))):
+        bad = np.flatnonzero((x < 0) | (x >= n_frames))
+        if bad.size:
+            k = int(bad[0])
+            frames = f"0..{n_frames - 1}" if n_frames else "the sequence has none"
+            raise PairsError(
+                f"pair {first + k}: {name} is {int(x[k])}, not a frame ({frames})",
+                path=path,
+                hint="the pairs do not belong to these frames: zjhvo build-pairs --overwrite",
+            )
+
+
+def check_pairs(path: Path, n_frames: int) -> None:
+    """Every pair of ``pairs.parquet`` names frames ``0..n_frames - 1`` (read a row group at a
+    time, ``i`` and ``j`` only); a ``PairsError`` naming the first that does not."""
+    with _open(path) as f:
+        first = 0
+        for g in range(f.metadata.num_row_groups):
+            t = f.read(["i", "j"], row_groups=[g])
+            if t.num_columns == 2:
+                check_pair_frames(path, column_numpy(t["i"]), column_numpy(t["j"]), n_frames, first)
+            first += t.num_rows
+
+
+def read_pairs(
+    path: Path, columns: list[str] | None = None, n_frames: int | None = None
+) -> dict[str, np.ndarray]:
+    """Columns of ``pairs.parquet`` (either version; default: those its schema names) as numpy,
+    within the bounds of ``layout.tables``; ``kind`` becomes a bool ``high``. ``i`` and ``j``,
+    when read, must be frames of the sequence: ``0..n_frames - 1``, by default the rows of the
+    ``frames.parquet`` beside it (a ``PairsError`` naming the first pair that is not)."""
+    with _open(path) as f:
+        t = f.read(columns)
     out: dict[str, np.ndarray] = {}
     for n in t.column_names:
         col = t.column(n)
         if n == "kind":
-            out["high"] = kind_is_high(col)
+            out["high"] = kind_is_high(col, path)
         else:
             out[n] = column_numpy(col)
+    if n_frames is None:
+        n_frames = frame_count_beside(path)
+    if n_frames is not None and "i" in out and "j" in out:
+        check_pair_frames(path, out["i"], out["j"], n_frames)
     return out
 
 
-def kind_is_high(col: pa.ChunkedArray) -> np.ndarray:
+def kind_is_high(col: pa.ChunkedArray, path: Path | None = None) -> np.ndarray:
     """A ``kind`` column (dictionary or string) as bool ``(P,)``: True for ``high``."""
     if pa.types.is_dictionary(col.type):
         parts = []
         for chunk in col.chunks:
             names = np.asarray(chunk.dictionary.to_pylist(), dtype=object)
             idx = column_numpy(pa.chunked_array([chunk.indices], type=chunk.indices.type))
+            if idx.size and (idx.min() < 0 or idx.max() >= names.size):
+                raise PairsError(
+                    f"kind holds index {int(idx.max() if idx.max() >= names.size else idx.min())}"
+                    f", outside its dictionary of {names.size}",
+                    path=path,
+                    hint="rebuild: zjhvo build-pairs --overwrite",
+                )
             parts.append(names[idx] == "high")
         return np.concatenate(parts) if parts else np.zeros(0, bool)
     return np.asarray(col.to_numpy(zero_copy_only=False)) == "high"
@@ -192,8 +287,13 @@ def kind_is_high(col: pa.ChunkedArray) -> np.ndarray:
 
 def count_pairs(path: Path) -> int:
     """Rows of ``pairs.parquet`` (from its footer, nothing else read)."""
-    return int(pq.read_metadata(path).num_rows)
+    with _open(path) as f:
+        return f.rows
 
 
 def iter_pair_batches(path: Path, batch_rows: int = 1 << 20) -> Iterator[pa.RecordBatch]:
-    yield from pq.ParquetFile(path).iter_batches(batch_size=batch_rows)
+    """The pairs a row group at a time (each within the bounds), in batches of ``batch_rows``."""
+    with _open(path) as f:
+        for g in range(f.metadata.num_row_groups):
+            t = f.read(row_groups=[g])
+            yield from t.to_batches(max_chunksize=batch_rows)

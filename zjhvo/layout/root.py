@@ -22,7 +22,7 @@ from .documents import SequenceInfo
 from .manifest import read_manifest
 from .names import CALIBRATION, FRAMES, IMAGES, POSES, SEQUENCE_JSON
 from .outdated import check_calibration
-from .tables import read_columns
+from .tables import count_rows, read_columns
 
 if TYPE_CHECKING:
     from .images import ImageReader
@@ -48,7 +48,14 @@ class Sequence:
         return f"Sequence({self.name!r}, frames={len(self)})"
 
     def __len__(self) -> int:
-        return self.info.counts.frames
+        """The frames: the rows of ``frames.parquet``, from its footer (a ``LayoutError`` where
+        it declares more than ``sequence.json`` counts). A count in ``sequence.json`` alone
+        decides nothing: the tables say how many frames there are."""
+        return self._n_frames
+
+    @cached_property
+    def _n_frames(self) -> int:
+        return count_rows(self.dir / FRAMES, max_rows=self.info.counts.frames)
 
     @property
     def cameras(self) -> tuple[str, ...]:
@@ -63,7 +70,7 @@ class Sequence:
     def calibration(self) -> RigCalibration:
         """``calibration.yaml``; ``OutdatedSequenceError`` for a sequence whose camera
         extrinsics an older zjhvo is known to have stored wrongly (``layout.outdated``)."""
-        rig = RigCalibration.load(self.dir / CALIBRATION)
+        rig = RigCalibration.load(self.dir / CALIBRATION, follow=False)
         check_calibration(self.info, rig.source, self.dir)
         return rig
 
@@ -106,7 +113,7 @@ class Sequence:
             from .images import ImageReader  # h5py, on first use
 
             self._forget_handles()
-            self._reader = ImageReader(self.dir / IMAGES, max_images=self.info.counts.frames)
+            self._reader = ImageReader(self.dir / IMAGES, max_images=len(self))
             self._pid = os.getpid()
         return self._reader
 
