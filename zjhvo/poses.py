@@ -1,33 +1,101 @@
 """The localisation stream: collect, reject bad samples (counted), sort, interpolate at frames.
 
 Below both ``sources`` (which fill a ``PoseStream`` or a ``TfChain``) and ``conversion`` (which
-interpolates the frames' poses): it imports only ``geometry``."""
+interpolates the frames' poses): it imports only ``geometry`` and ``textarrays`` (the typed
+arrays a stream grows in: 64 bytes a sample, where lists of tuples took ~360)."""
 
 from __future__ import annotations
 
 import math
 from collections import Counter
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
+from typing import Any, overload
 
 import numpy as np
 
 from .geometry import interpolate_poses, make_T, rotmat_to_quat, se3_inverse, yaw_from_quat
+from .textarrays import Growing
 
 #: Quaternion norms below this are no rotation; further than this from 1, a broken sample.
 ZERO_QUATERNION = 1e-6
 UNIT_TOLERANCE = 1e-3
 
 
+class Column(Sequence[Any]):
+    """A column of samples in a growing typed array (``textarrays.Growing``) that reads as the
+    list it replaced: ``len``, truth, indexing (a number, or a row as a tuple), iteration,
+    ``append``; ``np.asarray`` gives the array itself (a view, no copy)."""
+
+    def __init__(self, width: int, dtype: type, rows: Iterable[Any] = ()) -> None:
+        self._rows = Growing((width,) if width else (), dtype)
+        for r in rows:
+            self._rows.append(r)
+
+    def append(self, row: Any) -> None:
+        self._rows.append(row)
+
+    def extend_array(self, rows: np.ndarray) -> None:
+        self._rows.extend(rows)
+
+    def trim(self) -> None:
+        self._rows.trim()
+
+    def __len__(self) -> int:
+        return len(self._rows)
+
+    @overload
+    def __getitem__(self, k: int) -> Any: ...
+    @overload
+    def __getitem__(self, k: slice) -> list[Any]: ...
+    def __getitem__(self, k: int | slice) -> Any:
+        v = self._rows.view()[k]
+        if isinstance(k, slice):
+            return v.tolist() if v.ndim == 1 else [tuple(r) for r in v.tolist()]
+        return v.item() if v.ndim == 0 else tuple(v.tolist())
+
+    def __iter__(self) -> Iterator[Any]:
+        return (self[k] for k in range(len(self)))
+
+    def __array__(self, dtype: Any = None, copy: bool | None = None) -> np.ndarray:
+        a = self._rows.view()
+        if dtype is not None and a.dtype != dtype:
+            return a.astype(dtype)
+        return a.copy() if copy else a
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, (Column, list, tuple, np.ndarray)):
+            return NotImplemented
+        return bool(np.array_equal(np.asarray(self), np.asarray(other)))
+
+    __hash__ = None  # type: ignore[assignment]
+
+
+def _t_column() -> Column:
+    return Column(0, np.int64)
+
+
+def _xyz_column() -> Column:
+    return Column(3, np.float64)
+
+
+def _q_column() -> Column:
+    return Column(4, np.float64)
+
+
 @dataclass
 class PoseStream:
     """Accumulates localisation samples; ``finish`` cleans and sorts them. ``absent``: why a
     source has no localisation at all (KITTI's test sequences): its frames are written with
-    ``has_pose = false`` instead of failing the conversion."""
+    ``has_pose = false`` instead of failing the conversion.
+
+    ``t_ns``, ``xyz``, ``q``: the samples kept, in typed columns (``Column``: 64 bytes a
+    sample); lists given instead (``dataclasses.replace``) are read the same way."""
 
     source: str
-    t_ns: list[int] = field(default_factory=list)
-    xyz: list[tuple[float, float, float]] = field(default_factory=list)
-    q: list[tuple[float, float, float, float]] = field(default_factory=list)
+    t_ns: Sequence[int] = field(default_factory=_t_column)
+    xyz: Sequence[tuple[float, float, float]] = field(default_factory=_xyz_column)
+    q: Sequence[tuple[float, float, float, float]] = field(default_factory=_q_column)
     rejected: Counter[str] = field(default_factory=Counter)
     out_of_order: int = 0
     absent: str | None = None
@@ -52,9 +120,20 @@ class PoseStream:
         if t_ns < self._last:
             self.out_of_order += 1
         self._last = max(self._last, t_ns)
-        self.t_ns.append(int(t_ns))
-        self.xyz.append(tuple(vals[:3]))
-        self.q.append(tuple(vals[3:] / n))
+        ct, cx, cq = self._columns()
+        ct.append(int(t_ns))
+        cx.append(vals[:3])
+        cq.append(vals[3:] / n)
+
+    def _columns(self) -> tuple[Column, Column, Column]:
+        """The typed columns (lists given to the constructor are taken into columns first)."""
+        if not isinstance(self.t_ns, Column):
+            self.t_ns = Column(0, np.int64, self.t_ns)
+        if not isinstance(self.xyz, Column):
+            self.xyz = Column(3, np.float64, self.xyz)
+        if not isinstance(self.q, Column):
+            self.q = Column(4, np.float64, self.q)
+        return self.t_ns, self.xyz, self.q
 
     def extend(self, t_ns: np.ndarray, xyz: np.ndarray, q_xyzw: np.ndarray) -> None:
         """``add`` for many samples at once: ``t_ns (M,)``, ``xyz (M, 3)``, ``q_xyzw (M, 4)``
@@ -82,27 +161,36 @@ class PoseStream:
             before = np.maximum.accumulate(np.concatenate([[self._last], t[:-1]]))
             self.out_of_order += int((t < before).sum())
             self._last = max(self._last, int(t.max()))
-        self.t_ns.extend(t.tolist())
-        self.xyz.extend(map(tuple, xyz.tolist()))
-        self.q.extend(map(tuple, q.tolist()))
+        ct, cx, cq = self._columns()
+        ct.extend_array(t)
+        cx.extend_array(xyz)
+        cq.extend_array(q)
 
     def __len__(self) -> int:
         return len(self.t_ns)
 
     def finish(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Sorted ``(t_ns (M,), xyz (M, 3), q (M, 4))``; exact duplicate stamps keep the first."""
+        """Sorted ``(t_ns (M,), xyz (M, 3), q (M, 4))``; exact duplicate stamps keep the first.
+        Samples already in order are not copied: ``t_ns`` and ``xyz`` may be read-only views
+        of the stream's columns."""
+        for col in (self.t_ns, self.xyz, self.q):
+            if isinstance(col, Column):
+                col.trim()  # the room grown ahead, given back
         t = np.asarray(self.t_ns, dtype=np.int64)
         xyz = np.asarray(self.xyz, dtype=np.float64).reshape(-1, 3)
         q = np.asarray(self.q, dtype=np.float64).reshape(-1, 4)
-        order = np.argsort(t, kind="stable")
-        t, xyz, q = t[order], xyz[order], q[order]
+        if t.size > 1 and bool(np.any(t[1:] < t[:-1])):
+            order = np.argsort(t, kind="stable")
+            t, xyz, q = t[order], xyz[order], q[order]
         if t.size:
             keep = np.ones(t.size, bool)
             keep[1:] = t[1:] != t[:-1]
             dup = int((~keep).sum())
             if dup:
                 self.rejected["duplicate_stamp"] += dup
-            t, xyz, q = t[keep], xyz[keep], q[keep]
+                t, xyz, q = t[keep], xyz[keep], q[keep]
+        t, xyz = t.view(), xyz.view()
+        t.flags.writeable = xyz.flags.writeable = False
         # keep quaternions in one hemisphere along the stream (q and -q are the same rotation)
         if q.shape[0] > 1:
             sign = np.ones(q.shape[0])

@@ -141,6 +141,38 @@ def _norm32(v: np.ndarray) -> np.ndarray:
     return np.sqrt(v32[:, 0] * v32[:, 0] + v32[:, 1] * v32[:, 1] + v32[:, 2] * v32[:, 2])
 
 
+#: Segments whose matrices are held at once (``kitti_segment_errors``): ~1 KiB each, so ~16 MiB.
+_SEGMENT_CHUNK = 1 << 14
+
+
+def _segment_errors(
+    Q: np.ndarray,
+    P: np.ndarray,
+    a: np.ndarray,
+    b: np.ndarray,
+    L_all: np.ndarray,
+    at: int,
+    f32: bool,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(t_err, r_err)`` of the segments ``a -> b`` (``L_all[at:]``: their lengths)."""
+    L = L_all[at : at + a.size]
+    inv = np.linalg.inv
+    dq = inv(Q[a]) @ Q[b]
+    dp = inv(P[a]) @ P[b]
+    E = inv(dp) @ dq
+    if f32:
+        # float a,b,c = diag(E); float d = 0.5*(a+b+c-1.0); acos(clamp(d)) -- all single precision
+        dg = np.diagonal(E[:, :3, :3], axis1=1, axis2=2).astype(np.float32)
+        tr = (dg[:, 0] + dg[:, 1]) + dg[:, 2]
+        d = (0.5 * (tr.astype(np.float64) - 1.0)).astype(np.float32)
+        r = np.arccos(np.clip(d, np.float32(-1), np.float32(1)))
+        t = _norm32(E[:, :3, 3])
+        return (t / L).astype(np.float32), (r / L).astype(np.float32)
+    r_err = np.asarray(rotation_angle(E[:, :3, :3]) / L)
+    t_err = np.asarray(np.linalg.norm(E[:, :3, 3], axis=1) / L)
+    return t_err, r_err
+
+
 def kitti_segment_errors(
     ref: Trajectory,
     est: Trajectory,
@@ -176,21 +208,13 @@ def kitti_segment_errors(
     if a.size == 0:
         z = np.zeros(0, np.float32 if f32 else np.float64)
         return SegmentErrors(tuple(lengths_m), used, skipped, z, z, z, np.zeros(0, int), arithmetic)
-    inv = np.linalg.inv
-    dq = inv(Q[a]) @ Q[b]
-    dp = inv(P[a]) @ P[b]
-    E = inv(dp) @ dq
-    if f32:
-        # float a,b,c = diag(E); float d = 0.5*(a+b+c-1.0); acos(clamp(d)) -- all single precision
-        dg = np.diagonal(E[:, :3, :3], axis1=1, axis2=2).astype(np.float32)
-        tr = (dg[:, 0] + dg[:, 1]) + dg[:, 2]
-        d = (0.5 * (tr.astype(np.float64) - 1.0)).astype(np.float32)
-        r = np.arccos(np.clip(d, np.float32(-1), np.float32(1)))
-        t = _norm32(E[:, :3, 3])
-        r_err, t_err = (r / L).astype(np.float32), (t / L).astype(np.float32)
-    else:
-        r_err = np.asarray(rotation_angle(E[:, :3, :3]) / L)
-        t_err = np.asarray(np.linalg.norm(E[:, :3, 3], axis=1) / L)
+    # a chunk of segments at a time: the same arithmetic per segment, ~1 KiB a segment held
+    parts = [
+        _segment_errors(Q, P, a[k : k + _SEGMENT_CHUNK], b[k : k + _SEGMENT_CHUNK], L, k, f32)
+        for k in range(0, a.size, _SEGMENT_CHUNK)
+    ]
+    t_err = np.concatenate([t for t, _ in parts])
+    r_err = np.concatenate([r for _, r in parts])
     return SegmentErrors(
         tuple(lengths_m),
         used,

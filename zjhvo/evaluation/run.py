@@ -147,12 +147,12 @@ def _score(
     m: dict[str, Any] = dict(seg.summary())
     m["lengths_used_m"] = seg.used_lengths_m
     m["lengths_skipped_m"] = seg.skipped_lengths_m
-    al3, _, _ = align(ref_s, est_s, "se3")
+    # each aligned trajectory is let go once its errors are taken (one alive at a time)
+    e3 = np.linalg.norm(ref_s.positions - align(ref_s, est_s, "se3")[0].positions, axis=1)
     al7, _, s7 = align(ref_s, est_s, "sim3")
-    al2, _, _ = align(ref_f, est_f, "se2")
-    e3 = np.linalg.norm(ref_s.positions - al3.positions, axis=1)
     e7 = np.linalg.norm(ref_s.positions - al7.positions, axis=1)
-    e2 = np.linalg.norm(ref_f.positions - al2.positions, axis=1)
+    del al7
+    e2 = np.linalg.norm(ref_f.positions - align(ref_f, est_f, "se2")[0].positions, axis=1)
     e0 = np.linalg.norm(ref_s.positions - est_s.positions, axis=1)
     m["ate_se3_m"], m["ate_sim3_m"], m["ate_se2_m"] = _rms(e3), _rms(e7), _rms(e2)
     e_asked = {"se3": e3, "sim3": e7, "se2": e2, "none": e0}[opt.align]  # --align's ATE

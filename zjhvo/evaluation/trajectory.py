@@ -13,9 +13,11 @@ Formats read by ``read_trajectory``:
 
 from __future__ import annotations
 
+import io
 import logging
 import re
-from collections.abc import Iterator
+import warnings
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -23,9 +25,10 @@ from typing import Any
 import numpy as np
 
 from ..errors import SourceError, ZjhvoError
-from ..geometry import MAX_POSE_VALUE, make_T, planar_T, rotmat_to_quat, se3_inverse
+from ..geometry import MAX_POSE_VALUE, make_T, rotmat_to_quat
 from ..layout import atomic_write_text
 from ..read.release import parse_stamp_ns
+from ..textarrays import Block, Growing, Stamps, blocks, decimal_stamps, first_bad
 
 log = logging.getLogger(__name__)
 
@@ -74,6 +77,11 @@ class Trajectory:
         return np.concatenate([[0.0], np.cumsum(d)])
 
     def subset(self, idx: np.ndarray) -> Trajectory:
+        """The poses at ``idx`` (``self`` itself when ``idx`` is every pose in order: the
+        arrays are never written, so they are shared rather than copied)."""
+        idx = np.asarray(idx)
+        if idx.dtype != bool and idx.shape == (len(self),) and _is_every(idx):
+            return self
         raw = None if self.T_raw is None else self.T_raw[idx]
         return replace(self, t_ns=self.t_ns[idx], T=self.T[idx], T_raw=raw)
 
@@ -88,9 +96,14 @@ class Trajectory:
         """``S @ T`` with positions scaled by ``scale`` first (a new trajectory)."""
 
         def apply(T: np.ndarray) -> np.ndarray:
-            T = T.copy()
-            T[:, :3, 3] *= scale
-            return S @ T
+            if scale == 1.0:  # the same numbers without the scaled copy
+                return S @ T
+            out = np.empty(np.broadcast_shapes(np.shape(S), T.shape))
+            for a in range(0, len(T), _CHUNK):  # the scaled copy a chunk at a time
+                c = T[a : a + _CHUNK].copy()
+                c[:, :3, 3] *= scale
+                out[a : a + _CHUNK] = S @ c
+            return out
 
         raw = None if self.T_raw is None else apply(self.T_raw)
         return replace(self, T=apply(self.T), T_raw=raw)
@@ -110,6 +123,13 @@ class Trajectory:
         atomic_write_text(Path(path), "".join(lines))
 
 
+def _is_every(idx: np.ndarray) -> bool:
+    """Whether the integer indices ``idx`` ``(N,)`` are ``0, 1, ..., N - 1``."""
+    return idx.size == 0 or (
+        int(idx[0]) == 0 and int(idx[-1]) == idx.size - 1 and bool(np.all(np.diff(idx) == 1))
+    )
+
+
 def project_so3(R: np.ndarray) -> np.ndarray:
     """The nearest rotations ``(..., 3, 3)`` (Frobenius norm, via SVD) of matrices ``(..., 3, 3)``."""
     U, _, Vt = np.linalg.svd(R)
@@ -121,71 +141,33 @@ def project_so3(R: np.ndarray) -> np.ndarray:
 
 #: The longest line a pose file may have: a KITTI line of 12 numbers at full precision is ~300.
 MAX_LINE_CHARS = 4096
-
-
-def _lines(path: Path) -> Iterator[str]:
-    """The lines of the regular file ``path`` (a FIFO or device is refused, not waited on), each
-    at most ``MAX_LINE_CHARS`` long: a SourceError names the first longer one."""
-    from ..inputs import require_regular
-
-    require_regular(path)
-    with path.open(encoding="utf-8", newline=None) as f:
-        for n, line in enumerate(iter(lambda: f.readline(MAX_LINE_CHARS + 2), ""), 1):
-            if len(line.rstrip("\r\n")) > MAX_LINE_CHARS:
-                raise SourceError(
-                    f"line {n} is longer than {MAX_LINE_CHARS} characters: not a pose file",
-                    path=path,
-                    hint="give a TUM, KITTI or relative-3-DoF text file (one pose per line)",
-                )
-            yield line
-
-
-def _rows(path: Path) -> list[tuple[int, list[str]]]:
-    """``(line number, fields)`` of every non-empty, non-comment line."""
-    try:
-        text = list(_lines(path))
-    except UnicodeDecodeError as err:
-        raise SourceError(
-            "not a text file", path=path, hint="give a TUM, KITTI or relative-3-DoF text file"
-        ) from err
-    except FileNotFoundError as err:
-        raise SourceError(
-            "no such trajectory file",
-            path=path,
-            hint="the arguments go GT PRED [GT PRED ...]: a sequence name is a ground truth "
-            "(with --root ROOT), a prediction is a file",
-        ) from err
-    except OSError as err:
-        raise SourceError(f"cannot read trajectory: {err.strerror}", path=path) from err
-    out = []
-    for n, ln in enumerate(text, 1):
-        if ln.strip() and not ln.lstrip().startswith("#"):
-            out.append((n, ln.replace(",", " ").split()))
-    return out
-
-
+#: The most bytes a trajectory file (or a ``--times`` file) may have: a TUM file of an hour at
+#: 100 Hz is ~40 MB, KITTI's poses/NN.txt < 1 MB. A file of short rows reaches
+#: ``MAX_TRAJECTORY_POSES`` first.
+MAX_TRAJECTORY_BYTES = 512 << 20
+#: The most poses (rows) a trajectory file may hold: ~2.8 hours at 100 Hz. Reading costs
+#: ~0.3 KiB a pose at its peak (137 bytes a pose kept); ``eval`` of two such files, the
+#: ground truth and the estimate, peaks at ~0.6 KiB (TUM) to ~0.9 KiB (relative) a pose, so
+#: this bound keeps it under 1 GiB (``tests/test_untrusted_text.py``).
+MAX_TRAJECTORY_POSES = 1_000_000
+#: The most stamps a ``--times`` file may hold: only the first (one a pose) are kept, the
+#: others read, checked and counted (a ``times.txt`` of a longer sequence than the poses).
+MAX_TIMES_STAMPS = 20_000_000
+_TEXT_HINT = "give a TUM, KITTI or relative-3-DoF text file"
+_STAMP_HINT = "stamps are seconds (1700000000.123) or integer nanoseconds"
 _INT_RE = re.compile(r"^\d+$")
+_MAX_S = np.iinfo(np.int64).max // 1_000_000_000  # seconds beyond this do not fit int64 ns
+_INT64_MAX = int(np.iinfo(np.int64).max)
+_FORMAT_COLUMNS = {8: 1, 12: 0, 5: 2}  # TUM, KITTI, relative: columns -> stamp columns
+_MAX_STAMP_TEXT = 40  # textarrays' longest stamp token: a longer one goes the slow path
 
 
-def _numbers(rows: list[tuple[int, list[str]]], first: int, path: Path) -> np.ndarray:
-    """The fields from column ``first`` on of every row as floats ``(N, C)``; a ``SourceError``
-    naming the line of the first field that is no number."""
-    out = np.empty((len(rows), len(rows[0][1]) - first))
-    for k, (ln, r) in enumerate(rows):
-        try:
-            out[k] = [float(x) for x in r[first:]]
-        except ValueError:
-            bad = next(x for x in r[first:] if not _is_float(x))
-            raise SourceError(f"line {ln}: {bad!r} is not a number", path=path) from None
-    huge = np.isfinite(out) & (np.abs(out) > MAX_POSE_VALUE)
-    if np.any(huge):
-        k = int(np.nonzero(huge.any(1))[0][0])
-        raise SourceError(
-            f"line {rows[k][0]}: {out[k][huge[k]][0]:g} is beyond {MAX_POSE_VALUE:g} in magnitude "
-            "(no pose file holds such numbers; the alignment's arithmetic would lose them)",
-            path=path,
-        )
-    return out
+def _too_long(path: Path, line: int, limit: int) -> SourceError:
+    return SourceError(
+        f"line {line} is longer than {limit} characters: not a pose file",
+        path=path,
+        hint="give a TUM, KITTI or relative-3-DoF text file (one pose per line)",
+    )
 
 
 def _is_float(x: str) -> bool:
@@ -196,7 +178,104 @@ def _is_float(x: str) -> bool:
     return True
 
 
-_MAX_S = np.iinfo(np.int64).max // 1_000_000_000  # seconds beyond this do not fit int64 ns
+class _StampColumn:
+    """A column of stamps read as ``parse_stamps`` reads them, streaming: every token is kept
+    both as an integer (while all are digits only: perhaps nanoseconds) and as seconds in ns;
+    ``finish`` decides the unit as ``parse_stamps`` does, from all of them."""
+
+    def __init__(self, path: Path, keep: int | None = None) -> None:
+        self.path = path
+        self.keep = keep  # store the first ``keep`` stamps only (the rest are checked, counted)
+        self.count = 0
+        self.ints = True  # every token so far is digits only
+        self.int_value: Growing | None = Growing((), np.int64)
+        self.ns = Growing((), np.int64)
+        self.biggest = 0
+        self.smallest: int | None = None
+        self.int_overflow: int | None = None  # the line of the first integer past int64
+        self.too_large: tuple[int, str] | None = None  # the first stamp past int64 as seconds
+
+    def _not_ints(self) -> None:
+        self.ints, self.int_value = False, None
+
+    def _room(self, n: int) -> int:
+        """How many of ``n`` further stamps are stored."""
+        return n if self.keep is None else max(0, min(n, self.keep - len(self.ns)))
+
+    def add(self, st: Stamps, tokens: Sequence[bytes] | np.ndarray, lines: Sequence[int]) -> None:
+        """``decimal_stamps`` of ``tokens`` (on ``lines``), committed."""
+        room = self._room(len(tokens))
+        self.count += len(tokens)
+        if self.ints and not st.is_int.all():
+            self._not_ints()
+        if self.int_value is not None and len(tokens):
+            self.int_value.extend(st.int_value[:room])
+            lo = int(st.int_value.min())
+            self.biggest = max(self.biggest, int(st.int_value.max()))
+            self.smallest = lo if self.smallest is None else min(self.smallest, lo)
+        if self.too_large is None and not st.fits.all():
+            k = int(np.argmin(st.fits))
+            self.too_large = (lines[k], bytes(tokens[k]).decode())
+        self.ns.extend(st.ns[:room])
+
+    def add_text(self, f: str, line: int) -> None:
+        """One token, read by ``parse_stamps``'s rules (the slow path)."""
+        store = self._room(1) == 1
+        self.count += 1
+        if _INT_RE.match(f):
+            v = int(f)
+            if self.int_value is not None:
+                if v > _INT64_MAX:
+                    self.int_overflow = self.int_overflow or line
+                if store:
+                    self.int_value.append(v if v <= _INT64_MAX else 0)
+                self.biggest = max(self.biggest, v)
+                self.smallest = v if self.smallest is None else min(self.smallest, v)
+            ns = v * 1_000_000_000
+        else:
+            if not (_is_float(f) and np.isfinite(float(f))):
+                raise SourceError(
+                    f"line {line}: {f!r} is not a timestamp", path=self.path, hint=_STAMP_HINT
+                )
+            self._not_ints()
+            try:
+                ns = parse_stamp_ns(f)
+            except (ValueError, OverflowError) as err:
+                raise SourceError(
+                    f"line {line}: not a timestamp: {err}", path=self.path, hint=_STAMP_HINT
+                ) from err
+        if abs(ns) > _INT64_MAX:
+            self.too_large = self.too_large or (line, f)
+            ns = 0
+        if store:
+            self.ns.append(ns)
+
+    def finish(self) -> tuple[np.ndarray, str]:
+        """``(t_ns int64, unit)`` as ``parse_stamps`` gives them."""
+        if self.int_value is not None and self.count and self.biggest > _MAX_S:
+            if self.int_overflow is not None:
+                raise SourceError(
+                    f"line {self.int_overflow}: integer stamps too large for nanoseconds",
+                    path=self.path,
+                )
+            big, small = self.biggest, self.smallest or 0
+            if 10**14 <= big < 10**17 and small >= 10**14:
+                unit = "microseconds" if big >= 10**15 else "tenths of microseconds or so"
+                raise SourceError(
+                    f"integer stamps of {len(str(big))} digits ({big}) look like epoch "
+                    f"{unit}: neither seconds nor nanoseconds",
+                    path=self.path,
+                    hint="write the stamps in seconds (1547209615.123456) or integer nanoseconds",
+                )
+            return self.int_value.take(), "ns"
+        if self.too_large is not None:
+            line, f = self.too_large
+            raise SourceError(
+                f"line {line}: stamp {f} is too large for seconds (past the year 2262)",
+                path=self.path,
+                hint="stamps are seconds or integer nanoseconds",
+            )
+        return self.ns.take(), "s"
 
 
 def parse_stamps(
@@ -206,51 +285,266 @@ def parse_stamps(
     Integers are seconds while they can be (up to ~9.2e9 s, the year 2262); larger ones are
     nanoseconds, except 15- and 16-digit epoch stamps, which are microseconds (or milliseconds)
     and refused with a hint: as nanoseconds they would fall in 1970. ``lines``: the file's line
-    number of each field, named by the errors."""
-
-    def at(k: int) -> str:
-        return f"line {lines[k]}: " if lines is not None else ""
-
-    for k, f in enumerate(fields):  # a field that is no finite number, before any unit guess
-        if not _INT_RE.match(f) and not (_is_float(f) and np.isfinite(float(f))):
-            raise SourceError(
-                f"{at(k)}{f!r} is not a timestamp",
-                path=path,
-                hint="stamps are seconds (1700000000.123) or integer nanoseconds",
-            )
-    ints = bool(fields) and all(_INT_RE.match(f) for f in fields)
-    biggest = max((int(f) for f in fields), default=0) if ints else 0
-    if ints and biggest > _MAX_S:
-        if biggest > np.iinfo(np.int64).max:
-            k = next(i for i, f in enumerate(fields) if int(f) > np.iinfo(np.int64).max)
-            raise SourceError(f"{at(k)}integer stamps too large for nanoseconds", path=path)
-        if 10**14 <= biggest < 10**17 and min(int(f) for f in fields) >= 10**14:
-            unit = "microseconds" if biggest >= 10**15 else "tenths of microseconds or so"
-            raise SourceError(
-                f"integer stamps of {len(str(biggest))} digits ({biggest}) look like epoch "
-                f"{unit}: neither seconds nor nanoseconds",
-                path=path,
-                hint="write the stamps in seconds (1547209615.123456) or integer nanoseconds",
-            )
-        return np.array([int(f) for f in fields], dtype=np.int64), "ns"
-    vals = []
+    number of each field, named by the errors (default 1, 2, ...). The file readers stream the
+    same rules (``_StampColumn``)."""
+    col = _StampColumn(path)
     for k, f in enumerate(fields):
+        col.add_text(f, lines[k] if lines is not None else k + 1)
+    return col.finish()
+
+
+class _TextColumns:
+    """The data rows of a trajectory file, read streaming (``zjhvo.textarrays``): every line
+    that is not blank or a ``#`` comment, commas read as spaces. The first data rows (the first
+    block) tell the column count, the format's: a count of no format is refused there (a file
+    of 1,333 columns costs one block), every other row must have it, and an odd row is named.
+    ``first_only``: only the first field of each row (a ``--times`` file), any count; ``keep``:
+    the stamps stored (the first ``keep``; the others are read, checked and counted).
+
+    ``line_no`` ``(N,)``: the line of each row; ``stamps(c)``: stamp column ``c`` as
+    ``parse_stamps`` reads it; ``numbers()`` ``(N, C)``: the other columns as float64.
+
+    A block of plain text is parsed by ``np.loadtxt`` (C; numbers as ``float()`` rounds them),
+    its stamps as text by ``textarrays.decimal_stamps``; a block it refuses (a word, a count of
+    fields off the format's, ``1_0``, text that is not ASCII) is read again row by row by the
+    rules of the line-by-line reader this replaced (``_slow``), which name the first problem."""
+
+    def __init__(
+        self, path: Path, first_only: bool = False, max_rows: int = 0, keep: int | None = None
+    ) -> None:
+        self.path = path
+        self.first_only = first_only
+        self.max_rows = max_rows or (MAX_TIMES_STAMPS if first_only else MAX_TRAJECTORY_POSES)
+        self.cols: int | None = None
+        self.n_stamps = 1 if first_only else 0
+        self.rows = 0  # data rows read
+        self.line_no = Growing((), np.int64)
+        self.values: Growing | None = None
+        self.stamp_cols = [_StampColumn(path, keep)] if first_only else []
+        self._dtype: np.dtype | None = None
+        self._read()
+
+    # ------------------------------------------------------------------- reading
+    def _read(self) -> None:
+        from ..inputs import open_regular
+
+        path = self.path
         try:
-            vals.append(parse_stamp_ns(f))
-        except (ValueError, OverflowError) as err:
+            f = open_regular(path, MAX_TRAJECTORY_BYTES)
+        except FileNotFoundError as err:
             raise SourceError(
-                f"{at(k)}not a timestamp: {err}",
+                "no such trajectory file",
                 path=path,
-                hint="stamps are seconds (1700000000.123) or integer nanoseconds",
+                hint="the arguments go GT PRED [GT PRED ...]: a sequence name is a ground truth "
+                "(with --root ROOT), a prediction is a file",
             ) from err
-    if any(abs(v) > np.iinfo(np.int64).max for v in vals):
-        k = next(i for i, v in enumerate(vals) if abs(v) > np.iinfo(np.int64).max)
-        raise SourceError(
-            f"{at(k)}stamp {fields[k]} is too large for seconds (past the year 2262)",
-            path=path,
-            hint="stamps are seconds or integer nanoseconds",
-        )
-    return np.array(vals, dtype=np.int64), "s"
+        except OSError as err:
+            raise SourceError(f"cannot read trajectory: {err.strerror}", path=path) from err
+        with f:
+            try:
+                for b in blocks(
+                    f,
+                    path,
+                    MAX_TRAJECTORY_BYTES,
+                    "pose file",
+                    max_line=MAX_LINE_CHARS,
+                    universal=True,
+                    too_long=_too_long,
+                ):
+                    self._block(b)
+            except OSError as err:
+                raise SourceError(f"cannot read trajectory: {err.strerror}", path=path) from err
+
+    def _block(self, b: Block) -> None:
+        if not b.plain:
+            self._slow_block(b)
+            return
+        nums: Sequence[int] = b.numbers()
+        lines = b.lines
+        text = b"\n".join(lines)
+        if b"#" in text:  # comment lines among them: left out
+            keep = [(n, ln) for n, ln in zip(nums, lines, strict=True) if ln.lstrip()[:1] != b"#"]
+            nums, lines = [n for n, _ in keep], [ln for _, ln in keep]
+            text = b"\n".join(lines)
+        if b"," in text:
+            text = text.replace(b",", b" ")
+        if self.cols is None and not self.first_only:  # the first data rows tell the format
+            data = [(n, ln) for n, ln in zip(nums, lines, strict=True) if ln.strip()]
+            if not data:
+                return
+            counts = [len(ln.replace(b",", b" ").split()) for _, ln in data]
+            self._check_counts([n for n, _ in data], counts)
+        got = self._parse(text)
+        if got is None:
+            self._slow_block(b)
+            return
+        if len(got) != len(nums):  # blank lines among them (np.loadtxt skips them)
+            nums = [n for n, ln in zip(nums, lines, strict=True) if ln.strip()]
+            if len(got) != len(nums):  # a line of commas alone: no fields (the slow path)
+                self._slow_block(b)
+                return
+        if not len(got):
+            return
+        self._check_rows(nums)
+        tokens = [got] if self.first_only else [got[f"t{c}"] for c in range(self.n_stamps)]
+        stamps = []
+        for tok in tokens:
+            st = decimal_stamps(tok)
+            if st is None:
+                self._slow_block(b)
+                return
+            stamps.append(st)
+        for col, st, tok in zip(self.stamp_cols, stamps, tokens, strict=True):
+            col.add(st, tok, nums)
+        if self.values is not None:
+            self.values.extend(got["v"])
+        self._commit(nums)
+
+    def _parse(self, text: bytes) -> np.ndarray | None:
+        """``text`` (plain ASCII, no comments) as the format's rows: stamps as text (``S41``:
+        a longer one is truncated to 41 and so refused by ``decimal_stamps``), numbers as
+        float64; ``None`` when ``np.loadtxt`` refuses it (the slow path words why)."""
+        if b"_" in text:  # float() reads 1_0 as 10, np.loadtxt refuses it: the slow path
+            return None
+        if self._dtype is None:
+            stamp = f"S{_MAX_STAMP_TEXT + 1}"
+            if self.first_only:
+                self._dtype = np.dtype(stamp)
+            else:
+                cols = self.cols or 0
+                fields = [(f"t{c}", stamp) for c in range(self.n_stamps)]
+                self._dtype = np.dtype([*fields, ("v", np.float64, (cols - self.n_stamps,))])
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # "input contained no data"
+                return np.loadtxt(
+                    io.StringIO(text.decode("ascii")),
+                    dtype=self._dtype,
+                    comments=None,
+                    usecols=0 if self.first_only else None,
+                    ndmin=1,
+                )
+        except ValueError:
+            return None
+
+    def _slow_block(self, b: Block) -> None:
+        """The block read row by row by the line-by-line reader's rules (the first problem
+        named with its line)."""
+        rows, nums = [], []
+        for n, ln in zip(b.numbers(), b.lines, strict=True):
+            try:
+                s = ln.decode("utf-8").strip()
+            except UnicodeDecodeError:
+                raise SourceError(
+                    f"line {n} is not UTF-8: not a text file", path=self.path, hint=_TEXT_HINT
+                ) from None
+            if s and not s.startswith("#"):
+                nums.append(n)
+                rows.append(s.replace(",", " ").split())
+        if not rows:
+            return
+        if not self.first_only:
+            self._check_counts(nums, [len(r) for r in rows])
+        self._check_rows(nums)
+        k = self.n_stamps
+        for n, r in zip(nums, rows, strict=True):
+            if len(r) < k:  # a --times line of commas alone
+                raise SourceError(f"line {n}: no stamp", path=self.path, hint=_STAMP_HINT)
+            for c in range(k):
+                self.stamp_cols[c].add_text(r[c], n)
+            if self.values is not None:
+                try:
+                    self.values.append([float(x) for x in r[k:]])
+                except ValueError:
+                    bad = next(x for x in r[k:] if not _is_float(x))
+                    raise SourceError(
+                        f"line {n}: {bad!r} is not a number", path=self.path
+                    ) from None
+        self._commit(nums)
+
+    def _commit(self, nums: Sequence[int]) -> None:
+        self.rows += len(nums)
+        if not self.first_only:  # a --times file's lines are never named
+            self.line_no.extend(np.asarray(nums, np.int64))
+
+    def _check_rows(self, nums: Sequence[int]) -> None:
+        if self.rows + len(nums) > self.max_rows:
+            what = "stamps" if self.first_only else "poses"
+            raise SourceError(
+                f"more than {self.max_rows} {what} (line {nums[self.max_rows - self.rows]})",
+                path=self.path,
+                hint="split the trajectory, or subsample it",
+            )
+
+    def _check_counts(self, nums: Sequence[int], counts: list[int]) -> None:
+        """The field counts ``counts`` of the rows on lines ``nums``: the first rows tell the
+        format, every later row must have its count."""
+        if self.cols is None:  # the first rows: they tell the format
+            if counts.count(counts[0]) != len(counts):
+                n = set(counts)
+                # the odd line is one off the most common count (a format's own count on a
+                # tie), not off the first line's: a broken first line must not make its good
+                # neighbour "the odd one"
+                expect = max(n, key=lambda c: (counts.count(c), c in (5, 8, 12), -counts.index(c)))
+                bad = next(ln for ln, c in zip(nums, counts, strict=True) if c != expect)
+                raise SourceError(
+                    f"lines have different numbers of columns {sorted(n)} (first odd one: "
+                    f"line {bad})",
+                    path=self.path,
+                )
+            self.cols = counts[0]
+            if self.cols not in _FORMAT_COLUMNS:
+                raise SourceError(
+                    f"{self.cols} columns: not TUM (8), KITTI (12) or relative 3-DoF (5)",
+                    path=self.path,
+                )
+            self.n_stamps = _FORMAT_COLUMNS[self.cols]
+            self.values = Growing((self.cols - self.n_stamps,), np.float64)
+            self.stamp_cols = [_StampColumn(self.path) for _ in range(self.n_stamps)]
+        elif counts.count(self.cols) != len(counts):
+            k = next(i for i, c in enumerate(counts) if c != self.cols)
+            raise SourceError(
+                f"lines have different numbers of columns {sorted({self.cols, counts[k]})} "
+                f"(first odd one: line {nums[k]})",
+                path=self.path,
+            )
+
+    # ------------------------------------------------------------------- results
+    def stamps(self, c: int = 0) -> np.ndarray:
+        return self.stamp_cols[c].finish()[0]
+
+    def numbers(self) -> np.ndarray:
+        """The value columns ``(N, C)``; a number beyond ``MAX_POSE_VALUE`` is named."""
+        out = self.values.take() if self.values is not None else np.zeros((0, 0))
+        with np.errstate(invalid="ignore"):
+            huge = np.isfinite(out) & (np.abs(out) > MAX_POSE_VALUE)
+        k = first_bad(huge)
+        if k is not None:
+            raise SourceError(
+                f"line {self.line_no.view()[k]}: {out[k][huge[k]][0]:g} is beyond "
+                f"{MAX_POSE_VALUE:g} in magnitude (no pose file holds such numbers; the "
+                "alignment's arithmetic would lose them)",
+                path=self.path,
+            )
+        return out
+
+
+#: Poses built at a time from the numbers read (their temporaries: ~0.2 KiB a pose).
+_CHUNK = 1 << 16
+
+
+def _chunked(make: Callable[[int, int], np.ndarray], n: int) -> np.ndarray:
+    """``make(a, b)`` (poses ``a..b`` as ``(b - a, 4, 4)``) for every chunk, in one array."""
+    T = np.empty((n, 4, 4))
+    for a in range(0, n, _CHUNK):
+        T[a : a + _CHUNK] = make(a, min(a + _CHUNK, n))
+    return T
+
+
+def _finite(v: np.ndarray, lines: np.ndarray, path: Path) -> None:
+    k = first_bad(~np.isfinite(v))
+    if k is not None:
+        raise SourceError(f"non-finite values on line {lines[k]}", path=path)
 
 
 def read_trajectory(
@@ -260,7 +554,8 @@ def read_trajectory(
 
     Repeated stamps keep their first pose (as evo does) and are reported in ``warnings`` (and
     logged) with their line numbers; poses out of time order are sorted. KITTI rotations are
-    projected onto SO(3) for ``T`` and kept as read in ``T_raw``.
+    projected onto SO(3) for ``T`` and kept as read in ``T_raw``. Files are read streaming
+    (``zjhvo.textarrays``): at most ``MAX_TRAJECTORY_BYTES`` and ``MAX_TRAJECTORY_POSES``.
     """
     s = str(spec)
     if "::" in s and not Path(s).exists():
@@ -269,30 +564,16 @@ def read_trajectory(
         root, name = s.split("::", 1)
         return sequence_trajectory(Root(root)[name])
     path = Path(s)
-    rows = _rows(path)
-    if not rows:
+    rows = _TextColumns(path)
+    if rows.cols is None:
         raise SourceError("trajectory file holds no poses", path=path)
-    n = {len(r) for _, r in rows}
-    if len(n) > 1:
-        lens = [len(r) for _, r in rows]
-        # the odd line is one off the most common count (a format's own count on a tie), not off
-        # the first line's: a broken first line must not make its good neighbour "the odd one"
-        expect = max(n, key=lambda c: (lens.count(c), c in (5, 8, 12), -lens.index(c)))
-        bad = next(ln for ln, r in rows if len(r) != expect)
-        raise SourceError(
-            f"lines have different numbers of columns {sorted(n)} (first odd one: line {bad})",
-            path=path,
-        )
-    cols = len(rows[0][1])
-    lines = np.array([ln for ln, _ in rows])
+    cols = rows.cols
     try:
         if cols == 8:
-            t, _ = parse_stamps([r[0] for _, r in rows], path, lines.tolist())
-            v = _numbers(rows, 1, path)
-            if not np.all(np.isfinite(v)):
-                raise SourceError(
-                    f"non-finite values on line {lines[~np.isfinite(v).all(1)][0]}", path=path
-                )
+            t = rows.stamps()
+            v = rows.numbers()
+            lines = rows.line_no.take()
+            _finite(v, lines, path)
             q = v[:, 3:]
             bad_q = np.abs(np.linalg.norm(q, axis=1) - 1) > 1e-3
             if np.any(bad_q):
@@ -301,51 +582,48 @@ def read_trajectory(
                     path=path,
                     hint="is this a TUM file (timestamp x y z qx qy qz qw)?",
                 )
-            tum = Trajectory(t, make_T(v[:, :3], q), path.stem, kind="tum")
-            return _sorted(tum, path, lines)
+            T = _chunked(lambda a, b: make_T(v[a:b, :3], q[a:b]), len(v))
+            del v, q
+            return _sorted(Trajectory(t, T, path.stem, kind="tum"), path, lines)
         if cols == 12:
-            m = _numbers(rows, 0, path).reshape(-1, 3, 4)
-            if not np.all(np.isfinite(m)):
-                bad_line = lines[~np.isfinite(m).reshape(len(m), -1).all(1)][0]
-                raise SourceError(f"non-finite values on line {bad_line}", path=path)
-            T = np.tile(np.eye(4), (len(m), 1, 1))
+            m = rows.numbers().reshape(-1, 3, 4)
+            lines = rows.line_no.take()
+            _finite(m.reshape(len(m), -1), lines, path)
+            T = np.zeros((len(m), 4, 4))
             T[:, :3, :] = m
+            T[:, 3, 3] = 1.0
+            del m
             notes: tuple[str, ...] = ()
-            if times is not None:
-                trows = _rows(Path(times))
-                t, _ = parse_stamps([r[0] for _, r in trows], Path(times), [ln for ln, _ in trows])
-                if len(t) < len(T):
+            if times is not None:  # its first len(T) stamps are kept, the others checked
+                stamp_list = _TextColumns(Path(times), first_only=True, keep=len(T))
+                t, n_stamps = stamp_list.stamps(), stamp_list.rows
+                if n_stamps < len(T):
                     raise SourceError(
-                        f"{len(t)} stamps for {len(T)} poses of {path}",
+                        f"{n_stamps} stamps for {len(T)} poses of {path}",
                         path=times,
                         hint="give the times.txt of the same sequence",
                     )
-                if len(t) > len(T):  # a prediction of the first frames only
+                if n_stamps > len(T):  # a prediction of the first frames only
                     notes = (
-                        f"{len(T)} poses for the {len(t)} stamps of {Path(times).name}: taken as "
-                        f"frames 0..{len(T) - 1}",
+                        f"{len(T)} poses for the {n_stamps} stamps of {Path(times).name}: taken "
+                        f"as frames 0..{len(T) - 1}",
                     )
-                    t = t[: len(T)]
                 stamped = True
             else:
                 t = np.arange(len(T), dtype=np.int64)  # frame numbers (NUMBERED_NOTE)
                 stamped = False
             P = T.copy()
-            P[:, :3, :3] = project_so3(T[:, :3, :3])
+            for a in range(0, len(T), _CHUNK):  # the SVDs' temporaries a chunk at a time
+                P[a : a + _CHUNK, :3, :3] = project_so3(T[a : a + _CHUNK, :3, :3])
             kitti = Trajectory(t, P, path.stem, T, notes, kind="kitti", stamped=stamped)
             return _sorted(kitti, path, lines)
-        if cols == 5:
-            ti, _ = parse_stamps([r[0] for _, r in rows], path, lines.tolist())
-            tj, _ = parse_stamps([r[1] for _, r in rows], path, lines.tolist())
-            v = _numbers(rows, 2, path)
-            if not np.all(np.isfinite(v)):
-                raise SourceError(
-                    f"non-finite values on line {lines[~np.isfinite(v).all(1)][0]}", path=path
-                )
-            return chain_relative(ti, tj, v, start, path.stem, path)
+        ti, tj = rows.stamps(0), rows.stamps(1)
+        v = rows.numbers()
+        lines = rows.line_no.take()
+        _finite(v, lines, path)
+        return chain_relative(ti, tj, v, start, path.stem, path)
     except ValueError as err:
         raise SourceError(f"not numeric: {err}", path=path) from err
-    raise SourceError(f"{cols} columns: not TUM (8), KITTI (12) or relative 3-DoF (5)", path=path)
 
 
 def sequence_trajectory(seq: Any) -> Trajectory:
@@ -385,6 +663,28 @@ def _sorted(tr: Trajectory, path: Path, lines: np.ndarray) -> Trajectory:
     return replace(tr, warnings=tuple(notes))
 
 
+def chain_planar(pose3: np.ndarray) -> np.ndarray:
+    """The poses ``(N + 1, 4, 4)`` from the identity through the relative motions ``pose3``
+    ``(N, 3)`` = ``(tx, ty, yaw)`` (``T_rel`` maps ego i into ego i+1): ``T_{k+1} = T_k @
+    inv(T_rel_k)``, vectorised. A planar pose is a unit complex number (its rotation) and a
+    complex one (its position), so the chain is a running product (``np.cumprod``: the
+    rotations, as the loop of matrix products multiplies them, with the same rounding) and a
+    running sum (``np.cumsum``: each step's translation ``-Rz(-yaw_k) t_k`` turned by the
+    rotation before it, summed in the loop's order). It agrees with that loop to ~1e-14 of
+    the path's extent (``tests/test_untrusted_text.py``)."""
+    tx, ty, yaw = (np.asarray(pose3[:, c], np.float64) for c in range(3))
+    c, s = np.cos(yaw), np.sin(yaw)
+    step = -(c * tx + s * ty) + 1j * (s * tx - c * ty)  # inv(T_rel)'s translation
+    turn = np.concatenate([[1.0 + 0.0j], np.cumprod(c - 1j * s)])  # Rz of the heading
+    at = np.concatenate([[0.0j], np.cumsum(turn[:-1] * step)])
+    T = np.zeros((len(turn), 4, 4))
+    T[:, 0, 0], T[:, 0, 1] = turn.real, -turn.imag
+    T[:, 1, 0], T[:, 1, 1] = turn.imag, turn.real
+    T[:, 0, 3], T[:, 1, 3] = at.real, at.imag
+    T[:, 2, 2] = T[:, 3, 3] = 1.0
+    return T
+
+
 def chain_relative(
     ti: np.ndarray,
     tj: np.ndarray,
@@ -400,12 +700,9 @@ def chain_relative(
             path=path,
             hint="write one row per consecutive frame pair (FrameDataset mode='consecutive')",
         )
-    T_rel = planar_T(pose3[:, 0], pose3[:, 1], pose3[:, 2])
-    step = se3_inverse(T_rel)  # T_j = T_i @ inv(T_rel)
-    T = np.empty((len(ti) + 1, 4, 4))
-    T[0] = np.eye(4) if start is None else start
-    for k in range(len(ti)):
-        T[k + 1] = T[k] @ step[k]
+    T = chain_planar(pose3)
+    if start is not None:
+        T = np.asarray(start, np.float64) @ T
     return Trajectory(np.concatenate([ti[:1], tj]), T, name, kind="relative")
 
 

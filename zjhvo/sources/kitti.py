@@ -28,10 +28,20 @@ import numpy as np
 
 from ..calibration import CameraCalibration, RigCalibration
 from ..errors import CalibrationError, SourceError
-from ..geometry import se3_inverse
+from ..geometry import MAX_POSE_VALUE, se3_inverse
 from ..poses import PoseStream
 from ..profiles import Profile
 from ..read.release import MAX_POSE_FILE_BYTES, MAX_STAMPS_BYTES, increasing, stamp_ns
+from ..textarrays import (
+    MAX_POSE_LINES,
+    Block,
+    Growing,
+    decimal_stamps,
+    decoded,
+    file_blocks,
+    first_bad,
+    floats,
+)
 from .base import OpenOptions
 from .published import (
     ImageFile,
@@ -84,30 +94,91 @@ def read_calib(path: Path) -> dict[str, np.ndarray]:
 
 
 def read_times(path: Path) -> np.ndarray:
-    """``times.txt`` -> int64 ns, one stamp a line, increasing."""
-    stamps, lines = [], []
-    for k, line in read_lines(path, MAX_STAMPS_BYTES, "times file"):
+    """``times.txt`` -> int64 ns, one stamp a line, increasing (read streaming,
+    ``zjhvo.textarrays``; a line of another field count, a stamp that is no time or one that
+    does not increase is named)."""
+    stamps, lines = Growing((), np.int64), Growing((), np.int64)
+    for b in file_blocks(path, MAX_STAMPS_BYTES, "times file"):
+        got = _times_fast(b) if b.plain else None
+        nums, t = got if got is not None else _times_slow(b, path)
+        stamps.extend(t)
+        lines.extend(np.asarray(nums, np.int64))
+    t, at = stamps.take(), lines.take()
+    k = first_bad(t[1:] <= t[:-1])
+    if k is not None:
+        increasing([int(t[k]), int(t[k + 1])], path, "the stamp", int(at[k + 1]) - 1)
+    return t
+
+
+def _times_fast(b: Block) -> tuple[list[int], np.ndarray] | None:
+    nums, toks = [], []
+    for n, ln in zip(b.numbers(), b.lines, strict=True):
+        if ln.strip():
+            parts = ln.split()
+            if len(parts) != 1:
+                return None
+            nums.append(n)
+            toks.append(parts[0])
+    st = decimal_stamps(toks)
+    if st is None or not st.fits.all() or (st.ns < 0).any():
+        return None
+    return nums, st.ns
+
+
+def _times_slow(b: Block, path: Path) -> tuple[list[int], np.ndarray]:
+    nums, stamps = [], []
+    for k, line in decoded(b, path, "times file"):
+        if not line.strip():
+            continue
         tokens = line.split()
         if len(tokens) != 1:
             raise SourceError(f"line {k} has {len(tokens)} fields, expected one stamp", path=path)
         stamps.append(stamp_ns(tokens[0], path, k))
-        lines.append(k)
-    for j in range(1, len(stamps)):
-        if stamps[j] <= stamps[j - 1]:
-            increasing([stamps[j - 1], stamps[j]], path, "the stamp", lines[j] - 1)
-    return np.array(stamps, dtype=np.int64)
+        nums.append(k)
+    return nums, np.array(stamps, dtype=np.int64)
 
 
-def read_matrices(path: Path) -> np.ndarray:
-    """A KITTI pose file -> ``(N, 4, 4)``."""
-    vals = array.array("d")
-    for k, line in read_lines(path, MAX_POSE_FILE_BYTES, "pose file"):
-        vals.extend(numbers(path, line, k, 12))
-    n = len(vals) // 12
-    T = np.tile(np.eye(4), (n, 1, 1))
-    if n:
-        T[:, :3, :] = np.frombuffer(vals, dtype=np.float64).reshape(-1, 3, 4)
+def read_matrices(path: Path, max_rows: int | None = None) -> np.ndarray:
+    """A KITTI pose file -> ``(N, 4, 4)``, read streaming (``zjhvo.textarrays``): 12 numbers a
+    line, finite and within ``MAX_POSE_VALUE``, else a ``SourceError`` naming the line. With
+    ``max_rows``, a file of more poses is refused once a block read shows it (its rows are
+    never all held)."""
+    rows = Growing((12,), np.float64)
+    for b in file_blocks(path, MAX_POSE_FILE_BYTES, "pose file", max_lines=MAX_POSE_LINES):
+        x = _matrices_fast(b) if b.plain else None
+        rows.extend(x if x is not None else _matrices_slow(b, path))
+        if max_rows is not None and len(rows) > max_rows:
+            raise SourceError(
+                f"more than {max_rows} poses for {max_rows} frames (times.txt)",
+                path=path,
+                hint="the pose file belongs to another sequence",
+            )
+    m = rows.take()
+    T = np.zeros((len(m), 4, 4))
+    T[:, :3, :] = m.reshape(-1, 3, 4)
+    T[:, 3, 3] = 1.0
     return T
+
+
+def _matrices_fast(b: Block) -> np.ndarray | None:
+    texts = [t for ln in b.lines if (t := ln.replace(b",", b" ")).strip()]
+    if any(len(t.split()) != 12 for t in texts):
+        return None
+    x = floats(b"\n".join(texts), 12 * len(texts))
+    if x is None:
+        return None
+    with np.errstate(invalid="ignore"):
+        if not (np.abs(x) <= MAX_POSE_VALUE).all():  # NaN too
+            return None
+    return x.reshape(-1, 12)
+
+
+def _matrices_slow(b: Block, path: Path) -> np.ndarray:
+    vals = array.array("d")
+    for k, line in decoded(b, path, "pose file"):
+        if line.strip():
+            vals.extend(numbers(path, line, k, 12))
+    return np.frombuffer(vals, dtype=np.float64).reshape(-1, 12)
 
 
 def camera_model(P: np.ndarray, where: str) -> tuple[np.ndarray, np.ndarray]:
@@ -188,7 +259,7 @@ class KittiSource(PublishedSource):
                 "for those it is the separate download data_odometry_poses)"
             )
             return stream
-        T = read_matrices(self.pose_file)
+        T = read_matrices(self.pose_file, self.t_ns.size)
         if len(T) != self.t_ns.size:
             raise SourceError(
                 f"{len(T)} poses for {self.t_ns.size} frames (times.txt)",

@@ -28,10 +28,11 @@ needs its own calibration (``--calibration``).
 
 from __future__ import annotations
 
+import io
 import os
 import re
 import warnings
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -50,6 +51,7 @@ from ..read.release import (
     inside_tree,
     text_lines,
 )
+from ..textarrays import MAX_POSE_LINES, Block, decoded, file_blocks
 from .base import OpenOptions
 from .published import (
     FLIP_X,
@@ -178,36 +180,108 @@ def read_u2d(path: Path) -> tuple[np.ndarray, np.ndarray]:
     return mx, my
 
 
+_GT_COLUMNS = "utime, x, y, z, roll, pitch, yaw"
+
+
 def read_ground_truth(path: Path) -> tuple[np.ndarray, np.ndarray, int]:
     """NCLT's ground truth ``utime, x, y, z, roll, pitch, yaw`` -> ``(utime int64 (M,),
-    values (M, 6), rows without a solution skipped)``. NCLT's files hold rows whose six pose
-    values are all NaN (no solution at that time; the first row is one, NaN throughout, and more
-    stand among the others with a valid utime; published loaders keep
-    ``~np.isnan(poses).any(axis=1)``): these are skipped and counted, and the gap guard decides
-    what to interpolate across. Any other NaN (among numbers, or a NaN utime with numbers), an
-    infinity, a number beyond ``MAX_POSE_VALUE`` or a utime that is no integer is refused naming
-    its line."""
-    lineno: list[int] = []
+    values (M, 6), rows without a solution skipped)`` (``ground_truth_blocks``, joined)."""
+    parts = list(ground_truth_blocks(path))
+    if not parts:
+        return np.zeros(0, np.int64), np.zeros((0, 6)), 0
+    return (
+        np.concatenate([p[0] for p in parts]),
+        np.concatenate([p[1] for p in parts]),
+        sum(p[2] for p in parts),
+    )
 
-    def lines():
-        for k, ln in text_lines(path, MAX_POSE_FILE_BYTES, "ground-truth file"):
-            if ln.strip():
-                lineno.append(k)
-                yield ln
 
+def ground_truth_blocks(path: Path) -> Iterator[tuple[np.ndarray, np.ndarray, int]]:
+    """NCLT's ground truth ``utime, x, y, z, roll, pitch, yaw``, read streaming
+    (``zjhvo.textarrays``), a block at a time: ``(utime int64 (m,), values (m, 6), rows without
+    a solution skipped)``. NCLT's files hold rows whose six pose values are all NaN (no solution
+    at that time; the first row is one, NaN throughout, and more stand among the others with a
+    valid utime; published loaders keep ``~np.isnan(poses).any(axis=1)``): these are skipped and
+    counted, and the gap guard decides what to interpolate across. Blank lines and ``#``
+    comments are skipped (as ``np.loadtxt`` skips them); a row of another field count (checked
+    from the first), a field that is no number, any other NaN (among numbers, or a NaN utime
+    with numbers), an infinity, a number beyond ``MAX_POSE_VALUE`` or a utime that is no
+    integer is refused naming its line."""
+    for b in file_blocks(path, MAX_POSE_FILE_BYTES, "ground-truth file", max_lines=MAX_POSE_LINES):
+        got = _gt_fast(b, path) if b.plain else None
+        nums, rows = got if got is not None else _gt_slow(b, path)
+        if rows.size:
+            yield _gt_rows(rows, nums, path)
+
+
+def _gt_columns(path: Path, n: int, fields: int) -> SourceError:
+    return SourceError(
+        f"line {n}: ground-truth rows have {fields} columns, expected 7 ({_GT_COLUMNS})",
+        path=path,
+    )
+
+
+def _gt_fast(b: Block, path: Path) -> tuple[Sequence[int], np.ndarray] | None:
+    """The rows of a plain block parsed by ``np.loadtxt`` (as the reader before this one read
+    the whole file); ``None`` when it needs ``_gt_slow`` (a comment, a field count off 7, a
+    field that is no number: the slow path names the line)."""
+    text = b"\n".join(b.lines)
+    if b"#" in text:
+        return None
     try:
         with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            rows = np.loadtxt(lines(), delimiter=",", ndmin=2, dtype=np.float64)
-    except ValueError as err:
-        raise SourceError(f"not an NCLT ground-truth CSV: {err}", path=path) from err
-    if rows.size and rows.shape[1] != 7:
-        raise SourceError(
-            f"ground-truth rows have {rows.shape[1]} columns, expected 7 (utime, x, y, z, "
-            "roll, pitch, yaw)",
-            path=path,
-        )
-    rows = rows.reshape(-1, 7)
+            warnings.simplefilter("ignore")  # "input contained no data": a block of blanks
+            x = np.loadtxt(
+                io.StringIO(text.decode("ascii")),
+                delimiter=",",
+                dtype=np.float64,
+                comments=None,
+                ndmin=2,
+            )
+    except ValueError:
+        return None
+    nums: Sequence[int] = b.numbers()
+    if len(x) != len(nums):  # blank lines among them (np.loadtxt skips them)
+        nums = [n for n, ln in zip(nums, b.lines, strict=True) if ln.strip()]
+    if len(x) != len(nums) or (len(x) and x.shape[1] != 7):
+        return None
+    return nums, x.reshape(-1, 7)
+
+
+def _gt_slow(b: Block, path: Path) -> tuple[Sequence[int], np.ndarray]:
+    """The rows of a block read line by line (``#`` starts a comment, as for ``np.loadtxt``)."""
+    nums, rows = [], []
+    for n, line in decoded(b, path, "ground-truth file"):
+        text = line.split("#", 1)[0]
+        if not text.strip():
+            continue
+        fields = text.split(",")
+        if len(fields) != 7:
+            raise _gt_columns(path, n, len(fields))
+        try:
+            rows.append([float(f) for f in fields])
+        except ValueError:
+            bad = next(f for f in fields if not _is_number(f))
+            raise SourceError(
+                f"not an NCLT ground-truth CSV: line {n}: {bad.strip()[:40]!r} is not a number",
+                path=path,
+            ) from None
+        nums.append(n)
+    return nums, np.asarray(rows, dtype=np.float64).reshape(-1, 7)
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _gt_rows(
+    rows: np.ndarray, nums: Sequence[int], path: Path
+) -> tuple[np.ndarray, np.ndarray, int]:
+    """The rows with a solution, checked (see ``ground_truth_blocks``)."""
     t = rows[:, 0]
     with np.errstate(invalid="ignore", over="ignore"):
         t_ok = np.isfinite(t) & (t >= 0) & (t == np.floor(t)) & (t * 1000 <= INT64_MAX)
@@ -218,7 +292,7 @@ def read_ground_truth(path: Path) -> tuple[np.ndarray, np.ndarray, int]:
     if bad.any():
         k = int(np.nonzero(bad)[0][0])
         raise SourceError(
-            f"line {lineno[k]}: {', '.join(f'{v:.17g}' for v in rows[k])} is not a ground-truth "
+            f"line {nums[k]}: {', '.join(f'{v:.17g}' for v in rows[k])} is not a ground-truth "
             f"row (a utime that is no integer, NaN among numbers, an infinity or a number "
             f"beyond {MAX_POSE_VALUE:g})",
             path=path,
@@ -335,12 +409,16 @@ class NcltSource(PublishedSource):
 
     def localisation(self) -> PoseStream:
         stream = PoseStream(source=self.gt_file.name)
-        utime, vals, empty = read_ground_truth(self.gt_file)
+        rows = empty = 0
+        for utime, vals, skipped in ground_truth_blocks(self.gt_file):  # a block at a time
+            W = se3_xyzrpy(vals[:, 0:3], vals[:, 3:6])  # world (z down) <- body (z down)
+            T_map_ego = FLIP_X @ W @ FLIP_X
+            add_poses(stream, utime * 1000, T_map_ego)
+            rows += utime.size
+            empty += skipped
         stream.rejected["nan"] += empty
-        W = se3_xyzrpy(vals[:, 0:3], vals[:, 3:6])  # world (z down) <- body (z down)
-        T_map_ego = FLIP_X @ W @ FLIP_X
-        self.counts["ground_truth_rows"] = int(utime.size)
-        return add_poses(stream, utime * 1000, T_map_ego)
+        self.counts["ground_truth_rows"] = int(rows)
+        return stream
 
     def calibration(self, sizes: Mapping[str, tuple[int, int]] | None = None) -> RigCalibration:
         if self.options.calibration:

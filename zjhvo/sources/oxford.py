@@ -42,7 +42,7 @@ import array
 import os
 import re
 from collections import Counter
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -50,7 +50,7 @@ import numpy as np
 
 from ..calibration import CameraCalibration, RigCalibration, read_release_calibration
 from ..errors import CalibrationError, SourceError
-from ..geometry import se3_inverse
+from ..geometry import MAX_POSE_VALUE, se3_inverse
 from ..layout.outdated import (
     OXFORD_CAMERA_EXTRINSICS,
     OXFORD_CAMERA_EXTRINSICS_KEY,
@@ -67,7 +67,17 @@ from ..read.release import (
     finite_numbers,
     increasing,
     integer_stamp,
-    text_lines,
+)
+from ..textarrays import (
+    INT64_MAX,
+    MAX_POSE_LINES,
+    Block,
+    Growing,
+    decoded,
+    file_blocks,
+    first_bad,
+    floats,
+    integer_tokens,
 )
 from .base import OpenOptions
 from .published import (
@@ -164,6 +174,148 @@ def read_T_vehicle_camera(path: Path) -> np.ndarray:
     return se3_inverse(read_extrinsics(path))
 
 
+def read_timestamps(path: Path) -> np.ndarray:
+    """A ``<camera>.timestamps`` file (``<us> <chunk>`` per line) -> the stamps ``(N,)`` int64
+    in microseconds, read streaming: each a non-negative integer, increasing, else a
+    ``SourceError`` naming the line."""
+    stamps, lines = Growing((), np.int64), Growing((), np.int64)
+    for b in file_blocks(path, MAX_STAMPS_BYTES, "timestamps file"):
+        nums: list[int] = []
+        v = None
+        if b.plain:
+            toks = []
+            for n, ln in zip(b.numbers(), b.lines, strict=True):
+                if ln.strip():
+                    nums.append(n)
+                    toks.append(ln.split(None, 1)[0])
+            v = integer_tokens(toks, INT64_MAX // 1000)
+        if v is None:
+            nums, got = [], []
+            for n, line in decoded(b, path, "timestamps file"):
+                if line.strip():
+                    got.append(integer_stamp(line.split()[0], path, n, "the stamp"))
+                    nums.append(n)
+            v = np.array(got, np.int64)
+        stamps.extend(v)
+        lines.extend(np.asarray(nums, np.int64))
+    t, at = stamps.take(), lines.take()
+    k = first_bad(t[1:] <= t[:-1])
+    if k is not None:
+        increasing([int(t[k]), int(t[k + 1])], path, "the stamp", int(at[k + 1]) - 1)
+    return t
+
+
+#: The most distinct ``ins_status`` values counted by name (the SDK's INS writes a handful);
+#: rows of further ones are counted together as ``(other statuses)``.
+MAX_INS_STATUSES = 32
+
+
+def read_ins(
+    path: Path, stream: PoseStream, statuses: Counter[str]
+) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+    """``gps/ins.csv`` read streaming (``zjhvo.textarrays``), a block at a time: ``(timestamp
+    int64 (m,) microseconds, northing easting down roll pitch yaw (m, 6))``. The header (line
+    1) names the columns; a row of another field count (not blank) or with a number column
+    that is no number is malformed (counted in ``stream.rejected``, skipped); NaN, infinities,
+    numbers beyond ``MAX_POSE_VALUE`` and timestamps that are no integer are refused naming
+    their line. ``statuses``: the rows by ``ins_status`` (``_STATUS``; other text apart)."""
+    idx: list[int] = []
+    width = 0
+    status_at: int | None = None
+    for b in file_blocks(path, MAX_POSE_FILE_BYTES, "INS file", max_lines=MAX_POSE_LINES):
+        if not idx:  # the first block: line 1 is the header
+            head = next(decoded(Block(b.first, b.lines[:1], b.plain), path, "INS file"))[1]
+            cols = [c.strip() for c in head.split(",")]
+            try:
+                idx = [cols.index(c) for c in INS_COLUMNS]
+            except ValueError:
+                raise SourceError(
+                    f"ins.csv lacks some of the columns {list(INS_COLUMNS)} (header: {cols[:20]})",
+                    path=path,
+                ) from None
+            width = len(cols)
+            status_at = cols.index("ins_status") if "ins_status" in cols else None
+            b = Block(b.first + 1, b.lines[1:], b.plain)
+        got = _ins_fast(b, idx, width, status_at) if b.plain else None
+        if got is None:
+            got = _ins_slow(b, path, idx, width, status_at)
+        t_us, vals, malformed, seen = got
+        if malformed:
+            stream.rejected["malformed_row"] += malformed
+        for status, n in seen.items():
+            if status not in statuses and len(statuses) >= MAX_INS_STATUSES:
+                status = "(other statuses)"
+            statuses[status] += n
+        if t_us.size:
+            yield t_us, vals
+    if not idx:
+        raise SourceError(
+            f"ins.csv lacks some of the columns {list(INS_COLUMNS)} (header: [''])", path=path
+        )
+
+
+def _status_counts(found: Counter[str]) -> Counter[str]:
+    out: Counter[str] = Counter()
+    for status, n in found.items():
+        out[status if _STATUS.fullmatch(status) else "(other text)"] += n
+    return out
+
+
+def _ins_fast(
+    b: Block, idx: list[int], width: int, status_at: int | None
+) -> tuple[np.ndarray, np.ndarray, int, Counter[str]] | None:
+    """A plain block parsed with numpy; ``None`` when any row needs ``_ins_slow``."""
+    good, malformed = [], 0
+    for ln in b.lines:
+        f = ln.split(b",")
+        if len(f) == width:
+            good.append(f)
+        elif ln.strip():
+            malformed += 1
+    num = idx[1:]
+    x = floats(b" ".join(f[i] for f in good for i in num), len(num) * len(good))
+    if x is None:
+        return None
+    x = x.reshape(-1, len(num))
+    with np.errstate(invalid="ignore"):
+        if not (np.abs(x) <= MAX_POSE_VALUE).all():  # NaN too
+            return None
+    t_us = integer_tokens([f[idx[0]] for f in good], INT64_MAX // 1000)
+    if t_us is None:
+        return None
+    seen: Counter[str] = Counter()
+    if status_at is not None:
+        seen = _status_counts(Counter(f[status_at].strip().decode() for f in good))
+    return t_us, x, malformed, seen
+
+
+def _ins_slow(
+    b: Block, path: Path, idx: list[int], width: int, status_at: int | None
+) -> tuple[np.ndarray, np.ndarray, int, Counter[str]]:
+    """A block read line by line (the rules of ``read_ins``)."""
+    t_list: list[int] = []
+    vals = array.array("d")
+    malformed = 0
+    found: Counter[str] = Counter()
+    for k, line in decoded(b, path, "INS file"):
+        f = line.split(",")
+        if len(f) != width:
+            if line.strip():
+                malformed += 1
+            continue
+        try:
+            row = finite_numbers(path, k, [f[i] for i in idx[1:]])
+        except ValueError:
+            malformed += 1
+            continue
+        t_list.append(integer_stamp(f[idx[0]], path, k, "the timestamp"))
+        vals.extend(row)
+        if status_at is not None:
+            found[f[status_at].strip()] += 1
+    a = np.frombuffer(vals, dtype=np.float64).reshape(-1, len(idx) - 1)
+    return np.array(t_list, np.int64), a, malformed, _status_counts(found)
+
+
 class OxfordSource(PublishedSource):
     """One RobotCar run."""
 
@@ -193,13 +345,7 @@ class OxfordSource(PublishedSource):
             ts = self.path / f"{sensor.timestamps}.timestamps"
             if os.path.lexists(ts):
                 self.add_file(ts, MAX_STAMPS_BYTES, "timestamps file")
-                stamps, lines = [], []
-                for k, line in read_lines(ts, MAX_STAMPS_BYTES, "timestamps file"):
-                    stamps.append(integer_stamp(line.split()[0], ts, k, "the stamp"))
-                    lines.append(k)
-                for j in range(1, len(stamps)):
-                    if stamps[j] <= stamps[j - 1]:
-                        increasing([stamps[j - 1], stamps[j]], ts, "the stamp", lines[j] - 1)
+                stamps = read_timestamps(ts).tolist()
                 have = {p.stem for p in d.iterdir() if p.suffix.lower() == ".png"}
                 items = [
                     ImageFile(cam.name, t * 1000, d / f"{t}.png") for t in stamps if str(t) in have
@@ -291,45 +437,20 @@ class OxfordSource(PublishedSource):
         return maps[0], maps[1]
 
     def localisation(self) -> PoseStream:
+        """``gps/ins.csv``, read streaming (``read_ins``) into the localisation stream."""
         stream = PoseStream(source="gps/ins.csv")
-        lines = text_lines(self.ins_file, MAX_POSE_FILE_BYTES, "INS file")
-        head = next(lines, (1, ""))[1]
-        cols = [c.strip() for c in head.split(",")]
-        try:
-            idx = [cols.index(c) for c in INS_COLUMNS]
-        except ValueError:
-            raise SourceError(
-                f"ins.csv lacks some of the columns {list(INS_COLUMNS)} (header: {cols[:20]})",
-                path=self.ins_file,
-            ) from None
-        t_list: list[int] = []
-        vals = array.array("d")
-        status_at = cols.index("ins_status") if "ins_status" in cols else None
-        statuses: Counter[str] = Counter()
-        for k, line in lines:
-            f = line.split(",")
-            if len(f) != len(cols):
-                if line.strip():
-                    stream.rejected["malformed_row"] += 1
-                continue
-            try:
-                row = finite_numbers(self.ins_file, k, [f[i] for i in idx[1:]])
-            except ValueError:
-                stream.rejected["malformed_row"] += 1
-                continue
-            t_list.append(integer_stamp(f[idx[0]], self.ins_file, k, "the timestamp"))
-            vals.extend(row)
-            if status_at is not None:
-                status = f[status_at].strip()
-                statuses[status if _STATUS.fullmatch(status) else "(other text)"] += 1
-        self._note_statuses(statuses)
-        a = np.frombuffer(vals, dtype=np.float64).reshape(-1, 6)
-        T_ned_ins = se3_xyzrpy(a[:, 0:3], a[:, 3:6])
         T_vehicle_ins = read_extrinsics(self.ins_extrinsics)
         self.frames["T_ego_gt"] = (FLIP_X @ T_vehicle_ins).tolist()
-        T_map_ego = FLIP_X @ T_ned_ins @ se3_inverse(T_vehicle_ins) @ FLIP_X
-        self.counts["ins_rows"] = len(t_list)
-        return add_poses(stream, np.array(t_list, np.int64) * 1000, T_map_ego)
+        statuses: Counter[str] = Counter()
+        rows = 0
+        for t_us, a in read_ins(self.ins_file, stream, statuses):
+            T_ned_ins = se3_xyzrpy(a[:, 0:3], a[:, 3:6])
+            T_map_ego = FLIP_X @ T_ned_ins @ se3_inverse(T_vehicle_ins) @ FLIP_X
+            add_poses(stream, t_us * 1000, T_map_ego)
+            rows += t_us.size
+        self._note_statuses(statuses)
+        self.counts["ins_rows"] = rows
+        return stream
 
     def _note_statuses(self, statuses: Counter[str]) -> None:
         """Count the INS rows by ``ins_status``. Rows whose status is not ``INS_SOLUTION_GOOD``

@@ -16,19 +16,23 @@ import numpy as np
 
 from ..calibration import read_release_calibration
 from ..errors import CalibrationError
+from ..geometry import MAX_POSE_VALUE
 from ..layout.documents import Topics
 from ..poses import PoseStream
 from ..profiles import Profile
 from ..read.release import (
     CALIBRATION_FILES,
+    MAX_POSE_FILE_BYTES,
     POSE_FILES,
     ReleaseTrajectory,
     check_regular,
     find_calibration,
     find_release_trajectories,
+    finite_numbers,
     inside_tree,
-    read_tum,
+    stamp_ns,
 )
+from ..textarrays import MAX_POSE_LINES, Block, decimal_stamps, decoded, file_blocks, floats
 from .base import CameraImage, ClosingSource, OpenOptions
 from .result import Provenance, SourceResult
 
@@ -56,6 +60,69 @@ def find(path: Path, profile: Profile) -> list[Path]:
 
 def open_source(path: Path, profile: Profile, options: OpenOptions) -> TreeSource:
     return TreeSource(path, profile, options)
+
+
+def read_tum_into(path: Path, stream: PoseStream) -> int:
+    """The TUM pose file ``path`` read streaming into ``stream`` (``zjhvo.textarrays``) by the
+    rules of ``read.release.read_tum``: lines of another field count, or with a field that is
+    no number, are malformed (skipped; their count is returned); NaN, infinities, numbers
+    beyond ``MAX_POSE_VALUE`` and stamps that are no time are refused naming their line."""
+    malformed = 0
+    for b in file_blocks(path, MAX_POSE_FILE_BYTES, "pose file", max_lines=MAX_POSE_LINES):
+        done = _tum_fast(b, stream) if b.plain else None
+        malformed += done if done is not None else _tum_slow(b, path, stream)
+    return malformed
+
+
+def _tum_fast(b: Block, stream: PoseStream) -> int | None:
+    """A block of plain text parsed with numpy into ``stream``: its malformed lines, or
+    ``None`` (nothing added) when any line needs ``_tum_slow``."""
+    texts, malformed = [], 0
+    for ln in b.lines:
+        s = ln.strip()
+        if s and s[0] != 35:  # not '#'
+            t = s.replace(b",", b" ")
+            if len(t.split()) == 8:
+                texts.append(t)
+            else:
+                malformed += 1
+    x = floats(b"\n".join(texts), 8 * len(texts))
+    if x is None:
+        return None
+    x = x.reshape(-1, 8)
+    with np.errstate(invalid="ignore"):
+        if not (np.isfinite(x).all() and (np.abs(x[:, 1:]) <= MAX_POSE_VALUE).all()):
+            return None
+    st = decimal_stamps([t.split(None, 1)[0] for t in texts])
+    if st is None or not st.fits.all() or (st.ns < 0).any():
+        return None
+    stream.extend(st.ns, x[:, 1:4], x[:, 4:])
+    return malformed
+
+
+def _tum_slow(b: Block, path: Path, stream: PoseStream) -> int:
+    """A block read line by line, as ``read.release.read_tum`` reads."""
+    malformed = 0
+    t_ns, rows = [], []
+    for n, line in decoded(b, path, "pose file"):
+        s = line.strip()
+        if not s or s.startswith("#"):
+            continue
+        parts = s.replace(",", " ").split()
+        if len(parts) != 8:
+            malformed += 1
+            continue
+        try:
+            vals = finite_numbers(path, n, parts[1:])
+            finite_numbers(path, n, parts[:1], None)
+        except ValueError:
+            malformed += 1
+            continue
+        t_ns.append(stamp_ns(parts[0], path, n))
+        rows.append(vals)
+    a = np.asarray(rows, dtype=np.float64).reshape(-1, 7)
+    stream.extend(np.asarray(t_ns, dtype=np.int64), a[:, :3], a[:, 3:])
+    return malformed
 
 
 def _within(p: Path, tree: Path) -> bool:
@@ -106,18 +173,14 @@ class TreeSource(ClosingSource):
             yield CameraImage(rec.cam, rec.stamp_ns, rec.stamp_ns, data, rec.codec)
 
     def finish(self, sizes: Mapping[str, tuple[int, int]]) -> SourceResult:
-        tum = read_tum(self.traj.pose_file)
         poses = PoseStream(source=self.traj.pose_file.name)
-        rows = np.asarray(tum.rows, dtype=np.float64).reshape(-1, 7)
-        poses.extend(np.asarray(tum.t_ns, dtype=np.int64), rows[:, :3], rows[:, 3:])
+        malformed = read_tum_into(self.traj.pose_file, poses)
         rig = read_release_calibration(
             self.calib_file, self.profile.camera_names, dict(sizes) or (1152, 720)
         )
         warnings = []
-        if tum.malformed:
-            warnings.append(
-                f"{tum.malformed} malformed lines in {self.traj.pose_file.name} skipped"
-            )
+        if malformed:
+            warnings.append(f"{malformed} malformed lines in {self.traj.pose_file.name} skipped")
         if self.traj.bad_names:
             warnings.append(
                 f"images with names that are not <sec>.<usec>.jpg skipped: {dict(self.traj.bad_names)}"
@@ -132,7 +195,7 @@ class TreeSource(ClosingSource):
             ),
             counts={
                 "camera_messages": self.traj.n_images,
-                "malformed_pose_lines": tum.malformed,
+                "malformed_pose_lines": malformed,
             },
             warnings=tuple(warnings),
             provenance=Provenance(
