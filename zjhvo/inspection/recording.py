@@ -85,32 +85,62 @@ def _indexed_counts(reader: Any, topics: dict[str, str] | None) -> dict[str, int
 def _walk(
     reader: Any, walk: _Walk, defs: dict[str, Any], indexed: bool, want: set[str] | None
 ) -> None:
-    """Walk the messages into ``walk``; returns once ``want`` is sampled (indexed) or at the end."""
-    tf_left = _TF_SAMPLES
+    """Walk the messages into ``walk``; returns once ``want`` is sampled (indexed) or at the end.
+    What is left to sample is kept up to date message by message (``_Progress``), never
+    recounted: a recording of thousands of topics costs its messages, not topics x messages."""
+    progress = _Progress(set(want) if indexed and want is not None else None)
     stream = reader.messages(want if want is not None else _AllTopics())
     try:
         for m in stream:
             reg = _note(walk, m, defs, indexed)
             is_tf = m.msgtype in TF_TYPES
             if m.topic in walk.samples and not is_tf:
-                if indexed and _done(walk.samples, want, tf_left):
+                if progress.done():
                     break
                 continue
             try:
                 msg = reg.deserialize(m.data, m.msgtype, m.topic)
             except SourceError as err:
                 walk.samples[m.topic] = {"error": err.problem}
+                progress.sampled(m.topic)
                 continue
             if is_tf:
-                tf_left -= _take_tf(walk, m.topic, msg)
+                progress.tf(m.topic, _take_tf(walk, m.topic, msg))
             else:
                 walk.samples[m.topic] = _sample(msg, m.msgtype)
-            if indexed and _done(walk.samples, want, tf_left):
+            progress.sampled(m.topic)
+            if progress.done():
                 break
     finally:
         close = getattr(stream, "close", None)
         if close:
             close()
+
+
+class _Progress:
+    """When the walk of an indexed recording may stop: every wanted topic sampled (``left``
+    empty; ``None``: unindexed, never), and, once a dynamic tf topic is seen, ``_TF_SAMPLES``
+    of its messages taken to learn its edges."""
+
+    __slots__ = ("dynamic_tf", "left", "tf_left")
+
+    def __init__(self, left: set[str] | None) -> None:
+        self.left = left
+        self.tf_left = _TF_SAMPLES
+        self.dynamic_tf = False
+
+    def sampled(self, topic: str) -> None:
+        if self.left is not None:
+            self.left.discard(topic)
+
+    def tf(self, topic: str, dynamic: int) -> None:
+        self.tf_left -= dynamic
+        self.dynamic_tf = self.dynamic_tf or "static" not in topic
+
+    def done(self) -> bool:
+        if self.left is None or self.left:
+            return False
+        return not self.dynamic_tf or self.tf_left <= 0
 
 
 def _note(walk: _Walk, m: Any, defs: dict[str, Any], indexed: bool) -> TypeRegistry:
@@ -183,14 +213,6 @@ class _AllTopics(set):
 
     def __contains__(self, item: object) -> bool:
         return True
-
-
-def _done(samples: dict[str, Any], want: set[str] | None, tf_left: int) -> bool:
-    """Every topic sampled, and enough of the dynamic tf stream seen to know its edges."""
-    if want is None or any(t not in samples for t in want):
-        return False
-    dynamic_tf = [t for t, s in samples.items() if s.get("kind") == "tf" and "static" not in t]
-    return not dynamic_tf or tf_left <= 0
 
 
 def _sample(msg: Any, msgtype: str) -> dict[str, Any]:

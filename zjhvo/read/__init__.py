@@ -82,10 +82,31 @@ def _regular_files_only(folder: Path) -> None:
     for p in sorted(folder.iterdir()):
         mode = os.stat(p).st_mode if p.exists() else os.lstat(p).st_mode
         if not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)):
+            what = "a broken symbolic link" if stat.S_ISLNK(mode) else kind_of(mode)
             raise SourceError(
-                f"is {kind_of(mode)}, not a regular file",
+                f"is {what}, not a regular file",
                 path=p,
                 hint="a bag folder holds its metadata.yaml and storage files themselves",
+            )
+
+
+def _no_links_out(folder: Path) -> None:
+    """A ``SourceError`` naming the first entry of a bag folder that is a symbolic link to a
+    place outside the folder: rosbags would read its target (a file anywhere) as part of the
+    bag. Checked with ``lstat`` and ``readlink`` only: the target is never opened."""
+    import os
+    import stat
+
+    inside = os.path.realpath(folder)
+    for p in sorted(folder.iterdir()):
+        if not stat.S_ISLNK(os.lstat(p).st_mode):
+            continue
+        if os.path.commonpath([inside, os.path.realpath(p)]) != inside:
+            raise SourceError(
+                "is a symbolic link out of the bag folder",
+                path=p,
+                hint="a bag folder holds its own files: copy the file into the folder in the "
+                "link's place (cp -L), if you trust it",
             )
 
 
@@ -103,6 +124,8 @@ def open_recording(
     path = Path(path)
     if not path.exists():
         raise SourceError("no such file or folder", path=path)
+    if path.is_dir():
+        _no_links_out(path)
     if path.is_file() and path.suffix == ".mcap":
         return McapFileReader(path, max_chunk_bytes)
     if path.is_file() and path.suffix == ".bag":

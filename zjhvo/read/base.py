@@ -7,6 +7,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
 
+from ..errors import SourceError
+
 if TYPE_CHECKING:
     from .types import Definition
 
@@ -59,6 +61,18 @@ class RecordingReader(Protocol):
 
 
 MAX_NAME = 1000  # characters of a topic or type name shown as they are
+# topics, connections or channels of one recording: real rigs record tens to a few thousand
+MAX_TOPICS = 10_000
+
+
+def too_many_topics(path: Path | None, n: int, what: str = "topics") -> SourceError:
+    """The ``SourceError`` for a recording of ``n`` > ``MAX_TOPICS`` topics (connections,
+    channels)."""
+    return SourceError(
+        f"damaged or hostile recording: it holds {n} {what}, over the limit of {MAX_TOPICS}",
+        path=path,
+        hint="real recordings hold a few thousand at most: the file is damaged or crafted",
+    )
 
 
 def clean_name(name: str | bytes, max_chars: int = MAX_NAME) -> str:

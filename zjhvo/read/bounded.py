@@ -12,6 +12,19 @@ temporary file; ``BoundedFile`` stops that copy at the size the storage file dec
 database's header gives its page size and count) and never past ``FILE_RATIO`` times the
 compressed file (or the limit, if larger), and refuses a stream that is neither an SQLite
 database nor an MCAP file at its first bytes. rosbags removes the temporary folder on the error.
+
+The ceiling bounds memory, not time: a 60 KB file can hold eight chunks that each expand to
+255 MiB of zeros, and a chunk of 255 MiB can hold 8.6 M records of 31 bytes. So the cost of a
+recording is bounded by what the file holds, not by what it declares:
+
+- ``Budget``: all the blocks of one recording together expand to at most ``EXPANSION_RATIO``
+  times its size on disk (or twice the ceiling, if that is more): real recordings expand 1-20
+  times; a block past the budget is refused before it is decompressed. The readers pass their
+  budget; ``charging`` lends one to rosbags' decompressors while zjhvo reads through them.
+- ``head``: a decompressor stops at its first piece (1 MiB at most) when that piece is clearly no
+  records (a chunk of zeros), so such a chunk costs a piece, never its declared size.
+- The record loops take at most ``RECORDS_PER_BYTE`` records per compressed byte of a chunk
+  (``max_records``): a real record never compresses below a few bytes.
 """
 
 from __future__ import annotations
@@ -47,6 +60,113 @@ _PIECE = 1 << 20  # output is produced 1 MiB at a time, so nothing is allocated 
 # a whole compressed storage file expands at most this many times (real bags: 1-10 times; a
 # decompression bomb: thousands)
 FILE_RATIO = 64
+# the blocks of one recording expand at most this many times its size on disk, in all (real
+# recordings: 1-20 times; eight 255 MiB chunks of zeros in a 60 KB file: 35,000 times)
+EXPANSION_RATIO = 1000
+# records a chunk may hold per byte of its compressed data, plus RECORDS_SLACK (the smallest real
+# record, 31 bytes of an empty message, compresses to 3 bytes or more with zstd -19)
+RECORDS_PER_BYTE = 1
+RECORDS_SLACK = 64
+
+
+def max_records(compressed: int) -> int:
+    """The most records a chunk of ``compressed`` bytes may hold (``RECORDS_PER_BYTE``)."""
+    return RECORDS_PER_BYTE * int(compressed) + RECORDS_SLACK
+
+
+class ExpansionLimitError(DecompressionLimitError):
+    """The blocks of one recording expand past its ``Budget``."""
+
+    def __init__(self, budget: Budget) -> None:
+        self.limit = budget.total
+        self.declared = None
+        ValueError.__init__(
+            self,
+            f"the recording's compressed blocks expand past {budget.total} bytes in all "
+            f"({EXPANSION_RATIO} times its {budget.compressed} bytes on disk, or twice the memory "
+            "limit if that is more)",
+        )
+
+
+class Budget:
+    """What the decompressors of one recording may produce in all: ``EXPANSION_RATIO`` times its
+    ``compressed`` bytes on disk, or twice ``limit`` (one chunk at the ceiling always fits)."""
+
+    __slots__ = ("compressed", "left", "total")
+
+    def __init__(self, compressed: int, limit: int) -> None:
+        self.compressed = int(compressed)
+        self.total = max(EXPANSION_RATIO * self.compressed, 2 * int(limit))
+        self.left = self.total
+
+    def check(self) -> None:
+        """Refuse the next block at once when nothing is left."""
+        if self.left <= 0:
+            raise ExpansionLimitError(self)
+
+    def charge(self, n: int) -> None:
+        self.left -= n
+        if self.left < 0:
+            raise ExpansionLimitError(self)
+
+
+_lent = threading.local()  # the Budget lent to rosbags' decompressors on this thread
+
+
+@contextlib.contextmanager
+def charging(budget: Budget | None) -> Iterator[None]:
+    """While active, the bounded decompressors called on this thread without a budget of their
+    own (rosbags' tables, see ``rosbags_limits``) charge ``budget``."""
+    before = getattr(_lent, "budget", None)
+    _lent.budget = budget
+    try:
+        yield
+    finally:
+        _lent.budget = before
+
+
+def _budget(budget: Budget | None) -> Budget | None:
+    return budget if budget is not None else getattr(_lent, "budget", None)
+
+
+Head = Callable[[bytes], None]  # raises ValueError when a first piece is clearly no records
+
+
+class _Sink:
+    """Decompressed output, collected piece by piece within its bound, its budget charged and its
+    first piece shown to ``head``."""
+
+    def __init__(
+        self,
+        limit: int,
+        declared: int | None,
+        head: Head | None,
+        budget: Budget | None,
+    ) -> None:
+        self.bound = _bound(limit, declared)
+        self.limit, self.declared, self.head = limit, declared, head
+        self.budget = _budget(budget)
+        if self.budget is not None:
+            self.budget.check()
+        self.out = bytearray()
+
+    def add(self, piece: bytes) -> None:
+        self.out += piece
+        try:
+            if self.budget is not None:
+                self.budget.charge(len(piece))
+            _over(self.out, self.bound, self.limit, self.declared)
+            if self.head is not None and self.out:
+                head, self.head = self.head, None
+                head(bytes(self.out[:_PIECE]))
+        except BaseException:
+            self.out.clear()  # a kept traceback keeps this frame, never the buffer
+            raise
+
+    def done(self) -> bytes:
+        out = bytes(self.out)
+        self.out.clear()
+        return out
 
 
 def _zstd_declared(data: bytes | memoryview) -> int | None:
@@ -60,49 +180,63 @@ def _zstd_declared(data: bytes | memoryview) -> int | None:
     return None if n < 0 else int(n)
 
 
-def zstd(data: bytes | memoryview, limit: int, declared: int | None = None) -> bytes:
-    """At most ``limit`` bytes of a zstd stream; a truncated stream yields what it holds."""
+def zstd(
+    data: bytes | memoryview,
+    limit: int,
+    declared: int | None = None,
+    head: Head | None = None,
+    budget: Budget | None = None,
+) -> bytes:
+    """At most ``limit`` bytes of a zstd stream; a truncated stream yields what it holds
+    (``head``, ``budget``: see the module text)."""
     import zstandard
 
     if declared is None:
         declared = _zstd_declared(data)
         if declared is not None and declared <= limit:
             declared = None  # a frame may lie small: only the limit binds its output then
-    bound = _bound(limit, declared)
-    out = bytearray()
+    sink = _Sink(limit, declared, head, budget)
     with zstandard.ZstdDecompressor().stream_reader(
         io.BytesIO(bytes(data)), read_across_frames=True
     ) as r:
         while piece := r.read(_PIECE):
-            out += piece
-            _over(out, bound, limit, declared)
-    return bytes(out)
+            sink.add(piece)
+    return sink.done()
 
 
-def lz4(data: bytes | memoryview, limit: int, declared: int | None = None) -> bytes:
+def lz4(
+    data: bytes | memoryview,
+    limit: int,
+    declared: int | None = None,
+    head: Head | None = None,
+    budget: Budget | None = None,
+) -> bytes:
     """At most ``limit`` bytes of an lz4 frame; a truncated frame yields what it holds."""
     import lz4.frame
 
-    return _drain(lz4.frame.LZ4FrameDecompressor(), data, limit, declared)
+    return _drain(lz4.frame.LZ4FrameDecompressor(), data, _Sink(limit, declared, head, budget))
 
 
-def bz2(data: bytes | memoryview, limit: int, declared: int | None = None) -> bytes:
+def bz2(
+    data: bytes | memoryview,
+    limit: int,
+    declared: int | None = None,
+    head: Head | None = None,
+    budget: Budget | None = None,
+) -> bytes:
     """At most ``limit`` bytes of a bz2 stream."""
     import bz2 as _bz2
 
-    return _drain(_bz2.BZ2Decompressor(), data, limit, declared)
+    return _drain(_bz2.BZ2Decompressor(), data, _Sink(limit, declared, head, budget))
 
 
-def _drain(d: Any, data: bytes | memoryview, limit: int, declared: int | None) -> bytes:
+def _drain(d: Any, data: bytes | memoryview, sink: _Sink) -> bytes:
     """The output of a decompressor object with ``decompress(data, max_length)``, ``eof`` and
     ``needs_input`` (lz4.frame, bz2), taken ``_PIECE`` bytes at a time up to the bound."""
-    bound = _bound(limit, declared)
-    out = bytearray(d.decompress(bytes(data), max_length=_PIECE))
+    sink.add(d.decompress(bytes(data), max_length=_PIECE))
     while not d.eof and not d.needs_input:
-        _over(out, bound, limit, declared)
-        out += d.decompress(b"", max_length=_PIECE)
-    _over(out, bound, limit, declared)
-    return bytes(out)
+        sink.add(d.decompress(b"", max_length=_PIECE))
+    return sink.done()
 
 
 def _bound(limit: int, declared: int | None) -> int:

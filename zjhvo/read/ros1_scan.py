@@ -7,6 +7,11 @@ chunk still holds is salvaged record by record, and ``recovery`` says how many b
 time range were lost (from the last recovered message on; the end is unknown, as the index that
 would tell it is gone). Records that are damaged but complete are skipped and counted.
 
+A chunk costs what the file holds (``bounded``): it is decompressed within the recording's
+``Budget``, refused after its first piece when that piece is no record (a chunk of zeros), and
+walked for at most ``bounded.max_records`` records of its compressed bytes; a record without an
+``op`` field ends the chunk as damage.
+
 Format (ROS bag v2.0): ``#ROSBAG V2.0\\n``, then records of ``<u32 header length><header: fields
 of <u32 length>name=value><u32 data length><data>``; field ``op`` says the record kind.
 """
@@ -19,7 +24,7 @@ from typing import Any, BinaryIO
 
 from ..errors import SourceError
 from . import bounded
-from .base import RawMessage, clean_name, normalise_msgtype
+from .base import MAX_TOPICS, RawMessage, clean_name, normalise_msgtype, too_many_topics
 from .bounded import DEFAULT_MAX_CHUNK_BYTES
 from .types import Definition
 
@@ -108,6 +113,7 @@ class Ros1ScanReader:
 
     def messages(self, topics: set[str]) -> Iterator[RawMessage]:
         size = self.path.stat().st_size
+        budget = bounded.Budget(size, self.max_chunk_bytes)
         span: list[int | None] = [None, None]
         bad: list[dict[str, Any]] = []
         lost: dict[str, Any] | None = None
@@ -120,7 +126,7 @@ class Ros1ScanReader:
                     break
                 rec = _read_record(f, size, self.max_chunk_bytes)
                 if rec is None:  # runs past the end of the file: the cut
-                    salvaged = yield from self._salvage(f, pos, size, topics, span)
+                    salvaged = yield from self._salvage(f, pos, size, topics, span, budget)
                     lost = {
                         "at_byte": pos,
                         "bytes_lost": size - pos,
@@ -143,12 +149,17 @@ class Ros1ScanReader:
                 hdr, data = rec
                 if hdr.get("op", b"\x00")[:1] == bytes([OP_CHUNK]):
                     try:
-                        raw = self._decompress(hdr, data)
+                        raw = self._decompress(hdr, data, budget)
+                    except SourceError:
+                        raise
                     except Exception as err:
                         bad.append({"at_byte": pos, "error": f"{type(err).__name__}: {err}"})
                         continue
                     chunks += 1
-                    yield from self._records(raw, topics, span, strict_bad=bad, at=pos)
+                    most = len(raw) if raw is data else bounded.max_records(len(data))
+                    del data
+                    yield from self._records(raw, topics, span, strict_bad=bad, at=pos, most=most)
+                    del raw
                 else:  # connections and messages may also stand outside chunks
                     yield from self._record(hdr, data, topics, span)
         # always reported: even a bag whose every chunk survived had lost its index
@@ -163,15 +174,16 @@ class Ros1ScanReader:
             **({"reason": self.reason} if self.reason else {}),
         }
 
-    def _decompress(self, hdr: dict[str, bytes], data: bytes) -> bytes:
+    def _decompress(
+        self, hdr: dict[str, bytes], data: bytes, budget: bounded.Budget | None = None
+    ) -> bytes:
         comp = hdr.get("compression", b"none").decode("latin-1")
         declared = _u32(hdr["size"]) if "size" in hdr else None
         if comp == "none":
             return data
-        if comp == "bz2":
-            return bounded.bz2(data, self.max_chunk_bytes, declared)
-        if comp == "lz4":
-            return bounded.lz4(data, self.max_chunk_bytes, declared)
+        if comp in ("bz2", "lz4"):
+            fn = bounded.bz2 if comp == "bz2" else bounded.lz4
+            return fn(data, self.max_chunk_bytes, declared, _records_head(declared), budget)
         raise ValueError(f"unknown chunk compression {comp!r}")
 
     def _record(
@@ -189,6 +201,8 @@ class Ros1ScanReader:
         cid = _u32(hdr["conn"])
         if cid in self.conns:
             return
+        if len(self.conns) >= MAX_TOPICS:
+            raise too_many_topics(self.path, len(self.conns) + 1, "connections")
         ch = fields(data)
         topic = clean_name(ch.get("topic") or hdr.get("topic", b""))
         msgtype = normalise_msgtype(clean_name(ch.get("type", b"")))
@@ -213,16 +227,29 @@ class Ros1ScanReader:
         span: list[int | None],
         strict_bad: list[dict[str, Any]] | None = None,
         at: int = 0,
+        most: int | None = None,
     ) -> Iterator[RawMessage]:
-        """The connection and message records of decompressed chunk data (complete ones)."""
+        """The connection and message records of decompressed chunk data (complete ones, at most
+        ``most``); a record without an ``op`` field, or one past ``most``, ends the chunk (and is
+        described in ``strict_bad``)."""
         mv = memoryview(raw)
-        i, n = 0, len(raw)
+        i, n, count = 0, len(raw), 0
+        most = len(raw) if most is None else most
         while i + 4 <= n:
             hl = _u32(bytes(mv[i : i + 4]))
             if i + 4 + hl + 4 > n:
                 break
             try:
                 hdr = fields(mv[i + 4 : i + 4 + hl])
+                count += 1
+                if "op" not in hdr:
+                    raise ValueError(f"a record without an op field at byte {i} of the chunk")
+                if count > most:
+                    raise ValueError(
+                        f"the chunk holds more than {most} records, over the limit of "
+                        f"{bounded.RECORDS_PER_BYTE} per byte of its compressed data "
+                        f"(+{bounded.RECORDS_SLACK})"
+                    )
             except ValueError as err:
                 if strict_bad is not None:
                     strict_bad.append({"at_byte": at, "error": f"chunk record: {err}"})
@@ -235,7 +262,13 @@ class Ros1ScanReader:
             i = j + 4 + dl
 
     def _salvage(
-        self, f: BinaryIO, pos: int, size: int, topics: set[str], span: list[int | None]
+        self,
+        f: BinaryIO,
+        pos: int,
+        size: int,
+        topics: set[str],
+        span: list[int | None],
+        budget: bounded.Budget | None = None,
     ) -> Generator[RawMessage, None, int]:
         """What a chunk cut by the end of the file still holds; returns how many messages."""
         f.seek(pos)
@@ -248,18 +281,49 @@ class Ros1ScanReader:
             data = part[4 + hl + 4 :]
             comp = hdr.get("compression", b"none").decode("latin-1")
             if comp == "none":
-                raw = data
+                raw, most = data, len(data)
             elif comp in ("bz2", "lz4"):
-                raw = getattr(bounded, comp)(data, self.max_chunk_bytes)
+                fn = bounded.bz2 if comp == "bz2" else bounded.lz4
+                raw = fn(data, self.max_chunk_bytes, None, _records_head(None), budget)
+                most = bounded.max_records(len(data))
             else:
                 return 0
+        except SourceError:
+            raise
         except Exception:
             return 0
+        del part, data
         count = 0
-        for m in self._records(raw, topics, span):
+        for m in self._records(raw, topics, span, most=most):
             count += 1
             yield m
         return count
+
+
+def _records_head(declared: int | None) -> bounded.Head:
+    """A ``bounded`` head check: the first bytes of a chunk's data start with a record (a
+    header of fields, ``op`` among them)."""
+
+    def check(piece: bytes) -> None:
+        if len(piece) < 4:
+            return
+        hl = _u32(piece[:4])
+        why = None
+        if hl == 0 or hl > 1 << 20:
+            why = f"a record header of {hl} bytes"
+        elif len(piece) >= 4 + hl:
+            try:
+                if "op" not in fields(piece[4 : 4 + hl]):
+                    why = "a record header without an op field"
+            except ValueError as err:
+                why = str(err)
+        if why is not None:
+            raise ValueError(
+                f"the chunk declares {declared} bytes, but its first bytes are no records ({why}): "
+                "the rest was not decompressed"
+            )
+
+    return check
 
 
 def _read_record(f: BinaryIO, size: int, limit: int) -> tuple[dict[str, bytes], bytes] | str | None:

@@ -1,5 +1,9 @@
 """ROS1 ``.bag`` and ROS2 bags (``.db3`` file, or a bag folder with sqlite3 or mcap storage) via
 ``rosbags``. Compression (ROS1 bz2/lz4 chunks, ROS2 zstd file/message mode) is handled by rosbags.
+
+A ``.db3`` is read by ``rosbag2_sqlite.Checked`` (rosbags' sqlite3 storage, its schema checked
+before a row is read and each message's size before its data is fetched); a recording of more
+than ``MAX_TOPICS`` connections is refused (``too_many_topics``).
 """
 
 from __future__ import annotations
@@ -14,16 +18,18 @@ from rosbags.rosbag1 import Reader as Reader1
 from rosbags.rosbag1 import ReaderError as ReaderError1
 from rosbags.rosbag2 import Reader as Reader2
 from rosbags.rosbag2 import ReaderError as ReaderError2
+from rosbags.rosbag2.reader import DirectoryReader
 
 from ..errors import SourceError
 from . import bounded
-from .base import RawMessage, clean_name
+from .base import MAX_TOPICS, RawMessage, clean_name, too_many_topics
 from .bounded import (
     DEFAULT_MAX_CHUNK_BYTES,
     DecompressionLimitError,
     StorageFileError,
     rosbags_limits,
 )
+from .rosbag2_sqlite import RowTooLarge, SchemaError, checked_storage
 from .types import Definition
 
 _LIMIT_HINT = (
@@ -74,13 +80,25 @@ class RosbagsReader:
     def _open(self) -> None:
         try:
             with rosbags_limits(self.max_chunk_bytes):
-                self._reader = Reader1(self.path) if self._is1 else Reader2(self.path)
+                self._reader = (
+                    Reader1(self.path) if self._is1 else _reader2(self.path, self.max_chunk_bytes)
+                )
                 self._reader.open()
                 if self._is1:
                     self._bound_chunks()
+                n = len(self._reader.connections)
+                if n > MAX_TOPICS:
+                    raise too_many_topics(self.path, n, "connections")
         except SourceError:
             self._close_quietly()
             raise
+        except SchemaError as err:
+            self._close_quietly()
+            raise SourceError(
+                str(err),
+                path=err.path or self.path,
+                hint="the file is damaged or crafted: re-copy it from the recorder",
+            ) from err
         except (DecompressionLimitError, StorageFileError) as err:
             self._close_quietly()
             raise SourceError(
@@ -163,13 +181,22 @@ class RosbagsReader:
                 chunks[pos] = chunk._replace(decompressor=d)
 
     def message_count(self, topics: set[str]) -> int | None:
-        """Messages on ``topics`` by the bag's index / metadata."""
-        try:
-            return sum(
-                int(c.msgcount) for c in self._reader.connections if clean_name(c.topic) in topics
-            )
-        except (AttributeError, TypeError, ValueError):
+        """Messages on ``topics`` by the bag's index / metadata (counted by topic once: it is
+        asked topic by topic)."""
+        if not hasattr(self, "_counts"):
+            self._counts: dict[str, int] | None = {}
+            try:
+                for c in self._reader.connections:
+                    t = clean_name(c.topic)
+                    self._counts[t] = self._counts.get(t, 0) + int(c.msgcount)
+            except (AttributeError, TypeError, ValueError):
+                self._counts = None
+        counts = self._counts
+        if counts is None:
             return None
+        if 0 < len(topics) < len(counts):
+            return sum(counts.get(t, 0) for t in topics)
+        return sum(n for t, n in counts.items() if t in topics)
 
     def topics(self) -> dict[str, str]:
         return {clean_name(c.topic): clean_name(c.msgtype) for c in self._reader.connections}
@@ -219,13 +246,10 @@ class RosbagsReader:
                 for conn, log_ns, data in self._reader.messages(connections=conns):
                     topic, msgtype = names[conn.id]
                     if len(data) > limit:
-                        raise SourceError(
-                            f"damaged or hostile bag: a message of {len(data)} bytes on topic "
-                            f"{topic} is over the limit of {limit} bytes (max_chunk_bytes)",
-                            path=self.path,
-                            hint=_LIMIT_HINT,
-                        )
+                        raise self._too_large(len(data), topic)
                     yield RawMessage(topic, msgtype, int(log_ns), data, enc, defs[conn.id])
+        except RowTooLarge as err:  # refused by the storage before its data was fetched
+            raise self._too_large(err.size, clean_name(err.topic)) from err
         except DecompressionLimitError as err:
             raise SourceError(
                 f"damaged or hostile bag: {err}", path=self.path, hint=_LIMIT_HINT
@@ -251,6 +275,14 @@ class RosbagsReader:
                 hint="the bag is damaged; re-copy it",
             ) from err
 
+    def _too_large(self, size: int, topic: str) -> SourceError:
+        return SourceError(
+            f"damaged or hostile bag: a message of {size} bytes on topic {topic} is over the "
+            f"limit of {self.max_chunk_bytes} bytes (max_chunk_bytes)",
+            path=self.path,
+            hint=_LIMIT_HINT,
+        )
+
     def source_files(self) -> list[Path]:
         if self.path.is_dir():
             return sorted(p for p in self.path.iterdir() if p.is_file())
@@ -273,6 +305,20 @@ def _definition(conn: Any) -> Definition | None:
     if md is None or fmt == "NONE" or not getattr(md, "data", ""):
         return None
     return Definition(clean_name(conn.msgtype), fmt.lower(), str(md.data))
+
+
+def _reader2(path: Path, limit: int) -> Reader2:
+    """rosbags' ROS2 reader with its sqlite3 storage replaced by ``Checked`` (rows over
+    ``limit`` bytes refused before they are fetched), for bare ``.db3`` files and bag folders."""
+    storage = checked_storage(limit)
+
+    class Folder(DirectoryReader):
+        STORAGE_PLUGINS = {**DirectoryReader.STORAGE_PLUGINS, "sqlite3": storage}  # noqa: RUF012
+
+    class Checked(Reader2):
+        STORAGE_PLUGINS = {**Reader2.STORAGE_PLUGINS, "dir": Folder, ".db3": storage}  # noqa: RUF012
+
+    return Checked(path)
 
 
 def _bounded_chunk(

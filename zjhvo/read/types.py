@@ -13,6 +13,7 @@ that when the recording does not define it.
 
 from __future__ import annotations
 
+import io
 import logging
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -26,6 +27,19 @@ from ..errors import SourceError
 log = logging.getLogger(__name__)
 
 MAX_NESTING = 64  # types within types: real messages nest a handful deep
+# one stored definition, with its dependencies: real ones take 0.2-60 KB (sensor_msgs/Image with
+# comments ~3 KB, nav_msgs/Odometry ~6 KB, moveit's planning scene ~60 KB) and hold up to a few
+# hundred fields. rosbags' cost: ~1 ms a field to parse, register and generate the code that
+# decodes it (2,000 fields: ~2.3 s), ~20 ms a type, ~1.8 us a byte of comments (256 KiB: ~0.5 s)
+MAX_DEFINITION_BYTES = 256 << 10
+MAX_DEFINITION_FIELDS = 2_000
+# what one registry (one recording) parses in all, in fields: each definition costs its fields,
+# DEFINITION_COST more and a field per COMMENT_BYTES of its text (~5 s at the limit); past it
+# definitions are not parsed (``inspect`` learns every topic's type; ``convert`` only the
+# profile's, a handful)
+MAX_RECORDING_FIELDS = 5_000
+DEFINITION_COST = 10
+COMMENT_BYTES = 512
 TF_TYPE = "tf2_msgs/msg/TFMessage"
 ALIASES = {"tf/msg/tfMessage": TF_TYPE}  # same wire format, read as the standard type
 
@@ -58,6 +72,7 @@ class TypeRegistry:
         self._own = get_typestore(Stores.EMPTY)
         self._origin: dict[str, str] = {}
         self.problems: dict[str, str] = {}  # msgtype -> why its own definition was not used
+        self.fields_left = MAX_RECORDING_FIELDS  # of the definitions this registry may parse
 
     def learn(self, definition: Definition | None) -> None:
         """Register a definition the recording stores (once per type; a bad one is noted and the
@@ -71,6 +86,17 @@ class TypeRegistry:
                 self.problems[name] = f"{definition.format} definitions are not parsed"
             return
         try:
+            fields, why = size_of(definition)
+            if why is not None:
+                raise ValueError(why)
+            cost = fields + DEFINITION_COST + len(definition.text) // COMMENT_BYTES
+            if cost > self.fields_left:
+                raise ValueError(
+                    f"the recording's definitions hold more than {MAX_RECORDING_FIELDS} fields in "
+                    f"all, over the limit (this one counts {cost}: its fields, {DEFINITION_COST} "
+                    f"more, and one per {COMMENT_BYTES} bytes of its text)"
+                )
+            self.fields_left -= cost
             if definition.format == "msg":
                 types = get_types_from_msg(definition.text, name)
             else:
@@ -145,6 +171,37 @@ class TypeRegistry:
             ) from err
 
 
+def size_of(definition: Definition) -> tuple[int, str | None]:
+    """A definition's fields, and why it is too big to parse (``MAX_DEFINITION_FIELDS``, then
+    ``MAX_DEFINITION_BYTES``) or ``None``; counted without parsing, in the first
+    ``MAX_DEFINITION_BYTES`` characters (past them the size refuses it anyway): fields are lines
+    that are neither blank, comments nor the ``MSG:``/``IDL:`` separators of its dependencies
+    (``;`` in IDL)."""
+    text = definition.text
+    head = text[: MAX_DEFINITION_BYTES + 1]
+    if definition.format == "idl":
+        fields = head.count(";")
+    else:
+        fields = sum(1 for line in io.StringIO(head) if _is_field(line))
+    if fields > MAX_DEFINITION_FIELDS:
+        more = "at least " if len(text) > len(head) else ""
+        return fields, (
+            f"the definition has {more}{fields} fields, over the limit of "
+            f"{MAX_DEFINITION_FIELDS} fields"
+        )
+    n = len(text.encode("utf-8", "surrogatepass")) if len(text) * 4 > MAX_DEFINITION_BYTES else 0
+    if n > MAX_DEFINITION_BYTES:
+        return fields, (
+            f"the definition takes {n} bytes, over the limit of {MAX_DEFINITION_BYTES} bytes"
+        )
+    return fields, None
+
+
+def _is_field(line: str) -> bool:
+    s = line.strip()
+    return bool(s) and not s.startswith(("#", "MSG:", "IDL:", "===="))
+
+
 def _refs(fields: Any) -> Iterator[str]:
     """The names of the message types the fields of one type hold (through arrays too)."""
     for _, desc in fields:
@@ -159,8 +216,20 @@ def nesting_problem(types: dict[str, Any], known: dict[str, Any] | None = None) 
     """Why the types of a definition cannot be used (a type that holds itself, or types nested
     past ``MAX_NESTING``), else ``None``; walked without recursion. ``known``: types already
     registered, which the new ones may hold."""
-    every = {**(known or {}), **types}
-    kids = {n: [k for k in _refs(d[1]) if k in every] for n, d in every.items()}
+    known = known or {}
+
+    def fields_of(n: str) -> Any:
+        return types[n] if n in types else known.get(n)
+
+    # the types each one holds, of those reached from the new ones only (never all ``known``)
+    kids: dict[str, list[str]] = {}
+
+    def kids_of(n: str) -> list[str]:
+        if n not in kids:
+            d = fields_of(n)
+            kids[n] = [k for k in _refs(d[1]) if fields_of(k) is not None] if d else []
+        return kids[n]
+
     depth: dict[str, int] = {}
     for root in types:
         if root in depth:
@@ -168,7 +237,7 @@ def nesting_problem(types: dict[str, Any], known: dict[str, Any] | None = None) 
         stack, on_path = [(root, 0)], {root}
         while stack:
             node, i = stack[-1]
-            if i < len(kids[node]):
+            if i < len(kids_of(node)):
                 stack[-1] = (node, i + 1)
                 k = kids[node][i]
                 if k in on_path:
