@@ -426,6 +426,8 @@ TUM_FAULTS = {
     ),
     "a stamp that is no time": ("17000x 1 2 3 0 0 0 1", "line {n}: '17000x' is not a timestamp"),
     "1_0": ("1700000300.00 1_0 0 0 0 0 0 1", None),  # float() reads it: so does the reader
+    # one long line amid short ones (a block whose other lines are fine)
+    "a line of 5000 characters": ("1700000100.5 1 2 3 0 0 0 1" + " " * 5000, "line {n} is longer"),
 }
 
 

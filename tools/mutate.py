@@ -157,7 +157,7 @@ MUTANTS = [
     Mutant(
         "no SO(3) projection when read",
         "zjhvo/evaluation/trajectory.py",
-        "P[:, :3, :3] = project_so3(T[:, :3, :3])",
+        "P[a : a + _CHUNK, :3, :3] = project_so3(T[a : a + _CHUNK, :3, :3])",
         "pass",
         E,
     ),
@@ -250,15 +250,15 @@ MUTANTS = [
     Mutant(
         "table Average over each row's own sequences",
         "zjhvo/evaluation/tables.py",
-        'number(finite_mean([metric(rep["sequences"][s], k) for s in self.common]), digits)',
-        'number(finite_mean([metric(m, k) for m in rep["sequences"].values()]), digits)',
+        "figures = [rep.sequences[s].figures[k] for s in self.common]",
+        "figures = [m.figures[k] for m in rep.sequences.values()]",
         "tests/test_eval_journeys.py tests/test_paper_tables.py",
     ),
     Mutant(
         "table columns from the first report only",
         "zjhvo/evaluation/tables.py",
-        "                if s not in self.seqs:\n",
-        "                if method == rows[0][0] and s not in self.seqs:\n",
+        "                seqs.setdefault(s)\n",
+        "                if method == rows[0][0]:\n                    seqs.setdefault(s)\n",
         "tests/test_eval_journeys.py tests/test_paper_tables.py",
     ),
     Mutant(
@@ -433,7 +433,7 @@ MUTANTS = [
     Mutant(
         "ROS1 scan loses the cut chunk's salvage",
         "zjhvo/read/ros1_scan.py",
-        "                    salvaged = yield from self._salvage(f, pos, size, topics, span)",
+        "                    salvaged = yield from self._salvage(f, pos, size, topics, span, budget)",
         "                    salvaged = 0",
         "tests/test_sources.py -k truncated_ros1",
     ),
@@ -455,7 +455,8 @@ MUTANTS = [
     Mutant(
         "chunk position not checked once",
         "zjhvo/layout/images.py",
-        "            if got is not None and got != c.ds[a:b].tobytes():\n                c.direct = False",
+        "            if got is not None and got != read_all(c.ds, self.path, slice(a, b)).tobytes():\n"
+        "                c.direct = False",
         "            pass",
         "tests/test_layout_v2.py",
     ),
@@ -467,11 +468,11 @@ MUTANTS = [
         "tests/test_layout_v2.py",
     ),
     Mutant(
-        "filtered storage read by offset",
+        "a filter pipeline read (not refused)",
         "zjhvo/layout/images.py",
-        "        self.direct = self.ds.compression is None and not self.ds.shuffle and not self.ds.fletcher32",
-        "        self.direct = True",
-        "tests/test_layout_v2.py",
+        "    if n_filters:\n",
+        "    if False:\n",
+        "tests/test_layout_v2.py tests/test_untrusted_h5.py",
     ),
     Mutant(
         "kind dictionary inverted",
@@ -710,10 +711,10 @@ MUTANTS = [
     ),
     Mutant(
         "pose file lines unbounded",
-        "zjhvo/evaluation/trajectory.py",
-        '            if len(line.rstrip("\\r\\n")) > MAX_LINE_CHARS:',
-        "            if False:",
-        "tests/test_untrusted_roots.py",
+        "zjhvo/textarrays.py",
+        "    if lines and max(map(len, lines)) > max_line:",
+        "    if False:",
+        "tests/test_untrusted_roots.py tests/test_untrusted_text.py",
     ),
     Mutant(
         "pose numbers unbounded",
@@ -880,7 +881,7 @@ MUTANTS = [
     Mutant(
         "inspect prints raw names",
         "zjhvo/inspection/report.py",
-        '    return "\\n".join(clean_name(ln, MAX_LINE) for ln in lines)',
+        '    return "\\n".join(escape(ln, max_chars=MAX_LINE) for ln in lines)',
         '    return "\\n".join(lines)',
         "tests/test_untrusted_names.py tests/test_untrusted_recordings.py",
     ),
@@ -979,11 +980,11 @@ MUTANTS = [
         "tests/test_ray.py",
     ),
     Mutant(
-        "a missing part read as NaN",
+        "a symlinked part of a flow export read through",
         "zjhvo/flow/export.py",
-        "                    if not part.is_file():",
-        "                    if False:",
-        "tests/test_ray.py",
+        "                if stat.S_ISLNK(st.st_mode):",
+        "                if False:",
+        "tests/test_untrusted_flow_exports.py",
     ),
     Mutant(
         "read_pairs never swaps a reversed pair",
@@ -1055,10 +1056,8 @@ MUTANTS = [
     Mutant(
         "oxford: rows not INS_SOLUTION_GOOD dropped unsaid",
         "zjhvo/sources/oxford.py",
-        '            t_list.append(integer_stamp(f[idx[0]], self.ins_file, k, "the timestamp"))\n',
-        "            if status_at is not None and f[status_at].strip() != GOOD_STATUS:\n"
-        "                continue\n"
-        '            t_list.append(integer_stamp(f[idx[0]], self.ins_file, k, "the timestamp"))\n',
+        "        if len(f) == width:\n",
+        "        if len(f) == width and (status_at is None or f[status_at].strip() == GOOD_STATUS.encode()):\n",
         PUB,
     ),
 ]
