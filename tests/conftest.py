@@ -48,10 +48,16 @@ LONGEST_FIRST = (
     "test_crash_safety",
     "test_pictures",
     "test_untrusted_recordings",
+    "test_untrusted_text",
     "test_eval_reference",
+    "test_untrusted_output",
+    "test_untrusted_bombs",
     "test_flow",
     "test_sources",
     "test_untrusted_trees",
+    "test_untrusted_flow_exports",
+    "test_untrusted_tables",
+    "test_untrusted_h5",
 )
 
 

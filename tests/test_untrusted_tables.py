@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import base64
 import hashlib
+import importlib.util
 import json
 import os
 import re
@@ -439,6 +440,8 @@ def test_a_crafted_table_is_read_within_bounds_or_refused(name, cmd, outcomes):
     elif cmd == "export-tum" and want[0] == 0:
         assert out["exit"] == 0 and out["output"] == outcomes["__valid_tum__"]["output"], out
     elif cmd == "view":
+        if importlib.util.find_spec("rerun") is None:  # the [view] extra (the lowest-versions run)
+            pytest.skip("zjhvo view needs rerun-sdk: pip install 'zjhvo[view]'")
         assert out["exit"] == 0, out
         assert out["left"] == ["v.rrd"], out  # no temporary file left beside it
     elif cmd == "frame-count":  # the tables say 30 frames; sequence.json's count decides nothing
