@@ -48,11 +48,16 @@ echo "== pytest"
 #    .ci/run installs and tests)
 #  - tests/test_view.py, tests/test_view_numbers.py: the view extra is not installed here (it
 #    allows one minor, rerun-sdk 0.41, which .ci/run installs and tests)
+#  - tests/test_crash_safety.py: it kills zjhvo's writers at every step and checks what they
+#    leave (temporary files, renames, locks, healing: zjhvo's and the standard library's code,
+#    the same at any version of the dependencies); 150 s, the longest module after Ray, it
+#    would keep this run past .ci/run's 20-minute budget; .ci/run's first step runs it
 # Every other test that needs a missing extra skips, saying why.
 "$py" -m pytest -q -n auto -p no:cacheprovider \
     --ignore=tests/test_ray.py \
     --ignore=tests/test_view.py \
     --ignore=tests/test_view_numbers.py \
+    --ignore=tests/test_crash_safety.py \
     "$@"
 rc=$?
 if [ "$rc" -eq 5 ]; then rc=0; fi

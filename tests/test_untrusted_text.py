@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import math
 import shutil
 from pathlib import Path
 
@@ -128,8 +129,8 @@ def tum_file(path: Path, size: int, rate_hz: float = 100.0) -> int:
     def line(k: int) -> str:
         yaw = 1e-4 * k
         return (
-            f"{_stamp(T0_S * 10**9 + k * dt)} {0.01 * k:.9f} {0.5 * np.sin(1e-3 * k):.9f} "
-            f"0.000000000 0.000000000 0.000000000 {np.sin(yaw / 2):.9f} {np.cos(yaw / 2):.9f}\n"
+            f"{_stamp(T0_S * 10**9 + k * dt)} {0.01 * k:.9f} {0.5 * math.sin(1e-3 * k):.9f} "
+            f"0.000000000 0.000000000 0.000000000 {math.sin(yaw / 2):.9f} {math.cos(yaw / 2):.9f}\n"
         )
 
     return _lines_to(path, size, "# timestamp x y z qx qy qz qw\n", line)
@@ -141,7 +142,7 @@ def relative_file(path: Path, size: int) -> int:
     def line(k: int) -> str:
         return (
             f"{_stamp(T0_S * 10**9 + k * 10**8)} {_stamp(T0_S * 10**9 + (k + 1) * 10**8)} "
-            f"{-0.1 - 0.01 * np.sin(k):.9f} {0.002 * np.cos(k):.9f} {0.001 * np.sin(0.1 * k):.9f}\n"
+            f"{-0.1 - 0.01 * math.sin(k):.9f} {0.002 * math.cos(k):.9f} {0.001 * math.sin(0.1 * k):.9f}\n"
         )
 
     return _lines_to(path, size, "# zjhvo-relative\n", line)
@@ -153,7 +154,7 @@ def times_case(d: Path, size: int) -> list[str]:
     kitti, gt, times = d / "pred.txt", d / "gt.tum", d / "times.txt"
     rows, tum = [], ["# timestamp x y z qx qy qz qw\n"]
     for k in range(200):
-        x, y = 0.5 * k, 0.2 * np.sin(0.05 * k)
+        x, y = 0.5 * k, 0.2 * math.sin(0.05 * k)
         rows.append(f"1 0 0 {x:.6f} 0 1 0 {y:.6f} 0 0 1 0\n")
         tum.append(f"{0.1 * k:.6f} {x:.6f} {y:.6f} 0 0 0 0 1\n")
     kitti.write_text("".join(rows))
