@@ -380,10 +380,13 @@ class TableFile:
             raise self._too_large(f"its {rows} rows would take {_mib(cost)}", budget)
         try:
             pf = pq.ParquetFile(self.file, read_dictionary=strings) if strings else self.pf
+            # one thread: pyarrow reads a Python file object through the GIL, and with its
+            # thread pool doing so pyarrow 20 can abort at interpreter exit ("terminate called
+            # without an active exception", seen in the lowest-versions run)
             t = (
-                pf.read(columns=names)
+                pf.read(columns=names, use_threads=False)
                 if row_groups is None
-                else pf.read_row_groups(groups, columns=names)
+                else pf.read_row_groups(groups, columns=names, use_threads=False)
             )
         except Exception as err:
             raise LayoutError(f"cannot read table: {err}", path=self.path) from err
