@@ -14,6 +14,7 @@ from collections import Counter
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from ..errors import SourceError
 from ..geometry import MAX_POSE_VALUE
@@ -187,6 +188,17 @@ def increasing(stamps: list[int], path: Path, what: str = "stamp", first_line: i
                 path=path,
                 hint="frame stamps must increase: the file is damaged",
             )
+
+
+def increasing_lines(stamps: Any, line_no: Any, path: Path, what: str = "the stamp") -> None:
+    """``increasing`` for an array of stamps ``(n,)`` read from lines ``line_no`` ``(n,)``
+    (vectorised: only the first stamp that repeats or goes back is looked at)."""
+    import numpy as np
+
+    bad = np.flatnonzero(stamps[1:] <= stamps[:-1])
+    if bad.size:
+        k = int(bad[0])
+        increasing([int(stamps[k]), int(stamps[k + 1])], path, what, int(line_no[k + 1]) - 1)
 
 
 def image_bytes(path: Path, suffix_codec: str | None) -> bytes:

@@ -31,7 +31,7 @@ from ..errors import CalibrationError, SourceError
 from ..geometry import MAX_POSE_VALUE, se3_inverse
 from ..poses import PoseStream
 from ..profiles import Profile
-from ..read.release import MAX_POSE_FILE_BYTES, MAX_STAMPS_BYTES, increasing, stamp_ns
+from ..read.release import MAX_POSE_FILE_BYTES, MAX_STAMPS_BYTES, increasing_lines, stamp_ns
 from ..textarrays import (
     MAX_POSE_LINES,
     Block,
@@ -39,7 +39,6 @@ from ..textarrays import (
     decimal_stamps,
     decoded,
     file_blocks,
-    first_bad,
     floats,
 )
 from .base import OpenOptions
@@ -103,10 +102,8 @@ def read_times(path: Path) -> np.ndarray:
         nums, t = got if got is not None else _times_slow(b, path)
         stamps.extend(t)
         lines.extend(np.asarray(nums, np.int64))
-    t, at = stamps.take(), lines.take()
-    k = first_bad(t[1:] <= t[:-1])
-    if k is not None:
-        increasing([int(t[k]), int(t[k + 1])], path, "the stamp", int(at[k + 1]) - 1)
+    t = stamps.take()
+    increasing_lines(t, lines.take(), path)
     return t
 
 

@@ -65,7 +65,7 @@ from ..read.release import (
     MAX_STAMPS_BYTES,
     file_bytes,
     finite_numbers,
-    increasing,
+    increasing_lines,
     integer_stamp,
 )
 from ..textarrays import (
@@ -75,7 +75,6 @@ from ..textarrays import (
     Growing,
     decoded,
     file_blocks,
-    first_bad,
     floats,
     integer_tokens,
 )
@@ -198,10 +197,8 @@ def read_timestamps(path: Path) -> np.ndarray:
             v = np.array(got, np.int64)
         stamps.extend(v)
         lines.extend(np.asarray(nums, np.int64))
-    t, at = stamps.take(), lines.take()
-    k = first_bad(t[1:] <= t[:-1])
-    if k is not None:
-        increasing([int(t[k]), int(t[k + 1])], path, "the stamp", int(at[k + 1]) - 1)
+    t = stamps.take()
+    increasing_lines(t, lines.take(), path)
     return t
 
 
