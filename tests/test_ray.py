@@ -81,9 +81,33 @@ def jobs_root(recordings) -> Path:
 
     base, recs = recordings
     res = convert(recs, base / "jobs", ConvertOptions(progress=False, jobs=2))
-    assert [r.status for r in res] == ["converted"] * len(recs), [r.error for r in res]
-    build_pairs(base / "jobs", progress=False, plots=False)
+    statuses = [(r.status, r.error) for r in res]
+    if all(status == "converted" for status, _ in statuses):
+        build_pairs(base / "jobs", progress=False, plots=False)
+    (base / "jobs_statuses.json").write_text(json.dumps(statuses))
     return base / "jobs"
+
+
+def reference(jobs_root: Path) -> Path:
+    """``jobs_root``, checked in the test's own body: a reference that did not convert is a
+    failed check of the test that needs it (a fixture's error would be no check at all)."""
+    statuses = json.loads((jobs_root.parent / "jobs_statuses.json").read_text())
+    assert [s for s, _ in statuses] == ["converted"] * len(statuses), statuses
+    return jobs_root
+
+
+class Crashed(RuntimeError):
+    """A run on the cluster that crashed (a traceback, zjhvo's internal-error exit 3): the test
+    could not look at its values, so it errors instead of failing an assertion."""
+
+
+def checked(run: subprocess.CompletedProcess, expect: tuple[int, ...] = (0,)):
+    """``run``, whose exit status must be one of ``expect``: a crash raises ``Crashed``, any
+    other status fails the test's assertion (a refusal or failure zjhvo meant)."""
+    if run.returncode == 3 or "Traceback (most recent call last)" in run.stderr:
+        raise Crashed(f"exit {run.returncode}: {run.stderr[-3000:]}")
+    assert run.returncode in expect, run.stderr[-3000:]
+    return run
 
 
 def _convert_on(cluster: RayCluster, recs: list[Path], root: Path, *more: str):
@@ -106,24 +130,23 @@ def test_a_root_converted_on_the_cluster_equals_the_one_jobs_writes(cluster, rec
     from zjhvo.pairs import build_pairs
 
     base, recs = recordings
-    run = _convert_on(cluster, recs, base / "on_ray")
-    assert run.returncode == 0, run.stderr[-3000:]
+    jobs_root = reference(jobs_root)
+    checked(_convert_on(cluster, recs, base / "on_ray"))
     build_pairs(base / "on_ray", progress=False, plots=False)
     a, b = snapshot(base / "on_ray", base), snapshot(jobs_root, base)
     assert sorted(a) == sorted(b) and len(a) == len(recs) + 1
     for key in a:
         assert a[key] == b[key], key
     assert validate(base / "on_ray") == []
-    again = _convert_on(cluster, recs, base / "on_ray")  # calling it twice works: all skipped
-    assert again.returncode == 0 and again.stdout.count("skipped") == len(recs), again.stdout
+    again = checked(_convert_on(cluster, recs, base / "on_ray"))  # twice works: all skipped
+    assert again.stdout.count("skipped") == len(recs), again.stdout
 
 
 def test_a_failure_on_the_cluster_names_its_node_and_spares_the_others(cluster, recordings):
     base, recs = recordings
     bad = base / "src" / "broken.bag"
     bad.write_bytes(b"#ROSBAG V2.0\n" + b"\x00" * 64)
-    run = _convert_on(cluster, [recs[0], bad], base / "with_bad", "--json")
-    assert run.returncode == 1, run.stderr[-3000:]
+    run = checked(_convert_on(cluster, [recs[0], bad], base / "with_bad", "--json"), (1,))
     out = json.loads(run.stdout)
     by = {s["name"]: s for s in out["sequences"]}
     assert by["r0"]["status"] == "converted" and by["broken"]["status"] == "failed"
@@ -168,16 +191,23 @@ def one_driver(cluster, jobs_root, tmp_path_factory) -> dict[str, dict[str, str]
         ("render", RENDER, [str(jobs_root), str(out), cluster.address]),
     ]
     run = cluster.python(DRIVER, json.dumps(parts))
-    assert run.returncode == 0, run.stderr[-3000:]
+    if run.returncode != 0:  # told by each part's test, not as this fixture's error
+        return {name: {"error": run.stderr[-3000:]} for name, _, _ in parts}
     got = json.loads(run.stdout.strip().splitlines()[-1])
     got["render"]["output"] = str(out)
     return got
 
 
 def _printed(one_driver: dict[str, dict[str, str]], part: str) -> str:
-    """The last line part ``part`` of ``one_driver`` printed (it failed: its traceback)."""
+    """The last line part ``part`` of ``one_driver`` printed. A part that zjhvo refused (its
+    traceback ends in a zjhvo error: the good root was refused) fails the test; one that
+    crashed otherwise raises ``Crashed``: no value was there to check."""
     got = one_driver[part]
-    assert "error" not in got, got["error"][-3000:]
+    if "error" in got:
+        last = (got["error"].strip().splitlines() or [""])[-1]
+        if last.startswith("zjhvo."):
+            pytest.fail(f"{part}: zjhvo refused the reference root: {last}")
+        raise Crashed(f"{part}: {got['error'][-3000:]}")
     return got["stdout"].strip().splitlines()[-1]
 
 
@@ -201,7 +231,7 @@ print(json.dumps({"rows": out}))
 def test_read_frames_gives_what_root_reads(one_driver, jobs_root):
     from zjhvo import Root
 
-    root = jobs_root
+    root = reference(jobs_root)
     got = json.loads(_printed(one_driver, "frames"))["rows"]
     r = Root(root)
     want = {}
@@ -239,7 +269,7 @@ def test_read_pairs_draws_what_pair_dataset_draws(one_driver, jobs_root, epoch):
     from zjhvo import PairDataset, Root
     from zjhvo.geometry import pose3_of, relative_pose
 
-    root = jobs_root
+    root = reference(jobs_root)
     rows = json.loads(_printed(one_driver, f"pairs{epoch}"))
     ds = PairDataset(
         root, split=None, cameras="cam_front_left", size=None, seed=3, reverse_prob=0.3
@@ -316,7 +346,7 @@ def test_render_flow_on_the_cluster_reads_as_the_one_machine_export(
     from zjhvo.flow.export import open_flow_export, render_flow
 
     one = tmp_path / "one.h5"
-    render_flow(jobs_root, one, progress=False)
+    render_flow(reference(jobs_root), one, progress=False)
     out = Path(one_driver["render"]["output"])
     res = json.loads(_printed(one_driver, "render"))
     assert res["parts"] == -(-res["pairs"] // 7) > 1
@@ -482,14 +512,17 @@ def test_a_node_stopped_midway_leaves_a_root_that_validates_and_a_rerun_finishes
     cluster.stop_node(max(k for k, n in enumerate(cluster.nodes) if k and n.poll() is None))
     try:
         _, err = proc.communicate(timeout=300)
+        if proc.returncode == 3 or "Traceback (most recent call last)" in err:
+            raise Crashed(f"exit {proc.returncode}: {err[-3000:]}")
         assert proc.returncode in (0, 1), err[-3000:]
         assert validate(root) == []  # what was published is whole; drafts are not sequences
         cluster.add_worker()
-        rerun = cluster.run(
-            [sys.executable, "-m", "zjhvo", "convert", *map(str, big), "-o", str(root)]
-            + ["--no-progress", "--ray", cluster.address]
+        checked(
+            cluster.run(
+                [sys.executable, "-m", "zjhvo", "convert", *map(str, big), "-o", str(root)]
+                + ["--no-progress", "--ray", cluster.address]
+            )
         )
-        assert rerun.returncode == 0, rerun.stderr[-3000:]
     finally:
         if cluster.alive() < 2:
             cluster.add_worker()

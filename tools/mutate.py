@@ -8,6 +8,10 @@ and report the mutants that survive. Every mutant must be killed (fail at least 
     python tools/mutate.py --json bugs.json   # another set: [{"name", "file", "old", "new"}, ...]
                                               # run against the whole suite (or each one's "tests")
 
+A mutant is killed only when a test fails on a value (an assertion, pytest's ``Failed``, a zjhvo
+error): a fixture's error, another exception or a timeout kills nothing and is reported as such
+(tools/mutant_verdict.py tells them apart); the run stops at the first kill.
+
 Mutants are exact text replacements, each planted in its own scratch copy of the checkout (the
 files git tracks or would track), which the tests import through PYTHONPATH: the working tree is
 never changed, so a run can go on beside other work, several mutants at once.
@@ -1083,7 +1087,18 @@ def scratch_copy(dest: Path, rev: str | None = None) -> None:
             shutil.copy2(src, dest / os.fsdecode(f))
 
 
+def verdicts(path: Path) -> list[dict[str, str]]:
+    """The failed phases tools/mutant_verdict.py recorded, in order."""
+    if not path.exists():
+        return []
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
 def run(m: Mutant, timeout: int, rev: str | None = None) -> tuple[str, float, str]:
+    """Plant ``m`` and run its tests: ``killed`` only when a test failed on a value (an
+    assertion, pytest's ``Failed``, a zjhvo error; see tools/mutant_verdict.py); ``ERRORS ONLY``
+    when tests broke without catching anything (a fixture's error, a ``TypeError``); ``TIMEOUT``
+    when the run outlived ``timeout`` (a hang is not a caught value either)."""
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="zjhvo-mutant-") as tmp:
         work = Path(tmp)
@@ -1092,8 +1107,11 @@ def run(m: Mutant, timeout: int, rev: str | None = None) -> tuple[str, float, st
         if text.count(m.old) != 1:
             return "NOT FOUND", 0.0, f"{m.old[:60]!r} occurs {text.count(m.old)} times in {m.file}"
         (work / m.file).write_text(text.replace(m.old, m.new))
-        env = {**os.environ, "PYTHONPATH": str(work)}
-        cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider"]
+        shutil.copy2(Path(__file__).with_name("mutant_verdict.py"), work / "tools")
+        log = work / "verdicts.jsonl"
+        env = {**os.environ, "PYTHONPATH": str(work), "ZJHVO_MUTANT_VERDICTS": str(log)}
+        cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider"]
+        cmd += ["-p", "tools.mutant_verdict"]
         try:
             r = subprocess.run(
                 [*cmd, *m.tests.split()],
@@ -1103,12 +1121,23 @@ def run(m: Mutant, timeout: int, rev: str | None = None) -> tuple[str, float, st
                 text=True,
                 timeout=timeout,
             )
-            status = "killed" if r.returncode not in (0, 5) else "SURVIVED"
-            if r.returncode == 5:
-                status = "NO TESTS"
-            last = (r.stdout.strip().splitlines() or [""])[-1]
         except subprocess.TimeoutExpired:
-            status, last = "killed", "(timeout)"
+            return "TIMEOUT", time.perf_counter() - t0, f"(over {timeout} s)"
+        seen = verdicts(log)
+        kills = [v for v in seen if v["verdict"] == "kill"]
+        if kills:
+            status, last = "killed", f"{kills[0]['test']}: {kills[0]['message'][:120]}"
+        elif seen:
+            status = "ERRORS ONLY"
+            last = f"{len(seen)} broke, none on a value; first {seen[0]['test']} ({seen[0]['phase']}): "
+            last += seen[0]["message"][:100]
+        elif r.returncode == 5:
+            status, last = "NO TESTS", ""
+        elif r.returncode != 0:  # pytest itself failed (collection, a usage error)
+            status = "ERRORS ONLY"
+            last = (r.stdout.strip().splitlines() or r.stderr.strip().splitlines() or [""])[-1]
+        else:
+            status, last = "SURVIVED", (r.stdout.strip().splitlines() or [""])[-1]
     return status, time.perf_counter() - t0, last
 
 

@@ -931,8 +931,13 @@ def convert(
     finally:
         if not had_manifest and not layout.sequence_dirs(root):
             _remove_new_root(root, existed)  # every source failed: leave nothing behind
-        elif not (root / layout.MANIFEST).exists():
-            layout.write_manifest(root, [])
+        else:
+            if not (root / layout.MANIFEST).exists():
+                layout.write_manifest(root, [])
+            # a worker that died in the run (a Ray node stopped, a process killed for memory)
+            # left its draft: gone now when it was on this host (another host's is reported by
+            # validate and removed by the next convert there)
+            heal_root(root)
     order = {j.name: k for k, j in enumerate(jobs)}
     return sorted(results, key=lambda s: order.get(s.name, 0))
 

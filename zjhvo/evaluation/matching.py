@@ -140,11 +140,23 @@ def match(
 
 
 def _step(steps: np.ndarray) -> float:
-    """The typical step: the mean of the steps up to twice the median (longer ones are gaps)."""
+    """The prediction's regular step: the mean of its steps up to 1.5 times their median (at
+    least the median + 1); longer steps are gaps.
+
+    A prediction of every s-th pose with poses missing has steps of s and of 2s or more: a
+    missing pose is a gap, not a slower rate (counting steps of 2s as regular overstates the
+    stride, so fewer poses are expected and the coverage hides the gaps). A rate between the
+    ground truth's and 2/3 of it has steps of 1 and 2 (median 1): there a step of 2 is regular
+    when at least a quarter of the steps are 2 (a rate up to 4/5 of the ground truth's), and a
+    gap otherwise (a prediction of every pose with poses missing). Steps in ground-truth poses or
+    in nanoseconds; 1 when there are none."""
     if not steps.size:
         return 1.0
     med = float(np.median(steps))
-    return float(np.mean(steps[steps <= 2 * med]))
+    regular = steps <= max(1.5 * med, med + 1)
+    if med == 1 and np.count_nonzero(steps == 2) < 0.25 * steps.size:
+        regular = steps <= 1
+    return float(np.mean(steps[regular]))
 
 
 def _files_match(

@@ -361,7 +361,7 @@ class _Layout:
         )
         what = f"RTE (%), RRE (deg/100 m) and ATE (m, {aligned})"
         if not self.common:
-            avg = "no sequence has all three figures in every row, so there is no Average"
+            avg = "no sequence has passed with all three figures in every row, so there is no Average"
         elif len(self.common) == len(self.seqs):
             avg = f"Average over {_count(self.common)} ({', '.join(self.common)})"
         else:
@@ -386,7 +386,7 @@ class _Layout:
                     + f", {m.frame} frame"
                     + (f" (via {m.mapped_by})" if m.mapped_by not in (None, "none") else "")
                     + f", paired by {'stamp' if by == 'stamps' else by}, "
-                    + plural(m.segments)
+                    + (plural(m.segments) if m.segments is not None else "segments not given")
                     + (" (failed)" if s in rep.failed else "")
                 )
             scored = {m.scored_in for m in rep.sequences.values()} - {None}
