@@ -81,7 +81,12 @@ class FrameDataset(TorchDataset):
         name = self.names[k]
         seq = self.root[name]
         cams = self._cams[name]
-        out: dict[str, Any] = {"K": cams.K, "T_ego_cam": cams.T_ego_cam, "sequence": name}
+        # copies: an item's tensors are its own (scaling one K in place leaves the others)
+        out: dict[str, Any] = {
+            "K": cams.K.clone(),
+            "T_ego_cam": cams.T_ego_cam.clone(),
+            "sequence": name,
+        }
         if self.mode == "frames":
             out.update(
                 images=to_image_tensor(cams.images(seq, f), self.image_dtype),
