@@ -766,3 +766,14 @@ def test_the_viewer_draws_the_prediction_from_the_first_pose_aligned_as_asked(
         alt = my_alignment(ref, P, other)
         if not (other in ("se3", "se2") and align in ("se3", "se2")):  # planar: se3 == se2
             assert np.abs(alt[:, :3, 3] - want[:, :3, 3]).max() > 1e-2, other
+
+
+def test_collating_items_of_different_sizes_says_to_pass_a_size():
+    """Items of two sequences at their own sizes (``size=None``) do not stack: a PairsError
+    that names the key and the shapes and says what to pass, not torch's stack error."""
+    from zjhvo.datasets.pairs import collate
+    from zjhvo.errors import PairsError
+
+    items = [{"images": torch.zeros(1, 3, 40, 96)}, {"images": torch.zeros(1, 3, 101, 77)}]
+    with pytest.raises(PairsError, match=r"'images' have different shapes .*pass size=\(H, W\)"):
+        collate(items)

@@ -351,6 +351,12 @@ def collate(items: list[dict[str, Any]]) -> dict[str, Any]:
     for k in items[0]:
         vals = [it[k] for it in items]
         if isinstance(vals[0], torch.Tensor):
+            shapes = {tuple(v.shape) for v in vals}
+            if len(shapes) > 1:
+                raise PairsError(
+                    f"the items' {k!r} have different shapes ({', '.join(map(str, sorted(shapes)))}"
+                    "): sequences in one batch give images of different sizes; pass size=(H, W)"
+                )
             out[k] = _stack(vals)
         elif isinstance(vals[0], (bool, np.bool_)):
             out[k] = torch.tensor(vals, dtype=torch.bool)
