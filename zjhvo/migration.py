@@ -117,7 +117,8 @@ def migrate(
                 )
             p = _plan(root, name)
             out.append(_migrate_sequence(root, name) if p.status != "current" else p)
-        write_manifest(root, names)
+        if manifest.schema_version != SCHEMA_VERSION or any(m.status == "migrated" for m in out):
+            write_manifest(root, names)  # a version-2 root only healed: its manifest as it was
     return out
 
 

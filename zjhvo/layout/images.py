@@ -489,7 +489,7 @@ class ImageReader:
 
     def __init__(self, path: str | Path, max_images: int | None = None) -> None:
         self.path = Path(path)
-        self.max_images = max_images  # a camera declaring more images is refused
+        self.max_images = max_images  # a camera declaring more or fewer images is refused
         try:
             require_regular(self.path, follow=False)  # a file of a root: never a link
             self.f = h5py.File(self.path, "r", rdcc_nbytes=4 << 20)
@@ -511,7 +511,15 @@ class ImageReader:
         if c is None:
             if cam not in self.f:
                 raise LayoutError(f"no camera {cam!r} in images.h5", path=self.path)
-            c = self._cams[cam] = _Camera(self.f, cam, self.path, self.max_images)
+            c = _Camera(self.f, cam, self.path, self.max_images)
+            if self.max_images is not None and c.n < self.max_images:
+                raise LayoutError(  # one image a frame: a loader must not run out midway
+                    f"camera {cam}: offsets declare {c.n} images, fewer than the "
+                    f"{self.max_images} frames of the sequence",
+                    path=self.path,
+                    hint=_REPAIR,
+                )
+            self._cams[cam] = c
             self._verify(c)
         return c
 

@@ -6,11 +6,12 @@ import contextlib
 import json
 import os
 import threading
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from datetime import datetime, timezone
 from pathlib import Path
+from typing import Any
 
-from ..errors import LayoutError, NotARootError, OutputError
+from ..errors import LayoutError, NotARootError, OutputError, ZjhvoError
 from ..inputs import DocumentError, load_json
 from .documents import Manifest
 from .files import atomic_write_text
@@ -140,11 +141,23 @@ def refresh_manifest(root: Path) -> None:
 
 
 def write_manifest(root: Path, sequences: list[str]) -> None:
+    """``zjhvo.json`` listing ``sequences``, written atomically. Keys this version does not know
+    (``Manifest.extra``) of the manifest it replaces, when that one is of this schema version and
+    reads, are kept: a newer zjhvo's or a user's keys survive a convert."""
+    extra: Mapping[str, Any] = {}
+    if (root / MANIFEST).is_file():
+        try:
+            old = read_manifest(root)
+        except ZjhvoError:  # a partial or older manifest: nothing of it to keep
+            pass
+        else:
+            extra = old.extra if old.schema_version == SCHEMA_VERSION else {}
     doc = Manifest(
         SCHEMA_VERSION,
         tuple(sorted(set(sequences))),
         writer_id(),
         datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        extra,
     )
     atomic_write_text(root / MANIFEST, json.dumps(doc.to_dict(), indent=2) + "\n")
 
