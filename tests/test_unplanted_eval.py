@@ -280,3 +280,19 @@ def test_a_crlf_cut_by_a_block_is_one_line_end(tmp_path, blocks):
     tr = read_trajectory(tmp_path / "good.tum")
     assert len(tr) == x.size
     np.testing.assert_allclose(tr.positions[:, 0], x, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("end", [b"", b"\n", b"\r\n", b"\r"])
+@pytest.mark.parametrize("size", ["small", "blocks"])
+def test_the_last_pose_counts_with_any_line_end_or_none(tmp_path, end, size):
+    """The last line of a pose file without a line end after it is a pose like the others."""
+    from zjhvo.evaluation.trajectory import read_trajectory
+    from zjhvo.textarrays import BLOCK_BYTES
+
+    n = 40 if size == "small" else BLOCK_BYTES // 30 + 7
+    lines = [b"%d.000000 %d.25 0 0 0 0 0 1" % (1000 + k, k) for k in range(n)]
+    (tmp_path / "p.tum").write_bytes(b"\n".join(lines) + end)
+    tr = read_trajectory(tmp_path / "p.tum")
+    assert len(tr) == n
+    np.testing.assert_allclose(tr.positions[-1, 0], n - 1 + 0.25, rtol=0, atol=1e-12)
+    assert tr.t_ns[-1] == (1000 + n - 1) * 10**9
