@@ -98,6 +98,21 @@ def calibration(root: Path, seq: str) -> dict[str, dict]:
 _POSES: dict[tuple[Path, str], np.ndarray] = {}
 
 
+def check_pose(root: Path, batch, k: int, kind: str) -> None:
+    """Item ``k``'s pose is its own sequence's: ``T_map_ego`` of its frame, or ``T_rel`` of its
+    pair (ego i -> ego j), from ``frames.parquet`` read here."""
+    T = frame_poses(root, batch["sequence"][k])
+    if kind == "frames":
+        np.testing.assert_allclose(
+            batch["T_map_ego"][k].numpy(), T[int(batch["frame"][k])], atol=1e-9
+        )
+    else:
+        i, j = int(batch["i"][k]), int(batch["j"][k])
+        np.testing.assert_allclose(
+            batch["T_rel"][k].double().numpy(), np.linalg.inv(T[j]) @ T[i], atol=1e-4
+        )
+
+
 def frame_poses(root: Path, seq: str) -> np.ndarray:
     """``T_map_ego`` ``(N, 4, 4)`` from frames.parquet's ``x y z qx qy qz qw`` (DESIGN)."""
     key = (root, seq)
@@ -275,16 +290,7 @@ def test_frame_items_of_mixed_sequences_and_their_collate(mixed: Path, mode: str
         assert {*batch["sequence"]} == set(seqs)
         for k, seq in enumerate(batch["sequence"]):
             check_geometry(mixed, seq, cams, out_hw, batch["K"][k], batch["T_ego_cam"][k], mode)
-            T = frame_poses(mixed, seq)
-            if mode == "frames":
-                np.testing.assert_allclose(
-                    batch["T_map_ego"][k].numpy(), T[int(batch["frame"][k])], atol=1e-9
-                )
-            else:
-                i, j = int(batch["i"][k]), int(batch["j"][k])
-                np.testing.assert_allclose(
-                    batch["T_rel"][k].double().numpy(), np.linalg.inv(T[j]) @ T[i], atol=1e-4
-                )
+            check_pose(mixed, batch, k, mode)
             assert tuple(batch["images"].shape[-2:]) == out_hw
 
 
@@ -382,16 +388,7 @@ def check_items(mixed: Path, batch: dict, seqs, cams, size, kind: str) -> None:
             hw = (c["height"], c["width"])
         check_geometry(mixed, seq, cams, size, batch["K"][k], batch["T_ego_cam"][k], kind)
         assert tuple(batch["images"].shape[-2:]) == tuple(hw)
-        T = frame_poses(mixed, seq)
-        if kind == "frames":
-            np.testing.assert_allclose(
-                batch["T_map_ego"][k].numpy(), T[int(batch["frame"][k])], atol=1e-9
-            )
-        else:
-            i, j = int(batch["i"][k]), int(batch["j"][k])
-            np.testing.assert_allclose(
-                batch["T_rel"][k].double().numpy(), np.linalg.inv(T[j]) @ T[i], atol=1e-4
-            )
+        check_pose(mixed, batch, k, kind)
 
 
 @settings(
