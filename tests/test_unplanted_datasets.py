@@ -774,3 +774,27 @@ def test_collating_items_of_different_sizes_says_to_pass_a_size():
     items = [{"images": torch.zeros(1, 3, 40, 96)}, {"images": torch.zeros(1, 3, 101, 77)}]
     with pytest.raises(PairsError, match=r"'images' have different shapes .*pass size=\(H, W\)"):
         collate(items)
+
+
+def test_a_mixed_batchs_flow_valid_is_each_items_own_cameras_footprint(mixed: Path) -> None:
+    """``flow_valid`` with ``flow_camera``: the cells that camera of the item's own sequence
+    sees in both frames, the same as a dataset of that sequence alone gives for the same motion
+    (two sequences whose camera of one name differs: a footprint kept per camera name, not per
+    sequence, gives every item the first sequence's)."""
+    seqs = FRONT
+
+    def dataset(names: tuple[str, ...]) -> PairDataset:
+        kw = {"cameras": "front", "size": (40, 96), "stride": 1, "flow_camera": "front"}
+        return PairDataset(mixed, split=None, sequences=list(names), grid=BevGrid(64, 0.5), **kw)
+
+    ds = dataset(seqs)
+    alone = {s: dataset((s,)) for s in seqs}
+    batch = collate(ds.__getitems__(interleaved(len(ds))[:8]))
+    assert {*batch["sequence"]} == set(seqs)
+    for k, seq in enumerate(batch["sequence"]):
+        T_rel = batch["T_rel"][k].double().numpy()
+        _, want = alone[seq]._flow(seq, T_rel)
+        assert want.any() and np.array_equal(batch["flow_valid"][k].numpy(), want), (k, seq)
+        other = next(s for s in seqs if s != seq)
+        _, theirs = alone[other]._flow(other, T_rel)
+        assert not np.array_equal(want, theirs)  # the two cameras see different cells
