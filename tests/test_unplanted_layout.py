@@ -761,3 +761,29 @@ def test_keys_a_manifest_holds_beyond_the_known_ones_survive_a_convert(tmp_path,
     assert after.get("lab") == {"owner": "someone", "tags": ["garage", 3]}
     assert sorted(after["sequences"]) == sorted(p.name for p in root.iterdir() if p.is_dir())
     assert len(after["sequences"]) == 2
+
+
+@pytest.mark.parametrize("column", ["i", "j"])
+@pytest.mark.parametrize("value", [-1, 0, 9, 10, 11])
+def test_a_pair_names_frames_of_the_sequence_and_no_other(tmp_path, column, value):
+    """``i`` and ``j`` are frames 0..n_frames - 1: one past the last (``n_frames``) is refused
+    with the pair's number, like any other frame that is not the sequence's."""
+    from zjhvo.errors import PairsError
+    from zjhvo.layout.pairs_table import PairsWriter, read_pairs
+
+    n_frames, rows = 10, 6
+    cols = {c: np.zeros(rows) for c in ("dt_s", "dist_m", "yaw_deg", "tx", "ty", "dyaw")}
+    cols |= {"i": np.arange(rows, dtype=np.int64), "j": np.arange(rows, dtype=np.int64) + 1}
+    cols["high"] = np.zeros(rows, bool)
+    cols[column] = cols[column].copy()
+    cols[column][4] = value
+    w = PairsWriter(tmp_path / "pairs.parquet")
+    w.write(cols)
+    w.finish({})
+    inside = 0 <= value < n_frames  # the brute-force rule
+    if inside:
+        got = read_pairs(tmp_path / "pairs.parquet", n_frames=n_frames)
+        assert got[column].tolist() == cols[column].tolist()
+    else:
+        with pytest.raises(PairsError, match=r"pairs\.parquet.*pair 4"):
+            read_pairs(tmp_path / "pairs.parquet", n_frames=n_frames)
