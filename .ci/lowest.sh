@@ -4,18 +4,25 @@
 # findings do not depend on the environment). Exits non-zero if the install, a test or ruff fails;
 # pytest's exit code 5 ("no tests collected", e.g. for a subset given as arguments) is not a failure.
 # Arguments go to pytest. LOWEST_VENV=DIR puts the environment there (created anew each run, and
-# kept); by default it lives in a temporary folder removed at the end. Python 3.11: the only torch at
+# kept); by default it lives in a temporary folder removed at the end. LOWEST_PHASE=install only
+# creates and installs it (in LOWEST_VENV), LOWEST_PHASE=test only tests in it (an environment
+# an install phase made): .ci/run installs while its first step's tests run. Python 3.11: the only torch at
 # hand is the CPU wheel of 2.13.0 for CPython 3.11 (a plain `pip install torch` of another release
 # is a multi-GB CUDA download).
 set -uo pipefail
 cd "$(dirname "$0")/.."
 
 PYTHON="${LOWEST_PYTHON:-python3}"
+phase="${LOWEST_PHASE:-all}"
 tmp="$(mktemp -d)"
 trap 'rm -rf "$tmp"' EXIT
+if [ "$phase" != all ] && [ -z "${LOWEST_VENV:-}" ]; then
+    echo "LOWEST_PHASE=$phase needs LOWEST_VENV=DIR" >&2
+    exit 2
+fi
 if [ -n "${LOWEST_VENV:-}" ]; then
     venv="$LOWEST_VENV"
-    rm -rf "$venv"
+    [ "$phase" = test ] || rm -rf "$venv"
 else
     venv="$tmp/venv"
 fi
@@ -25,9 +32,10 @@ export PIP_DISABLE_PIP_VERSION_CHECK=1
 # ("Examples routinely exceeded the max allowable size"); with a fresh one it passes
 export HYPOTHESIS_STORAGE_DIRECTORY="$tmp/hypothesis"
 
+py="$venv/bin/python"
+if [ "$phase" != test ]; then
 echo "== fresh venv at $venv ($("$PYTHON" --version 2>&1))"
 "$PYTHON" -m venv "$venv" || exit 1
-py="$venv/bin/python"
 
 echo "== install at the lower bounds (.ci/constraints-lowest.txt)"
 # eval is included: evo installs with numpy 1.24, and brings scipy, which tests/test_exact.py needs
@@ -41,6 +49,9 @@ echo "== direct dependencies"
 names="$(grep -oE '^[A-Za-z0-9_.-]+==' .ci/constraints-lowest.txt | tr -d '=' | tr '\n' '|')"
 "$py" -m pip list 2>/dev/null | grep -iE "^(${names%|}) " || exit 1
 "$py" -m pip check || exit 1
+fi
+[ "$phase" = install ] && exit 0
+[ -x "$py" ] || { echo "no environment at $venv: run LOWEST_PHASE=install first" >&2; exit 1; }
 
 echo "== pytest"
 # Not covered by this run, each with its reason:
