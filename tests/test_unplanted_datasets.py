@@ -798,3 +798,28 @@ def test_a_mixed_batchs_flow_valid_is_each_items_own_cameras_footprint(mixed: Pa
         other = next(s for s in seqs if s != seq)
         _, theirs = alone[other]._flow(other, T_rel)
         assert not np.array_equal(want, theirs)  # the two cameras see different cells
+
+
+def test_a_relative_prediction_is_scored_from_the_ground_truth_pose_of_its_first_match(
+    mixed: Path, prediction, tmp_path: Path
+) -> None:
+    """A relative prediction whose first stamp has no ground truth (33 ms off a frame): its
+    chain is placed so its first matched pose is the ground truth's there, T_gt @ inv(C_1) @ C_k
+    (computed here), and the unaligned ATE is of that path."""
+    from zjhvo.evaluation import EvalOptions, evaluate
+
+    pred, t_ns, P = prediction
+    rows = pred.read_text().splitlines()
+    t_i, rest = rows[1].split(" ", 1)
+    rows[1] = f"{int(t_i) + 33_000_000} {rest}"  # no frame within 10 ms of it
+    shifted = tmp_path / "pred.txt"
+    shifted.write_text("\n".join(rows) + "\n")
+    T = frame_poses(mixed, SYN_A)
+    ref = T[4:]  # the frames the prediction's stamps still match
+    want = T[4] @ np.linalg.inv(P[1]) @ P[1:]  # P_k = T[3] C_k: the same chain C
+    ate = float(np.sqrt(np.mean(np.sum((ref[:, :3, 3] - want[:, :3, 3]) ** 2, axis=1))))
+    rep = evaluate([(f"{mixed}::{SYN_A}", str(shifted))], EvalOptions(align="none"))
+    m = rep["sequences"][SYN_A]
+    assert m["poses_matched"] == len(ref)
+    assert m["ate_m"] == pytest.approx(ate, rel=1e-6, abs=1e-9)
+    assert ate > 1e-3  # the prediction's errors show: a displaced start would change them

@@ -787,3 +787,32 @@ def test_a_pair_names_frames_of_the_sequence_and_no_other(tmp_path, column, valu
     else:
         with pytest.raises(PairsError, match=r"pairs\.parquet.*pair 4"):
             read_pairs(tmp_path / "pairs.parquet", n_frames=n_frames)
+
+
+@pytest.mark.parametrize(
+    ("name", "dtype", "chunk"),
+    [
+        ("offsets", np.int64, 131072),  # 1 MiB exactly
+        ("offsets", np.int64, 131073),
+        ("t_ns", np.int64, 262144),
+        ("bytes", np.uint8, 1 << 20),
+        ("bytes", np.uint8, (1 << 20) + 1),
+    ],
+)
+def test_the_chunk_limit_is_in_bytes_whatever_the_element(tmp_path, name, dtype, chunk):
+    """A chunk of at most 1 MiB (``MAX_CHUNK_BYTES``) in BYTES: 131,072 eight-byte offsets
+    pass, one more is refused; for the one-byte image bytes the element count is the bytes."""
+    from zjhvo.errors import LayoutError
+    from zjhvo.layout.images import check_storage
+
+    path = tmp_path / "images.h5"
+    with h5py.File(path, "w") as h:
+        data = np.arange(2 * chunk, dtype=np.int64).astype(dtype)
+        h.create_dataset(f"cam/{name}", data=data, chunks=(chunk,), maxshape=(None,))
+    too_big = chunk * np.dtype(dtype).itemsize > (1 << 20)  # the rule, brute force
+    with h5py.File(path, "r") as h:
+        if too_big:
+            with pytest.raises(LayoutError, match=rf"{name} is chunked by {chunk} elements"):
+                check_storage(h[f"cam/{name}"], path)
+        else:
+            check_storage(h[f"cam/{name}"], path)
