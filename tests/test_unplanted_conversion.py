@@ -635,3 +635,29 @@ def test_localisation_is_stamped_as_the_profile_says(recs, tmp_path, loc, child,
     got = np.stack([poses["x"], poses["y"], poses["z"]], 1)
     assert np.abs(got - xyz[rows]).max() < 1e-12
     assert np.abs(np.abs(np.asarray(poses["qz"])) - np.abs(np.sin(yaw[rows] / 2))).max() < 1e-12
+
+
+@pytest.mark.parametrize("comment_bytes", [0, 4096])
+def test_the_recordings_definition_budget_counts_each_definitions_whole_cost(comment_bytes):
+    """Each stored definition costs its fields, DEFINITION_COST more and one per COMMENT_BYTES
+    of its text, against MAX_RECORDING_FIELDS for the recording: the definitions past it (counted
+    here) are noted as problems, not parsed."""
+    from zjhvo.read.types import (
+        COMMENT_BYTES,
+        DEFINITION_COST,
+        MAX_RECORDING_FIELDS,
+        Definition,
+        TypeRegistry,
+    )
+
+    reg = TypeRegistry("ros1")
+    comment = "# " + "x" * max(comment_bytes - 3, 0) + "\n" if comment_bytes else ""
+    n = 600
+    defs = [Definition(f"zz_test/msg/Small{k}", "msg", comment + "int32 a\n") for k in range(n)]
+    for d in defs:
+        reg.learn(d)
+    cost = 1 + DEFINITION_COST + len(defs[0].text) // COMMENT_BYTES  # one field each
+    fits = MAX_RECORDING_FIELDS // cost
+    assert fits < n  # the budget, not the count of definitions, stops them
+    refused = sorted(int(name.rsplit("Small", 1)[1]) for name in reg.problems)
+    assert refused == list(range(fits, n)), (fits, refused[:3])
