@@ -13,7 +13,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
-CASES = '''
+CASES = """
 import pytest
 from zjhvo.errors import LayoutError
 
@@ -39,7 +39,7 @@ def test_wrong_value():
 def test_did_not_raise():
     with pytest.raises(LayoutError):
         pass
-'''
+"""
 
 
 def verdicts(tmp_path: Path, *args: str) -> list[dict[str, str]]:

@@ -361,7 +361,9 @@ class _Layout:
         )
         what = f"RTE (%), RRE (deg/100 m) and ATE (m, {aligned})"
         if not self.common:
-            avg = "no sequence has passed with all three figures in every row, so there is no Average"
+            avg = (
+                "no sequence has passed with all three figures in every row, so there is no Average"
+            )
         elif len(self.common) == len(self.seqs):
             avg = f"Average over {_count(self.common)} ({', '.join(self.common)})"
         else:
