@@ -296,3 +296,29 @@ def test_the_last_pose_counts_with_any_line_end_or_none(tmp_path, end, size):
     assert len(tr) == n
     np.testing.assert_allclose(tr.positions[-1, 0], n - 1 + 0.25, rtol=0, atol=1e-12)
     assert tr.t_ns[-1] == (1000 + n - 1) * 10**9
+
+
+@pytest.mark.parametrize("min_coverage", [0.4, 0.95])
+def test_a_prediction_below_its_minimum_coverage_fails(tmp_path, min_coverage):
+    """Half of the prediction's poses match the ground truth (the other half fall 33 ms off every
+    pose): coverage 0.5, so the sequence fails below --min-coverage 0.95 and passes above 0.4."""
+    from test_eval import gt_traj
+
+    from zjhvo.evaluation import EvalOptions, evaluate
+
+    gt = gt_traj(120.0, seed=1)
+    n = len(gt)
+    off = gt.t_ns.copy()
+    off[n // 2 :] += 33_000_000
+    pred = Trajectory(off, gt.T.copy(), name="pred")
+    gt.write_tum(tmp_path / "gt.tum")
+    pred.write_tum(tmp_path / "pred.tum")
+    rep = evaluate(
+        [(str(tmp_path / "gt.tum"), str(tmp_path / "pred.tum"))],
+        EvalOptions(min_coverage=min_coverage),
+    )
+    (m,) = rep["sequences"].values()
+    assert m["coverage"] == pytest.approx(0.5, abs=0.01)
+    failed = min_coverage > m["coverage"]
+    assert (m.get("status") == "failed") == failed, m.get("status")
+    assert bool(rep.get("failed")) == failed

@@ -207,7 +207,7 @@ MUTANTS = [
         "zjhvo/evaluation/run.py",
         "    if mt.coverage < opt.min_coverage:\n",
         "    if mt.coverage < 0:\n",
-        EJ,
+        f"{EJ} tests/test_unplanted_eval.py",  # EJ's kill was no assertion (issue 33's verdict)
     ),
     Mutant(
         "coverage over every frame, not at the stride",
