@@ -153,10 +153,11 @@ def _step(steps: np.ndarray) -> float:
     if not steps.size:
         return 1.0
     med = float(np.median(steps))
-    regular = steps <= max(1.5 * med, med + 1)
     if med == 1 and np.count_nonzero(steps == 2) < 0.25 * steps.size:
-        regular = steps <= 1
-    return float(np.mean(steps[regular]))
+        limit = 1.0  # every pose, single poses missing
+    else:
+        limit = max(1.5 * med, med + 1)
+    return float(np.mean(steps[steps <= limit]))
 
 
 def _files_match(
