@@ -110,6 +110,8 @@ MAPPED: dict[tuple[str, str], tuple[Callable[[Any], Any], list[tuple[Any, str]]]
     ("eval", "max_dt_ms"): (same, [(EvalOptions, "max_dt_ms")]),
     ("eval", "align_"): (same, [(EvalOptions, "align")]),
     ("eval", "rpe_pairs"): (same, [(EvalOptions, "rpe_pairs")]),
+    ("eval", "metric_set"): (same, [(EvalOptions, "metrics")]),
+    ("eval", "bevodom2_arithmetic"): (same, [(EvalOptions, "bevodom2_arithmetic")]),
     ("view", "sequence"): (same, [(view, "sequence")]),
     ("view", "save"): (same, [(ViewOptions, "save")]),
     ("view", "serve"): (same, [(ViewOptions, "serve")]),

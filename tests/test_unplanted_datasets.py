@@ -660,14 +660,15 @@ def my_umeyama(src: np.ndarray, dst: np.ndarray, scale: bool) -> tuple[np.ndarra
 
 
 def my_alignment(ref: np.ndarray, est: np.ndarray, how: str) -> np.ndarray:
-    """``est`` ``(M, 4, 4)`` aligned onto ``ref`` by positions: none, SE(3), Sim(3), or SE(2) (a
-    rotation about z and a shift in x, y; z shifted by the mean difference)."""
+    """``est`` ``(M, 4, 4)`` aligned onto ``ref`` by positions: none, SE(3), Sim(3), SE(2) (a
+    rotation about z and a shift in x, y; z not moved) or 4-DoF (the same, z shifted by the mean
+    difference)."""
     if how == "none":
         return est.copy()
     p, q = est[:, :3, 3], ref[:, :3, 3]
-    if how == "se2":
+    if how in ("se2", "4dof"):
         S, s = my_umeyama(p[:, :2], q[:, :2], False)
-        S[2, 3] = np.mean(q[:, 2] - p[:, 2])
+        S[2, 3] = np.mean(q[:, 2] - p[:, 2]) if how == "4dof" else 0.0
     else:
         S, s = my_umeyama(p, q, how == "sim3")
     out = est.copy()
@@ -721,7 +722,7 @@ def prediction(mixed: Path, tmp_path_factory) -> tuple[Path, np.ndarray, np.ndar
     return path, t[first:], np.array(P)
 
 
-@pytest.mark.parametrize("align", ["none", "se3", "sim3", "se2"])
+@pytest.mark.parametrize("align", ["none", "se3", "sim3", "se2", "4dof"])
 def test_the_viewer_draws_the_prediction_from_the_first_pose_aligned_as_asked(
     mixed: Path, prediction, tmp_path: Path, align: str
 ) -> None:
@@ -759,9 +760,10 @@ def test_the_viewer_draws_the_prediction_from_the_first_pose_aligned_as_asked(
     if align == "none":
         np.testing.assert_allclose(want[0], T[3], atol=1e-12)  # starts at its first GT pose
         assert np.linalg.norm(want[-1, :3, 3] - ref[-1, :3, 3]) > 0.1
-    for other in {"none", "se3", "sim3", "se2"} - {align}:
+    rigid = ("se3", "se2", "4dof")
+    for other in {"none", "se3", "sim3", "se2", "4dof"} - {align}:
         alt = my_alignment(ref, P, other)
-        if not (other in ("se3", "se2") and align in ("se3", "se2")):  # planar: se3 == se2
+        if not (other in rigid and align in rigid):  # planar: se3 == se2 == 4dof
             assert np.abs(alt[:, :3, 3] - want[:, :3, 3]).max() > 1e-2, other
 
 

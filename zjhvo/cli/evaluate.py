@@ -132,11 +132,29 @@ from .app import (
 @click.option(
     "--align",
     "align_",
-    type=click.Choice(["se3", "sim3", "se2", "none"]),
+    type=click.Choice(["se3", "sim3", "se2", "4dof", "none"]),
     default=default_of(EvalOptions, "align"),
     show_default=True,
-    help="Alignment of the reported ATE (ate_m, the table's ATE) and of the plots; ate_se3_m, "
-    "ate_sim3_m and ate_se2_m are always in the report.",
+    help="Alignment of the reported ATE (ate_m, the table's ATE) and of the plots: se3, sim3, "
+    "4dof (rotation about the gravity axis and a 3-D shift), se2 (in the plane) or none; "
+    "ate_se3_m, ate_sim3_m, ate_4dof_m, ate_se2_m are always in the report.",
+)
+@click.option(
+    "--metrics",
+    "metric_set",
+    type=click.Choice(["default", "bevodom2"]),
+    default=default_of(EvalOptions, "metrics"),
+    show_default=True,
+    help="bevodom2: also BEV-ODOM2's released figures (rte, rre, t_err_avg, R_err_avg, ate_se3, "
+    "ate_sim3: means, on relative poses chained from the identity), per sequence and in mean.",
+)
+@click.option(
+    "--bevodom2-arithmetic",
+    type=click.Choice(["float64", "released"]),
+    default=default_of(EvalOptions, "bevodom2_arithmetic"),
+    show_default=True,
+    help="t_err_avg and R_err_avg in float64, or with the released code's float32 inverse of "
+    "each predicted relative pose.",
 )
 @click.option(
     "--rpe-pairs",
@@ -169,6 +187,8 @@ def eval_cmd(
     scale_first_m: float | None,
     max_dt_ms: float,
     align_: str,
+    metric_set: str,
+    bevodom2_arithmetic: str,
     rpe_pairs: str,
     as_json: bool,
 ) -> None:
@@ -180,6 +200,7 @@ def eval_cmd(
       zjhvo eval poses/09.txt res/09.txt poses/10.txt res/10.txt --preset kitti -o report.json
       zjhvo eval Floor_00_traj_3 pred.txt --root data/ --plots plots/
       zjhvo eval gt.txt pred.txt --times times.txt --rpe-delta 10 --rpe-unit frames --json
+      zjhvo eval kitti_09 p/09.txt --root kitti/ --preset kitti --metrics bevodom2 -o r.json
       zjhvo eval kitti_09 p/09.txt kitti_10 p/10.txt --root kitti/ --preset kitti \\
           --table table.md --table table.tex --method ours
     Rows are the ground truths' sequences. A KITTI file (camera or ego frame, told from its motion)
@@ -223,6 +244,8 @@ def eval_cmd(
         gt_span_fails=ctx.get_parameter_source("min_coverage")
         is click.core.ParameterSource.COMMANDLINE,
         kitti_arithmetic=kitti_arithmetic,
+        metrics=metric_set,
+        bevodom2_arithmetic=bevodom2_arithmetic,
     )
     rep = evaluate(
         pairs,

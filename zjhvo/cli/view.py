@@ -80,7 +80,7 @@ from .app import (
     "--align",
     default=default_of(ViewOptions, "align"),
     show_default=True,
-    type=click.Choice(["se3", "sim3", "se2", "none"]),
+    type=click.Choice(["se3", "sim3", "se2", "4dof", "none"]),
     help="Alignment of --pred to the ground truth, as zjhvo eval --align.",
 )
 @click.option("--camera", "cameras", multiple=True, help="Only these cameras (repeatable).")

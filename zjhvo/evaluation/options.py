@@ -11,9 +11,12 @@ from dataclasses import dataclass
 
 from ..errors import ProfileError
 
-ALIGNS = ("se3", "sim3", "se2", "none")
+ALIGNS = ("se3", "sim3", "se2", "4dof", "none")
 #: how the plots and tables name an alignment (``none``: unaligned)
-ALIGN_LABELS = {"se3": "SE(3)", "sim3": "Sim(3)", "se2": "SE(2)"}
+ALIGN_LABELS = {"se3": "SE(3)", "sim3": "Sim(3)", "se2": "SE(2)", "4dof": "4-DoF"}
+#: the metric sets of ``zjhvo eval --metrics``: ``default`` (the report as it is), ``bevodom2``
+#: (the report plus, per sequence and in ``mean``, BEV-ODOM2's released figures)
+METRIC_SETS = ("default", "bevodom2")
 RPE_UNITS = ("m", "frames")
 MIN_SEGMENTS = 10  # fewer RTE/RRE segments than this give a warning
 
@@ -56,6 +59,11 @@ class EvalOptions:
     and its coverage of the ground truth's span only warns, unless ``gt_span_fails`` (the CLI
     sets it when ``--min-coverage`` is given).
     ``kitti_arithmetic``: ``devkit`` (float32 steps, as the C++ devkit) or ``float64``.
+    ``metrics``: ``default``, or ``bevodom2``: beside the default figures, per sequence a
+    ``bevodom2`` block with the figures of BEV-ODOM2's released ``evaluate_trajectory`` (see
+    ``bevodom2``), averaged in ``mean``; ``bevodom2_arithmetic``: ``float64`` or ``released``
+    (its float32 inverse of each predicted relative pose, for ``t_err_avg`` and ``R_err_avg``).
+    ``scale_first_ate_m``: the ground-truth path the ATE** figures scale the prediction on.
     """
 
     preset: str = "auto"
@@ -76,8 +84,12 @@ class EvalOptions:
     min_coverage: float = 0.95
     gt_span_fails: bool = False
     kitti_arithmetic: str = "devkit"  # devkit | float64
+    metrics: str = "default"  # default | bevodom2
+    bevodom2_arithmetic: str = "float64"  # float64 | released
+    scale_first_ate_m: float = 10.0  # ATE**: scaled on the first 10 m of ground truth, then SE(3)
 
     def __post_init__(self) -> None:
+        from .bevodom2 import BEVODOM2_ARITHMETICS
         from .frames import FRAMES, SCORE_FRAMES
         from .metrics import ARITHMETICS, RPE_PAIRINGS
 
@@ -89,6 +101,8 @@ class EvalOptions:
             ("frame", FRAMES),
             ("score_frame", SCORE_FRAMES),
             ("kitti_arithmetic", ARITHMETICS),
+            ("metrics", METRIC_SETS),
+            ("bevodom2_arithmetic", BEVODOM2_ARITHMETICS),
         ):
             value = getattr(self, name)
             if value not in allowed:
@@ -109,6 +123,8 @@ class EvalOptions:
             )
         if self.scale_first_m is not None and not self.scale_first_m > 0:
             _bad(f"scale_first_m {self.scale_first_m} must be > 0", "e.g. 10 (metres)")
+        if not self.scale_first_ate_m > 0:
+            _bad(f"scale_first_ate_m {self.scale_first_ate_m} must be > 0", "e.g. 10 (metres)")
         if not self.max_dt_ms >= 0:
             _bad(f"max_dt_ms {self.max_dt_ms} must be >= 0", "e.g. 10")
         if not self.rpe_delta > 0 or (

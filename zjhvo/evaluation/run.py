@@ -77,6 +77,13 @@ CONVENTIONS = {
     "coverage": "against a converted sequence: poses matched / ground-truth poses at the prediction's stride over the whole sequence; two trajectory files: the estimate's poses that match a ground-truth pose, with gt_span_coverage the share of the ground truth's span at the estimate's rate (a warning)",
     "mean": "the average over the sequences that passed of each sequence's figure (the paper's Average columns)",
     "pooled": "every segment / pose / start of every sequence that passed together (the KITTI devkit's overall figure)",
+    "ate_se2_4dof": "ate_se2_m: rotation about z and shift in x, y (z not moved), error in the plane; ate_4dof_m: "
+    "rotation about z and shift in x, y, z, error in 3-D; both in REP-103 axes (z up, the gravity axis)",
+    "ate_scaled_se3": "ate_scaled_se3_m (the paper's ATE**): the estimate scaled so its path over the first "
+    "scale_first_ate_m of ground-truth path matches, then SE(3); RMSE",
+    "bevodom2": "with metrics 'bevodom2', per sequence and in mean: BEV-ODOM2's released evaluate_trajectory "
+    "(means; relative poses chained from the identity, the first frame left out); each figure's definition "
+    "is in its block; pooled has none (the released code pools nothing)",
 }
 
 
@@ -152,10 +159,19 @@ def _score(
     al7, _, s7 = align(ref_s, est_s, "sim3")
     e7 = np.linalg.norm(ref_s.positions - al7.positions, axis=1)
     del al7
-    e2 = np.linalg.norm(ref_f.positions - align(ref_f, est_f, "se2")[0].positions, axis=1)
+    # SE(2): in the plane (x, y of the REP-103 axes); 4-DoF: in 3-D, rotation about z only
+    p2 = align(ref_f, est_f, "se2")[0].positions
+    e2 = np.linalg.norm(ref_f.positions[:, :2] - p2[:, :2], axis=1)
+    e4 = np.linalg.norm(ref_f.positions - align(ref_f, est_f, "4dof")[0].positions, axis=1)
     e0 = np.linalg.norm(ref_s.positions - est_s.positions, axis=1)
+    c = scale_first_distance(ref_s, est_s, opt.scale_first_ate_m)
+    e3s = np.linalg.norm(
+        ref_s.positions - align(ref_s, est_s.transformed(np.eye(4), c), "se3")[0].positions, axis=1
+    )
     m["ate_se3_m"], m["ate_sim3_m"], m["ate_se2_m"] = _rms(e3), _rms(e7), _rms(e2)
-    e_asked = {"se3": e3, "sim3": e7, "se2": e2, "none": e0}[opt.align]  # --align's ATE
+    m["ate_4dof_m"], m["ate_scaled_se3_m"] = _rms(e4), _rms(e3s)
+    m["ate_scaled_first_scale"] = c
+    e_asked = {"se3": e3, "sim3": e7, "se2": e2, "4dof": e4, "none": e0}[opt.align]
     m["ate_m"] = _rms(e_asked)
     m["ate_align"] = opt.align
     m["sim3_scale"] = s7
@@ -205,6 +221,8 @@ def _score(
         "ate_se3": e3,
         "ate_sim3": e7,
         "ate_se2": e2,
+        "ate_4dof": e4,
+        "ate_scaled_se3": e3s,
         "ate": e_asked,
         "rpe_trans": r["trans_m"],
         "rpe_rot": r["rot_deg"],
@@ -288,6 +306,8 @@ def evaluate_one(
     ref_f, est_f = to_rep103(ref, frame), to_rep103(est, frame)
     ref_s, est_s, scored_in = _score_frames(gt, ref, est, opt)
     m, curves, raw, al = _score(ref_s, est_s, ref_f, est_f, opt, lengths, ceiling_m)
+    if opt.metrics == "bevodom2":
+        m["bevodom2"] = _bevodom2_block(ref_s, est_s, opt, lengths, scored_in, m)
     if frame == AS_READ:
         _without_ego_axes(m, raw, opt)
     m["gt"] = gt.name
@@ -312,6 +332,30 @@ def evaluate_one(
     m["status"] = "failed" if failed else "ok"
     m["failure"] = failed
     return PairResult(name or gt.name, m, ref_f, est_f, al, curves, raw, failed)
+
+
+def _bevodom2_block(
+    ref_s: Trajectory,
+    est_s: Trajectory,
+    opt: EvalOptions,
+    lengths: tuple[float, ...],
+    scored_in: str,
+    m: dict[str, Any],
+) -> dict[str, Any]:
+    """BEV-ODOM2's released figures of the matched poses in the scoring frame (the prediction
+    scaled first where ``scale_first_m`` asks), with their definitions."""
+    from .bevodom2 import bevodom2_of, definitions
+
+    scale = m["scale_first_applied"]
+    est = est_s if scale == 1.0 else est_s.transformed(np.eye(4), scale)
+    out = bevodom2_of(
+        ref_s.T, est.T, lengths, opt.step, opt.bevodom2_arithmetic, opt.scale_first_ate_m
+    )
+    out["arithmetic"] = opt.bevodom2_arithmetic
+    out["lengths_m"] = list(lengths)
+    out["step"] = opt.step
+    out["definitions"] = definitions(lengths, opt.step, opt.bevodom2_arithmetic, scored_in)
+    return out
 
 
 def _coverage_failure(mt: Match, opt: EvalOptions, warnings: list[str]) -> str | None:
@@ -352,8 +396,8 @@ def _without_ego_axes(m: dict[str, Any], raw: dict[str, Any], opt: EvalOptions) 
     """Leave out what needs the ego axes (SE(2) ATE, the dead-reckoning lateral error) of two
     files scored as read."""
     nan = float("nan")
-    m["ate_se2_m"] = nan
-    if opt.align == "se2":
+    m["ate_se2_m"] = m["ate_4dof_m"] = nan
+    if opt.align in ("se2", "4dof"):
         m["ate_m"] = nan
     m["dr_lateral_median_m"] = nan
     m["dr_availability"] = dict.fromkeys(m.get("dr_availability", {}), None)
@@ -361,8 +405,8 @@ def _without_ego_axes(m: dict[str, Any], raw: dict[str, Any], opt: EvalOptions) 
         h.update(median_m=nan, availability=dict.fromkeys(h["availability"], None), starts=0)
     m["dr_starts"] = 0
     m["dr_within_ceiling"] = {}
-    raw["ate_se2"] = np.zeros(0)
-    if opt.align == "se2":
+    raw["ate_se2"] = raw["ate_4dof"] = np.zeros(0)
+    if opt.align in ("se2", "4dof"):
         raw["ate"] = np.zeros(0)
     raw["dr"] = {}
 
@@ -388,6 +432,8 @@ _MEAN_KEYS = (
     "ate_se3_m",
     "ate_sim3_m",
     "ate_se2_m",
+    "ate_4dof_m",
+    "ate_scaled_se3_m",
     "ate_m",
     "rpe_trans_rmse_m",
     "rpe_rot_rmse_deg",
@@ -421,6 +467,19 @@ def _mean_of(results: list[PairResult]) -> dict[str, Any]:
         if (lacking := [r.name for r in results if not math.isfinite(r.metrics[key])])
     }
     mean["segments"] = int(sum(r.metrics["segments"] for r in results))
+    if results and all("bevodom2" in r.metrics for r in results):
+        from .bevodom2 import FIGURE_KEYS
+
+        b: dict[str, Any] = {
+            k: finite_mean([r.metrics["bevodom2"][k] for r in results]) for k in FIGURE_KEYS
+        }
+        b["left_out"] = {
+            k: lacking
+            for k in FIGURE_KEYS
+            if (lacking := [r.name for r in results if not math.isfinite(r.metrics["bevodom2"][k])])
+        }
+        b["segments"] = int(sum(r.metrics["bevodom2"]["segments"] for r in results))
+        mean["bevodom2"] = b
     return mean
 
 
@@ -431,7 +490,7 @@ def _pooled_of(results: list[PairResult], horizon_s: float) -> dict[str, Any]:
     def cat(key: str) -> np.ndarray:
         return np.concatenate([r.raw[key] for r in results]) if results else np.zeros(0)
 
-    for key in ("ate_se3", "ate_sim3", "ate_se2", "ate"):
+    for key in ("ate_se3", "ate_sim3", "ate_se2", "ate_4dof", "ate_scaled_se3", "ate"):
         e = cat(key)
         out[f"{key}_m"] = _rms(e)
     out.update(_stats(cat("rpe_trans"), "rpe_trans", "m"))

@@ -11,7 +11,16 @@ from typing import Any
 
 from ..text import markdown_cell
 
-ALIGN_NAMES = {"se3": "SE3", "sim3": "Sim3", "se2": "SE2", "none": "unaligned"}
+ALIGN_NAMES = {"se3": "SE3", "sim3": "Sim3", "se2": "SE2", "4dof": "4DoF", "none": "unaligned"}
+#: the columns of the BEV-ODOM2 table (``--metrics bevodom2``): its released keys, their units
+BEVODOM2_COLUMNS = (
+    ("rte", "rte %"),
+    ("rre", "rre deg/100m"),
+    ("t_err_avg", "t_err_avg m"),
+    ("R_err_avg", "R_err_avg deg"),
+    ("ate_se3", "ate_se3 m (mean)"),
+    ("ate_sim3", "ate_sim3 m (mean)"),
+)
 
 
 def plural(n: Any, what: str = "segment") -> str:
@@ -72,7 +81,36 @@ def markdown_table(report: dict[str, Any]) -> str:
             + " | ".join(number(m.get(k)) for k, _ in cols)
             + f" | {m.get('segments', '-')} | | |"
         )
+    if all("bevodom2" in m for m in report["sequences"].values()) and report["sequences"]:
+        rows += ["", *_bevodom2_rows(report)]
     return "\n".join(rows)
+
+
+def _bevodom2_rows(report: dict[str, Any]) -> list[str]:
+    """The BEV-ODOM2 figures (``--metrics bevodom2``): per sequence and their mean."""
+    arith = next(iter(report["sequences"].values()))["bevodom2"].get("arithmetic", "float64")
+    rows = [
+        f"BEV-ODOM2's released figures (evaluate_trajectory; {arith}):",
+        "",
+        "| sequence | " + " | ".join(c[1] for c in BEVODOM2_COLUMNS) + " | segments |",
+        "|" + "---|" * (len(BEVODOM2_COLUMNS) + 2),
+    ]
+    failed = report.get("failed", {})
+    for name, m in report["sequences"].items():
+        b = m["bevodom2"]
+        mark = " (failed)" if name in failed else ""
+        rows.append(
+            f"| {markdown_cell(name)}{mark} | "
+            + " | ".join(number(b.get(k)) for k, _ in BEVODOM2_COLUMNS)
+            + f" | {markdown_cell(b.get('segments', '-'))} |"
+        )
+    b = report.get("mean", {}).get("bevodom2", {})
+    rows.append(
+        "| **mean** | "
+        + " | ".join(number(b.get(k)) for k, _ in BEVODOM2_COLUMNS)
+        + f" | {b.get('segments', '-')} |"
+    )
+    return rows
 
 
 def notes(report: dict[str, Any]) -> list[str]:

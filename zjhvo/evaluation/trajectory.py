@@ -776,17 +776,25 @@ def check_matches(
         )
 
 
+#: the alignments of ``align``: its degrees of freedom
+ALIGNMENTS = ("se3", "sim3", "se2", "4dof", "none")
+
+
 def umeyama(
-    src: np.ndarray, dst: np.ndarray, with_scale: bool, planar: bool = False
+    src: np.ndarray, dst: np.ndarray, with_scale: bool, planar: bool = False, lift: bool = True
 ) -> tuple[np.ndarray, float]:
-    """``(S (4, 4), s)`` minimising ``||dst - (s R src + t)||``; ``planar``: rotation about z only."""
+    """``(S (4, 4), s)`` minimising ``||dst - (s R src + t)||``; ``planar``: rotation about z
+    only, fitted on x and y; then ``lift`` shifts z by the mean difference (the 4-DoF solution:
+    about z the rotation leaves z alone, so z's least-squares shift is its mean), else z is not
+    moved (SE(2))."""
     if planar:
         src2, dst2 = src[:, :2], dst[:, :2]
         R2, t2, s = _umeyama(src2, dst2, with_scale)
         S = np.eye(4)
         S[:2, :2] = R2
         S[:2, 3] = t2
-        S[2, 3] = float(np.mean(dst[:, 2] - s * src[:, 2]))
+        if lift:
+            S[2, 3] = float(np.mean(dst[:, 2] - s * src[:, 2]))
         return S, s
     R, t, s = _umeyama(src, dst, with_scale)
     S = np.eye(4)
@@ -814,12 +822,21 @@ def _umeyama(
 def align(
     ref: Trajectory, est: Trajectory, method: str = "se3"
 ) -> tuple[Trajectory, np.ndarray, float]:
-    """Align associated ``est`` to ``ref``: ``se3``, ``sim3``, ``se2`` (planar) or ``none``."""
+    """Align associated ``est`` to ``ref`` by positions (z is the gravity axis where it
+    matters): ``se3``; ``sim3``; ``4dof`` (a rotation about z and a shift in x, y and z: the
+    gravity axis is known, as for a ground robot or VIO); ``se2`` (a rotation about z and a shift
+    in x and y: z is not moved; its ATE is measured in the plane); ``none``."""
     if method == "none":
         return est, np.eye(4), 1.0
-    if method not in ("se3", "sim3", "se2"):
-        raise ZjhvoError(f"unknown alignment {method!r}", hint="use se3, sim3, se2 or none")
+    if method not in ALIGNMENTS:
+        raise ZjhvoError(
+            f"unknown alignment {method!r}", hint=f"use one of {', '.join(ALIGNMENTS)}"
+        )
     S, s = umeyama(
-        est.positions, ref.positions, with_scale=method == "sim3", planar=method == "se2"
+        est.positions,
+        ref.positions,
+        with_scale=method == "sim3",
+        planar=method in ("se2", "4dof"),
+        lift=method == "4dof",
     )
     return est.transformed(S, s), S, s

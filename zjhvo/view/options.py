@@ -58,8 +58,10 @@ class ViewOptions:
             raise ProfileError(
                 f"unknown BEV region {self.region!r}", hint=f"regions: {sorted(REGIONS)}"
             )
-        if self.align not in ("se3", "sim3", "se2", "none"):
-            raise ProfileError(f"unknown alignment {self.align!r}", hint="se3, sim3, se2 or none")
+        if self.align not in ("se3", "sim3", "se2", "4dof", "none"):
+            raise ProfileError(
+                f"unknown alignment {self.align!r}", hint="se3, sim3, se2, 4dof or none"
+            )
 
     @property
     def sink(self) -> str:
