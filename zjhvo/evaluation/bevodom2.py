@@ -146,7 +146,7 @@ def _segments(
     if m == 0:
         return np.zeros(0), np.zeros(0)
     dist = _path(Q[:, :3, 3])
-    first = np.arange(0, m, 1)
+    first = np.arange(0, m, step)
     ends = np.stack([_segment_ends(dist, first, L) for L in lengths_m], axis=1)
     ok = ends < m
     a = np.broadcast_to(first[:, None], ends.shape)[ok]  # row-major: start, then length
