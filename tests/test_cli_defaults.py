@@ -26,6 +26,7 @@ from zjhvo.conversion.convert import ConvertOptions
 from zjhvo.demo import run_demo
 from zjhvo.evaluation.options import EvalOptions
 from zjhvo.evaluation.run import evaluate, spec_pairs
+from zjhvo.evaluation.tables import paper_table
 from zjhvo.export import export_tum
 from zjhvo.flow.export import FlowExportOptions, render_flow
 from zjhvo.flow.grid import BevGrid
@@ -111,6 +112,9 @@ MAPPED: dict[tuple[str, str], tuple[Callable[[Any], Any], list[tuple[Any, str]]]
     ("eval", "align_"): (same, [(EvalOptions, "align")]),
     ("eval", "rpe_pairs"): (same, [(EvalOptions, "rpe_pairs")]),
     ("eval", "metric_set"): (same, [(EvalOptions, "metrics")]),
+    ("table", "layout"): (same, [(paper_table, "layout")]),
+    ("table", "ate"): (same, [(paper_table, "ate")]),
+    ("table", "metric_scale"): (same, [(paper_table, "metric_scale")]),
     ("eval", "bevodom2_arithmetic"): (same, [(EvalOptions, "bevodom2_arithmetic")]),
     ("view", "sequence"): (same, [(view, "sequence")]),
     ("view", "save"): (same, [(ViewOptions, "save")]),

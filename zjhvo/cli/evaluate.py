@@ -287,12 +287,44 @@ def eval_cmd(
     default=None,
     help="A .md or .tex file (default: Markdown on stdout).",
 )
-def table_cmd(reports: tuple[Path, ...], names: tuple[str, ...], output: Path | None) -> None:
+@click.option(
+    "--layout",
+    type=click.Choice(["wide", "paper"]),
+    default="wide",
+    show_default=True,
+    help="wide: one row per method, a column group per sequence; paper: BEV-ODOM2's layout, a "
+    "block of rows per method (RTE*, RRE*, ATE*, ATE**, ATE†), the sequences and the Average as "
+    "columns, best bold and second underlined.",
+)
+@click.option(
+    "--ate",
+    type=click.Choice(["mean", "rmse"]),
+    default=None,
+    help="--layout paper: ATE as the mean position error (the released code's; needs reports "
+    "of eval --metrics bevodom2) or the RMSE (the paper's text). Default: mean for bevodom2 "
+    "reports, else rmse. The caption states it.",
+)
+@click.option(
+    "--metric-scale",
+    "metric_scale",
+    multiple=True,
+    help="--layout paper: a row name (repeatable) whose method has metric scale (stereo, LiDAR): "
+    "its ATE** and ATE† show -.",
+)
+def table_cmd(
+    reports: tuple[Path, ...],
+    names: tuple[str, ...],
+    output: Path | None,
+    layout: str,
+    ate: str | None,
+    metric_scale: tuple[str, ...],
+) -> None:
     """The paper's table from several eval reports (JSON, from zjhvo eval -o), one row each.
 
     \b
     Examples:
       zjhvo table bevodom2.json ours.json --name BEV-ODOM2 --name ours -o kitti.tex
+      zjhvo table a.json b.json c.json d.json --layout paper --ate mean -o zjhvo.tex
     """
     from ..evaluation.tables import paper_table, read_report, write_paper_table
 
@@ -300,11 +332,17 @@ def table_cmd(reports: tuple[Path, ...], names: tuple[str, ...], output: Path | 
         raise click.BadParameter(
             f"{len(names)} names for {len(reports)} reports", param_hint="--name"
         )
+    if layout == "wide" and (ate is not None or metric_scale):
+        raise click.BadParameter(
+            "--ate and --metric-scale shape the paper layout: add --layout paper",
+            param_hint="--ate" if ate is not None else "--metric-scale",
+        )
     if output is not None:
         check_table_file(output, "--output")
     rows = [(names[k] if names else r.stem, read_report(r)) for k, r in enumerate(reports)]
     if output is None:
-        echo(paper_table(rows, "markdown"), nl=False, lines=True)
+        text = paper_table(rows, "markdown", layout=layout, ate=ate, metric_scale=metric_scale)
+        echo(text, nl=False, lines=True)
     else:
-        write_paper_table(rows, output)
+        write_paper_table(rows, output, layout, ate, metric_scale)
         echo(f"table: {output}")

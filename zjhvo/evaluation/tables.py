@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from numbers import Real
 from pathlib import Path
 from types import MappingProxyType
@@ -41,6 +41,17 @@ METRICS = (
     ("ate_m", "ATE (m)", "ATE (m)"),
 )
 FORMATS = ("markdown", "latex")
+#: the figures of a ``bevodom2`` block a table reads
+BEVODOM2_TABLE_KEYS = (
+    "rte",
+    "rre",
+    "ate_se3",
+    "ate_sim3",
+    "ate_scaled_se3",
+    "ate_se3_rmse",
+    "ate_sim3_rmse",
+    "ate_scaled_se3_rmse",
+)
 
 #: LaTeX's special characters as text (``<``, ``>`` and ``|`` too: OT1 fonts set other glyphs)
 _TEX = str.maketrans(
@@ -75,7 +86,16 @@ def _count(seqs: list[str]) -> str:
 
 
 #: options a table's rows must share to be comparable (eval report ``options``)
-SHARED_OPTIONS = ("lengths_m", "step", "kitti_arithmetic", "score_frame", "align", "scale_first_m")
+SHARED_OPTIONS = (
+    "lengths_m",
+    "step",
+    "kitti_arithmetic",
+    "score_frame",
+    "align",
+    "scale_first_m",
+    "bevodom2_arithmetic",
+    "scale_first_ate_m",
+)
 _REPORT_HINT = "give a report that zjhvo eval wrote (zjhvo eval GT PRED -o report.json)"
 #: the largest report file read (bytes): eval writes about 2.5 kB a sequence, so this holds
 #: thousands; a 16 MiB document of the smallest JSON values parses in about 430 MiB
@@ -105,6 +125,11 @@ class SequenceFigures:
     paired_by: str = "?"
     segments: int | None = None
     scored_in: str | None = None
+    #: the figures the paper's layout reads (``paper_layout.VARIANT_KEYS``): ``ate_se3_m``,
+    #: ``ate_sim3_m``, ``ate_scaled_se3_m`` and, of a ``--metrics bevodom2`` report,
+    #: ``bevodom2.KEY`` (``None``: no figure, or not in the report)
+    more: Mapping[str, float | None] = field(default_factory=lambda: MappingProxyType({}))
+    has_bevodom2: bool = False
 
     @property
     def figures(self) -> tuple[float | None, float | None, float | None]:
@@ -219,10 +244,10 @@ class _Reader:
 
     def options(self, o: Mapping[str, Any]) -> dict[str, Any]:
         out: dict[str, Any] = {}
-        for k in ("kitti_arithmetic", "score_frame", "align"):
+        for k in ("kitti_arithmetic", "score_frame", "align", "bevodom2_arithmetic"):
             if k in o:
                 out[k] = self.text(o, f"options.{k}")
-        for k in ("step", "scale_first_m"):
+        for k in ("step", "scale_first_m", "scale_first_ate_m"):
             if k in o:
                 out[k] = self.number(o, f"options.{k}")
         if "lengths_m" in o:
@@ -240,6 +265,14 @@ class _Reader:
         ate = "ate_m" if "ate_m" in m or "ate_se3_m" not in m else "ate_se3_m"
         placement = self.obj(m, "placement", name)
         pairing = self.obj(m, "pairing", name)
+        more: dict[str, float | None] = {
+            k: self.number(m, k, name) for k in ("ate_se3_m", "ate_sim3_m", "ate_scaled_se3_m")
+        }
+        b = m.get("bevodom2")
+        if b is not None:
+            b = self.obj(m, "bevodom2", name)
+            for k in BEVODOM2_TABLE_KEYS:
+                more[f"bevodom2.{k}"] = self.number(b, f"bevodom2.{k}", name, required=True)
         segments = m.get("segments")
         if segments is not None and (
             isinstance(segments, bool)
@@ -263,6 +296,8 @@ class _Reader:
             paired_by=self.text(pairing, "pairing.by", name) or "?",
             segments=None if segments is None else int(float(segments)),
             scored_in=self.text(m, "scored_in", name),
+            more=MappingProxyType(more),
+            has_bevodom2=b is not None,
         )
 
 
@@ -335,7 +370,7 @@ class _Layout:
                     f"{first_method!r} and {method!r} were scored differently ({what}): their "
                     "figures are not comparable",
                     hint="evaluate every method with the same --preset, --score-frame, --align, "
-                    "--kitti-arithmetic and --scale-first-m",
+                    "--kitti-arithmetic, --bevodom2-arithmetic and --scale-first-m",
                 )
 
     def cells(self, rep: TableReport, digits: int, dagger: str) -> list[str]:
@@ -423,15 +458,33 @@ def _finite(v: float | None) -> bool:
     return v is not None and math.isfinite(v)
 
 
+LAYOUTS = ("wide", "paper")
+
+
 def paper_table(
     rows: Sequence[tuple[str, TableReport | Mapping[str, Any]]],
     fmt: str = "markdown",
     digits: int = 2,
+    layout: str = "wide",
+    ate: str | None = None,
+    metric_scale: Sequence[str] = (),
 ) -> str:
     """One table: ``rows`` are ``(method, report)`` (a report as ``read_report`` reads it, or
     the dict ``evaluate`` returns); ``fmt`` is ``markdown`` or ``latex``. Names (the methods',
     the sequences') are written as text: escaped (``zjhvo.text``), in LaTeX with every special
-    character as text (``tex``)."""
+    character as text (``tex``). ``layout``: ``wide`` (one row per method, see the module
+    text) or ``paper`` (a block of rows per method, ``paper_layout``; ``ate`` and
+    ``metric_scale`` are its options)."""
+    if layout not in LAYOUTS:
+        raise ProfileError(f"table layout {layout!r} is unknown", hint=f"use one of {LAYOUTS}")
+    if layout == "paper":
+        from .paper_layout import paper_layout_table
+
+        return paper_layout_table(rows, fmt, digits, ate, metric_scale)
+    if ate is not None or metric_scale:
+        raise ProfileError(
+            "ate and metric_scale are options of the paper layout", hint="pass layout='paper'"
+        )
     if fmt not in FORMATS:
         raise ProfileError(f"table format {fmt!r} is unknown", hint=f"use one of {FORMATS}")
     if not rows:
@@ -477,14 +530,20 @@ def paper_table(
 
 
 def write_paper_table(
-    rows: Sequence[tuple[str, TableReport | Mapping[str, Any]]], path: str | Path
+    rows: Sequence[tuple[str, TableReport | Mapping[str, Any]]],
+    path: str | Path,
+    layout: str = "wide",
+    ate: str | None = None,
+    metric_scale: Sequence[str] = (),
 ) -> Path:
     """``paper_table`` written atomically to ``path``: LaTeX for ``.tex``, else Markdown."""
     from ..layout import atomic_write_text, ensure_parent
 
     out = Path(path)
+    fmt = "latex" if out.suffix == ".tex" else "markdown"
+    text = paper_table(rows, fmt, layout=layout, ate=ate, metric_scale=metric_scale)
     ensure_parent(out)
-    atomic_write_text(out, paper_table(rows, "latex" if out.suffix == ".tex" else "markdown"))
+    atomic_write_text(out, text)
     return out
 
 
