@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from test_bevodom2_reference import absolute, noisy, ref_metrics, ref_relative, rot
+from test_bevodom2_reference import KEYS, absolute, noisy, ref_metrics, ref_relative, rot
 
 from zjhvo.cli import main
 from zjhvo.evaluation import EvalOptions, Trajectory, align, evaluate
@@ -181,18 +181,7 @@ def test_eval_reports_the_released_figures_of_the_files(journey: dict) -> None:
         got = rep["sequences"][f"seq{k}"]["bevodom2"]
         assert got["relative_poses"] == len(P) - 1 == want["relative_poses"]
         assert got["segments"] == want["segments"] > 0
-        for key in (
-            "rte",
-            "rre",
-            "t_err_avg",
-            "R_err_avg",
-            "ate_se3",
-            "ate_sim3",
-            "ate_scaled_se3",
-            "ate_se3_rmse",
-            "ate_sim3_rmse",
-            "ate_scaled_se3_rmse",
-        ):
+        for key in KEYS:
             assert got[key] == pytest.approx(want[key], rel=1e-9, abs=1e-12), (k, key)
         assert got["ate_se3"] < got["ate_se3_rmse"]  # a mean, not the RMSE
         defs = got["definitions"]
