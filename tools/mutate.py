@@ -1145,9 +1145,14 @@ def load_json(path: Path) -> list[Mutant]:
     """A set written elsewhere (e.g. by someone who has not seen the tests): the whole suite
     unless an entry names its ``tests``."""
     doc = json.loads(path.read_text())
-    return [
-        Mutant(d["name"], d["file"], d["old"], d["new"], d.get("tests", "tests -n 2")) for d in doc
-    ]
+    return [Mutant(d["name"], d["file"], d["old"], d["new"], _tests_of(d)) for d in doc]
+
+
+def _tests_of(d: dict) -> str:
+    """A JSON mutant's ``tests``: pytest's arguments as one string or as a list (default: the
+    whole suite on two workers)."""
+    t = d.get("tests", "tests -n 2")
+    return " ".join(t) if isinstance(t, list) else str(t)
 
 
 def main() -> int:
