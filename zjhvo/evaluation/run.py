@@ -49,7 +49,7 @@ from .metrics import (
 )
 from .options import ALIGNS, MIN_SEGMENTS, PRESET_CHOICES, RPE_UNITS, EvalOptions
 from .presets import PRESETS
-from .trajectory import NUMBERED_NOTE, Trajectory, align, read_trajectory
+from .trajectory import NUMBERED_NOTE, Trajectory, align, position_errors, read_trajectory
 
 __all__ = [
     "ALIGNS",
@@ -154,20 +154,16 @@ def _score(
     m: dict[str, Any] = dict(seg.summary())
     m["lengths_used_m"] = seg.used_lengths_m
     m["lengths_skipped_m"] = seg.skipped_lengths_m
-    # each aligned trajectory is let go once its errors are taken (one alive at a time)
-    e3 = np.linalg.norm(ref_s.positions - align(ref_s, est_s, "se3")[0].positions, axis=1)
-    al7, _, s7 = align(ref_s, est_s, "sim3")
-    e7 = np.linalg.norm(ref_s.positions - al7.positions, axis=1)
-    del al7
+    # positions only: no aligned trajectory is built for a figure
+    rp, ep = ref_s.positions, est_s.positions
+    e3, _ = position_errors(rp, ep, "se3")
+    e7, s7 = position_errors(rp, ep, "sim3")
     # SE(2): in the plane (x, y of the REP-103 axes); 4-DoF: in 3-D, rotation about z only
-    p2 = align(ref_f, est_f, "se2")[0].positions
-    e2 = np.linalg.norm(ref_f.positions[:, :2] - p2[:, :2], axis=1)
-    e4 = np.linalg.norm(ref_f.positions - align(ref_f, est_f, "4dof")[0].positions, axis=1)
-    e0 = np.linalg.norm(ref_s.positions - est_s.positions, axis=1)
+    e2, _ = position_errors(ref_f.positions, est_f.positions, "se2")
+    e4, _ = position_errors(ref_f.positions, est_f.positions, "4dof")
+    e0, _ = position_errors(rp, ep, "none")
     c = scale_first_distance(ref_s, est_s, opt.scale_first_ate_m)
-    e3s = np.linalg.norm(
-        ref_s.positions - align(ref_s, est_s.transformed(np.eye(4), c), "se3")[0].positions, axis=1
-    )
+    e3s, _ = position_errors(rp, c * ep, "se3")
     m["ate_se3_m"], m["ate_sim3_m"], m["ate_se2_m"] = _rms(e3), _rms(e7), _rms(e2)
     m["ate_4dof_m"], m["ate_scaled_se3_m"] = _rms(e4), _rms(e3s)
     m["ate_scaled_first_scale"] = c

@@ -840,3 +840,26 @@ def align(
         lift=method == "4dof",
     )
     return est.transformed(S, s), S, s
+
+
+def position_errors(
+    ref_p: np.ndarray, est_p: np.ndarray, method: str = "se3"
+) -> tuple[np.ndarray, float]:
+    """Per position ``(N,)`` the error of ``est_p`` ``(N, 3)`` aligned onto ``ref_p`` as
+    ``align`` aligns it (``se2``: measured in the plane), and the scale; positions only, no
+    pose is transformed."""
+    if method == "none":
+        return np.linalg.norm(ref_p - est_p, axis=1), 1.0
+    if method not in ALIGNMENTS:
+        raise ZjhvoError(
+            f"unknown alignment {method!r}", hint=f"use one of {', '.join(ALIGNMENTS)}"
+        )
+    S, s = umeyama(
+        est_p,
+        ref_p,
+        with_scale=method == "sim3",
+        planar=method in ("se2", "4dof"),
+        lift=method == "4dof",
+    )
+    d = ref_p - (s * est_p @ S[:3, :3].T + S[:3, 3])
+    return np.linalg.norm(d[:, :2] if method == "se2" else d, axis=1), s
