@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from ..evaluation.options import EvalOptions
+from ..evaluation.options import ALIGNS, EvalOptions
 from .app import (
     EXIT_FINDINGS,
     IMAGE_SUFFIXES,
@@ -132,7 +132,7 @@ from .app import (
 @click.option(
     "--align",
     "align_",
-    type=click.Choice(["se3", "sim3", "se2", "4dof", "none"]),
+    type=click.Choice(list(ALIGNS)),
     default=default_of(EvalOptions, "align"),
     show_default=True,
     help="Alignment of the reported ATE (ate_m, the table's ATE) and of the plots: se3, sim3, "

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import click
 
+from ..evaluation.options import ALIGNS
 from ..view.options import ViewOptions
 from .app import (
     bev_grid_options,
@@ -80,7 +81,7 @@ from .app import (
     "--align",
     default=default_of(ViewOptions, "align"),
     show_default=True,
-    type=click.Choice(["se3", "sim3", "se2", "4dof", "none"]),
+    type=click.Choice(list(ALIGNS)),
     help="Alignment of --pred to the ground truth, as zjhvo eval --align.",
 )
 @click.option("--camera", "cameras", multiple=True, help="Only these cameras (repeatable).")

@@ -35,8 +35,9 @@ import numpy as np
 
 from ..errors import ZjhvoError
 from ..geometry import se3_inverse
-from .metrics import KITTI_LENGTHS_M
-from .trajectory import umeyama
+from .metrics import _SEGMENT_CHUNK as _CHUNK
+from .metrics import KITTI_LENGTHS_M, _segment_errors, path_scale
+from .trajectory import position_errors
 
 #: ``arithmetic`` of ``bevodom2_metrics``: ``float64``, or ``released`` (inv(P_k) in float32)
 BEVODOM2_ARITHMETICS = ("float64", "released")
@@ -50,8 +51,6 @@ FIGURE_KEYS = (
     "ate_sim3_rmse",
     "ate_scaled_se3_rmse",
 )
-#: segments whose matrices are held at once (~1 KiB each)
-_CHUNK = 1 << 14
 
 
 def definitions(lengths_m: tuple[float, ...], step: int, arithmetic: str, frame: str) -> dict:
@@ -141,7 +140,8 @@ def _segment_ends(dist: np.ndarray, first: np.ndarray, length: float) -> np.ndar
 def _segments(
     Q: np.ndarray, P: np.ndarray, lengths_m: tuple[float, ...], step: int
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Per segment ``(t_err, r_err)`` (fraction, rad / m) in the devkit's order."""
+    """Per segment ``(t_err, r_err)`` (fraction, rad / m) in the devkit's order; the errors are
+    the devkit's in float64 (``metrics._segment_errors``), only the end frames are this code's."""
     m = len(Q)
     if m == 0:
         return np.zeros(0), np.zeros(0)
@@ -152,17 +152,13 @@ def _segments(
     a = np.broadcast_to(first[:, None], ends.shape)[ok]  # row-major: start, then length
     b = ends[ok]
     L = np.broadcast_to(np.asarray(lengths_m, np.float64)[None, :], ends.shape)[ok]
-    t_parts, r_parts = [], []
-    inv = np.linalg.inv
-    for k in range(0, a.size, _CHUNK):
-        ia, ib, lk = a[k : k + _CHUNK], b[k : k + _CHUNK], L[k : k + _CHUNK]
-        E = inv(inv(P[ia]) @ P[ib]) @ (inv(Q[ia]) @ Q[ib])
-        c = (np.trace(E[:, :3, :3], axis1=1, axis2=2) - 1.0) / 2.0
-        r_parts.append(np.arccos(np.clip(c, -1.0, 1.0)) / lk)
-        t_parts.append(np.linalg.norm(E[:, :3, 3], axis=1) / lk)
-    if not t_parts:
+    if a.size == 0:
         return np.zeros(0), np.zeros(0)
-    return np.concatenate(t_parts), np.concatenate(r_parts)
+    parts = [
+        _segment_errors(Q, P, a[k : k + _CHUNK], b[k : k + _CHUNK], L, k, False)
+        for k in range(0, a.size, _CHUNK)
+    ]
+    return np.concatenate([t for t, _ in parts]), np.concatenate([r for _, r in parts])
 
 
 def _inverse(P: np.ndarray, arithmetic: str) -> np.ndarray:
@@ -182,21 +178,12 @@ def _frame_errors(G: np.ndarray, P: np.ndarray, arithmetic: str) -> tuple[float,
     return float(np.mean(t)), float(np.mean(r))
 
 
-def _ate(x: np.ndarray, y: np.ndarray, with_scale: bool) -> tuple[np.ndarray, float]:
-    """Per position the error after Umeyama of ``x`` onto ``y``, and the scale."""
-    S, s = umeyama(x, y, with_scale)
-    return np.linalg.norm(s * x @ S[:3, :3].T + S[:3, 3] - y, axis=1), s
-
-
 def first_path_scale(x: np.ndarray, y: np.ndarray, scale_first_m: float) -> float:
     """The scale that makes the path of positions ``x`` ``(M, 3)`` over the first
     ``scale_first_m`` of the path of ``y`` match, both paths from the origin (the chain's
     identity) through the positions."""
     zero = np.zeros((1, 3))
-    gp, pp = _path(np.vstack([zero, y])), _path(np.vstack([zero, x]))
-    k = int(np.searchsorted(gp, scale_first_m, side="left"))
-    k = min(max(k, 1), len(gp) - 1)
-    return float(gp[k] / pp[k]) if pp[k] > 0 else 1.0
+    return path_scale(_path(np.vstack([zero, y])), _path(np.vstack([zero, x])), scale_first_m)
 
 
 def bevodom2_metrics(
@@ -238,10 +225,10 @@ def bevodom2_metrics(
     out["segments"] = int(t_err.size)
     out["t_err_avg"], out["R_err_avg"] = _frame_errors(G, P, arithmetic)
     x, y = C[:, :3, 3], Q[:, :3, 3]
-    e3, _ = _ate(x, y, False)
-    e7, s7 = _ate(x, y, True)
+    e3, _ = position_errors(y, x, "se3")
+    e7, s7 = position_errors(y, x, "sim3")
     c = first_path_scale(x, y, scale_first_m)
-    e3s, _ = _ate(c * x, y, False)
+    e3s, _ = position_errors(y, c * x, "se3")
     for key, e in (("ate_se3", e3), ("ate_sim3", e7), ("ate_scaled_se3", e3s)):
         out[key] = float(np.mean(e))
         out[f"{key}_rmse"] = float(np.sqrt(np.mean(e**2)))

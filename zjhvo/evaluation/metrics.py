@@ -301,9 +301,14 @@ def rpe_by_distance(
 
 def scale_first_distance(ref: Trajectory, est: Trajectory, distance_m: float = 10.0) -> float:
     """Scale for ``est`` so its path over the frames of the first ``distance_m`` of ``ref`` matches."""
-    dr, de = ref.path_lengths(), est.path_lengths()
+    return path_scale(ref.path_lengths(), est.path_lengths(), distance_m)
+
+
+def path_scale(dr: np.ndarray, de: np.ndarray, distance_m: float) -> float:
+    """``dr[k] / de[k]`` at the first frame ``k >= 1`` whose reference path ``dr`` (cumulative,
+    ``(N,)``) reaches ``distance_m`` (the last frame if none does); 1 where ``de[k]`` is 0."""
     k = int(np.searchsorted(dr, distance_m))
-    k = min(max(k, 1), len(ref) - 1)
+    k = min(max(k, 1), len(dr) - 1)
     return float(dr[k] / de[k]) if de[k] > 0 else 1.0
 
 

@@ -66,15 +66,12 @@ VARIANTS = (
 )
 
 
-def _key(v: Variant, definitions: str, ate: str) -> tuple[str, str]:
-    """Where ``v``'s figure is in a sequence: ``(field, key)`` (field ``wide`` for the three
-    figures of ``SequenceFigures``, else ``more``)."""
+def _key(v: Variant, definitions: str, ate: str) -> str:
+    """The key of ``v``'s figure in a sequence (``SequenceFigures.more``)."""
     if definitions == "default":
-        if v.default_key in ("rte_pct", "rre_deg_per_100m"):
-            return "wide", v.default_key
-        return "more", v.default_key
+        return v.default_key
     suffix = "_rmse" if v.is_ate and ate == "rmse" else ""
-    return "more", f"bevodom2.{v.bevodom2_key}{suffix}"
+    return f"bevodom2.{v.bevodom2_key}{suffix}"
 
 
 class _PaperLayout:
@@ -125,10 +122,7 @@ class _PaperLayout:
         m = rep.sequences.get(s)
         if m is None or (v.scaled and method in self.metric_scale):
             return None
-        field, key = _key(v, self.definitions, self.ate)
-        if field == "wide":
-            return m.rte_pct if key == "rte_pct" else m.rre_deg_per_100m
-        return m.more.get(key)
+        return m.more.get(_key(v, self.definitions, self.ate))
 
     def _held(self, v: Variant) -> bool:
         return any(

@@ -31,6 +31,7 @@ from typing import Any
 
 from ..errors import ProfileError, ZjhvoError
 from ..text import escape, markdown_cell
+from .bevodom2 import FIGURE_KEYS
 from .metrics import finite_mean
 from .options import ALIGN_LABELS
 from .summary import number, plural
@@ -41,17 +42,6 @@ METRICS = (
     ("ate_m", "ATE (m)", "ATE (m)"),
 )
 FORMATS = ("markdown", "latex")
-#: the figures of a ``bevodom2`` block a table reads
-BEVODOM2_TABLE_KEYS = (
-    "rte",
-    "rre",
-    "ate_se3",
-    "ate_sim3",
-    "ate_scaled_se3",
-    "ate_se3_rmse",
-    "ate_sim3_rmse",
-    "ate_scaled_se3_rmse",
-)
 
 #: LaTeX's special characters as text (``<``, ``>`` and ``|`` too: OT1 fonts set other glyphs)
 _TEX = str.maketrans(
@@ -125,9 +115,9 @@ class SequenceFigures:
     paired_by: str = "?"
     segments: int | None = None
     scored_in: str | None = None
-    #: the figures the paper's layout reads (``paper_layout.VARIANT_KEYS``): ``ate_se3_m``,
-    #: ``ate_sim3_m``, ``ate_scaled_se3_m`` and, of a ``--metrics bevodom2`` report,
-    #: ``bevodom2.KEY`` (``None``: no figure, or not in the report)
+    #: the figures the paper's layout reads (``paper_layout.VARIANTS``): ``rte_pct``,
+    #: ``rre_deg_per_100m``, ``ate_se3_m``, ``ate_sim3_m``, ``ate_scaled_se3_m`` and, of a
+    #: ``--metrics bevodom2`` report, ``bevodom2.KEY`` (``None``: no figure, or not in the report)
     more: Mapping[str, float | None] = field(default_factory=lambda: MappingProxyType({}))
     has_bevodom2: bool = False
 
@@ -265,13 +255,15 @@ class _Reader:
         ate = "ate_m" if "ate_m" in m or "ate_se3_m" not in m else "ate_se3_m"
         placement = self.obj(m, "placement", name)
         pairing = self.obj(m, "pairing", name)
-        more: dict[str, float | None] = {
-            k: self.number(m, k, name) for k in ("ate_se3_m", "ate_sim3_m", "ate_scaled_se3_m")
-        }
+        rte = self.number(m, "rte_pct", name, required=True)
+        rre = self.number(m, "rre_deg_per_100m", name, required=True)
+        more: dict[str, float | None] = {"rte_pct": rte, "rre_deg_per_100m": rre}
+        for k in ("ate_se3_m", "ate_sim3_m", "ate_scaled_se3_m"):
+            more[k] = self.number(m, k, name)
         b = m.get("bevodom2")
         if b is not None:
             b = self.obj(m, "bevodom2", name)
-            for k in BEVODOM2_TABLE_KEYS:
+            for k in FIGURE_KEYS:
                 more[f"bevodom2.{k}"] = self.number(b, f"bevodom2.{k}", name, required=True)
         segments = m.get("segments")
         if segments is not None and (
@@ -282,8 +274,8 @@ class _Reader:
             raise self.fail("segments", name, segments, "a whole number or null")
         return SequenceFigures(
             name=name,
-            rte_pct=self.number(m, "rte_pct", name, required=True),
-            rre_deg_per_100m=self.number(m, "rre_deg_per_100m", name, required=True),
+            rte_pct=rte,
+            rre_deg_per_100m=rre,
             ate_m=self.number(m, ate, name, required=True),
             gt_sha256=self.text(m, "gt_sha256", name),
             status=self.text(m, "status", name),

@@ -29,6 +29,7 @@ from ..geometry import MAX_POSE_VALUE, make_T, rotmat_to_quat
 from ..layout import atomic_write_text
 from ..read.release import parse_stamp_ns
 from ..textarrays import Block, Growing, Stamps, blocks, decimal_stamps, first_bad
+from .options import ALIGNS
 
 log = logging.getLogger(__name__)
 
@@ -776,10 +777,6 @@ def check_matches(
         )
 
 
-#: the alignments of ``align``: its degrees of freedom
-ALIGNMENTS = ("se3", "sim3", "se2", "4dof", "none")
-
-
 def umeyama(
     src: np.ndarray, dst: np.ndarray, with_scale: bool, planar: bool = False, lift: bool = True
 ) -> tuple[np.ndarray, float]:
@@ -819,6 +816,19 @@ def _umeyama(
     return R, t, s
 
 
+def _fit(ref_p: np.ndarray, est_p: np.ndarray, method: str) -> tuple[np.ndarray, float]:
+    """``(S, s)`` of ``method`` (not ``none``) aligning positions ``est_p`` onto ``ref_p``."""
+    if method not in ALIGNS or method == "none":
+        raise ZjhvoError(f"unknown alignment {method!r}", hint=f"use one of {', '.join(ALIGNS)}")
+    return umeyama(
+        est_p,
+        ref_p,
+        with_scale=method == "sim3",
+        planar=method in ("se2", "4dof"),
+        lift=method == "4dof",
+    )
+
+
 def align(
     ref: Trajectory, est: Trajectory, method: str = "se3"
 ) -> tuple[Trajectory, np.ndarray, float]:
@@ -828,17 +838,7 @@ def align(
     in x and y: z is not moved; its ATE is measured in the plane); ``none``."""
     if method == "none":
         return est, np.eye(4), 1.0
-    if method not in ALIGNMENTS:
-        raise ZjhvoError(
-            f"unknown alignment {method!r}", hint=f"use one of {', '.join(ALIGNMENTS)}"
-        )
-    S, s = umeyama(
-        est.positions,
-        ref.positions,
-        with_scale=method == "sim3",
-        planar=method in ("se2", "4dof"),
-        lift=method == "4dof",
-    )
+    S, s = _fit(ref.positions, est.positions, method)
     return est.transformed(S, s), S, s
 
 
@@ -850,16 +850,6 @@ def position_errors(
     pose is transformed."""
     if method == "none":
         return np.linalg.norm(ref_p - est_p, axis=1), 1.0
-    if method not in ALIGNMENTS:
-        raise ZjhvoError(
-            f"unknown alignment {method!r}", hint=f"use one of {', '.join(ALIGNMENTS)}"
-        )
-    S, s = umeyama(
-        est_p,
-        ref_p,
-        with_scale=method == "sim3",
-        planar=method in ("se2", "4dof"),
-        lift=method == "4dof",
-    )
+    S, s = _fit(ref_p, est_p, method)
     d = ref_p - (s * est_p @ S[:3, :3].T + S[:3, 3])
     return np.linalg.norm(d[:, :2] if method == "se2" else d, axis=1), s

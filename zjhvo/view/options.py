@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..errors import ProfileError
+from ..evaluation.options import ALIGNS
 from ..flow.grid import REGIONS, BevGrid
 
 SINKS = ("save", "serve", "spawn")
@@ -58,9 +59,9 @@ class ViewOptions:
             raise ProfileError(
                 f"unknown BEV region {self.region!r}", hint=f"regions: {sorted(REGIONS)}"
             )
-        if self.align not in ("se3", "sim3", "se2", "4dof", "none"):
+        if self.align not in ALIGNS:
             raise ProfileError(
-                f"unknown alignment {self.align!r}", hint="se3, sim3, se2, 4dof or none"
+                f"unknown alignment {self.align!r}", hint=f"use one of {', '.join(ALIGNS)}"
             )
 
     @property
