@@ -30,7 +30,7 @@ from ..errors import ProfileError, ZjhvoError
 from ..text import escape, markdown_cell
 from .metrics import finite_mean
 from .summary import number
-from .tables import TableReport, _Layout, _typed, tex
+from .tables import TableReport, _count, _Layout, _typed, tex
 
 ATE_DEFINITIONS = ("mean", "rmse")
 
@@ -187,7 +187,7 @@ class _PaperLayout:
         ate = "mean" if self.ate == "mean" else "root mean square (RMSE)"
         full = [v for v in self.variants if self.common[v.name] == self.seqs]
         if len(full) == len(self.variants) and self.seqs:
-            avg = f"the Average is over the {len(self.seqs)} sequences"
+            avg = f"the Average is over {_count(self.seqs)}"
         else:
             parts = []
             for v in self.variants:
