@@ -63,9 +63,16 @@ echo "== pytest"
 #    leave (temporary files, renames, locks, healing: zjhvo's and the standard library's code,
 #    the same at any version of the dependencies); 150 s, the longest module after Ray, it
 #    would keep this run past .ci/run's 20-minute budget; .ci/run's first step runs it
+#  - tests/test_remote.py: the s3 extra is not installed here (s3fs allows its newest calendar
+#    releases, which .ci/run installs and tests; it would skip)
+#  - tests/test_resume.py: the sampler's resumption is zjhvo's own integer arithmetic (numpy's
+#    permutation, the same at any version); .ci/run's first step runs it, and this run's budget
+#    has no room left
 # Every other test that needs a missing extra skips, saying why.
 "$py" -m pytest -q -n auto -p no:cacheprovider \
     --ignore=tests/test_ray.py \
+    --ignore=tests/test_remote.py \
+    --ignore=tests/test_resume.py \
     --ignore=tests/test_view.py \
     --ignore=tests/test_view_numbers.py \
     --ignore=tests/test_crash_safety.py \

@@ -189,6 +189,7 @@ def one_driver(cluster, jobs_root, tmp_path_factory) -> dict[str, dict[str, str]
         ("pairs0", PAIRS, [str(jobs_root), "0"]),
         ("pairs5", PAIRS, [str(jobs_root), "5"]),
         ("render", RENDER, [str(jobs_root), str(out), cluster.address]),
+        ("frames_s3", FRAMES_S3, [str(jobs_root)]),
     ]
     run = cluster.python(DRIVER, json.dumps(parts))
     if run.returncode != 0:  # told by each part's test, not as this fixture's error
@@ -228,11 +229,34 @@ print(json.dumps({"rows": out}))
 """
 
 
-def test_read_frames_gives_what_root_reads(one_driver, jobs_root):
+FRAMES_S3 = FRAMES.replace(
+    "ds = zr.read_frames(sys.argv[1], chunk_frames=7)",
+    """import os, shutil, tempfile, boto3
+from pathlib import Path
+from moto.server import ThreadedMotoServer
+os.environ["AWS_EC2_METADATA_DISABLED"] = "true"
+server = ThreadedMotoServer(ip_address="127.0.0.1", port=0, verbose=False)
+server.start()
+endpoint = "http://%s:%d" % server.get_host_and_port()
+c = boto3.client("s3", endpoint_url=endpoint, aws_access_key_id="k", aws_secret_access_key="s",
+                 region_name="us-east-1")
+c.create_bucket(Bucket="ray-data")
+copy = Path(tempfile.mkdtemp()) / "root"
+shutil.copytree(sys.argv[1], copy)
+for p in sorted(copy.rglob("*")):
+    if p.is_file():
+        c.upload_file(str(p), "ray-data", "root/" + p.relative_to(copy).as_posix())
+shutil.rmtree(copy)  # the root is behind the S3 server only
+opts = {"key": "k", "secret": "s", "endpoint_url": endpoint,
+        "client_kwargs": {"region_name": "us-east-1"}}
+ds = zr.read_frames("s3://ray-data/root", chunk_frames=7, storage_options=opts)""",
+)
+
+
+def _frames_of(root: Path) -> dict:
+    """What ``Root`` reads of every frame, as the FRAMES driver prints it."""
     from zjhvo import Root
 
-    root = reference(jobs_root)
-    got = json.loads(_printed(one_driver, "frames"))["rows"]
     r = Root(root)
     want = {}
     for name in r.names:
@@ -247,6 +271,23 @@ def test_read_frames_gives_what_root_reads(one_driver, jobs_root):
                     c: hashlib.sha256(seq.encoded(c, k).tobytes()).hexdigest() for c in seq.cameras
                 },
             }
+    return want
+
+
+def test_read_frames_gives_what_root_reads(one_driver, jobs_root):
+    root = reference(jobs_root)
+    got = json.loads(_printed(one_driver, "frames"))["rows"]
+    want = _frames_of(root)
+    assert got.keys() == want.keys() and got == want
+
+
+def test_read_frames_of_a_root_behind_s3_gives_what_root_reads(one_driver, jobs_root):
+    """The cluster's tasks read a root that exists only behind an S3 server (moto, started
+    by the driver inside the cluster's network namespace)."""
+    pytest.importorskip("s3fs")
+    root = reference(jobs_root)
+    got = json.loads(_printed(one_driver, "frames_s3"))["rows"]
+    want = _frames_of(root)
     assert got.keys() == want.keys() and got == want
 
 

@@ -17,6 +17,7 @@ shown, never obeyed, by a terminal; the fields keep what they were given.
     │   ├── SchemaVersionError
     │   └── OutdatedSequenceError  converted with a reading since found wrong: re-convert it
     ├── OutputError        an output location that cannot be written
+    ├── StorageError       a root on object storage that cannot be reached, read or written
     ├── ProfileError       a converter profile or option that is not valid (also a ValueError)
     ├── PairsError         a pair index that is missing, stale or built with other parameters
     └── ShapeError         an array of the wrong shape (also a ValueError)
@@ -182,6 +183,12 @@ class OutdatedSequenceError(LayoutError):
 
 class OutputError(ZjhvoError):
     """An output location that cannot be written."""
+
+
+class StorageError(ZjhvoError):
+    """A root on object storage (``s3://``, ``gs://``, ``https://``, ...) that cannot be reached,
+    read or written: an unreachable endpoint, a missing bucket, a denied key, an object cut short
+    or changed while it was read."""
 
 
 class ProfileError(ZjhvoError, ValueError):

@@ -43,6 +43,13 @@ def _pair_count(path: Path) -> int | None:
         return None
 
 
+def _stored_bytes(ds: Root, s: Any) -> int:
+    """The bytes of a sequence's files (of its objects, for a root on object storage)."""
+    if ds.remote is None:
+        return _du(s.dir)
+    return sum(m.size for m in ds.remote.storage.listing(f"{s.name}/"))
+
+
 def info(root: str | Path) -> dict[str, Any]:
     """A summary of every sequence in ``root`` (plain data, for printing or JSON); ``pairs``:
     how many pairs its pairs.parquet holds, ``None`` when none are built."""
@@ -61,13 +68,13 @@ def info(root: str | Path) -> dict[str, Any]:
                 "path_length_m": round(m.path_length_m, 2),
                 "cameras": len(m.cameras),
                 "codecs": codecs(s),
-                "size_mb": round(_du(s.dir) / 1e6, 1),
+                "size_mb": round(_stored_bytes(ds, s) / 1e6, 1),
                 "pairs": _pair_count(s.dir / layout.PAIRS),
                 "warnings": len(m.warnings),
             }
         )
     return {
-        "root": str(ds.root),
+        "root": ds.url,
         "schema_version": ds.manifest.schema_version,
         "writer": ds.manifest.writer,
         "sequences": seqs,

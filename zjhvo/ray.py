@@ -6,7 +6,7 @@ training with ``Dataset.streaming_split`` or Ray Train.
 drawn as ``PairDataset`` draws it (the same ``seed``, ``epoch``, ``p_high`` and
 ``reverse_prob`` give the same pairs), with both frames' bytes and the relative pose.
 Rows are read by Ray tasks, a block of ``chunk_frames`` frames each, from a root on storage
-every node sees; the bytes and poses are those ``Root`` reads.
+every node sees, or on object storage (a URL); the bytes and poses are those ``Root`` reads.
 
 Columns of a frame row: ``sequence``, ``frame``, ``t_ns``, ``x`` ``y`` ``z`` (m), ``qx`` ``qy``
 ``qz`` ``qw``, ``yaw`` (rad), ``has_pose`` (``T_map_ego``, NaN without a pose; as
@@ -29,7 +29,7 @@ import numpy as np
 from .cluster import import_ray
 from .errors import LayoutError, ProfileError
 from .geometry import pose3_of, relative_pose
-from .layout.root import Root
+from .layout.root import Root, open_root
 from .pairs.index import check_stride, load_pair_index
 from .pairs.sampler import draw_epoch, stable_key
 from .pairs.splits import select_sequences
@@ -74,17 +74,20 @@ class _ReadFrames:
     """One task's rows: the frames ``start:stop`` of one sequence (``map_batches``, one chunk
     description a batch)."""
 
-    def __init__(self, root: str, cameras: tuple[str, ...]) -> None:
-        self.root, self.cameras = root, cameras
+    def __init__(
+        self, root: str, cameras: tuple[str, ...], storage_options: dict[str, Any] | None = None
+    ) -> None:
+        self.root, self.cameras, self.storage_options = root, cameras, storage_options
 
     def __call__(self, batch: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        r = Root(self.root)
+        r = Root(self.root, self.storage_options)
         parts = []
         for name, a, b in zip(batch["sequence"], batch["start"], batch["stop"], strict=True):
             seq = r[str(name)]
             f = seq.frames
             rows: dict[str, np.ndarray] = {"sequence": np.full(b - a, str(name), dtype=object)}
             rows.update({c: f[c][a:b] for c in FRAME_COLUMNS})
+            seq.prefetch([(cam, k) for cam in self.cameras for k in range(a, b)])
             for cam in self.cameras:
                 rows[f"image_{cam}"] = _bytes(seq.encoded(cam, k) for k in range(a, b))
             parts.append(rows)
@@ -95,12 +98,17 @@ class _ReadPairs:
     """One task's rows: the drawn pairs ``start:stop`` of one sequence."""
 
     def __init__(
-        self, root: str, cameras: tuple[str, ...], pairs: dict[str, dict[str, np.ndarray]]
+        self,
+        root: str,
+        cameras: tuple[str, ...],
+        pairs: dict[str, dict[str, np.ndarray]],
+        storage_options: dict[str, Any] | None = None,
     ) -> None:
         self.root, self.cameras, self.pairs = root, cameras, pairs
+        self.storage_options = storage_options
 
     def __call__(self, batch: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        r = Root(self.root)
+        r = Root(self.root, self.storage_options)
         parts = []
         for name, a, b in zip(batch["sequence"], batch["start"], batch["stop"], strict=True):
             seq = r[str(name)]
@@ -117,6 +125,7 @@ class _ReadPairs:
                 "T_rel": T_rel,
                 "pose3": pose3_of(T_rel),
             }
+            seq.prefetch([(cam, int(k)) for cam in self.cameras for k in (*i, *j)])
             for cam in self.cameras:
                 rows[f"image_i_{cam}"] = _bytes(seq.encoded(cam, int(k)) for k in i)
                 rows[f"image_j_{cam}"] = _bytes(seq.encoded(cam, int(k)) for k in j)
@@ -139,18 +148,21 @@ def read_frames(
     split: str | None = None,
     split_file: str | Path | None = None,
     chunk_frames: int = CHUNK_FRAMES,
+    storage_options: dict[str, Any] | None = None,
 ) -> Any:
     """The root's frames as a ``ray.data.Dataset`` (see the module text for its columns);
     ``cameras``: the cameras whose bytes each row carries (default: the first sequence's);
     ``sequences``, ``split`` and ``split_file`` choose the sequences as ``FrameDataset``
-    does. Joins the cluster ``ray.init`` joined, or starts one on this machine."""
+    does. Joins the cluster ``ray.init`` joined, or starts one on this machine. ``root`` may be
+    a URL (``s3://bucket/zjhvo``): the tasks read it with ``storage_options``, so no node needs
+    a shared folder."""
     ray = import_ray()
-    r = Root(root)
+    r = open_root(root, storage_options)
     names = select_sequences(r, split, split_file, sequences)
     cams = _cameras(r, names, cameras)
     chunks = _chunks({n: len(r[n]) for n in names}, chunk_frames)
     return ray.data.from_items(chunks, override_num_blocks=max(len(chunks), 1)).map_batches(
-        _ReadFrames(str(r.root), cams), batch_size=1, batch_format="numpy"
+        _ReadFrames(r.url, cams, r.storage_options), batch_size=1, batch_format="numpy"
     )
 
 
@@ -210,17 +222,19 @@ def read_pairs(
     epoch: int = 0,
     reverse_prob: float = 0.0,
     chunk_frames: int = CHUNK_FRAMES,
+    storage_options: dict[str, Any] | None = None,
 ) -> Any:
     """One epoch of ``PairDataset``'s pairs as a ``ray.data.Dataset`` (see the module text for
     its columns), drawn with the same arguments and defaults (``split="train"``, the
     front-left camera, stride 8, ``p_high`` 0.7); another ``epoch`` draws another epoch.
-    The draw is made here, once (it is cheap); the images are read by the tasks."""
+    The draw is made here, once (it is cheap); the images are read by the tasks (a URL root
+    with ``storage_options``, as ``read_frames``)."""
     ray = import_ray()
-    r = Root(root)
+    r = open_root(root, storage_options)
     names = select_sequences(r, split, split_file, sequences)
     cams = _cameras(r, names, cameras)
     pairs = draw_pairs(r, names, stride, p_high, seed, epoch, reverse_prob)
     chunks = _chunks({n: len(p["i"]) for n, p in pairs.items()}, chunk_frames)
     return ray.data.from_items(chunks, override_num_blocks=max(len(chunks), 1)).map_batches(
-        _ReadPairs(str(r.root), cams, pairs), batch_size=1, batch_format="numpy"
+        _ReadPairs(r.url, cams, pairs, r.storage_options), batch_size=1, batch_format="numpy"
     )

@@ -2,18 +2,22 @@
 
 from __future__ import annotations
 
+import functools
+import hashlib
+import logging
 import os
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import yaml
 
 from . import layout
 from .calibration import RigCalibration
-from .errors import NotARootError, ZjhvoError
+from .errors import LayoutError, NotARootError, ZjhvoError
 from .geometry import MAX_POSE_VALUE
 from .layout.documents import SequenceInfo
 from .layout.outdated import outdated_calibration, reconvert_hint
@@ -22,6 +26,8 @@ from .layout.schema import READABLE as READS
 from .layout.schema import SCHEMA_VERSION, check_table
 from .layout.tables import read_schema, read_table, undeclared_columns
 from .read.codecs import has_codec
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True, slots=True)
@@ -47,6 +53,10 @@ def validate(
 ) -> list[Finding]:
     """All findings for ``root`` (empty when intact). ``decode`` fully decodes every JPEG
     (``progress``: with a progress bar over the images)."""
+    from .storage import is_url
+
+    if is_url(root):
+        return validate_remote(str(root), decode=decode, sequences=sequences, progress=progress)
     root = Path(root)
     out: list[Finding] = []
     if not (root / layout.MANIFEST).is_file():
@@ -104,16 +114,109 @@ def validate(
     return out
 
 
+def validate_remote(
+    url: str,
+    decode: bool = False,
+    sequences: list[str] | None = None,
+    progress: bool = False,
+) -> list[Finding]:
+    """``validate`` of a root on object storage: the same checks of each listed sequence, its
+    documents and tables from the cache (fetched), ``images.h5`` through ranged reads and every
+    checksum streamed from the store. A sequence whose objects are there but which zjhvo.json
+    does not list is no finding: the manifest is written last, so that is an upload still
+    running or killed (readers never see it; the same convert again completes it)."""
+    from .layout.root import Root
+
+    root = Root(url)
+    remote = root.remote
+    if remote is None:  # pragma: no cover (is_url decided)
+        raise LayoutError("not a URL root", path=url)
+    stored = remote.storage.names()
+    on_store = {
+        n.split("/")[0]
+        for n in stored
+        if n.count("/") == 1 and n.endswith(f"/{layout.SEQUENCE_JSON}")
+    }
+    out = [
+        Finding(name, "", "listed in zjhvo.json but missing (or without sequence.json)")
+        for name in root.names
+        if name not in on_store
+    ]
+    unlisted = sorted(on_store - set(root.names))
+    if unlisted:
+        log.info("objects of sequences not (yet) in zjhvo.json: %s", ", ".join(unlisted))
+    for name in root.names:
+        if name not in on_store or (sequences is not None and name not in sequences):
+            continue
+        try:
+            folder = remote.sequence_dir(name)
+        except ZjhvoError as err:
+            out.append(Finding(name, "", remote.shown(err).problem))
+            continue
+        objects = [n.split("/", 1)[1] for n in stored if n.startswith(f"{name}/")]
+        out += validate_sequence(
+            folder,
+            root_version=root.manifest.schema_version,
+            remote=(remote, objects),
+        )
+        if decode and not any(f.sequence == name for f in out):
+            out += _decode_remote(root, name, progress)
+    return out
+
+
+def _decode_remote(root: Any, name: str, progress: bool) -> list[Finding]:
+    """``--decode`` of a URL root's sequence in this process (images fetched ahead, a block of
+    frames at a time)."""
+    import cv2
+    from tqdm import tqdm
+
+    seq = root[name]
+    rig = seq.calibration
+    n = len(seq)
+    out = []
+    with tqdm(
+        total=n * len(rig.cameras), unit="img", desc=f"decode {name}", disable=not progress
+    ) as bar:
+        for a in range(0, n, 64):
+            block = range(a, min(n, a + 64))
+            seq.prefetch([(c.name, k) for c in rig.cameras for k in block])
+            for c in rig.cameras:
+                codec = seq.codec(c.name)
+                for k in block:
+                    buf = seq.encoded(c.name, k)
+                    why = None
+                    if not has_codec(buf, codec):
+                        why = f"is not a {codec.upper()} (the codec named for {c.name})"
+                    else:
+                        img = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
+                        if img is None:
+                            why = "does not decode"
+                        elif img.shape[1] != c.width or img.shape[0] != c.height:
+                            why = (
+                                f"decodes to {img.shape[1]}x{img.shape[0]}, calibration says "
+                                f"{c.width}x{c.height}"
+                            )
+                    if why:
+                        out.append(
+                            Finding(name, layout.IMAGES, f"camera {c.name} frame {k}: {why}")
+                        )
+                bar.update(len(block))
+    return out
+
+
 def validate_sequence(
     seq: Path,
     decode: bool = False,
     jobs: int | None = None,
     progress: bool = False,
     root_version: int = SCHEMA_VERSION,
+    remote: tuple[Any, list[str]] | None = None,
 ) -> list[Finding]:
     """Every finding for one sequence folder (schema version 1 or 2): links, checksums (first:
     a damaged file explains everything after it), the documents, the tables, the image store,
-    the pairs; with ``decode``, every image decoded."""
+    the pairs; with ``decode``, every image decoded. ``remote``: ``(RemoteRoot, object names)``
+    of a sequence on object storage, ``seq`` its documents and tables in the cache; the other
+    objects (``images.h5``) are hashed as they stream and read by range."""
     from .layout.images import check_store  # h5py: only once there is a sequence to read
 
     name = seq.name
@@ -123,7 +226,13 @@ def validate_sequence(
         f.append(Finding(name, file, problem))
 
     _check_links(seq, add)
-    _check_checksums(seq, add)
+    elsewhere: dict[str, Callable[[], str]] = {}
+    if remote is not None:
+        rr, objects = remote
+        for obj in objects:
+            if not (seq / obj).exists() and "/" not in obj:
+                elsewhere[obj] = functools.partial(_streamed_sha256, rr.storage, f"{name}/{obj}")
+    _check_checksums(seq, add, elsewhere)
     try:
         info = SequenceInfo.load(seq / layout.SEQUENCE_JSON, versions=READS)
     except ZjhvoError as err:
@@ -141,13 +250,32 @@ def validate_sequence(
     n = _check_frames(seq, info, add)
     _check_poses(seq, info, add)
     sizes = {c.name: (c.width, c.height) for c in rig.cameras} if rig is not None else None
-    store = check_store(seq / layout.IMAGES, cams, n, version, sizes)
+    if remote is None:
+        store = check_store(seq / layout.IMAGES, cams, n, version, sizes)
+    elif layout.IMAGES not in elsewhere:
+        store = ["listed in checksums.sha256 but missing"]
+    else:
+        store = check_store(
+            remote[0].storage.where(f"{name}/{layout.IMAGES}"),
+            cams,
+            n,
+            version,
+            sizes,
+            remote=_range_file(remote[0].storage, f"{name}/{layout.IMAGES}"),
+        )
     for problem in store:
         add(layout.IMAGES, problem)
     _check_pairs(seq, n, version, add)
     # decode only a store whose structure checked out, with a calibration of its cameras (the
     # findings above say what is wrong with the others; reading them would raise)
-    if decode and rig is not None and n and not store and list(rig.names) == cams:
+    if (
+        decode
+        and remote is None
+        and rig is not None
+        and n
+        and not store
+        and list(rig.names) == cams
+    ):
         f += _decode_all(seq, rig, n, jobs, progress, version)
     return f
 
@@ -166,12 +294,42 @@ def _check_links(seq: Path, add: Add) -> None:
             )
 
 
-def _check_checksums(seq: Path, add: Add) -> None:
-    """Every file listed is there and matches; every file there is listed."""
+def _streamed_sha256(storage: Any, name: str) -> str:
+    h = hashlib.sha256()
+    for piece in storage.stream(name):
+        h.update(piece)
+    return h.hexdigest()
+
+
+def _range_file(storage: Any, name: str) -> tuple[Callable[[], Any], int]:
+    from .storage.rangefile import RangeFile
+
+    meta = storage.head(name)
+    size = 0 if meta is None else meta.size
+    return (lambda: RangeFile(storage, name, size, meta.etag if meta else None)), size
+
+
+def _check_object(fname: str, digest: str, sha256: Callable[[], str], add: Add) -> None:
+    try:
+        if sha256() != digest:
+            add(fname, "sha256 does not match checksums.sha256 (file changed or damaged)")
+    except ZjhvoError as err:
+        add(fname, f"unreadable: {err.problem}")
+
+
+def _check_checksums(
+    seq: Path, add: Add, elsewhere: dict[str, Callable[[], str]] | None = None
+) -> None:
+    """Every file listed is there and matches; every file there is listed. ``elsewhere``: files
+    not in ``seq`` (objects of a URL root), by name, with what computes their SHA-256."""
+    elsewhere = elsewhere or {}
     try:
         sums = layout.read_checksums(seq)
         for fname, digest in sums.items():
             p = seq / fname
+            if fname in elsewhere:
+                _check_object(fname, digest, elsewhere[fname], add)
+                continue
             if p.is_symlink():
                 continue  # reported by _check_links; never followed
             if p.exists() and not p.is_file():
@@ -180,6 +338,8 @@ def _check_checksums(seq: Path, add: Add) -> None:
                 add(fname, "listed in checksums.sha256 but missing")
             elif layout.sha256_file(p) != digest:
                 add(fname, "sha256 does not match checksums.sha256 (file changed or damaged)")
+        for extra in sorted(set(elsewhere) - set(sums)):
+            add(extra, "not covered by checksums.sha256")
         for p in seq.iterdir():
             if p.name in sums or p.name == layout.CHECKSUMS or p.name.startswith("."):
                 continue

@@ -325,6 +325,48 @@ Shell completion (bash): eval "$(_ZJHVO_COMPLETE=bash_source zjhvo)"  (zsh: zsh_
 """
 
 
+class RootParam(click.ParamType):
+    """A dataset root: a folder (a ``Path``) or a URL (``s3://bucket/zjhvo``, kept a ``str``:
+    ``click.Path`` would fold its ``//``)."""
+
+    name = "root"
+
+    def convert(self, value: Any, param: Any, ctx: Any) -> Path | str:
+        from ..storage import is_url
+
+        if isinstance(value, Path) or not is_url(value):
+            return Path(value)
+        return str(value)
+
+
+ROOT = RootParam()
+
+
+def storage_options_of(pairs: tuple[str, ...]) -> dict[str, Any]:
+    """``KEY=VALUE`` pairs as fsspec's storage options; a dotted key goes into that section
+    (``client_kwargs.region_name=eu-west-1``: ``{"client_kwargs": {"region_name": ...}}``);
+    ``true``/``false`` are booleans."""
+    out: dict[str, Any] = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key:
+            raise click.BadParameter(
+                f"{pair!r} is not KEY=VALUE (e.g. endpoint=http://127.0.0.1:9000)",
+                param_hint="--storage-option",
+            )
+        typed: Any = {"true": True, "false": False}.get(value.lower(), value)
+        *sections, last = key.split(".")
+        place = out
+        for sec in sections:
+            place = place.setdefault(sec, {})
+            if not isinstance(place, dict):
+                raise click.BadParameter(
+                    f"{key!r} sets inside a value", param_hint="--storage-option"
+                )
+        place[last] = typed
+    return out
+
+
 @click.group(
     cls=_Group,
     context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 110},
@@ -334,7 +376,28 @@ Shell completion (bash): eval "$(_ZJHVO_COMPLETE=bash_source zjhvo)"  (zsh: zsh_
 @click.option("-v", "--verbose", count=True, help="More messages (-vv: debug).")
 @click.option("-q", "--quiet", is_flag=True, help="Errors only; no progress bars.")
 @click.option("--debug", is_flag=True, help="Show tracebacks instead of one-line errors.")
-def main(verbose: int, quiet: bool, debug: bool) -> None:
+@click.option(
+    "--storage-option",
+    "storage_option",
+    multiple=True,
+    metavar="KEY=VALUE",
+    help="For a root given as a URL (s3://, gs://, https://): an fsspec storage option, e.g. "
+    "endpoint_url=http://127.0.0.1:9000 or client_kwargs.region_name=eu-west-1 (repeatable; "
+    'else AWS_* and the store\'s other settings; pip install "zjhvo[s3]").',
+)
+@click.option(
+    "--cache-bytes",
+    type=click.IntRange(min=0),
+    default=None,
+    help="Local image cache of a URL root, in bytes (default 2 GiB; 0: none).",
+)
+def main(
+    verbose: int,
+    quiet: bool,
+    debug: bool,
+    storage_option: tuple[str, ...] = (),
+    cache_bytes: int | None = None,
+) -> None:
     """zjhvo: the ZJH-VO dataset toolkit (convert, pairs, BEV flow, datasets, evaluation).
 
     \b
@@ -344,6 +407,9 @@ def main(verbose: int, quiet: bool, debug: bool) -> None:
       zjhvo build-pairs data/ && zjhvo validate data/
     """
     configure_logging(verbose, quiet)
+    from ..storage import defaults
+
+    defaults.configure(storage_options_of(storage_option), cache_bytes)
 
 
 def ray_option(does: str, default: str | None = None) -> Any:

@@ -10,6 +10,7 @@ import click
 from ..conversion.options import ConvertOptions
 from .app import (
     EXIT_FINDINGS,
+    ROOT,
     default_of,
     echo,
     echo_json,
@@ -27,8 +28,9 @@ from .app import (
     "--output",
     "root",
     required=True,
-    type=click.Path(path_type=Path, file_okay=False),
-    help="Dataset root to write (created if missing).",
+    type=ROOT,
+    help="Dataset root to write (created if missing): a folder, or an s3:// URL "
+    "(--storage-option; each sequence is published when its objects are all written).",
 )
 @click.option(
     "--profile",
@@ -104,7 +106,7 @@ from .app import (
 def convert(
     ctx: click.Context,
     sources: tuple[Path, ...],
-    root: Path,
+    root: Path | str,
     profile: str | None,
     calibration: Path | None,
     topics: tuple[str, ...],
@@ -194,7 +196,7 @@ def convert(
         ctx.exit(EXIT_FINDINGS)
 
 
-def _convert_dry_run(sources: tuple[Path, ...], root: Path, opt: Any, as_json: bool) -> None:
+def _convert_dry_run(sources: tuple[Path, ...], root: Path | str, opt: Any, as_json: bool) -> None:
     """``convert --dry-run``: the plan, printed; nothing written."""
     from ..conversion.convert import dry_run
     from ..overview import format_table

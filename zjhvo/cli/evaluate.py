@@ -11,6 +11,7 @@ from ..evaluation.options import ALIGNS, EvalOptions
 from .app import (
     EXIT_FINDINGS,
     IMAGE_SUFFIXES,
+    ROOT,
     check_table_file,
     default_of,
     echo,
@@ -22,7 +23,7 @@ from .app import (
 @click.argument("specs", nargs=-1, required=True)
 @click.option(
     "--root",
-    type=click.Path(path_type=Path, file_okay=False),
+    type=ROOT,
     default=None,
     help="Converted root: a GT given as a sequence name is read from it.",
 )

@@ -9,6 +9,7 @@ import click
 from ..flow.options import FlowExportOptions
 from ..pairs.options import PairOptions
 from .app import (
+    ROOT,
     PairsCount,
     bev_grid_options,
     default_of,
@@ -24,7 +25,7 @@ from .app import (
 
 
 @main.command("build-pairs")
-@click.argument("root", type=click.Path(path_type=Path))
+@click.argument("root", type=ROOT)
 @click.argument("sequences", nargs=-1)
 @click.option(
     "--stride",
@@ -128,7 +129,7 @@ def build_pairs_cmd(
 
 
 @main.command("render-flow")
-@click.argument("root", type=click.Path(path_type=Path))
+@click.argument("root", type=ROOT)
 @click.argument("sequences", nargs=-1)
 @click.option(
     "-o",

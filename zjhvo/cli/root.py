@@ -8,6 +8,7 @@ import click
 
 from .app import (
     EXIT_FINDINGS,
+    ROOT,
     echo,
     echo_json,
     is_quiet,
@@ -17,7 +18,7 @@ from .app import (
 
 
 @main.command()
-@click.argument("root", type=click.Path(path_type=Path))
+@click.argument("root", type=ROOT)
 @click.option("--json", "as_json", is_flag=True, help="Print JSON instead of a table.")
 def info(root: Path, as_json: bool) -> None:
     """Show the sequences of a converted ROOT.
@@ -75,7 +76,7 @@ def _images_text(codecs: dict[str, str]) -> str:
 
 
 @main.command()
-@click.argument("root", type=click.Path(path_type=Path))
+@click.argument("root", type=ROOT)
 @click.option(
     "--decode", is_flag=True, help="Also decode every JPEG (all cores, with a progress bar)."
 )
@@ -115,7 +116,7 @@ def validate(ctx: click.Context, root: Path, decode: bool, jobs: int | None, as_
 
 
 @main.command()
-@click.argument("root", type=click.Path(path_type=Path))
+@click.argument("root", type=ROOT)
 @click.option("--dry-run", is_flag=True, help="Say what would be migrated; write nothing.")
 @click.option("--json", "as_json", is_flag=True, help="Print the results as JSON.")
 @click.pass_context
@@ -155,7 +156,7 @@ def migrate(ctx: click.Context, root: Path, dry_run: bool, as_json: bool) -> Non
 
 
 @main.command("export-tum")
-@click.argument("root", type=click.Path(path_type=Path))
+@click.argument("root", type=ROOT)
 @click.argument("sequence")
 @click.option(
     "-o",

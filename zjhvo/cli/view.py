@@ -9,6 +9,7 @@ import click
 from ..evaluation.options import ALIGNS
 from ..view.options import ViewOptions
 from .app import (
+    ROOT,
     bev_grid_options,
     default_of,
     echo,
@@ -18,7 +19,7 @@ from .app import (
 
 
 @main.command("view")
-@click.argument("root", type=click.Path(path_type=Path))
+@click.argument("root", type=ROOT)
 @click.argument("sequence", required=False)
 @click.option(
     "--save",

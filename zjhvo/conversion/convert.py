@@ -271,7 +271,10 @@ def dry_run(
     into which sequence names; reads the sources' names only and writes nothing (not even
     ``root``). Raises what ``convert`` would raise for a bad argument."""
     opt = options or ConvertOptions()
-    root = Path(root).expanduser()
+    from ..storage import is_url
+
+    url = is_url(root)  # a bucket: nothing checked there (that needs a request), the plan alone
+    root = Path("/nonexistent-zjhvo-url-root") if url else Path(root).expanduser()
     if root.exists() and not root.is_dir():
         raise OutputError(
             "output path exists and is not a folder", path=root, hint="choose a folder (-o DIR)"
@@ -870,7 +873,8 @@ def convert(
     on_done: Callable[[SequenceSummary], None] | None = None,
     ray: str | None = None,
 ) -> list[SequenceSummary]:
-    """Convert every source into ``root`` (one path, ``str`` or ``Path``, is one source);
+    """Convert every source into ``root`` (one path, ``str`` or ``Path``, is one source; ``root``
+    a folder, or an ``s3://`` URL: ``zjhvo.conversion.publish``);
     returns one summary per sequence (failures included, each with its ``exception``;
     ``options.strict`` raises the first instead).
 
@@ -883,6 +887,18 @@ def convert(
     opt = options or ConvertOptions()
     if ray is not None:
         opt = replace(opt, ray=ray)
+    from ..storage import is_url
+
+    if is_url(root):  # a bucket: staged here, published sequence by sequence (.publish)
+        if opt.ray is not None:
+            raise OutputError(
+                "convert --ray writes to a folder every node sees, not to a URL",
+                path=str(root),
+                hint="convert here into the URL (no --ray), or --ray into a shared folder",
+            )
+        from .publish import convert_to_url
+
+        return convert_to_url(sources, str(root), opt, on_done)
     if opt.ray is not None:  # before any work: a missing Ray is a clear error, nothing written
         from ..cluster import import_ray
 

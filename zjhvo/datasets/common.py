@@ -93,6 +93,11 @@ class CameraSet:
     def out_hw(self) -> tuple[int, int]:
         return (self.out[0].height, self.out[0].width)
 
+    def prefetch(self, seq: Sequence, frames: list[int]) -> None:
+        """Fetch the chosen cameras' images of ``frames`` together (a remote root: concurrent
+        ranged GETs; a folder: nothing to do)."""
+        seq.prefetch([(c.name, int(f)) for f in frames for c in self.src])
+
     def images(self, seq: Sequence, frame: int, out: np.ndarray | None = None) -> np.ndarray:
         """``(N_cam, 3, H, W)`` uint8 (written into ``out`` when given)."""
         if out is None:

@@ -12,7 +12,7 @@ from torch.utils.data import Dataset as TorchDataset
 
 from ..errors import ProfileError
 from ..geometry import pose3_of, relative_pose
-from ..layout.root import Root
+from ..layout.root import Root, open_root
 from ..pairs.splits import select_sequences
 from .common import CameraSet, set_opencv_threads, to_image_tensor
 
@@ -29,7 +29,7 @@ class FrameDataset(TorchDataset):
 
     def __init__(
         self,
-        root: str | Path,
+        root: str | Path | Root,
         sequences: list[str] | None = None,
         split: str | None = None,
         split_file: str | Path | None = None,
@@ -41,13 +41,15 @@ class FrameDataset(TorchDataset):
         start: int = 0,
         require_pose: bool = True,
         opencv_threads: int | None = 1,
+        storage_options: dict[str, Any] | None = None,
+        cache_bytes: int | None = None,
     ) -> None:
         if mode not in ("frames", "consecutive"):
             raise ProfileError(f"mode must be 'frames' or 'consecutive', got {mode!r}")
         if image_dtype not in ("uint8", "float32"):
             raise ProfileError("image_dtype must be 'uint8' or 'float32'")
         set_opencv_threads(opencv_threads)
-        self.root = Root(root)
+        self.root = open_root(root, storage_options, cache_bytes)
         self.names = select_sequences(self.root, split, split_file, sequences)
         self.mode, self.stride, self.image_dtype = mode, int(stride), image_dtype
         self._cams = {n: CameraSet(self.root[n], cameras, size) for n in self.names}
@@ -72,7 +74,7 @@ class FrameDataset(TorchDataset):
         size = first.out_hw if first else None
         how = "frames" if self.mode == "frames" else f"consecutive pairs (i, i + {self.stride})"
         return (
-            f"FrameDataset({str(self.root.root)!r}, sequences={len(self.names)}, "
+            f"FrameDataset({self.root.url!r}, sequences={len(self.names)}, "
             f"items={len(self)} {how}, cameras={cams}, size={size})"
         )
 
@@ -87,6 +89,7 @@ class FrameDataset(TorchDataset):
             "T_ego_cam": cams.T_ego_cam.clone(),
             "sequence": name,
         }
+        cams.prefetch(seq, [f] if self.mode == "frames" else [f, f + self.stride])
         if self.mode == "frames":
             out.update(
                 images=to_image_tensor(cams.images(seq, f), self.image_dtype),

@@ -23,7 +23,7 @@ from ..errors import PairsError, ProfileError
 from ..flow.grid import BevGrid, Region
 from ..flow.render import camera_footprint_np, flow_mask, flow_numpy, ground_points
 from ..geometry import pose3_of, relative_pose
-from ..layout.root import Root
+from ..layout.root import Root, open_root
 from ..pairs.index import check_stride, load_pair_index
 from ..pairs.sampler import SharedEpoch, draw_epoch, stable_key
 from ..pairs.splits import select_sequences
@@ -47,11 +47,15 @@ class PairDataset(TorchDataset):
     ``opencv_threads``: OpenCV's thread pool size, set in *this* process before any DataLoader
     forks (default 1: the workers are the parallelism, and a larger pool per worker oversubscribes
     the cores). Setting it inside forked workers instead can deadlock. ``None`` leaves it alone.
+
+    ``root``: a folder, a ``Root``, or a URL (``s3://bucket/zjhvo``) read with
+    ``storage_options`` and a local image cache of ``cache_bytes`` (see ``Root``); each batch's
+    images are then fetched together, by concurrent ranged GETs.
     """
 
     def __init__(
         self,
-        root: str | Path,
+        root: str | Path | Root,
         split: str | None = "train",
         split_file: str | Path | None = None,
         sequences: list[str] | None = None,
@@ -66,6 +70,8 @@ class PairDataset(TorchDataset):
         image_dtype: str = "uint8",
         reverse_prob: float = 0.0,
         opencv_threads: int | None = 1,
+        storage_options: dict[str, Any] | None = None,
+        cache_bytes: int | None = None,
     ) -> None:
         if image_dtype not in ("uint8", "float32"):
             raise ProfileError("image_dtype must be 'uint8' or 'float32'")
@@ -76,7 +82,7 @@ class PairDataset(TorchDataset):
         if int(stride) != stride or stride < 1:
             raise ProfileError(f"stride must be a whole number >= 1, got {stride!r}")
         set_opencv_threads(opencv_threads)
-        self.root = Root(root)
+        self.root = open_root(root, storage_options, cache_bytes)
         self.names = select_sequences(self.root, split, split_file, sequences)
         grid = grid or BevGrid()
         self.grid, self.region = grid, grid.region(region)
@@ -131,7 +137,7 @@ class PairDataset(TorchDataset):
 
     def __repr__(self) -> str:
         return (
-            f"PairDataset({str(self.root.root)!r}, sequences={len(self.names)}, items={len(self)}, "
+            f"PairDataset({self.root.url!r}, sequences={len(self.names)}, items={len(self)}, "
             f"cameras={self._camera_names()}, size={self._out_size()}, "
             f"high_share={self.high_share:.2f} (p_high={self.p_high}), epoch={self.epoch})"
         )
@@ -230,6 +236,11 @@ class PairDataset(TorchDataset):
         flow = _new_tensor((b, 2, reg.height, reg.width), torch.float32)
         valid = _new_tensor((b, reg.height, reg.width), torch.bool)
         fl, va = flow.numpy(), valid.numpy()
+        frames: dict[str, list[int]] = {}
+        for name, i, j, _, _ in picks:
+            frames.setdefault(name, []).extend((i, j))
+        for name, fs in frames.items():  # a remote root: the batch's images in one round
+            self._cams[name].prefetch(self.root[name], fs)
         for k, (name, i, j, _, _) in enumerate(picks):
             seq = self.root[name]
             cams = self._cams[name]

@@ -30,7 +30,7 @@ import contextlib
 import functools
 import json
 import os
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -70,7 +70,7 @@ _FILTER_NAMES = {
 _REPAIR = "re-convert the sequence; run zjhvo validate"
 
 
-def local_dataset(f: h5py.File | h5py.Group, name: str, path: Path) -> h5py.Dataset:
+def local_dataset(f: h5py.File | h5py.Group, name: str, path: str | Path) -> h5py.Dataset:
     """The dataset ``name`` of ``f`` if its data lives inside the file: every link on the way a
     hard link (no external or soft link), not virtual, no external storage; else ``LayoutError``."""
     node: h5py.Group | h5py.Dataset = f
@@ -98,11 +98,12 @@ def local_dataset(f: h5py.File | h5py.Group, name: str, path: Path) -> h5py.Data
     return node
 
 
-def check_storage(ds: h5py.Dataset, path: Path) -> None:
+def check_storage(ds: h5py.Dataset, path: str | Path, size: int | None = None) -> None:
     """``LayoutError`` unless the 1-D dataset ``ds`` is stored as zjhvo writes it, checked from
     its creation properties before any of its data is read: no filter at all; compact,
     contiguous, or chunks of ``MIN_CHUNK`` to ``MAX_CHUNK_BYTES`` (shorter ones in at most
-    ``MAX_SMALL_CHUNKS`` chunks); and no more storage declared than ``path`` holds."""
+    ``MAX_SMALL_CHUNKS`` chunks); and no more storage declared than ``path`` holds (``size``:
+    its bytes, where it is no local file)."""
     dcpl = ds.id.get_create_plist()
     n_filters = dcpl.get_nfilters()
     if n_filters:
@@ -134,7 +135,7 @@ def check_storage(ds: h5py.Dataset, path: Path) -> None:
     else:
         start = ds.id.get_offset() if dcpl.get_layout() == h5py.h5d.CONTIGUOUS else None
         declared = length * item + (int(start) if start is not None else 0)
-    size = os.stat(path).st_size
+    size = os.stat(path).st_size if size is None else size
     if declared > size:
         raise LayoutError(
             f"{ds.name} declares {declared} bytes of storage, more than the file's {size}",
@@ -143,7 +144,7 @@ def check_storage(ds: h5py.Dataset, path: Path) -> None:
         )
 
 
-def stored_dataset(f: h5py.File | h5py.Group, name: str, path: Path) -> h5py.Dataset:
+def stored_dataset(f: h5py.File | h5py.Group, name: str, path: str | Path) -> h5py.Dataset:
     """``local_dataset`` of a 1-D dataset whose storage passed ``check_storage``."""
     ds = local_dataset(f, name, path)
     if ds.ndim != 1:
@@ -152,7 +153,7 @@ def stored_dataset(f: h5py.File | h5py.Group, name: str, path: Path) -> h5py.Dat
     return ds
 
 
-def read_all(ds: h5py.Dataset, path: Path, sel: Any = ()) -> Any:
+def read_all(ds: h5py.Dataset, path: str | Path, sel: Any = ()) -> Any:
     """``ds[sel]``; a ``LayoutError`` naming the dataset where HDF5 cannot read it (damage)."""
     try:
         return ds[sel]
@@ -169,7 +170,7 @@ def _shown(v: object) -> str:
     return r if len(r) <= 60 else r[:57] + "..."
 
 
-def _attr_value(g: h5py.Group, key: str, path: Path) -> Any:
+def _attr_value(g: h5py.Group, key: str, path: str | Path) -> Any:
     """One attribute of a camera group as a plain value (str, int, float or bool), its shape
     and type checked before it is read; ``LayoutError`` for anything else."""
     what = f"camera {g.name.strip('/')}: attribute {key if key.isidentifier() else _shown(key)}"
@@ -198,7 +199,7 @@ def _attr_value(g: h5py.Group, key: str, path: Path) -> Any:
     return v
 
 
-def camera_attrs(g: h5py.Group, path: Path | None = None) -> dict[str, Any]:
+def camera_attrs(g: h5py.Group, path: str | Path | None = None) -> dict[str, Any]:
     """A camera group's attributes as plain Python values, checked before use (``LayoutError``
     otherwise): at most ``MAX_CAMERA_ATTRS``, each one text or number (text of at most
     ``MAX_ATTR_CHARS``); ``codec`` jpeg or png, ``encoded_by`` source or zjhvo, ``quality`` an
@@ -362,15 +363,17 @@ class ImageWriter:
 
 class _Camera:
     """One camera of an open version-2 file: its offsets and where its chunks lie in the file.
-    ``stamps``: also check the storage of its ``t_ns`` (``check_store`` checks them itself)."""
+    ``stamps``: also check the storage of its ``t_ns`` (``check_store`` checks them itself);
+    ``size``: the file's bytes, where it is no local file (``path`` then only names it)."""
 
     def __init__(
         self,
         f: h5py.File,
         cam: str,
-        path: Path,
+        path: str | Path,
         max_images: int | None = None,
         stamps: bool = True,
+        size: int | None = None,
     ) -> None:
         self.name = cam
         self.ds = local_dataset(f, f"{cam}/bytes", path)
@@ -393,8 +396,8 @@ class _Camera:
             ts = local_dataset(f, f"{cam}/t_ns", path)
             if ts.ndim != 1 or ts.dtype.kind not in "iu":
                 raise bad(f"camera {cam}: t_ns is {ts.shape} {ts.dtype}, not 1-D integers")
-            check_storage(ts, path)
-        check_storage(off, path)
+            check_storage(ts, path, size)
+        check_storage(off, path, size)
         offsets = read_all(off, path).astype(np.int64)
         self.n = offsets.size - 1
         if (
@@ -413,7 +416,7 @@ class _Camera:
                 f"camera {cam}: {unwritten} chunks of its bytes were never written (the offsets "
                 "claim data the file does not hold)"
             )
-        check_storage(self.ds, path)  # no filter: chunk k's bytes lie in the file as written
+        check_storage(self.ds, path, size)  # no filter: chunk k's bytes lie in the file as written
         # where the chunk data lie: -1 not looked up yet, -2 not readable by offset
         self.chunk = self.ds.chunks[0] if self.ds.chunks else 0
         self.contiguous: int | None = None
@@ -474,13 +477,19 @@ def _unwritten_chunks(ds: h5py.Dataset) -> int:
 
 
 def check_camera(
-    f: h5py.File, cam: str, path: Path, max_images: int | None = None, stamps: bool = True
+    f: h5py.File,
+    cam: str,
+    path: str | Path,
+    max_images: int | None = None,
+    stamps: bool = True,
+    size: int | None = None,
 ) -> np.ndarray:
     """The image sizes (bytes) of ``cam`` in a version-2 file, after checking its datasets (inside
     the file, 1-D, stored as zjhvo stores them, fully written; with ``stamps`` its ``t_ns`` too),
     its attributes and that its offsets describe its bytes (at most ``max_images`` of them);
     ``LayoutError`` otherwise."""
-    return np.diff(np.asarray(_Camera(f, cam, path, max_images, stamps).bounds, np.int64))
+    bounds = _Camera(f, cam, path, max_images, stamps, size).bounds
+    return np.diff(np.asarray(bounds, np.int64))
 
 
 class ImageReader:
@@ -563,13 +572,16 @@ class ImageReader:
         """Whether ``cam`` has been opened (and checked) in this reader."""
         return cam in self._cams
 
+    def prefetch(self, items: Iterable[tuple[str, int]]) -> None:
+        """Nothing to do: a local read is one ``pread`` (``RemoteImageReader`` fetches ahead)."""
+
     def close(self) -> None:
         if self.f.id.valid:
             self.f.close()
         os.close(self.fd)
 
 
-def v1_images(f: h5py.File, cam: str, path: Path) -> h5py.Dataset:
+def v1_images(f: h5py.File, cam: str, path: str | Path) -> h5py.Dataset:
     """The vlen dataset ``/<cam>/jpeg`` of a version-1 file (``ds[k]`` is image k's bytes), its
     element type and storage (``check_storage``) checked."""
     ds = local_dataset(f, f"{cam}/jpeg", path)
@@ -584,22 +596,26 @@ def v1_images(f: h5py.File, cam: str, path: Path) -> h5py.Dataset:
 
 
 def check_store(
-    path: Path,
+    path: str | Path,
     cams: list[str],
     n: int | None,
     version: int,
     image_sizes: Mapping[str, tuple[int, int]] | None = None,
+    remote: tuple[Callable[[], Any], int] | None = None,
 ) -> list[str]:
     """Findings for ``images.h5`` of schema ``version``: every camera's datasets inside the file,
     one image and one stamp per frame (shapes checked before anything is read), stored as zjhvo
     stores them (``check_storage``: no filter, known chunks, checked before anything is read),
     camera attributes of the right types, offsets that describe fully written bytes, stamps
     increasing; with ``image_sizes`` (camera: width,
-    height), no image larger than ``max_image_bytes`` of its size."""
+    height), no image larger than ``max_image_bytes`` of its size. ``remote``: ``(open, size)``
+    for a store on object storage (``open()`` gives its file object; ``path`` names it)."""
     out: list[str] = []
+    size = None if remote is None else remote[1]
     try:
-        require_regular(path, follow=False)
-        with h5py.File(path, "r") as h:
+        if remote is None:
+            require_regular(Path(path), follow=False)
+        with h5py.File(path if remote is None else remote[0](), "r") as h:
             if file_version(h) != version:
                 out.append(f"schema version {file_version(h)}, sequence.json says {version}")
                 return out
@@ -615,7 +631,7 @@ def check_store(
                         jpeg = local_dataset(h, f"{c}/jpeg", path)
                         count = jpeg.shape[0] if jpeg.ndim == 1 else None  # else: v1_images says
                     else:
-                        sizes = check_camera(h, c, path, n, stamps=False)
+                        sizes = check_camera(h, c, path, n, stamps=False, size=size)
                         count = sizes.size
                     if n is not None and count is not None and (count != n or ts.shape[0] != n):
                         out.append(
@@ -625,7 +641,7 @@ def check_store(
                     if version == 1:
                         v1_images(h, c, path)
                         camera_attrs(h[c], path)
-                    check_storage(ts, path)  # before the stamps are read
+                    check_storage(ts, path, size)  # before the stamps are read
                     stamps = read_all(ts, path)
                 except ZjhvoError as err:
                     p = err.problem

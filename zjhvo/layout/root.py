@@ -8,13 +8,14 @@ schema version is refused with the command that migrates it.
 from __future__ import annotations
 
 import os
+from collections.abc import Mapping
 from functools import cached_property
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..errors import LayoutError
+from ..errors import LayoutError, ZjhvoError
 from ..geometry import make_T
 from ..read.codecs import has_codec
 from .calibration import RigCalibration
@@ -26,12 +27,20 @@ from .tables import count_rows, read_columns
 
 if TYPE_CHECKING:
     from .images import ImageReader
+    from .remote import RemoteImageReader, RemoteRoot
 
 
 class Sequence:
-    """One converted sequence (read-only). ``info`` is its typed ``sequence.json``."""
+    """One converted sequence (read-only). ``info`` is its typed ``sequence.json``.
 
-    def __init__(self, path: str | Path) -> None:
+    ``remote``: the sequence is in a root on object storage; ``path`` is then its folder in the
+    local cache, which holds its documents and tables (fetched on open), and images are read by
+    range from the store (``layout.remote``)."""
+
+    def __init__(self, path: str | Path, remote: RemoteRoot | None = None) -> None:
+        self._remote = remote
+        if remote is not None:
+            path = remote.sequence_dir(Path(path).name)
         self.dir = Path(path)
         meta_path = self.dir / SEQUENCE_JSON
         if not meta_path.exists():  # one that is no regular file: SequenceInfo.load says so
@@ -104,18 +113,34 @@ class Sequence:
 
     def _forget_handles(self) -> None:
         """Drop (without closing) this process's reader: a forked child opens its own."""
-        self._reader: ImageReader | None = None
+        self._reader: ImageReader | RemoteImageReader | None = None
         self._pid: int | None = None
 
-    def _images(self) -> ImageReader:
+    def _images(self) -> ImageReader | RemoteImageReader:
         """This process's image reader (opened on first use, and again after a fork)."""
         if self._reader is None or self._pid != os.getpid():
             from .images import ImageReader  # h5py, on first use
 
             self._forget_handles()
-            self._reader = ImageReader(self.dir / IMAGES, max_images=len(self))
+            if self._remote is not None:
+                self._reader = self._remote.image_reader(self.dir.name, max_images=len(self))
+            else:
+                self._reader = ImageReader(self.dir / IMAGES, max_images=len(self))
             self._pid = os.getpid()
         return self._reader
+
+    @property
+    def location(self) -> str:
+        """Where the sequence is: its folder, or its URL for a root on object storage."""
+        if self._remote is not None:
+            return self._remote.storage.where(self.dir.name)
+        return str(self.dir)
+
+    def prefetch(self, items: list[tuple[str, int]]) -> None:
+        """Fetch the images ``(camera, frame)`` ahead, together (for a root on object storage:
+        concurrent ranged GETs, then ``encoded`` answers from memory; locally nothing to do)."""
+        n = len(self)
+        self._images().prefetch([(c, f + n if -n <= f < 0 else f) for c, f in items])
 
     def _check_camera(self, cam: str) -> None:
         if cam not in self.info.cameras:
@@ -181,16 +206,49 @@ class Sequence:
 
 
 class Root:
-    """A converted root. ``Root(root)["Floor_00_traj_1"]`` is a ``Sequence``."""
+    """A converted root. ``Root(root)["Floor_00_traj_1"]`` is a ``Sequence``.
 
-    def __init__(self, root: str | Path) -> None:
-        self.root = Path(root).expanduser()
-        self.manifest = read_manifest(self.root)
+    ``root``: a folder, or a URL (``s3://bucket/zjhvo``, ``gs://``, ``https://``, anything
+    fsspec reaches) read with ``storage_options`` (fsspec's: ``key``, ``secret``,
+    ``endpoint_url``, ``client_kwargs``, ...; none given: those of
+    ``zjhvo.storage.defaults.configure``, then the store's environment variables). ``cache_bytes``: the local image cache of a URL root
+    (default 2 GiB; 0: none). ``root.url`` is what was given, ``root.root`` the folder the
+    readers read (for a URL, the copy of its small files in the cache)."""
+
+    def __init__(
+        self,
+        root: str | Path,
+        storage_options: Mapping[str, Any] | None = None,
+        cache_bytes: int | None = None,
+    ) -> None:
+        from ..storage import defaults, is_url, open_storage
+
+        self.remote: RemoteRoot | None = None
+        if is_url(root):
+            from .remote import RemoteRoot
+
+            opts = defaults.options() if storage_options is None else storage_options
+            self.storage_options: dict[str, Any] = dict(opts)
+            self.url = str(root).rstrip("/")
+            budget = defaults.cache_bytes() if cache_bytes is None else cache_bytes
+            self.remote = RemoteRoot(open_storage(self.url, opts), budget)
+            self.root = self.remote.files
+        else:
+            self.storage_options = {}
+            self.root = Path(root).expanduser()
+            self.url = str(self.root)
+        try:
+            self.manifest = read_manifest(self.root)
+        except ZjhvoError as err:
+            raise self._shown(err) from err
         self.names: list[str] = list(self.manifest.sequences)
         self._seqs: dict[str, Sequence] = {}
 
+    def _shown(self, err: ZjhvoError) -> ZjhvoError:
+        return err if self.remote is None else self.remote.shown(err)
+
     def __repr__(self) -> str:
-        return f"Root({str(self.root)!r}, sequences={self.names})"
+        return f"Root({self.url!r}, sequences={self.names})"
 
     def __len__(self) -> int:
         return len(self.names)
@@ -219,5 +277,19 @@ class Root:
         if name not in self.names:
             raise LayoutError(f"no sequence {name!r}; sequences are {self.names}", path=self.root)
         if name not in self._seqs:
-            self._seqs[name] = Sequence(self.root / name)
+            try:
+                self._seqs[name] = Sequence(self.root / name, self.remote)
+            except ZjhvoError as err:
+                raise self._shown(err) from err
         return self._seqs[name]
+
+
+def open_root(
+    root: str | Path | Root,
+    storage_options: Mapping[str, Any] | None = None,
+    cache_bytes: int | None = None,
+) -> Root:
+    """``root`` itself if it is a ``Root``, else ``Root(root, storage_options, cache_bytes)``."""
+    if isinstance(root, Root):
+        return root
+    return Root(root, storage_options, cache_bytes)
