@@ -11,7 +11,11 @@ Measured, each a ratio of one run:
 - ``convert -o s3://`` over ``convert -o folder`` (<= 1.3x);
 - the image cache's size on disk against its budget (never above).
 
-    python benchmarks/bench_remote.py [--seconds 20] [--latency-ms 20]
+    python benchmarks/bench_remote.py [--seconds 10] [--latency-ms 20]
+
+The S3 server is s3rver where ``ZJHVO_S3RVER`` (or PATH) names its binary
+(``npm install s3rver``), else moto, whose ranged GETs copy the whole object (the server would
+be what is measured).
 """
 
 from __future__ import annotations
@@ -23,11 +27,12 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 from _data import synthetic_root  # noqa: E402
-from servers import Proxy, S3Server  # noqa: E402
+from servers import Proxy, S3rver, S3Server  # noqa: E402
 
 
 def loader_rate(root: str | Path, options: dict | None, batches: int) -> tuple[float, int, int]:
@@ -98,19 +103,24 @@ def info_seconds(url: str, options: dict) -> float:
     return time.perf_counter() - t
 
 
-def convert_ratio(work: Path, server: S3Server, options: dict) -> float:
+def convert_ratio(work: Path, server: Any, options: dict) -> float:
     from zjhvo.conversion.convert import ConvertOptions, convert
 
-    rec = work / "rec.mcap"
+    recs = []
+    for k in range(3):  # three recordings: each uploads while the next converts
+        recs.append(work / f"rec{k}.mcap")
+        if not recs[-1].exists():
+            shutil.copyfile(work / "rec.mcap", recs[-1])
     t = time.perf_counter()
-    convert([rec], work / "again", ConvertOptions(progress=False))
+    convert(recs, work / "again", ConvertOptions(progress=False))
     local = time.perf_counter() - t
     from zjhvo.storage import defaults
 
     defaults.configure(options)
     t = time.perf_counter()
-    convert([rec], "s3://bench/converted", ConvertOptions(progress=False))
+    convert(recs, "s3://bench/converted", ConvertOptions(progress=False))
     remote = time.perf_counter() - t
+    print(f"convert: 3 recordings, {local:.2f} s into a folder, {remote:.2f} s into s3")
     defaults.configure(None)
     shutil.rmtree(work / "again", ignore_errors=True)
     return remote / local
@@ -144,8 +154,16 @@ def main() -> None:
     root = synthetic_root(work, args.seconds)
     os.environ["ZJHVO_CACHE"] = str(work / "cache")
     shutil.rmtree(work / "cache", ignore_errors=True)
-    server = S3Server()
-    server.bucket("bench")
+    binary = os.environ.get("ZJHVO_S3RVER") or shutil.which("s3rver")
+    if binary:  # reads ranges from disk; moto copies a whole object for each ranged GET
+        server: Any = S3rver(work / "s3rver", "bench", binary)
+        print(f"server: s3rver ({binary})")
+    else:
+        server = S3Server()
+        server.bucket("bench")
+        print(
+            "server: moto (npm install s3rver and set ZJHVO_S3RVER for a server that is not the bottleneck)"
+        )
     url = server.upload(root, "bench", "root")
     proxy = Proxy(server.endpoint, latency_s=args.latency_ms / 1000)
     options = server.options(proxy.endpoint)

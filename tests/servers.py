@@ -83,6 +83,76 @@ class S3Server:
         self._server.stop()
 
 
+class S3rver:
+    """The ``s3rver`` S3 server (Node.js, ``npm install s3rver``: objects as files, ranges read
+    from disk) on 127.0.0.1, for the benchmark: moto keeps each object in memory and copies the
+    whole of it for every ranged GET (86 ms for 100 kB of an 80 MB object here, against 14 ms
+    for a small one), which would measure moto. No conditional writes: the tests use moto."""
+
+    KEY = SECRET = "S3RVER"
+
+    def __init__(self, folder: Path, bucket: str, binary: str) -> None:
+        import socket
+        import subprocess
+
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            port = s.getsockname()[1]
+        self.proc = subprocess.Popen(
+            [
+                binary,
+                "-d",
+                str(folder),
+                "-a",
+                "127.0.0.1",
+                "-p",
+                str(port),
+                "-s",
+                "--configure-bucket",
+                bucket,
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        self.endpoint = f"http://127.0.0.1:{port}"
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:  # a server starting: poll its port
+            try:
+                socket.create_connection(("127.0.0.1", port), timeout=1).close()
+                break
+            except OSError:
+                time.sleep(0.05)
+        else:
+            self.stop()
+            raise RuntimeError("s3rver did not start")
+
+    def options(self, endpoint: str | None = None) -> dict[str, Any]:
+        return {
+            "endpoint_url": endpoint or self.endpoint,
+            "key": self.KEY,
+            "secret": self.SECRET,
+            "client_kwargs": {"region_name": REGION},
+        }
+
+    def client(self) -> Any:
+        import boto3
+
+        return boto3.client(
+            "s3",
+            endpoint_url=self.endpoint,
+            aws_access_key_id=self.KEY,
+            aws_secret_access_key=self.SECRET,
+            region_name=REGION,
+        )
+
+    def upload(self, folder: Path, bucket: str, prefix: str) -> str:
+        return S3Server.upload(self, folder, bucket, prefix)  # type: ignore[arg-type]
+
+    def stop(self) -> None:
+        self.proc.terminate()
+        self.proc.wait(timeout=10)
+
+
 class _RangeHandler(SimpleHTTPRequestHandler):
     protocol_version = "HTTP/1.1"
 
@@ -209,12 +279,23 @@ class Proxy:
                     self.end_headers()
                     self.wfile.write(msg)
                     return
-                conn = http.client.HTTPConnection(proxy.upstream, timeout=30)
                 headers = {k: v for k, v in self.headers.items() if k.lower() != "connection"}
-                conn.request(self.command, self.path, body=body, headers=headers)
-                resp = conn.getresponse()
-                data = resp.read()
-                conn.close()
+                conn = getattr(self, "_upstream", None)  # one kept-alive connection a client's
+                for attempt in (0, 1):
+                    if conn is None:
+                        conn = self._upstream = http.client.HTTPConnection(
+                            proxy.upstream, timeout=30
+                        )
+                    try:
+                        conn.request(self.command, self.path, body=body, headers=headers)
+                        resp = conn.getresponse()
+                        data = resp.read()
+                        break
+                    except (OSError, http.client.HTTPException):
+                        conn.close()
+                        conn = self._upstream = None
+                        if attempt:
+                            raise
                 cut = next((v for k, v in proxy.truncate.items() if k in self.path), None)
                 if cut is not None and self.command == "GET" and resp.status in (200, 206):
                     data = data[:cut]

@@ -180,16 +180,33 @@ def test_the_image_cache_never_grows_past_its_budget(s3, folder, tmp_path):
     assert on_disk >= budget // 2  # it was used
 
 
-def test_pair_batches_through_dataloader_workers_equal_the_folders(s3, folder):
+@pytest.mark.parametrize("parent_reads_first", [False, True])
+def test_pair_batches_through_dataloader_workers_equal_the_folders(
+    s3, folder, parent_reads_first, capfd
+):
+    """Forked workers read the batches the folder gives; where the parent read an image first
+    (obstore's runtime started there, and does not survive fork), the workers read through
+    s3fs instead of hanging (the loader's timeout turns a hang into an error)."""
     kw = dict(split=None, cameras=("cam_front_left", "cam_left"), size=(60, 96), seed=1)
     batches = []
     for root, opts in ((s3["url"], s3["options"]), (folder, None)):
         ds = PairDataset(root, storage_options=opts, cache_bytes=0, **kw)
+        if parent_reads_first:
+            ds[0]
         ds.set_epoch(2)
         loader = torch.utils.data.DataLoader(
-            ds, batch_size=6, sampler=PairSampler(ds, seed=5), collate_fn=collate, num_workers=2
+            ds,
+            batch_size=6,
+            sampler=PairSampler(ds, seed=5),
+            collate_fn=collate,
+            num_workers=2,
+            timeout=60,
+            persistent_workers=True,
         )
         batches.append(list(loader))
+        del loader
+    said = capfd.readouterr().err  # the workers' stderr: nothing of the inherited clients
+    assert "Task exception" not in said and "Traceback" not in said, said[-2000:]
     assert len(batches[0]) == len(batches[1]) > 2
     for a, b in zip(*batches, strict=True):
         assert a["sequence"] == b["sequence"] and a["kind"] == b["kind"]

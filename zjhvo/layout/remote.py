@@ -211,6 +211,7 @@ class RemoteImageReader:
         self._h5: Any = None
         self._cams: dict[str, _RemoteCamera] = {}
         self._ready: dict[tuple[str, int], bytes] = {}
+        self._pending: dict[tuple[str, int], list[tuple[Any, int, int]]] = {}
 
     # -- HDF5 metadata, once per camera and cache ------------------------------------------
     def _file(self) -> Any:
@@ -318,7 +319,7 @@ class RemoteImageReader:
         wanted = {k: c.pieces(k) for k in frames}
         ranges = [r for p in wanted.values() if p for r in p]
         merged = merge_ranges(ranges)
-        got = self.remote.storage.read_ranges(self.object, merged, self.etag)
+        got = self.remote.storage.read_ranges(self.object, merged, self.etag, fast=True)
         starts = [a for a, _ in merged]
         out: dict[int, bytes] = {}
         for k, pieces in wanted.items():
@@ -333,13 +334,17 @@ class RemoteImageReader:
         return out
 
     def prefetch(self, items: Iterable[tuple[str, int]]) -> None:
-        """Fetch these ``(camera, frame)`` images together (concurrent, coalesced GETs), to be
-        returned by the next ``read`` of each; the image cache answers first."""
+        """Start fetching these ``(camera, frame)`` images together (concurrent, coalesced GETs);
+        ``read`` returns each as soon as its bytes are in, so the first images decode while the
+        others still travel. They are kept until the next ``prefetch`` (memory holds one batch);
+        the image cache answers first."""
+        self._ready = {}
+        self._pending = {}
         by_cam: dict[str, list[int]] = {}
         for cam, k in items:
             c = self.camera(cam)
             k = int(k)
-            if not 0 <= k < c.n or (cam, k) in self._ready:
+            if not 0 <= k < c.n or (cam, k) in self._ready or k in by_cam.get(cam, ()):
                 continue
             hit = self.remote.blobs.get(self._key(cam, k), c.bounds[k + 1] - c.bounds[k])
             if hit is not None:
@@ -348,22 +353,32 @@ class RemoteImageReader:
                 by_cam.setdefault(cam, []).append(k)
         if not by_cam:
             return
-        cams = list(by_cam)
-        ranges = {cam: {k: self._cams[cam].pieces(k) for k in by_cam[cam]} for cam in cams}
-        flat = merge_ranges(r for cam in cams for p in ranges[cam].values() if p for r in p)
-        got = self.remote.storage.read_ranges(self.object, flat, self.etag)
+        ranges = {cam: {k: self._cams[cam].pieces(k) for k in ks} for cam, ks in by_cam.items()}
+        flat = merge_ranges(r for per in ranges.values() for p in per.values() if p for r in p)
+        futures = self.remote.storage.submit_ranges(self.object, flat, self.etag)
         starts = [a for a, _ in flat]
-        for cam in cams:
-            for k, pieces in ranges[cam].items():
+        for cam, per in ranges.items():
+            for k, pieces in per.items():
                 if pieces is None:
                     continue
                 parts = []
                 for a, b in pieces:
                     m = int(np.searchsorted(starts, a, side="right")) - 1
-                    parts.append(got[m][a - flat[m][0] : b - flat[m][0]])
-                data = b"".join(parts)
-                self._ready[(cam, k)] = data
-                self.remote.blobs.put(self._key(cam, k), data)
+                    parts.append((futures[m], a - flat[m][0], b - flat[m][0]))
+                self._pending[(cam, k)] = parts
+
+    def _arrived(self, cam: str, k: int) -> bytes | None:
+        """Image k of ``cam`` from the last ``prefetch``: waits for its GETs to come back."""
+        data = self._ready.get((cam, k))
+        if data is not None:
+            return data
+        parts = self._pending.pop((cam, k), None)
+        if parts is None:
+            return None
+        data = b"".join(self.remote.storage.result(f, self.object)[a:b] for f, a, b in parts)
+        self._ready[(cam, k)] = data
+        self.remote.blobs.put(self._key(cam, k), data)
+        return data
 
     def read(self, cam: str, k: int) -> np.ndarray:
         """The stored bytes of ``cam``'s image ``k`` as a uint8 array."""
@@ -371,7 +386,7 @@ class RemoteImageReader:
         k = int(k)
         if not 0 <= k < c.n:
             raise IndexError(f"frame {k} out of range 0..{c.n - 1} for camera {cam}")
-        data = self._ready.pop((cam, k), None)
+        data = self._arrived(cam, k)
         if data is None:
             size = c.bounds[k + 1] - c.bounds[k]
             data = self.remote.blobs.get(self._key(cam, k), size)
@@ -410,3 +425,4 @@ class RemoteImageReader:
             finally:
                 self._h5 = None
         self._ready.clear()
+        self._pending.clear()

@@ -14,6 +14,7 @@ import abc
 import os
 import secrets
 from collections.abc import Iterator, Sequence
+from concurrent.futures import Future
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -57,11 +58,32 @@ class Storage(abc.ABC):
 
     @abc.abstractmethod
     def read_ranges(
-        self, name: str, ranges: Sequence[tuple[int, int]], etag: str | None = None
+        self,
+        name: str,
+        ranges: Sequence[tuple[int, int]],
+        etag: str | None = None,
+        fast: bool = False,
     ) -> list[bytes]:
         """Bytes ``[a, b)`` of the object for each range, fetched concurrently; ``etag``: the
         version read before (a ``StorageError`` where the object has changed since). A range cut
-        short (the object is shorter) is a ``StorageError``."""
+        short (the object is shorter) is a ``StorageError``. ``fast``: many small reads to come
+        (images), served the cheapest way the store has."""
+
+    def submit_ranges(
+        self, name: str, ranges: Sequence[tuple[int, int]], etag: str | None = None
+    ) -> list[Future[bytes]]:
+        """``read_ranges(..., fast=True)`` started, a future each (in order): a reader takes
+        each range as it comes back (``result``). Here: read at once."""
+        out: list[Future[bytes]] = []
+        for data in self.read_ranges(name, ranges, etag, fast=True):
+            f: Future[bytes] = Future()
+            f.set_result(data)
+            out.append(f)
+        return out
+
+    def result(self, future: Future[bytes], name: str) -> bytes:
+        """A range of ``submit_ranges``, once it is in (its errors as ``read_ranges`` gives)."""
+        return future.result()
 
     @abc.abstractmethod
     def stream(self, name: str) -> Iterator[bytes]:
@@ -140,7 +162,11 @@ class LocalStorage(Storage):
             raise LayoutError(f"cannot read: {err}", path=self.folder / name) from err
 
     def read_ranges(
-        self, name: str, ranges: Sequence[tuple[int, int]], etag: str | None = None
+        self,
+        name: str,
+        ranges: Sequence[tuple[int, int]],
+        etag: str | None = None,
+        fast: bool = False,
     ) -> list[bytes]:
         path = self.folder / name
         fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))

@@ -6,13 +6,16 @@ fsspec reaches ``s3://`` (s3fs; also S3-protocol servers: MinIO, R2, moto), ``gs
 ``secret``, ``endpoint_url``, ``client_kwargs={"region_name": ...}``, ``anon``; without them
 the store's own environment variables and files (``AWS_*``) apply.
 
-Why fsspec and not obstore, measured here: obstore (0.12.1) hangs in a forked child, whatever
-store the child makes (its Rust runtime does not survive ``fork``), and a DataLoader's workers
-are forked by default on Linux; a new s3fs filesystem in the child works (``README``,
-Performance). The filesystem is made again in each process.
+Why fsspec, measured here: obstore (0.12.1) hangs in a forked child once its parent has used
+it (its Rust runtime does not survive ``fork``), and a DataLoader's workers are forked by
+default on Linux; a new s3fs filesystem in the child works. The filesystem is made again in
+each process. obstore still reads the image bytes (``read_ranges(fast=True)``,
+``submit_ranges``) in each process where it is safe, one not forked from a process that used it:
+its GETs cost 0.75 ms of CPU here against s3fs's 4.2 ms.
 
 On S3, image ranges are fetched with ``If-Match`` on the version indexed (an object rewritten
-meanwhile is a ``StorageError``, never another image), concurrently on s3fs's event loop; the
+meanwhile is a ``StorageError``, never another image), concurrently (obstore's threads or
+s3fs's event loop); the
 manifest is written with ``If-Match``/``If-None-Match``, so two writers never lose a sequence.
 Other stores check the version with one HEAD after a batch, and refuse conditional writes.
 """
@@ -21,7 +24,9 @@ from __future__ import annotations
 
 import asyncio
 import os
+import weakref
 from collections.abc import Iterator, Mapping, Sequence
+from concurrent.futures import Future
 from pathlib import Path
 from typing import Any
 
@@ -93,6 +98,75 @@ def storage_error(err: BaseException, where: str, doing: str) -> StorageError:
     return StorageError(f"{doing} failed: {_describe(err)}", path=where)
 
 
+#: Filesystems a forked child inherited (kept, see ``ObjectStorage._fs``).
+_INHERITED: list[Any] = []
+#: The filesystems this process made (weak references), for ``_quiet_inherited``.
+_MADE: list[weakref.ref[Any]] = []
+
+
+def _quiet_inherited() -> None:
+    """In a forked child: drop the finalizers s3fs registered for the parent's filesystems.
+    Each would close its client at the child's exit on the parent's event loop, which the
+    child does not run ("Task exception was never retrieved ... attached to a different loop"
+    on stderr from every DataLoader worker). The parent closes its own."""
+    registry = getattr(weakref.finalize, "_registry", None)  # CPython's; absent: noise only
+    made = [r() for r in _MADE]
+    if not registry or not made:
+        return
+    for fin, info in list(registry.items()):
+        obj = info.weakref()
+        if obj is not None and any(obj is m for m in made):
+            fin.detach()
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_quiet_inherited)
+#: The process that first used obstore (its Rust runtime does not survive ``fork``): a child
+#: forked after that must not use it; one forked before (or spawned) may.
+_OBSTORE_PID: int | None = None
+_OBSTORE_KEYS = {
+    "key": "access_key_id",
+    "secret": "secret_access_key",
+    "token": "session_token",
+    "endpoint_url": "endpoint",
+}
+
+
+def _obstore_config(options: Mapping[str, Any]) -> dict[str, Any] | None:
+    """obstore's S3 configuration for fsspec-style ``options``, or None where they hold
+    something obstore would not read the same way (then s3fs serves every read)."""
+    out: dict[str, Any] = {}
+    for k, v in options.items():
+        if k in _OBSTORE_KEYS:
+            out[_OBSTORE_KEYS[k]] = v
+        elif k == "client_kwargs" and set(v) <= {"region_name", "endpoint_url"}:
+            if "region_name" in v:
+                out["region"] = v["region_name"]
+            if "endpoint_url" in v:
+                out["endpoint"] = v["endpoint_url"]
+        elif k == "anon":
+            out["skip_signature"] = bool(v)
+        elif k not in ("config_kwargs",):
+            return None
+    client = {"timeout": "30s", "connect_timeout": "5s"}
+    if str(out.get("endpoint", "")).startswith("http://"):
+        client["allow_http"] = "true"
+    out["client_options"] = client
+    return out
+
+
+def _obstore_usable() -> bool:
+    """Whether this process may use obstore: installed, and not forked from a process that
+    had used it."""
+    if _OBSTORE_PID is not None and os.getpid() != _OBSTORE_PID:
+        return False
+    try:
+        import obstore  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
 def _options(protocol: str, options: Mapping[str, Any] | None) -> dict[str, Any]:
     opts = dict(options or {})
     if protocol in ("s3", "s3a"):
@@ -120,13 +194,19 @@ class ObjectStorage(Storage):
 
     def __getstate__(self) -> dict[str, Any]:
         d = self.__dict__.copy()
-        d.update(_fs_obj=None, _pid=None)
+        d.update(_fs_obj=None, _pid=None, _fast_obj=None, _fast_pid=None, _pool=None)
         return d
 
     def __repr__(self) -> str:
         return f"ObjectStorage({self.url!r})"
 
     def _fs(self) -> Any:
+        if self._fs_obj is not None and self._pid != os.getpid():
+            # a parent's filesystem, inherited through fork: never used here, and never
+            # collected either (closing it would run its client's close on the parent's event
+            # loop: "attached to a different loop" on stderr in every DataLoader worker)
+            _INHERITED.append(self._fs_obj)
+            self._fs_obj = None
         if self._fs_obj is None or self._pid != os.getpid():
             fsspec = import_fsspec()
             try:
@@ -143,6 +223,7 @@ class ObjectStorage(Storage):
                 ) from err
             if self.protocol in ("s3", "s3a"):
                 fs.retries = S3_RETRIES
+            _MADE[:] = [r for r in _MADE if r() is not None] + [weakref.ref(fs)]
             self._fs_obj, self._pid = fs, os.getpid()
         return self._fs_obj
 
@@ -208,7 +289,76 @@ class ObjectStorage(Storage):
         finally:
             resp["Body"].close()
 
-    def _fetch(self, name: str, ranges: list[tuple[int, int]], etag: str | None) -> list[bytes]:
+    def _fast_store(self) -> Any:
+        """This process's obstore store for image reads, or None (see ``read_ranges``)."""
+        global _OBSTORE_PID
+        if not self.is_s3 or not _obstore_usable():
+            return None
+        if getattr(self, "_fast_pid", None) != os.getpid():
+            config = _obstore_config(self.storage_options)
+            self._fast_obj = None
+            if config is not None:
+                from obstore.store import S3Store
+
+                bucket, _, prefix = self.base.partition("/")
+                try:
+                    self._fast_obj = S3Store(bucket, prefix=prefix or None, **config)
+                except Exception:  # options obstore refuses: s3fs reads instead
+                    self._fast_obj = None
+            self._fast_pid = os.getpid()
+        if self._fast_obj is not None:
+            _OBSTORE_PID = os.getpid()
+        return self._fast_obj
+
+    def _fast_pool(self) -> Any:
+        pool = getattr(self, "_pool", None)
+        if pool is None or getattr(self, "_pool_pid", None) != os.getpid():
+            from concurrent.futures import ThreadPoolExecutor
+
+            pool = self._pool = ThreadPoolExecutor(CONCURRENCY, thread_name_prefix="zjhvo-get")
+            self._pool_pid = os.getpid()
+        return pool
+
+    def _get_fast(self, store: Any, name: str, r: tuple[int, int], etag: str | None) -> bytes:
+        """One ranged GET through obstore, its length checked."""
+        import obstore
+
+        opts: Any = {"range": r}
+        if etag:
+            opts["if_match"] = etag
+        try:
+            data = bytes(obstore.get(store, name, options=opts).bytes())
+        except obstore.exceptions.NotFoundError as err:
+            raise FileNotFoundError(name) from err
+        except obstore.exceptions.PreconditionError as err:
+            raise StorageError(
+                "the object changed while it was read",
+                path=self.where(name),
+                hint="the root was rewritten meanwhile: open it again",
+            ) from err
+        except obstore.exceptions.BaseError as err:
+            raise storage_error(err, self.where(name), f"reading {name}") from err
+        if len(data) != r[1] - r[0]:
+            raise StorageError(
+                f"bytes {r[0]}..{r[1]} came back as {len(data)} bytes: the object is cut short",
+                path=self.where(name),
+                hint="run zjhvo validate on the root; upload the object again",
+            )
+        return data
+
+    def _fetch_fast(
+        self, store: Any, name: str, ranges: list[tuple[int, int]], etag: str | None
+    ) -> list[bytes]:
+        if len(ranges) == 1:
+            return [self._get_fast(store, name, ranges[0], etag)]
+        return list(self._fast_pool().map(lambda r: self._get_fast(store, name, r, etag), ranges))
+
+    def _fetch(
+        self, name: str, ranges: list[tuple[int, int]], etag: str | None, fast: bool = False
+    ) -> list[bytes]:
+        store = self._fast_store() if fast else None
+        if store is not None:
+            return self._fetch_fast(store, name, ranges, etag)
         fs = self._fs()
         if self.is_s3:
             from fsspec.asyn import sync
@@ -239,8 +389,17 @@ class ObjectStorage(Storage):
         return [bytes(g) for g in got]
 
     def read_ranges(
-        self, name: str, ranges: Sequence[tuple[int, int]], etag: str | None = None
+        self,
+        name: str,
+        ranges: Sequence[tuple[int, int]],
+        etag: str | None = None,
+        fast: bool = False,
     ) -> list[bytes]:
+        """See ``Storage.read_ranges``. ``fast``: through obstore (its GETs cost a fifth of
+        s3fs's CPU: 0.75 vs 4.2 ms each here) where this process may use it: obstore's runtime
+        does not survive ``fork``, so a process forked after its parent used obstore reads
+        through s3fs (``layout.remote`` asks it for image bytes only, which a DataLoader's
+        workers read, not their parent)."""
         todo = sorted({(a, b) for a, b in ranges if b > a})
         if not todo:
             return [b"" for _ in ranges]
@@ -248,7 +407,7 @@ class ObjectStorage(Storage):
             got = dict(
                 zip(
                     todo,
-                    self._wrap(f"reading {name}", name, self._fetch, name, todo, etag),
+                    self._wrap(f"reading {name}", name, self._fetch, name, todo, etag, fast),
                     strict=True,
                 )
             )
@@ -267,6 +426,32 @@ class ObjectStorage(Storage):
                 )
         return [got[(a, b)] if b > a else b"" for a, b in ranges]
 
+    def submit_ranges(
+        self, name: str, ranges: Sequence[tuple[int, int]], etag: str | None = None
+    ) -> list[Future[bytes]]:
+        """Each range a GET in flight (obstore's pool, where this process may use obstore; else
+        read at once through s3fs, as ``read_ranges``)."""
+        store = self._fast_store()
+        if store is None or not ranges:
+            return super().submit_ranges(name, ranges, etag)
+        pool = self._fast_pool()
+        return [pool.submit(self._get_fast, store, name, r, etag) for r in ranges]
+
+    def result(self, future: Future[bytes], name: str) -> bytes:
+        try:
+            data = future.result()
+        except FileNotFoundError as err:
+            raise StorageError(
+                "the object is gone (deleted while it was read?)",
+                path=self.where(name),
+                hint="the root was changed meanwhile: open it again",
+            ) from err
+        except StorageError:
+            raise
+        except Exception as err:
+            raise storage_error(err, self.where(name), f"reading {name}") from err
+        return data
+
     def stream(self, name: str) -> Iterator[bytes]:
         meta = self.head(name)
         if meta is None:
@@ -279,8 +464,9 @@ class ObjectStorage(Storage):
         if if_absent and self.head(name) is not None:
             raise StorageError("exists already", path=self.where(name))
         fs = self._fs()
-        if isinstance(data, Path):
-            self._wrap(f"writing {name}", name, fs.put_file, str(data), self._path(name))
+        if isinstance(data, Path):  # in parts of 8 MiB, 8 at a time (s3fs's default: one)
+            extra = {"chunksize": 8 << 20, "max_concurrency": 8} if self.is_s3 else {}
+            self._wrap(f"writing {name}", name, fs.put_file, str(data), self._path(name), **extra)
         else:
             self._wrap(f"writing {name}", name, fs.pipe_file, self._path(name), data)
 
