@@ -285,6 +285,7 @@ def test_read_frames_of_a_root_behind_s3_gives_what_root_reads(one_driver, jobs_
     """The cluster's tasks read a root that exists only behind an S3 server (moto, started
     by the driver inside the cluster's network namespace)."""
     pytest.importorskip("s3fs")
+    pytest.importorskip("moto")
     root = reference(jobs_root)
     got = json.loads(_printed(one_driver, "frames_s3"))["rows"]
     want = _frames_of(root)

@@ -26,6 +26,7 @@ from zjhvo.storage.cache import BlobCache
 from zjhvo.validation import validate
 
 pytest.importorskip("s3fs")
+pytest.importorskip("moto", reason='the test-s3 extra: pip install -e ".[test-s3]"')
 pytestmark = pytest.mark.xdist_group("remote")
 
 
@@ -467,8 +468,8 @@ def test_two_writers_never_lose_a_sequence(s3):
     re-reads and merges when the other came first: every name is in the end."""
     from concurrent.futures import ThreadPoolExecutor
 
-    from zjhvo.conversion.publish import commit
     from zjhvo.layout import MANIFEST
+    from zjhvo.layout.publish import commit
     from zjhvo.storage import open_storage
 
     url = "s3://zjhvo-data/racing"
@@ -484,3 +485,33 @@ def test_two_writers_never_lose_a_sequence(s3):
         list(pool.map(lambda k: commit(stores[k % 2], [names[k]]), range(len(names))))
     doc = json.loads(stores[0].read(MANIFEST, 1 << 20))
     assert doc["sequences"] == sorted(["first", "second", *names])
+
+
+def test_build_pairs_on_a_bucket_builds_what_it_builds_in_a_folder(s3, recordings, tmp_path):
+    from zjhvo.pairs import build_pairs
+    from zjhvo.pairs.index import load_pair_index
+
+    _, folder = recordings
+    url = s3["server"].upload(folder, "zjhvo-data", "nopairs")
+    o = _opts(s3["options"])
+    before = Root(url, storage_options=s3["options"])
+    code, _, err = _run(*o, "build-pairs", url, "--no-plots")
+    assert code == 0, err
+    local = copy_of_root(folder, tmp_path / "local")
+    build_pairs(local, progress=False, plots=False)
+    after = Root(url, storage_options=s3["options"])
+    assert after.remote.folder != before.remote.folder  # a new manifest: a cache of its own
+    for name in Root(local).names:
+        a, b = load_pair_index(after[name]), load_pair_index(Root(local)[name])
+        assert (a.anchors() == b.anchors()).all()
+        for kind in ("high", "standard"):
+            assert all(
+                (a.partners(int(i), kind) == b.partners(int(i), kind)).all() for i in b.anchors()
+            )
+    assert validate_url(url, s3["options"]) == []
+    code, _, err = _run(*o, "migrate", url)
+    assert code == 2 and "needs a folder" in err
+
+
+def copy_of_root(folder: Path, dest: Path) -> Path:
+    return Path(shutil.copytree(folder, dest))

@@ -29,7 +29,7 @@ import numpy as np
 import pyarrow.parquet as pq
 
 from .calibration import RigCalibration
-from .errors import LayoutError
+from .errors import LayoutError, OutputError
 from .inputs import kind_of
 from .layout.checksums import sha256_file
 from .layout.documents import SequenceInfo
@@ -87,6 +87,15 @@ def migrate(
     A root already at version 2 is left untouched (nothing written). ``dry_run``: report what
     would be migrated and write nothing.
     """
+    from .storage import is_url
+
+    if is_url(root):
+        raise OutputError(
+            "migrate rewrites images.h5 in place and needs a folder: a root on object storage "
+            "cannot be migrated there",
+            path=str(root),
+            hint="copy the root to a folder, zjhvo migrate it, then upload the folder",
+        )
     root = Path(root).expanduser()
     manifest = read_manifest(root, versions=READABLE)
     names = list(manifest.sequences)

@@ -11,6 +11,8 @@
 - ``tables``: the Parquet tables; ``pairs_table``: ``pairs.parquet`` and its metadata;
 - ``images``: ``images.h5``, writer and reader (public HDF5 calls only);
 - ``draft``: a sequence written under a temporary name and published by one rename;
+- ``remote``: a root on object storage read through ``zjhvo.storage`` (small files mirrored
+  into the cache, images by ranged GETs); ``publish``: its manifest rewritten conditionally;
 - ``root``: ``Root`` and ``Sequence``, the readers. (``zjhvo.migration``, above this package,
   brings version 1 to 2; ``zjhvo.inputs``, below it, reads files that may be hostile.)
 - ``outdated``: sequences an older zjhvo converted with a reading since found wrong (the part

@@ -61,6 +61,19 @@ def merge_ranges(
     return [(a, b) for a, b in out]
 
 
+def _within(
+    pieces: list[tuple[int, int]], merged: list[tuple[int, int]]
+) -> list[tuple[int, int, int]]:
+    """Where each file range of ``pieces`` lies in the ``merged`` ranges (sorted, disjoint, as
+    ``merge_ranges`` gives, each piece inside one): ``(index, start, end)`` in that range."""
+    starts = [a for a, _ in merged]
+    out = []
+    for a, b in pieces:
+        m = int(np.searchsorted(starts, a, side="right")) - 1
+        out.append((m, a - merged[m][0], b - merged[m][0]))
+    return out
+
+
 class RemoteRoot:
     """The cache-side half of a ``Root`` on object storage (see the module docstring)."""
 
@@ -317,21 +330,13 @@ class RemoteImageReader:
     def _fetch_pieces(self, c: _RemoteCamera, frames: Sequence[int]) -> dict[int, bytes]:
         """Images ``frames`` of camera ``c`` by ranged GETs, neighbours coalesced, concurrent."""
         wanted = {k: c.pieces(k) for k in frames}
-        ranges = [r for p in wanted.values() if p for r in p]
-        merged = merge_ranges(ranges)
+        merged = merge_ranges(r for p in wanted.values() if p for r in p)
         got = self.remote.storage.read_ranges(self.object, merged, self.etag, fast=True)
-        starts = [a for a, _ in merged]
-        out: dict[int, bytes] = {}
-        for k, pieces in wanted.items():
-            if pieces is None:
-                continue
-            parts = []
-            for a, b in pieces:
-                m = int(np.searchsorted(starts, a, side="right")) - 1
-                ma = merged[m][0]
-                parts.append(got[m][a - ma : b - ma])
-            out[k] = b"".join(parts)
-        return out
+        return {
+            k: b"".join(got[m][lo:hi] for m, lo, hi in _within(pieces, merged))
+            for k, pieces in wanted.items()
+            if pieces is not None
+        }
 
     def prefetch(self, items: Iterable[tuple[str, int]]) -> None:
         """Start fetching these ``(camera, frame)`` images together (concurrent, coalesced GETs);
@@ -356,16 +361,11 @@ class RemoteImageReader:
         ranges = {cam: {k: self._cams[cam].pieces(k) for k in ks} for cam, ks in by_cam.items()}
         flat = merge_ranges(r for per in ranges.values() for p in per.values() if p for r in p)
         futures = self.remote.storage.submit_ranges(self.object, flat, self.etag)
-        starts = [a for a, _ in flat]
         for cam, per in ranges.items():
             for k, pieces in per.items():
-                if pieces is None:
-                    continue
-                parts = []
-                for a, b in pieces:
-                    m = int(np.searchsorted(starts, a, side="right")) - 1
-                    parts.append((futures[m], a - flat[m][0], b - flat[m][0]))
-                self._pending[(cam, k)] = parts
+                if pieces is not None:
+                    where = _within(pieces, flat)
+                    self._pending[(cam, k)] = [(futures[m], lo, hi) for m, lo, hi in where]
 
     def _arrived(self, cam: str, k: int) -> bytes | None:
         """Image k of ``cam`` from the last ``prefetch``: waits for its GETs to come back."""

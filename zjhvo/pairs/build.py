@@ -474,10 +474,17 @@ def build_pairs(
     progress: bool = True,
     plots: bool = True,
 ) -> list[PairSummary]:
-    """Build ``pairs.parquet`` for every (or the named) sequence of ``root``."""
+    """Build ``pairs.parquet`` for every (or the named) sequence of ``root`` (a folder, or an
+    ``s3://`` URL: ``zjhvo.pairs.remote.build_pairs_at_url``)."""
+    opt = options or PairOptions()
+    from ..storage import is_url
+
+    if is_url(root):
+        from .remote import build_pairs_at_url
+
+        return build_pairs_at_url(str(root), sequences, opt, overwrite, progress, plots)
     ds = Root(root)
     names = ds.select(sequences)
-    opt = options or PairOptions()
     if plots:  # matplotlib loads in the background while the first pairs are computed
         import threading
 

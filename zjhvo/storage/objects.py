@@ -240,6 +240,27 @@ class ObjectStorage(Storage):
         except Exception as err:  # the store's own errors: botocore, aiohttp, OSError
             raise storage_error(err, self.where(name), doing) from err
 
+    def _gone(self, name: str) -> StorageError:
+        return StorageError(
+            "the object is gone (deleted while it was read?)",
+            path=self.where(name),
+            hint="the root was changed meanwhile: open it again",
+        )
+
+    def _changed(self, name: str) -> StorageError:
+        return StorageError(
+            "the object changed while it was read",
+            path=self.where(name),
+            hint="the root was rewritten meanwhile: open it again",
+        )
+
+    def _cut_short(self, name: str, a: int, b: int, got: int) -> StorageError:
+        return StorageError(
+            f"bytes {a}..{b} came back as {got} bytes: the object is cut short",
+            path=self.where(name),
+            hint="run zjhvo validate on the root; upload the object again",
+        )
+
     def head(self, name: str) -> ObjectMeta | None:
         try:
             info = self._wrap(f"looking up {name}", name, self._fs().info, self._path(name))
@@ -331,19 +352,11 @@ class ObjectStorage(Storage):
         except obstore.exceptions.NotFoundError as err:
             raise FileNotFoundError(name) from err
         except obstore.exceptions.PreconditionError as err:
-            raise StorageError(
-                "the object changed while it was read",
-                path=self.where(name),
-                hint="the root was rewritten meanwhile: open it again",
-            ) from err
+            raise self._changed(name) from err
         except obstore.exceptions.BaseError as err:
             raise storage_error(err, self.where(name), f"reading {name}") from err
         if len(data) != r[1] - r[0]:
-            raise StorageError(
-                f"bytes {r[0]}..{r[1]} came back as {len(data)} bytes: the object is cut short",
-                path=self.where(name),
-                hint="run zjhvo validate on the root; upload the object again",
-            )
+            raise self._cut_short(name, r[0], r[1], len(data))
         return data
 
     def _fetch_fast(
@@ -381,11 +394,7 @@ class ObjectStorage(Storage):
         if etag is not None:
             now = self.head(name)
             if now is None or now.etag != etag:
-                raise StorageError(
-                    "the object changed while it was read",
-                    path=self.where(name),
-                    hint="the root was rewritten meanwhile: open it again",
-                )
+                raise self._changed(name)
         return [bytes(g) for g in got]
 
     def read_ranges(
@@ -412,18 +421,10 @@ class ObjectStorage(Storage):
                 )
             )
         except FileNotFoundError as err:
-            raise StorageError(
-                "the object is gone (deleted while it was read?)",
-                path=self.where(name),
-                hint="the root was changed meanwhile: open it again",
-            ) from err
+            raise self._gone(name) from err
         for (a, b), data in got.items():
             if len(data) != b - a:
-                raise StorageError(
-                    f"bytes {a}..{b} came back as {len(data)} bytes: the object is cut short",
-                    path=self.where(name),
-                    hint="run zjhvo validate on the root; upload the object again",
-                )
+                raise self._cut_short(name, a, b, len(data))
         return [got[(a, b)] if b > a else b"" for a, b in ranges]
 
     def submit_ranges(
@@ -441,11 +442,7 @@ class ObjectStorage(Storage):
         try:
             data = future.result()
         except FileNotFoundError as err:
-            raise StorageError(
-                "the object is gone (deleted while it was read?)",
-                path=self.where(name),
-                hint="the root was changed meanwhile: open it again",
-            ) from err
+            raise self._gone(name) from err
         except StorageError:
             raise
         except Exception as err:
