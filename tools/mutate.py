@@ -467,8 +467,8 @@ MUTANTS = [
     Mutant(
         "image spanning chunks cut at the first",
         "zjhvo/layout/images.py",
-        "            lo, hi = max(a, c * C), min(b, (c + 1) * C)",
-        "            lo, hi = max(a, c * C), min(b, (c + 1) * C)\n            if c > c0:\n                break",
+        "        lo, hi = max(a, c * chunk), min(b, (c + 1) * chunk)",
+        "        lo, hi = max(a, c * chunk), min(b, (c + 1) * chunk)\n        if c > a // chunk:\n            break",
         "tests/test_layout_v2.py",
     ),
     Mutant(

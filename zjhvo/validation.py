@@ -167,7 +167,6 @@ def validate_remote(
 def _decode_remote(root: Any, name: str, progress: bool) -> list[Finding]:
     """``--decode`` of a URL root's sequence in this process (images fetched ahead, a block of
     frames at a time)."""
-    import cv2
     from tqdm import tqdm
 
     seq = root[name]
@@ -183,19 +182,7 @@ def _decode_remote(root: Any, name: str, progress: bool) -> list[Finding]:
             for c in rig.cameras:
                 codec = seq.codec(c.name)
                 for k in block:
-                    buf = seq.encoded(c.name, k)
-                    why = None
-                    if not has_codec(buf, codec):
-                        why = f"is not a {codec.upper()} (the codec named for {c.name})"
-                    else:
-                        img = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
-                        if img is None:
-                            why = "does not decode"
-                        elif img.shape[1] != c.width or img.shape[0] != c.height:
-                            why = (
-                                f"decodes to {img.shape[1]}x{img.shape[0]}, calibration says "
-                                f"{c.width}x{c.height}"
-                            )
+                    why = image_problem(seq.encoded(c.name, k), codec, c.name, c.width, c.height)
                     if why:
                         out.append(
                             Finding(name, layout.IMAGES, f"camera {c.name} frame {k}: {why}")
@@ -472,28 +459,33 @@ def _check_pairs(seq: Path, n: int | None, version: int, add: Add) -> None:
         add(layout.PAIRS, f"unreadable: {err}")
 
 
+def image_problem(buf: np.ndarray, codec: str, cam: str, w: int, h: int) -> str | None:
+    """What is wrong with one stored image of camera ``cam`` (``w`` x ``h`` by its
+    calibration, stored as ``codec``), or None: not of its codec, not decodable, another size."""
+    import cv2
+
+    if not has_codec(buf, codec):
+        return f"is not a {codec.upper()} (the codec named for {cam})"
+    img = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
+    if img is None:
+        return "does not decode"
+    if img.shape[1] != w or img.shape[0] != h:
+        return f"decodes to {img.shape[1]}x{img.shape[0]}, calibration says {w}x{h}"
+    return None
+
+
 def _decode_range(
     args: tuple[str, str, int, int, int, int, int],
 ) -> list[tuple[str, int, str]]:
-    import cv2
-
     from .layout.images import camera_images
 
     path, cam, a, b, w, h, version = args
     bad = []
     with camera_images(Path(path), cam, version) as (read, codec):
         for k in range(a, b):
-            buf = read(k)
-            if not has_codec(buf, codec):
-                bad.append((cam, k, f"is not a {codec.upper()} (the codec named for {cam})"))
-                continue
-            img = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
-            if img is None:
-                bad.append((cam, k, "does not decode"))
-            elif img.shape[1] != w or img.shape[0] != h:
-                bad.append(
-                    (cam, k, f"decodes to {img.shape[1]}x{img.shape[0]}, calibration says {w}x{h}")
-                )
+            why = image_problem(read(k), codec, cam, w, h)
+            if why:
+                bad.append((cam, k, why))
     return bad
 
 

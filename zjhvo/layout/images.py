@@ -458,14 +458,29 @@ class _Camera:
             if p == -1:
                 p = self._chunk_pos(c0)
             return None if p < 0 else os.pread(fd, b - a, p + a % C)
-        pieces = []
-        for c in range(c0, c1 + 1):
-            p = self._chunk_pos(c)
-            if p < 0:
-                return None
-            lo, hi = max(a, c * C), min(b, (c + 1) * C)
-            pieces.append(os.pread(fd, hi - lo, p + lo - c * C))
-        return b"".join(pieces)
+        ranges = chunk_ranges(a, b, C, None, self._chunk_pos)
+        return None if ranges is None else b"".join(os.pread(fd, y - x, x) for x, y in ranges)
+
+
+def chunk_ranges(
+    a: int, b: int, chunk: int, contiguous: int | None, pos: Callable[[int], int]
+) -> list[tuple[int, int]] | None:
+    """The file ranges, in order, that hold elements ``[a, b)`` of an unfiltered 1-D uint8
+    dataset: stored contiguously from file offset ``contiguous``, else in chunks of ``chunk``
+    elements, chunk c at file offset ``pos(c)`` (negative: not readable by offset, then None).
+    ``_Camera.read_direct`` reads them with ``pread``, ``layout.remote`` with ranged GETs."""
+    if b == a:
+        return []
+    if contiguous is not None:
+        return [(contiguous + a, contiguous + b)]
+    out = []
+    for c in range(a // chunk, (b - 1) // chunk + 1):
+        p = pos(c)
+        if p < 0:
+            return None
+        lo, hi = max(a, c * chunk), min(b, (c + 1) * chunk)
+        out.append((p + lo - c * chunk, p + hi - c * chunk))
+    return out
 
 
 def _unwritten_chunks(ds: h5py.Dataset) -> int:

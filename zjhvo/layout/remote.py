@@ -190,22 +190,12 @@ class _RemoteCamera:
 
     def pieces(self, k: int) -> list[tuple[int, int]] | None:
         """The file ranges holding image k, in order (None: not readable by range)."""
-        a, b = self.bounds[k], self.bounds[k + 1]
         if not self.direct:
             return None
-        if b == a:
-            return []
-        if self.contiguous is not None:
-            return [(self.contiguous + a, self.contiguous + b)]
-        C = self.chunk
-        out = []
-        for c in range(a // C, (b - 1) // C + 1):
-            p = self.chunk_pos[c]
-            if p < 0:
-                return None
-            lo, hi = max(a, c * C), min(b, (c + 1) * C)
-            out.append((p + lo - c * C, p + hi - c * C))
-        return out
+        from .images import chunk_ranges
+
+        a, b = self.bounds[k], self.bounds[k + 1]
+        return chunk_ranges(a, b, self.chunk, self.contiguous, self.chunk_pos.__getitem__)
 
 
 class RemoteImageReader:
